@@ -1,0 +1,171 @@
+//! The CAN frame as every core and transport sees it.
+//!
+//! Classic CAN (ISO 11898-1): an 11-bit or 29-bit identifier and 0–8 data bytes. The payload is
+//! stored inline so frames are `Copy` and the hot path never allocates; CAN FD (up to 64 bytes)
+//! would add a variant of [`Payload`] rather than change this type's users.
+
+use std::fmt;
+
+use thiserror::Error;
+
+/// Largest classic CAN payload in bytes.
+pub const MAX_CLASSIC_DATA_LEN: usize = 8;
+
+/// A CAN identifier: standard (11 bit) or extended (29 bit).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum CanId {
+    Standard(u16),
+    Extended(u32),
+}
+
+impl CanId {
+    /// A standard identifier; fails above 0x7FF.
+    pub fn standard(id: u16) -> Result<Self, FrameError> {
+        if id > 0x7FF {
+            return Err(FrameError::IdOutOfRange {
+                id: u32::from(id),
+                bits: 11,
+            });
+        }
+        Ok(Self::Standard(id))
+    }
+
+    /// An extended identifier; fails above 0x1FFF_FFFF.
+    pub fn extended(id: u32) -> Result<Self, FrameError> {
+        if id > 0x1FFF_FFFF {
+            return Err(FrameError::IdOutOfRange { id, bits: 29 });
+        }
+        Ok(Self::Extended(id))
+    }
+
+    /// The numeric identifier without the format flag.
+    pub fn raw(self) -> u32 {
+        match self {
+            Self::Standard(id) => u32::from(id),
+            Self::Extended(id) => id,
+        }
+    }
+
+    pub fn is_extended(self) -> bool {
+        matches!(self, Self::Extended(_))
+    }
+}
+
+impl fmt::Display for CanId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Standard(id) => write!(f, "{id:03X}"),
+            Self::Extended(id) => write!(f, "{id:08X}"),
+        }
+    }
+}
+
+/// A classic CAN data frame.
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+pub struct Frame {
+    id: CanId,
+    len: u8,
+    data: [u8; MAX_CLASSIC_DATA_LEN],
+}
+
+impl Frame {
+    /// A frame with the given identifier and payload; fails on more than 8 bytes.
+    pub fn new(id: CanId, payload: &[u8]) -> Result<Self, FrameError> {
+        if payload.len() > MAX_CLASSIC_DATA_LEN {
+            return Err(FrameError::PayloadTooLong {
+                id,
+                len: payload.len(),
+            });
+        }
+        let mut data = [0; MAX_CLASSIC_DATA_LEN];
+        data[..payload.len()].copy_from_slice(payload);
+        Ok(Self {
+            id,
+            len: payload.len() as u8,
+            data,
+        })
+    }
+
+    /// A standard-identifier frame from values the caller knows are in range (protocol constants).
+    ///
+    /// # Panics
+    /// On an identifier above 0x7FF or a payload over 8 bytes: both are programming errors in
+    /// this crate's own encoders, never the result of received data.
+    pub(crate) fn standard(id: u16, payload: &[u8]) -> Self {
+        match CanId::standard(id).and_then(|id| Self::new(id, payload)) {
+            Ok(frame) => frame,
+            Err(error) => panic!("encoder built an invalid frame: {error}"),
+        }
+    }
+
+    pub fn id(&self) -> CanId {
+        self.id
+    }
+
+    pub fn data(&self) -> &[u8] {
+        &self.data[..usize::from(self.len)]
+    }
+
+    /// Data length code: the number of data bytes for classic CAN.
+    pub fn dlc(&self) -> u8 {
+        self.len
+    }
+}
+
+impl fmt::Debug for Frame {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt::Display::fmt(self, f)
+    }
+}
+
+/// candump's compact form, `181#0011223344`.
+impl fmt::Display for Frame {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}#", self.id)?;
+        for byte in self.data() {
+            write!(f, "{byte:02X}")?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum FrameError {
+    #[error("CAN id 0x{id:X} does not fit in {bits} bits")]
+    IdOutOfRange { id: u32, bits: u8 },
+    #[error("frame {id}: payload of {len} bytes exceeds the classic CAN maximum of 8")]
+    PayloadTooLong { id: CanId, len: usize },
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn standard_id_above_11_bits_is_rejected() {
+        assert_eq!(
+            CanId::standard(0x800),
+            Err(FrameError::IdOutOfRange {
+                id: 0x800,
+                bits: 11
+            })
+        );
+    }
+
+    #[test]
+    fn payload_over_eight_bytes_is_rejected() {
+        let id = CanId::Standard(0x181);
+        assert!(matches!(
+            Frame::new(id, &[0; 9]),
+            Err(FrameError::PayloadTooLong { len: 9, .. })
+        ));
+    }
+
+    #[test]
+    fn display_matches_candump_compact_form() {
+        let frame = Frame::new(CanId::Standard(0x181), &[0x00, 0x11, 0xAB]).unwrap();
+        assert_eq!(frame.to_string(), "181#0011AB");
+        let frame = Frame::new(CanId::Extended(0x1234), &[]).unwrap();
+        assert_eq!(frame.to_string(), "00001234#");
+    }
+}

@@ -1,0 +1,47 @@
+//! Sans-IO CANopen for the CMo-R hardware-in-the-loop harness: no sockets, no clock, no
+//! threads. Every encoder returns a [`Frame`]; every decoder returns a value or a
+//! [`DecodeError`] and never panics on received data.
+//!
+//! - [`frame`]: the CAN frame.
+//! - [`cia301`]: NMT, SYNC, heartbeat, EMCY, SDO (expedited), PDO layouts.
+//! - [`cia402`]: the drive state machine, controlword and statusword.
+//! - [`robot`]: this robot's nodes, object dictionary and PDO map.
+//! - [`test_bus`]: the harness ↔ emulator bus (ground truth, plant commands).
+
+pub mod cia301;
+pub mod cia402;
+pub mod error;
+pub mod frame;
+pub mod robot;
+pub mod test_bus;
+
+pub use error::DecodeError;
+pub use frame::{CanId, Frame, FrameError};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every standard identifier with every length and pseudo-random payloads: decoding
+    /// returns a value or an error, and never panics.
+    #[test]
+    fn decoding_arbitrary_frames_never_panics() {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut decoded = 0;
+        for id in 0..=0x7FFu16 {
+            for len in 0..=8usize {
+                let bytes = next().to_le_bytes();
+                let frame = Frame::new(CanId::Standard(id), &bytes[..len]).unwrap();
+                decoded += usize::from(robot::RobotMessage::decode(&frame).is_ok());
+                let _ = test_bus::TestMessage::decode(&frame);
+            }
+        }
+        assert!(decoded > 0);
+    }
+}
