@@ -100,6 +100,10 @@ impl HeartbeatMonitor {
         self.entry.producer
     }
 
+    pub fn entry(&self) -> ConsumerEntry {
+        self.entry
+    }
+
     pub fn record(&mut self, heartbeat: HeartbeatFrame, now: Duration) {
         if heartbeat.node == self.entry.producer {
             self.last_seen = Some(now);

@@ -1,0 +1,585 @@
+//! One emulated CiA 402 wheel drive in cyclic synchronous velocity mode: the NMT slave, the
+//! power drive state machine, the SDO server for its configuration objects, the heartbeat
+//! producer (0x1017) and consumer (0x1016), and its PDOs.
+//!
+//! RPDO1 is synchronous (CiA 301 transmission type 1): the target velocity received during a
+//! cycle is applied at the next SYNC, and the TPDOs sampled at that SYNC. The controlword acts
+//! on reception, as drives process it.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use cmor_protocol::Frame;
+use cmor_protocol::cia301::NodeId;
+use cmor_protocol::cia301::emcy::{EmcyFrame, codes};
+use cmor_protocol::cia301::heartbeat::{
+    CONSUMER_TIME_INDEX, ConsumerEntry, HeartbeatFrame, HeartbeatMonitor, PRODUCER_TIME_INDEX,
+};
+use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
+use cmor_protocol::cia402::{
+    Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
+};
+use cmor_protocol::robot::{
+    DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel,
+};
+
+/// Device type (0x1000) of a CiA 402 drive.
+const DEVICE_TYPE: u32 = 0x0002_0192;
+/// |velocity| below which a stopping drive counts as stopped.
+const STANDSTILL_RAD_S: f64 = 0.01;
+/// |actual − target| within which statusword bit 10 (target reached) is set.
+const TARGET_WINDOW_RAD_S: f64 = 0.05;
+
+/// Emulated drive settings that are not configured over the bus.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveSettings {
+    /// Power-on value of 0x6085, the quick-stop deceleration.
+    pub quick_stop_decel_rad_s2: f64,
+    /// Speed for full-scale torque-actual reporting: acceleration per 100 % rated torque.
+    pub rated_accel_rad_s2: f64,
+}
+
+impl Default for DriveSettings {
+    fn default() -> Self {
+        Self {
+            quick_stop_decel_rad_s2: 100.0,
+            rated_accel_rad_s2: 50.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct EmulatedDrive {
+    wheel: Wheel,
+    node: NodeId,
+    settings: DriveSettings,
+    nmt: NmtState,
+    state: State,
+    last_controlword: Controlword,
+    mode: ModeOfOperation,
+    quick_stop: QuickStopOption,
+    quick_stop_decel_rad_s2: f64,
+    latched_target_rad_s: f64,
+    applied_target_rad_s: f64,
+    /// The demand while ramping to standstill (quick stop or fault reaction).
+    stop_demand_rad_s: f64,
+    producer_time_ms: u16,
+    next_heartbeat: Duration,
+    consumer: Option<HeartbeatMonitor>,
+    error_code: u16,
+    boot_sent: bool,
+}
+
+impl EmulatedDrive {
+    pub fn new(wheel: Wheel, settings: DriveSettings) -> Self {
+        Self {
+            wheel,
+            node: wheel.drive_node(),
+            settings,
+            nmt: NmtState::Initialising,
+            state: State::NotReadyToSwitchOn,
+            last_controlword: Controlword::default(),
+            mode: ModeOfOperation::Other(0),
+            quick_stop: QuickStopOption::RampThenDisable { quick_ramp: true },
+            quick_stop_decel_rad_s2: settings.quick_stop_decel_rad_s2,
+            latched_target_rad_s: 0.0,
+            applied_target_rad_s: 0.0,
+            stop_demand_rad_s: 0.0,
+            producer_time_ms: 0,
+            next_heartbeat: Duration::ZERO,
+            consumer: None,
+            error_code: codes::NO_ERROR,
+            boot_sent: false,
+        }
+    }
+
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    pub fn node(&self) -> NodeId {
+        self.node
+    }
+
+    pub fn nmt_state(&self) -> NmtState {
+        self.nmt
+    }
+
+    /// The wheel speed the drive's velocity loop is asked for now.
+    pub fn demand_rad_s(&self) -> f64 {
+        match self.state {
+            State::OperationEnabled if self.mode == ModeOfOperation::CyclicSynchronousVelocity => {
+                self.applied_target_rad_s
+            }
+            State::QuickStopActive | State::FaultReactionActive => self.stop_demand_rad_s,
+            _ => 0.0,
+        }
+    }
+
+    /// Power-on and time-driven behaviour: boot-up, heartbeats, consumer expiry, stop ramps.
+    pub fn tick(&mut self, now: Duration, dt_s: f64, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
+        if !self.boot_sent {
+            out.push_back(
+                RobotMessage::Heartbeat(HeartbeatFrame {
+                    node: self.node,
+                    state: NmtState::Initialising,
+                })
+                .encode(),
+            );
+            self.boot_sent = true;
+            self.nmt = NmtState::PreOperational;
+            self.state = State::SwitchOnDisabled; // transition 1 after self-test
+        }
+        if self.producer_time_ms > 0 && now >= self.next_heartbeat {
+            out.push_back(
+                RobotMessage::Heartbeat(HeartbeatFrame {
+                    node: self.node,
+                    state: self.nmt,
+                })
+                .encode(),
+            );
+            self.next_heartbeat = now + Duration::from_millis(u64::from(self.producer_time_ms));
+        }
+        if let Some(consumer) = self.consumer.as_mut()
+            && consumer.poll_expiry(now)
+        {
+            // Abort connection option (0x6007) = 1: a lost master is a fault.
+            self.raise_fault(codes::HEARTBEAT_LOST, actual_rad_s, out);
+        }
+        if self.state.is_stopping() {
+            let step = self.quick_stop_decel_rad_s2 * dt_s;
+            self.stop_demand_rad_s -= self.stop_demand_rad_s.clamp(-step, step);
+            if self.stop_demand_rad_s == 0.0 && actual_rad_s.abs() < STANDSTILL_RAD_S {
+                self.state = self.state.on_stop_complete(self.quick_stop);
+            }
+        }
+    }
+
+    /// A fault inside the drive (transition 13) with its EMCY.
+    pub fn raise_fault(&mut self, error_code: u16, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
+        if self.state == State::Fault || self.state == State::FaultReactionActive {
+            return;
+        }
+        self.state = self.state.on_fault();
+        self.stop_demand_rad_s = actual_rad_s;
+        self.error_code = error_code;
+        out.push_back(
+            RobotMessage::Emcy(EmcyFrame {
+                node: self.node,
+                error_code,
+                error_register: 0x01,
+                manufacturer: [0; 5],
+            })
+            .encode(),
+        );
+    }
+
+    pub fn on_nmt(&mut self, command: NmtCommand) {
+        self.nmt = self.nmt.after(command);
+        if self.nmt == NmtState::Initialising {
+            // Reset: announce boot-up again on the next tick.
+            self.boot_sent = false;
+            self.consumer = None;
+            self.producer_time_ms = 0;
+        }
+    }
+
+    pub fn on_heartbeat(&mut self, heartbeat: HeartbeatFrame, now: Duration) {
+        if let Some(consumer) = self.consumer.as_mut() {
+            consumer.record(heartbeat, now);
+        }
+    }
+
+    /// Controlword acts now; the target waits for SYNC.
+    pub fn on_command(
+        &mut self,
+        command: DriveCommand,
+        actual_rad_s: f64,
+        out: &mut VecDeque<Frame>,
+    ) {
+        if !self.nmt.pdo_allowed() {
+            return;
+        }
+        let word = command.controlword;
+        let rising_fault_reset = word.fault_reset() && !self.last_controlword.fault_reset();
+        self.last_controlword = word;
+        let before = self.state;
+        let decoded = if rising_fault_reset {
+            Command::FaultReset
+        } else {
+            word.command()
+        };
+        if decoded == Command::FaultReset && before != State::Fault {
+            return;
+        }
+        self.state = before.on_command(decoded, self.quick_stop);
+        if self.state == State::QuickStopActive && before != State::QuickStopActive {
+            self.stop_demand_rad_s = actual_rad_s;
+        }
+        if before == State::Fault && self.state != State::Fault {
+            self.error_code = codes::NO_ERROR;
+            out.push_back(
+                RobotMessage::Emcy(EmcyFrame {
+                    node: self.node,
+                    error_code: codes::NO_ERROR,
+                    error_register: 0,
+                    manufacturer: [0; 5],
+                })
+                .encode(),
+            );
+        }
+        if self.state == State::OperationEnabled && before != State::OperationEnabled {
+            // Enabling must not jump to a stale target.
+            self.applied_target_rad_s = actual_rad_s;
+        }
+        self.latched_target_rad_s = command.target_velocity_rad_s;
+    }
+
+    /// SYNC: apply the latched target, then send TPDO1 and TPDO2 sampled now.
+    pub fn on_sync(
+        &mut self,
+        actual_rad_s: f64,
+        angle_rad: f64,
+        accel_rad_s2: f64,
+        out: &mut VecDeque<Frame>,
+    ) {
+        if !self.nmt.pdo_allowed() {
+            return;
+        }
+        if self.state == State::OperationEnabled {
+            self.applied_target_rad_s = self.latched_target_rad_s;
+        }
+        let mut flags = Statusword::REMOTE;
+        if matches!(
+            self.state,
+            State::ReadyToSwitchOn
+                | State::SwitchedOn
+                | State::OperationEnabled
+                | State::QuickStopActive
+        ) {
+            flags |= Statusword::VOLTAGE_ENABLED;
+        }
+        if (self.demand_rad_s() - actual_rad_s).abs() < TARGET_WINDOW_RAD_S {
+            flags |= Statusword::TARGET_REACHED;
+        }
+        out.push_back(
+            RobotMessage::DriveStatus(DriveStatus {
+                wheel: self.wheel,
+                statusword: Statusword::new(self.state, flags),
+                velocity_actual_rad_s: actual_rad_s,
+            })
+            .encode(),
+        );
+        // The encoder counter wraps like a real one: truncation of the i64 count is modular.
+        let position_actual_urad = (angle_rad * POSITION_COUNTS_PER_RAD).round() as i64 as i32;
+        let torque = (accel_rad_s2 / self.settings.rated_accel_rad_s2 * 1000.0)
+            .round()
+            .clamp(-32768.0, 32767.0) as i16;
+        out.push_back(
+            RobotMessage::DrivePosition(DrivePosition {
+                wheel: self.wheel,
+                position_actual_urad,
+                torque_actual_permille: torque,
+            })
+            .encode(),
+        );
+    }
+
+    /// Serve an expedited SDO request addressed to this node.
+    pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
+        match request {
+            SdoRequest::Download {
+                address,
+                value,
+                len,
+            } => match self.write(address, value, len) {
+                Ok(()) => SdoResponse::DownloadDone { address },
+                Err(code) => SdoResponse::Abort { address, code },
+            },
+            SdoRequest::Upload { address } => match self.read(address) {
+                Ok((value, len)) => SdoResponse::Uploaded {
+                    address,
+                    value,
+                    len,
+                },
+                Err(code) => SdoResponse::Abort { address, code },
+            },
+            SdoRequest::Abort { address, .. } => SdoResponse::Abort {
+                address,
+                code: abort::COMMAND_SPECIFIER_INVALID,
+            },
+        }
+    }
+
+    fn write(&mut self, address: ObjectAddress, value: u32, len: u8) -> Result<(), u32> {
+        let expect_len = |n: u8| {
+            if len == n {
+                Ok(())
+            } else {
+                Err(abort::LENGTH_MISMATCH)
+            }
+        };
+        match (address.index, address.sub) {
+            (objects::MODES_OF_OPERATION, 0) => {
+                expect_len(1)?;
+                self.mode = ModeOfOperation::from_code(value as u8 as i8);
+            }
+            (objects::QUICK_STOP_OPTION_CODE, 0) => {
+                expect_len(2)?;
+                self.quick_stop = QuickStopOption::from_code(value as u16 as i16)
+                    .ok_or(abort::VALUE_OUT_OF_RANGE)?;
+            }
+            (objects::QUICK_STOP_DECELERATION, 0) => {
+                expect_len(4)?;
+                if value == 0 {
+                    return Err(abort::VALUE_OUT_OF_RANGE);
+                }
+                self.quick_stop_decel_rad_s2 = f64::from(value) / 1000.0;
+            }
+            (PRODUCER_TIME_INDEX, 0) => {
+                expect_len(2)?;
+                self.producer_time_ms = value as u16;
+            }
+            (CONSUMER_TIME_INDEX, 1) => {
+                expect_len(4)?;
+                self.consumer = ConsumerEntry::from_u32(value).map(HeartbeatMonitor::new);
+            }
+            (objects::CONTROLWORD | objects::TARGET_VELOCITY, 0) => {
+                return Err(abort::WRONG_DEVICE_STATE);
+            }
+            (
+                0x1000 | objects::STATUSWORD | objects::VELOCITY_ACTUAL | objects::POSITION_ACTUAL,
+                0,
+            ) => return Err(abort::READ_ONLY),
+            (CONSUMER_TIME_INDEX | objects::MODES_OF_OPERATION | PRODUCER_TIME_INDEX, _) => {
+                return Err(abort::SUB_INDEX_DOES_NOT_EXIST);
+            }
+            _ => return Err(abort::OBJECT_DOES_NOT_EXIST),
+        }
+        Ok(())
+    }
+
+    fn read(&self, address: ObjectAddress) -> Result<(u32, u8), u32> {
+        Ok(match (address.index, address.sub) {
+            (0x1000, 0) => (DEVICE_TYPE, 4),
+            (objects::STATUSWORD, 0) => (u32::from(Statusword::new(self.state, 0).0), 2),
+            (objects::MODES_OF_OPERATION_DISPLAY | objects::MODES_OF_OPERATION, 0) => {
+                (u32::from(self.mode.code() as u8), 1)
+            }
+            (objects::QUICK_STOP_OPTION_CODE, 0) => (u32::from(self.quick_stop.code() as u16), 2),
+            (objects::QUICK_STOP_DECELERATION, 0) => {
+                ((self.quick_stop_decel_rad_s2 * 1000.0).round() as u32, 4)
+            }
+            (objects::ERROR_CODE, 0) => (u32::from(self.error_code), 2),
+            (PRODUCER_TIME_INDEX, 0) => (u32::from(self.producer_time_ms), 2),
+            (CONSUMER_TIME_INDEX, 0) => (1, 1),
+            (CONSUMER_TIME_INDEX, 1) => (self.consumer.map_or(0, |c| c.entry().to_u32()), 4),
+            _ => return Err(abort::OBJECT_DOES_NOT_EXIST),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cmor_protocol::robot::CONTROLLER_NODE;
+
+    const MS: fn(u64) -> Duration = Duration::from_millis;
+
+    fn operational_drive() -> (EmulatedDrive, VecDeque<Frame>) {
+        let mut drive = EmulatedDrive::new(Wheel::FrontRight, DriveSettings::default());
+        let mut out = VecDeque::new();
+        drive.tick(MS(0), 0.0, 0.0, &mut out);
+        let address = ObjectAddress {
+            index: objects::MODES_OF_OPERATION,
+            sub: 0,
+        };
+        assert_eq!(
+            drive.on_sdo(SdoRequest::Download {
+                address,
+                value: 9,
+                len: 1
+            }),
+            SdoResponse::DownloadDone { address }
+        );
+        drive.on_nmt(NmtCommand::StartRemoteNode);
+        (drive, out)
+    }
+
+    fn command(
+        drive: &mut EmulatedDrive,
+        command: Command,
+        target_rad_s: f64,
+        out: &mut VecDeque<Frame>,
+    ) {
+        let message = DriveCommand {
+            wheel: Wheel::FrontRight,
+            controlword: Controlword::for_command(command),
+            target_velocity_rad_s: target_rad_s,
+        };
+        drive.on_command(message, 0.0, out);
+    }
+
+    fn enable(drive: &mut EmulatedDrive, out: &mut VecDeque<Frame>) {
+        for step in [
+            Command::Shutdown,
+            Command::SwitchOn,
+            Command::EnableOperation,
+        ] {
+            command(drive, step, 0.0, out);
+        }
+        assert_eq!(drive.state(), State::OperationEnabled);
+    }
+
+    #[test]
+    fn boot_up_is_sent_once_and_enters_pre_operational() {
+        let mut drive = EmulatedDrive::new(Wheel::RearLeft, DriveSettings::default());
+        let mut out = VecDeque::new();
+        drive.tick(MS(0), 0.0, 0.0, &mut out);
+        drive.tick(MS(1), 0.001, 0.0, &mut out);
+        assert_eq!(
+            out.iter().map(ToString::to_string).collect::<Vec<_>>(),
+            ["704#00"]
+        );
+        assert_eq!(drive.nmt_state(), NmtState::PreOperational);
+        assert_eq!(drive.state(), State::SwitchOnDisabled);
+    }
+
+    #[test]
+    fn target_is_applied_at_the_next_sync_only_when_enabled() {
+        let (mut drive, mut out) = operational_drive();
+        command(&mut drive, Command::Shutdown, 5.0, &mut out);
+        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        assert_eq!(drive.demand_rad_s(), 0.0);
+        enable(&mut drive, &mut out);
+        command(&mut drive, Command::EnableOperation, 5.0, &mut out);
+        assert_eq!(drive.demand_rad_s(), 0.0, "applied before SYNC");
+        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        assert_eq!(drive.demand_rad_s(), 5.0);
+    }
+
+    #[test]
+    fn pdos_are_ignored_before_nmt_start() {
+        let mut drive = EmulatedDrive::new(Wheel::FrontRight, DriveSettings::default());
+        let mut out = VecDeque::new();
+        drive.tick(MS(0), 0.0, 0.0, &mut out);
+        command(&mut drive, Command::Shutdown, 0.0, &mut out);
+        assert_eq!(drive.state(), State::SwitchOnDisabled);
+        out.clear();
+        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn quick_stop_ramps_at_the_configured_deceleration_then_disables() {
+        let (mut drive, mut out) = operational_drive();
+        enable(&mut drive, &mut out);
+        let message = DriveCommand {
+            wheel: Wheel::FrontRight,
+            controlword: Controlword::for_command(Command::QuickStop),
+            target_velocity_rad_s: 10.0,
+        };
+        drive.on_command(message, 10.0, &mut out);
+        assert_eq!(drive.state(), State::QuickStopActive);
+        // 100 rad/s² from 10 rad/s: 5 rad/s after 50 ms, stopped after 100 ms.
+        for ms in 1..=50 {
+            drive.tick(MS(ms), 0.001, drive.demand_rad_s(), &mut out);
+        }
+        assert!((drive.demand_rad_s() - 5.0).abs() < 1e-9);
+        for ms in 51..=101 {
+            drive.tick(MS(ms), 0.001, drive.demand_rad_s(), &mut out);
+        }
+        assert_eq!(drive.state(), State::SwitchOnDisabled);
+    }
+
+    #[test]
+    fn master_heartbeat_loss_faults_the_drive_with_emcy_and_fault_reset_needs_a_rising_edge() {
+        let (mut drive, mut out) = operational_drive();
+        let entry = ConsumerEntry {
+            producer: CONTROLLER_NODE,
+            time_ms: 100,
+        };
+        let address = ObjectAddress {
+            index: CONSUMER_TIME_INDEX,
+            sub: 1,
+        };
+        drive.on_sdo(SdoRequest::Download {
+            address,
+            value: entry.to_u32(),
+            len: 4,
+        });
+        enable(&mut drive, &mut out);
+        drive.on_heartbeat(
+            HeartbeatFrame {
+                node: CONTROLLER_NODE,
+                state: NmtState::Operational,
+            },
+            MS(0),
+        );
+        out.clear();
+        drive.tick(MS(100), 0.001, 0.0, &mut out);
+        assert_eq!(drive.state(), State::OperationEnabled);
+        drive.tick(MS(101), 0.001, 0.0, &mut out);
+        drive.tick(MS(102), 0.001, 0.0, &mut out);
+        assert_eq!(drive.state(), State::Fault);
+        assert_eq!(
+            out.front().map(ToString::to_string).as_deref(),
+            Some("082#3081010000000000")
+        );
+        // The first reset is a rising edge of bit 7.
+        command(&mut drive, Command::FaultReset, 0.0, &mut out);
+        assert_eq!(drive.state(), State::SwitchOnDisabled);
+        drive.raise_fault(codes::OVER_CURRENT, 0.0, &mut out);
+        drive.tick(MS(103), 0.001, 0.0, &mut out);
+        assert_eq!(drive.state(), State::Fault);
+        command(&mut drive, Command::FaultReset, 0.0, &mut out);
+        assert_eq!(drive.state(), State::Fault, "no new rising edge");
+        command(&mut drive, Command::DisableVoltage, 0.0, &mut out);
+        command(&mut drive, Command::FaultReset, 0.0, &mut out);
+        assert_eq!(drive.state(), State::SwitchOnDisabled);
+    }
+
+    #[test]
+    fn sdo_to_an_unknown_object_is_aborted() {
+        let (mut drive, _) = operational_drive();
+        let address = ObjectAddress {
+            index: 0x2FFF,
+            sub: 0,
+        };
+        assert_eq!(
+            drive.on_sdo(SdoRequest::Upload { address }),
+            SdoResponse::Abort {
+                address,
+                code: abort::OBJECT_DOES_NOT_EXIST
+            }
+        );
+        let address = ObjectAddress {
+            index: objects::MODES_OF_OPERATION,
+            sub: 0,
+        };
+        assert_eq!(
+            drive.on_sdo(SdoRequest::Download {
+                address,
+                value: 9,
+                len: 4
+            }),
+            SdoResponse::Abort {
+                address,
+                code: abort::LENGTH_MISMATCH
+            }
+        );
+    }
+
+    #[test]
+    fn velocity_mode_other_than_csv_ignores_the_target() {
+        let mut drive = EmulatedDrive::new(Wheel::FrontRight, DriveSettings::default());
+        let mut out = VecDeque::new();
+        drive.tick(MS(0), 0.0, 0.0, &mut out);
+        drive.on_nmt(NmtCommand::StartRemoteNode);
+        enable(&mut drive, &mut out);
+        command(&mut drive, Command::EnableOperation, 5.0, &mut out);
+        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        assert_eq!(drive.demand_rad_s(), 0.0);
+    }
+}

@@ -1,0 +1,413 @@
+//! The emulator core: every emulated node of the robot bus and the plant behind them, driven
+//! by `tick(now)`, `handle(bus, frame, now)` and `poll_transmit()`. It never reads a clock or
+//! touches a socket; lockstep and real-time drivers wrap the same core.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use cmor_protocol::cia301::sdo::SdoResponse;
+use cmor_protocol::robot::{
+    MagnetForces, POSE_SOURCE_NODE, PoseHeading, PoseXy, RobotMessage, Side, Wheel,
+};
+use cmor_protocol::test_bus::TestMessage;
+use cmor_protocol::{DecodeError, Frame};
+
+use crate::drive::{DriveSettings, EmulatedDrive};
+use crate::force_sensor::{ForceSensor, ForceSensorConfig};
+use crate::noise::NoiseSource;
+use crate::plant::{KinematicPlant, PlanePose, PlantGeometry, WheelDynamics};
+use crate::pose_sensor::{PoseSensor, PoseSensorConfig};
+use crate::sensor_node::SensorNode;
+use crate::slip::{SlipSchedule, SlipScheduleError, slip_parameter};
+
+/// Which bus a frame belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum BusKind {
+    /// Controller ↔ drives and sensors.
+    Robot,
+    /// Harness ↔ emulator: ground truth, plant commands.
+    Test,
+}
+
+/// A frame the emulator wants sent.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Outgoing {
+    pub bus: BusKind,
+    pub frame: Frame,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct EmulatorConfig {
+    pub geometry: PlantGeometry,
+    pub wheels: WheelDynamics,
+    pub slip: SlipSchedule,
+    pub pose_sensor: PoseSensorConfig,
+    pub force_sensor: ForceSensorConfig,
+    pub initial_pose: PlanePose,
+    pub drive: DriveSettings,
+    pub seed: u64,
+    /// Longest plant integration step; ticks further apart are sub-stepped.
+    pub max_substep: Duration,
+}
+
+impl Default for EmulatorConfig {
+    fn default() -> Self {
+        Self {
+            geometry: PlantGeometry::default(),
+            wheels: WheelDynamics::Ideal,
+            slip: SlipSchedule::default(),
+            pose_sensor: PoseSensorConfig::default(),
+            force_sensor: ForceSensorConfig::default(),
+            initial_pose: PlanePose::default(),
+            drive: DriveSettings::default(),
+            seed: 0,
+            max_substep: Duration::from_millis(1),
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EmulatorConfigError {
+    #[error("slip.{0}")]
+    Slip(#[from] SlipScheduleError),
+    #[error("pose_sensor.{key}: {reason}")]
+    PoseSensor { key: &'static str, reason: String },
+    #[error("plant.{key}: {reason}")]
+    Plant { key: &'static str, reason: String },
+}
+
+/// Counters of what the emulator received that it could not use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct EmulatorStats {
+    pub frames_received: u64,
+    pub decode_errors: u64,
+}
+
+/// Noise stream ids, one per sensor, so each sensor's noise is independent of the others.
+const POSE_NOISE_STREAM: u64 = 1;
+const FORCE_NOISE_STREAM: u64 = 0x10;
+
+#[derive(Debug)]
+pub struct Emulator {
+    config: EmulatorConfig,
+    plant: KinematicPlant,
+    drives: [EmulatedDrive; 4],
+    force_nodes: [SensorNode; 4],
+    force_sensors: [ForceSensor; 4],
+    pose_node: SensorNode,
+    pose_sensor: PoseSensor,
+    pose_sequence: u8,
+    /// Slip set over the test bus, overriding the schedule per side (right, left).
+    slip_override: [Option<f64>; 2],
+    last_tick: Option<Duration>,
+    robot_out: VecDeque<Frame>,
+    test_out: VecDeque<Frame>,
+    stats: EmulatorStats,
+}
+
+impl Emulator {
+    pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
+        config.slip.validate()?;
+        config
+            .pose_sensor
+            .validate()
+            .map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
+        let g = config.geometry;
+        for (key, value) in [
+            ("wheel_radius_m", g.wheel_radius_m),
+            ("half_track_m", g.half_track_m),
+        ] {
+            if !(value > 0.0 && value.is_finite()) {
+                return Err(EmulatorConfigError::Plant {
+                    key,
+                    reason: format!("{value} must be > 0"),
+                });
+            }
+        }
+        if let WheelDynamics::Lagged {
+            time_constant_s,
+            accel_limit_rad_s2,
+        } = config.wheels
+        {
+            for (key, value) in [
+                ("time_constant_s", time_constant_s),
+                ("accel_limit_rad_s2", accel_limit_rad_s2),
+            ] {
+                if !(value > 0.0 && value.is_finite()) {
+                    return Err(EmulatorConfigError::Plant {
+                        key,
+                        reason: format!("{value} must be > 0"),
+                    });
+                }
+            }
+        }
+        let force_sensors = std::array::from_fn(|i| {
+            ForceSensor::new(
+                config.force_sensor,
+                NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64),
+            )
+        });
+        Ok(Self {
+            plant: KinematicPlant::new(config.geometry, config.wheels, config.initial_pose),
+            drives: Wheel::ALL.map(|wheel| EmulatedDrive::new(wheel, config.drive)),
+            force_nodes: Wheel::ALL.map(|wheel| SensorNode::new(wheel.force_sensor_node())),
+            force_sensors,
+            pose_node: SensorNode::new(POSE_SOURCE_NODE),
+            pose_sensor: PoseSensor::new(
+                config.pose_sensor,
+                NoiseSource::new(config.seed, POSE_NOISE_STREAM),
+            ),
+            pose_sequence: 0,
+            slip_override: [None; 2],
+            last_tick: None,
+            robot_out: VecDeque::new(),
+            test_out: VecDeque::new(),
+            stats: EmulatorStats::default(),
+            config,
+        })
+    }
+
+    pub fn plant(&self) -> &KinematicPlant {
+        &self.plant
+    }
+
+    pub fn drive(&self, wheel: Wheel) -> &EmulatedDrive {
+        &self.drives[wheel.index()]
+    }
+
+    pub fn stats(&self) -> EmulatorStats {
+        self.stats
+    }
+
+    /// The slip ratio of a side at time `t_s`: the test bus's override, else the schedule.
+    pub fn slip_ratio(&self, side: Side, t_s: f64) -> f64 {
+        let slot = match side {
+            Side::Right => 0,
+            Side::Left => 1,
+        };
+        self.slip_override[slot].unwrap_or_else(|| self.config.slip.ratio(side, t_s))
+    }
+
+    /// Advance the plant to `now` and run every node's time-driven behaviour.
+    pub fn tick(&mut self, now: Duration) {
+        let last = self.last_tick.unwrap_or(now);
+        let dt = now.saturating_sub(last);
+        self.last_tick = Some(now);
+        if !dt.is_zero() {
+            let substeps = dt
+                .as_nanos()
+                .div_ceil(self.config.max_substep.as_nanos().max(1))
+                .max(1) as u32;
+            let h_s = dt.as_secs_f64() / f64::from(substeps);
+            for k in 0..substeps {
+                let mid_s = last.as_secs_f64() + (f64::from(k) + 0.5) * h_s;
+                let demand = self.drives.each_ref().map(EmulatedDrive::demand_rad_s);
+                let p_right = slip_parameter(self.slip_ratio(Side::Right, mid_s));
+                let p_left = slip_parameter(self.slip_ratio(Side::Left, mid_s));
+                self.plant.step(demand, p_right, p_left, h_s);
+                for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
+                    // Stop ramps advance at plant resolution so their deceleration is exact.
+                    if drive.state().is_stopping() {
+                        let actual = self.plant.wheel(wheel).speed_rad_s;
+                        drive.tick(
+                            last + dt.mul_f64((f64::from(k) + 1.0) / f64::from(substeps)),
+                            h_s,
+                            actual,
+                            &mut self.robot_out,
+                        );
+                    }
+                }
+            }
+        }
+        for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
+            let ramp_dt_s = if drive.state().is_stopping() {
+                0.0
+            } else {
+                dt.as_secs_f64()
+            };
+            drive.tick(
+                now,
+                ramp_dt_s,
+                self.plant.wheel(wheel).speed_rad_s,
+                &mut self.robot_out,
+            );
+        }
+        for node in &mut self.force_nodes {
+            node.tick(now, &mut self.robot_out);
+        }
+        self.pose_node.tick(now, &mut self.robot_out);
+        self.pose_sensor.sample(now, self.plant.pose());
+        while let Some(fix) = self.pose_sensor.deliver(now) {
+            if !self.pose_node.is_operational() {
+                continue;
+            }
+            self.robot_out.push_back(
+                RobotMessage::PoseXy(PoseXy {
+                    x_m: fix.pose.x_m,
+                    y_m: fix.pose.y_m,
+                })
+                .encode(),
+            );
+            self.robot_out.push_back(
+                RobotMessage::PoseHeading(PoseHeading {
+                    heading_rad: fix.pose.heading_rad,
+                    age_s: now.saturating_sub(fix.measured_at).as_secs_f64(),
+                    sequence: self.pose_sequence,
+                })
+                .encode(),
+            );
+            self.pose_sequence = self.pose_sequence.wrapping_add(1);
+        }
+    }
+
+    /// Take one received frame. Frames for nodes the emulator does not host are ignored;
+    /// frames that cannot be decoded are counted and returned as errors.
+    pub fn handle(
+        &mut self,
+        bus: BusKind,
+        frame: &Frame,
+        now: Duration,
+    ) -> Result<(), DecodeError> {
+        self.stats.frames_received += 1;
+        let result = match bus {
+            BusKind::Robot => {
+                RobotMessage::decode(frame).map(|message| self.handle_robot(message, now))
+            }
+            BusKind::Test => TestMessage::decode(frame).map(|message| self.handle_test(message)),
+        };
+        if result.is_err() {
+            self.stats.decode_errors += 1;
+        }
+        result
+    }
+
+    fn handle_robot(&mut self, message: RobotMessage, now: Duration) {
+        match message {
+            RobotMessage::Nmt(nmt) => {
+                for drive in &mut self.drives {
+                    if nmt.target.includes(drive.node()) {
+                        drive.on_nmt(nmt.command);
+                    }
+                }
+                for node in self
+                    .force_nodes
+                    .iter_mut()
+                    .chain(std::iter::once(&mut self.pose_node))
+                {
+                    if nmt.target.includes(node.node()) {
+                        node.on_nmt(nmt.command);
+                    }
+                }
+            }
+            RobotMessage::Sync(_) => self.on_sync(),
+            RobotMessage::Heartbeat(heartbeat) => {
+                for drive in &mut self.drives {
+                    drive.on_heartbeat(heartbeat, now);
+                }
+            }
+            RobotMessage::SdoRequest { server, request } => {
+                let response: Option<SdoResponse> =
+                    if let Some(i) = Wheel::ALL.iter().position(|w| w.drive_node() == server) {
+                        self.drives[i]
+                            .nmt_state()
+                            .sdo_allowed()
+                            .then(|| self.drives[i].on_sdo(request))
+                    } else {
+                        self.force_nodes
+                            .iter_mut()
+                            .chain(std::iter::once(&mut self.pose_node))
+                            .find(|node| node.node() == server)
+                            .map(|node| node.on_sdo(request))
+                    };
+                if let Some(response) = response {
+                    self.robot_out
+                        .push_back(RobotMessage::SdoResponse { server, response }.encode());
+                }
+            }
+            RobotMessage::DriveCommand(command) => {
+                let actual = self.plant.wheel(command.wheel).speed_rad_s;
+                self.drives[command.wheel.index()].on_command(command, actual, &mut self.robot_out);
+            }
+            // Other nodes' transmissions: nothing an emulated node consumes.
+            RobotMessage::Emcy(_)
+            | RobotMessage::SdoResponse { .. }
+            | RobotMessage::DriveStatus(_)
+            | RobotMessage::DrivePosition(_)
+            | RobotMessage::MagnetForces(_)
+            | RobotMessage::PoseXy(_)
+            | RobotMessage::PoseHeading(_) => {}
+        }
+    }
+
+    fn on_sync(&mut self) {
+        for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
+            let state = self.plant.wheel(wheel);
+            drive.on_sync(
+                state.speed_rad_s,
+                state.angle_rad,
+                state.accel_rad_s2,
+                &mut self.robot_out,
+            );
+        }
+        for ((node, sensor), wheel) in self
+            .force_nodes
+            .iter()
+            .zip(&mut self.force_sensors)
+            .zip(Wheel::ALL)
+        {
+            if node.is_operational() {
+                let group_forces_n = sensor.measure();
+                self.robot_out.push_back(
+                    RobotMessage::MagnetForces(MagnetForces {
+                        wheel,
+                        group_forces_n,
+                        status: 0,
+                    })
+                    .encode(),
+                );
+            }
+        }
+        let pose = self.plant.pose();
+        let t_s = self.last_tick.unwrap_or_default().as_secs_f64();
+        for truth in [
+            TestMessage::TruePoseXy {
+                x_m: pose.x_m,
+                y_m: pose.y_m,
+            },
+            TestMessage::TrueHeadingSpeed {
+                heading_rad: pose.heading_rad,
+                speed_m_s: self.plant.body_velocity().speed_m_s,
+            },
+            TestMessage::TrueSlip {
+                right_ratio: self.slip_ratio(Side::Right, t_s),
+                left_ratio: self.slip_ratio(Side::Left, t_s),
+            },
+        ] {
+            self.test_out.push_back(truth.encode());
+        }
+    }
+
+    fn handle_test(&mut self, message: TestMessage) {
+        if let TestMessage::SetSlip { target, ratio } = message {
+            for (slot, side) in [Side::Right, Side::Left].into_iter().enumerate() {
+                if target.includes(side) {
+                    self.slip_override[slot] = Some(ratio);
+                }
+            }
+        }
+    }
+
+    /// The next frame to send, robot bus first.
+    pub fn poll_transmit(&mut self) -> Option<Outgoing> {
+        if let Some(frame) = self.robot_out.pop_front() {
+            return Some(Outgoing {
+                bus: BusKind::Robot,
+                frame,
+            });
+        }
+        self.test_out.pop_front().map(|frame| Outgoing {
+            bus: BusKind::Test,
+            frame,
+        })
+    }
+}

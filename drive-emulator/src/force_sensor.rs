@@ -1,0 +1,44 @@
+//! The adhesion force sensors: one node per wheel module, each measuring its three
+//! permanent-magnet groups (paper §2.2). For now each group reads a nominal force plus noise;
+//! the physical plant will supply the real magnet forces.
+
+use cmor_protocol::robot::MAGNET_GROUPS;
+use serde::Deserialize;
+
+use crate::noise::NoiseSource;
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceSensorConfig {
+    /// Attraction of one magnet group on clean steel.
+    pub nominal_group_force_n: f64,
+    #[serde(default)]
+    pub noise_n: f64,
+}
+
+impl Default for ForceSensorConfig {
+    fn default() -> Self {
+        Self {
+            nominal_group_force_n: 400.0,
+            noise_n: 2.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct ForceSensor {
+    config: ForceSensorConfig,
+    noise: NoiseSource,
+}
+
+impl ForceSensor {
+    pub fn new(config: ForceSensorConfig, noise: NoiseSource) -> Self {
+        Self { config, noise }
+    }
+
+    pub fn measure(&mut self) -> [f64; MAGNET_GROUPS] {
+        std::array::from_fn(|_| {
+            (self.config.nominal_group_force_n + self.noise.gaussian(self.config.noise_n)).max(0.0)
+        })
+    }
+}

@@ -1,0 +1,18 @@
+//! The hardware the controller talks to, emulated: four CiA 402 wheel drives, one magnet
+//! force-sensor node per wheel, the localisation pose source, and the plant behind them.
+//!
+//! [`Emulator`] is a sans-IO core: `tick(now)` advances the plant and the nodes' timers,
+//! `handle(bus, frame, now)` takes a received frame, `poll_transmit()` yields frames to send.
+
+pub mod drive;
+mod emulator;
+pub mod force_sensor;
+pub mod noise;
+pub mod plant;
+pub mod pose_sensor;
+mod sensor_node;
+pub mod slip;
+
+pub use emulator::{
+    BusKind, Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, Outgoing,
+};
