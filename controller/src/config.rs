@@ -1,0 +1,290 @@
+//! The controller's configuration: the nominal robot model, its limits, the law and its gains,
+//! the control period and the CANopen settings. No scenario knowledge: a robot could load it.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::trajectory::TrajectoryConfig;
+
+/// The controller's model of the robot (paper tables 2 and 3).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotModel {
+    pub wheel_radius_m: f64,
+    pub half_track_m: f64,
+    pub icr_offset_m: f64,
+}
+
+impl Default for RobotModel {
+    fn default() -> Self {
+        Self {
+            wheel_radius_m: 0.10,
+            half_track_m: 0.22,
+            icr_offset_m: 0.0107,
+        }
+    }
+}
+
+/// What the robot and its drives can do (paper table 5; wheel limits of the drives).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotLimits {
+    pub max_speed_m_s: f64,
+    pub min_turn_radius_m: f64,
+    pub max_wheel_speed_rad_s: f64,
+    pub max_wheel_accel_rad_s2: f64,
+}
+
+impl Default for RobotLimits {
+    fn default() -> Self {
+        Self {
+            max_speed_m_s: 2.0,
+            min_turn_radius_m: 0.5,
+            max_wheel_speed_rad_s: 30.0,
+            max_wheel_accel_rad_s2: 50.0,
+        }
+    }
+}
+
+/// The tracking laws, by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LawKind {
+    /// Eq. 18 with the eq. 29 slip update and a guard near its singular set.
+    Paper,
+    /// Eq. 18 with p̂ ≡ 1: the paper's "without slip consideration".
+    PaperFixedSlip,
+    /// Kanayama's law on the ICR-shifted point with its slip update: no singular set.
+    Shifted,
+    /// The kinematic PID baseline.
+    Pid,
+}
+
+impl LawKind {
+    pub const ALL: [Self; 4] = [Self::Paper, Self::PaperFixedSlip, Self::Shifted, Self::Pid];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Paper => "paper",
+            Self::PaperFixedSlip => "paper-fixed-slip",
+            Self::Shifted => "shifted",
+            Self::Pid => "pid",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|law| law.name() == name)
+    }
+
+    pub fn estimates_slip(self) -> bool {
+        matches!(self, Self::Paper | Self::Shifted)
+    }
+}
+
+impl std::fmt::Display for LawKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Gains of eq. 18 / eq. 29. Defaults are the paper's table 3.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PaperGains {
+    /// 1/s.
+    pub k1: f64,
+    /// 1/m².
+    pub k2: f64,
+    /// 1/s.
+    pub k3: f64,
+    /// Slip adaptation gain β of eq. 29.
+    pub beta: f64,
+    /// Half-width of the guard band about the singular set `sinθe = k2·b·Ye`.
+    pub guard_eps: f64,
+}
+
+impl Default for PaperGains {
+    fn default() -> Self {
+        Self {
+            k1: 9.0,
+            k2: 150.0,
+            k3: 0.5,
+            beta: 961.9516,
+            guard_eps: 0.02,
+        }
+    }
+}
+
+/// Gains of the shifted-point law, chosen for the drives' bandwidth: lateral mode
+/// `s² + k3·s + k2·v_d²` critically damped at 1 m/s (ω_n = 3 rad/s), slip loop
+/// `s² + k1·s + β·v_d²/p` near critical at 1 m/s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShiftedGains {
+    pub k1: f64,
+    pub k2: f64,
+    pub k3: f64,
+    pub beta: f64,
+}
+
+impl Default for ShiftedGains {
+    fn default() -> Self {
+        Self {
+            k1: 3.0,
+            k2: 9.0,
+            k3: 6.0,
+            beta: 2.0,
+        }
+    }
+}
+
+/// Gains of the PID baseline (paper table 2; `K_p^l` is illegible there beyond "5").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PidGains {
+    pub kp_linear: f64,
+    pub ki_linear: f64,
+    pub kd_linear: f64,
+    pub kp_angular: f64,
+    pub ki_angular: f64,
+    pub kd_angular: f64,
+    /// Weight `c` of the lateral error in the angular loop's error `θe + c·sign(v_d)·Ye`.
+    pub lateral_weight_rad_per_m: f64,
+    /// Anti-windup bound on each integral (error × seconds).
+    pub integral_limit: f64,
+}
+
+impl Default for PidGains {
+    fn default() -> Self {
+        Self {
+            kp_linear: 5.0,
+            ki_linear: 10.0,
+            kd_linear: 0.01,
+            kp_angular: 50.0,
+            ki_angular: 10.0,
+            kd_angular: 0.01,
+            lateral_weight_rad_per_m: 1.0,
+            integral_limit: 0.2,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LawConfig {
+    pub law: LawKind,
+    pub paper: PaperGains,
+    pub shifted: ShiftedGains,
+    pub pid: PidGains,
+    /// Upper bound of the slip estimate's projection (p̂ ∈ [1, p_max]).
+    pub p_max: f64,
+    /// p̂ at start.
+    pub p_initial: f64,
+}
+
+impl Default for LawConfig {
+    fn default() -> Self {
+        Self {
+            law: LawKind::Shifted,
+            paper: PaperGains::default(),
+            shifted: ShiftedGains::default(),
+            pid: PidGains::default(),
+            p_max: 3.0,
+            p_initial: 1.0,
+        }
+    }
+}
+
+/// CANopen settings of the network the controller masters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NetworkConfig {
+    /// Heartbeat producer time configured into every node, and the controller's own.
+    pub heartbeat_period_ms: u16,
+    /// Consumer time: a node is lost after this long without a heartbeat.
+    pub heartbeat_timeout_ms: u16,
+    /// Quick-stop deceleration configured into the drives (0x6085).
+    pub quick_stop_decel_rad_s2: f64,
+    /// How long an SDO may go unanswered during configuration.
+    pub sdo_timeout_ms: u16,
+    /// Whether SYNC carries a counter (overflow value 0x1019); 0 = no counter.
+    pub sync_counter_overflow: u8,
+}
+
+impl Default for NetworkConfig {
+    fn default() -> Self {
+        Self {
+            heartbeat_period_ms: 50,
+            heartbeat_timeout_ms: 150,
+            quick_stop_decel_rad_s2: 100.0,
+            sdo_timeout_ms: 100,
+            sync_counter_overflow: 0,
+        }
+    }
+}
+
+/// Everything the controller needs to run a mission.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    pub model: RobotModel,
+    pub limits: RobotLimits,
+    pub law: LawConfig,
+    pub network: NetworkConfig,
+    /// Control period = SYNC period.
+    pub period: Duration,
+    pub trajectory: TrajectoryConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key}: {reason}")]
+pub struct ControllerConfigError {
+    pub key: String,
+    pub reason: String,
+}
+
+impl ControllerConfig {
+    pub fn validate(&self) -> Result<(), ControllerConfigError> {
+        let err = |key: &str, reason: String| ControllerConfigError {
+            key: key.to_string(),
+            reason,
+        };
+        if self.period.is_zero() || self.period > Duration::from_millis(100) {
+            return Err(err(
+                "control_period_s",
+                format!("{:?} is outside (0, 100 ms]", self.period),
+            ));
+        }
+        let m = self.model;
+        for (key, value) in [
+            ("robot.wheel_radius_m", m.wheel_radius_m),
+            ("robot.half_track_m", m.half_track_m),
+        ] {
+            if !(value > 0.0 && value.is_finite()) {
+                return Err(err(key, format!("{value} must be > 0")));
+            }
+        }
+        if !(self.law.p_max >= 1.0
+            && self.law.p_initial >= 1.0
+            && self.law.p_initial <= self.law.p_max)
+        {
+            return Err(err(
+                "controller.p_initial",
+                format!(
+                    "need 1 ≤ p_initial ({}) ≤ p_max ({})",
+                    self.law.p_initial, self.law.p_max
+                ),
+            ));
+        }
+        let n = self.network;
+        if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
+            return Err(err(
+                "network.heartbeat_timeout_ms",
+                "must exceed a non-zero heartbeat_period_ms".into(),
+            ));
+        }
+        self.trajectory
+            .validate(&self.limits, &self.model)
+            .map_err(|(key, reason)| err(&format!("trajectory.{key}"), reason))
+    }
+}

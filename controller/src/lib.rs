@@ -1,0 +1,19 @@
+//! The program that runs on the CMo-R: a CANopen master for four CiA 402 wheel drives, the
+//! magnet force sensors and the pose source, a pose estimator, and the paper's tracking laws
+//! with the slip estimate (plus a singularity-free default and a PID baseline).
+//!
+//! [`Controller`] is a sans-IO core: `tick(now)`, `handle(frame, now)`, `poll_transmit()`.
+
+pub mod config;
+mod controller;
+pub mod estimator;
+pub mod laws;
+pub mod master;
+pub mod pose;
+pub mod trajectory;
+pub mod wheel_command;
+
+pub use config::{ControllerConfig, ControllerConfigError, LawConfig, LawKind};
+pub use controller::{
+    Controller, ControllerCounters, Phase, StopReason, Telemetry, monitored_nodes,
+};

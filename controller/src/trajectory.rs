@@ -1,0 +1,347 @@
+//! Reference trajectories the wheels can follow: a circle of radius R at speed v and a
+//! straight line driven back and forth, both produced from `(v_d, ω_d)` through eq. 12.
+//!
+//! The paper steps the speed from 0 to v and reverses from +v to −v instantly; no drive with an
+//! acceleration limit can follow that. Here starts are raised-cosine ramps and reversals are
+//! half-cosine speed profiles, both with peak acceleration `max_accel_m_s2`.
+
+use std::f64::consts::PI;
+
+use serde::{Deserialize, Serialize};
+
+use crate::pose::{BodyTwist, Pose};
+
+/// What to track.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum TrajectoryShape {
+    /// A circle through the start point, counter-clockwise unless `clockwise`.
+    Circle {
+        radius_m: f64,
+        speed_m_s: f64,
+        #[serde(default)]
+        clockwise: bool,
+        #[serde(default)]
+        start_heading_deg: f64,
+    },
+    /// Forward `length_m` along `heading_deg`, back in reverse, and again, for as long as
+    /// the run lasts. The heading never turns: the robot drives backwards on return legs.
+    Line {
+        heading_deg: f64,
+        speed_m_s: f64,
+        length_m: f64,
+    },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrajectoryConfig {
+    #[serde(flatten)]
+    pub shape: TrajectoryShape,
+    #[serde(default)]
+    pub start_x_m: f64,
+    #[serde(default)]
+    pub start_y_m: f64,
+    /// Peak longitudinal acceleration of the reference.
+    #[serde(default = "TrajectoryConfig::default_max_accel_m_s2")]
+    pub max_accel_m_s2: f64,
+}
+
+impl TrajectoryConfig {
+    fn default_max_accel_m_s2() -> f64 {
+        1.0
+    }
+
+    /// The reference pose at t = 0.
+    pub fn start_pose(&self) -> Pose {
+        let heading_deg = match self.shape {
+            TrajectoryShape::Circle {
+                start_heading_deg, ..
+            } => start_heading_deg,
+            TrajectoryShape::Line { heading_deg, .. } => heading_deg,
+        };
+        Pose::new(self.start_x_m, self.start_y_m, heading_deg.to_radians())
+    }
+
+    pub fn speed_m_s(&self) -> f64 {
+        match self.shape {
+            TrajectoryShape::Circle { speed_m_s, .. } | TrajectoryShape::Line { speed_m_s, .. } => {
+                speed_m_s
+            }
+        }
+    }
+
+    /// Duration of the start ramp from standstill to cruise speed.
+    fn ramp_s(&self) -> f64 {
+        self.speed_m_s() * PI / (2.0 * self.max_accel_m_s2)
+    }
+
+    /// Duration of a reversal from +v to −v.
+    fn reversal_s(&self) -> f64 {
+        self.speed_m_s() * PI / self.max_accel_m_s2
+    }
+
+    /// Reference body velocity `(v_d, ω_d)` at trajectory time `t_s`.
+    pub fn twist_at(&self, t_s: f64) -> BodyTwist {
+        let v = self.speed_m_s();
+        let ramp_s = self.ramp_s();
+        let ramped = |t_s: f64| {
+            if t_s < ramp_s {
+                0.5 * v * (1.0 - (PI * t_s / ramp_s).cos())
+            } else {
+                v
+            }
+        };
+        match self.shape {
+            TrajectoryShape::Circle {
+                radius_m,
+                clockwise,
+                ..
+            } => {
+                let speed = ramped(t_s.max(0.0));
+                let turn = if clockwise { -1.0 } else { 1.0 };
+                BodyTwist {
+                    speed_m_s: speed,
+                    yaw_rate_rad_s: turn * speed / radius_m,
+                }
+            }
+            TrajectoryShape::Line { length_m, .. } => {
+                let reversal_s = self.reversal_s();
+                let overshoot_m = v * reversal_s / PI;
+                let first_cruise_s = (length_m - overshoot_m - 0.5 * v * ramp_s) / v;
+                let cruise_s = (length_m - 2.0 * overshoot_m) / v;
+                let since_first_reversal_s = t_s - ramp_s - first_cruise_s;
+                let speed = if since_first_reversal_s < 0.0 {
+                    ramped(t_s.max(0.0))
+                } else {
+                    let phase = since_first_reversal_s.rem_euclid(2.0 * (reversal_s + cruise_s));
+                    if phase < reversal_s {
+                        v * (PI * phase / reversal_s).cos()
+                    } else if phase < reversal_s + cruise_s {
+                        -v
+                    } else if phase < 2.0 * reversal_s + cruise_s {
+                        -v * (PI * (phase - reversal_s - cruise_s) / reversal_s).cos()
+                    } else {
+                        v
+                    }
+                };
+                BodyTwist {
+                    speed_m_s: speed,
+                    yaw_rate_rad_s: 0.0,
+                }
+            }
+        }
+    }
+
+    /// Checks against the robot's limits; errors name the offending key.
+    pub fn validate(
+        &self,
+        limits: &crate::config::RobotLimits,
+        model: &crate::config::RobotModel,
+    ) -> Result<(), (&'static str, String)> {
+        let v = self.speed_m_s();
+        if !(v > 0.0 && v.is_finite()) {
+            return Err(("speed_m_s", format!("{v} must be > 0")));
+        }
+        if v > limits.max_speed_m_s {
+            return Err((
+                "speed_m_s",
+                format!("{v} m/s exceeds the robot's {} m/s", limits.max_speed_m_s),
+            ));
+        }
+        if !(self.max_accel_m_s2 > 0.0 && self.max_accel_m_s2.is_finite()) {
+            return Err((
+                "max_accel_m_s2",
+                format!("{} must be > 0", self.max_accel_m_s2),
+            ));
+        }
+        let wheel_accel_m_s2 = limits.max_wheel_accel_rad_s2 * model.wheel_radius_m;
+        if self.max_accel_m_s2 > wheel_accel_m_s2 {
+            return Err((
+                "max_accel_m_s2",
+                format!(
+                    "{} m/s² exceeds what the wheels give ({wheel_accel_m_s2} m/s²)",
+                    self.max_accel_m_s2
+                ),
+            ));
+        }
+        let peak_wheel_m_s = match self.shape {
+            TrajectoryShape::Circle { radius_m, .. } => {
+                if !(radius_m >= limits.min_turn_radius_m) {
+                    return Err((
+                        "radius_m",
+                        format!(
+                            "{radius_m} m is below the robot's minimum turn radius {} m",
+                            limits.min_turn_radius_m
+                        ),
+                    ));
+                }
+                v * (1.0 + model.half_track_m / radius_m)
+            }
+            TrajectoryShape::Line { length_m, .. } => {
+                let needed_m = 2.0 * v * self.reversal_s() / PI + 0.5 * v * self.ramp_s();
+                if !(length_m >= needed_m) {
+                    return Err((
+                        "length_m",
+                        format!(
+                            "{length_m} m is too short to reach {v} m/s and reverse smoothly (needs ≥ {needed_m:.3} m)"
+                        ),
+                    ));
+                }
+                v
+            }
+        };
+        let peak_wheel_rad_s = peak_wheel_m_s / model.wheel_radius_m;
+        if peak_wheel_rad_s > limits.max_wheel_speed_rad_s {
+            return Err((
+                "speed_m_s",
+                format!(
+                    "needs {peak_wheel_rad_s:.1} rad/s at the outer wheels, above the limit {} rad/s",
+                    limits.max_wheel_speed_rad_s
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The reference state at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct ReferenceState {
+    pub pose: Pose,
+    pub twist: BodyTwist,
+}
+
+/// Integrates eq. 12 step by step from the start pose.
+#[derive(Debug, Clone)]
+pub struct ReferenceGenerator {
+    config: TrajectoryConfig,
+    icr_offset_m: f64,
+    t_s: f64,
+    state: ReferenceState,
+}
+
+impl ReferenceGenerator {
+    pub fn new(config: TrajectoryConfig, icr_offset_m: f64) -> Self {
+        let state = ReferenceState {
+            pose: config.start_pose(),
+            twist: config.twist_at(0.0),
+        };
+        Self {
+            config,
+            icr_offset_m,
+            t_s: 0.0,
+            state,
+        }
+    }
+
+    pub fn state(&self) -> ReferenceState {
+        self.state
+    }
+
+    /// Advance to trajectory time `t_s` (≥ the current time), holding the midpoint twist.
+    pub fn advance_to(&mut self, t_s: f64) -> ReferenceState {
+        let dt_s = t_s - self.t_s;
+        if dt_s > 0.0 {
+            let mid = self.config.twist_at(self.t_s + 0.5 * dt_s);
+            self.state.pose = self.state.pose.advanced(mid, self.icr_offset_m, dt_s);
+            self.t_s = t_s;
+        }
+        self.state.twist = self.config.twist_at(self.t_s);
+        self.state
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::{RobotLimits, RobotModel};
+
+    fn line() -> TrajectoryConfig {
+        TrajectoryConfig {
+            shape: TrajectoryShape::Line {
+                heading_deg: 45.0,
+                speed_m_s: 0.5,
+                length_m: 2.0,
+            },
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            max_accel_m_s2: 1.0,
+        }
+    }
+
+    #[test]
+    fn line_goes_back_and_forth_between_its_ends_without_exceeding_the_acceleration() {
+        let config = line();
+        config
+            .validate(&RobotLimits::default(), &RobotModel::default())
+            .unwrap();
+        let mut generator = ReferenceGenerator::new(config, 0.0107);
+        let dt = 0.001;
+        let (mut min_s, mut max_s) = (f64::MAX, f64::MIN);
+        let mut previous = 0.0;
+        let mut peak_accel: f64 = 0.0;
+        for k in 1..=30_000 {
+            let state = generator.advance_to(k as f64 * dt);
+            let along = state.pose.x_m.hypot(state.pose.y_m) * state.pose.x_m.signum();
+            min_s = min_s.min(along);
+            max_s = max_s.max(along);
+            peak_accel = peak_accel.max((state.twist.speed_m_s - previous).abs() / dt);
+            previous = state.twist.speed_m_s;
+            assert!((state.pose.heading_rad - 45f64.to_radians()).abs() < 1e-12);
+        }
+        assert!(
+            min_s > -1e-6 && (max_s - 2.0).abs() < 1e-3,
+            "{min_s} {max_s}"
+        );
+        assert!(peak_accel <= 1.0 + 1e-3, "{peak_accel}");
+    }
+
+    #[test]
+    fn circle_returns_to_its_start_after_one_lap_at_cruise() {
+        let config = TrajectoryConfig {
+            shape: TrajectoryShape::Circle {
+                radius_m: 1.5,
+                speed_m_s: 1.0,
+                clockwise: false,
+                start_heading_deg: 0.0,
+            },
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            max_accel_m_s2: 1.0,
+        };
+        let mut generator = ReferenceGenerator::new(config, 0.0107);
+        let dt = 0.001;
+        let mut k = 0;
+        let mut max_radius_error: f64 = 0.0;
+        while k as f64 * dt < 20.0 {
+            k += 1;
+            let pose = generator.advance_to(k as f64 * dt).pose;
+            // The shifted point starts at (b, 0) heading along x and runs on the circle of
+            // radius R about (b, R); ramping v and ω together keeps the curvature exact.
+            let shifted = pose.shifted(0.0107);
+            let radius = ((shifted.x - 0.0107).powi(2) + (shifted.y - 1.5).powi(2)).sqrt();
+            max_radius_error = max_radius_error.max((radius - 1.5).abs());
+        }
+        assert!(max_radius_error < 1e-9, "{max_radius_error}");
+    }
+
+    #[test]
+    fn too_tight_a_circle_is_rejected_with_its_key() {
+        let config = TrajectoryConfig {
+            shape: TrajectoryShape::Circle {
+                radius_m: 0.2,
+                speed_m_s: 1.0,
+                clockwise: false,
+                start_heading_deg: 0.0,
+            },
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            max_accel_m_s2: 1.0,
+        };
+        let (key, _) = config
+            .validate(&RobotLimits::default(), &RobotModel::default())
+            .unwrap_err();
+        assert_eq!(key, "radius_m");
+    }
+}
