@@ -33,8 +33,8 @@ pub enum TrajectoryShape {
     },
 }
 
+/// Unknown keys are rejected by the flattened shape (serde cannot deny them on both).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct TrajectoryConfig {
     #[serde(flatten)]
     pub shape: TrajectoryShape,

@@ -1,0 +1,8 @@
+//! The CMo-R hardware-in-the-loop harness: scenario files, the lockstep runner, metrics,
+//! assertions and the tables that report them.
+
+pub mod assertions;
+pub mod lockstep;
+pub mod metrics;
+pub mod report;
+pub mod scenario;

@@ -1,0 +1,256 @@
+//! The lockstep runner: controller and emulator cores on one thread, on a virtual clock paced
+//! by the SYNC period, with every frame carried by an in-memory broadcast bus through the same
+//! encode/decode as on a real one. Same scenario and seed, same results, to the byte.
+//!
+//! One cycle at `t = k·T`: the controller ticks (RPDOs, then SYNC); the emulator advances its
+//! plant to `t`; frames are then shuttled until both buses are idle, the emulator answering
+//! the SYNC with its TPDOs and the ground truth, the controller taking them in for tick k+1.
+
+use std::time::Duration;
+
+use cmor_bus::MemoryBus;
+use cmor_controller::pose::Pose;
+use cmor_controller::{Controller, Phase, Telemetry};
+use cmor_drive_emulator::slip::slip_parameter;
+use cmor_drive_emulator::{BusKind, Emulator};
+use cmor_protocol::test_bus::TestMessage;
+use serde::Serialize;
+
+use crate::assertions::Verdict;
+use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::scenario::ScenarioVariant;
+
+/// Frames exchanged within one cycle are delivered in rounds until the buses are idle; a
+/// cycle needing more rounds than this is a protocol loop, not traffic.
+const MAX_ROUNDS_PER_CYCLE: usize = 64;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LockstepOptions {
+    /// Keep one [`Sample`] per cycle in the outcome (for recordings and plots).
+    pub keep_samples: bool,
+}
+
+/// The ground truth as decoded from the test bus.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Truth {
+    pub pose: Pose,
+    pub speed_m_s: f64,
+    pub slip_ratio_right: f64,
+    pub slip_ratio_left: f64,
+}
+
+impl Truth {
+    fn apply(&mut self, message: TestMessage) {
+        match message {
+            TestMessage::TruePoseXy { x_m, y_m } => (self.pose.x_m, self.pose.y_m) = (x_m, y_m),
+            TestMessage::TrueHeadingSpeed {
+                heading_rad,
+                speed_m_s,
+            } => (self.pose.heading_rad, self.speed_m_s) = (heading_rad, speed_m_s),
+            TestMessage::TrueSlip {
+                right_ratio,
+                left_ratio,
+            } => (self.slip_ratio_right, self.slip_ratio_left) = (right_ratio, left_ratio),
+            TestMessage::SetSlip { .. } => {}
+        }
+    }
+
+    /// Mean true slip parameter of the two sides.
+    pub fn mean_p(&self) -> f64 {
+        0.5 * (slip_parameter(self.slip_ratio_right) + slip_parameter(self.slip_ratio_left))
+    }
+}
+
+/// One cycle of a run.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Sample {
+    pub controller: Telemetry,
+    pub truth: Truth,
+}
+
+/// A finished run.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunOutcome {
+    pub scenario: String,
+    pub source: String,
+    pub law: String,
+    pub seed: u64,
+    pub control_period_s: f64,
+    pub duration_s: f64,
+    /// Simulated time actually run (shorter when the run diverged).
+    pub simulated_s: f64,
+    pub metrics: Metrics,
+    pub verdicts: Vec<Verdict>,
+    pub passed: bool,
+    #[serde(skip)]
+    pub samples: Vec<Sample>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error("{scenario}: controller configuration: {source}")]
+    Controller {
+        scenario: String,
+        source: cmor_controller::ControllerConfigError,
+    },
+    #[error("{scenario}: emulator configuration: {source}")]
+    Emulator {
+        scenario: String,
+        source: cmor_drive_emulator::EmulatorConfigError,
+    },
+    #[error(
+        "{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds"
+    )]
+    CycleDidNotSettle { scenario: String, at: Duration },
+}
+
+/// Run one scenario variant to its end (or its divergence).
+pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOutcome, RunError> {
+    let scenario = &variant.scenario;
+    let name = || variant.name.clone();
+    let mut controller =
+        Controller::new(scenario.controller_config()).map_err(|source| RunError::Controller {
+            scenario: name(),
+            source,
+        })?;
+    let mut emulator =
+        Emulator::new(scenario.emulator_config()).map_err(|source| RunError::Emulator {
+            scenario: name(),
+            source,
+        })?;
+
+    let mut robot_bus = MemoryBus::new();
+    let controller_port = robot_bus.attach();
+    let emulator_port = robot_bus.attach();
+    let mut test_bus = MemoryBus::new();
+    let emulator_test_port = test_bus.attach();
+    let harness_test_port = test_bus.attach();
+
+    let period = scenario.control_period();
+    let cycles = (scenario.duration_s / scenario.control_period_s).round() as u64;
+    let mut truth = Truth::default();
+    let mut accumulator = MetricsAccumulator::new();
+    let mut samples = Vec::with_capacity(if options.keep_samples {
+        cycles as usize + 1
+    } else {
+        0
+    });
+    let mut tracking_started_s = None;
+    let mut peak_wheel_command_rad_s: f64 = 0.0;
+    let mut peak_yaw_rate_command_rad_s: f64 = 0.0;
+    let mut diverged = false;
+    let mut last_now = Duration::ZERO;
+
+    for k in 0..=cycles {
+        let now = period * k as u32;
+        last_now = now;
+        controller.tick(now);
+        while let Some(frame) = controller.poll_transmit() {
+            robot_bus.send(controller_port, now, frame);
+        }
+        emulator.tick(now);
+        let mut rounds = 0;
+        loop {
+            while let Some(outgoing) = emulator.poll_transmit() {
+                match outgoing.bus {
+                    BusKind::Robot => robot_bus.send(emulator_port, now, outgoing.frame),
+                    BusKind::Test => test_bus.send(emulator_test_port, now, outgoing.frame),
+                }
+            }
+            while let Some(frame) = controller.poll_transmit() {
+                robot_bus.send(controller_port, now, frame);
+            }
+            if robot_bus.is_idle() && test_bus.is_idle() {
+                break;
+            }
+            rounds += 1;
+            if rounds > MAX_ROUNDS_PER_CYCLE {
+                return Err(RunError::CycleDidNotSettle {
+                    scenario: name(),
+                    at: now,
+                });
+            }
+            while let Some(carried) = robot_bus.receive(emulator_port) {
+                // Undecodable frames are counted by the emulator; the bus goes on.
+                let _ = emulator.handle(BusKind::Robot, &carried.frame, now);
+            }
+            while let Some(carried) = robot_bus.receive(controller_port) {
+                let _ = controller.handle(&carried.frame, now);
+            }
+            while let Some(carried) = test_bus.receive(harness_test_port) {
+                if let Ok(message) = TestMessage::decode(&carried.frame) {
+                    truth.apply(message);
+                }
+            }
+            while let Some(carried) = test_bus.receive(emulator_test_port) {
+                let _ = emulator.handle(BusKind::Test, &carried.frame, now);
+            }
+        }
+
+        let telemetry = *controller.telemetry();
+        if options.keep_samples {
+            samples.push(Sample {
+                controller: telemetry,
+                truth,
+            });
+        }
+        if telemetry.phase == Phase::Tracking {
+            let started = *tracking_started_s.get_or_insert(now.as_secs_f64());
+            peak_wheel_command_rad_s = peak_wheel_command_rad_s
+                .max(telemetry.setpoints.right_rad_s.abs())
+                .max(telemetry.setpoints.left_rad_s.abs());
+            let yaw = telemetry.command.yaw_rate_rad_s.abs();
+            peak_yaw_rate_command_rad_s = if yaw.is_finite() {
+                peak_yaw_rate_command_rad_s.max(yaw)
+            } else {
+                f64::INFINITY
+            };
+            if now.as_secs_f64() - started >= scenario.metrics.settle_s {
+                accumulator.add(&truth.pose, &telemetry.reference.pose);
+            }
+            let reference = telemetry.reference.pose;
+            let error_m = (reference.x_m - truth.pose.x_m).hypot(reference.y_m - truth.pose.y_m);
+            if !(error_m <= scenario.metrics.divergence_m) {
+                diverged = true;
+                break;
+            }
+        }
+    }
+
+    let counters = controller.counters();
+    let final_p_hat = controller.telemetry().p_hat;
+    let metrics = accumulator.metrics_mut();
+    metrics.tracking_started_s = tracking_started_s;
+    metrics.measured_s = metrics.samples as f64 * scenario.control_period_s;
+    metrics.final_p_hat = final_p_hat;
+    metrics.final_true_p = truth.mean_p();
+    metrics.final_slip_error = (final_p_hat - metrics.final_true_p).abs() / metrics.final_true_p;
+    metrics.guard_cycles = counters.guard_cycles;
+    metrics.guard_fraction = counters.guard_cycles as f64 / counters.tracking_cycles.max(1) as f64;
+    metrics.saturated_cycles = counters.saturated_cycles;
+    metrics.peak_wheel_command_rad_s = peak_wheel_command_rad_s;
+    metrics.peak_yaw_rate_command_rad_s = peak_yaw_rate_command_rad_s;
+    metrics.diverged = diverged;
+    metrics.stop_reason = match controller.phase() {
+        Phase::SafeStop { reason } => Some(reason.to_string()),
+        _ => None,
+    };
+    metrics.robot_bus_frames = robot_bus.frames_carried();
+    metrics.test_bus_frames = test_bus.frames_carried();
+    metrics.decode_errors = counters.decode_errors + emulator.stats().decode_errors;
+    let metrics = accumulator.finish();
+    let verdicts = scenario.assertions.check(&metrics);
+    Ok(RunOutcome {
+        scenario: variant.name.clone(),
+        source: variant.source.display().to_string(),
+        law: scenario.controller.law.name().to_string(),
+        seed: scenario.seed,
+        control_period_s: scenario.control_period_s,
+        duration_s: scenario.duration_s,
+        simulated_s: last_now.as_secs_f64(),
+        passed: verdicts.iter().all(|v| v.passed),
+        metrics,
+        verdicts,
+        samples,
+    })
+}

@@ -1,0 +1,114 @@
+//! What a run measured: tracking errors of the true pose against the reference (eq. 11 with
+//! the true heading, and world x/y), the slip estimate against the true slip, the guard and
+//! saturation counts, the command peaks, and bus traffic.
+
+use cmor_controller::pose::{Pose, TrackingError};
+use serde::Serialize;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Default)]
+pub struct Metrics {
+    /// When the controller started tracking (after start-up), run time.
+    pub tracking_started_s: Option<f64>,
+    /// Tracking time covered by the error statistics (after `settle_s`).
+    pub measured_s: f64,
+    pub samples: u64,
+    pub rmse_xe_m: f64,
+    pub rmse_ye_m: f64,
+    pub rmse_heading_rad: f64,
+    pub rmse_x_m: f64,
+    pub rmse_y_m: f64,
+    pub max_position_error_m: f64,
+    pub final_position_error_m: f64,
+    pub final_heading_error_rad: f64,
+    pub final_p_hat: f64,
+    /// The true slip parameter p = 1/(1 − s) at the end, mean of the two sides.
+    pub final_true_p: f64,
+    /// |p̂ − p| / p at the end.
+    pub final_slip_error: f64,
+    pub guard_cycles: u64,
+    /// Guarded cycles / tracking cycles.
+    pub guard_fraction: f64,
+    pub saturated_cycles: u64,
+    /// Largest |wheel set-point| sent to a drive.
+    pub peak_wheel_command_rad_s: f64,
+    /// Largest |ω| a law asked for, before the wheel limits.
+    pub peak_yaw_rate_command_rad_s: f64,
+    pub diverged: bool,
+    pub stop_reason: Option<String>,
+    pub robot_bus_frames: u64,
+    pub test_bus_frames: u64,
+    pub decode_errors: u64,
+}
+
+/// Streams per-cycle errors into [`Metrics`] without storing them.
+#[derive(Debug, Clone, Default)]
+pub struct MetricsAccumulator {
+    metrics: Metrics,
+    sum_sq: [f64; 5],
+}
+
+impl MetricsAccumulator {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// One tracking cycle past the settling time.
+    pub fn add(&mut self, truth: &Pose, reference: &Pose) {
+        let error = TrackingError::between(truth, reference);
+        let (dx, dy) = (reference.x_m - truth.x_m, reference.y_m - truth.y_m);
+        for (sum, value) in self.sum_sq.iter_mut().zip([
+            error.longitudinal_m,
+            error.lateral_m,
+            error.heading_rad,
+            dx,
+            dy,
+        ]) {
+            *sum += value * value;
+        }
+        let m = &mut self.metrics;
+        m.samples += 1;
+        let position_error = dx.hypot(dy);
+        m.max_position_error_m = m.max_position_error_m.max(position_error);
+        m.final_position_error_m = position_error;
+        m.final_heading_error_rad = error.heading_rad;
+    }
+
+    pub fn metrics_mut(&mut self) -> &mut Metrics {
+        &mut self.metrics
+    }
+
+    pub fn finish(mut self) -> Metrics {
+        let n = self.metrics.samples.max(1) as f64;
+        let [xe, ye, heading, x, y] = self.sum_sq.map(|s| (s / n).sqrt());
+        let m = &mut self.metrics;
+        (
+            m.rmse_xe_m,
+            m.rmse_ye_m,
+            m.rmse_heading_rad,
+            m.rmse_x_m,
+            m.rmse_y_m,
+        ) = (xe, ye, heading, x, y);
+        self.metrics
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_lateral_offset_gives_that_rmse_and_zero_longitudinal() {
+        let mut accumulator = MetricsAccumulator::new();
+        for k in 0..10 {
+            let reference = Pose::new(k as f64 * 0.01, 0.0, 0.0);
+            let truth = Pose::new(k as f64 * 0.01, -0.02, 0.0);
+            accumulator.add(&truth, &reference);
+        }
+        let metrics = accumulator.finish();
+        assert!((metrics.rmse_ye_m - 0.02).abs() < 1e-12 && metrics.rmse_xe_m.abs() < 1e-12);
+        assert!(
+            (metrics.rmse_y_m - 0.02).abs() < 1e-12
+                && (metrics.max_position_error_m - 0.02).abs() < 1e-12
+        );
+    }
+}

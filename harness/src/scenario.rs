@@ -1,0 +1,432 @@
+//! Scenario files (TOML): the robot, the plant, slip, sensors, the trajectory, the controller
+//! and its gains, timing, seed, and the assertions a run must meet. A `[sweep]` table expands
+//! one file into the cartesian product of the values it lists.
+//!
+//! Every error names the file, and where it can the line and the key.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use cmor_controller::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
+use cmor_controller::trajectory::TrajectoryConfig;
+use cmor_controller::{ControllerConfig, LawKind};
+use cmor_drive_emulator::EmulatorConfig;
+use cmor_drive_emulator::force_sensor::ForceSensorConfig;
+use cmor_drive_emulator::plant::{PlanePose, PlantGeometry, WheelDynamics};
+use cmor_drive_emulator::pose_sensor::PoseSensorConfig;
+use cmor_drive_emulator::slip::SlipSchedule;
+use serde::{Deserialize, Serialize};
+
+use crate::assertions::Assertions;
+
+/// A scenario as written in its file (before sweep expansion).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub duration_s: f64,
+    pub control_period_s: f64,
+    #[serde(default)]
+    pub seed: u64,
+    /// The controller's model of the robot; also the plant's geometry unless `plant_geometry`.
+    #[serde(default)]
+    pub robot: RobotModel,
+    #[serde(default)]
+    pub limits: RobotLimits,
+    #[serde(default = "Scenario::ideal_plant")]
+    pub plant: WheelDynamics,
+    /// The plant's true geometry, where it differs from the controller's model.
+    pub plant_geometry: Option<PlantGeometry>,
+    #[serde(default)]
+    pub slip: SlipSchedule,
+    #[serde(default)]
+    pub pose_sensor: PoseSensorConfig,
+    #[serde(default)]
+    pub force_sensor: ForceSensorConfig,
+    pub trajectory: TrajectoryConfig,
+    /// The robot's true start relative to the reference's start, in the plane's frame.
+    #[serde(default)]
+    pub start_offset: StartOffset,
+    #[serde(default)]
+    pub controller: LawConfig,
+    #[serde(default)]
+    pub network: NetworkConfig,
+    #[serde(default)]
+    pub metrics: MetricsConfig,
+    #[serde(default, rename = "assert")]
+    pub assertions: Assertions,
+    /// Dotted key → list of values; each combination is one run.
+    #[serde(default)]
+    pub sweep: BTreeMap<String, toml::Value>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartOffset {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsConfig {
+    /// Tracking time excluded from the error statistics (initial convergence).
+    pub settle_s: f64,
+    /// Position error at which a run is declared diverged and stopped.
+    pub divergence_m: f64,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self {
+            settle_s: 0.0,
+            divergence_m: 2.0,
+        }
+    }
+}
+
+impl Scenario {
+    fn ideal_plant() -> WheelDynamics {
+        WheelDynamics::Ideal
+    }
+
+    pub fn control_period(&self) -> Duration {
+        Duration::from_secs_f64(self.control_period_s)
+    }
+
+    pub fn controller_config(&self) -> ControllerConfig {
+        ControllerConfig {
+            model: self.robot,
+            limits: self.limits,
+            law: self.controller,
+            network: self.network,
+            period: self.control_period(),
+            trajectory: self.trajectory,
+        }
+    }
+
+    pub fn emulator_config(&self) -> EmulatorConfig {
+        let start = self.trajectory.start_pose();
+        EmulatorConfig {
+            geometry: self.plant_geometry.unwrap_or(PlantGeometry {
+                wheel_radius_m: self.robot.wheel_radius_m,
+                half_track_m: self.robot.half_track_m,
+                icr_offset_m: self.robot.icr_offset_m,
+            }),
+            wheels: self.plant,
+            slip: self.slip.clone(),
+            pose_sensor: self.pose_sensor,
+            force_sensor: self.force_sensor,
+            initial_pose: PlanePose {
+                x_m: start.x_m + self.start_offset.x_m,
+                y_m: start.y_m + self.start_offset.y_m,
+                heading_rad: start.heading_rad + self.start_offset.heading_rad,
+            },
+            seed: self.seed,
+            ..EmulatorConfig::default()
+        }
+    }
+
+    /// This scenario with another law.
+    pub fn with_law(&self, law: LawKind) -> Self {
+        let mut scenario = self.clone();
+        scenario.controller.law = law;
+        scenario
+    }
+
+    /// Semantic checks beyond the file's syntax; the error names the key.
+    fn validate(&self) -> Result<(), (String, String)> {
+        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
+            return Err((
+                "duration_s".into(),
+                format!("{} must be > 0", self.duration_s),
+            ));
+        }
+        if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {
+            return Err((
+                "control_period_s".into(),
+                format!("{} s is outside (0, 0.1]", self.control_period_s),
+            ));
+        }
+        self.controller_config()
+            .validate()
+            .map_err(|e| (e.key, e.reason))?;
+        cmor_drive_emulator::Emulator::new(self.emulator_config()).map_err(|e| {
+            let text = e.to_string();
+            match text.split_once(": ") {
+                Some((key, reason)) => (key.to_string(), reason.to_string()),
+                None => (String::new(), text),
+            }
+        })?;
+        self.assertions
+            .validate()
+            .map_err(|(key, reason)| (format!("assert.{key}"), reason))?;
+        Ok(())
+    }
+}
+
+/// One run to do: a scenario with its sweep values applied.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioVariant {
+    /// The scenario's name, with the sweep values when there are any.
+    pub name: String,
+    pub source: PathBuf,
+    pub scenario: Scenario,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    #[error("{path}: cannot read: {source}")]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}:{}: {key}: {reason}", line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
+    Invalid {
+        path: PathBuf,
+        line: Option<usize>,
+        key: String,
+        reason: String,
+    },
+}
+
+/// Read a scenario file and expand its sweep.
+pub fn load(path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse(&text, path)
+}
+
+/// Parse scenario text; `path` is only used in messages.
+pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
+    let parse_error = |message: String| ScenarioError::Parse {
+        path: path.to_path_buf(),
+        message: message.trim_end().to_string(),
+    };
+    // Deserialising straight from the text keeps toml's line and column in the message.
+    let base: Scenario = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
+    let invalid = |key: String, reason: String, sweep_key: Option<&str>| ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        line: locate_key(text, &key)
+            .or_else(|| sweep_key.and_then(|k| locate_key(text, &format!("sweep.\"{k}\"")))),
+        key,
+        reason,
+    };
+    if base.sweep.is_empty() {
+        base.validate()
+            .map_err(|(key, reason)| invalid(key, reason, None))?;
+        return Ok(vec![ScenarioVariant {
+            name: base.name.clone(),
+            source: path.to_path_buf(),
+            scenario: base,
+        }]);
+    }
+    let mut table: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
+    table.remove("sweep");
+    let mut axes = Vec::new();
+    for (key, values) in &base.sweep {
+        let toml::Value::Array(values) = values else {
+            return Err(invalid(
+                format!("sweep.{key}"),
+                "must be an array of values".into(),
+                Some(key),
+            ));
+        };
+        if values.is_empty() {
+            return Err(invalid(
+                format!("sweep.{key}"),
+                "must list at least one value".into(),
+                Some(key),
+            ));
+        }
+        axes.push((key.clone(), values.clone()));
+    }
+    let mut variants = Vec::new();
+    let combinations: usize = axes.iter().map(|(_, v)| v.len()).product();
+    for index in 0..combinations {
+        let mut variant_table = table.clone();
+        let mut rest = index;
+        let mut labels = Vec::new();
+        for (key, values) in &axes {
+            let value = &values[rest % values.len()];
+            rest /= values.len();
+            set_dotted(&mut variant_table, key, value.clone())
+                .map_err(|reason| invalid(format!("sweep.{key}"), reason, Some(key)))?;
+            labels.push(format!(
+                "{}={}",
+                key.rsplit('.').next().unwrap_or(key),
+                value
+            ));
+        }
+        let scenario: Scenario =
+            toml::Value::Table(variant_table)
+                .try_into()
+                .map_err(|e: toml::de::Error| {
+                    invalid(
+                        axes.iter()
+                            .map(|(k, _)| k.as_str())
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                        e.to_string(),
+                        None,
+                    )
+                })?;
+        scenario.validate().map_err(|(key, reason)| {
+            invalid(
+                key.clone(),
+                format!("{reason} (in sweep variant {})", labels.join(" ")),
+                axes.first().map(|(k, _)| k.as_str()),
+            )
+        })?;
+        variants.push(ScenarioVariant {
+            name: format!("{}[{}]", base.name, labels.join(",")),
+            source: path.to_path_buf(),
+            scenario,
+        });
+    }
+    Ok(variants)
+}
+
+fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Result<(), String> {
+    let mut parts: Vec<&str> = dotted.split('.').collect();
+    let Some(last) = parts.pop() else {
+        return Err("empty key".into());
+    };
+    let mut current = table;
+    for part in parts {
+        let entry = current
+            .entry(part.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        current = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("`{part}` is not a table"))?;
+    }
+    current.insert(last.to_string(), value);
+    Ok(())
+}
+
+/// The 1-based line where a dotted key (`trajectory.radius_m`, `assert.max_rmse_y_m`) is set,
+/// found by following `[table]` headers; `None` where the key is not written in the file
+/// (a default) or is written in a form this simple scan does not follow.
+pub fn locate_key(text: &str, dotted: &str) -> Option<usize> {
+    let (table, key) = match dotted.rsplit_once('.') {
+        Some((table, key)) if !dotted.starts_with("sweep.") => (table.to_string(), key.to_string()),
+        _ => match dotted.strip_prefix("sweep.") {
+            Some(key) => ("sweep".to_string(), key.to_string()),
+            None => (String::new(), dotted.to_string()),
+        },
+    };
+    let key = key.split('[').next().unwrap_or(&key).to_string();
+    let mut current = String::new();
+    for (number, line) in text.lines().enumerate() {
+        let trimmed = line.trim();
+        if let Some(header) = trimmed.strip_prefix('[') {
+            current = header
+                .trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string();
+            continue;
+        }
+        if let Some((name, _)) = trimmed.split_once('=') {
+            let name = name.trim();
+            if current == table && name == key {
+                return Some(number + 1);
+            }
+            if current.is_empty() && !table.is_empty() && name == format!("{table}.{key}") {
+                return Some(number + 1);
+            }
+        }
+    }
+    // A table set by a header only, e.g. an error on `plant` itself.
+    text.lines()
+        .position(|line| line.trim() == format!("[{dotted}]"))
+        .map(|n| n + 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = r#"
+name = "circle"
+duration_s = 5.0
+control_period_s = 0.001
+
+[trajectory]
+kind = "circle"
+radius_m = 1.5
+speed_m_s = 1.0
+"#;
+
+    #[test]
+    fn minimal_scenario_takes_the_papers_defaults() {
+        let variants = parse(MINIMAL, Path::new("minimal.toml")).unwrap();
+        assert_eq!(variants.len(), 1);
+        let scenario = &variants[0].scenario;
+        assert_eq!(scenario.robot, RobotModel::default());
+        assert_eq!(scenario.controller.law, LawKind::Shifted);
+    }
+
+    #[test]
+    fn unknown_key_names_file_line_and_key() {
+        let text = MINIMAL.replace("speed_m_s = 1.0", "speed_m_s = 1.0\nspeed_mps = 2.0");
+        let error = parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
+        assert!(error.starts_with("bad.toml:"), "{error}");
+        assert!(error.contains("line 11"), "{error}");
+        assert!(error.contains("speed_mps"), "{error}");
+    }
+
+    #[test]
+    fn invalid_value_names_file_line_and_key() {
+        let text = MINIMAL.replace("radius_m = 1.5", "radius_m = 0.2");
+        let error = parse(&text, Path::new("tight.toml")).unwrap_err();
+        let ScenarioError::Invalid { line, key, .. } = &error else {
+            panic!("{error}")
+        };
+        assert_eq!((line, key.as_str()), (&Some(8), "trajectory.radius_m"));
+        assert!(
+            error
+                .to_string()
+                .starts_with("tight.toml:8: trajectory.radius_m:"),
+            "{error}"
+        );
+    }
+
+    #[test]
+    fn sweep_expands_to_the_cartesian_product() {
+        let text = format!(
+            "{MINIMAL}\n[sweep]\n\"trajectory.radius_m\" = [0.5, 1.5, 3.0]\ncontrol_period_s = [0.001, 0.01]\n"
+        );
+        let variants = parse(&text, Path::new("sweep.toml")).unwrap();
+        assert_eq!(variants.len(), 6);
+        let periods: Vec<f64> = variants
+            .iter()
+            .map(|v| v.scenario.control_period_s)
+            .collect();
+        assert_eq!(periods.iter().filter(|p| **p == 0.01).count(), 3);
+        assert!(variants.iter().all(|v| v.name.starts_with("circle[")));
+    }
+
+    #[test]
+    fn sweep_value_that_breaks_a_limit_points_at_the_sweep() {
+        let text = format!("{MINIMAL}\n[sweep]\n\"trajectory.radius_m\" = [1.5, 0.1]\n");
+        let error = parse(&text, Path::new("sweep.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            error.contains("trajectory.radius_m") && error.contains("radius_m=0.1"),
+            "{error}"
+        );
+    }
+}
