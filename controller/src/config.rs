@@ -134,7 +134,7 @@ impl Default for ShiftedGains {
             k1: 3.0,
             k2: 9.0,
             k3: 6.0,
-            beta: 2.0,
+            beta: 10.0,
         }
     }
 }
