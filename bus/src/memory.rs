@@ -88,16 +88,8 @@ mod tests {
         assert_eq!(bus.receive(a).map(|f| f.frame), Some(frame(0x181)));
         assert_eq!(bus.receive(a), None);
         assert_eq!(bus.receive(b).map(|f| f.frame), Some(frame(0x80)));
-        let seen: Vec<_> = std::iter::from_fn(|| bus.receive(tap))
-            .map(|f| (f.at, f.frame))
-            .collect();
-        assert_eq!(
-            seen,
-            [
-                (Duration::ZERO, frame(0x80)),
-                (Duration::from_millis(1), frame(0x181))
-            ]
-        );
+        let seen: Vec<_> = std::iter::from_fn(|| bus.receive(tap)).map(|f| (f.at, f.frame)).collect();
+        assert_eq!(seen, [(Duration::ZERO, frame(0x80)), (Duration::from_millis(1), frame(0x181))]);
         assert!(bus.is_idle());
         assert_eq!(bus.frames_carried(), 2);
     }

@@ -18,11 +18,7 @@ pub struct RobotModel {
 
 impl Default for RobotModel {
     fn default() -> Self {
-        Self {
-            wheel_radius_m: 0.10,
-            half_track_m: 0.22,
-            icr_offset_m: 0.0107,
-        }
+        Self { wheel_radius_m: 0.10, half_track_m: 0.22, icr_offset_m: 0.0107 }
     }
 }
 
@@ -38,12 +34,7 @@ pub struct RobotLimits {
 
 impl Default for RobotLimits {
     fn default() -> Self {
-        Self {
-            max_speed_m_s: 2.0,
-            min_turn_radius_m: 0.5,
-            max_wheel_speed_rad_s: 30.0,
-            max_wheel_accel_rad_s2: 50.0,
-        }
+        Self { max_speed_m_s: 2.0, min_turn_radius_m: 0.5, max_wheel_speed_rad_s: 30.0, max_wheel_accel_rad_s2: 50.0 }
     }
 }
 
@@ -106,13 +97,7 @@ pub struct PaperGains {
 
 impl Default for PaperGains {
     fn default() -> Self {
-        Self {
-            k1: 9.0,
-            k2: 150.0,
-            k3: 0.5,
-            beta: 961.9516,
-            guard_eps: 0.02,
-        }
+        Self { k1: 9.0, k2: 150.0, k3: 0.5, beta: 961.9516, guard_eps: 0.002 }
     }
 }
 
@@ -130,12 +115,7 @@ pub struct ShiftedGains {
 
 impl Default for ShiftedGains {
     fn default() -> Self {
-        Self {
-            k1: 3.0,
-            k2: 9.0,
-            k3: 6.0,
-            beta: 10.0,
-        }
+        Self { k1: 3.0, k2: 9.0, k3: 6.0, beta: 10.0 }
     }
 }
 
@@ -151,6 +131,9 @@ pub struct PidGains {
     pub kd_angular: f64,
     /// Weight `c` of the lateral error in the angular loop's error `θe + c·sign(v_d)·Ye`.
     pub lateral_weight_rad_per_m: f64,
+    /// Multiply the lateral term by `sign(v_d)` (the fix for reverse driving). `false` gives
+    /// the fixed `+c` form, which diverges in reverse; it is kept to show that.
+    pub lateral_sign_follows_direction: bool,
     /// Anti-windup bound on each integral (error × seconds).
     pub integral_limit: f64,
 }
@@ -165,6 +148,7 @@ impl Default for PidGains {
             ki_angular: 10.0,
             kd_angular: 0.01,
             lateral_weight_rad_per_m: 1.0,
+            lateral_sign_follows_direction: true,
             integral_limit: 0.2,
         }
     }
@@ -245,43 +229,25 @@ pub struct ControllerConfigError {
 
 impl ControllerConfig {
     pub fn validate(&self) -> Result<(), ControllerConfigError> {
-        let err = |key: &str, reason: String| ControllerConfigError {
-            key: key.to_string(),
-            reason,
-        };
+        let err = |key: &str, reason: String| ControllerConfigError { key: key.to_string(), reason };
         if self.period.is_zero() || self.period > Duration::from_millis(100) {
-            return Err(err(
-                "control_period_s",
-                format!("{:?} is outside (0, 100 ms]", self.period),
-            ));
+            return Err(err("control_period_s", format!("{:?} is outside (0, 100 ms]", self.period)));
         }
         let m = self.model;
-        for (key, value) in [
-            ("robot.wheel_radius_m", m.wheel_radius_m),
-            ("robot.half_track_m", m.half_track_m),
-        ] {
+        for (key, value) in [("robot.wheel_radius_m", m.wheel_radius_m), ("robot.half_track_m", m.half_track_m)] {
             if !(value > 0.0 && value.is_finite()) {
                 return Err(err(key, format!("{value} must be > 0")));
             }
         }
-        if !(self.law.p_max >= 1.0
-            && self.law.p_initial >= 1.0
-            && self.law.p_initial <= self.law.p_max)
-        {
+        if !(self.law.p_max >= 1.0 && self.law.p_initial >= 1.0 && self.law.p_initial <= self.law.p_max) {
             return Err(err(
                 "controller.p_initial",
-                format!(
-                    "need 1 ≤ p_initial ({}) ≤ p_max ({})",
-                    self.law.p_initial, self.law.p_max
-                ),
+                format!("need 1 ≤ p_initial ({}) ≤ p_max ({})", self.law.p_initial, self.law.p_max),
             ));
         }
         let n = self.network;
         if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
-            return Err(err(
-                "network.heartbeat_timeout_ms",
-                "must exceed a non-zero heartbeat_period_ms".into(),
-            ));
+            return Err(err("network.heartbeat_timeout_ms", "must exceed a non-zero heartbeat_period_ms".into()));
         }
         self.trajectory
             .validate(&self.limits, &self.model)

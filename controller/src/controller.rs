@@ -16,8 +16,7 @@ use cmor_protocol::cia301::nmt::{NmtCommand, NmtFrame, NmtState, NmtTarget};
 use cmor_protocol::cia301::sync::{SyncCounter, SyncFrame};
 use cmor_protocol::cia402::{Command, Controlword, State};
 use cmor_protocol::robot::{
-    CONTROLLER_NODE, DriveCommand, MAGNET_GROUPS, POSE_SOURCE_NODE, PoseXy, RobotMessage, Side,
-    Wheel,
+    CONTROLLER_NODE, DriveCommand, MAGNET_GROUPS, POSE_SOURCE_NODE, PoseXy, RobotMessage, Side, Wheel,
 };
 use cmor_protocol::{DecodeError, Frame};
 use serde::Serialize;
@@ -145,19 +144,10 @@ impl Controller {
         let timeout_ms = config.network.heartbeat_timeout_ms;
         let monitors = monitored_nodes()
             .into_iter()
-            .map(|producer| {
-                HeartbeatMonitor::new(ConsumerEntry {
-                    producer,
-                    time_ms: timeout_ms,
-                })
-            })
+            .map(|producer| HeartbeatMonitor::new(ConsumerEntry { producer, time_ms: timeout_ms }))
             .collect();
         let reference = ReferenceGenerator::new(config.trajectory, config.model.icr_offset_m);
-        let p_hat = if config.law.law.estimates_slip() {
-            config.law.p_initial
-        } else {
-            1.0
-        };
+        let p_hat = if config.law.law.estimates_slip() { config.law.p_initial } else { 1.0 };
         Ok(Self {
             phase: Phase::Configuring,
             out: VecDeque::new(),
@@ -226,10 +216,7 @@ impl Controller {
         self.counters.cycles += 1;
         self.update_estimate();
         if self.phase != Phase::Configuring {
-            let lost = self
-                .monitors
-                .iter_mut()
-                .find_map(|m| m.poll_expiry(now).then(|| m.producer()));
+            let lost = self.monitors.iter_mut().find_map(|m| m.poll_expiry(now).then(|| m.producer()));
             if let Some(node) = lost {
                 self.safe_stop(StopReason::HeartbeatLost { node: node.get() });
             }
@@ -243,11 +230,8 @@ impl Controller {
                 Err(failure) => self.safe_stop(StopReason::ConfigurationFailed(failure)),
                 Ok(()) if self.configuration.is_done() => {
                     self.out.push_back(
-                        RobotMessage::Nmt(NmtFrame {
-                            command: NmtCommand::StartRemoteNode,
-                            target: NmtTarget::All,
-                        })
-                        .encode(),
+                        RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::All })
+                            .encode(),
                     );
                     self.phase = Phase::Enabling;
                 }
@@ -255,9 +239,7 @@ impl Controller {
             },
             Phase::Enabling => {
                 if let Some(wheel) = Wheel::ALL.into_iter().find(|w| self.drive_gave_up(*w)) {
-                    self.safe_stop(StopReason::EnableFailed {
-                        node: wheel.drive_node().get(),
-                    });
+                    self.safe_stop(StopReason::EnableFailed { node: wheel.drive_node().get() });
                 } else if self.ready_to_track() {
                     self.phase = Phase::Tracking;
                     self.tracking_started_at = Some(now);
@@ -271,15 +253,11 @@ impl Controller {
             }
             Phase::Tracking | Phase::SafeStop { .. } => {}
         }
-        if self.phase == Phase::Tracking {
-            if let Some(wheel) = Wheel::ALL
-                .into_iter()
-                .find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled))
-            {
-                self.safe_stop(StopReason::DriveLeftOperation {
-                    node: wheel.drive_node().get(),
-                });
-            }
+        if self.phase == Phase::Tracking
+            && let Some(wheel) =
+                Wheel::ALL.into_iter().find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled))
+        {
+            self.safe_stop(StopReason::DriveLeftOperation { node: wheel.drive_node().get() });
         }
         if self.phase == Phase::Tracking {
             let output = self.track(now);
@@ -292,49 +270,26 @@ impl Controller {
             self.setpoints = WheelSetpoints::default();
             if self.last_sync_at.is_some() {
                 for wheel in Wheel::ALL {
-                    self.send_drive_command(
-                        wheel,
-                        Controlword::for_command(Command::QuickStop),
-                        0.0,
-                    );
+                    self.send_drive_command(wheel, Controlword::for_command(Command::QuickStop), 0.0);
                 }
             }
         }
         if self.phase != Phase::Configuring
-            && !matches!(
-                self.phase,
-                Phase::SafeStop {
-                    reason: StopReason::ConfigurationFailed(_)
-                }
-            )
+            && !matches!(self.phase, Phase::SafeStop { reason: StopReason::ConfigurationFailed(_) })
         {
             let counter = self.sync_counter.as_mut().map(SyncCounter::advance);
-            self.out
-                .push_back(RobotMessage::Sync(SyncFrame { counter }).encode());
+            self.out.push_back(RobotMessage::Sync(SyncFrame { counter }).encode());
             self.last_sync_at = Some(now);
         }
         if now >= self.next_heartbeat_at {
-            let state = if self.phase == Phase::Configuring {
-                NmtState::PreOperational
-            } else {
-                NmtState::Operational
-            };
-            self.out.push_back(
-                RobotMessage::Heartbeat(HeartbeatFrame {
-                    node: CONTROLLER_NODE,
-                    state,
-                })
-                .encode(),
-            );
-            self.next_heartbeat_at =
-                now + Duration::from_millis(u64::from(self.config.network.heartbeat_period_ms));
+            let state = if self.phase == Phase::Configuring { NmtState::PreOperational } else { NmtState::Operational };
+            self.out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: CONTROLLER_NODE, state }).encode());
+            self.next_heartbeat_at = now + Duration::from_millis(u64::from(self.config.network.heartbeat_period_ms));
         }
         self.telemetry = Telemetry {
             at_s: now.as_secs_f64(),
             phase: self.phase,
-            trajectory_time_s: self
-                .tracking_started_at
-                .map(|start| now.saturating_sub(start).as_secs_f64()),
+            trajectory_time_s: self.tracking_started_at.map(|start| now.saturating_sub(start).as_secs_f64()),
             reference: self.reference.state(),
             estimate: self.estimator.pose(),
             law_error,
@@ -353,44 +308,26 @@ impl Controller {
 
     fn ready_to_track(&self) -> bool {
         self.estimator.pose().is_some()
-            && self
-                .drives
-                .iter()
-                .all(|d| d.state() == Some(State::OperationEnabled) && d.position_urad.is_some())
+            && self.drives.iter().all(|d| d.state() == Some(State::OperationEnabled) && d.position_urad.is_some())
     }
 
     /// The tracking step: reference, estimate, law, slip estimate, wheel set-points.
     fn track(&mut self, now: Duration) -> (BodyTwist, Saturation, bool, TrackingError) {
         let dt_s = self.config.period.as_secs_f64();
         let start = self.tracking_started_at.unwrap_or(now);
-        let reference = self
-            .reference
-            .advance_to(now.saturating_sub(start).as_secs_f64());
+        let reference = self.reference.advance_to(now.saturating_sub(start).as_secs_f64());
         let measured = self.measured_twist();
         let Some(estimate) = self.estimator.predicted(measured, now) else {
-            return (
-                BodyTwist::default(),
-                Saturation::default(),
-                false,
-                TrackingError::default(),
-            );
+            return (BodyTwist::default(), Saturation::default(), false, TrackingError::default());
         };
-        let output = self.law.compute(&LawInput {
-            estimate,
-            reference,
-            dt_s,
-        });
+        let output = self.law.compute(&LawInput { estimate, reference, dt_s });
         let wanted = WheelSetpoints::from_body(output.command, self.p_hat, &self.config.model);
         let (setpoints, saturation) = wanted.limited(self.setpoints, &self.config.limits, dt_s);
         self.setpoints = setpoints;
         // Freeze adaptation while a limit shapes the command: the error then says nothing
         // about slip, and integrating it would wind p̂ up to its bound.
-        if self.config.law.law.estimates_slip()
-            && !saturation.any()
-            && output.p_hat_rate_per_s.is_finite()
-        {
-            self.p_hat =
-                (self.p_hat + output.p_hat_rate_per_s * dt_s).clamp(1.0, self.config.law.p_max);
+        if self.config.law.law.estimates_slip() && !saturation.any() && output.p_hat_rate_per_s.is_finite() {
+            self.p_hat = (self.p_hat + output.p_hat_rate_per_s * dt_s).clamp(1.0, self.config.law.p_max);
         }
         self.counters.tracking_cycles += 1;
         self.counters.guard_cycles += u64::from(output.guarded);
@@ -400,11 +337,7 @@ impl Controller {
                 Side::Right => setpoints.right_rad_s,
                 Side::Left => setpoints.left_rad_s,
             };
-            self.send_drive_command(
-                wheel,
-                Controlword::for_command(Command::EnableOperation),
-                target,
-            );
+            self.send_drive_command(wheel, Controlword::for_command(Command::EnableOperation), target);
         }
         (output.command, saturation, output.guarded, output.error)
     }
@@ -420,14 +353,9 @@ impl Controller {
     }
 
     fn update_estimate(&mut self) {
-        if let (Some(sampled_at), true) = (
-            self.last_sync_at,
-            self.drives.iter().all(|d| d.position_fresh),
-        ) {
-            let positions =
-                std::array::from_fn(|i| self.drives[i].position_urad.unwrap_or_default());
-            self.estimator
-                .on_wheel_positions(positions, sampled_at, self.p_hat);
+        if let (Some(sampled_at), true) = (self.last_sync_at, self.drives.iter().all(|d| d.position_fresh)) {
+            let positions = std::array::from_fn(|i| self.drives[i].position_urad.unwrap_or_default());
+            self.estimator.on_wheel_positions(positions, sampled_at, self.p_hat);
             for drive in &mut self.drives {
                 drive.position_fresh = false;
             }
@@ -437,27 +365,15 @@ impl Controller {
         }
     }
 
-    fn send_drive_command(
-        &mut self,
-        wheel: Wheel,
-        controlword: Controlword,
-        target_velocity_rad_s: f64,
-    ) {
-        self.out.push_back(
-            RobotMessage::DriveCommand(DriveCommand {
-                wheel,
-                controlword,
-                target_velocity_rad_s,
-            })
-            .encode(),
-        );
+    fn send_drive_command(&mut self, wheel: Wheel, controlword: Controlword, target_velocity_rad_s: f64) {
+        self.out
+            .push_back(RobotMessage::DriveCommand(DriveCommand { wheel, controlword, target_velocity_rad_s }).encode());
     }
 
     /// Take one received frame. Undecodable frames are counted and returned as errors;
     /// frames the controller has no use for are ignored.
     pub fn handle(&mut self, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
-        let message =
-            RobotMessage::decode(frame).inspect_err(|_| self.counters.decode_errors += 1)?;
+        let message = RobotMessage::decode(frame).inspect_err(|_| self.counters.decode_errors += 1)?;
         match message {
             RobotMessage::Heartbeat(heartbeat) => {
                 // A boot-up is not a heartbeat: monitoring starts with the first real one.
@@ -469,9 +385,7 @@ impl Controller {
             }
             RobotMessage::SdoResponse { server, response } => {
                 if self.phase == Phase::Configuring
-                    && let Err(failure) =
-                        self.configuration
-                            .on_response(server, response, now, &mut self.out)
+                    && let Err(failure) = self.configuration.on_response(server, response, now, &mut self.out)
                 {
                     self.safe_stop(StopReason::ConfigurationFailed(failure));
                 }
@@ -486,15 +400,12 @@ impl Controller {
                 view.position_urad = Some(position.position_actual_urad);
                 view.position_fresh = true;
             }
-            RobotMessage::MagnetForces(forces) => {
-                self.magnet_forces_n[forces.wheel.index()] = forces.group_forces_n
-            }
+            RobotMessage::MagnetForces(forces) => self.magnet_forces_n[forces.wheel.index()] = forces.group_forces_n,
             RobotMessage::PoseXy(xy) => self.pending_xy = Some(xy),
             RobotMessage::PoseHeading(heading) => match self.pending_xy.take() {
                 Some(xy) => {
                     let measured_at = now.saturating_sub(Duration::from_secs_f64(heading.age_s));
-                    self.pending_fixes
-                        .push((Pose::new(xy.x_m, xy.y_m, heading.heading_rad), measured_at));
+                    self.pending_fixes.push((Pose::new(xy.x_m, xy.y_m, heading.heading_rad), measured_at));
                     self.counters.pose_fixes += 1;
                 }
                 None => self.counters.pose_fixes_unpaired += 1,
@@ -503,10 +414,7 @@ impl Controller {
                 self.counters.emergencies += 1;
                 let from_drive = Wheel::ALL.iter().any(|w| w.drive_node() == emcy.node);
                 if from_drive && emcy.error_code != 0 && self.phase == Phase::Tracking {
-                    self.safe_stop(StopReason::DriveEmergency {
-                        node: emcy.node.get(),
-                        error_code: emcy.error_code,
-                    });
+                    self.safe_stop(StopReason::DriveEmergency { node: emcy.node.get(), error_code: emcy.error_code });
                 }
             }
             RobotMessage::Nmt(_)
@@ -520,9 +428,5 @@ impl Controller {
 
 /// The node ids the controller monitors by heartbeat.
 pub fn monitored_nodes() -> Vec<NodeId> {
-    Wheel::ALL
-        .iter()
-        .flat_map(|w| [w.drive_node(), w.force_sensor_node()])
-        .chain([POSE_SOURCE_NODE])
-        .collect()
+    Wheel::ALL.iter().flat_map(|w| [w.drive_node(), w.force_sensor_node()]).chain([POSE_SOURCE_NODE]).collect()
 }

@@ -54,12 +54,7 @@ impl PoseEstimator {
 
     /// Wheel positions sampled at `sampled_at` (the SYNC that produced them), in the order of
     /// [`cmor_protocol::robot::Wheel::ALL`]. Differences wrap like the encoder counters.
-    pub fn on_wheel_positions(
-        &mut self,
-        positions_urad: [i32; 4],
-        sampled_at: Duration,
-        p_hat: f64,
-    ) {
+    pub fn on_wheel_positions(&mut self, positions_urad: [i32; 4], sampled_at: Duration, p_hat: f64) {
         let previous = self.last_positions_urad.replace(positions_urad);
         let (Some(previous), Some(pose)) = (previous, self.pose) else {
             self.at = sampled_at;
@@ -74,10 +69,7 @@ impl PoseEstimator {
         let distance_m = r / 2.0 * (right_rad + left_rad);
         let turn_rad = r / (2.0 * self.model.half_track_m) * (right_rad - left_rad);
         // One step of constant twist over unit time carries exactly this distance and turn.
-        let step = BodyTwist {
-            speed_m_s: distance_m,
-            yaw_rate_rad_s: turn_rad,
-        };
+        let step = BodyTwist { speed_m_s: distance_m, yaw_rate_rad_s: turn_rad };
         let pose = pose.advanced(step, self.model.icr_offset_m, 1.0);
         self.set(pose, sampled_at);
     }
@@ -90,13 +82,7 @@ impl PoseEstimator {
             return;
         };
         if measured_at >= self.at {
-            self.set(
-                Pose {
-                    heading_rad: continuous(fix.heading_rad, current.heading_rad),
-                    ..fix
-                },
-                self.at,
-            );
+            self.set(Pose { heading_rad: continuous(fix.heading_rad, current.heading_rad), ..fix }, self.at);
             self.fixes_applied += 1;
             return;
         }
@@ -114,8 +100,7 @@ impl PoseEstimator {
     /// The estimate carried forward from its sample time to `now` with the measured twist.
     pub fn predicted(&self, twist: BodyTwist, now: Duration) -> Option<Pose> {
         let dt_s = now.saturating_sub(self.at).as_secs_f64();
-        self.pose
-            .map(|pose| pose.advanced(twist, self.model.icr_offset_m, dt_s))
+        self.pose.map(|pose| pose.advanced(twist, self.model.icr_offset_m, dt_s))
     }
 
     fn set(&mut self, pose: Pose, at: Duration) {
@@ -187,9 +172,6 @@ mod tests {
         // A fix measured at 50 ms says the robot was 2 cm further left than odometry thought.
         estimator.on_fix(Pose::new(0.05, 0.02, 0.0), MS(50));
         let pose = estimator.pose().unwrap();
-        assert!(
-            (pose.x_m - 0.1).abs() < 1e-9 && (pose.y_m - 0.02).abs() < 1e-9,
-            "{pose:?}"
-        );
+        assert!((pose.x_m - 0.1).abs() < 1e-9 && (pose.y_m - 0.02).abs() < 1e-9, "{pose:?}");
     }
 }

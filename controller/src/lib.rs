@@ -14,6 +14,4 @@ pub mod trajectory;
 pub mod wheel_command;
 
 pub use config::{ControllerConfig, ControllerConfigError, LawConfig, LawKind};
-pub use controller::{
-    Controller, ControllerCounters, Phase, StopReason, Telemetry, monitored_nodes,
-};
+pub use controller::{Controller, ControllerCounters, Phase, StopReason, Telemetry, monitored_nodes};

@@ -9,9 +9,7 @@ use cmor_protocol::Frame;
 use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::heartbeat::{CONSUMER_TIME_INDEX, ConsumerEntry, PRODUCER_TIME_INDEX};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse};
-use cmor_protocol::cia402::{
-    Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
-};
+use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
 use cmor_protocol::robot::{CONTROLLER_NODE, POSE_SOURCE_NODE, RobotMessage, Wheel};
 
 use crate::config::NetworkConfig;
@@ -20,12 +18,7 @@ use crate::config::NetworkConfig;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum ConfigurationFailure {
     /// The node answered with an SDO abort (CiA 301 table 22 code).
-    Rejected {
-        node: u8,
-        index: u16,
-        sub: u8,
-        abort_code: u32,
-    },
+    Rejected { node: u8, index: u16, sub: u8, abort_code: u32 },
     /// The node did not answer within the SDO timeout.
     Timeout { node: u8, index: u16, sub: u8 },
 }
@@ -33,21 +26,15 @@ pub enum ConfigurationFailure {
 impl std::fmt::Display for ConfigurationFailure {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match *self {
-            Self::Rejected {
-                node,
-                index,
-                sub,
-                abort_code,
-            } => {
+            Self::Rejected { node, index, sub, abort_code } => {
                 write!(
                     f,
                     "node 0x{node:02X} rejected SDO write to 0x{index:04X}:{sub:02X} with abort code 0x{abort_code:08X}"
                 )
             }
-            Self::Timeout { node, index, sub } => write!(
-                f,
-                "node 0x{node:02X} did not answer SDO write to 0x{index:04X}:{sub:02X}"
-            ),
+            Self::Timeout { node, index, sub } => {
+                write!(f, "node 0x{node:02X} did not answer SDO write to 0x{index:04X}:{sub:02X}")
+            }
         }
     }
 }
@@ -81,34 +68,15 @@ pub struct ConfigurationClient {
 
 impl ConfigurationClient {
     pub fn new(network: &NetworkConfig) -> Self {
-        let write = |index, sub, value, len| SdoWrite {
-            address: ObjectAddress { index, sub },
-            value,
-            len,
-        };
-        let heartbeat = write(
-            PRODUCER_TIME_INDEX,
-            0,
-            u32::from(network.heartbeat_period_ms),
-            2,
-        );
+        let write = |index, sub, value, len| SdoWrite { address: ObjectAddress { index, sub }, value, len };
+        let heartbeat = write(PRODUCER_TIME_INDEX, 0, u32::from(network.heartbeat_period_ms), 2);
         let mut plans: Vec<NodePlan> = Wheel::ALL
             .iter()
             .map(|wheel| NodePlan {
                 node: wheel.drive_node(),
                 writes: vec![
-                    write(
-                        objects::MODES_OF_OPERATION,
-                        0,
-                        u32::from(ModeOfOperation::CSV_CODE as u8),
-                        1,
-                    ),
-                    write(
-                        objects::QUICK_STOP_OPTION_CODE,
-                        0,
-                        u32::from(QUICK_STOP_OPTION.code() as u16),
-                        2,
-                    ),
+                    write(objects::MODES_OF_OPERATION, 0, u32::from(ModeOfOperation::CSV_CODE as u8), 1),
+                    write(objects::QUICK_STOP_OPTION_CODE, 0, u32::from(QUICK_STOP_OPTION.code() as u16), 2),
                     write(
                         objects::QUICK_STOP_DECELERATION,
                         0,
@@ -119,11 +87,7 @@ impl ConfigurationClient {
                     write(
                         CONSUMER_TIME_INDEX,
                         1,
-                        ConsumerEntry {
-                            producer: CONTROLLER_NODE,
-                            time_ms: network.heartbeat_timeout_ms,
-                        }
-                        .to_u32(),
+                        ConsumerEntry { producer: CONTROLLER_NODE, time_ms: network.heartbeat_timeout_ms }.to_u32(),
                         4,
                     ),
                 ],
@@ -131,22 +95,10 @@ impl ConfigurationClient {
                 sent_at: None,
             })
             .collect();
-        for node in Wheel::ALL
-            .iter()
-            .map(|w| w.force_sensor_node())
-            .chain([POSE_SOURCE_NODE])
-        {
-            plans.push(NodePlan {
-                node,
-                writes: vec![heartbeat],
-                next: 0,
-                sent_at: None,
-            });
+        for node in Wheel::ALL.iter().map(|w| w.force_sensor_node()).chain([POSE_SOURCE_NODE]) {
+            plans.push(NodePlan { node, writes: vec![heartbeat], next: 0, sent_at: None });
         }
-        Self {
-            plans,
-            timeout: Duration::from_millis(u64::from(network.sdo_timeout_ms)),
-        }
+        Self { plans, timeout: Duration::from_millis(u64::from(network.sdo_timeout_ms)) }
     }
 
     pub fn is_done(&self) -> bool {
@@ -154,29 +106,15 @@ impl ConfigurationClient {
     }
 
     /// Send what is due; fail on a timed-out request.
-    pub fn poll(
-        &mut self,
-        now: Duration,
-        out: &mut VecDeque<Frame>,
-    ) -> Result<(), ConfigurationFailure> {
+    pub fn poll(&mut self, now: Duration, out: &mut VecDeque<Frame>) -> Result<(), ConfigurationFailure> {
         for plan in &mut self.plans {
             let Some(write) = plan.writes.get(plan.next) else {
                 continue;
             };
             match plan.sent_at {
                 None => {
-                    let request = SdoRequest::Download {
-                        address: write.address,
-                        value: write.value,
-                        len: write.len,
-                    };
-                    out.push_back(
-                        RobotMessage::SdoRequest {
-                            server: plan.node,
-                            request,
-                        }
-                        .encode(),
-                    );
+                    let request = SdoRequest::Download { address: write.address, value: write.value, len: write.len };
+                    out.push_back(RobotMessage::SdoRequest { server: plan.node, request }.encode());
                     plan.sent_at = Some(now);
                 }
                 Some(sent) if now > sent + self.timeout => {
@@ -252,9 +190,7 @@ impl DriveView {
         let word = match self.state() {
             Some(State::SwitchOnDisabled) | None => Controlword::for_command(Command::Shutdown),
             Some(State::ReadyToSwitchOn) => Controlword::for_command(Command::SwitchOn),
-            Some(State::SwitchedOn | State::OperationEnabled) => {
-                Controlword::for_command(Command::EnableOperation)
-            }
+            Some(State::SwitchedOn | State::OperationEnabled) => Controlword::for_command(Command::EnableOperation),
             Some(State::Fault) if self.last_controlword.fault_reset() => {
                 Controlword::for_command(Command::DisableVoltage)
             }
@@ -262,12 +198,9 @@ impl DriveView {
                 self.fault_resets += 1;
                 Controlword::for_command(Command::FaultReset)
             }
-            Some(
-                State::Fault
-                | State::FaultReactionActive
-                | State::QuickStopActive
-                | State::NotReadyToSwitchOn,
-            ) => Controlword::for_command(Command::DisableVoltage),
+            Some(State::Fault | State::FaultReactionActive | State::QuickStopActive | State::NotReadyToSwitchOn) => {
+                Controlword::for_command(Command::DisableVoltage)
+            }
         };
         self.last_controlword = word;
         word
@@ -290,21 +223,12 @@ mod tests {
             rounds += 1;
             let requests: Vec<Frame> = out.drain(..).collect();
             for frame in requests {
-                let RobotMessage::SdoRequest {
-                    server,
-                    request: SdoRequest::Download { address, .. },
-                } = RobotMessage::decode(&frame).unwrap()
+                let RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, .. } } =
+                    RobotMessage::decode(&frame).unwrap()
                 else {
                     panic!("{frame}")
                 };
-                client
-                    .on_response(
-                        server,
-                        SdoResponse::DownloadDone { address },
-                        Duration::ZERO,
-                        &mut out,
-                    )
-                    .unwrap();
+                client.on_response(server, SdoResponse::DownloadDone { address }, Duration::ZERO, &mut out).unwrap();
             }
         }
         assert_eq!(rounds, 5, "five objects per drive");
@@ -315,30 +239,16 @@ mod tests {
         let mut client = ConfigurationClient::new(&NetworkConfig::default());
         let mut out = VecDeque::new();
         client.poll(Duration::ZERO, &mut out).unwrap();
-        let address = ObjectAddress {
-            index: objects::MODES_OF_OPERATION,
-            sub: 0,
-        };
+        let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         let failure = client
             .on_response(
                 Wheel::RearRight.drive_node(),
-                SdoResponse::Abort {
-                    address,
-                    code: 0x0609_0030,
-                },
+                SdoResponse::Abort { address, code: 0x0609_0030 },
                 Duration::ZERO,
                 &mut out,
             )
             .unwrap_err();
-        assert_eq!(
-            failure,
-            ConfigurationFailure::Rejected {
-                node: 3,
-                index: 0x6060,
-                sub: 0,
-                abort_code: 0x0609_0030
-            }
-        );
+        assert_eq!(failure, ConfigurationFailure::Rejected { node: 3, index: 0x6060, sub: 0, abort_code: 0x0609_0030 });
         assert!(failure.to_string().contains("node 0x03"));
     }
 

@@ -13,11 +13,7 @@ pub struct Pose {
 
 impl Pose {
     pub fn new(x_m: f64, y_m: f64, heading_rad: f64) -> Self {
-        Self {
-            x_m,
-            y_m,
-            heading_rad,
-        }
+        Self { x_m, y_m, heading_rad }
     }
 
     pub fn isometry(&self) -> Isometry2<f64> {
@@ -29,17 +25,12 @@ impl Pose {
     pub fn from_isometry(iso: &Isometry2<f64>, near_heading_rad: f64) -> Self {
         let angle = iso.rotation.angle();
         let heading_rad = near_heading_rad + wrap_angle(angle - near_heading_rad);
-        Self {
-            x_m: iso.translation.vector.x,
-            y_m: iso.translation.vector.y,
-            heading_rad,
-        }
+        Self { x_m: iso.translation.vector.x, y_m: iso.translation.vector.y, heading_rad }
     }
 
     /// The body point `(b, 0)`, which moves as a pure unicycle (the ICR's foot on the axis).
     pub fn shifted(&self, icr_offset_m: f64) -> Vector2<f64> {
-        Vector2::new(self.x_m, self.y_m)
-            + Rotation2::new(self.heading_rad) * Vector2::new(icr_offset_m, 0.0)
+        Vector2::new(self.x_m, self.y_m) + Rotation2::new(self.heading_rad) * Vector2::new(icr_offset_m, 0.0)
     }
 
     /// Advance by eq. 8 for constant body velocity over `dt_s`: the shifted point follows
@@ -57,11 +48,7 @@ impl Pose {
         let shifted = self.shifted(icr_offset_m) + Rotation2::new(self.heading_rad) * chord;
         let heading_rad = self.heading_rad + dtheta;
         let reference = shifted - Rotation2::new(heading_rad) * Vector2::new(icr_offset_m, 0.0);
-        Self {
-            x_m: reference.x,
-            y_m: reference.y,
-            heading_rad,
-        }
+        Self { x_m: reference.x, y_m: reference.y, heading_rad }
     }
 }
 
@@ -74,13 +61,8 @@ pub struct BodyTwist {
 
 /// The angle in (−π, π].
 pub fn wrap_angle(angle_rad: f64) -> f64 {
-    let wrapped =
-        (angle_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-    if wrapped <= -std::f64::consts::PI {
-        wrapped + std::f64::consts::TAU
-    } else {
-        wrapped
-    }
+    let wrapped = (angle_rad + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+    if wrapped <= -std::f64::consts::PI { wrapped + std::f64::consts::TAU } else { wrapped }
 }
 
 /// Tracking error of eq. 11: the reference expressed in the robot's frame, and the heading
@@ -152,34 +134,21 @@ mod tests {
     #[test]
     fn constant_twist_over_a_quarter_turn_lands_on_the_circle() {
         let start = Pose::default();
-        let twist = BodyTwist {
-            speed_m_s: 1.0,
-            yaw_rate_rad_s: 1.0,
-        };
+        let twist = BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 1.0 };
         let mut stepped = start;
         for _ in 0..1000 {
             stepped = stepped.advanced(twist, 0.0, FRAC_PI_2 / 1000.0);
         }
         let once = start.advanced(twist, 0.0, FRAC_PI_2);
         for pose in [stepped, once] {
-            assert!(
-                (pose.x_m - 1.0).abs() < 1e-9 && (pose.y_m - 1.0).abs() < 1e-9,
-                "{pose:?}"
-            );
+            assert!((pose.x_m - 1.0).abs() < 1e-9 && (pose.y_m - 1.0).abs() < 1e-9, "{pose:?}");
         }
     }
 
     #[test]
     fn with_icr_offset_the_body_slides_sideways_by_minus_b_omega() {
         let b = 0.0107;
-        let pose = Pose::default().advanced(
-            BodyTwist {
-                speed_m_s: 0.0,
-                yaw_rate_rad_s: 1.0,
-            },
-            b,
-            1e-6,
-        );
+        let pose = Pose::default().advanced(BodyTwist { speed_m_s: 0.0, yaw_rate_rad_s: 1.0 }, b, 1e-6);
         // Eq. 8: Ẏ = −b·ω·cosθ at θ = 0.
         assert!((pose.y_m / 1e-6 + b).abs() < 1e-6, "{pose:?}");
     }

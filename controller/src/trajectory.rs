@@ -26,11 +26,8 @@ pub enum TrajectoryShape {
     },
     /// Forward `length_m` along `heading_deg`, back in reverse, and again, for as long as
     /// the run lasts. The heading never turns: the robot drives backwards on return legs.
-    Line {
-        heading_deg: f64,
-        speed_m_s: f64,
-        length_m: f64,
-    },
+    /// A negative speed starts with the reverse leg.
+    Line { heading_deg: f64, speed_m_s: f64, length_m: f64 },
 }
 
 /// Unknown keys are rejected by the flattened shape (serde cannot deny them on both).
@@ -55,55 +52,46 @@ impl TrajectoryConfig {
     /// The reference pose at t = 0.
     pub fn start_pose(&self) -> Pose {
         let heading_deg = match self.shape {
-            TrajectoryShape::Circle {
-                start_heading_deg, ..
-            } => start_heading_deg,
+            TrajectoryShape::Circle { start_heading_deg, .. } => start_heading_deg,
             TrajectoryShape::Line { heading_deg, .. } => heading_deg,
         };
         Pose::new(self.start_x_m, self.start_y_m, heading_deg.to_radians())
     }
 
+    /// Cruise speed, signed (a line may start in reverse).
     pub fn speed_m_s(&self) -> f64 {
         match self.shape {
-            TrajectoryShape::Circle { speed_m_s, .. } | TrajectoryShape::Line { speed_m_s, .. } => {
-                speed_m_s
-            }
+            TrajectoryShape::Circle { speed_m_s, .. } | TrajectoryShape::Line { speed_m_s, .. } => speed_m_s,
         }
+    }
+
+    fn cruise_speed_m_s(&self) -> f64 {
+        self.speed_m_s().abs()
     }
 
     /// Duration of the start ramp from standstill to cruise speed.
     fn ramp_s(&self) -> f64 {
-        self.speed_m_s() * PI / (2.0 * self.max_accel_m_s2)
+        self.cruise_speed_m_s() * PI / (2.0 * self.max_accel_m_s2)
     }
 
     /// Duration of a reversal from +v to −v.
     fn reversal_s(&self) -> f64 {
-        self.speed_m_s() * PI / self.max_accel_m_s2
+        self.cruise_speed_m_s() * PI / self.max_accel_m_s2
     }
 
     /// Reference body velocity `(v_d, ω_d)` at trajectory time `t_s`.
     pub fn twist_at(&self, t_s: f64) -> BodyTwist {
-        let v = self.speed_m_s();
+        let v = self.cruise_speed_m_s();
+        let direction = self.speed_m_s().signum();
         let ramp_s = self.ramp_s();
         let ramped = |t_s: f64| {
-            if t_s < ramp_s {
-                0.5 * v * (1.0 - (PI * t_s / ramp_s).cos())
-            } else {
-                v
-            }
+            if t_s < ramp_s { 0.5 * v * (1.0 - (PI * t_s / ramp_s).cos()) } else { v }
         };
         match self.shape {
-            TrajectoryShape::Circle {
-                radius_m,
-                clockwise,
-                ..
-            } => {
+            TrajectoryShape::Circle { radius_m, clockwise, .. } => {
                 let speed = ramped(t_s.max(0.0));
                 let turn = if clockwise { -1.0 } else { 1.0 };
-                BodyTwist {
-                    speed_m_s: speed,
-                    yaw_rate_rad_s: turn * speed / radius_m,
-                }
+                BodyTwist { speed_m_s: speed, yaw_rate_rad_s: turn * speed / radius_m }
             }
             TrajectoryShape::Line { length_m, .. } => {
                 let reversal_s = self.reversal_s();
@@ -125,10 +113,7 @@ impl TrajectoryConfig {
                         v
                     }
                 };
-                BodyTwist {
-                    speed_m_s: speed,
-                    yaw_rate_rad_s: 0.0,
-                }
+                BodyTwist { speed_m_s: direction * speed, yaw_rate_rad_s: 0.0 }
             }
         }
     }
@@ -139,30 +124,23 @@ impl TrajectoryConfig {
         limits: &crate::config::RobotLimits,
         model: &crate::config::RobotModel,
     ) -> Result<(), (&'static str, String)> {
-        let v = self.speed_m_s();
-        if !(v > 0.0 && v.is_finite()) {
-            return Err(("speed_m_s", format!("{v} must be > 0")));
+        let v = self.cruise_speed_m_s();
+        let reverse_allowed = matches!(self.shape, TrajectoryShape::Line { .. });
+        if !(v > 0.0 && v.is_finite()) || (self.speed_m_s() < 0.0 && !reverse_allowed) {
+            let need = if reverse_allowed { "non-zero" } else { "> 0" };
+            return Err(("speed_m_s", format!("{} must be {need}", self.speed_m_s())));
         }
         if v > limits.max_speed_m_s {
-            return Err((
-                "speed_m_s",
-                format!("{v} m/s exceeds the robot's {} m/s", limits.max_speed_m_s),
-            ));
+            return Err(("speed_m_s", format!("{v} m/s exceeds the robot's {} m/s", limits.max_speed_m_s)));
         }
         if !(self.max_accel_m_s2 > 0.0 && self.max_accel_m_s2.is_finite()) {
-            return Err((
-                "max_accel_m_s2",
-                format!("{} must be > 0", self.max_accel_m_s2),
-            ));
+            return Err(("max_accel_m_s2", format!("{} must be > 0", self.max_accel_m_s2)));
         }
         let wheel_accel_m_s2 = limits.max_wheel_accel_rad_s2 * model.wheel_radius_m;
         if self.max_accel_m_s2 > wheel_accel_m_s2 {
             return Err((
                 "max_accel_m_s2",
-                format!(
-                    "{} m/s² exceeds what the wheels give ({wheel_accel_m_s2} m/s²)",
-                    self.max_accel_m_s2
-                ),
+                format!("{} m/s² exceeds what the wheels give ({wheel_accel_m_s2} m/s²)", self.max_accel_m_s2),
             ));
         }
         let peak_wheel_m_s = match self.shape {
@@ -170,10 +148,7 @@ impl TrajectoryConfig {
                 if !(radius_m >= limits.min_turn_radius_m) {
                     return Err((
                         "radius_m",
-                        format!(
-                            "{radius_m} m is below the robot's minimum turn radius {} m",
-                            limits.min_turn_radius_m
-                        ),
+                        format!("{radius_m} m is below the robot's minimum turn radius {} m", limits.min_turn_radius_m),
                     ));
                 }
                 v * (1.0 + model.half_track_m / radius_m)
@@ -223,16 +198,8 @@ pub struct ReferenceGenerator {
 
 impl ReferenceGenerator {
     pub fn new(config: TrajectoryConfig, icr_offset_m: f64) -> Self {
-        let state = ReferenceState {
-            pose: config.start_pose(),
-            twist: config.twist_at(0.0),
-        };
-        Self {
-            config,
-            icr_offset_m,
-            t_s: 0.0,
-            state,
-        }
+        let state = ReferenceState { pose: config.start_pose(), twist: config.twist_at(0.0) };
+        Self { config, icr_offset_m, t_s: 0.0, state }
     }
 
     pub fn state(&self) -> ReferenceState {
@@ -259,11 +226,7 @@ mod tests {
 
     fn line() -> TrajectoryConfig {
         TrajectoryConfig {
-            shape: TrajectoryShape::Line {
-                heading_deg: 45.0,
-                speed_m_s: 0.5,
-                length_m: 2.0,
-            },
+            shape: TrajectoryShape::Line { heading_deg: 45.0, speed_m_s: 0.5, length_m: 2.0 },
             start_x_m: 0.0,
             start_y_m: 0.0,
             max_accel_m_s2: 1.0,
@@ -273,9 +236,7 @@ mod tests {
     #[test]
     fn line_goes_back_and_forth_between_its_ends_without_exceeding_the_acceleration() {
         let config = line();
-        config
-            .validate(&RobotLimits::default(), &RobotModel::default())
-            .unwrap();
+        config.validate(&RobotLimits::default(), &RobotModel::default()).unwrap();
         let mut generator = ReferenceGenerator::new(config, 0.0107);
         let dt = 0.001;
         let (mut min_s, mut max_s) = (f64::MAX, f64::MIN);
@@ -290,22 +251,14 @@ mod tests {
             previous = state.twist.speed_m_s;
             assert!((state.pose.heading_rad - 45f64.to_radians()).abs() < 1e-12);
         }
-        assert!(
-            min_s > -1e-6 && (max_s - 2.0).abs() < 1e-3,
-            "{min_s} {max_s}"
-        );
+        assert!(min_s > -1e-6 && (max_s - 2.0).abs() < 1e-3, "{min_s} {max_s}");
         assert!(peak_accel <= 1.0 + 1e-3, "{peak_accel}");
     }
 
     #[test]
     fn circle_returns_to_its_start_after_one_lap_at_cruise() {
         let config = TrajectoryConfig {
-            shape: TrajectoryShape::Circle {
-                radius_m: 1.5,
-                speed_m_s: 1.0,
-                clockwise: false,
-                start_heading_deg: 0.0,
-            },
+            shape: TrajectoryShape::Circle { radius_m: 1.5, speed_m_s: 1.0, clockwise: false, start_heading_deg: 0.0 },
             start_x_m: 0.0,
             start_y_m: 0.0,
             max_accel_m_s2: 1.0,
@@ -329,19 +282,12 @@ mod tests {
     #[test]
     fn too_tight_a_circle_is_rejected_with_its_key() {
         let config = TrajectoryConfig {
-            shape: TrajectoryShape::Circle {
-                radius_m: 0.2,
-                speed_m_s: 1.0,
-                clockwise: false,
-                start_heading_deg: 0.0,
-            },
+            shape: TrajectoryShape::Circle { radius_m: 0.2, speed_m_s: 1.0, clockwise: false, start_heading_deg: 0.0 },
             start_x_m: 0.0,
             start_y_m: 0.0,
             max_accel_m_s2: 1.0,
         };
-        let (key, _) = config
-            .validate(&RobotLimits::default(), &RobotModel::default())
-            .unwrap_err();
+        let (key, _) = config.validate(&RobotLimits::default(), &RobotModel::default()).unwrap_err();
         assert_eq!(key, "radius_m");
     }
 }

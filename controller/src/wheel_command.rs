@@ -31,10 +31,8 @@ impl WheelSetpoints {
     pub fn from_body(command: BodyTwist, p_hat: f64, model: &RobotModel) -> Self {
         let d = model.half_track_m;
         Self {
-            right_rad_s: p_hat * (command.speed_m_s + d * command.yaw_rate_rad_s)
-                / model.wheel_radius_m,
-            left_rad_s: p_hat * (command.speed_m_s - d * command.yaw_rate_rad_s)
-                / model.wheel_radius_m,
+            right_rad_s: p_hat * (command.speed_m_s + d * command.yaw_rate_rad_s) / model.wheel_radius_m,
+            left_rad_s: p_hat * (command.speed_m_s - d * command.yaw_rate_rad_s) / model.wheel_radius_m,
         }
     }
 
@@ -56,15 +54,12 @@ impl WheelSetpoints {
             saturation.speed = true;
         }
         let max_change = limits.max_wheel_accel_rad_s2 * dt_s;
-        let change = (target.right_rad_s - previous.right_rad_s)
-            .abs()
-            .max((target.left_rad_s - previous.left_rad_s).abs());
+        let change =
+            (target.right_rad_s - previous.right_rad_s).abs().max((target.left_rad_s - previous.left_rad_s).abs());
         if change > max_change {
             let fraction = max_change / change;
-            target.right_rad_s =
-                previous.right_rad_s + (target.right_rad_s - previous.right_rad_s) * fraction;
-            target.left_rad_s =
-                previous.left_rad_s + (target.left_rad_s - previous.left_rad_s) * fraction;
+            target.right_rad_s = previous.right_rad_s + (target.right_rad_s - previous.right_rad_s) * fraction;
+            target.left_rad_s = previous.left_rad_s + (target.left_rad_s - previous.left_rad_s) * fraction;
             saturation.accel = true;
         }
         (target, saturation)
@@ -87,10 +82,7 @@ mod tests {
     #[test]
     fn eq22_inverts_eq9_for_the_estimated_slip() {
         let model = RobotModel::default();
-        let command = BodyTwist {
-            speed_m_s: 1.0,
-            yaw_rate_rad_s: 0.5,
-        };
+        let command = BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 0.5 };
         let setpoints = WheelSetpoints::from_body(command, 1.25, &model);
         let back = setpoints.body_twist(1.25, &model);
         assert!((back.speed_m_s - 1.0).abs() < 1e-12 && (back.yaw_rate_rad_s - 0.5).abs() < 1e-12);
@@ -100,14 +92,8 @@ mod tests {
     fn speed_limit_keeps_the_curvature() {
         let model = RobotModel::default();
         let limits = RobotLimits::default();
-        let wanted = WheelSetpoints {
-            right_rad_s: 60.0,
-            left_rad_s: 30.0,
-        };
-        let previous = WheelSetpoints {
-            right_rad_s: 30.0,
-            left_rad_s: 15.0,
-        };
+        let wanted = WheelSetpoints { right_rad_s: 60.0, left_rad_s: 30.0 };
+        let previous = WheelSetpoints { right_rad_s: 30.0, left_rad_s: 15.0 };
         let (got, saturation) = wanted.limited(previous, &limits, 0.001);
         assert!(saturation.speed && !saturation.accel);
         assert!((got.right_rad_s - 30.0).abs() < 1e-12 && (got.left_rad_s - 15.0).abs() < 1e-12);
@@ -121,15 +107,8 @@ mod tests {
     #[test]
     fn acceleration_limit_bounds_the_change_per_cycle() {
         let limits = RobotLimits::default();
-        let previous = WheelSetpoints {
-            right_rad_s: 1.0,
-            left_rad_s: 1.0,
-        };
-        let (got, saturation) = WheelSetpoints {
-            right_rad_s: 11.0,
-            left_rad_s: 6.0,
-        }
-        .limited(previous, &limits, 0.01);
+        let previous = WheelSetpoints { right_rad_s: 1.0, left_rad_s: 1.0 };
+        let (got, saturation) = WheelSetpoints { right_rad_s: 11.0, left_rad_s: 6.0 }.limited(previous, &limits, 0.01);
         assert!(saturation.accel);
         assert!((got.right_rad_s - 1.5).abs() < 1e-12 && (got.left_rad_s - 1.25).abs() < 1e-12);
     }

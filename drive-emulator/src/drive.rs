@@ -17,12 +17,8 @@ use cmor_protocol::cia301::heartbeat::{
 };
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
-use cmor_protocol::cia402::{
-    Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
-};
-use cmor_protocol::robot::{
-    DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel,
-};
+use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
+use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
 
 /// Device type (0x1000) of a CiA 402 drive.
 const DEVICE_TYPE: u32 = 0x0002_0192;
@@ -42,10 +38,7 @@ pub struct DriveSettings {
 
 impl Default for DriveSettings {
     fn default() -> Self {
-        Self {
-            quick_stop_decel_rad_s2: 100.0,
-            rated_accel_rad_s2: 50.0,
-        }
+        Self { quick_stop_decel_rad_s2: 100.0, rated_accel_rad_s2: 50.0 }
     }
 }
 
@@ -121,24 +114,14 @@ impl EmulatedDrive {
     pub fn tick(&mut self, now: Duration, dt_s: f64, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
         if !self.boot_sent {
             out.push_back(
-                RobotMessage::Heartbeat(HeartbeatFrame {
-                    node: self.node,
-                    state: NmtState::Initialising,
-                })
-                .encode(),
+                RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: NmtState::Initialising }).encode(),
             );
             self.boot_sent = true;
             self.nmt = NmtState::PreOperational;
             self.state = State::SwitchOnDisabled; // transition 1 after self-test
         }
         if self.producer_time_ms > 0 && now >= self.next_heartbeat {
-            out.push_back(
-                RobotMessage::Heartbeat(HeartbeatFrame {
-                    node: self.node,
-                    state: self.nmt,
-                })
-                .encode(),
-            );
+            out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: self.nmt }).encode());
             self.next_heartbeat = now + Duration::from_millis(u64::from(self.producer_time_ms));
         }
         if let Some(consumer) = self.consumer.as_mut()
@@ -165,13 +148,8 @@ impl EmulatedDrive {
         self.stop_demand_rad_s = actual_rad_s;
         self.error_code = error_code;
         out.push_back(
-            RobotMessage::Emcy(EmcyFrame {
-                node: self.node,
-                error_code,
-                error_register: 0x01,
-                manufacturer: [0; 5],
-            })
-            .encode(),
+            RobotMessage::Emcy(EmcyFrame { node: self.node, error_code, error_register: 0x01, manufacturer: [0; 5] })
+                .encode(),
         );
     }
 
@@ -192,12 +170,7 @@ impl EmulatedDrive {
     }
 
     /// Controlword acts now; the target waits for SYNC.
-    pub fn on_command(
-        &mut self,
-        command: DriveCommand,
-        actual_rad_s: f64,
-        out: &mut VecDeque<Frame>,
-    ) {
+    pub fn on_command(&mut self, command: DriveCommand, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
         if !self.nmt.pdo_allowed() {
             return;
         }
@@ -205,11 +178,7 @@ impl EmulatedDrive {
         let rising_fault_reset = word.fault_reset() && !self.last_controlword.fault_reset();
         self.last_controlword = word;
         let before = self.state;
-        let decoded = if rising_fault_reset {
-            Command::FaultReset
-        } else {
-            word.command()
-        };
+        let decoded = if rising_fault_reset { Command::FaultReset } else { word.command() };
         if decoded == Command::FaultReset && before != State::Fault {
             return;
         }
@@ -237,13 +206,7 @@ impl EmulatedDrive {
     }
 
     /// SYNC: apply the latched target, then send TPDO1 and TPDO2 sampled now.
-    pub fn on_sync(
-        &mut self,
-        actual_rad_s: f64,
-        angle_rad: f64,
-        accel_rad_s2: f64,
-        out: &mut VecDeque<Frame>,
-    ) {
+    pub fn on_sync(&mut self, actual_rad_s: f64, angle_rad: f64, accel_rad_s2: f64, out: &mut VecDeque<Frame>) {
         if !self.nmt.pdo_allowed() {
             return;
         }
@@ -253,10 +216,7 @@ impl EmulatedDrive {
         let mut flags = Statusword::REMOTE;
         if matches!(
             self.state,
-            State::ReadyToSwitchOn
-                | State::SwitchedOn
-                | State::OperationEnabled
-                | State::QuickStopActive
+            State::ReadyToSwitchOn | State::SwitchedOn | State::OperationEnabled | State::QuickStopActive
         ) {
             flags |= Statusword::VOLTAGE_ENABLED;
         }
@@ -273,9 +233,7 @@ impl EmulatedDrive {
         );
         // The encoder counter wraps like a real one: truncation of the i64 count is modular.
         let position_actual_urad = (angle_rad * POSITION_COUNTS_PER_RAD).round() as i64 as i32;
-        let torque = (accel_rad_s2 / self.settings.rated_accel_rad_s2 * 1000.0)
-            .round()
-            .clamp(-32768.0, 32767.0) as i16;
+        let torque = (accel_rad_s2 / self.settings.rated_accel_rad_s2 * 1000.0).round().clamp(-32768.0, 32767.0) as i16;
         out.push_back(
             RobotMessage::DrivePosition(DrivePosition {
                 wheel: self.wheel,
@@ -289,36 +247,21 @@ impl EmulatedDrive {
     /// Serve an expedited SDO request addressed to this node.
     pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
         match request {
-            SdoRequest::Download {
-                address,
-                value,
-                len,
-            } => match self.write(address, value, len) {
+            SdoRequest::Download { address, value, len } => match self.write(address, value, len) {
                 Ok(()) => SdoResponse::DownloadDone { address },
                 Err(code) => SdoResponse::Abort { address, code },
             },
             SdoRequest::Upload { address } => match self.read(address) {
-                Ok((value, len)) => SdoResponse::Uploaded {
-                    address,
-                    value,
-                    len,
-                },
+                Ok((value, len)) => SdoResponse::Uploaded { address, value, len },
                 Err(code) => SdoResponse::Abort { address, code },
             },
-            SdoRequest::Abort { address, .. } => SdoResponse::Abort {
-                address,
-                code: abort::COMMAND_SPECIFIER_INVALID,
-            },
+            SdoRequest::Abort { address, .. } => SdoResponse::Abort { address, code: abort::COMMAND_SPECIFIER_INVALID },
         }
     }
 
     fn write(&mut self, address: ObjectAddress, value: u32, len: u8) -> Result<(), u32> {
         let expect_len = |n: u8| {
-            if len == n {
-                Ok(())
-            } else {
-                Err(abort::LENGTH_MISMATCH)
-            }
+            if len == n { Ok(()) } else { Err(abort::LENGTH_MISMATCH) }
         };
         match (address.index, address.sub) {
             (objects::MODES_OF_OPERATION, 0) => {
@@ -327,8 +270,7 @@ impl EmulatedDrive {
             }
             (objects::QUICK_STOP_OPTION_CODE, 0) => {
                 expect_len(2)?;
-                self.quick_stop = QuickStopOption::from_code(value as u16 as i16)
-                    .ok_or(abort::VALUE_OUT_OF_RANGE)?;
+                self.quick_stop = QuickStopOption::from_code(value as u16 as i16).ok_or(abort::VALUE_OUT_OF_RANGE)?;
             }
             (objects::QUICK_STOP_DECELERATION, 0) => {
                 expect_len(4)?;
@@ -348,10 +290,9 @@ impl EmulatedDrive {
             (objects::CONTROLWORD | objects::TARGET_VELOCITY, 0) => {
                 return Err(abort::WRONG_DEVICE_STATE);
             }
-            (
-                0x1000 | objects::STATUSWORD | objects::VELOCITY_ACTUAL | objects::POSITION_ACTUAL,
-                0,
-            ) => return Err(abort::READ_ONLY),
+            (0x1000 | objects::STATUSWORD | objects::VELOCITY_ACTUAL | objects::POSITION_ACTUAL, 0) => {
+                return Err(abort::READ_ONLY);
+            }
             (CONSUMER_TIME_INDEX | objects::MODES_OF_OPERATION | PRODUCER_TIME_INDEX, _) => {
                 return Err(abort::SUB_INDEX_DOES_NOT_EXIST);
             }
@@ -368,9 +309,7 @@ impl EmulatedDrive {
                 (u32::from(self.mode.code() as u8), 1)
             }
             (objects::QUICK_STOP_OPTION_CODE, 0) => (u32::from(self.quick_stop.code() as u16), 2),
-            (objects::QUICK_STOP_DECELERATION, 0) => {
-                ((self.quick_stop_decel_rad_s2 * 1000.0).round() as u32, 4)
-            }
+            (objects::QUICK_STOP_DECELERATION, 0) => ((self.quick_stop_decel_rad_s2 * 1000.0).round() as u32, 4),
             (objects::ERROR_CODE, 0) => (u32::from(self.error_code), 2),
             (PRODUCER_TIME_INDEX, 0) => (u32::from(self.producer_time_ms), 2),
             (CONSUMER_TIME_INDEX, 0) => (1, 1),
@@ -391,28 +330,16 @@ mod tests {
         let mut drive = EmulatedDrive::new(Wheel::FrontRight, DriveSettings::default());
         let mut out = VecDeque::new();
         drive.tick(MS(0), 0.0, 0.0, &mut out);
-        let address = ObjectAddress {
-            index: objects::MODES_OF_OPERATION,
-            sub: 0,
-        };
+        let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Download {
-                address,
-                value: 9,
-                len: 1
-            }),
+            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 1 }),
             SdoResponse::DownloadDone { address }
         );
         drive.on_nmt(NmtCommand::StartRemoteNode);
         (drive, out)
     }
 
-    fn command(
-        drive: &mut EmulatedDrive,
-        command: Command,
-        target_rad_s: f64,
-        out: &mut VecDeque<Frame>,
-    ) {
+    fn command(drive: &mut EmulatedDrive, command: Command, target_rad_s: f64, out: &mut VecDeque<Frame>) {
         let message = DriveCommand {
             wheel: Wheel::FrontRight,
             controlword: Controlword::for_command(command),
@@ -422,11 +349,7 @@ mod tests {
     }
 
     fn enable(drive: &mut EmulatedDrive, out: &mut VecDeque<Frame>) {
-        for step in [
-            Command::Shutdown,
-            Command::SwitchOn,
-            Command::EnableOperation,
-        ] {
+        for step in [Command::Shutdown, Command::SwitchOn, Command::EnableOperation] {
             command(drive, step, 0.0, out);
         }
         assert_eq!(drive.state(), State::OperationEnabled);
@@ -438,10 +361,7 @@ mod tests {
         let mut out = VecDeque::new();
         drive.tick(MS(0), 0.0, 0.0, &mut out);
         drive.tick(MS(1), 0.001, 0.0, &mut out);
-        assert_eq!(
-            out.iter().map(ToString::to_string).collect::<Vec<_>>(),
-            ["704#00"]
-        );
+        assert_eq!(out.iter().map(ToString::to_string).collect::<Vec<_>>(), ["704#00"]);
         assert_eq!(drive.nmt_state(), NmtState::PreOperational);
         assert_eq!(drive.state(), State::SwitchOnDisabled);
     }
@@ -496,37 +416,18 @@ mod tests {
     #[test]
     fn master_heartbeat_loss_faults_the_drive_with_emcy_and_fault_reset_needs_a_rising_edge() {
         let (mut drive, mut out) = operational_drive();
-        let entry = ConsumerEntry {
-            producer: CONTROLLER_NODE,
-            time_ms: 100,
-        };
-        let address = ObjectAddress {
-            index: CONSUMER_TIME_INDEX,
-            sub: 1,
-        };
-        drive.on_sdo(SdoRequest::Download {
-            address,
-            value: entry.to_u32(),
-            len: 4,
-        });
+        let entry = ConsumerEntry { producer: CONTROLLER_NODE, time_ms: 100 };
+        let address = ObjectAddress { index: CONSUMER_TIME_INDEX, sub: 1 };
+        drive.on_sdo(SdoRequest::Download { address, value: entry.to_u32(), len: 4 });
         enable(&mut drive, &mut out);
-        drive.on_heartbeat(
-            HeartbeatFrame {
-                node: CONTROLLER_NODE,
-                state: NmtState::Operational,
-            },
-            MS(0),
-        );
+        drive.on_heartbeat(HeartbeatFrame { node: CONTROLLER_NODE, state: NmtState::Operational }, MS(0));
         out.clear();
         drive.tick(MS(100), 0.001, 0.0, &mut out);
         assert_eq!(drive.state(), State::OperationEnabled);
         drive.tick(MS(101), 0.001, 0.0, &mut out);
         drive.tick(MS(102), 0.001, 0.0, &mut out);
         assert_eq!(drive.state(), State::Fault);
-        assert_eq!(
-            out.front().map(ToString::to_string).as_deref(),
-            Some("082#3081010000000000")
-        );
+        assert_eq!(out.front().map(ToString::to_string).as_deref(), Some("082#3081010000000000"));
         // The first reset is a rising edge of bit 7.
         command(&mut drive, Command::FaultReset, 0.0, &mut out);
         assert_eq!(drive.state(), State::SwitchOnDisabled);
@@ -543,31 +444,15 @@ mod tests {
     #[test]
     fn sdo_to_an_unknown_object_is_aborted() {
         let (mut drive, _) = operational_drive();
-        let address = ObjectAddress {
-            index: 0x2FFF,
-            sub: 0,
-        };
+        let address = ObjectAddress { index: 0x2FFF, sub: 0 };
         assert_eq!(
             drive.on_sdo(SdoRequest::Upload { address }),
-            SdoResponse::Abort {
-                address,
-                code: abort::OBJECT_DOES_NOT_EXIST
-            }
+            SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST }
         );
-        let address = ObjectAddress {
-            index: objects::MODES_OF_OPERATION,
-            sub: 0,
-        };
+        let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Download {
-                address,
-                value: 9,
-                len: 4
-            }),
-            SdoResponse::Abort {
-                address,
-                code: abort::LENGTH_MISMATCH
-            }
+            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 4 }),
+            SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH }
         );
     }
 

@@ -6,9 +6,7 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use cmor_protocol::cia301::sdo::SdoResponse;
-use cmor_protocol::robot::{
-    MagnetForces, POSE_SOURCE_NODE, PoseHeading, PoseXy, RobotMessage, Side, Wheel,
-};
+use cmor_protocol::robot::{MagnetForces, POSE_SOURCE_NODE, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
 use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{DecodeError, Frame};
 
@@ -45,6 +43,8 @@ pub struct EmulatorConfig {
     pub force_sensor: ForceSensorConfig,
     pub initial_pose: PlanePose,
     pub drive: DriveSettings,
+    /// The SYNC period the network runs at, for SYNC-counted transmission types.
+    pub sync_period: Duration,
     pub seed: u64,
     /// Longest plant integration step; ticks further apart are sub-stepped.
     pub max_substep: Duration,
@@ -60,6 +60,7 @@ impl Default for EmulatorConfig {
             force_sensor: ForceSensorConfig::default(),
             initial_pose: PlanePose::default(),
             drive: DriveSettings::default(),
+            sync_period: Duration::from_millis(1),
             seed: 0,
             max_substep: Duration::from_millis(1),
         }
@@ -72,6 +73,8 @@ pub enum EmulatorConfigError {
     Slip(#[from] SlipScheduleError),
     #[error("pose_sensor.{key}: {reason}")]
     PoseSensor { key: &'static str, reason: String },
+    #[error("force_sensor.rate_hz: {reason}")]
+    ForceSensor { reason: String },
     #[error("plant.{key}: {reason}")]
     Plant { key: &'static str, reason: String },
 }
@@ -97,6 +100,8 @@ pub struct Emulator {
     pose_node: SensorNode,
     pose_sensor: PoseSensor,
     pose_sequence: u8,
+    syncs_per_force_sample: u32,
+    syncs_seen: u64,
     /// Slip set over the test bus, overriding the schedule per side (right, left).
     slip_override: [Option<f64>; 2],
     last_tick: Option<Duration>,
@@ -108,44 +113,32 @@ pub struct Emulator {
 impl Emulator {
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
         config.slip.validate()?;
-        config
-            .pose_sensor
-            .validate()
-            .map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
+        config.pose_sensor.validate().map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
         let g = config.geometry;
-        for (key, value) in [
-            ("wheel_radius_m", g.wheel_radius_m),
-            ("half_track_m", g.half_track_m),
-        ] {
+        for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {
             if !(value > 0.0 && value.is_finite()) {
-                return Err(EmulatorConfigError::Plant {
-                    key,
-                    reason: format!("{value} must be > 0"),
-                });
+                return Err(EmulatorConfigError::Plant { key, reason: format!("{value} must be > 0") });
             }
         }
-        if let WheelDynamics::Lagged {
-            time_constant_s,
-            accel_limit_rad_s2,
-        } = config.wheels
+        let force = config.force_sensor;
+        if !(force.rate_hz > 0.0
+            && force.rate_hz.is_finite()
+            && force.nominal_group_force_n >= 0.0
+            && force.noise_n >= 0.0)
         {
-            for (key, value) in [
-                ("time_constant_s", time_constant_s),
-                ("accel_limit_rad_s2", accel_limit_rad_s2),
-            ] {
+            return Err(EmulatorConfigError::ForceSensor {
+                reason: format!("rate_hz ({}) must be > 0, forces and noise ≥ 0", force.rate_hz),
+            });
+        }
+        if let WheelDynamics::Lagged { time_constant_s, accel_limit_rad_s2 } = config.wheels {
+            for (key, value) in [("time_constant_s", time_constant_s), ("accel_limit_rad_s2", accel_limit_rad_s2)] {
                 if !(value > 0.0 && value.is_finite()) {
-                    return Err(EmulatorConfigError::Plant {
-                        key,
-                        reason: format!("{value} must be > 0"),
-                    });
+                    return Err(EmulatorConfigError::Plant { key, reason: format!("{value} must be > 0") });
                 }
             }
         }
         let force_sensors = std::array::from_fn(|i| {
-            ForceSensor::new(
-                config.force_sensor,
-                NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64),
-            )
+            ForceSensor::new(config.force_sensor, NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64))
         });
         Ok(Self {
             plant: KinematicPlant::new(config.geometry, config.wheels, config.initial_pose),
@@ -153,11 +146,10 @@ impl Emulator {
             force_nodes: Wheel::ALL.map(|wheel| SensorNode::new(wheel.force_sensor_node())),
             force_sensors,
             pose_node: SensorNode::new(POSE_SOURCE_NODE),
-            pose_sensor: PoseSensor::new(
-                config.pose_sensor,
-                NoiseSource::new(config.seed, POSE_NOISE_STREAM),
-            ),
+            pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
             pose_sequence: 0,
+            syncs_per_force_sample: config.force_sensor.syncs_per_sample(config.sync_period.as_secs_f64()),
+            syncs_seen: 0,
             slip_override: [None; 2],
             last_tick: None,
             robot_out: VecDeque::new(),
@@ -194,10 +186,7 @@ impl Emulator {
         let dt = now.saturating_sub(last);
         self.last_tick = Some(now);
         if !dt.is_zero() {
-            let substeps = dt
-                .as_nanos()
-                .div_ceil(self.config.max_substep.as_nanos().max(1))
-                .max(1) as u32;
+            let substeps = dt.as_nanos().div_ceil(self.config.max_substep.as_nanos().max(1)).max(1) as u32;
             let h_s = dt.as_secs_f64() / f64::from(substeps);
             for k in 0..substeps {
                 let mid_s = last.as_secs_f64() + (f64::from(k) + 0.5) * h_s;
@@ -220,17 +209,8 @@ impl Emulator {
             }
         }
         for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
-            let ramp_dt_s = if drive.state().is_stopping() {
-                0.0
-            } else {
-                dt.as_secs_f64()
-            };
-            drive.tick(
-                now,
-                ramp_dt_s,
-                self.plant.wheel(wheel).speed_rad_s,
-                &mut self.robot_out,
-            );
+            let ramp_dt_s = if drive.state().is_stopping() { 0.0 } else { dt.as_secs_f64() };
+            drive.tick(now, ramp_dt_s, self.plant.wheel(wheel).speed_rad_s, &mut self.robot_out);
         }
         for node in &mut self.force_nodes {
             node.tick(now, &mut self.robot_out);
@@ -241,13 +221,7 @@ impl Emulator {
             if !self.pose_node.is_operational() {
                 continue;
             }
-            self.robot_out.push_back(
-                RobotMessage::PoseXy(PoseXy {
-                    x_m: fix.pose.x_m,
-                    y_m: fix.pose.y_m,
-                })
-                .encode(),
-            );
+            self.robot_out.push_back(RobotMessage::PoseXy(PoseXy { x_m: fix.pose.x_m, y_m: fix.pose.y_m }).encode());
             self.robot_out.push_back(
                 RobotMessage::PoseHeading(PoseHeading {
                     heading_rad: fix.pose.heading_rad,
@@ -262,17 +236,10 @@ impl Emulator {
 
     /// Take one received frame. Frames for nodes the emulator does not host are ignored;
     /// frames that cannot be decoded are counted and returned as errors.
-    pub fn handle(
-        &mut self,
-        bus: BusKind,
-        frame: &Frame,
-        now: Duration,
-    ) -> Result<(), DecodeError> {
+    pub fn handle(&mut self, bus: BusKind, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
         self.stats.frames_received += 1;
         let result = match bus {
-            BusKind::Robot => {
-                RobotMessage::decode(frame).map(|message| self.handle_robot(message, now))
-            }
+            BusKind::Robot => RobotMessage::decode(frame).map(|message| self.handle_robot(message, now)),
             BusKind::Test => TestMessage::decode(frame).map(|message| self.handle_test(message)),
         };
         if result.is_err() {
@@ -289,11 +256,7 @@ impl Emulator {
                         drive.on_nmt(nmt.command);
                     }
                 }
-                for node in self
-                    .force_nodes
-                    .iter_mut()
-                    .chain(std::iter::once(&mut self.pose_node))
-                {
+                for node in self.force_nodes.iter_mut().chain(std::iter::once(&mut self.pose_node)) {
                     if nmt.target.includes(node.node()) {
                         node.on_nmt(nmt.command);
                     }
@@ -308,10 +271,7 @@ impl Emulator {
             RobotMessage::SdoRequest { server, request } => {
                 let response: Option<SdoResponse> =
                     if let Some(i) = Wheel::ALL.iter().position(|w| w.drive_node() == server) {
-                        self.drives[i]
-                            .nmt_state()
-                            .sdo_allowed()
-                            .then(|| self.drives[i].on_sdo(request))
+                        self.drives[i].nmt_state().sdo_allowed().then(|| self.drives[i].on_sdo(request))
                     } else {
                         self.force_nodes
                             .iter_mut()
@@ -320,8 +280,7 @@ impl Emulator {
                             .map(|node| node.on_sdo(request))
                     };
                 if let Some(response) = response {
-                    self.robot_out
-                        .push_back(RobotMessage::SdoResponse { server, response }.encode());
+                    self.robot_out.push_back(RobotMessage::SdoResponse { server, response }.encode());
                 }
             }
             RobotMessage::DriveCommand(command) => {
@@ -342,38 +301,21 @@ impl Emulator {
     fn on_sync(&mut self) {
         for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
             let state = self.plant.wheel(wheel);
-            drive.on_sync(
-                state.speed_rad_s,
-                state.angle_rad,
-                state.accel_rad_s2,
-                &mut self.robot_out,
-            );
+            drive.on_sync(state.speed_rad_s, state.angle_rad, state.accel_rad_s2, &mut self.robot_out);
         }
-        for ((node, sensor), wheel) in self
-            .force_nodes
-            .iter()
-            .zip(&mut self.force_sensors)
-            .zip(Wheel::ALL)
-        {
-            if node.is_operational() {
+        let force_due = self.syncs_seen.is_multiple_of(u64::from(self.syncs_per_force_sample));
+        self.syncs_seen += 1;
+        for ((node, sensor), wheel) in self.force_nodes.iter().zip(&mut self.force_sensors).zip(Wheel::ALL) {
+            if force_due && node.is_operational() {
                 let group_forces_n = sensor.measure();
-                self.robot_out.push_back(
-                    RobotMessage::MagnetForces(MagnetForces {
-                        wheel,
-                        group_forces_n,
-                        status: 0,
-                    })
-                    .encode(),
-                );
+                self.robot_out
+                    .push_back(RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode());
             }
         }
         let pose = self.plant.pose();
         let t_s = self.last_tick.unwrap_or_default().as_secs_f64();
         for truth in [
-            TestMessage::TruePoseXy {
-                x_m: pose.x_m,
-                y_m: pose.y_m,
-            },
+            TestMessage::TruePoseXy { x_m: pose.x_m, y_m: pose.y_m },
             TestMessage::TrueHeadingSpeed {
                 heading_rad: pose.heading_rad,
                 speed_m_s: self.plant.body_velocity().speed_m_s,
@@ -400,14 +342,8 @@ impl Emulator {
     /// The next frame to send, robot bus first.
     pub fn poll_transmit(&mut self) -> Option<Outgoing> {
         if let Some(frame) = self.robot_out.pop_front() {
-            return Some(Outgoing {
-                bus: BusKind::Robot,
-                frame,
-            });
+            return Some(Outgoing { bus: BusKind::Robot, frame });
         }
-        self.test_out.pop_front().map(|frame| Outgoing {
-            bus: BusKind::Test,
-            frame,
-        })
+        self.test_out.pop_front().map(|frame| Outgoing { bus: BusKind::Test, frame })
     }
 }

@@ -14,14 +14,26 @@ pub struct ForceSensorConfig {
     pub nominal_group_force_n: f64,
     #[serde(default)]
     pub noise_n: f64,
+    /// Measurements per second. The TPDO is synchronous every n-th SYNC (CiA 301
+    /// transmission type n), n chosen so the rate is at most this.
+    #[serde(default = "ForceSensorConfig::default_rate_hz")]
+    pub rate_hz: f64,
+}
+
+impl ForceSensorConfig {
+    fn default_rate_hz() -> f64 {
+        100.0
+    }
+
+    /// The transmission type: send on every n-th SYNC of period `sync_period_s`.
+    pub fn syncs_per_sample(&self, sync_period_s: f64) -> u32 {
+        ((1.0 / (self.rate_hz * sync_period_s)).round() as u32).clamp(1, 240)
+    }
 }
 
 impl Default for ForceSensorConfig {
     fn default() -> Self {
-        Self {
-            nominal_group_force_n: 400.0,
-            noise_n: 2.0,
-        }
+        Self { nominal_group_force_n: 400.0, noise_n: 2.0, rate_hz: Self::default_rate_hz() }
     }
 }
 
@@ -37,8 +49,6 @@ impl ForceSensor {
     }
 
     pub fn measure(&mut self) -> [f64; MAGNET_GROUPS] {
-        std::array::from_fn(|_| {
-            (self.config.nominal_group_force_n + self.noise.gaussian(self.config.noise_n)).max(0.0)
-        })
+        std::array::from_fn(|_| (self.config.nominal_group_force_n + self.noise.gaussian(self.config.noise_n)).max(0.0))
     }
 }

@@ -13,10 +13,7 @@ impl NoiseSource {
     /// A generator for one named stream of a run, so adding a sensor does not shift the noise
     /// of the others.
     pub fn new(seed: u64, stream: u64) -> Self {
-        let mut source = Self {
-            state: seed ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03),
-            spare_gaussian: None,
-        };
+        let mut source = Self { state: seed ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03), spare_gaussian: None };
         source.next_u64();
         source
     }

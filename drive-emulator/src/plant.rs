@@ -20,11 +20,7 @@ pub struct PlantGeometry {
 impl Default for PlantGeometry {
     /// The paper's table 3.
     fn default() -> Self {
-        Self {
-            wheel_radius_m: 0.10,
-            half_track_m: 0.22,
-            icr_offset_m: 0.0107,
-        }
+        Self { wheel_radius_m: 0.10, half_track_m: 0.22, icr_offset_m: 0.0107 }
     }
 }
 
@@ -35,10 +31,7 @@ pub enum WheelDynamics {
     /// The wheel turns at the demanded speed from the SYNC that applies it.
     Ideal,
     /// `τ·φ̈ = φ̇_demand − φ̇`, with `|φ̈|` limited.
-    Lagged {
-        time_constant_s: f64,
-        accel_limit_rad_s2: f64,
-    },
+    Lagged { time_constant_s: f64, accel_limit_rad_s2: f64 },
 }
 
 /// Pose in the plane's frame.
@@ -78,13 +71,7 @@ pub struct KinematicPlant {
 
 impl KinematicPlant {
     pub fn new(geometry: PlantGeometry, dynamics: WheelDynamics, pose: PlanePose) -> Self {
-        Self {
-            geometry,
-            dynamics,
-            pose,
-            wheels: [WheelState::default(); 4],
-            body: BodyVelocity::default(),
-        }
+        Self { geometry, dynamics, pose, wheels: [WheelState::default(); 4], body: BodyVelocity::default() }
     }
 
     pub fn pose(&self) -> PlanePose {
@@ -115,10 +102,7 @@ impl KinematicPlant {
             let start = state.speed_rad_s;
             let end = match self.dynamics {
                 WheelDynamics::Ideal => demand,
-                WheelDynamics::Lagged {
-                    time_constant_s,
-                    accel_limit_rad_s2,
-                } => {
+                WheelDynamics::Lagged { time_constant_s, accel_limit_rad_s2 } => {
                     // Exact first-order response over the step, then the acceleration limit.
                     let unlimited = demand + (start - demand) * (-dt_s / time_constant_s).exp();
                     let max_change = accel_limit_rad_s2 * dt_s;
@@ -126,11 +110,7 @@ impl KinematicPlant {
                 }
             };
             state.speed_rad_s = end;
-            state.accel_rad_s2 = if dt_s > 0.0 {
-                (end - start) / dt_s
-            } else {
-                0.0
-            };
+            state.accel_rad_s2 = if dt_s > 0.0 { (end - start) / dt_s } else { 0.0 };
             // Ideal wheels change speed at the step's start; lagged ones move on a near-linear
             // segment within a short sub-step, so the trapezoid is their angle.
             state.angle_rad += match self.dynamics {
@@ -152,12 +132,7 @@ impl KinematicPlant {
 
 /// Integrates eq. 8 exactly for constant `(v, ω)`: the body point at `(b, 0)` moves as a
 /// unicycle on an arc, and the reference point follows it rigidly.
-pub fn integrate_eq8(
-    pose: PlanePose,
-    body: BodyVelocity,
-    icr_offset_m: f64,
-    dt_s: f64,
-) -> PlanePose {
+pub fn integrate_eq8(pose: PlanePose, body: BodyVelocity, icr_offset_m: f64, dt_s: f64) -> PlanePose {
     let b = icr_offset_m;
     let (v, w) = (body.speed_m_s, body.yaw_rate_rad_s);
     let theta0 = pose.heading_rad;
@@ -171,11 +146,7 @@ pub fn integrate_eq8(
         px += v * dt_s * mid.cos();
         py += v * dt_s * mid.sin();
     }
-    PlanePose {
-        x_m: px - b * theta1.cos(),
-        y_m: py - b * theta1.sin(),
-        heading_rad: theta1,
-    }
+    PlanePose { x_m: px - b * theta1.cos(), y_m: py - b * theta1.sin(), heading_rad: theta1 }
 }
 
 #[cfg(test)]
@@ -211,18 +182,12 @@ mod tests {
         let pose = plant.pose();
         assert!((pose.heading_rad - std::f64::consts::PI).abs() < 1e-9);
         // Half a turn about the ICR at (b, 0) puts the reference point at (2b, 0).
-        assert!(
-            (pose.x_m - 2.0 * 0.0107).abs() < 1e-9 && pose.y_m.abs() < 1e-9,
-            "{pose:?}"
-        );
+        assert!((pose.x_m - 2.0 * 0.0107).abs() < 1e-9 && pose.y_m.abs() < 1e-9, "{pose:?}");
     }
 
     #[test]
     fn lagged_wheel_respects_its_acceleration_limit_and_time_constant() {
-        let mut plant = plant(WheelDynamics::Lagged {
-            time_constant_s: 0.02,
-            accel_limit_rad_s2: 50.0,
-        });
+        let mut plant = plant(WheelDynamics::Lagged { time_constant_s: 0.02, accel_limit_rad_s2: 50.0 });
         plant.step([100.0; 4], 1.0, 1.0, 0.01);
         assert!((plant.wheel(Wheel::FrontLeft).speed_rad_s - 0.5).abs() < 1e-12);
         let mut small = plant_with_small_step();
@@ -232,9 +197,6 @@ mod tests {
     }
 
     fn plant_with_small_step() -> KinematicPlant {
-        plant(WheelDynamics::Lagged {
-            time_constant_s: 0.02,
-            accel_limit_rad_s2: 50.0,
-        })
+        plant(WheelDynamics::Lagged { time_constant_s: 0.02, accel_limit_rad_s2: 50.0 })
     }
 }

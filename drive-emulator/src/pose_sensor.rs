@@ -26,12 +26,7 @@ pub struct PoseSensorConfig {
 impl Default for PoseSensorConfig {
     /// A perfect pose at 1 kHz, the paper's simulation.
     fn default() -> Self {
-        Self {
-            rate_hz: 1000.0,
-            latency_s: 0.0,
-            position_noise_m: 0.0,
-            heading_noise_rad: 0.0,
-        }
+        Self { rate_hz: 1000.0, latency_s: 0.0, position_noise_m: 0.0, heading_noise_rad: 0.0 }
     }
 }
 
@@ -92,10 +87,7 @@ impl PoseSensor {
             y_m: truth.y_m + self.noise.gaussian(self.config.position_noise_m),
             heading_rad: truth.heading_rad + self.noise.gaussian(self.config.heading_noise_rad),
         };
-        self.in_flight.push_back(PoseFix {
-            pose,
-            measured_at: now,
-        });
+        self.in_flight.push_back(PoseFix { pose, measured_at: now });
         // Keep the nominal grid even when ticks are coarser than the sensor period.
         while self.next_sample <= now {
             self.next_sample += self.period;
@@ -104,15 +96,8 @@ impl PoseSensor {
 
     /// The next fix whose latency has passed by `now`.
     pub fn deliver(&mut self, now: Duration) -> Option<PoseFix> {
-        let ready = self
-            .in_flight
-            .front()
-            .is_some_and(|fix| fix.measured_at + self.latency <= now);
-        if ready {
-            self.in_flight.pop_front()
-        } else {
-            None
-        }
+        let ready = self.in_flight.front().is_some_and(|fix| fix.measured_at + self.latency <= now);
+        if ready { self.in_flight.pop_front() } else { None }
     }
 }
 
@@ -122,34 +107,16 @@ mod tests {
 
     #[test]
     fn fixes_arrive_after_their_latency_at_the_configured_rate() {
-        let config = PoseSensorConfig {
-            rate_hz: 20.0,
-            latency_s: 0.03,
-            ..PoseSensorConfig::default()
-        };
+        let config = PoseSensorConfig { rate_hz: 20.0, latency_s: 0.03, ..PoseSensorConfig::default() };
         let mut sensor = PoseSensor::new(config, NoiseSource::new(1, 1));
         let mut delivered = Vec::new();
         for ms in 0..=200u64 {
             let now = Duration::from_millis(ms);
-            sensor.sample(
-                now,
-                PlanePose {
-                    x_m: ms as f64,
-                    ..PlanePose::default()
-                },
-            );
+            sensor.sample(now, PlanePose { x_m: ms as f64, ..PlanePose::default() });
             while let Some(fix) = sensor.deliver(now) {
                 delivered.push((ms, fix.measured_at.as_millis() as u64, fix.pose.x_m));
             }
         }
-        assert_eq!(
-            delivered,
-            [
-                (30, 0, 0.0),
-                (80, 50, 50.0),
-                (130, 100, 100.0),
-                (180, 150, 150.0)
-            ]
-        );
+        assert_eq!(delivered, [(30, 0, 0.0), (80, 50, 50.0), (130, 100, 100.0), (180, 150, 150.0)]);
     }
 }

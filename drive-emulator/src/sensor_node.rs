@@ -45,23 +45,13 @@ impl SensorNode {
     pub fn tick(&mut self, now: Duration, out: &mut VecDeque<Frame>) {
         if !self.boot_sent {
             out.push_back(
-                RobotMessage::Heartbeat(HeartbeatFrame {
-                    node: self.node,
-                    state: NmtState::Initialising,
-                })
-                .encode(),
+                RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: NmtState::Initialising }).encode(),
             );
             self.boot_sent = true;
             self.nmt = NmtState::PreOperational;
         }
         if self.producer_time_ms > 0 && now >= self.next_heartbeat {
-            out.push_back(
-                RobotMessage::Heartbeat(HeartbeatFrame {
-                    node: self.node,
-                    state: self.nmt,
-                })
-                .encode(),
-            );
+            out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: self.nmt }).encode());
             self.next_heartbeat = now + Duration::from_millis(u64::from(self.producer_time_ms));
         }
     }
@@ -76,46 +66,24 @@ impl SensorNode {
 
     pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
         match request {
-            SdoRequest::Download {
-                address,
-                value,
-                len,
-            } => {
+            SdoRequest::Download { address, value, len } => {
                 if (address.index, address.sub) != (PRODUCER_TIME_INDEX, 0) {
-                    SdoResponse::Abort {
-                        address,
-                        code: abort::OBJECT_DOES_NOT_EXIST,
-                    }
+                    SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST }
                 } else if len != 2 {
-                    SdoResponse::Abort {
-                        address,
-                        code: abort::LENGTH_MISMATCH,
-                    }
+                    SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH }
                 } else {
                     self.producer_time_ms = value as u16;
                     SdoResponse::DownloadDone { address }
                 }
             }
             SdoRequest::Upload { address } => match (address.index, address.sub) {
-                (0x1000, 0) => SdoResponse::Uploaded {
-                    address,
-                    value: DEVICE_TYPE,
-                    len: 4,
-                },
-                (PRODUCER_TIME_INDEX, 0) => SdoResponse::Uploaded {
-                    address,
-                    value: u32::from(self.producer_time_ms),
-                    len: 2,
-                },
-                _ => SdoResponse::Abort {
-                    address,
-                    code: abort::OBJECT_DOES_NOT_EXIST,
-                },
+                (0x1000, 0) => SdoResponse::Uploaded { address, value: DEVICE_TYPE, len: 4 },
+                (PRODUCER_TIME_INDEX, 0) => {
+                    SdoResponse::Uploaded { address, value: u32::from(self.producer_time_ms), len: 2 }
+                }
+                _ => SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST },
             },
-            SdoRequest::Abort { address, .. } => SdoResponse::Abort {
-                address,
-                code: abort::COMMAND_SPECIFIER_INVALID,
-            },
+            SdoRequest::Abort { address, .. } => SdoResponse::Abort { address, code: abort::COMMAND_SPECIFIER_INVALID },
         }
     }
 }

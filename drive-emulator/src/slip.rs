@@ -71,21 +71,14 @@ fn check_ratio(key: String, ratio: f64) -> Result<(), SlipScheduleError> {
     if (0.0..=MAX_SLIP_RATIO).contains(&ratio) {
         Ok(())
     } else {
-        Err(SlipScheduleError {
-            key,
-            reason: format!("slip ratio {ratio} is outside 0..={MAX_SLIP_RATIO}"),
-        })
+        Err(SlipScheduleError { key, reason: format!("slip ratio {ratio} is outside 0..={MAX_SLIP_RATIO}") })
     }
 }
 
 impl SlipSchedule {
     /// A constant slip ratio on both sides.
     pub fn constant(ratio: f64) -> Self {
-        Self {
-            right_ratio: ratio,
-            left_ratio: ratio,
-            changes: Vec::new(),
-        }
+        Self { right_ratio: ratio, left_ratio: ratio, changes: Vec::new() }
     }
 
     /// Rejects ratios out of range, negative times, and changes out of time order or
@@ -137,11 +130,7 @@ impl SlipSchedule {
             if t_s < change.at_s {
                 break;
             }
-            let done = if change.ramp_s > 0.0 {
-                ((t_s - change.at_s) / change.ramp_s).min(1.0)
-            } else {
-                1.0
-            };
+            let done = if change.ramp_s > 0.0 { ((t_s - change.at_s) / change.ramp_s).min(1.0) } else { 1.0 };
             ratio += (change.ratio - ratio) * done;
         }
         ratio
@@ -162,18 +151,8 @@ mod tests {
             right_ratio: 0.1,
             left_ratio: 0.1,
             changes: vec![
-                SlipChange {
-                    at_s: 5.0,
-                    side: SlipSide::Both,
-                    ratio: 0.5,
-                    ramp_s: 0.0,
-                },
-                SlipChange {
-                    at_s: 10.0,
-                    side: SlipSide::Right,
-                    ratio: 0.1,
-                    ramp_s: 2.0,
-                },
+                SlipChange { at_s: 5.0, side: SlipSide::Both, ratio: 0.5, ramp_s: 0.0 },
+                SlipChange { at_s: 10.0, side: SlipSide::Right, ratio: 0.1, ramp_s: 2.0 },
             ],
         }
     }
@@ -192,12 +171,7 @@ mod tests {
     #[test]
     fn overlapping_changes_on_one_side_are_rejected() {
         let mut schedule = traction_loss();
-        schedule.changes[1] = SlipChange {
-            at_s: 4.0,
-            side: SlipSide::Left,
-            ratio: 0.2,
-            ramp_s: 0.0,
-        };
+        schedule.changes[1] = SlipChange { at_s: 4.0, side: SlipSide::Left, ratio: 0.2, ramp_s: 0.0 };
         let error = schedule.validate().unwrap_err();
         assert_eq!(error.key, "changes[1].at_s");
     }

@@ -43,19 +43,10 @@ impl Assertions {
             ("max_rmse_ye_m", self.max_rmse_ye_m),
             ("max_rmse_heading_rad", self.max_rmse_heading_rad),
             ("max_position_error_m", self.max_position_error_m),
-            (
-                "max_final_position_error_m",
-                self.max_final_position_error_m,
-            ),
-            (
-                "max_final_heading_error_rad",
-                self.max_final_heading_error_rad,
-            ),
+            ("max_final_position_error_m", self.max_final_position_error_m),
+            ("max_final_heading_error_rad", self.max_final_heading_error_rad),
             ("max_final_slip_error", self.max_final_slip_error),
-            (
-                "max_peak_wheel_command_rad_s",
-                self.max_peak_wheel_command_rad_s,
-            ),
+            ("max_peak_wheel_command_rad_s", self.max_peak_wheel_command_rad_s),
         ];
         for (key, limit) in limits {
             if let Some(limit) = limit
@@ -70,28 +61,13 @@ impl Assertions {
     pub fn check(&self, metrics: &Metrics) -> Vec<Verdict> {
         let tracked = metrics.tracking_started_s.is_some() && metrics.stop_reason.is_none();
         let mut verdicts = vec![
-            Verdict {
-                name: "tracked_without_safe_stop".into(),
-                limit: None,
-                value: None,
-                passed: tracked,
-            },
-            Verdict {
-                name: "no_divergence".into(),
-                limit: None,
-                value: None,
-                passed: !metrics.diverged,
-            },
+            Verdict { name: "tracked_without_safe_stop".into(), limit: None, value: None, passed: tracked },
+            Verdict { name: "no_divergence".into(), limit: None, value: None, passed: !metrics.diverged },
         ];
         let mut at_most = |name: &str, limit: Option<f64>, value: Option<f64>| {
             if let Some(limit) = limit {
                 let passed = value.is_some_and(|v| v <= limit);
-                verdicts.push(Verdict {
-                    name: name.into(),
-                    limit: Some(limit),
-                    value,
-                    passed,
-                });
+                verdicts.push(Verdict { name: name.into(), limit: Some(limit), value, passed });
             }
         };
         let m = metrics;
@@ -101,41 +77,13 @@ impl Assertions {
         at_most("max_rmse_y_m", self.max_rmse_y_m, when(m.rmse_y_m));
         at_most("max_rmse_xe_m", self.max_rmse_xe_m, when(m.rmse_xe_m));
         at_most("max_rmse_ye_m", self.max_rmse_ye_m, when(m.rmse_ye_m));
-        at_most(
-            "max_rmse_heading_rad",
-            self.max_rmse_heading_rad,
-            when(m.rmse_heading_rad),
-        );
-        at_most(
-            "max_position_error_m",
-            self.max_position_error_m,
-            when(m.max_position_error_m),
-        );
-        at_most(
-            "max_final_position_error_m",
-            self.max_final_position_error_m,
-            when(m.final_position_error_m),
-        );
-        at_most(
-            "max_final_heading_error_rad",
-            self.max_final_heading_error_rad,
-            when(m.final_heading_error_rad.abs()),
-        );
-        at_most(
-            "max_final_slip_error",
-            self.max_final_slip_error,
-            when(m.final_slip_error),
-        );
-        at_most(
-            "max_guard_cycles",
-            self.max_guard_cycles.map(|c| c as f64),
-            when(m.guard_cycles as f64),
-        );
-        at_most(
-            "max_peak_wheel_command_rad_s",
-            self.max_peak_wheel_command_rad_s,
-            when(m.peak_wheel_command_rad_s),
-        );
+        at_most("max_rmse_heading_rad", self.max_rmse_heading_rad, when(m.rmse_heading_rad));
+        at_most("max_position_error_m", self.max_position_error_m, when(m.max_position_error_m));
+        at_most("max_final_position_error_m", self.max_final_position_error_m, when(m.final_position_error_m));
+        at_most("max_final_heading_error_rad", self.max_final_heading_error_rad, when(m.final_heading_error_rad.abs()));
+        at_most("max_final_slip_error", self.max_final_slip_error, when(m.final_slip_error));
+        at_most("max_guard_cycles", self.max_guard_cycles.map(|c| c as f64), when(m.guard_cycles as f64));
+        at_most("max_peak_wheel_command_rad_s", self.max_peak_wheel_command_rad_s, when(m.peak_wheel_command_rad_s));
         verdicts
     }
 }

@@ -8,7 +8,7 @@
 
 use std::time::Duration;
 
-use cmor_bus::MemoryBus;
+use cmor_bus::{EndpointId, MemoryBus};
 use cmor_controller::pose::Pose;
 use cmor_controller::{Controller, Phase, Telemetry};
 use cmor_drive_emulator::slip::slip_parameter;
@@ -43,14 +43,12 @@ impl Truth {
     fn apply(&mut self, message: TestMessage) {
         match message {
             TestMessage::TruePoseXy { x_m, y_m } => (self.pose.x_m, self.pose.y_m) = (x_m, y_m),
-            TestMessage::TrueHeadingSpeed {
-                heading_rad,
-                speed_m_s,
-            } => (self.pose.heading_rad, self.speed_m_s) = (heading_rad, speed_m_s),
-            TestMessage::TrueSlip {
-                right_ratio,
-                left_ratio,
-            } => (self.slip_ratio_right, self.slip_ratio_left) = (right_ratio, left_ratio),
+            TestMessage::TrueHeadingSpeed { heading_rad, speed_m_s } => {
+                (self.pose.heading_rad, self.speed_m_s) = (heading_rad, speed_m_s)
+            }
+            TestMessage::TrueSlip { right_ratio, left_ratio } => {
+                (self.slip_ratio_right, self.slip_ratio_left) = (right_ratio, left_ratio)
+            }
             TestMessage::SetSlip { .. } => {}
         }
     }
@@ -89,52 +87,152 @@ pub struct RunOutcome {
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     #[error("{scenario}: controller configuration: {source}")]
-    Controller {
-        scenario: String,
-        source: cmor_controller::ControllerConfigError,
-    },
+    Controller { scenario: String, source: cmor_controller::ControllerConfigError },
     #[error("{scenario}: emulator configuration: {source}")]
-    Emulator {
-        scenario: String,
-        source: cmor_drive_emulator::EmulatorConfigError,
-    },
-    #[error(
-        "{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds"
-    )]
+    Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
+    #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },
+}
+
+/// Which side of the robot bus goes silent: the stand-in, in lockstep, for a process killed
+/// mid-run (its frames stop; the other side's keep flowing).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Silence {
+    Controller,
+    Emulator,
+}
+
+/// The two cores, their buses and the ground truth, stepped one control cycle at a time.
+#[derive(Debug)]
+pub struct Lockstep {
+    pub controller: Controller,
+    pub emulator: Emulator,
+    robot_bus: MemoryBus,
+    controller_port: EndpointId,
+    emulator_port: EndpointId,
+    test_bus: MemoryBus,
+    emulator_test_port: EndpointId,
+    harness_test_port: EndpointId,
+    truth: Truth,
+    silenced: Option<Silence>,
+}
+
+impl Lockstep {
+    pub fn new(variant: &ScenarioVariant) -> Result<Self, RunError> {
+        let scenario = &variant.scenario;
+        let name = || variant.name.clone();
+        let controller = Controller::new(scenario.controller_config())
+            .map_err(|source| RunError::Controller { scenario: name(), source })?;
+        let emulator = Emulator::new(scenario.emulator_config())
+            .map_err(|source| RunError::Emulator { scenario: name(), source })?;
+        let mut robot_bus = MemoryBus::new();
+        let controller_port = robot_bus.attach();
+        let emulator_port = robot_bus.attach();
+        let mut test_bus = MemoryBus::new();
+        let emulator_test_port = test_bus.attach();
+        let harness_test_port = test_bus.attach();
+        Ok(Self {
+            controller,
+            emulator,
+            robot_bus,
+            controller_port,
+            emulator_port,
+            test_bus,
+            emulator_test_port,
+            harness_test_port,
+            truth: Truth::default(),
+            silenced: None,
+        })
+    }
+
+    pub fn truth(&self) -> Truth {
+        self.truth
+    }
+
+    /// From now on, frames sent by this side are lost.
+    pub fn silence(&mut self, side: Silence) {
+        self.silenced = Some(side);
+    }
+
+    pub fn robot_bus_frames(&self) -> u64 {
+        self.robot_bus.frames_carried()
+    }
+
+    pub fn test_bus_frames(&self) -> u64 {
+        self.test_bus.frames_carried()
+    }
+
+    /// Put a frame on the robot bus as if another node had sent it (can-utils' `cansend`);
+    /// both cores receive it. Returns what each made of it: (emulator, controller).
+    pub fn inject_robot_frame(
+        &mut self,
+        frame: cmor_protocol::Frame,
+        now: Duration,
+    ) -> (Result<(), cmor_protocol::DecodeError>, Result<(), cmor_protocol::DecodeError>) {
+        (self.emulator.handle(BusKind::Robot, &frame, now), self.controller.handle(&frame, now))
+    }
+
+    fn flush_controller(&mut self, now: Duration) {
+        while let Some(frame) = self.controller.poll_transmit() {
+            if self.silenced != Some(Silence::Controller) {
+                self.robot_bus.send(self.controller_port, now, frame);
+            }
+        }
+    }
+
+    fn flush_emulator(&mut self, now: Duration) {
+        while let Some(outgoing) = self.emulator.poll_transmit() {
+            match outgoing.bus {
+                BusKind::Robot if self.silenced == Some(Silence::Emulator) => {}
+                BusKind::Robot => self.robot_bus.send(self.emulator_port, now, outgoing.frame),
+                BusKind::Test => self.test_bus.send(self.emulator_test_port, now, outgoing.frame),
+            }
+        }
+    }
+
+    /// One control cycle at `now`.
+    pub fn step(&mut self, now: Duration) -> Result<(), RunError> {
+        self.controller.tick(now);
+        self.flush_controller(now);
+        self.emulator.tick(now);
+        let mut rounds = 0;
+        loop {
+            self.flush_emulator(now);
+            self.flush_controller(now);
+            if self.robot_bus.is_idle() && self.test_bus.is_idle() {
+                return Ok(());
+            }
+            rounds += 1;
+            if rounds > MAX_ROUNDS_PER_CYCLE {
+                return Err(RunError::CycleDidNotSettle { scenario: String::new(), at: now });
+            }
+            while let Some(carried) = self.robot_bus.receive(self.emulator_port) {
+                // Undecodable frames are counted by the receiving core; the bus goes on.
+                let _ = self.emulator.handle(BusKind::Robot, &carried.frame, now);
+            }
+            while let Some(carried) = self.robot_bus.receive(self.controller_port) {
+                let _ = self.controller.handle(&carried.frame, now);
+            }
+            while let Some(carried) = self.test_bus.receive(self.harness_test_port) {
+                if let Ok(message) = TestMessage::decode(&carried.frame) {
+                    self.truth.apply(message);
+                }
+            }
+            while let Some(carried) = self.test_bus.receive(self.emulator_test_port) {
+                let _ = self.emulator.handle(BusKind::Test, &carried.frame, now);
+            }
+        }
+    }
 }
 
 /// Run one scenario variant to its end (or its divergence).
 pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOutcome, RunError> {
     let scenario = &variant.scenario;
-    let name = || variant.name.clone();
-    let mut controller =
-        Controller::new(scenario.controller_config()).map_err(|source| RunError::Controller {
-            scenario: name(),
-            source,
-        })?;
-    let mut emulator =
-        Emulator::new(scenario.emulator_config()).map_err(|source| RunError::Emulator {
-            scenario: name(),
-            source,
-        })?;
-
-    let mut robot_bus = MemoryBus::new();
-    let controller_port = robot_bus.attach();
-    let emulator_port = robot_bus.attach();
-    let mut test_bus = MemoryBus::new();
-    let emulator_test_port = test_bus.attach();
-    let harness_test_port = test_bus.attach();
-
+    let mut lockstep = Lockstep::new(variant)?;
     let period = scenario.control_period();
     let cycles = (scenario.duration_s / scenario.control_period_s).round() as u64;
-    let mut truth = Truth::default();
     let mut accumulator = MetricsAccumulator::new();
-    let mut samples = Vec::with_capacity(if options.keep_samples {
-        cycles as usize + 1
-    } else {
-        0
-    });
+    let mut samples = Vec::with_capacity(if options.keep_samples { cycles as usize + 1 } else { 0 });
     let mut tracking_started_s = None;
     let mut peak_wheel_command_rad_s: f64 = 0.0;
     let mut peak_yaw_rate_command_rad_s: f64 = 0.0;
@@ -144,55 +242,16 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
     for k in 0..=cycles {
         let now = period * k as u32;
         last_now = now;
-        controller.tick(now);
-        while let Some(frame) = controller.poll_transmit() {
-            robot_bus.send(controller_port, now, frame);
-        }
-        emulator.tick(now);
-        let mut rounds = 0;
-        loop {
-            while let Some(outgoing) = emulator.poll_transmit() {
-                match outgoing.bus {
-                    BusKind::Robot => robot_bus.send(emulator_port, now, outgoing.frame),
-                    BusKind::Test => test_bus.send(emulator_test_port, now, outgoing.frame),
-                }
+        lockstep.step(now).map_err(|error| match error {
+            RunError::CycleDidNotSettle { at, .. } => {
+                RunError::CycleDidNotSettle { scenario: variant.name.clone(), at }
             }
-            while let Some(frame) = controller.poll_transmit() {
-                robot_bus.send(controller_port, now, frame);
-            }
-            if robot_bus.is_idle() && test_bus.is_idle() {
-                break;
-            }
-            rounds += 1;
-            if rounds > MAX_ROUNDS_PER_CYCLE {
-                return Err(RunError::CycleDidNotSettle {
-                    scenario: name(),
-                    at: now,
-                });
-            }
-            while let Some(carried) = robot_bus.receive(emulator_port) {
-                // Undecodable frames are counted by the emulator; the bus goes on.
-                let _ = emulator.handle(BusKind::Robot, &carried.frame, now);
-            }
-            while let Some(carried) = robot_bus.receive(controller_port) {
-                let _ = controller.handle(&carried.frame, now);
-            }
-            while let Some(carried) = test_bus.receive(harness_test_port) {
-                if let Ok(message) = TestMessage::decode(&carried.frame) {
-                    truth.apply(message);
-                }
-            }
-            while let Some(carried) = test_bus.receive(emulator_test_port) {
-                let _ = emulator.handle(BusKind::Test, &carried.frame, now);
-            }
-        }
-
-        let telemetry = *controller.telemetry();
+            other => other,
+        })?;
+        let telemetry = *lockstep.controller.telemetry();
+        let truth = lockstep.truth();
         if options.keep_samples {
-            samples.push(Sample {
-                controller: telemetry,
-                truth,
-            });
+            samples.push(Sample { controller: telemetry, truth });
         }
         if telemetry.phase == Phase::Tracking {
             let started = *tracking_started_s.get_or_insert(now.as_secs_f64());
@@ -200,11 +259,8 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
                 .max(telemetry.setpoints.right_rad_s.abs())
                 .max(telemetry.setpoints.left_rad_s.abs());
             let yaw = telemetry.command.yaw_rate_rad_s.abs();
-            peak_yaw_rate_command_rad_s = if yaw.is_finite() {
-                peak_yaw_rate_command_rad_s.max(yaw)
-            } else {
-                f64::INFINITY
-            };
+            peak_yaw_rate_command_rad_s =
+                if yaw.is_finite() { peak_yaw_rate_command_rad_s.max(yaw) } else { f64::INFINITY };
             if now.as_secs_f64() - started >= scenario.metrics.settle_s {
                 accumulator.add(&truth.pose, &telemetry.reference.pose);
             }
@@ -217,6 +273,8 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
         }
     }
 
+    let controller = &lockstep.controller;
+    let truth = lockstep.truth();
     let counters = controller.counters();
     let final_p_hat = controller.telemetry().p_hat;
     let metrics = accumulator.metrics_mut();
@@ -235,9 +293,9 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
         Phase::SafeStop { reason } => Some(reason.to_string()),
         _ => None,
     };
-    metrics.robot_bus_frames = robot_bus.frames_carried();
-    metrics.test_bus_frames = test_bus.frames_carried();
-    metrics.decode_errors = counters.decode_errors + emulator.stats().decode_errors;
+    metrics.robot_bus_frames = lockstep.robot_bus_frames();
+    metrics.test_bus_frames = lockstep.test_bus_frames();
+    metrics.decode_errors = counters.decode_errors + lockstep.emulator.stats().decode_errors;
     let metrics = accumulator.finish();
     let verdicts = scenario.assertions.check(&metrics);
     Ok(RunOutcome {

@@ -11,11 +11,7 @@ use cmor_harness::report;
 use cmor_harness::scenario::{self, ScenarioVariant};
 
 #[derive(Debug, Parser)]
-#[command(
-    name = "harness",
-    version,
-    about = "Hardware-in-the-loop harness for the CMo-R climbing robot"
-)]
+#[command(name = "harness", version, about = "Hardware-in-the-loop harness for the CMo-R climbing robot")]
 struct Cli {
     #[command(subcommand)]
     command: Commands,
@@ -55,9 +51,7 @@ fn parse_law(name: &str) -> Result<LawKind, String> {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .with_writer(std::io::stderr)
         .init();
     match run(Cli::parse()) {
@@ -81,10 +75,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let mut failed = 0;
             for variant in &variants {
                 let variant = match law {
-                    Some(law) => ScenarioVariant {
-                        scenario: variant.scenario.with_law(law),
-                        ..variant.clone()
-                    },
+                    Some(law) => ScenarioVariant { scenario: variant.scenario.with_law(law), ..variant.clone() },
                     None => variant.clone(),
                 };
                 let outcome = lockstep::run(&variant, LockstepOptions::default())?;
@@ -92,18 +83,10 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 write_json(&out, &outcome)?;
                 failed += usize::from(!outcome.passed);
             }
-            println!(
-                "scenarios: {} passed, {} failed",
-                variants.len() - failed,
-                failed
-            );
+            println!("scenarios: {} passed, {} failed", variants.len() - failed, failed);
             Ok(failed == 0)
         }
-        Commands::Compare {
-            file,
-            controllers,
-            out,
-        } => {
+        Commands::Compare { file, controllers, out } => {
             if controllers.is_empty() {
                 bail!("--controllers lists no law");
             }
@@ -111,10 +94,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             for variant in scenario::load(&file)? {
                 let mut outcomes = Vec::new();
                 for law in &controllers {
-                    let with_law = ScenarioVariant {
-                        scenario: variant.scenario.with_law(*law),
-                        ..variant.clone()
-                    };
+                    let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
                     let outcome = lockstep::run(&with_law, LockstepOptions::default())?;
                     write_json(&out, &outcome)?;
                     all_passed &= outcome.passed;
@@ -128,16 +108,8 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
 }
 
 fn result_path(out: &Path, scenario: &str, law: &str) -> PathBuf {
-    let safe: String = scenario
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || "-_.=".contains(c) {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
+    let safe: String =
+        scenario.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.=".contains(c) { c } else { '_' }).collect();
     out.join(format!("{safe}.{law}.json"))
 }
 

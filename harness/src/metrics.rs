@@ -56,13 +56,9 @@ impl MetricsAccumulator {
     pub fn add(&mut self, truth: &Pose, reference: &Pose) {
         let error = TrackingError::between(truth, reference);
         let (dx, dy) = (reference.x_m - truth.x_m, reference.y_m - truth.y_m);
-        for (sum, value) in self.sum_sq.iter_mut().zip([
-            error.longitudinal_m,
-            error.lateral_m,
-            error.heading_rad,
-            dx,
-            dy,
-        ]) {
+        for (sum, value) in
+            self.sum_sq.iter_mut().zip([error.longitudinal_m, error.lateral_m, error.heading_rad, dx, dy])
+        {
             *sum += value * value;
         }
         let m = &mut self.metrics;
@@ -81,13 +77,7 @@ impl MetricsAccumulator {
         let n = self.metrics.samples.max(1) as f64;
         let [xe, ye, heading, x, y] = self.sum_sq.map(|s| (s / n).sqrt());
         let m = &mut self.metrics;
-        (
-            m.rmse_xe_m,
-            m.rmse_ye_m,
-            m.rmse_heading_rad,
-            m.rmse_x_m,
-            m.rmse_y_m,
-        ) = (xe, ye, heading, x, y);
+        (m.rmse_xe_m, m.rmse_ye_m, m.rmse_heading_rad, m.rmse_x_m, m.rmse_y_m) = (xe, ye, heading, x, y);
         self.metrics
     }
 }
@@ -106,9 +96,6 @@ mod tests {
         }
         let metrics = accumulator.finish();
         assert!((metrics.rmse_ye_m - 0.02).abs() < 1e-12 && metrics.rmse_xe_m.abs() < 1e-12);
-        assert!(
-            (metrics.rmse_y_m - 0.02).abs() < 1e-12
-                && (metrics.max_position_error_m - 0.02).abs() < 1e-12
-        );
+        assert!((metrics.rmse_y_m - 0.02).abs() < 1e-12 && (metrics.max_position_error_m - 0.02).abs() < 1e-12);
     }
 }

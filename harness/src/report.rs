@@ -12,73 +12,29 @@ fn mm(value_m: f64) -> String {
 }
 
 const ROWS: &[Row] = &[
-    ("tracking from (s)", |o| {
-        o.metrics
-            .tracking_started_s
-            .map_or("never".into(), |t| format!("{t:.3}"))
-    }),
+    ("tracking from (s)", |o| o.metrics.tracking_started_s.map_or("never".into(), |t| format!("{t:.3}"))),
     ("simulated (s)", |o| format!("{:.2}", o.simulated_s)),
     ("RMSE Xe (mm)", |o| mm(o.metrics.rmse_xe_m)),
     ("RMSE Ye (mm)", |o| mm(o.metrics.rmse_ye_m)),
-    ("RMSE θe (rad)", |o| {
-        format!("{:.4}", o.metrics.rmse_heading_rad)
-    }),
+    ("RMSE θe (rad)", |o| format!("{:.4}", o.metrics.rmse_heading_rad)),
     ("RMSE x (mm)", |o| mm(o.metrics.rmse_x_m)),
     ("RMSE y (mm)", |o| mm(o.metrics.rmse_y_m)),
-    ("max position error (mm)", |o| {
-        mm(o.metrics.max_position_error_m)
-    }),
-    ("final position error (mm)", |o| {
-        mm(o.metrics.final_position_error_m)
-    }),
-    ("final θe (rad)", |o| {
-        format!("{:.4}", o.metrics.final_heading_error_rad)
-    }),
-    ("final p̂ / true p", |o| {
-        format!(
-            "{:.4} / {:.4}",
-            o.metrics.final_p_hat, o.metrics.final_true_p
-        )
-    }),
-    ("|p̂ − p| / p (%)", |o| {
-        format!("{:.2}", o.metrics.final_slip_error * 100.0)
-    }),
-    ("guarded cycles", |o| {
-        format!(
-            "{} ({:.1} %)",
-            o.metrics.guard_cycles,
-            o.metrics.guard_fraction * 100.0
-        )
-    }),
-    ("saturated cycles", |o| {
-        o.metrics.saturated_cycles.to_string()
-    }),
-    ("peak wheel command (rad/s)", |o| {
-        format!("{:.2}", o.metrics.peak_wheel_command_rad_s)
-    }),
-    ("peak |ω| asked (rad/s)", |o| {
-        format!("{:.3e}", o.metrics.peak_yaw_rate_command_rad_s)
-    }),
-    ("diverged", |o| {
-        if o.metrics.diverged {
-            "YES".into()
-        } else {
-            "no".into()
-        }
-    }),
-    ("safe stop", |o| {
-        o.metrics.stop_reason.clone().unwrap_or_else(|| "-".into())
-    }),
+    ("max position error (mm)", |o| mm(o.metrics.max_position_error_m)),
+    ("final position error (mm)", |o| mm(o.metrics.final_position_error_m)),
+    ("final θe (rad)", |o| format!("{:.4}", o.metrics.final_heading_error_rad)),
+    ("final p̂ / true p", |o| format!("{:.4} / {:.4}", o.metrics.final_p_hat, o.metrics.final_true_p)),
+    ("|p̂ − p| / p (%)", |o| format!("{:.2}", o.metrics.final_slip_error * 100.0)),
+    ("guarded cycles", |o| format!("{} ({:.1} %)", o.metrics.guard_cycles, o.metrics.guard_fraction * 100.0)),
+    ("saturated cycles", |o| o.metrics.saturated_cycles.to_string()),
+    ("peak wheel command (rad/s)", |o| format!("{:.2}", o.metrics.peak_wheel_command_rad_s)),
+    ("peak |ω| asked (rad/s)", |o| format!("{:.3e}", o.metrics.peak_yaw_rate_command_rad_s)),
+    ("diverged", |o| if o.metrics.diverged { "YES".into() } else { "no".into() }),
+    ("safe stop", |o| o.metrics.stop_reason.clone().unwrap_or_else(|| "-".into())),
     ("verdict", |o| {
         if o.passed {
             "PASS".into()
         } else {
-            let failed: Vec<&str> = o
-                .verdicts
-                .iter()
-                .filter(|v| !v.passed)
-                .map(|v| v.name.as_str())
-                .collect();
+            let failed: Vec<&str> = o.verdicts.iter().filter(|v| !v.passed).map(|v| v.name.as_str()).collect();
             format!("FAIL: {}", failed.join(", "))
         }
     }),
@@ -95,11 +51,7 @@ pub fn run_table(outcome: &RunOutcome) -> String {
         outcome.seed,
         outcome.control_period_s * 1e3
     );
-    let width = ROWS
-        .iter()
-        .map(|(label, _)| label.chars().count())
-        .max()
-        .unwrap_or(0);
+    let width = ROWS.iter().map(|(label, _)| label.chars().count()).max().unwrap_or(0);
     for (label, value) in ROWS {
         let _ = writeln!(text, "  {label:<width$}  {}", value(outcome));
     }

@@ -82,10 +82,7 @@ pub struct MetricsConfig {
 
 impl Default for MetricsConfig {
     fn default() -> Self {
-        Self {
-            settle_s: 0.0,
-            divergence_m: 2.0,
-        }
+        Self { settle_s: 0.0, divergence_m: 2.0 }
     }
 }
 
@@ -126,6 +123,7 @@ impl Scenario {
                 y_m: start.y_m + self.start_offset.y_m,
                 heading_rad: start.heading_rad + self.start_offset.heading_rad,
             },
+            sync_period: self.control_period(),
             seed: self.seed,
             ..EmulatorConfig::default()
         }
@@ -141,20 +139,12 @@ impl Scenario {
     /// Semantic checks beyond the file's syntax; the error names the key.
     fn validate(&self) -> Result<(), (String, String)> {
         if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
-            return Err((
-                "duration_s".into(),
-                format!("{} must be > 0", self.duration_s),
-            ));
+            return Err(("duration_s".into(), format!("{} must be > 0", self.duration_s)));
         }
         if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {
-            return Err((
-                "control_period_s".into(),
-                format!("{} s is outside (0, 0.1]", self.control_period_s),
-            ));
+            return Err(("control_period_s".into(), format!("{} s is outside (0, 0.1]", self.control_period_s)));
         }
-        self.controller_config()
-            .validate()
-            .map_err(|e| (e.key, e.reason))?;
+        self.controller_config().validate().map_err(|e| (e.key, e.reason))?;
         cmor_drive_emulator::Emulator::new(self.emulator_config()).map_err(|e| {
             let text = e.to_string();
             match text.split_once(": ") {
@@ -162,9 +152,7 @@ impl Scenario {
                 None => (String::new(), text),
             }
         })?;
-        self.assertions
-            .validate()
-            .map_err(|(key, reason)| (format!("assert.{key}"), reason))?;
+        self.assertions.validate().map_err(|(key, reason)| (format!("assert.{key}"), reason))?;
         Ok(())
     }
 }
@@ -181,71 +169,45 @@ pub struct ScenarioVariant {
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     #[error("{path}: cannot read: {source}")]
-    Read {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Read { path: PathBuf, source: std::io::Error },
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}:{}: {key}: {reason}", line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
-    Invalid {
-        path: PathBuf,
-        line: Option<usize>,
-        key: String,
-        reason: String,
-    },
+    Invalid { path: PathBuf, line: Option<usize>, key: String, reason: String },
 }
 
 /// Read a scenario file and expand its sweep.
 pub fn load(path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let text =
+        std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
     parse(&text, path)
 }
 
 /// Parse scenario text; `path` is only used in messages.
 pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
-    let parse_error = |message: String| ScenarioError::Parse {
-        path: path.to_path_buf(),
-        message: message.trim_end().to_string(),
-    };
+    let parse_error =
+        |message: String| ScenarioError::Parse { path: path.to_path_buf(), message: with_key_line(text, message) };
     // Deserialising straight from the text keeps toml's line and column in the message.
     let base: Scenario = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
     let invalid = |key: String, reason: String, sweep_key: Option<&str>| ScenarioError::Invalid {
         path: path.to_path_buf(),
-        line: locate_key(text, &key)
-            .or_else(|| sweep_key.and_then(|k| locate_key(text, &format!("sweep.\"{k}\"")))),
+        line: locate_key(text, &key).or_else(|| sweep_key.and_then(|k| locate_key(text, &format!("sweep.\"{k}\"")))),
         key,
         reason,
     };
     if base.sweep.is_empty() {
-        base.validate()
-            .map_err(|(key, reason)| invalid(key, reason, None))?;
-        return Ok(vec![ScenarioVariant {
-            name: base.name.clone(),
-            source: path.to_path_buf(),
-            scenario: base,
-        }]);
+        base.validate().map_err(|(key, reason)| invalid(key, reason, None))?;
+        return Ok(vec![ScenarioVariant { name: base.name.clone(), source: path.to_path_buf(), scenario: base }]);
     }
     let mut table: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
     table.remove("sweep");
     let mut axes = Vec::new();
     for (key, values) in &base.sweep {
         let toml::Value::Array(values) = values else {
-            return Err(invalid(
-                format!("sweep.{key}"),
-                "must be an array of values".into(),
-                Some(key),
-            ));
+            return Err(invalid(format!("sweep.{key}"), "must be an array of values".into(), Some(key)));
         };
         if values.is_empty() {
-            return Err(invalid(
-                format!("sweep.{key}"),
-                "must list at least one value".into(),
-                Some(key),
-            ));
+            return Err(invalid(format!("sweep.{key}"), "must list at least one value".into(), Some(key)));
         }
         axes.push((key.clone(), values.clone()));
     }
@@ -260,25 +222,11 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
             rest /= values.len();
             set_dotted(&mut variant_table, key, value.clone())
                 .map_err(|reason| invalid(format!("sweep.{key}"), reason, Some(key)))?;
-            labels.push(format!(
-                "{}={}",
-                key.rsplit('.').next().unwrap_or(key),
-                value
-            ));
+            labels.push(format!("{}={}", key.rsplit('.').next().unwrap_or(key), value));
         }
-        let scenario: Scenario =
-            toml::Value::Table(variant_table)
-                .try_into()
-                .map_err(|e: toml::de::Error| {
-                    invalid(
-                        axes.iter()
-                            .map(|(k, _)| k.as_str())
-                            .collect::<Vec<_>>()
-                            .join(", "),
-                        e.to_string(),
-                        None,
-                    )
-                })?;
+        let scenario: Scenario = toml::Value::Table(variant_table).try_into().map_err(|e: toml::de::Error| {
+            invalid(axes.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", "), e.to_string(), None)
+        })?;
         scenario.validate().map_err(|(key, reason)| {
             invalid(
                 key.clone(),
@@ -295,6 +243,22 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
     Ok(variants)
 }
 
+/// toml reports an unknown key inside a flattened table (`[trajectory]`) at the table's header;
+/// point at the key's own line as well.
+fn with_key_line(text: &str, message: String) -> String {
+    let message = message.trim_end().to_string();
+    let Some(key) = message.split("unknown field `").nth(1).and_then(|rest| rest.split('`').next()) else {
+        return message;
+    };
+    let line = text.lines().position(|line| line.trim_start().split(['=', ' ']).next() == Some(key));
+    match line {
+        Some(index) if !message.contains(&format!("line {}", index + 1)) => {
+            format!("{message}\n(`{key}` is set at line {})", index + 1)
+        }
+        _ => message,
+    }
+}
+
 fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Result<(), String> {
     let mut parts: Vec<&str> = dotted.split('.').collect();
     let Some(last) = parts.pop() else {
@@ -302,12 +266,8 @@ fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Resu
     };
     let mut current = table;
     for part in parts {
-        let entry = current
-            .entry(part.to_string())
-            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-        current = entry
-            .as_table_mut()
-            .ok_or_else(|| format!("`{part}` is not a table"))?;
+        let entry = current.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        current = entry.as_table_mut().ok_or_else(|| format!("`{part}` is not a table"))?;
     }
     current.insert(last.to_string(), value);
     Ok(())
@@ -329,13 +289,7 @@ pub fn locate_key(text: &str, dotted: &str) -> Option<usize> {
     for (number, line) in text.lines().enumerate() {
         let trimmed = line.trim();
         if let Some(header) = trimmed.strip_prefix('[') {
-            current = header
-                .trim_start_matches('[')
-                .split(']')
-                .next()
-                .unwrap_or("")
-                .trim()
-                .to_string();
+            current = header.trim_start_matches('[').split(']').next().unwrap_or("").trim().to_string();
             continue;
         }
         if let Some((name, _)) = trimmed.split_once('=') {
@@ -349,9 +303,7 @@ pub fn locate_key(text: &str, dotted: &str) -> Option<usize> {
         }
     }
     // A table set by a header only, e.g. an error on `plant` itself.
-    text.lines()
-        .position(|line| line.trim() == format!("[{dotted}]"))
-        .map(|n| n + 1)
+    text.lines().position(|line| line.trim() == format!("[{dotted}]")).map(|n| n + 1)
 }
 
 #[cfg(test)]
@@ -383,7 +335,7 @@ speed_m_s = 1.0
         let text = MINIMAL.replace("speed_m_s = 1.0", "speed_m_s = 1.0\nspeed_mps = 2.0");
         let error = parse(&text, Path::new("bad.toml")).unwrap_err().to_string();
         assert!(error.starts_with("bad.toml:"), "{error}");
-        assert!(error.contains("line 11"), "{error}");
+        assert!(error.contains("set at line 10"), "{error}");
         assert!(error.contains("speed_mps"), "{error}");
     }
 
@@ -391,16 +343,9 @@ speed_m_s = 1.0
     fn invalid_value_names_file_line_and_key() {
         let text = MINIMAL.replace("radius_m = 1.5", "radius_m = 0.2");
         let error = parse(&text, Path::new("tight.toml")).unwrap_err();
-        let ScenarioError::Invalid { line, key, .. } = &error else {
-            panic!("{error}")
-        };
+        let ScenarioError::Invalid { line, key, .. } = &error else { panic!("{error}") };
         assert_eq!((line, key.as_str()), (&Some(8), "trajectory.radius_m"));
-        assert!(
-            error
-                .to_string()
-                .starts_with("tight.toml:8: trajectory.radius_m:"),
-            "{error}"
-        );
+        assert!(error.to_string().starts_with("tight.toml:8: trajectory.radius_m:"), "{error}");
     }
 
     #[test]
@@ -410,10 +355,7 @@ speed_m_s = 1.0
         );
         let variants = parse(&text, Path::new("sweep.toml")).unwrap();
         assert_eq!(variants.len(), 6);
-        let periods: Vec<f64> = variants
-            .iter()
-            .map(|v| v.scenario.control_period_s)
-            .collect();
+        let periods: Vec<f64> = variants.iter().map(|v| v.scenario.control_period_s).collect();
         assert_eq!(periods.iter().filter(|p| **p == 0.01).count(), 3);
         assert!(variants.iter().all(|v| v.name.starts_with("circle[")));
     }
@@ -421,12 +363,7 @@ speed_m_s = 1.0
     #[test]
     fn sweep_value_that_breaks_a_limit_points_at_the_sweep() {
         let text = format!("{MINIMAL}\n[sweep]\n\"trajectory.radius_m\" = [1.5, 0.1]\n");
-        let error = parse(&text, Path::new("sweep.toml"))
-            .unwrap_err()
-            .to_string();
-        assert!(
-            error.contains("trajectory.radius_m") && error.contains("radius_m=0.1"),
-            "{error}"
-        );
+        let error = parse(&text, Path::new("sweep.toml")).unwrap_err().to_string();
+        assert!(error.contains("trajectory.radius_m") && error.contains("radius_m=0.1"), "{error}");
     }
 }

@@ -33,11 +33,7 @@ impl ModeOfOperation {
     pub const CSV_CODE: i8 = 9;
 
     pub fn from_code(code: i8) -> Self {
-        if code == Self::CSV_CODE {
-            Self::CyclicSynchronousVelocity
-        } else {
-            Self::Other(code)
-        }
+        if code == Self::CSV_CODE { Self::CyclicSynchronousVelocity } else { Self::Other(code) }
     }
 
     pub fn code(self) -> i8 {
@@ -249,9 +245,7 @@ impl State {
     pub fn on_stop_complete(self, quick_stop: QuickStopOption) -> Self {
         match (self, quick_stop) {
             (Self::FaultReactionActive, _) => Self::Fault,
-            (Self::QuickStopActive, QuickStopOption::RampThenDisable { .. }) => {
-                Self::SwitchOnDisabled
-            }
+            (Self::QuickStopActive, QuickStopOption::RampThenDisable { .. }) => Self::SwitchOnDisabled,
             (state, _) => state,
         }
     }
@@ -294,11 +288,7 @@ mod tests {
     #[test]
     fn enable_sequence_reaches_operation_enabled() {
         let mut state = State::SwitchOnDisabled;
-        for command in [
-            Command::Shutdown,
-            Command::SwitchOn,
-            Command::EnableOperation,
-        ] {
+        for command in [Command::Shutdown, Command::SwitchOn, Command::EnableOperation] {
             state = state.on_command(Controlword::for_command(command).command(), STAY);
         }
         assert_eq!(state, State::OperationEnabled);
@@ -316,16 +306,9 @@ mod tests {
         assert_eq!(active, State::QuickStopActive);
         assert_eq!(active.on_stop_complete(DISABLE), State::SwitchOnDisabled);
         assert_eq!(active.on_stop_complete(STAY), State::QuickStopActive);
-        assert_eq!(
-            active.on_command(Command::EnableOperation, STAY),
-            State::OperationEnabled
-        );
-        assert_eq!(
-            active.on_command(Command::EnableOperation, DISABLE),
-            State::QuickStopActive
-        );
-        let coast =
-            State::OperationEnabled.on_command(Command::QuickStop, QuickStopOption::DisableDrive);
+        assert_eq!(active.on_command(Command::EnableOperation, STAY), State::OperationEnabled);
+        assert_eq!(active.on_command(Command::EnableOperation, DISABLE), State::QuickStopActive);
+        let coast = State::OperationEnabled.on_command(Command::QuickStop, QuickStopOption::DisableDrive);
         assert_eq!(coast, State::SwitchOnDisabled);
     }
 
@@ -335,14 +318,8 @@ mod tests {
         assert_eq!(reacting, State::FaultReactionActive);
         let fault = reacting.on_stop_complete(STAY);
         assert_eq!(fault, State::Fault);
-        assert_eq!(
-            fault.on_command(Command::EnableOperation, STAY),
-            State::Fault
-        );
-        assert_eq!(
-            fault.on_command(Command::FaultReset, STAY),
-            State::SwitchOnDisabled
-        );
+        assert_eq!(fault.on_command(Command::EnableOperation, STAY), State::Fault);
+        assert_eq!(fault.on_command(Command::FaultReset, STAY), State::SwitchOnDisabled);
     }
 
     #[test]
@@ -362,10 +339,7 @@ mod tests {
     #[test]
     fn quick_stop_option_codes_round_trip() {
         for code in [0, 1, 2, 5, 6] {
-            assert_eq!(
-                QuickStopOption::from_code(code).map(QuickStopOption::code),
-                Some(code)
-            );
+            assert_eq!(QuickStopOption::from_code(code).map(QuickStopOption::code), Some(code));
         }
         assert_eq!(QuickStopOption::from_code(3), None);
     }

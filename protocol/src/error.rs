@@ -9,18 +9,9 @@ use crate::frame::CanId;
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum DecodeError {
     #[error("frame {id}: expected {expected} data bytes for {what}, got {got}")]
-    Length {
-        id: CanId,
-        what: &'static str,
-        expected: usize,
-        got: usize,
-    },
+    Length { id: CanId, what: &'static str, expected: usize, got: usize },
     #[error("frame {id}: {what} has invalid value 0x{value:X}")]
-    InvalidValue {
-        id: CanId,
-        what: &'static str,
-        value: u32,
-    },
+    InvalidValue { id: CanId, what: &'static str, value: u32 },
     #[error("frame {id}: identifier belongs to no known node or message of this bus")]
     UnknownId { id: CanId },
     #[error("frame {id}: extended identifiers are not used by CANopen here")]
@@ -28,21 +19,7 @@ pub enum DecodeError {
 }
 
 impl DecodeError {
-    pub(crate) fn check_len(
-        id: CanId,
-        what: &'static str,
-        data: &[u8],
-        expected: usize,
-    ) -> Result<(), Self> {
-        if data.len() == expected {
-            Ok(())
-        } else {
-            Err(Self::Length {
-                id,
-                what,
-                expected,
-                got: data.len(),
-            })
-        }
+    pub(crate) fn check_len(id: CanId, what: &'static str, data: &[u8], expected: usize) -> Result<(), Self> {
+        if data.len() == expected { Ok(()) } else { Err(Self::Length { id, what, expected, got: data.len() }) }
     }
 }

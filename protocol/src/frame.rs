@@ -22,10 +22,7 @@ impl CanId {
     /// A standard identifier; fails above 0x7FF.
     pub fn standard(id: u16) -> Result<Self, FrameError> {
         if id > 0x7FF {
-            return Err(FrameError::IdOutOfRange {
-                id: u32::from(id),
-                bits: 11,
-            });
+            return Err(FrameError::IdOutOfRange { id: u32::from(id), bits: 11 });
         }
         Ok(Self::Standard(id))
     }
@@ -72,18 +69,11 @@ impl Frame {
     /// A frame with the given identifier and payload; fails on more than 8 bytes.
     pub fn new(id: CanId, payload: &[u8]) -> Result<Self, FrameError> {
         if payload.len() > MAX_CLASSIC_DATA_LEN {
-            return Err(FrameError::PayloadTooLong {
-                id,
-                len: payload.len(),
-            });
+            return Err(FrameError::PayloadTooLong { id, len: payload.len() });
         }
         let mut data = [0; MAX_CLASSIC_DATA_LEN];
         data[..payload.len()].copy_from_slice(payload);
-        Ok(Self {
-            id,
-            len: payload.len() as u8,
-            data,
-        })
+        Ok(Self { id, len: payload.len() as u8, data })
     }
 
     /// A standard-identifier frame from values the caller knows are in range (protocol constants).
@@ -143,22 +133,13 @@ mod tests {
 
     #[test]
     fn standard_id_above_11_bits_is_rejected() {
-        assert_eq!(
-            CanId::standard(0x800),
-            Err(FrameError::IdOutOfRange {
-                id: 0x800,
-                bits: 11
-            })
-        );
+        assert_eq!(CanId::standard(0x800), Err(FrameError::IdOutOfRange { id: 0x800, bits: 11 }));
     }
 
     #[test]
     fn payload_over_eight_bytes_is_rejected() {
         let id = CanId::Standard(0x181);
-        assert!(matches!(
-            Frame::new(id, &[0; 9]),
-            Err(FrameError::PayloadTooLong { len: 9, .. })
-        ));
+        assert!(matches!(Frame::new(id, &[0; 9]), Err(FrameError::PayloadTooLong { len: 9, .. })));
     }
 
     #[test]

@@ -68,12 +68,7 @@ pub enum Side {
 
 impl Wheel {
     /// In the paper's order (eq. 1): wheel 1..4.
-    pub const ALL: [Self; 4] = [
-        Self::FrontLeft,
-        Self::FrontRight,
-        Self::RearRight,
-        Self::RearLeft,
-    ];
+    pub const ALL: [Self; 4] = [Self::FrontLeft, Self::FrontRight, Self::RearRight, Self::RearLeft];
 
     /// 0..4 in the paper's order.
     pub fn index(self) -> usize {
@@ -109,27 +104,12 @@ impl Wheel {
     }
 
     fn of_force_sensor(node: NodeId) -> Option<Self> {
-        Self::ALL
-            .into_iter()
-            .find(|w| w.force_sensor_node() == node)
+        Self::ALL.into_iter().find(|w| w.force_sensor_node() == node)
     }
 }
 
-const fn object(
-    index: u16,
-    sub: u8,
-    name: &'static str,
-    bits: u8,
-    signed: bool,
-    unit: &'static str,
-) -> MappedObject {
-    MappedObject {
-        address: ObjectAddress { index, sub },
-        name,
-        bits,
-        signed,
-        unit,
-    }
+const fn object(index: u16, sub: u8, name: &'static str, bits: u8, signed: bool, unit: &'static str) -> MappedObject {
+    MappedObject { address: ObjectAddress { index, sub }, name, bits, signed, unit }
 }
 
 /// Drive RPDO1: controlword, target velocity (CSV).
@@ -137,14 +117,7 @@ pub const DRIVE_RPDO1: PdoLayout = PdoLayout {
     name: "drive RPDO1",
     objects: &[
         object(cia402_objects::CONTROLWORD, 0, "controlword", 16, false, ""),
-        object(
-            cia402_objects::TARGET_VELOCITY,
-            0,
-            "target_velocity",
-            32,
-            true,
-            "0.001 rad/s",
-        ),
+        object(cia402_objects::TARGET_VELOCITY, 0, "target_velocity", 32, true, "0.001 rad/s"),
     ],
 };
 /// Drive TPDO1: statusword, velocity actual.
@@ -152,76 +125,31 @@ pub const DRIVE_TPDO1: PdoLayout = PdoLayout {
     name: "drive TPDO1",
     objects: &[
         object(cia402_objects::STATUSWORD, 0, "statusword", 16, false, ""),
-        object(
-            cia402_objects::VELOCITY_ACTUAL,
-            0,
-            "velocity_actual",
-            32,
-            true,
-            "0.001 rad/s",
-        ),
+        object(cia402_objects::VELOCITY_ACTUAL, 0, "velocity_actual", 32, true, "0.001 rad/s"),
     ],
 };
 /// Drive TPDO2: position actual, torque actual.
 pub const DRIVE_TPDO2: PdoLayout = PdoLayout {
     name: "drive TPDO2",
     objects: &[
-        object(
-            cia402_objects::POSITION_ACTUAL,
-            0,
-            "position_actual",
-            32,
-            true,
-            "1 urad",
-        ),
-        object(
-            cia402_objects::TORQUE_ACTUAL,
-            0,
-            "torque_actual",
-            16,
-            true,
-            "0.1 % rated",
-        ),
+        object(cia402_objects::POSITION_ACTUAL, 0, "position_actual", 32, true, "1 urad"),
+        object(cia402_objects::TORQUE_ACTUAL, 0, "torque_actual", 16, true, "0.1 % rated"),
     ],
 };
 /// Force sensor TPDO1: the three magnet groups' forces and a status byte.
 pub const FORCE_TPDO1: PdoLayout = PdoLayout {
     name: "force sensor TPDO1",
     objects: &[
-        object(
-            MAGNET_FORCE_INDEX,
-            1,
-            "magnet_group_1_force",
-            16,
-            false,
-            "0.1 N",
-        ),
-        object(
-            MAGNET_FORCE_INDEX,
-            2,
-            "magnet_group_2_force",
-            16,
-            false,
-            "0.1 N",
-        ),
-        object(
-            MAGNET_FORCE_INDEX,
-            3,
-            "magnet_group_3_force",
-            16,
-            false,
-            "0.1 N",
-        ),
+        object(MAGNET_FORCE_INDEX, 1, "magnet_group_1_force", 16, false, "0.1 N"),
+        object(MAGNET_FORCE_INDEX, 2, "magnet_group_2_force", 16, false, "0.1 N"),
+        object(MAGNET_FORCE_INDEX, 3, "magnet_group_3_force", 16, false, "0.1 N"),
         object(FORCE_SENSOR_STATUS_INDEX, 0, "status", 8, false, ""),
     ],
 };
 /// Pose TPDO1: position in the plane's frame.
 pub const POSE_TPDO1: PdoLayout = PdoLayout {
     name: "pose TPDO1",
-    objects: &[
-        object(POSE_INDEX, 1, "x", 32, true, "1 um"),
-        object(POSE_INDEX, 2, "y", 32, true, "1 um"),
-    ],
+    objects: &[object(POSE_INDEX, 1, "x", 32, true, "1 um"), object(POSE_INDEX, 2, "y", 32, true, "1 um")],
 };
 /// Pose TPDO2: heading, age of the fix, sequence number pairing it with TPDO1.
 pub const POSE_TPDO2: PdoLayout = PdoLayout {
@@ -234,23 +162,13 @@ pub const POSE_TPDO2: PdoLayout = PdoLayout {
 };
 
 /// Every PDO layout of the robot bus, for validation and generated descriptions.
-pub const ALL_PDO_LAYOUTS: [PdoLayout; 6] = [
-    DRIVE_RPDO1,
-    DRIVE_TPDO1,
-    DRIVE_TPDO2,
-    FORCE_TPDO1,
-    POSE_TPDO1,
-    POSE_TPDO2,
-];
+pub const ALL_PDO_LAYOUTS: [PdoLayout; 6] =
+    [DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2];
 
 /// Physical value → wire count, rounded and saturated to the count type.
 fn to_counts(value: f64, counts_per_unit: f64) -> i64 {
     let counts = (value * counts_per_unit).round();
-    if counts.is_nan() {
-        0
-    } else {
-        counts.clamp(i32::MIN as f64, i32::MAX as f64) as i64
-    }
+    if counts.is_nan() { 0 } else { counts.clamp(i32::MIN as f64, i32::MAX as f64) as i64 }
 }
 
 /// Controller → drive, every cycle (RPDO1).
@@ -311,14 +229,8 @@ pub enum RobotMessage {
     Sync(SyncFrame),
     Emcy(EmcyFrame),
     Heartbeat(HeartbeatFrame),
-    SdoRequest {
-        server: NodeId,
-        request: SdoRequest,
-    },
-    SdoResponse {
-        server: NodeId,
-        response: SdoResponse,
-    },
+    SdoRequest { server: NodeId, request: SdoRequest },
+    SdoResponse { server: NodeId, response: SdoResponse },
     DriveCommand(DriveCommand),
     DriveStatus(DriveStatus),
     DrivePosition(DrivePosition),
@@ -338,24 +250,15 @@ impl RobotMessage {
             Self::SdoResponse { server, response } => response.encode(server),
             Self::DriveCommand(c) => DRIVE_RPDO1.pack(
                 FunctionCode::Rpdo(1, c.wheel.drive_node()).cob_id(),
-                &[
-                    i64::from(c.controlword.0),
-                    to_counts(c.target_velocity_rad_s, VELOCITY_COUNTS_PER_RAD_S),
-                ],
+                &[i64::from(c.controlword.0), to_counts(c.target_velocity_rad_s, VELOCITY_COUNTS_PER_RAD_S)],
             ),
             Self::DriveStatus(s) => DRIVE_TPDO1.pack(
                 FunctionCode::Tpdo(1, s.wheel.drive_node()).cob_id(),
-                &[
-                    i64::from(s.statusword.0),
-                    to_counts(s.velocity_actual_rad_s, VELOCITY_COUNTS_PER_RAD_S),
-                ],
+                &[i64::from(s.statusword.0), to_counts(s.velocity_actual_rad_s, VELOCITY_COUNTS_PER_RAD_S)],
             ),
             Self::DrivePosition(p) => DRIVE_TPDO2.pack(
                 FunctionCode::Tpdo(2, p.wheel.drive_node()).cob_id(),
-                &[
-                    i64::from(p.position_actual_urad),
-                    i64::from(p.torque_actual_permille),
-                ],
+                &[i64::from(p.position_actual_urad), i64::from(p.torque_actual_permille)],
             ),
             Self::MagnetForces(m) => {
                 let force = |f: f64| to_counts(f, FORCE_COUNTS_PER_N).clamp(0, i64::from(u16::MAX));
@@ -371,10 +274,7 @@ impl RobotMessage {
             }
             Self::PoseXy(p) => POSE_TPDO1.pack(
                 FunctionCode::Tpdo(1, POSE_SOURCE_NODE).cob_id(),
-                &[
-                    to_counts(p.x_m, POSE_COUNTS_PER_M),
-                    to_counts(p.y_m, POSE_COUNTS_PER_M),
-                ],
+                &[to_counts(p.x_m, POSE_COUNTS_PER_M), to_counts(p.y_m, POSE_COUNTS_PER_M)],
             ),
             Self::PoseHeading(h) => POSE_TPDO2.pack(
                 FunctionCode::Tpdo(2, POSE_SOURCE_NODE).cob_id(),
@@ -398,14 +298,8 @@ impl RobotMessage {
             FunctionCode::Sync => Self::Sync(SyncFrame::decode(frame)?),
             FunctionCode::Emcy(node) => Self::Emcy(EmcyFrame::decode(node, frame)?),
             FunctionCode::Heartbeat(node) => Self::Heartbeat(HeartbeatFrame::decode(node, frame)?),
-            FunctionCode::SdoRequest(server) => Self::SdoRequest {
-                server,
-                request: SdoRequest::decode(frame)?,
-            },
-            FunctionCode::SdoResponse(server) => Self::SdoResponse {
-                server,
-                response: SdoResponse::decode(frame)?,
-            },
+            FunctionCode::SdoRequest(server) => Self::SdoRequest { server, request: SdoRequest::decode(frame)? },
+            FunctionCode::SdoResponse(server) => Self::SdoResponse { server, response: SdoResponse::decode(frame)? },
             FunctionCode::Rpdo(1, node) => {
                 let wheel = Wheel::of_drive(node).ok_or(unknown)?;
                 let v = DRIVE_RPDO1.unpack(frame)?;
@@ -417,10 +311,7 @@ impl RobotMessage {
             }
             FunctionCode::Tpdo(1, node) if node == POSE_SOURCE_NODE => {
                 let v = POSE_TPDO1.unpack(frame)?;
-                Self::PoseXy(PoseXy {
-                    x_m: v[0] as f64 / POSE_COUNTS_PER_M,
-                    y_m: v[1] as f64 / POSE_COUNTS_PER_M,
-                })
+                Self::PoseXy(PoseXy { x_m: v[0] as f64 / POSE_COUNTS_PER_M, y_m: v[1] as f64 / POSE_COUNTS_PER_M })
             }
             FunctionCode::Tpdo(2, node) if node == POSE_SOURCE_NODE => {
                 let v = POSE_TPDO2.unpack(frame)?;
@@ -484,10 +375,7 @@ mod tests {
     #[test]
     fn every_message_kind_round_trips_through_a_frame() {
         let messages = [
-            RobotMessage::Nmt(NmtFrame {
-                command: NmtCommand::StartRemoteNode,
-                target: NmtTarget::All,
-            }),
+            RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::All }),
             RobotMessage::Sync(SyncFrame { counter: None }),
             RobotMessage::Heartbeat(HeartbeatFrame {
                 node: Wheel::RearLeft.drive_node(),
@@ -513,15 +401,8 @@ mod tests {
                 group_forces_n: [800.0, 812.5, 799.9],
                 status: 0,
             }),
-            RobotMessage::PoseXy(PoseXy {
-                x_m: 1.234567,
-                y_m: -0.5,
-            }),
-            RobotMessage::PoseHeading(PoseHeading {
-                heading_rad: 3.1,
-                age_s: 0.05,
-                sequence: 9,
-            }),
+            RobotMessage::PoseXy(PoseXy { x_m: 1.234567, y_m: -0.5 }),
+            RobotMessage::PoseHeading(PoseHeading { heading_rad: 3.1, age_s: 0.05, sequence: 9 }),
         ];
         for message in messages {
             assert_eq!(RobotMessage::decode(&message.encode()), Ok(message));
@@ -539,25 +420,13 @@ mod tests {
     #[test]
     fn pdo_of_an_unknown_node_is_unknown_id() {
         let frame = Frame::new(CanId::Standard(0x199), &[0; 6]).unwrap();
-        assert_eq!(
-            RobotMessage::decode(&frame),
-            Err(DecodeError::UnknownId {
-                id: CanId::Standard(0x199)
-            })
-        );
+        assert_eq!(RobotMessage::decode(&frame), Err(DecodeError::UnknownId { id: CanId::Standard(0x199) }));
     }
 
     #[test]
     fn truncated_drive_status_is_a_length_error() {
         let frame = Frame::new(CanId::Standard(0x181), &[0x27, 0x00, 0x01]).unwrap();
-        assert!(matches!(
-            RobotMessage::decode(&frame),
-            Err(DecodeError::Length {
-                expected: 6,
-                got: 3,
-                ..
-            })
-        ));
+        assert!(matches!(RobotMessage::decode(&frame), Err(DecodeError::Length { expected: 6, got: 3, .. })));
     }
 
     #[test]
@@ -567,10 +436,7 @@ mod tests {
             controlword: Controlword(0x000F),
             target_velocity_rad_s: 1e12,
         });
-        let RobotMessage::DriveCommand(decoded) = RobotMessage::decode(&command.encode()).unwrap()
-        else {
-            panic!()
-        };
+        let RobotMessage::DriveCommand(decoded) = RobotMessage::decode(&command.encode()).unwrap() else { panic!() };
         assert!((decoded.target_velocity_rad_s - i32::MAX as f64 / 1e3).abs() < 1e-6);
     }
 }

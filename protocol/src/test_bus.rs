@@ -60,17 +60,11 @@ pub enum TestMessage {
 }
 
 fn micro_i32(value: f64) -> [u8; 4] {
-    ((value * COUNTS_PER_UNIT)
-        .round()
-        .clamp(i32::MIN as f64, i32::MAX as f64) as i32)
-        .to_le_bytes()
+    ((value * COUNTS_PER_UNIT).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32).to_le_bytes()
 }
 
 fn micro_u32(value: f64) -> [u8; 4] {
-    ((value * COUNTS_PER_UNIT)
-        .round()
-        .clamp(0.0, u32::MAX as f64) as u32)
-        .to_le_bytes()
+    ((value * COUNTS_PER_UNIT).round().clamp(0.0, u32::MAX as f64) as u32).to_le_bytes()
 }
 
 fn pair(a: [u8; 4], b: [u8; 4]) -> [u8; 8] {
@@ -87,23 +81,13 @@ fn word(data: &[u8], at: usize) -> [u8; 4] {
 impl TestMessage {
     pub fn encode(&self) -> Frame {
         match *self {
-            Self::TruePoseXy { x_m, y_m } => {
-                Frame::standard(TRUE_POSE_XY_ID, &pair(micro_i32(x_m), micro_i32(y_m)))
+            Self::TruePoseXy { x_m, y_m } => Frame::standard(TRUE_POSE_XY_ID, &pair(micro_i32(x_m), micro_i32(y_m))),
+            Self::TrueHeadingSpeed { heading_rad, speed_m_s } => {
+                Frame::standard(TRUE_HEADING_SPEED_ID, &pair(micro_i32(heading_rad), micro_i32(speed_m_s)))
             }
-            Self::TrueHeadingSpeed {
-                heading_rad,
-                speed_m_s,
-            } => Frame::standard(
-                TRUE_HEADING_SPEED_ID,
-                &pair(micro_i32(heading_rad), micro_i32(speed_m_s)),
-            ),
-            Self::TrueSlip {
-                right_ratio,
-                left_ratio,
-            } => Frame::standard(
-                TRUE_SLIP_ID,
-                &pair(micro_u32(right_ratio), micro_u32(left_ratio)),
-            ),
+            Self::TrueSlip { right_ratio, left_ratio } => {
+                Frame::standard(TRUE_SLIP_ID, &pair(micro_u32(right_ratio), micro_u32(left_ratio)))
+            }
             Self::SetSlip { target, ratio } => {
                 let code = match target {
                     SlipTarget::Side(Side::Right) => 1,
@@ -127,24 +111,15 @@ impl TestMessage {
         match raw {
             TRUE_POSE_XY_ID => {
                 DecodeError::check_len(id, "true pose", data, 8)?;
-                Ok(Self::TruePoseXy {
-                    x_m: i(0),
-                    y_m: i(4),
-                })
+                Ok(Self::TruePoseXy { x_m: i(0), y_m: i(4) })
             }
             TRUE_HEADING_SPEED_ID => {
                 DecodeError::check_len(id, "true heading and speed", data, 8)?;
-                Ok(Self::TrueHeadingSpeed {
-                    heading_rad: i(0),
-                    speed_m_s: i(4),
-                })
+                Ok(Self::TrueHeadingSpeed { heading_rad: i(0), speed_m_s: i(4) })
             }
             TRUE_SLIP_ID => {
                 DecodeError::check_len(id, "true slip", data, 8)?;
-                Ok(Self::TrueSlip {
-                    right_ratio: u(0),
-                    left_ratio: u(4),
-                })
+                Ok(Self::TrueSlip { right_ratio: u(0), left_ratio: u(4) })
             }
             SET_SLIP_ID => {
                 DecodeError::check_len(id, "set slip", data, 5)?;
@@ -153,11 +128,7 @@ impl TestMessage {
                     2 => SlipTarget::Side(Side::Left),
                     3 => SlipTarget::Both,
                     other => {
-                        return Err(DecodeError::InvalidValue {
-                            id,
-                            what: "slip side",
-                            value: u32::from(other),
-                        });
+                        return Err(DecodeError::InvalidValue { id, what: "slip side", value: u32::from(other) });
                     }
                 };
                 let ratio = u(1);
@@ -182,22 +153,10 @@ mod tests {
     #[test]
     fn every_test_message_round_trips() {
         for message in [
-            TestMessage::TruePoseXy {
-                x_m: -1.5,
-                y_m: 2.000001,
-            },
-            TestMessage::TrueHeadingSpeed {
-                heading_rad: -3.0,
-                speed_m_s: 0.75,
-            },
-            TestMessage::TrueSlip {
-                right_ratio: 0.1,
-                left_ratio: 0.5,
-            },
-            TestMessage::SetSlip {
-                target: SlipTarget::Side(Side::Left),
-                ratio: 0.25,
-            },
+            TestMessage::TruePoseXy { x_m: -1.5, y_m: 2.000001 },
+            TestMessage::TrueHeadingSpeed { heading_rad: -3.0, speed_m_s: 0.75 },
+            TestMessage::TrueSlip { right_ratio: 0.1, left_ratio: 0.5 },
+            TestMessage::SetSlip { target: SlipTarget::Side(Side::Left), ratio: 0.25 },
         ] {
             assert_eq!(TestMessage::decode(&message.encode()), Ok(message));
         }
@@ -206,9 +165,6 @@ mod tests {
     #[test]
     fn slip_ratio_of_one_is_rejected() {
         let frame = Frame::standard(SET_SLIP_ID, &[3, 0x40, 0x42, 0x0F, 0x00]);
-        assert!(matches!(
-            TestMessage::decode(&frame),
-            Err(DecodeError::InvalidValue { .. })
-        ));
+        assert!(matches!(TestMessage::decode(&frame), Err(DecodeError::InvalidValue { .. })));
     }
 }

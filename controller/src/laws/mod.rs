@@ -46,9 +46,7 @@ impl Law {
     pub fn new(config: &LawConfig, model: &RobotModel) -> Self {
         match config.law {
             LawKind::Paper => Self::Paper(PaperLaw::new(config.paper, model.icr_offset_m, true)),
-            LawKind::PaperFixedSlip => {
-                Self::Paper(PaperLaw::new(config.paper, model.icr_offset_m, false))
-            }
+            LawKind::PaperFixedSlip => Self::Paper(PaperLaw::new(config.paper, model.icr_offset_m, false)),
             LawKind::Shifted => Self::Shifted(ShiftedLaw::new(config.shifted, model.icr_offset_m)),
             LawKind::Pid => Self::Pid(PidLaw::new(config.pid)),
         }

@@ -22,29 +22,16 @@ pub struct PaperLaw {
 
 impl PaperLaw {
     pub fn new(gains: PaperGains, icr_offset_m: f64, adapts_slip: bool) -> Self {
-        Self {
-            gains,
-            icr_offset_m,
-            adapts_slip,
-        }
+        Self { gains, icr_offset_m, adapts_slip }
     }
 
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
-        let PaperGains {
-            k1,
-            k2,
-            k3,
-            beta,
-            guard_eps,
-        } = self.gains;
+        let PaperGains { k1, k2, k3, beta, guard_eps } = self.gains;
         let b = self.icr_offset_m;
         let error = TrackingError::between(&input.estimate, &input.reference.pose);
         let (xe, ye) = (error.longitudinal_m, error.lateral_m);
         let (sin_e, cos_e) = error.heading_rad.sin_cos();
-        let (v_d, w_d) = (
-            input.reference.twist.speed_m_s,
-            input.reference.twist.yaw_rate_rad_s,
-        );
+        let (v_d, w_d) = (input.reference.twist.speed_m_s, input.reference.twist.yaw_rate_rad_s);
 
         let v = v_d * cos_e + b * w_d * sin_e + k1 * xe;
         let denominator = sin_e - k2 * ye * b;
@@ -52,24 +39,11 @@ impl PaperLaw {
         let w = if guarded {
             w_d + k2 * v_d * ye + k3 * sin_e
         } else {
-            let numerator = w_d * sin_e + k2 * ye * v_d * sin_e - k2 * ye * b * w_d * cos_e
-                + k3 * sin_e * sin_e;
+            let numerator = w_d * sin_e + k2 * ye * v_d * sin_e - k2 * ye * b * w_d * cos_e + k3 * sin_e * sin_e;
             numerator / denominator
         };
-        let p_hat_rate_per_s = if self.adapts_slip {
-            beta * (v * xe - w * (k2 * ye * b - sin_e) / k2)
-        } else {
-            0.0
-        };
-        LawOutput {
-            command: BodyTwist {
-                speed_m_s: v,
-                yaw_rate_rad_s: w,
-            },
-            p_hat_rate_per_s,
-            error,
-            guarded,
-        }
+        let p_hat_rate_per_s = if self.adapts_slip { beta * (v * xe - w * (k2 * ye * b - sin_e) / k2) } else { 0.0 };
+        LawOutput { command: BodyTwist { speed_m_s: v, yaw_rate_rad_s: w }, p_hat_rate_per_s, error, guarded }
     }
 }
 
@@ -82,13 +56,7 @@ mod tests {
     fn input(estimate: Pose, reference: Pose, v_d: f64, w_d: f64) -> LawInput {
         LawInput {
             estimate,
-            reference: ReferenceState {
-                pose: reference,
-                twist: BodyTwist {
-                    speed_m_s: v_d,
-                    yaw_rate_rad_s: w_d,
-                },
-            },
+            reference: ReferenceState { pose: reference, twist: BodyTwist { speed_m_s: v_d, yaw_rate_rad_s: w_d } },
             dt_s: 0.001,
         }
     }
@@ -111,10 +79,7 @@ mod tests {
         let pose = Pose::new(1.0, 2.0, 0.5);
         let out = law.compute(&input(pose, pose, 1.0, 0.4));
         assert!(out.guarded);
-        assert!(
-            (out.command.yaw_rate_rad_s - 0.4).abs() < 1e-12
-                && (out.command.speed_m_s - 1.0).abs() < 1e-12
-        );
+        assert!((out.command.yaw_rate_rad_s - 0.4).abs() < 1e-12 && (out.command.speed_m_s - 1.0).abs() < 1e-12);
         assert_eq!(out.p_hat_rate_per_s, 0.0);
     }
 

@@ -37,50 +37,28 @@ pub struct PidLaw {
 
 impl PidLaw {
     pub fn new(gains: PidGains) -> Self {
-        Self {
-            gains,
-            linear: PidTerm::default(),
-            angular: PidTerm::default(),
-        }
+        Self { gains, linear: PidTerm::default(), angular: PidTerm::default() }
     }
 
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
         let g = self.gains;
         let error = TrackingError::between(&input.estimate, &input.reference.pose);
         let v_d = input.reference.twist.speed_m_s;
-        let direction = if v_d > 0.0 {
+        let direction = if !g.lateral_sign_follows_direction || v_d > 0.0 {
             1.0
         } else if v_d < 0.0 {
             -1.0
         } else {
             0.0
         };
-        let angular_error =
-            error.heading_rad + g.lateral_weight_rad_per_m * direction * error.lateral_m;
+        let angular_error = error.heading_rad + g.lateral_weight_rad_per_m * direction * error.lateral_m;
         let dt = input.dt_s;
-        let v = v_d
-            + self.linear.update(
-                error.longitudinal_m,
-                g.kp_linear,
-                g.ki_linear,
-                g.kd_linear,
-                g.integral_limit,
-                dt,
-            );
+        let v =
+            v_d + self.linear.update(error.longitudinal_m, g.kp_linear, g.ki_linear, g.kd_linear, g.integral_limit, dt);
         let w = input.reference.twist.yaw_rate_rad_s
-            + self.angular.update(
-                angular_error,
-                g.kp_angular,
-                g.ki_angular,
-                g.kd_angular,
-                g.integral_limit,
-                dt,
-            );
+            + self.angular.update(angular_error, g.kp_angular, g.ki_angular, g.kd_angular, g.integral_limit, dt);
         LawOutput {
-            command: BodyTwist {
-                speed_m_s: v,
-                yaw_rate_rad_s: w,
-            },
+            command: BodyTwist { speed_m_s: v, yaw_rate_rad_s: w },
             p_hat_rate_per_s: 0.0,
             error,
             guarded: false,
@@ -99,18 +77,9 @@ mod tests {
         // Reference 1 cm to the robot's left.
         let reference = ReferenceState {
             pose: Pose::new(0.0, 0.01, 0.0),
-            twist: BodyTwist {
-                speed_m_s: v_d,
-                yaw_rate_rad_s: 0.0,
-            },
+            twist: BodyTwist { speed_m_s: v_d, yaw_rate_rad_s: 0.0 },
         };
-        law.compute(&LawInput {
-            estimate: Pose::default(),
-            reference,
-            dt_s: 0.001,
-        })
-        .command
-        .yaw_rate_rad_s
+        law.compute(&LawInput { estimate: Pose::default(), reference, dt_s: 0.001 }).command.yaw_rate_rad_s
     }
 
     #[test]

@@ -18,36 +18,18 @@ pub struct ShiftedLaw {
 
 impl ShiftedLaw {
     pub fn new(gains: ShiftedGains, icr_offset_m: f64) -> Self {
-        Self {
-            gains,
-            icr_offset_m,
-        }
+        Self { gains, icr_offset_m }
     }
 
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
         let ShiftedGains { k1, k2, k3, beta } = self.gains;
-        let error = TrackingError::between_shifted(
-            &input.estimate,
-            &input.reference.pose,
-            self.icr_offset_m,
-        );
+        let error = TrackingError::between_shifted(&input.estimate, &input.reference.pose, self.icr_offset_m);
         let sin_e = error.heading_rad.sin();
-        let (v_d, w_d) = (
-            input.reference.twist.speed_m_s,
-            input.reference.twist.yaw_rate_rad_s,
-        );
+        let (v_d, w_d) = (input.reference.twist.speed_m_s, input.reference.twist.yaw_rate_rad_s);
         let v = v_d * error.heading_rad.cos() + k1 * error.longitudinal_m;
         let w = w_d + k2 * v_d * error.lateral_m + k3 * sin_e;
         let p_hat_rate_per_s = beta * (v * error.longitudinal_m + w * sin_e / k2);
-        LawOutput {
-            command: BodyTwist {
-                speed_m_s: v,
-                yaw_rate_rad_s: w,
-            },
-            p_hat_rate_per_s,
-            error,
-            guarded: false,
-        }
+        LawOutput { command: BodyTwist { speed_m_s: v, yaw_rate_rad_s: w }, p_hat_rate_per_s, error, guarded: false }
     }
 }
 
@@ -60,18 +42,9 @@ mod tests {
     #[test]
     fn a_robot_lagging_behind_speeds_up_and_raises_the_slip_estimate() {
         let mut law = ShiftedLaw::new(ShiftedGains::default(), 0.0107);
-        let reference = ReferenceState {
-            pose: Pose::new(0.1, 0.0, 0.0),
-            twist: BodyTwist {
-                speed_m_s: 1.0,
-                yaw_rate_rad_s: 0.0,
-            },
-        };
-        let out = law.compute(&LawInput {
-            estimate: Pose::default(),
-            reference,
-            dt_s: 0.001,
-        });
+        let reference =
+            ReferenceState { pose: Pose::new(0.1, 0.0, 0.0), twist: BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 0.0 } };
+        let out = law.compute(&LawInput { estimate: Pose::default(), reference, dt_s: 0.001 });
         assert!((out.command.speed_m_s - 1.3).abs() < 1e-12);
         assert!(out.p_hat_rate_per_s > 0.0);
         assert!(!out.guarded);

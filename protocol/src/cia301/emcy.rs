@@ -41,12 +41,7 @@ impl EmcyFrame {
         let data = frame.data();
         let mut manufacturer = [0; 5];
         manufacturer.copy_from_slice(&data[3..8]);
-        Ok(Self {
-            node,
-            error_code: u16::from_le_bytes([data[0], data[1]]),
-            error_register: data[2],
-            manufacturer,
-        })
+        Ok(Self { node, error_code: u16::from_le_bytes([data[0], data[1]]), error_register: data[2], manufacturer })
     }
 }
 
@@ -57,12 +52,8 @@ mod tests {
     #[test]
     fn over_current_emcy_round_trips() {
         let node = NodeId::new(3).unwrap();
-        let emcy = EmcyFrame {
-            node,
-            error_code: codes::OVER_CURRENT,
-            error_register: 0x03,
-            manufacturer: [1, 2, 3, 4, 5],
-        };
+        let emcy =
+            EmcyFrame { node, error_code: codes::OVER_CURRENT, error_register: 0x03, manufacturer: [1, 2, 3, 4, 5] };
         let frame = emcy.encode();
         assert_eq!(frame.to_string(), "083#1023030102030405");
         assert_eq!(EmcyFrame::decode(node, &frame), Ok(emcy));

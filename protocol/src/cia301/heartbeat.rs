@@ -23,19 +23,13 @@ pub struct HeartbeatFrame {
 
 impl HeartbeatFrame {
     pub fn encode(&self) -> Frame {
-        Frame::standard(
-            FunctionCode::Heartbeat(self.node).cob_id(),
-            &[self.state.heartbeat_code()],
-        )
+        Frame::standard(FunctionCode::Heartbeat(self.node).cob_id(), &[self.state.heartbeat_code()])
     }
 
     /// Decode a frame already classified as [`FunctionCode::Heartbeat`] of `node`.
     pub fn decode(node: NodeId, frame: &Frame) -> Result<Self, DecodeError> {
         DecodeError::check_len(frame.id(), "heartbeat", frame.data(), 1)?;
-        Ok(Self {
-            node,
-            state: NmtState::from_heartbeat_code(frame.id(), frame.data()[0])?,
-        })
+        Ok(Self { node, state: NmtState::from_heartbeat_code(frame.id(), frame.data()[0])? })
     }
 }
 
@@ -88,12 +82,7 @@ pub enum HeartbeatStatus {
 
 impl HeartbeatMonitor {
     pub fn new(entry: ConsumerEntry) -> Self {
-        Self {
-            entry,
-            last_seen: None,
-            last_state: None,
-            expired: false,
-        }
+        Self { entry, last_seen: None, last_state: None, expired: false }
     }
 
     pub fn producer(&self) -> NodeId {
@@ -144,25 +133,16 @@ mod tests {
 
     #[test]
     fn boot_up_is_state_zero_and_operational_is_five() {
-        let boot = HeartbeatFrame {
-            node: NODE,
-            state: NmtState::Initialising,
-        };
+        let boot = HeartbeatFrame { node: NODE, state: NmtState::Initialising };
         assert_eq!(boot.encode().to_string(), "702#00");
-        let op = HeartbeatFrame {
-            node: NODE,
-            state: NmtState::Operational,
-        };
+        let op = HeartbeatFrame { node: NODE, state: NmtState::Operational };
         assert_eq!(op.encode().to_string(), "702#05");
         assert_eq!(HeartbeatFrame::decode(NODE, &op.encode()), Ok(op));
     }
 
     #[test]
     fn consumer_entry_packs_node_and_time() {
-        let entry = ConsumerEntry {
-            producer: NODE,
-            time_ms: 150,
-        };
+        let entry = ConsumerEntry { producer: NODE, time_ms: 150 };
         assert_eq!(entry.to_u32(), 0x0002_0096);
         assert_eq!(ConsumerEntry::from_u32(0x0002_0096), Some(entry));
         assert_eq!(ConsumerEntry::from_u32(0x0002_0000), None);
@@ -170,37 +150,16 @@ mod tests {
 
     #[test]
     fn monitor_expires_after_consumer_time_once() {
-        let mut monitor = HeartbeatMonitor::new(ConsumerEntry {
-            producer: NODE,
-            time_ms: 100,
-        });
+        let mut monitor = HeartbeatMonitor::new(ConsumerEntry { producer: NODE, time_ms: 100 });
         let ms = Duration::from_millis;
         assert_eq!(monitor.status(ms(500)), HeartbeatStatus::Waiting);
-        monitor.record(
-            HeartbeatFrame {
-                node: NODE,
-                state: NmtState::Operational,
-            },
-            ms(0),
-        );
+        monitor.record(HeartbeatFrame { node: NODE, state: NmtState::Operational }, ms(0));
         assert!(!monitor.poll_expiry(ms(100)));
         assert!(monitor.poll_expiry(ms(101)));
         assert!(!monitor.poll_expiry(ms(150)));
-        assert_eq!(
-            monitor.status(ms(150)),
-            HeartbeatStatus::Expired { since: ms(100) }
-        );
-        monitor.record(
-            HeartbeatFrame {
-                node: NODE,
-                state: NmtState::Operational,
-            },
-            ms(160),
-        );
-        assert_eq!(
-            monitor.status(ms(170)),
-            HeartbeatStatus::Alive(NmtState::Operational)
-        );
+        assert_eq!(monitor.status(ms(150)), HeartbeatStatus::Expired { since: ms(100) });
+        monitor.record(HeartbeatFrame { node: NODE, state: NmtState::Operational }, ms(160));
+        assert_eq!(monitor.status(ms(170)), HeartbeatStatus::Alive(NmtState::Operational));
     }
 
     #[test]

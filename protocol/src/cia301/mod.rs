@@ -20,11 +20,7 @@ pub struct NodeId(u8);
 impl NodeId {
     /// A node id; `None` outside 1–127.
     pub const fn new(id: u8) -> Option<Self> {
-        if id >= 1 && id <= 127 {
-            Some(Self(id))
-        } else {
-            None
-        }
+        if id >= 1 && id <= 127 { Some(Self(id)) } else { None }
     }
 
     /// A node id from a constant the caller knows is valid.

@@ -34,11 +34,7 @@ impl NmtCommand {
             0x81 => Self::ResetNode,
             0x82 => Self::ResetCommunication,
             other => {
-                return Err(DecodeError::InvalidValue {
-                    id,
-                    what: "NMT command specifier",
-                    value: u32::from(other),
-                });
+                return Err(DecodeError::InvalidValue { id, what: "NMT command specifier", value: u32::from(other) });
             }
         })
     }
@@ -121,11 +117,7 @@ impl NmtState {
             0x05 => Self::Operational,
             0x7F => Self::PreOperational,
             other => {
-                return Err(DecodeError::InvalidValue {
-                    id,
-                    what: "NMT state",
-                    value: u32::from(other),
-                });
+                return Err(DecodeError::InvalidValue { id, what: "NMT state", value: u32::from(other) });
             }
         })
     }
@@ -158,10 +150,7 @@ mod tests {
 
     #[test]
     fn start_all_encodes_as_01_00() {
-        let frame = NmtFrame {
-            command: NmtCommand::StartRemoteNode,
-            target: NmtTarget::All,
-        };
+        let frame = NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::All };
         assert_eq!(frame.encode().to_string(), "000#0100");
     }
 
@@ -175,10 +164,7 @@ mod tests {
             NmtCommand::ResetNode,
             NmtCommand::ResetCommunication,
         ] {
-            let nmt = NmtFrame {
-                command,
-                target: NmtTarget::Node(node),
-            };
+            let nmt = NmtFrame { command, target: NmtTarget::Node(node) };
             assert_eq!(NmtFrame::decode(&nmt.encode()), Ok(nmt));
         }
     }
@@ -186,15 +172,9 @@ mod tests {
     #[test]
     fn unknown_specifier_is_an_error() {
         let frame = Frame::standard(0, &[0x55, 0]);
-        assert!(matches!(
-            NmtFrame::decode(&frame),
-            Err(DecodeError::InvalidValue { .. })
-        ));
+        assert!(matches!(NmtFrame::decode(&frame), Err(DecodeError::InvalidValue { .. })));
         let short = Frame::standard(0, &[0x01]);
-        assert!(matches!(
-            NmtFrame::decode(&short),
-            Err(DecodeError::Length { .. })
-        ));
+        assert!(matches!(NmtFrame::decode(&short), Err(DecodeError::Length { .. })));
     }
 
     #[test]

@@ -24,9 +24,7 @@ pub struct MappedObject {
 impl MappedObject {
     /// The mapping entry value of CiA 301 §7.5.2.36: index, sub-index, length in bits.
     pub fn mapping_entry(&self) -> u32 {
-        (u32::from(self.address.index) << 16)
-            | (u32::from(self.address.sub) << 8)
-            | u32::from(self.bits)
+        (u32::from(self.address.index) << 16) | (u32::from(self.address.sub) << 8) | u32::from(self.bits)
     }
 
     fn bytes(&self) -> usize {
@@ -64,21 +62,22 @@ impl PdoLayout {
 
     /// Unpack a frame into the mapped values; fails when its length is not the layout's.
     pub fn unpack(&self, frame: &Frame) -> Result<PdoValues, DecodeError> {
-        DecodeError::check_len(frame.id(), self.name, frame.data(), self.len_bytes())?;
+        let data = frame.data();
+        DecodeError::check_len(frame.id(), self.name, data, self.len_bytes())?;
         let mut values = [0i64; MAX_MAPPED];
         let mut at = 0;
         for (object, value) in self.objects.iter().zip(values.iter_mut()) {
-            let n = object.bytes();
-            let mut raw = [0u8; 8];
-            raw[..n].copy_from_slice(&frame.data()[at..at + n]);
-            let unsigned = u64::from_le_bytes(raw);
-            *value = if object.signed {
-                let shift = 64 - 8 * n as u32;
-                ((unsigned << shift) as i64) >> shift
-            } else {
-                unsigned as i64
+            // Widths are 8, 16 or 32 bits (checked by `validate`); this runs for every PDO
+            // of every cycle, so it reads each width directly.
+            *value = match (object.bits, object.signed) {
+                (8, false) => i64::from(data[at]),
+                (8, true) => i64::from(data[at] as i8),
+                (16, false) => i64::from(u16::from_le_bytes([data[at], data[at + 1]])),
+                (16, true) => i64::from(i16::from_le_bytes([data[at], data[at + 1]])),
+                (_, false) => i64::from(u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]])),
+                (_, true) => i64::from(i32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]])),
             };
-            at += n;
+            at += object.bytes();
         }
         Ok(values)
     }
@@ -86,24 +85,13 @@ impl PdoLayout {
     /// Checks a layout at start-up or in tests: byte-aligned widths, at most 8 bytes.
     pub fn validate(&self) -> Result<(), String> {
         if self.objects.len() > MAX_MAPPED {
-            return Err(format!(
-                "{}: {} objects mapped, at most {MAX_MAPPED}",
-                self.name,
-                self.objects.len()
-            ));
+            return Err(format!("{}: {} objects mapped, at most {MAX_MAPPED}", self.name, self.objects.len()));
         }
         if let Some(bad) = self.objects.iter().find(|o| !matches!(o.bits, 8 | 16 | 32)) {
-            return Err(format!(
-                "{}: {} is {} bits, only 8/16/32 are supported",
-                self.name, bad.name, bad.bits
-            ));
+            return Err(format!("{}: {} is {} bits, only 8/16/32 are supported", self.name, bad.name, bad.bits));
         }
         if self.len_bytes() > MAX_CLASSIC_DATA_LEN {
-            return Err(format!(
-                "{}: {} bytes do not fit a classic frame",
-                self.name,
-                self.len_bytes()
-            ));
+            return Err(format!("{}: {} bytes do not fit a classic frame", self.name, self.len_bytes()));
         }
         Ok(())
     }
@@ -123,40 +111,28 @@ mod tests {
 
     const OBJECTS: &[MappedObject] = &[
         MappedObject {
-            address: ObjectAddress {
-                index: 0x6041,
-                sub: 0,
-            },
+            address: ObjectAddress { index: 0x6041, sub: 0 },
             name: "statusword",
             bits: 16,
             signed: false,
             unit: "",
         },
         MappedObject {
-            address: ObjectAddress {
-                index: 0x606C,
-                sub: 0,
-            },
+            address: ObjectAddress { index: 0x606C, sub: 0 },
             name: "velocity_actual",
             bits: 32,
             signed: true,
             unit: "0.001 rad/s",
         },
         MappedObject {
-            address: ObjectAddress {
-                index: 0x6061,
-                sub: 0,
-            },
+            address: ObjectAddress { index: 0x6061, sub: 0 },
             name: "mode_display",
             bits: 8,
             signed: true,
             unit: "",
         },
     ];
-    const LAYOUT: PdoLayout = PdoLayout {
-        name: "test TPDO",
-        objects: OBJECTS,
-    };
+    const LAYOUT: PdoLayout = PdoLayout { name: "test TPDO", objects: OBJECTS };
 
     #[test]
     fn signed_and_unsigned_values_round_trip() {
@@ -169,14 +145,7 @@ mod tests {
     #[test]
     fn wrong_length_is_an_error() {
         let frame = Frame::standard(0x181, &[0; 6]);
-        assert!(matches!(
-            LAYOUT.unpack(&frame),
-            Err(DecodeError::Length {
-                expected: 7,
-                got: 6,
-                ..
-            })
-        ));
+        assert!(matches!(LAYOUT.unpack(&frame), Err(DecodeError::Length { expected: 7, got: 6, .. })));
     }
 
     #[test]

@@ -92,10 +92,7 @@ fn parse(frame: &Frame, what: &'static str) -> Result<Parsed, DecodeError> {
     let d = frame.data();
     Ok(Parsed {
         command: d[0],
-        address: ObjectAddress {
-            index: u16::from_le_bytes([d[1], d[2]]),
-            sub: d[3],
-        },
+        address: ObjectAddress { index: u16::from_le_bytes([d[1], d[2]]), sub: d[3] },
         payload: u32::from_le_bytes([d[4], d[5], d[6], d[7]]),
     })
 }
@@ -107,22 +104,14 @@ fn expedited_len(command: u8) -> Option<u8> {
 }
 
 fn mask(value: u32, len: u8) -> u32 {
-    if len >= 4 {
-        value
-    } else {
-        value & ((1u32 << (8 * u32::from(len))) - 1)
-    }
+    if len >= 4 { value } else { value & ((1u32 << (8 * u32::from(len))) - 1) }
 }
 
 impl SdoRequest {
     pub fn encode(&self, server: NodeId) -> Frame {
         let cob_id = FunctionCode::SdoRequest(server).cob_id();
         match *self {
-            Self::Download {
-                address,
-                value,
-                len,
-            } => {
+            Self::Download { address, value, len } => {
                 let len = len.clamp(1, 4);
                 encode(cob_id, 0x23 | ((4 - len) << 2), address, mask(value, len))
             }
@@ -133,26 +122,14 @@ impl SdoRequest {
 
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let p = parse(frame, "SDO request")?;
-        let invalid = |what| DecodeError::InvalidValue {
-            id: frame.id(),
-            what,
-            value: u32::from(p.command),
-        };
+        let invalid = |what| DecodeError::InvalidValue { id: frame.id(), what, value: u32::from(p.command) };
         match p.command >> 5 {
             1 => {
-                let len = expedited_len(p.command)
-                    .ok_or(invalid("SDO download (only expedited is supported)"))?;
-                Ok(Self::Download {
-                    address: p.address,
-                    value: mask(p.payload, len),
-                    len,
-                })
+                let len = expedited_len(p.command).ok_or(invalid("SDO download (only expedited is supported)"))?;
+                Ok(Self::Download { address: p.address, value: mask(p.payload, len), len })
             }
             2 => Ok(Self::Upload { address: p.address }),
-            4 => Ok(Self::Abort {
-                address: p.address,
-                code: p.payload,
-            }),
+            4 => Ok(Self::Abort { address: p.address, code: p.payload }),
             _ => Err(invalid("SDO client command specifier")),
         }
     }
@@ -163,11 +140,7 @@ impl SdoResponse {
         let cob_id = FunctionCode::SdoResponse(server).cob_id();
         match *self {
             Self::DownloadDone { address } => encode(cob_id, 0x60, address, 0),
-            Self::Uploaded {
-                address,
-                value,
-                len,
-            } => {
+            Self::Uploaded { address, value, len } => {
                 let len = len.clamp(1, 4);
                 encode(cob_id, 0x43 | ((4 - len) << 2), address, mask(value, len))
             }
@@ -177,35 +150,21 @@ impl SdoResponse {
 
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let p = parse(frame, "SDO response")?;
-        let invalid = |what| DecodeError::InvalidValue {
-            id: frame.id(),
-            what,
-            value: u32::from(p.command),
-        };
+        let invalid = |what| DecodeError::InvalidValue { id: frame.id(), what, value: u32::from(p.command) };
         match p.command >> 5 {
             3 => Ok(Self::DownloadDone { address: p.address }),
             2 => {
-                let len = expedited_len(p.command)
-                    .ok_or(invalid("SDO upload (only expedited is supported)"))?;
-                Ok(Self::Uploaded {
-                    address: p.address,
-                    value: mask(p.payload, len),
-                    len,
-                })
+                let len = expedited_len(p.command).ok_or(invalid("SDO upload (only expedited is supported)"))?;
+                Ok(Self::Uploaded { address: p.address, value: mask(p.payload, len), len })
             }
-            4 => Ok(Self::Abort {
-                address: p.address,
-                code: p.payload,
-            }),
+            4 => Ok(Self::Abort { address: p.address, code: p.payload }),
             _ => Err(invalid("SDO server command specifier")),
         }
     }
 
     pub fn address(&self) -> ObjectAddress {
         match *self {
-            Self::DownloadDone { address }
-            | Self::Uploaded { address, .. }
-            | Self::Abort { address, .. } => address,
+            Self::DownloadDone { address } | Self::Uploaded { address, .. } | Self::Abort { address, .. } => address,
         }
     }
 }
@@ -215,18 +174,11 @@ mod tests {
     use super::*;
 
     const NODE: NodeId = NodeId::from_const(1);
-    const MODES: ObjectAddress = ObjectAddress {
-        index: 0x6060,
-        sub: 0,
-    };
+    const MODES: ObjectAddress = ObjectAddress { index: 0x6060, sub: 0 };
 
     #[test]
     fn one_byte_download_uses_command_2f() {
-        let request = SdoRequest::Download {
-            address: MODES,
-            value: 9,
-            len: 1,
-        };
+        let request = SdoRequest::Download { address: MODES, value: 9, len: 1 };
         let frame = request.encode(NODE);
         assert_eq!(frame.to_string(), "601#2F60600009000000");
         assert_eq!(SdoRequest::decode(&frame), Ok(request));
@@ -234,14 +186,8 @@ mod tests {
 
     #[test]
     fn four_byte_upload_response_round_trips() {
-        let response = SdoResponse::Uploaded {
-            address: ObjectAddress {
-                index: 0x1016,
-                sub: 1,
-            },
-            value: 0x007F_0064,
-            len: 4,
-        };
+        let response =
+            SdoResponse::Uploaded { address: ObjectAddress { index: 0x1016, sub: 1 }, value: 0x007F_0064, len: 4 };
         let frame = response.encode(NODE);
         assert_eq!(frame.to_string(), "581#431610016400 7F00".replace(' ', ""));
         assert_eq!(SdoResponse::decode(&frame), Ok(response));
@@ -249,19 +195,13 @@ mod tests {
 
     #[test]
     fn abort_carries_its_code() {
-        let abort = SdoResponse::Abort {
-            address: MODES,
-            code: abort::OBJECT_DOES_NOT_EXIST,
-        };
+        let abort = SdoResponse::Abort { address: MODES, code: abort::OBJECT_DOES_NOT_EXIST };
         assert_eq!(SdoResponse::decode(&abort.encode(NODE)), Ok(abort));
     }
 
     #[test]
     fn segmented_download_is_rejected_not_misread() {
         let frame = Frame::standard(0x601, &[0x21, 0x60, 0x60, 0, 10, 0, 0, 0]);
-        assert!(matches!(
-            SdoRequest::decode(&frame),
-            Err(DecodeError::InvalidValue { .. })
-        ));
+        assert!(matches!(SdoRequest::decode(&frame), Err(DecodeError::InvalidValue { .. })));
     }
 }

@@ -23,20 +23,13 @@ impl SyncFrame {
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         match frame.data() {
             [] => Ok(Self { counter: None }),
-            [counter @ 1..=240] => Ok(Self {
-                counter: Some(*counter),
-            }),
+            [counter @ 1..=240] => Ok(Self { counter: Some(*counter) }),
             [other] => Err(DecodeError::InvalidValue {
                 id: frame.id(),
                 what: "SYNC counter (1..=240)",
                 value: u32::from(*other),
             }),
-            data => Err(DecodeError::Length {
-                id: frame.id(),
-                what: "SYNC",
-                expected: 1,
-                got: data.len(),
-            }),
+            data => Err(DecodeError::Length { id: frame.id(), what: "SYNC", expected: 1, got: data.len() }),
         }
     }
 }
@@ -51,9 +44,7 @@ pub struct SyncCounter {
 impl SyncCounter {
     /// `None` for an overflow outside 2..=240 (CiA 301 object 0x1019).
     pub fn new(overflow: u8) -> Option<Self> {
-        (2..=240)
-            .contains(&overflow)
-            .then_some(Self { next: 1, overflow })
+        (2..=240).contains(&overflow).then_some(Self { next: 1, overflow })
     }
 
     pub fn advance(&mut self) -> u8 {

@@ -1,0 +1,138 @@
+//! Every law in closed loop through the real CANopen traffic of the lockstep runner.
+
+use cmor_closed_loop_tests::{IDEAL, LAGGED, circle, run};
+
+#[test]
+fn shifted_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
+    let outcome = run(&circle("shifted", IDEAL, 0.001, ""));
+    let m = &outcome.metrics;
+    assert!((m.final_true_p - 1.25).abs() < 1e-6, "true p {}", m.final_true_p);
+    assert!(m.final_slip_error < 1e-3, "p̂ {} vs p {}", m.final_p_hat, m.final_true_p);
+    assert!(m.final_position_error_m < 1e-3, "{m:?}");
+}
+
+#[test]
+fn paper_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
+    let outcome = run(&circle("paper", IDEAL, 0.001, ""));
+    let m = &outcome.metrics;
+    assert!(!m.diverged, "{m:?}");
+    assert!(m.final_slip_error < 0.01, "p̂ {} vs p {}", m.final_p_hat, m.final_true_p);
+}
+
+#[test]
+fn paper_law_with_a_wide_guard_band_settles_with_its_heading_flipped() {
+    let outcome = run(&circle("paper", IDEAL, 0.001, "[controller.paper]\nguard_eps = 0.02\n")
+        .replace("duration_s = 20.0", "duration_s = 40.0"));
+    let m = &outcome.metrics;
+    // Driving the circle backwards, close to it: position error alone would hide this.
+    assert!((m.final_heading_error_rad.abs() - std::f64::consts::PI).abs() < 0.2, "{m:?}");
+}
+
+#[test]
+fn paper_law_without_slip_estimate_keeps_p_hat_at_one() {
+    let outcome = run(&circle("paper-fixed-slip", IDEAL, 0.001, ""));
+    assert_eq!(outcome.metrics.final_p_hat, 1.0);
+}
+
+#[test]
+fn shifted_law_stays_clear_of_every_limit_on_the_lagged_plant_at_10_ms() {
+    let outcome = run(&circle("shifted", LAGGED, 0.01, ""));
+    let m = &outcome.metrics;
+    assert_eq!(m.guard_cycles, 0);
+    assert_eq!(m.saturated_cycles, 0, "the command never needed clipping");
+    assert!(m.peak_yaw_rate_command_rad_s < 1.0, "peak |ω| {}", m.peak_yaw_rate_command_rad_s);
+    assert!(m.rmse_heading_rad < 0.01 && m.final_position_error_m < 1e-3, "{m:?}");
+}
+
+#[test]
+fn paper_gains_on_the_paper_law_fail_on_the_lagged_plant_and_the_metrics_show_how() {
+    let outcome = run(&circle("paper", LAGGED, 0.001, ""));
+    let m = &outcome.metrics;
+    // Near the singular set the guard takes over, the command saturates the wheels, and the
+    // heading error grows: the run is not a tracking run any more.
+    assert!(m.guard_cycles > 100, "{m:?}");
+    assert!(m.saturated_cycles > 1000, "{m:?}");
+    assert!(m.diverged || m.rmse_heading_rad > 0.5, "{m:?}");
+    assert!(!outcome.passed || outcome.verdicts.len() == 2);
+}
+
+const LINE: &str = r#"
+name = "line"
+duration_s = 24.0
+control_period_s = 0.001
+seed = 2
+[plant]
+model = "lagged"
+time_constant_s = 0.02
+accel_limit_rad_s2 = 50.0
+[trajectory]
+kind = "line"
+heading_deg = 30.0
+speed_m_s = 0.5
+length_m = 2.0
+[start_offset]
+y_m = 0.03
+[controller]
+law = "pid"
+"#;
+
+#[test]
+fn pid_stays_stable_driving_in_reverse() {
+    let outcome = run(LINE);
+    let m = &outcome.metrics;
+    assert!(!m.diverged, "{m:?}");
+    assert!(m.final_position_error_m < 0.005 && m.rmse_heading_rad < 0.02, "{m:?}");
+}
+
+/// The line starting with its reverse leg, 3 cm off to the side.
+fn reverse_first_line(extra: &str) -> String {
+    format!("{}\n{extra}", LINE.replace("speed_m_s = 0.5", "speed_m_s = -0.5"))
+}
+
+#[test]
+fn pid_removes_a_lateral_offset_while_reversing() {
+    let m = run(&reverse_first_line("")).metrics;
+    assert!(m.max_position_error_m <= 0.0301, "{m:?}");
+    assert!(m.final_position_error_m < 0.005, "{m:?}");
+}
+
+#[test]
+fn pid_with_a_fixed_lateral_sign_grows_a_lateral_offset_while_reversing() {
+    let m = run(&reverse_first_line("[controller.pid]\nlateral_sign_follows_direction = false\n")).metrics;
+    assert!(m.max_position_error_m > 0.1, "{m:?}");
+}
+
+#[test]
+fn shifted_law_removes_a_lateral_offset_on_a_straight_line() {
+    // With ω_d = 0 every lateral offset is an equilibrium of eq. 18; the shifted law removes it.
+    let outcome = run(&LINE.replace("law = \"pid\"", "law = \"shifted\""));
+    assert!(outcome.metrics.final_position_error_m < 0.002, "{:?}", outcome.metrics);
+}
+
+#[test]
+fn same_scenario_and_seed_give_identical_result_bytes() {
+    let scenario = circle(
+        "shifted",
+        LAGGED,
+        0.001,
+        "[pose_sensor]\nrate_hz = 15.0\nlatency_s = 0.05\nposition_noise_m = 0.005\nheading_noise_rad = 0.005\n",
+    );
+    let first = serde_json::to_vec_pretty(&run(&scenario)).unwrap();
+    let second = serde_json::to_vec_pretty(&run(&scenario)).unwrap();
+    assert_eq!(first, second);
+    let other_seed = serde_json::to_vec_pretty(&run(&scenario.replace("seed = 11", "seed = 12"))).unwrap();
+    assert_ne!(first, other_seed, "the seed must reach the noise");
+}
+
+#[test]
+fn tracking_survives_a_slow_noisy_late_pose_source() {
+    let scenario = circle(
+        "shifted",
+        LAGGED,
+        0.001,
+        "[pose_sensor]\nrate_hz = 15.0\nlatency_s = 0.05\nposition_noise_m = 0.005\nheading_noise_rad = 0.005\n",
+    );
+    let m = run(&scenario).metrics;
+    assert!(!m.diverged && m.rmse_heading_rad < 0.05, "{m:?}");
+    assert!(m.rmse_x_m < 0.03 && m.rmse_y_m < 0.03, "{m:?}");
+}

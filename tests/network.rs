@@ -1,0 +1,110 @@
+//! The CANopen network in closed loop: start-up, heartbeats, and what a silent node causes.
+
+use std::time::Duration;
+
+use cmor_closed_loop_tests::{LAGGED, circle, variant};
+use cmor_controller::{Phase, StopReason};
+use cmor_harness::lockstep::{Lockstep, Silence};
+use cmor_protocol::cia301::nmt::NmtState;
+use cmor_protocol::cia402::State;
+use cmor_protocol::robot::Wheel;
+use cmor_protocol::{CanId, Frame};
+
+const PERIOD: Duration = Duration::from_millis(1);
+
+fn lockstep() -> Lockstep {
+    Lockstep::new(&variant(&circle("shifted", LAGGED, 0.001, ""))).unwrap()
+}
+
+/// Steps until `done` or `limit` cycles; returns the cycle it became true at.
+fn step_until(lockstep: &mut Lockstep, from: u32, limit: u32, done: impl Fn(&Lockstep) -> bool) -> Option<u32> {
+    for k in from..from + limit {
+        lockstep.step(PERIOD * k).unwrap();
+        if done(lockstep) {
+            return Some(k);
+        }
+    }
+    None
+}
+
+#[test]
+fn start_up_configures_starts_and_enables_every_drive_then_tracks() {
+    let mut lockstep = lockstep();
+    let tracking_at = step_until(&mut lockstep, 0, 100, |l| l.controller.phase() == Phase::Tracking).expect("tracking");
+    assert!(tracking_at < 10, "start-up took {tracking_at} cycles");
+    for wheel in Wheel::ALL {
+        let drive = lockstep.emulator.drive(wheel);
+        assert_eq!(drive.nmt_state(), NmtState::Operational);
+        assert_eq!(drive.state(), State::OperationEnabled);
+    }
+}
+
+#[test]
+fn controller_stops_safely_when_the_drives_fall_silent() {
+    let mut lockstep = lockstep();
+    let silent_from =
+        step_until(&mut lockstep, 0, 2000, |l| l.controller.telemetry().trajectory_time_s >= Some(1.0)).unwrap();
+    lockstep.silence(Silence::Emulator);
+    let stopped_at =
+        step_until(&mut lockstep, silent_from + 1, 1000, |l| matches!(l.controller.phase(), Phase::SafeStop { .. }))
+            .expect("safe stop");
+    let Phase::SafeStop { reason: StopReason::HeartbeatLost { .. } } = lockstep.controller.phase() else {
+        panic!("{:?}", lockstep.controller.phase())
+    };
+    // Consumer time 150 ms after the last heartbeat (sent at most 50 ms before the silence).
+    let reaction_ms = stopped_at - silent_from;
+    assert!((100..=151).contains(&reaction_ms), "reaction {reaction_ms} ms");
+}
+
+#[test]
+fn drives_fault_and_stop_the_wheels_when_the_controller_falls_silent() {
+    let mut lockstep = lockstep();
+    let silent_from =
+        step_until(&mut lockstep, 0, 2000, |l| l.controller.telemetry().trajectory_time_s >= Some(1.0)).unwrap();
+    let peak_wheel_rad_s =
+        Wheel::ALL.iter().map(|w| lockstep.emulator.plant().wheel(*w).speed_rad_s.abs()).fold(0.0, f64::max);
+    lockstep.silence(Silence::Controller);
+    let detected_at = step_until(&mut lockstep, silent_from + 1, 1000, |l| {
+        Wheel::ALL.iter().all(|w| l.emulator.drive(*w).state() == State::FaultReactionActive)
+    })
+    .expect("every drive detects the loss");
+    // Consumer time 150 ms after the last heartbeat, which was sent at most 50 ms before.
+    let detection_ms = detected_at - silent_from;
+    assert!((100..=151).contains(&detection_ms), "detection {detection_ms} ms");
+    let stopped_at = step_until(&mut lockstep, detected_at + 1, 2000, |l| {
+        Wheel::ALL.iter().all(|w| l.emulator.drive(*w).state() == State::Fault)
+    })
+    .expect("every drive ends in fault");
+    // The wheels follow the 100 rad/s² quick-stop ramp at most at the plant's 50 rad/s², plus
+    // the 20 ms lag's tail down to standstill (0.01 rad/s).
+    let ramp_ms = (stopped_at - detected_at) as f64;
+    let bound_ms = peak_wheel_rad_s / 50.0 * 1000.0 + 20.0 * (peak_wheel_rad_s / 0.01f64).ln() + 5.0;
+    assert!(
+        ramp_ms >= peak_wheel_rad_s / 100.0 * 1000.0 && ramp_ms <= bound_ms,
+        "ramp {ramp_ms} ms, bound {bound_ms:.0} ms"
+    );
+    for wheel in Wheel::ALL {
+        assert!(lockstep.emulator.plant().wheel(wheel).speed_rad_s.abs() < 0.01);
+    }
+}
+
+#[test]
+fn malformed_and_unknown_frames_are_rejected_and_counted_without_harm() {
+    let mut lockstep = lockstep();
+    let at = step_until(&mut lockstep, 0, 100, |l| l.controller.phase() == Phase::Tracking).unwrap();
+    let now = PERIOD * at;
+    let bad = [
+        Frame::new(CanId::Standard(0x181), &[0x27]).unwrap(), // drive TPDO1, too short
+        Frame::new(CanId::Standard(0x1F0), &[0; 8]).unwrap(), // TPDO of node 0x70: no such node
+        Frame::new(CanId::Extended(0x1234_5678), &[1, 2, 3]).unwrap(), // not CANopen here
+        Frame::new(CanId::Standard(0x000), &[0x55, 0x00]).unwrap(), // unknown NMT command
+    ];
+    for frame in bad {
+        let (emulator, controller) = lockstep.inject_robot_frame(frame, now);
+        assert!(emulator.is_err() && controller.is_err(), "{frame} accepted");
+    }
+    assert_eq!(lockstep.controller.counters().decode_errors, 4);
+    assert_eq!(lockstep.emulator.stats().decode_errors, 4);
+    step_until(&mut lockstep, at + 1, 500, |_| false);
+    assert_eq!(lockstep.controller.phase(), Phase::Tracking);
+}
