@@ -86,9 +86,9 @@ pub struct RunOutcome {
 
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("{scenario}: controller configuration: {source}")]
+    #[error("{scenario}: controller configuration")]
     Controller { scenario: String, source: cmor_controller::ControllerConfigError },
-    #[error("{scenario}: emulator configuration: {source}")]
+    #[error("{scenario}: emulator configuration")]
     Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
     #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },

@@ -79,11 +79,11 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     None => variant.clone(),
                 };
                 let outcome = lockstep::run(&variant, LockstepOptions::default())?;
-                print!("{}", report::run_table(&outcome));
+                emit(&report::run_table(&outcome))?;
                 write_json(&out, &outcome)?;
                 failed += usize::from(!outcome.passed);
             }
-            println!("scenarios: {} passed, {} failed", variants.len() - failed, failed);
+            emit(&format!("scenarios: {} passed, {} failed\n", variants.len() - failed, failed))?;
             Ok(failed == 0)
         }
         Commands::Compare { file, controllers, out } => {
@@ -100,10 +100,19 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     all_passed &= outcome.passed;
                     outcomes.push(outcome);
                 }
-                println!("{}", report::compare_table(&variant.name, &outcomes));
+                emit(&format!("{}\n", report::compare_table(&variant.name, &outcomes)))?;
             }
             Ok(all_passed)
         }
+    }
+}
+
+/// Print to stdout; a reader that went away (`harness … | head`) ends the program quietly.
+fn emit(text: &str) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    match std::io::stdout().lock().write_all(text.as_bytes()) {
+        Err(error) if error.kind() == std::io::ErrorKind::BrokenPipe => std::process::exit(0),
+        other => other.context("writing to stdout"),
     }
 }
 

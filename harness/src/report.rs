@@ -23,11 +23,11 @@ const ROWS: &[Row] = &[
     ("final position error (mm)", |o| mm(o.metrics.final_position_error_m)),
     ("final θe (rad)", |o| format!("{:.4}", o.metrics.final_heading_error_rad)),
     ("final p̂ / true p", |o| format!("{:.4} / {:.4}", o.metrics.final_p_hat, o.metrics.final_true_p)),
-    ("|p̂ − p| / p (%)", |o| format!("{:.2}", o.metrics.final_slip_error * 100.0)),
+    ("\u{2223}p̂ − p\u{2223} / p (%)", |o| format!("{:.2}", o.metrics.final_slip_error * 100.0)),
     ("guarded cycles", |o| format!("{} ({:.1} %)", o.metrics.guard_cycles, o.metrics.guard_fraction * 100.0)),
     ("saturated cycles", |o| o.metrics.saturated_cycles.to_string()),
     ("peak wheel command (rad/s)", |o| format!("{:.2}", o.metrics.peak_wheel_command_rad_s)),
-    ("peak |ω| asked (rad/s)", |o| format!("{:.3e}", o.metrics.peak_yaw_rate_command_rad_s)),
+    ("peak \u{2223}ω\u{2223} asked (rad/s)", |o| format!("{:.3e}", o.metrics.peak_yaw_rate_command_rad_s)),
     ("diverged", |o| if o.metrics.diverged { "YES".into() } else { "no".into() }),
     ("safe stop", |o| o.metrics.stop_reason.clone().unwrap_or_else(|| "-".into())),
     ("verdict", |o| {
@@ -67,6 +67,16 @@ pub fn run_table(outcome: &RunOutcome) -> String {
     text
 }
 
+/// A short verdict for a table cell.
+fn verdict_cell(outcome: &RunOutcome) -> String {
+    let failed = outcome.verdicts.iter().filter(|v| !v.passed).count();
+    match (failed, outcome.metrics.diverged) {
+        (0, _) => "PASS".into(),
+        (_, true) => format!("FAIL {failed}/{} (diverged)", outcome.verdicts.len()),
+        _ => format!("FAIL {failed}/{}", outcome.verdicts.len()),
+    }
+}
+
 /// Several laws side by side on one scenario, as a Markdown table.
 pub fn compare_table(scenario: &str, outcomes: &[RunOutcome]) -> String {
     let mut text = String::new();
@@ -83,7 +93,8 @@ pub fn compare_table(scenario: &str, outcomes: &[RunOutcome]) -> String {
     for (label, value) in ROWS {
         let _ = write!(text, "| {label} |");
         for outcome in outcomes {
-            let _ = write!(text, " {} |", value(outcome));
+            let cell = if *label == "verdict" { verdict_cell(outcome) } else { value(outcome) };
+            let _ = write!(text, " {} |", cell.replace('|', "\\|"));
         }
         text.push('\n');
     }
