@@ -1,6 +1,6 @@
 //! Planar poses and the paper's kinematic model (eq. 8) as the controller uses it.
 
-use nalgebra::{Isometry2, Rotation2, Vector2};
+use nalgebra::{Isometry2, UnitComplex, Vector2};
 use serde::{Deserialize, Serialize};
 
 /// A pose in the plane's frame.
@@ -30,25 +30,33 @@ impl Pose {
 
     /// The body point `(b, 0)`, which moves as a pure unicycle (the ICR's foot on the axis).
     pub fn shifted(&self, icr_offset_m: f64) -> Vector2<f64> {
-        Vector2::new(self.x_m, self.y_m) + Rotation2::new(self.heading_rad) * Vector2::new(icr_offset_m, 0.0)
+        self.shifted_with(&UnitComplex::new(self.heading_rad), icr_offset_m)
+    }
+
+    /// [`Pose::shifted`] with the heading's rotation already at hand (saves a sine and cosine on
+    /// the control path).
+    fn shifted_with(&self, rotation: &UnitComplex<f64>, icr_offset_m: f64) -> Vector2<f64> {
+        Vector2::new(self.x_m, self.y_m) + rotation * Vector2::new(icr_offset_m, 0.0)
     }
 
     /// Advance by eq. 8 for constant body velocity over `dt_s`: the shifted point follows
     /// an exact arc and the reference point is carried rigidly with it.
     pub fn advanced(&self, body: BodyTwist, icr_offset_m: f64, dt_s: f64) -> Self {
         let dtheta = body.yaw_rate_rad_s * dt_s;
+        let (sin_d, cos_d) = dtheta.sin_cos();
         let chord = if dtheta.abs() > 1e-9 {
             // Arc of length v·dt turning by dθ: its chord in the start frame.
             let radius = body.speed_m_s / body.yaw_rate_rad_s;
-            Vector2::new(radius * dtheta.sin(), radius * (1.0 - dtheta.cos()))
+            Vector2::new(radius * sin_d, radius * (1.0 - cos_d))
         } else {
             let s = body.speed_m_s * dt_s;
-            Vector2::new(s * (0.5 * dtheta).cos(), s * (0.5 * dtheta).sin())
+            Vector2::new(s, 0.5 * s * dtheta)
         };
-        let shifted = self.shifted(icr_offset_m) + Rotation2::new(self.heading_rad) * chord;
-        let heading_rad = self.heading_rad + dtheta;
-        let reference = shifted - Rotation2::new(heading_rad) * Vector2::new(icr_offset_m, 0.0);
-        Self { x_m: reference.x, y_m: reference.y, heading_rad }
+        let start = UnitComplex::new(self.heading_rad);
+        let end = start * UnitComplex::from_cos_sin_unchecked(cos_d, sin_d);
+        let shifted = self.shifted_with(&start, icr_offset_m) + start * chord;
+        let reference = shifted - end * Vector2::new(icr_offset_m, 0.0);
+        Self { x_m: reference.x, y_m: reference.y, heading_rad: self.heading_rad + dtheta }
     }
 }
 
@@ -77,35 +85,27 @@ pub struct TrackingError {
 impl TrackingError {
     /// Eq. 11 between the reference points.
     pub fn between(actual: &Pose, reference: &Pose) -> Self {
-        Self::of_points(
-            Vector2::new(actual.x_m, actual.y_m),
-            Vector2::new(reference.x_m, reference.y_m),
-            actual.heading_rad,
-            reference.heading_rad,
-        )
+        Self::of_points(actual, reference, 0.0)
     }
 
     /// Eq. 11 between the shifted points `(b, 0)` of robot and reference.
     pub fn between_shifted(actual: &Pose, reference: &Pose, icr_offset_m: f64) -> Self {
-        Self::of_points(
-            actual.shifted(icr_offset_m),
-            reference.shifted(icr_offset_m),
-            actual.heading_rad,
-            reference.heading_rad,
-        )
+        Self::of_points(actual, reference, icr_offset_m)
     }
 
-    fn of_points(
-        actual: Vector2<f64>,
-        reference: Vector2<f64>,
-        actual_heading_rad: f64,
-        reference_heading_rad: f64,
-    ) -> Self {
-        let in_body = Rotation2::new(actual_heading_rad).inverse() * (reference - actual);
+    fn of_points(actual: &Pose, reference: &Pose, icr_offset_m: f64) -> Self {
+        let rotation = UnitComplex::new(actual.heading_rad);
+        let actual_point = actual.shifted_with(&rotation, icr_offset_m);
+        let reference_point = if icr_offset_m == 0.0 {
+            Vector2::new(reference.x_m, reference.y_m)
+        } else {
+            reference.shifted(icr_offset_m)
+        };
+        let in_body = rotation.inverse() * (reference_point - actual_point);
         Self {
             longitudinal_m: in_body.x,
             lateral_m: in_body.y,
-            heading_rad: wrap_angle(reference_heading_rad - actual_heading_rad),
+            heading_rad: wrap_angle(reference.heading_rad - actual.heading_rad),
         }
     }
 }

@@ -18,6 +18,7 @@ use cmor_protocol::cia301::heartbeat::{
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
 use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
+use cmor_protocol::counts::{round_to_i64, to_counts};
 use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
 
 /// Device type (0x1000) of a CiA 402 drive.
@@ -232,8 +233,13 @@ impl EmulatedDrive {
             .encode(),
         );
         // The encoder counter wraps like a real one: truncation of the i64 count is modular.
-        let position_actual_urad = (angle_rad * POSITION_COUNTS_PER_RAD).round() as i64 as i32;
-        let torque = (accel_rad_s2 / self.settings.rated_accel_rad_s2 * 1000.0).round().clamp(-32768.0, 32767.0) as i16;
+        let position_actual_urad = round_to_i64(angle_rad * POSITION_COUNTS_PER_RAD) as i32;
+        let torque = to_counts(
+            accel_rad_s2 / self.settings.rated_accel_rad_s2,
+            1000.0,
+            i64::from(i16::MIN),
+            i64::from(i16::MAX),
+        ) as i16;
         out.push_back(
             RobotMessage::DrivePosition(DrivePosition {
                 wheel: self.wheel,

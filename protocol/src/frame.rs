@@ -58,11 +58,15 @@ impl fmt::Display for CanId {
 }
 
 /// A classic CAN data frame.
+///
+/// Laid out with the payload first and 8-byte aligned: frames are copied through every queue of
+/// the lockstep runner, and whole aligned words copy without store-forwarding stalls.
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(C, align(8))]
 pub struct Frame {
+    data: [u8; MAX_CLASSIC_DATA_LEN],
     id: CanId,
     len: u8,
-    data: [u8; MAX_CLASSIC_DATA_LEN],
 }
 
 impl Frame {

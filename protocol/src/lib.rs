@@ -10,6 +10,7 @@
 
 pub mod cia301;
 pub mod cia402;
+pub mod counts;
 pub mod error;
 pub mod frame;
 pub mod robot;

@@ -165,10 +165,9 @@ pub const POSE_TPDO2: PdoLayout = PdoLayout {
 pub const ALL_PDO_LAYOUTS: [PdoLayout; 6] =
     [DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2];
 
-/// Physical value → wire count, rounded and saturated to the count type.
+/// Physical value → wire count, rounded and saturated to i32 (the widest count type here).
 fn to_counts(value: f64, counts_per_unit: f64) -> i64 {
-    let counts = (value * counts_per_unit).round();
-    if counts.is_nan() { 0 } else { counts.clamp(i32::MIN as f64, i32::MAX as f64) as i64 }
+    crate::counts::to_counts(value, counts_per_unit, i64::from(i32::MIN), i64::from(i32::MAX))
 }
 
 /// Controller → drive, every cycle (RPDO1).
@@ -290,6 +289,7 @@ impl RobotMessage {
     /// Decode any frame of the robot bus. Frames of nodes or PDOs this network does not have
     /// are [`DecodeError::UnknownId`]; frames of the wrong length or with invalid fields are
     /// errors too. Never panics.
+    #[inline]
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let id = frame.id();
         let unknown = DecodeError::UnknownId { id };

@@ -60,11 +60,11 @@ pub enum TestMessage {
 }
 
 fn micro_i32(value: f64) -> [u8; 4] {
-    ((value * COUNTS_PER_UNIT).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32).to_le_bytes()
+    (crate::counts::to_counts(value, COUNTS_PER_UNIT, i64::from(i32::MIN), i64::from(i32::MAX)) as i32).to_le_bytes()
 }
 
 fn micro_u32(value: f64) -> [u8; 4] {
-    ((value * COUNTS_PER_UNIT).round().clamp(0.0, u32::MAX as f64) as u32).to_le_bytes()
+    (crate::counts::to_counts(value, COUNTS_PER_UNIT, 0, i64::from(u32::MAX)) as u32).to_le_bytes()
 }
 
 fn pair(a: [u8; 4], b: [u8; 4]) -> [u8; 8] {

@@ -102,6 +102,7 @@ impl HeartbeatMonitor {
     }
 
     pub fn status(&self, now: Duration) -> HeartbeatStatus {
+        // (Called every control cycle for every monitored node: two compares and an add.)
         match (self.last_seen, self.last_state) {
             (Some(seen), Some(state)) => {
                 let deadline = seen + self.entry.timeout();

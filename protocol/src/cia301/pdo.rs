@@ -43,8 +43,14 @@ pub struct PdoLayout {
 pub type PdoValues = [i64; MAX_MAPPED];
 
 impl PdoLayout {
-    pub fn len_bytes(&self) -> usize {
-        self.objects.iter().map(MappedObject::bytes).sum()
+    pub const fn len_bytes(&self) -> usize {
+        let mut total = 0;
+        let mut i = 0;
+        while i < self.objects.len() {
+            total += self.objects[i].bits as usize / 8;
+            i += 1;
+        }
+        total
     }
 
     /// Pack `values` (in mapping order) into a frame with identifier `cob_id`. Values are
@@ -61,6 +67,7 @@ impl PdoLayout {
     }
 
     /// Unpack a frame into the mapped values; fails when its length is not the layout's.
+    #[inline]
     pub fn unpack(&self, frame: &Frame) -> Result<PdoValues, DecodeError> {
         let data = frame.data();
         DecodeError::check_len(frame.id(), self.name, data, self.len_bytes())?;
