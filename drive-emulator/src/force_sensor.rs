@@ -3,11 +3,11 @@
 //! the physical plant will supply the real magnet forces.
 
 use cmor_protocol::robot::MAGNET_GROUPS;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use crate::noise::NoiseSource;
 
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForceSensorConfig {
     /// Attraction of one magnet group on clean steel.

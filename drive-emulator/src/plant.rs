@@ -4,10 +4,10 @@
 //! are checked: a controller tested only on it is tested against its own model.
 
 use cmor_protocol::robot::{Side, Wheel};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The plant's true geometry. It may differ from the controller's nominal model on purpose.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantGeometry {
     pub wheel_radius_m: f64,
@@ -25,7 +25,7 @@ impl Default for PlantGeometry {
 }
 
 /// How the wheels follow their drives' demanded speed.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(tag = "model", rename_all = "snake_case", deny_unknown_fields)]
 pub enum WheelDynamics {
     /// The wheel turns at the demanded speed from the SYNC that applies it.
@@ -35,7 +35,7 @@ pub enum WheelDynamics {
 }
 
 /// Pose in the plane's frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlanePose {
     pub x_m: f64,

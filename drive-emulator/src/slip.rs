@@ -5,13 +5,13 @@
 //! or a linear ramp.
 
 use cmor_protocol::robot::Side;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// The largest slip ratio a schedule may ask for: at 1 the wheels would not move the robot.
 pub const MAX_SLIP_RATIO: f64 = 0.95;
 
 /// Which side a change acts on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SlipSide {
     Both,
@@ -30,7 +30,7 @@ impl SlipSide {
 }
 
 /// One change of a schedule: from `at_s`, over `ramp_s` (0 = a step), to `ratio`.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SlipChange {
     pub at_s: f64,
@@ -48,7 +48,7 @@ impl SlipChange {
 }
 
 /// Slip ratio per side over time.
-#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct SlipSchedule {
     #[serde(default)]

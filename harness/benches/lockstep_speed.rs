@@ -1,22 +1,26 @@
 //! Lockstep speed: simulated seconds per wall-clock second at a 1 ms control period on the
-//! kinematic plant (ideal and lagged), no samples kept. Prints the median of several runs and
-//! the ratio to real time. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
+//! kinematic plant (ideal and lagged), no samples kept; then the lagged plant with full
+//! recording (MCAP, candump logs; the report is not part of the run) against the same without,
+//! and the recording's bytes per simulated second. Prints medians of several runs and the
+//! ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
 
 use std::path::Path;
 use std::time::Instant;
 
 use cmor_harness::lockstep::{self, LockstepOptions};
-use cmor_harness::scenario;
+use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
+use cmor_harness::scenario::{self, ScenarioVariant};
 
 const RUNS: usize = 7;
 const SIMULATED_S: f64 = 60.0;
+const CONTROL_PERIOD_S: f64 = 0.001;
 
 fn scenario_text(plant: &str) -> String {
     format!(
         r#"
 name = "bench"
 duration_s = {SIMULATED_S}
-control_period_s = 0.001
+control_period_s = {CONTROL_PERIOD_S}
 seed = 1
 {plant}
 [slip]
@@ -30,36 +34,66 @@ speed_m_s = 1.0
     )
 }
 
+/// Wall seconds of one run, and the recording's size in bytes when recording.
+fn run_once(variant: &ScenarioVariant, record_into: Option<&Path>) -> (f64, u64) {
+    let start = Instant::now();
+    let mut recorder = record_into.map(|dir| {
+        RunRecorder::start(dir, recording::run_metadata(variant, "lockstep"), &RecordingOptions::default())
+            .expect("recorder starts")
+    });
+    let outcome = lockstep::run_recorded(variant, LockstepOptions::default(), recorder.as_mut()).expect("bench run");
+    let bytes = recorder.map_or(0, |r| r.finish().expect("recording finishes").bytes);
+    assert!(outcome.passed, "the bench scenario must track");
+    (start.elapsed().as_secs_f64(), bytes)
+}
+
+struct Figures {
+    median_s: f64,
+    min_s: f64,
+    max_s: f64,
+    bytes: u64,
+}
+
+fn measure(variant: &ScenarioVariant, record_into: Option<&Path>) -> Figures {
+    let mut runs: Vec<(f64, u64)> = (0..RUNS).map(|_| run_once(variant, record_into)).collect();
+    runs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    Figures { median_s: runs[RUNS / 2].0, min_s: runs[0].0, max_s: runs[RUNS - 1].0, bytes: runs[RUNS / 2].1 }
+}
+
+fn print(label: &str, figures: &Figures) {
+    let cycles = SIMULATED_S / CONTROL_PERIOD_S;
+    println!(
+        "  {label:<28} median {:.3} s wall → {:.0}× real time ({:.2} µs per cycle; min {:.3} s, max {:.3} s)",
+        figures.median_s,
+        SIMULATED_S / figures.median_s,
+        figures.median_s / cycles * 1e6,
+        figures.min_s,
+        figures.max_s
+    );
+}
+
 fn main() {
-    let cases = [
-        ("ideal kinematic plant", String::new()),
-        (
-            "lagged kinematic plant",
-            "[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n".to_string(),
-        ),
-    ];
+    let lagged = "[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n";
     println!("lockstep speed, 1 ms control period, {SIMULATED_S} s simulated per run, median of {RUNS} runs");
-    for (label, plant) in cases {
-        let variants = scenario::parse(&scenario_text(&plant), Path::new("bench.toml")).expect("bench scenario parses");
-        let variant = &variants[0];
-        let mut wall_s: Vec<f64> = (0..RUNS)
-            .map(|_| {
-                let start = Instant::now();
-                let outcome = lockstep::run(variant, LockstepOptions::default()).expect("bench run");
-                assert!(outcome.passed, "the bench scenario must track");
-                start.elapsed().as_secs_f64()
-            })
-            .collect();
-        wall_s.sort_by(f64::total_cmp);
-        let median_s = wall_s[RUNS / 2];
-        let cycles = SIMULATED_S / 0.001;
-        println!(
-            "  {label:<24} median {:.3} s wall → {:.0}× real time ({:.2} µs per cycle; min {:.3} s, max {:.3} s)",
-            median_s,
-            SIMULATED_S / median_s,
-            median_s / cycles * 1e6,
-            wall_s[0],
-            wall_s[RUNS - 1]
-        );
-    }
+    let parse = |plant: &str| {
+        scenario::parse(&scenario_text(plant), Path::new("bench.toml")).expect("bench scenario parses").remove(0)
+    };
+    print("ideal kinematic plant", &measure(&parse(""), None));
+    let lagged = parse(lagged);
+    let plain = measure(&lagged, None);
+    print("lagged kinematic plant", &plain);
+    let dir = std::env::temp_dir().join("cmor-bench-recording");
+    let recorded = measure(&lagged, Some(&dir));
+    print("lagged, full recording", &recorded);
+    println!(
+        "  recording on / off speed ratio {:.2} (target ≥ 0.3); {:.0} kB of MCAP per simulated second",
+        plain.median_s / recorded.median_s,
+        recorded.bytes as f64 / SIMULATED_S / 1e3
+    );
+    let logs: u64 = [recording::ROBOT_CANDUMP_FILE, recording::TEST_CANDUMP_FILE]
+        .iter()
+        .map(|name| std::fs::metadata(dir.join(name)).map_or(0, |m| m.len()))
+        .sum();
+    println!("  candump logs {:.0} kB per simulated second (uncompressed text)", logs as f64 / SIMULATED_S / 1e3);
+    let _ = std::fs::remove_dir_all(&dir);
 }

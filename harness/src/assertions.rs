@@ -87,3 +87,12 @@ impl Assertions {
         verdicts
     }
 }
+
+impl Verdict {
+    /// `name: value (limit) pass|FAIL`, for logs.
+    pub fn describe(&self) -> String {
+        let value = self.value.map_or_else(|| "–".to_string(), |v| format!("{v:.6}"));
+        let limit = self.limit.map_or_else(String::new, |l| format!(" (limit {l})"));
+        format!("{}: {value}{limit} {}", self.name, if self.passed { "pass" } else { "FAIL" })
+    }
+}

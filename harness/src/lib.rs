@@ -4,5 +4,8 @@
 pub mod assertions;
 pub mod lockstep;
 pub mod metrics;
+pub mod recording;
+pub mod replay;
 pub mod report;
+pub mod report_html;
 pub mod scenario;

@@ -6,7 +6,8 @@
 //! plant to `t`; frames are then shuttled until both buses are idle, the emulator answering
 //! the SYNC with its TPDOs and the ground truth, the controller taking them in for tick k+1.
 
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use cmor_bus::{EndpointId, MemoryBus};
 use cmor_controller::pose::Pose;
@@ -16,18 +17,55 @@ use cmor_drive_emulator::{BusKind, Emulator};
 use cmor_protocol::test_bus::TestMessage;
 use serde::Serialize;
 
+use cmor_recorder::topics::LogLevel;
+
 use crate::assertions::Verdict;
 use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
 
 /// Frames exchanged within one cycle are delivered in rounds until the buses are idle; a
 /// cycle needing more rounds than this is a protocol loop, not traffic.
 const MAX_ROUNDS_PER_CYCLE: usize = 64;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, Default)]
 pub struct LockstepOptions {
-    /// Keep one [`Sample`] per cycle in the outcome (for recordings and plots).
+    /// Keep one [`Sample`] per cycle in the outcome (for tests and plots).
     pub keep_samples: bool,
+    /// Set from elsewhere (a signal handler) to end the run early; the outcome says so.
+    pub stop: Option<&'static AtomicBool>,
+}
+
+/// Which side put a frame on a bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameSource {
+    Controller,
+    Emulator,
+    /// A frame from outside both cores (a test's `cansend`).
+    Injected,
+}
+
+impl FrameSource {
+    pub fn name(self) -> &'static str {
+        match self {
+            FrameSource::Controller => "controller",
+            FrameSource::Emulator => "emulator",
+            FrameSource::Injected => "injected",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        [FrameSource::Controller, FrameSource::Emulator, FrameSource::Injected].into_iter().find(|s| s.name() == name)
+    }
+}
+
+/// A frame as it went onto a bus, for the recording.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TappedFrame {
+    pub bus: BusKind,
+    pub source: FrameSource,
+    pub at: Duration,
+    pub frame: cmor_protocol::Frame,
 }
 
 /// The ground truth as decoded from the test bus.
@@ -80,6 +118,8 @@ pub struct RunOutcome {
     pub metrics: Metrics,
     pub verdicts: Vec<Verdict>,
     pub passed: bool,
+    /// Stopped early by a signal: neither passed nor failed on its merits.
+    pub interrupted: bool,
     #[serde(skip)]
     pub samples: Vec<Sample>,
 }
@@ -115,6 +155,8 @@ pub struct Lockstep {
     harness_test_port: EndpointId,
     truth: Truth,
     silenced: Option<Silence>,
+    /// Frames put on either bus since the last [`Lockstep::take_tapped`], when tapping.
+    tapped: Option<Vec<TappedFrame>>,
 }
 
 impl Lockstep {
@@ -142,6 +184,7 @@ impl Lockstep {
             harness_test_port,
             truth: Truth::default(),
             silenced: None,
+            tapped: None,
         })
     }
 
@@ -162,6 +205,22 @@ impl Lockstep {
         self.test_bus.frames_carried()
     }
 
+    /// From now on, keep every frame put on a bus until [`Lockstep::take_tapped`].
+    pub fn tap(&mut self) {
+        self.tapped.get_or_insert_with(Vec::new);
+    }
+
+    /// The frames tapped since the last call, in the order they went onto the buses.
+    pub fn take_tapped(&mut self) -> std::vec::Drain<'_, TappedFrame> {
+        self.tapped.get_or_insert_with(Vec::new).drain(..)
+    }
+
+    fn record(&mut self, bus: BusKind, source: FrameSource, at: Duration, frame: cmor_protocol::Frame) {
+        if let Some(tapped) = &mut self.tapped {
+            tapped.push(TappedFrame { bus, source, at, frame });
+        }
+    }
+
     /// Put a frame on the robot bus as if another node had sent it (can-utils' `cansend`);
     /// both cores receive it. Returns what each made of it: (emulator, controller).
     pub fn inject_robot_frame(
@@ -169,12 +228,14 @@ impl Lockstep {
         frame: cmor_protocol::Frame,
         now: Duration,
     ) -> (Result<(), cmor_protocol::DecodeError>, Result<(), cmor_protocol::DecodeError>) {
+        self.record(BusKind::Robot, FrameSource::Injected, now, frame);
         (self.emulator.handle(BusKind::Robot, &frame, now), self.controller.handle(&frame, now))
     }
 
     fn flush_controller(&mut self, now: Duration) {
         while let Some(frame) = self.controller.poll_transmit() {
             if self.silenced != Some(Silence::Controller) {
+                self.record(BusKind::Robot, FrameSource::Controller, now, frame);
                 self.robot_bus.send(self.controller_port, now, frame);
             }
         }
@@ -183,10 +244,11 @@ impl Lockstep {
     fn flush_emulator(&mut self, now: Duration) {
         while let Some(outgoing) = self.emulator.poll_transmit() {
             match outgoing.bus {
-                BusKind::Robot if self.silenced == Some(Silence::Emulator) => {}
+                BusKind::Robot if self.silenced == Some(Silence::Emulator) => continue,
                 BusKind::Robot => self.robot_bus.send(self.emulator_port, now, outgoing.frame),
                 BusKind::Test => self.test_bus.send(self.emulator_test_port, now, outgoing.frame),
             }
+            self.record(outgoing.bus, FrameSource::Emulator, now, outgoing.frame);
         }
     }
 
@@ -227,8 +289,21 @@ impl Lockstep {
 
 /// Run one scenario variant to its end (or its divergence).
 pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOutcome, RunError> {
+    run_recorded(variant, options, None)
+}
+
+/// Run one scenario variant, handing every frame and cycle to `recorder` when there is one.
+/// The recorder is told of phase changes, the end and the verdicts; the caller finishes it.
+pub fn run_recorded(
+    variant: &ScenarioVariant,
+    options: LockstepOptions,
+    mut recorder: Option<&mut RunRecorder>,
+) -> Result<RunOutcome, RunError> {
     let scenario = &variant.scenario;
     let mut lockstep = Lockstep::new(variant)?;
+    if recorder.is_some() {
+        lockstep.tap();
+    }
     let period = scenario.control_period();
     let cycles = (scenario.duration_s / scenario.control_period_s).round() as u64;
     let mut accumulator = MetricsAccumulator::new();
@@ -237,19 +312,45 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
     let mut peak_wheel_command_rad_s: f64 = 0.0;
     let mut peak_yaw_rate_command_rad_s: f64 = 0.0;
     let mut diverged = false;
+    let mut interrupted = false;
     let mut last_now = Duration::ZERO;
+    if let Some(recorder) = recorder.as_deref_mut() {
+        recorder.log(
+            Duration::ZERO,
+            LogLevel::Info,
+            format!("run {} ({}) started", variant.name, scenario.controller.law.name()),
+        );
+    }
 
     for k in 0..=cycles {
+        if options.stop.is_some_and(|stop| stop.load(Ordering::Relaxed)) {
+            interrupted = true;
+            break;
+        }
         let now = period * k as u32;
         last_now = now;
-        lockstep.step(now).map_err(|error| match error {
+        let started = recorder.is_some().then(Instant::now);
+        let step = lockstep.step(now).map_err(|error| match error {
             RunError::CycleDidNotSettle { at, .. } => {
                 RunError::CycleDidNotSettle { scenario: variant.name.clone(), at }
             }
             other => other,
-        })?;
+        });
         let telemetry = *lockstep.controller.telemetry();
         let truth = lockstep.truth();
+        if let Some(recorder) = recorder.as_deref_mut() {
+            let compute = started.map(|s| s.elapsed()).unwrap_or_default();
+            let (mut robot_frames, mut test_frames) = (0, 0);
+            recorder.frames(lockstep.take_tapped().inspect(|frame| match frame.bus {
+                BusKind::Robot => robot_frames += 1,
+                BusKind::Test => test_frames += 1,
+            }));
+            recorder.cycle(Sample { controller: telemetry, truth }, compute, robot_frames, test_frames);
+            if let Err(error) = &step {
+                recorder.log(now, LogLevel::Error, error.to_string());
+            }
+        }
+        step?;
         if options.keep_samples {
             samples.push(Sample { controller: telemetry, truth });
         }
@@ -268,6 +369,9 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
             let error_m = (reference.x_m - truth.pose.x_m).hypot(reference.y_m - truth.pose.y_m);
             if !(error_m <= scenario.metrics.divergence_m) {
                 diverged = true;
+                if let Some(recorder) = recorder.as_deref_mut() {
+                    recorder.log(now, LogLevel::Error, format!("diverged: {error_m:.3} m from the reference"));
+                }
                 break;
             }
         }
@@ -298,6 +402,15 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
     metrics.decode_errors = counters.decode_errors + lockstep.emulator.stats().decode_errors;
     let metrics = accumulator.finish();
     let verdicts = scenario.assertions.check(&metrics);
+    if let Some(recorder) = recorder {
+        if interrupted {
+            recorder.log(last_now, LogLevel::Warning, "interrupted by a signal");
+        }
+        for verdict in &verdicts {
+            let level = if verdict.passed { LogLevel::Info } else { LogLevel::Error };
+            recorder.log(last_now, level, format!("assertion {}", verdict.describe()));
+        }
+    }
     Ok(RunOutcome {
         scenario: variant.name.clone(),
         source: variant.source.display().to_string(),
@@ -306,7 +419,8 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
         control_period_s: scenario.control_period_s,
         duration_s: scenario.duration_s,
         simulated_s: last_now.as_secs_f64(),
-        passed: verdicts.iter().all(|v| v.passed),
+        passed: !interrupted && verdicts.iter().all(|v| v.passed),
+        interrupted,
         metrics,
         verdicts,
         samples,

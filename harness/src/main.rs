@@ -6,9 +6,20 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use cmor_controller::LawKind;
+use std::io::IsTerminal as _;
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
-use cmor_harness::report;
+use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
 use cmor_harness::scenario::{self, ScenarioVariant};
+use cmor_harness::{replay, report, report_html};
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+
+/// Set by SIGINT/SIGTERM: the current run ends at its next cycle, its files are finished.
+static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+/// Exit status of a run ended by a signal, as a shell reports SIGINT.
+const EXIT_INTERRUPTED: u8 = 130;
 
 #[derive(Debug, Parser)]
 #[command(name = "harness", version, about = "Hardware-in-the-loop harness for the CMo-R climbing robot")]
@@ -27,9 +38,12 @@ enum Commands {
         /// Override the scenario's law: paper, paper-fixed-slip, shifted, pid.
         #[arg(long, value_parser = parse_law)]
         law: Option<LawKind>,
-        /// Folder for the JSON results.
+        /// Folder for the runs' folders (result.json, recording.mcap, candump logs, report.html).
         #[arg(long, default_value = "runs")]
         out: PathBuf,
+        /// Write only result.json: no MCAP, candump logs or report.
+        #[arg(long)]
+        no_record: bool,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -39,6 +53,22 @@ enum Commands {
         controllers: Vec<LawKind>,
         #[arg(long, default_value = "runs")]
         out: PathBuf,
+        #[arg(long)]
+        no_record: bool,
+    },
+    /// Write report.html for a recorded run folder (done after every `run`).
+    Report {
+        /// A run's folder (or its recording.mcap).
+        run: PathBuf,
+    },
+    /// Feed a recorded run's robot bus into a fresh controller core and report where its
+    /// outputs diverge from the recording.
+    Replay {
+        /// A run's folder (or its recording.mcap).
+        run: PathBuf,
+        /// Replay with another law than the recorded one.
+        #[arg(long, value_parser = parse_law)]
+        law: Option<LawKind>,
     },
 }
 
@@ -54,7 +84,12 @@ fn main() -> ExitCode {
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
         .with_writer(std::io::stderr)
         .init();
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    if let Err(error) = ctrlc::set_handler(|| STOP_REQUESTED.store(true, Ordering::SeqCst)) {
+        tracing::warn!("no SIGINT/SIGTERM handler ({error}): a signal will end runs without finishing their files");
+    }
+    match run(cli) {
+        Ok(_) if STOP_REQUESTED.load(Ordering::SeqCst) => ExitCode::from(EXIT_INTERRUPTED),
         Ok(true) => ExitCode::SUCCESS,
         Ok(false) => ExitCode::from(1),
         Err(error) => {
@@ -67,44 +102,132 @@ fn main() -> ExitCode {
 /// `Ok(all passed)`; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
-        Commands::Run { files, law, out } => {
+        Commands::Run { files, law, out, no_record } => {
             let mut variants = Vec::new();
             for file in &files {
                 variants.extend(scenario::load(file)?);
             }
+            let progress = progress_bar(variants.len());
             let mut failed = 0;
+            let mut done = 0;
             for variant in &variants {
+                if STOP_REQUESTED.load(Ordering::SeqCst) {
+                    break;
+                }
                 let variant = match law {
                     Some(law) => ScenarioVariant { scenario: variant.scenario.with_law(law), ..variant.clone() },
                     None => variant.clone(),
                 };
-                let outcome = lockstep::run(&variant, LockstepOptions::default())?;
-                emit(&report::run_table(&outcome))?;
-                write_json(&out, &outcome)?;
+                progress.set_message(variant.name.clone());
+                let (outcome, notes) = run_variant(&variant, &out, !no_record)?;
+                progress.suspend(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
+                progress.inc(1);
                 failed += usize::from(!outcome.passed);
+                done += 1;
             }
-            emit(&format!("scenarios: {} passed, {} failed\n", variants.len() - failed, failed))?;
+            progress.finish_and_clear();
+            let skipped = variants.len() - done;
+            let skipped = if skipped > 0 { format!(", {skipped} not run (interrupted)") } else { String::new() };
+            emit(&format!("scenarios: {} passed, {} failed{skipped}\n", done - failed, failed))?;
             Ok(failed == 0)
         }
-        Commands::Compare { file, controllers, out } => {
+        Commands::Compare { file, controllers, out, no_record } => {
             if controllers.is_empty() {
                 bail!("--controllers lists no law");
             }
+            let variants = scenario::load(&file)?;
+            let progress = progress_bar(variants.len() * controllers.len());
             let mut all_passed = true;
-            for variant in scenario::load(&file)? {
+            for variant in variants {
                 let mut outcomes = Vec::new();
+                let mut run_dirs = Vec::new();
                 for law in &controllers {
+                    if STOP_REQUESTED.load(Ordering::SeqCst) {
+                        break;
+                    }
                     let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
-                    let outcome = lockstep::run(&with_law, LockstepOptions::default())?;
-                    write_json(&out, &outcome)?;
+                    progress.set_message(format!("{} / {}", variant.name, law.name()));
+                    let (outcome, _) = run_variant(&with_law, &out, !no_record)?;
+                    progress.inc(1);
                     all_passed &= outcome.passed;
+                    run_dirs.push(run_dir(&out, &outcome.scenario, &outcome.law));
                     outcomes.push(outcome);
                 }
-                emit(&format!("{}\n", report::compare_table(&variant.name, &outcomes)))?;
+                let mut notes = String::new();
+                if !no_record && !outcomes.is_empty() {
+                    let page = out.join(format!("{}.compare.html", safe_name(&variant.name)));
+                    report_html::write_comparison(&run_dirs, &page)?;
+                    notes = format!("comparison report: {}\n", page.display());
+                }
+                progress.suspend(|| emit(&format!("{}\n{notes}", report::compare_table(&variant.name, &outcomes))))?;
             }
+            progress.finish_and_clear();
             Ok(all_passed)
         }
+        Commands::Report { run } => {
+            let dir = run_folder(&run);
+            let page = report_html::write_report(&dir)?;
+            emit(&format!("{}\n", page.display()))?;
+            Ok(true)
+        }
+        Commands::Replay { run, law } => {
+            let dir = run_folder(&run);
+            let result = replay::replay(&dir.join(recording::MCAP_FILE), law)?;
+            emit(&result.to_string())?;
+            Ok(result.identical())
+        }
     }
+}
+
+/// A run's folder from the folder itself or a file in it.
+fn run_folder(path: &Path) -> PathBuf {
+    if path.is_file() {
+        path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf)
+    } else {
+        path.to_path_buf()
+    }
+}
+
+/// A bar on a terminal; nothing in CI or a pipe.
+fn progress_bar(total: usize) -> ProgressBar {
+    if total < 2 || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} {elapsed} {msg}") {
+        bar.set_style(style);
+    }
+    bar
+}
+
+/// Run one variant into its folder: result.json always; the recording and the report unless
+/// `record` is off. Returns the outcome and lines saying where the files are.
+fn run_variant(variant: &ScenarioVariant, out: &Path, record: bool) -> anyhow::Result<(RunOutcome, String)> {
+    let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let options = LockstepOptions { stop: Some(&STOP_REQUESTED), ..LockstepOptions::default() };
+    let mut recorder = if record {
+        Some(RunRecorder::start(&dir, recording::run_metadata(variant, "lockstep"), &RecordingOptions::default())?)
+    } else {
+        None
+    };
+    let outcome = lockstep::run_recorded(variant, options, recorder.as_mut());
+    // The recording is finished whatever the outcome: it is valid up to the failure.
+    let summary = recorder.map(RunRecorder::finish).transpose();
+    let outcome = outcome?;
+    let summary = summary?;
+    write_json(&dir.join("result.json"), &outcome)?;
+    let mut notes = format!("results: {}\n", dir.display());
+    if let Some(summary) = summary {
+        let page = report_html::write_report(&dir)?;
+        notes += &format!(
+            "recorded: {} messages, {:.1} MB; report: {}\n",
+            summary.messages,
+            summary.bytes as f64 / 1e6,
+            page.display()
+        );
+    }
+    Ok((outcome, notes))
 }
 
 /// Print to stdout; a reader that went away (`harness … | head`) ends the program quietly.
@@ -116,15 +239,15 @@ fn emit(text: &str) -> anyhow::Result<()> {
     }
 }
 
-fn result_path(out: &Path, scenario: &str, law: &str) -> PathBuf {
-    let safe: String =
-        scenario.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.=".contains(c) { c } else { '_' }).collect();
-    out.join(format!("{safe}.{law}.json"))
+fn safe_name(name: &str) -> String {
+    name.chars().map(|c| if c.is_ascii_alphanumeric() || "-_.=".contains(c) { c } else { '_' }).collect()
 }
 
-fn write_json(out: &Path, outcome: &RunOutcome) -> anyhow::Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let path = result_path(out, &outcome.scenario, &outcome.law);
+fn run_dir(out: &Path, scenario: &str, law: &str) -> PathBuf {
+    out.join(format!("{}.{law}", safe_name(scenario)))
+}
+
+fn write_json(path: &Path, outcome: &RunOutcome) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(outcome).context("serialising results")?;
-    std::fs::write(&path, json + "\n").with_context(|| format!("writing {}", path.display()))
+    std::fs::write(path, json + "\n").with_context(|| format!("writing {}", path.display()))
 }

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 use crate::assertions::Assertions;
 
 /// A scenario as written in its file (before sweep expansion).
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
     pub name: String,

@@ -1,0 +1,431 @@
+//! Recording a run: every frame of both buses and the decoded signals into one MCAP file, and
+//! each bus into a candump log, written on a thread of their own so that the loop waits for
+//! neither JSON nor zstd.
+//!
+//! The loop hands over [`RecordEvent`]s in batches; the writer thread decodes the robot bus as
+//! the controller sees it (drive status, magnet forces) and writes the topics of
+//! [`cmor_recorder::topics`].
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use cmor_controller::Phase;
+use cmor_controller::pose::wrap_angle;
+use cmor_drive_emulator::BusKind;
+use cmor_protocol::Frame;
+use cmor_protocol::robot::RobotMessage;
+use cmor_recorder::candump::CandumpLog;
+use cmor_recorder::mcap_file::{DEFAULT_CHUNK_BYTES, RecordingSummary};
+use cmor_recorder::topics::{
+    ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, LogLevel, LogMessage, MagnetForcesMessage,
+    PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage, WheelsMessage, encode_can_frame,
+};
+use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
+
+use crate::lockstep::{Sample, TappedFrame};
+use crate::scenario::ScenarioVariant;
+
+/// File names inside a run's folder.
+pub const MCAP_FILE: &str = "recording.mcap";
+pub const ROBOT_CANDUMP_FILE: &str = "robot.candump.log";
+pub const TEST_CANDUMP_FILE: &str = "test.candump.log";
+/// The interface names the candump logs carry: where the buses are on a vcan bench.
+pub const ROBOT_INTERFACE: &str = "vcan0";
+pub const TEST_INTERFACE: &str = "vcan1";
+
+/// Cycles per batch handed to the writer thread.
+const BATCH_CYCLES: usize = 64;
+/// Batches in flight before the loop waits for the writer.
+const BATCHES_IN_FLIGHT: usize = 64;
+
+/// What the loop hands to the recorder.
+#[derive(Debug, Clone)]
+pub enum RecordEvent {
+    Frame(TappedFrame),
+    /// Boxed: frames outnumber cycles twenty to one, and an event is as large as its largest
+    /// variant.
+    Cycle(Box<CycleRecord>),
+    Log {
+        at: Duration,
+        level: LogLevel,
+        message: String,
+    },
+}
+
+/// One cycle's signals.
+#[derive(Debug, Clone)]
+pub struct CycleRecord {
+    pub sample: Sample,
+    pub compute: Duration,
+    pub robot_frames: u32,
+    pub test_frames: u32,
+}
+
+/// Options of a recording.
+#[derive(Debug, Clone)]
+pub struct RecordingOptions {
+    pub chunk_bytes: usize,
+}
+
+impl Default for RecordingOptions {
+    fn default() -> Self {
+        Self { chunk_bytes: DEFAULT_CHUNK_BYTES }
+    }
+}
+
+/// A recording in progress.
+#[derive(Debug)]
+pub struct RunRecorder {
+    batch: Vec<RecordEvent>,
+    cycles_in_batch: usize,
+    sender: Option<mpsc::SyncSender<Vec<RecordEvent>>>,
+    /// Emptied batches coming back from the writer, to be filled again without allocating.
+    recycled: mpsc::Receiver<Vec<RecordEvent>>,
+    writer: Option<JoinHandle<Result<RecordingSummary, RecordError>>>,
+    mcap_path: PathBuf,
+}
+
+/// The MCAP metadata of a run: the scenario as written and as resolved, the project version,
+/// the seed and the law.
+pub fn run_metadata(variant: &ScenarioVariant, mode: &str) -> RecordingMetadata {
+    let scenario = &variant.scenario;
+    let mut metadata = RecordingMetadata::new();
+    let resolved = toml::to_string(scenario).unwrap_or_else(|error| format!("# not serialisable: {error}"));
+    metadata.insert(
+        "scenario".into(),
+        BTreeMap::from([
+            ("name".into(), variant.name.clone()),
+            ("source".into(), variant.source.display().to_string()),
+            ("text".into(), std::fs::read_to_string(&variant.source).unwrap_or_default()),
+            ("resolved_toml".into(), resolved),
+        ]),
+    );
+    metadata.insert(
+        "run".into(),
+        BTreeMap::from([
+            ("project".into(), "cmor-hil".into()),
+            ("version".into(), env!("CARGO_PKG_VERSION").into()),
+            ("mode".into(), mode.into()),
+            ("seed".into(), scenario.seed.to_string()),
+            ("law".into(), scenario.controller.law.name().into()),
+            ("control_period_s".into(), scenario.control_period_s.to_string()),
+            ("duration_s".into(), scenario.duration_s.to_string()),
+        ]),
+    );
+    metadata
+}
+
+impl RunRecorder {
+    /// Start recording into `dir` (created if needed).
+    pub fn start(dir: &Path, metadata: RecordingMetadata, options: &RecordingOptions) -> Result<Self, RecordError> {
+        std::fs::create_dir_all(dir).map_err(|source| RecordError::Io { path: dir.to_path_buf(), source })?;
+        let mcap_path = dir.join(MCAP_FILE);
+        let mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
+        let robot_log = CandumpLog::create(&dir.join(ROBOT_CANDUMP_FILE), ROBOT_INTERFACE)?;
+        let test_log = CandumpLog::create(&dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE)?;
+        let (sender, receiver) = mpsc::sync_channel::<Vec<RecordEvent>>(BATCHES_IN_FLIGHT);
+        let (recycle, recycled) = mpsc::channel::<Vec<RecordEvent>>();
+        let writer = std::thread::Builder::new()
+            .name("recorder".into())
+            .spawn(move || {
+                let mut writer = Writer::new(mcap, robot_log, test_log);
+                for mut batch in receiver {
+                    for event in batch.drain(..) {
+                        writer.write(event)?;
+                    }
+                    let _ = recycle.send(batch);
+                    // A batch is a few tens of ms of the run: what a crash may lose of the logs.
+                    writer.flush_logs()?;
+                }
+                writer.finish()
+            })
+            .map_err(|source| RecordError::Io { path: mcap_path.clone(), source })?;
+        Ok(Self {
+            batch: Vec::with_capacity(BATCH_CYCLES * 32),
+            cycles_in_batch: 0,
+            sender: Some(sender),
+            recycled,
+            writer: Some(writer),
+            mcap_path,
+        })
+    }
+
+    pub fn mcap_path(&self) -> &Path {
+        &self.mcap_path
+    }
+
+    pub fn frames(&mut self, frames: impl IntoIterator<Item = TappedFrame>) {
+        self.batch.extend(frames.into_iter().map(RecordEvent::Frame));
+    }
+
+    pub fn cycle(&mut self, sample: Sample, compute: Duration, robot_frames: u32, test_frames: u32) {
+        self.batch.push(RecordEvent::Cycle(Box::new(CycleRecord { sample, compute, robot_frames, test_frames })));
+        self.cycles_in_batch += 1;
+        if self.cycles_in_batch >= BATCH_CYCLES {
+            self.send_batch();
+        }
+    }
+
+    pub fn log(&mut self, at: Duration, level: LogLevel, message: impl Into<String>) {
+        self.batch.push(RecordEvent::Log { at, level, message: message.into() });
+    }
+
+    fn send_batch(&mut self) {
+        self.cycles_in_batch = 0;
+        if self.batch.is_empty() {
+            return;
+        }
+        let empty = self.recycled.try_recv().unwrap_or_else(|_| Vec::with_capacity(BATCH_CYCLES * 32));
+        let batch = std::mem::replace(&mut self.batch, empty);
+        if let Some(sender) = &self.sender {
+            // A writer that stopped has an error waiting for `finish`.
+            if sender.send(batch).is_err() {
+                self.sender = None;
+            }
+        }
+    }
+
+    /// Hand over what is left, close the files and return what was written.
+    pub fn finish(mut self) -> Result<RecordingSummary, RecordError> {
+        self.send_batch();
+        self.sender = None;
+        match self.writer.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) | None => Err(RecordError::Io {
+                path: self.mcap_path.clone(),
+                source: std::io::Error::other("the recorder thread panicked"),
+            }),
+        }
+    }
+}
+
+impl Drop for RunRecorder {
+    /// A recorder dropped on an error path still closes its files.
+    fn drop(&mut self) {
+        if self.writer.is_some() {
+            self.send_batch();
+            self.sender = None;
+            if let Some(writer) = self.writer.take() {
+                let _ = writer.join();
+            }
+        }
+    }
+}
+
+/// The writer thread's state.
+struct Writer {
+    mcap: McapRecording,
+    robot_log: CandumpLog,
+    test_log: CandumpLog,
+    statuswords: [u16; 4],
+    states_recorded: Option<[u16; 4]>,
+    actual_rad_s: [f64; 4],
+    last_phase: Option<String>,
+    frame_json: Vec<u8>,
+}
+
+impl Writer {
+    fn new(mcap: McapRecording, robot_log: CandumpLog, test_log: CandumpLog) -> Self {
+        Self {
+            mcap,
+            robot_log,
+            test_log,
+            statuswords: [0; 4],
+            states_recorded: None,
+            actual_rad_s: [0.0; 4],
+            last_phase: None,
+            frame_json: Vec::with_capacity(160),
+        }
+    }
+
+    fn write(&mut self, event: RecordEvent) -> Result<(), RecordError> {
+        match event {
+            RecordEvent::Frame(tapped) => self.frame(&tapped),
+            RecordEvent::Cycle(record) => {
+                self.cycle(&record.sample, record.compute, record.robot_frames, record.test_frames)
+            }
+            RecordEvent::Log { at, level, message } => self.log(at, level, message),
+        }
+    }
+
+    fn log(&mut self, at: Duration, level: LogLevel, message: String) -> Result<(), RecordError> {
+        let message =
+            LogMessage { timestamp: at.into(), level, message, name: "harness".into(), file: String::new(), line: 0 };
+        self.mcap.write(Topic::Log, at, &message)
+    }
+
+    fn frame(&mut self, tapped: &TappedFrame) -> Result<(), RecordError> {
+        let frame = &tapped.frame;
+        let topic = match tapped.bus {
+            BusKind::Robot => Topic::RobotBus,
+            BusKind::Test => Topic::TestBus,
+        };
+        self.frame_json.clear();
+        encode_can_frame(
+            &mut self.frame_json,
+            tapped.source.name(),
+            frame.id().raw(),
+            frame.id().is_extended(),
+            frame.data(),
+        );
+        self.mcap.write_json(topic, tapped.at, &self.frame_json)?;
+        match tapped.bus {
+            BusKind::Robot => {
+                self.robot_log.write(tapped.at, frame)?;
+                self.decode_robot_frame(tapped.at, frame)
+            }
+            BusKind::Test => self.test_log.write(tapped.at, frame),
+        }
+    }
+
+    /// What the controller's side of the bus says about the drives and the magnets.
+    fn decode_robot_frame(&mut self, at: Duration, frame: &Frame) -> Result<(), RecordError> {
+        match RobotMessage::decode(frame) {
+            Ok(RobotMessage::DriveStatus(status)) => {
+                self.statuswords[status.wheel.index()] = status.statusword.0;
+                self.actual_rad_s[status.wheel.index()] = status.velocity_actual_rad_s;
+                Ok(())
+            }
+            Ok(RobotMessage::MagnetForces(forces)) => {
+                let message = MagnetForcesMessage {
+                    timestamp: at.into(),
+                    wheel: forces.wheel.name().into(),
+                    group_forces_n: forces.group_forces_n,
+                    total_n: forces.group_forces_n.iter().sum(),
+                };
+                self.mcap.write(Topic::Adhesion, at, &message)
+            }
+            _ => Ok(()),
+        }
+    }
+
+    fn cycle(
+        &mut self,
+        sample: &Sample,
+        compute: Duration,
+        robot_frames: u32,
+        test_frames: u32,
+    ) -> Result<(), RecordError> {
+        let telemetry = &sample.controller;
+        let truth = &sample.truth;
+        let at = Duration::from_secs_f64(telemetry.at_s);
+        let timestamp = Timestamp::from(at);
+        let reference = telemetry.reference.pose;
+        self.mcap.write(
+            Topic::ReferencePose,
+            at,
+            &PoseInFrame::planar(at, reference.x_m, reference.y_m, reference.heading_rad),
+        )?;
+        if let Some(estimate) = telemetry.estimate {
+            self.mcap.write(
+                Topic::EstimatedPose,
+                at,
+                &PoseInFrame::planar(at, estimate.x_m, estimate.y_m, estimate.heading_rad),
+            )?;
+        }
+        self.mcap.write(
+            Topic::TruePose,
+            at,
+            &PoseInFrame::planar(at, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad),
+        )?;
+        let (dx_m, dy_m) = (reference.x_m - truth.pose.x_m, reference.y_m - truth.pose.y_m);
+        self.mcap.write(
+            Topic::TrackingError,
+            at,
+            &TrackingErrorMessage {
+                timestamp,
+                law_x_e_m: telemetry.law_error.longitudinal_m,
+                law_y_e_m: telemetry.law_error.lateral_m,
+                law_theta_e_rad: telemetry.law_error.heading_rad,
+                true_x_error_m: dx_m,
+                true_y_error_m: dy_m,
+                true_position_error_m: dx_m.hypot(dy_m),
+                true_heading_error_rad: wrap_angle(reference.heading_rad - truth.pose.heading_rad),
+            },
+        )?;
+        self.mcap.write(
+            Topic::Slip,
+            at,
+            &SlipMessage {
+                timestamp,
+                p_hat: telemetry.p_hat,
+                p_true: truth.mean_p(),
+                true_slip_ratio_right: truth.slip_ratio_right,
+                true_slip_ratio_left: truth.slip_ratio_left,
+            },
+        )?;
+        self.mcap.write(
+            Topic::Wheels,
+            at,
+            &WheelsMessage {
+                timestamp,
+                commanded_right_rad_s: telemetry.setpoints.right_rad_s,
+                commanded_left_rad_s: telemetry.setpoints.left_rad_s,
+                actual_rad_s: self.actual_rad_s,
+                speed_limited: telemetry.saturation.speed,
+                acceleration_limited: telemetry.saturation.accel,
+            },
+        )?;
+        if self.states_recorded != Some(self.statuswords) {
+            self.states_recorded = Some(self.statuswords);
+            let states = self
+                .statuswords
+                .iter()
+                .map(|&word| {
+                    cmor_protocol::cia402::Statusword(word)
+                        .state()
+                        .map_or_else(|| "Unknown".to_string(), |s| format!("{s:?}"))
+                })
+                .collect();
+            self.mcap.write(
+                Topic::DriveStates,
+                at,
+                &DriveStatesMessage { timestamp, states, statuswords: self.statuswords },
+            )?;
+        }
+        let (phase, stop_reason) = match telemetry.phase {
+            Phase::SafeStop { reason } => ("SafeStop".to_string(), Some(reason.to_string())),
+            other => (format!("{other:?}"), None),
+        };
+        if self.last_phase.as_deref() != Some(phase.as_str()) {
+            let level = if stop_reason.is_some() { LogLevel::Warning } else { LogLevel::Info };
+            let text = match &stop_reason {
+                Some(reason) => format!("controller phase {phase}: {reason}"),
+                None => format!("controller phase {phase}"),
+            };
+            self.log(at, level, text)?;
+            self.last_phase = Some(phase.clone());
+        }
+        self.mcap.write(
+            Topic::ControllerState,
+            at,
+            &ControllerStateMessage {
+                timestamp,
+                phase,
+                stop_reason,
+                trajectory_time_s: telemetry.trajectory_time_s,
+                command_speed_m_s: telemetry.command.speed_m_s,
+                command_yaw_rate_rad_s: telemetry.command.yaw_rate_rad_s,
+                guarded: telemetry.guarded,
+            },
+        )?;
+        self.mcap.write(
+            Topic::Timing,
+            at,
+            &CycleTimingMessage { timestamp, compute_us: compute.as_secs_f64() * 1e6, robot_frames, test_frames },
+        )
+    }
+
+    fn flush_logs(&mut self) -> Result<(), RecordError> {
+        self.robot_log.flush()?;
+        self.test_log.flush()
+    }
+
+    fn finish(mut self) -> Result<RecordingSummary, RecordError> {
+        self.flush_logs()?;
+        self.mcap.finish()
+    }
+}

@@ -1,0 +1,200 @@
+//! Open-loop replay: a recorded robot bus fed into a fresh controller core, its outputs
+//! compared frame by frame with the ones the recorded controller sent.
+//!
+//! A lockstep run is deterministic, so the replay of an unchanged controller is identical; a
+//! change to the controller (or `--law`) shows as the first frame where the outputs part.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use cmor_controller::{Controller, LawKind};
+use cmor_protocol::{CanId, Frame};
+use cmor_recorder::candump::format_line;
+use cmor_recorder::read_recording;
+use cmor_recorder::topics::{CanFrameMessage, Topic};
+
+use crate::lockstep::FrameSource;
+use crate::recording::ROBOT_INTERFACE;
+use crate::scenario;
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Recording(#[from] cmor_recorder::RecordError),
+    #[error("{path}: the recorded scenario does not load again: {source}")]
+    Scenario { path: PathBuf, source: scenario::ScenarioError },
+    #[error("{path}: the recorded scenario has {count} variants, not one")]
+    Variants { path: PathBuf, count: usize },
+    #[error("{path}: controller configuration: {source}")]
+    Controller { path: PathBuf, source: cmor_controller::ControllerConfigError },
+    #[error("{path}: /can/robot message {index}: {reason}")]
+    Frame { path: PathBuf, index: usize, reason: String },
+}
+
+/// The first place where replayed and recorded outputs part.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Divergence {
+    pub at: Duration,
+    /// Index among the controller's output frames.
+    pub output_index: u64,
+    /// candump lines; `None` where one side sent nothing.
+    pub recorded: Option<String>,
+    pub replayed: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ReplayResult {
+    pub recorded_law: String,
+    pub replayed_law: String,
+    /// Frames of the other nodes fed into the controller.
+    pub frames_fed: u64,
+    pub recorded_outputs: u64,
+    pub replayed_outputs: u64,
+    /// Output positions where both sides sent a frame and the frames differ.
+    pub mismatched: u64,
+    pub first_divergence: Option<Divergence>,
+    /// Why the recording ends early, if it does.
+    pub truncated: Option<String>,
+}
+
+impl ReplayResult {
+    pub fn identical(&self) -> bool {
+        self.first_divergence.is_none()
+    }
+}
+
+impl fmt::Display for ReplayResult {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "replay: law {} (recorded with {})", self.replayed_law, self.recorded_law)?;
+        writeln!(f, "  frames fed to the controller: {}", self.frames_fed)?;
+        writeln!(f, "  controller outputs: recorded {}, replayed {}", self.recorded_outputs, self.replayed_outputs)?;
+        if let Some(reason) = &self.truncated {
+            writeln!(f, "  the recording is incomplete ({reason}): replayed up to its end")?;
+        }
+        match &self.first_divergence {
+            None => writeln!(f, "  identical: every output frame matches the recording"),
+            Some(d) => {
+                writeln!(
+                    f,
+                    "  DIVERGED at t = {:.6} s, output #{}: {} mismatched frames",
+                    d.at.as_secs_f64(),
+                    d.output_index,
+                    self.mismatched
+                )?;
+                writeln!(f, "    recorded: {}", d.recorded.as_deref().unwrap_or("(nothing)"))?;
+                writeln!(f, "    replayed: {}", d.replayed.as_deref().unwrap_or("(nothing)"))
+            }
+        }
+    }
+}
+
+fn to_frame(message: &CanFrameMessage) -> Result<Frame, String> {
+    let id = if message.is_extended { CanId::extended(message.id) } else { CanId::standard(message.id as u16) }
+        .map_err(|e| e.to_string())?;
+    if usize::from(message.dlc) != message.data.len() {
+        return Err(format!("dlc {} but {} data bytes", message.dlc, message.data.len()));
+    }
+    Frame::new(id, &message.data).map_err(|e| e.to_string())
+}
+
+/// Compares outputs as they come, keeping the first divergence.
+#[derive(Default)]
+struct Comparison {
+    compared: u64,
+    mismatched: u64,
+    first: Option<Divergence>,
+}
+
+impl Comparison {
+    fn compare(&mut self, at: Duration, recorded: &[Frame], replayed: &[Frame]) {
+        let line = |frame: &Frame| format_line(at, ROBOT_INTERFACE, frame);
+        for i in 0..recorded.len().max(replayed.len()) {
+            let (r, p) = (recorded.get(i), replayed.get(i));
+            if r != p {
+                if r.is_some() && p.is_some() {
+                    self.mismatched += 1;
+                }
+                self.first.get_or_insert_with(|| Divergence {
+                    at,
+                    output_index: self.compared + i as u64,
+                    recorded: r.map(line),
+                    replayed: p.map(line),
+                });
+            }
+        }
+        self.compared += recorded.len().max(replayed.len()) as u64;
+    }
+}
+
+/// Replay the recording at `mcap_path`, with `law` instead of the recorded one if given.
+pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, ReplayError> {
+    let path = mcap_path.to_path_buf();
+    let recording = read_recording(mcap_path)?;
+    let resolved = recording.metadata_entry("scenario", "resolved_toml")?;
+    let source = recording.metadata_entry("scenario", "source")?;
+    let variants = scenario::parse(resolved, Path::new(source))
+        .map_err(|source| ReplayError::Scenario { path: path.clone(), source })?;
+    let [variant] = variants.as_slice() else {
+        return Err(ReplayError::Variants { path, count: variants.len() });
+    };
+    let recorded_law = variant.scenario.controller.law;
+    let scenario = match law {
+        Some(law) => variant.scenario.with_law(law),
+        None => variant.scenario.clone(),
+    };
+    let mut controller = Controller::new(scenario.controller_config())
+        .map_err(|source| ReplayError::Controller { path: path.clone(), source })?;
+    let messages = recording.decode::<CanFrameMessage>(Topic::RobotBus)?;
+    let period = scenario.control_period();
+    let mut comparison = Comparison::default();
+    let mut frames_fed = 0;
+    let (mut recorded_outputs, mut replayed_outputs) = (0, 0);
+    let mut next = 0;
+    let last_at = messages.last().map_or(Duration::ZERO, |(at, _)| *at);
+    let mut k: u32 = 0;
+    loop {
+        let now = period * k;
+        if now > last_at {
+            break;
+        }
+        k += 1;
+        let mut recorded = Vec::new();
+        let mut replayed = Vec::new();
+        controller.tick(now);
+        while let Some(frame) = controller.poll_transmit() {
+            replayed.push(frame);
+        }
+        while let Some((at, message)) = messages.get(next) {
+            if *at > now {
+                break;
+            }
+            let frame =
+                to_frame(message).map_err(|reason| ReplayError::Frame { path: path.clone(), index: next, reason })?;
+            next += 1;
+            if FrameSource::from_name(&message.source) == Some(FrameSource::Controller) {
+                recorded.push(frame);
+            } else {
+                frames_fed += 1;
+                // The recorded controller counted what it could not decode; so does this one.
+                let _ = controller.handle(&frame, *at);
+                while let Some(frame) = controller.poll_transmit() {
+                    replayed.push(frame);
+                }
+            }
+        }
+        recorded_outputs += recorded.len() as u64;
+        replayed_outputs += replayed.len() as u64;
+        comparison.compare(now, &recorded, &replayed);
+    }
+    Ok(ReplayResult {
+        recorded_law: recorded_law.name().to_string(),
+        replayed_law: scenario.controller.law.name().to_string(),
+        frames_fed,
+        recorded_outputs,
+        replayed_outputs,
+        mismatched: comparison.mismatched,
+        first_divergence: comparison.first,
+        truncated: recording.truncated,
+    })
+}

@@ -1,0 +1,503 @@
+//! `report.html` of a recorded run, and the comparison page of `harness compare`: SVG plots
+//! drawn from the run's MCAP file, the metrics table and each assertion's verdict. The page is
+//! one self-contained file (inline SVG and CSS, no script, no CDN) that opens offline.
+
+use std::fmt::Write as _;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use cmor_recorder::topics::{
+    CycleTimingMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Topic, TrackingErrorMessage, WheelsMessage,
+};
+use cmor_recorder::{Recording, read_recording};
+use plotters::prelude::*;
+
+use crate::recording::MCAP_FILE;
+
+pub const REPORT_FILE: &str = "report.html";
+/// Points per plotted series: enough for the eye, small enough for a quick page.
+const MAX_POINTS: usize = 2000;
+const PLOT_SIZE: (u32, u32) = (760, 360);
+const PALETTE: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+];
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error(transparent)]
+    Recording(#[from] cmor_recorder::RecordError),
+    #[error("{path}: {reason}")]
+    Result { path: PathBuf, reason: String },
+    #[error("plot `{plot}`: {reason}")]
+    Plot { plot: String, reason: String },
+    #[error("{path}: {source}")]
+    Write { path: PathBuf, source: std::io::Error },
+}
+
+/// A run's recorded signals, as the plots need them.
+struct RunSignals {
+    label: String,
+    reference: Vec<(f64, f64)>,
+    truth: Vec<(f64, f64)>,
+    estimate: Vec<(f64, f64)>,
+    position_error_mm: Vec<(f64, f64)>,
+    heading_error_rad: Vec<(f64, f64)>,
+    p_hat: Vec<(f64, f64)>,
+    p_true: Vec<(f64, f64)>,
+    wheels: Vec<(Duration, WheelsMessage)>,
+    adhesion: Vec<(Duration, MagnetForcesMessage)>,
+    compute_us: Vec<f64>,
+    truncated: Option<String>,
+}
+
+fn secs(time: Duration) -> f64 {
+    time.as_secs_f64()
+}
+
+/// Every n-th element so that at most `MAX_POINTS` remain (always keeping the last).
+fn decimate<T: Clone>(items: &[T]) -> Vec<T> {
+    if items.len() <= MAX_POINTS {
+        return items.to_vec();
+    }
+    let stride = items.len().div_ceil(MAX_POINTS);
+    let mut kept: Vec<T> = items.iter().step_by(stride).cloned().collect();
+    if let Some(last) = items.last() {
+        kept.push(last.clone());
+    }
+    kept
+}
+
+impl RunSignals {
+    fn read(recording: &Recording, label: String) -> Result<Self, ReportError> {
+        let xy = |topic| -> Result<Vec<(f64, f64)>, ReportError> {
+            let poses = recording.decode::<PoseInFrame>(topic)?;
+            Ok(decimate(&poses.iter().map(|(_, p)| (p.pose.position.x, p.pose.position.y)).collect::<Vec<_>>()))
+        };
+        let errors = recording.decode::<TrackingErrorMessage>(Topic::TrackingError)?;
+        let slip = recording.decode::<SlipMessage>(Topic::Slip)?;
+        Ok(Self {
+            label,
+            reference: xy(Topic::ReferencePose)?,
+            truth: xy(Topic::TruePose)?,
+            estimate: xy(Topic::EstimatedPose)?,
+            position_error_mm: decimate(
+                &errors.iter().map(|(t, e)| (secs(*t), e.true_position_error_m * 1e3)).collect::<Vec<_>>(),
+            ),
+            heading_error_rad: decimate(
+                &errors.iter().map(|(t, e)| (secs(*t), e.true_heading_error_rad)).collect::<Vec<_>>(),
+            ),
+            p_hat: decimate(&slip.iter().map(|(t, s)| (secs(*t), s.p_hat)).collect::<Vec<_>>()),
+            p_true: decimate(&slip.iter().map(|(t, s)| (secs(*t), s.p_true)).collect::<Vec<_>>()),
+            wheels: decimate(&recording.decode::<WheelsMessage>(Topic::Wheels)?),
+            adhesion: recording.decode::<MagnetForcesMessage>(Topic::Adhesion)?,
+            compute_us: recording
+                .decode::<CycleTimingMessage>(Topic::Timing)?
+                .into_iter()
+                .map(|(_, t)| t.compute_us)
+                .collect(),
+            truncated: recording.truncated.clone(),
+        })
+    }
+}
+
+fn plot_error(plot: &str) -> impl Fn(String) -> ReportError + '_ {
+    move |reason| ReportError::Plot { plot: plot.to_string(), reason }
+}
+
+fn bounds(series: &[&[(f64, f64)]]) -> (Range<f64>, Range<f64>) {
+    let mut x = (f64::INFINITY, f64::NEG_INFINITY);
+    let mut y = (f64::INFINITY, f64::NEG_INFINITY);
+    for &(px, py) in series.iter().flat_map(|s| s.iter()) {
+        if px.is_finite() && py.is_finite() {
+            x = (x.0.min(px), x.1.max(px));
+            y = (y.0.min(py), y.1.max(py));
+        }
+    }
+    let widen = |(lo, hi): (f64, f64)| {
+        if !lo.is_finite() {
+            return -1.0..1.0;
+        }
+        let margin = ((hi - lo) * 0.05).max(1e-9);
+        (lo - margin)..(hi + margin)
+    };
+    (widen(x), widen(y))
+}
+
+/// An SVG line plot of named series.
+fn line_plot(
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[(String, &[(f64, f64)])],
+    equal_axes: bool,
+) -> Result<String, ReportError> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, PLOT_SIZE).into_drawing_area();
+        let err = plot_error(title);
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let slices: Vec<&[(f64, f64)]> = series.iter().map(|(_, s)| *s).collect();
+        let (mut xr, mut yr) = bounds(&slices);
+        if equal_axes {
+            // Same metres per pixel on both axes, so a circle looks like one.
+            let plot_w = f64::from(PLOT_SIZE.0 - 80);
+            let plot_h = f64::from(PLOT_SIZE.1 - 70);
+            let scale = ((xr.end - xr.start) / plot_w).max((yr.end - yr.start) / plot_h);
+            let (cx, cy) = ((xr.start + xr.end) / 2.0, (yr.start + yr.end) / 2.0);
+            xr = (cx - scale * plot_w / 2.0)..(cx + scale * plot_w / 2.0);
+            yr = (cy - scale * plot_h / 2.0)..(cy + scale * plot_h / 2.0);
+        }
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(xr, yr)
+            .map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .light_line_style(RGBColor(235, 235, 235))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        for (index, (name, points)) in series.iter().enumerate() {
+            let color = PALETTE[index % PALETTE.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    points.iter().copied().filter(|(x, y)| x.is_finite() && y.is_finite()),
+                    color.stroke_width(2),
+                ))
+                .map_err(|e| err(e.to_string()))?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2)));
+        }
+        if equal_axes && let Some(start) = series.first().and_then(|(_, s)| s.first()) {
+            chart
+                .draw_series(std::iter::once(Circle::new(*start, 5, BLACK.filled())))
+                .map_err(|e| err(e.to_string()))?
+                .label("start")
+                .legend(|(x, y)| Circle::new((x + 9, y), 4, BLACK.filled()));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(RGBColor(200, 200, 200))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    Ok(svg)
+}
+
+fn histogram_plot(title: &str, x_label: &str, values: &[f64]) -> Result<String, ReportError> {
+    let mut svg = String::new();
+    {
+        let err = plot_error(title);
+        let root = SVGBackend::with_string(&mut svg, PLOT_SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+        sorted.sort_by(f64::total_cmp);
+        // Up to the 99.9th percentile: one descheduled cycle should not flatten the rest.
+        let top = sorted.get(sorted.len().saturating_sub(1) * 999 / 1000).copied().unwrap_or(1.0).max(1e-3);
+        const BINS: usize = 60;
+        let width = top / BINS as f64;
+        let mut counts = [0u64; BINS];
+        for value in &sorted {
+            counts[((value / width) as usize).min(BINS - 1)] += 1;
+        }
+        let max_count = counts.iter().copied().max().unwrap_or(1).max(1);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..top, 0u64..max_count + max_count / 10 + 1)
+            .map_err(|e| err(e.to_string()))?;
+        chart.configure_mesh().x_desc(x_label).y_desc("cycles").draw().map_err(|e| err(e.to_string()))?;
+        chart
+            .draw_series(counts.iter().enumerate().map(|(i, &count)| {
+                let x0 = i as f64 * width;
+                Rectangle::new([(x0, 0), (x0 + width, count)], PALETTE[0].filled())
+            }))
+            .map_err(|e| err(e.to_string()))?;
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    Ok(svg)
+}
+
+fn escape(text: &str) -> String {
+    text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+}
+
+const STYLE: &str = "body{font-family:sans-serif;margin:24px;max-width:1600px;color:#222}\
+h1{font-size:22px}h2{font-size:18px;margin-top:28px}\
+table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}\
+th{background:#f3f3f3}.pass{color:#1a7f37;font-weight:bold}.fail{color:#c62828;font-weight:bold}\
+.plots{display:flex;flex-wrap:wrap;gap:12px}.plot{border:1px solid #ddd}.warn{background:#fff3cd;padding:8px}";
+
+fn page(title: &str, body: &str) -> String {
+    format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head>\n<body>\n{body}</body></html>\n",
+        escape(title)
+    )
+}
+
+fn figure(svg: &str, id: &str) -> String {
+    format!("<figure class=\"plot\" id=\"{id}\">{svg}</figure>\n")
+}
+
+/// The metrics and verdicts of result.json as HTML tables.
+fn result_tables(result: &serde_json::Value) -> String {
+    let mut html = String::new();
+    let verdict_rows: Vec<String> = result["verdicts"]
+        .as_array()
+        .map(|verdicts| {
+            verdicts
+                .iter()
+                .map(|v| {
+                    let passed = v["passed"].as_bool().unwrap_or(false);
+                    format!(
+                        "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"{}\">{}</td></tr>",
+                        escape(v["name"].as_str().unwrap_or("?")),
+                        v["value"].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}")),
+                        v["limit"].as_f64().map_or_else(|| "–".into(), |x| format!("{x}")),
+                        if passed { "pass" } else { "fail" },
+                        if passed { "pass" } else { "FAIL" },
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let _ = write!(
+        html,
+        "<h2>Assertions</h2>\n<table id=\"verdicts\"><tr><th>assertion</th><th>measured</th><th>limit</th><th>verdict</th></tr>{}</table>\n",
+        verdict_rows.join("")
+    );
+    let mut metric_rows = String::new();
+    if let Some(metrics) = result["metrics"].as_object() {
+        for (name, value) in metrics {
+            let shown = match value {
+                serde_json::Value::Number(n) => n.as_f64().map_or_else(
+                    || n.to_string(),
+                    |x| if x.fract() == 0.0 { format!("{x}") } else { format!("{x:.6}") },
+                ),
+                serde_json::Value::Null => "–".into(),
+                other => other.to_string().trim_matches('"').to_string(),
+            };
+            let _ = write!(metric_rows, "<tr><td>{}</td><td>{}</td></tr>", escape(name), escape(&shown));
+        }
+    }
+    let _ = write!(
+        html,
+        "<h2>Metrics</h2>\n<table id=\"metrics\"><tr><th>metric</th><th>value</th></tr>{metric_rows}</table>\n"
+    );
+    html
+}
+
+fn read_result(dir: &Path) -> Result<serde_json::Value, ReportError> {
+    let path = dir.join("result.json");
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| ReportError::Result { path: path.clone(), reason: e.to_string() })?;
+    serde_json::from_str(&text).map_err(|e| ReportError::Result { path, reason: e.to_string() })
+}
+
+fn wheel_series(signals: &RunSignals) -> Vec<(String, Vec<(f64, f64)>)> {
+    let pick =
+        |f: &dyn Fn(&WheelsMessage) -> f64| signals.wheels.iter().map(|(t, w)| (secs(*t), f(w))).collect::<Vec<_>>();
+    vec![
+        ("right commanded".into(), pick(&|w| w.commanded_right_rad_s)),
+        ("front-right actual".into(), pick(&|w| w.actual_rad_s[1])),
+        ("rear-right actual".into(), pick(&|w| w.actual_rad_s[2])),
+        ("left commanded".into(), pick(&|w| w.commanded_left_rad_s)),
+        ("front-left actual".into(), pick(&|w| w.actual_rad_s[0])),
+        ("rear-left actual".into(), pick(&|w| w.actual_rad_s[3])),
+    ]
+}
+
+fn adhesion_series(signals: &RunSignals) -> Vec<(String, Vec<(f64, f64)>)> {
+    let mut by_wheel: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for (time, forces) in &signals.adhesion {
+        let entry = match by_wheel.iter_mut().find(|(name, _)| *name == forces.wheel) {
+            Some(entry) => entry,
+            None => {
+                by_wheel.push((forces.wheel.clone(), Vec::new()));
+                by_wheel.last_mut().expect("just pushed")
+            }
+        };
+        entry.1.push((secs(*time), forces.total_n));
+    }
+    by_wheel.into_iter().map(|(name, points)| (format!("{name} total"), decimate(&points))).collect()
+}
+
+fn as_refs(series: &[(String, Vec<(f64, f64)>)]) -> Vec<(String, &[(f64, f64)])> {
+    series.iter().map(|(name, points)| (name.clone(), points.as_slice())).collect()
+}
+
+/// Write `report.html` into a recorded run's folder; returns its path.
+pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
+    let recording = read_recording(&dir.join(MCAP_FILE))?;
+    let result = read_result(dir)?;
+    let title =
+        format!("{} — law {}", result["scenario"].as_str().unwrap_or("run"), result["law"].as_str().unwrap_or("?"));
+    let signals = RunSignals::read(&recording, title.clone())?;
+    let mut body = format!("<h1>{}</h1>\n", escape(&title));
+    let passed = result["passed"].as_bool().unwrap_or(false);
+    let _ = writeln!(
+        body,
+        "<p>Verdict: <span class=\"{}\" id=\"verdict\">{}</span> · seed {} · control period {} s · simulated {:.3} s of {} s</p>",
+        if passed { "pass" } else { "fail" },
+        if passed { "PASS" } else { "FAIL" },
+        result["seed"],
+        result["control_period_s"],
+        result["simulated_s"].as_f64().unwrap_or(0.0),
+        result["duration_s"],
+    );
+    if let Some(reason) = &signals.truncated {
+        let _ = writeln!(body, "<p class=\"warn\">The recording is incomplete: {}</p>", escape(reason));
+    }
+    body += "<div class=\"plots\">\n";
+    body += &figure(
+        &line_plot(
+            "Trajectory in the plane",
+            "x (m)",
+            "y (m)",
+            &[
+                ("reference".into(), &signals.reference),
+                ("true".into(), &signals.truth),
+                ("estimate".into(), &signals.estimate),
+            ],
+            true,
+        )?,
+        "plot-trajectory",
+    );
+    body += &figure(
+        &line_plot(
+            "Position error (true vs reference)",
+            "t (s)",
+            "error (mm)",
+            &[("|position error|".into(), &signals.position_error_mm)],
+            false,
+        )?,
+        "plot-position-error",
+    );
+    body += &figure(
+        &line_plot(
+            "Heading error (true vs reference)",
+            "t (s)",
+            "error (rad)",
+            &[("heading error".into(), &signals.heading_error_rad)],
+            false,
+        )?,
+        "plot-heading-error",
+    );
+    body += &figure(
+        &line_plot(
+            "Slip parameter",
+            "t (s)",
+            "p",
+            &[("estimate p̂".into(), &signals.p_hat), ("true p".into(), &signals.p_true)],
+            false,
+        )?,
+        "plot-slip",
+    );
+    let wheels = wheel_series(&signals);
+    body += &figure(&line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&wheels), false)?, "plot-wheels");
+    let adhesion = adhesion_series(&signals);
+    body += &figure(&line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&adhesion), false)?, "plot-adhesion");
+    body += &figure(
+        &histogram_plot("Cycle compute time", "µs per cycle (wall clock)", &signals.compute_us)?,
+        "plot-timing",
+    );
+    body += "</div>\n";
+    body += &result_tables(&result);
+    let _ = writeln!(
+        body,
+        "<p>Recording: <code>{}</code> ({} messages on {} topics). Scenario <code>{}</code>.</p>",
+        MCAP_FILE,
+        recording.messages.values().map(Vec::len).sum::<usize>(),
+        recording.messages.len(),
+        escape(result["source"].as_str().unwrap_or("?")),
+    );
+    let path = dir.join(REPORT_FILE);
+    std::fs::write(&path, page(&title, &body)).map_err(|source| ReportError::Write { path: path.clone(), source })?;
+    Ok(path)
+}
+
+/// One page overlaying several recorded runs of the same scenario (one per law).
+pub fn write_comparison(run_dirs: &[PathBuf], page_path: &Path) -> Result<(), ReportError> {
+    let mut runs = Vec::new();
+    let mut results = Vec::new();
+    for dir in run_dirs {
+        let result = read_result(dir)?;
+        let label = result["law"].as_str().unwrap_or("?").to_string();
+        runs.push(RunSignals::read(&read_recording(&dir.join(MCAP_FILE))?, label)?);
+        results.push(result);
+    }
+    let scenario = results.first().and_then(|r| r["scenario"].as_str()).unwrap_or("comparison").to_string();
+    let title = format!("{scenario} — {}", runs.iter().map(|r| r.label.as_str()).collect::<Vec<_>>().join(" vs "));
+    let mut body = format!("<h1>{}</h1>\n<div class=\"plots\">\n", escape(&title));
+    let mut trajectory: Vec<(String, &[(f64, f64)])> = Vec::new();
+    if let Some(first) = runs.first() {
+        trajectory.push(("reference".into(), &first.reference));
+    }
+    trajectory.extend(runs.iter().map(|r| (r.label.clone(), r.truth.as_slice())));
+    body += &figure(&line_plot("Trajectory in the plane", "x (m)", "y (m)", &trajectory, true)?, "plot-trajectory");
+    let errors: Vec<(String, &[(f64, f64)])> =
+        runs.iter().map(|r| (r.label.clone(), r.position_error_mm.as_slice())).collect();
+    body += &figure(&line_plot("Position error", "t (s)", "error (mm)", &errors, false)?, "plot-position-error");
+    let heading: Vec<(String, &[(f64, f64)])> =
+        runs.iter().map(|r| (r.label.clone(), r.heading_error_rad.as_slice())).collect();
+    body += &figure(&line_plot("Heading error", "t (s)", "error (rad)", &heading, false)?, "plot-heading-error");
+    let mut slip: Vec<(String, &[(f64, f64)])> =
+        runs.iter().map(|r| (format!("{} p̂", r.label), r.p_hat.as_slice())).collect();
+    if let Some(first) = runs.first() {
+        slip.push(("true p".into(), &first.p_true));
+    }
+    body += &figure(&line_plot("Slip parameter", "t (s)", "p", &slip, false)?, "plot-slip");
+    body += "</div>\n<h2>Side by side</h2>\n<table id=\"metrics\"><tr><th>metric</th>";
+    for run in &runs {
+        let _ = write!(body, "<th>{}</th>", escape(&run.label));
+    }
+    body += "</tr>";
+    let rows = [
+        "rmse_x_m",
+        "rmse_y_m",
+        "rmse_heading_rad",
+        "max_position_error_m",
+        "final_p_hat",
+        "final_true_p",
+        "guard_fraction",
+        "peak_wheel_command_rad_s",
+    ];
+    for row in rows {
+        let _ = write!(body, "<tr><td>{row}</td>");
+        for result in &results {
+            let _ = write!(
+                body,
+                "<td>{}</td>",
+                result["metrics"][row].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}"))
+            );
+        }
+        body += "</tr>";
+    }
+    body += "<tr><td>verdict</td>";
+    for result in &results {
+        let passed = result["passed"].as_bool().unwrap_or(false);
+        let _ = write!(
+            body,
+            "<td class=\"{}\">{}</td>",
+            if passed { "pass" } else { "fail" },
+            if passed { "PASS" } else { "FAIL" }
+        );
+    }
+    body += "</tr></table>\n";
+    std::fs::write(page_path, page(&title, &body))
+        .map_err(|source| ReportError::Write { path: page_path.to_path_buf(), source })
+}

@@ -1,0 +1,319 @@
+//! What a run leaves behind, checked with the tools users open it with: the official Python
+//! `mcap` reader, can-utils' `log2asc`, headless Chromium. CI installs them (`.ci/run`) and
+//! sets `CMOR_REQUIRE_TOOLS=1`, so a missing tool fails there instead of skipping.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use cmor_recorder::candump::read_log;
+use cmor_recorder::read_recording;
+use cmor_recorder::topics::{CanFrameMessage, LogMessage, Topic};
+
+const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
+
+fn scenario_text(name: &str, duration_s: f64, extra_assert: &str) -> String {
+    format!(
+        r#"
+name = "{name}"
+duration_s = {duration_s}
+control_period_s = 0.001
+seed = 7
+
+[plant]
+model = "lagged"
+time_constant_s = 0.02
+accel_limit_rad_s2 = 50.0
+
+[slip]
+right_ratio = 0.1
+left_ratio = 0.1
+
+[trajectory]
+kind = "circle"
+radius_m = 1.5
+speed_m_s = 1.0
+
+[assert]
+max_position_error_m = 0.03
+{extra_assert}
+"#
+    )
+}
+
+/// A fresh folder with one scenario file in it.
+fn workspace(test: &str, duration_s: f64, extra_assert: &str) -> (PathBuf, PathBuf) {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("recording-tests").join(test);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join(format!("{test}.toml"));
+    std::fs::write(&file, scenario_text(test, duration_s, extra_assert)).unwrap();
+    (dir, file)
+}
+
+fn harness(args: &[&str]) -> Output {
+    Command::new(HARNESS).args(args).output().expect("harness runs")
+}
+
+fn run_dir(out: &Path, name: &str) -> PathBuf {
+    out.join(format!("{name}.shifted"))
+}
+
+/// Whether `program` can be run; where CI requires the tools, a missing one is a failure.
+fn have_tool(program: &str, probe: &[&str]) -> bool {
+    let found = Command::new(program).args(probe).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok();
+    if !found {
+        assert!(
+            std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(),
+            "{program} is required (CMOR_REQUIRE_TOOLS) but missing"
+        );
+        eprintln!("skipped: {program} is not installed (.ci/run installs it)");
+    }
+    found
+}
+
+fn python_reads(path: &Path) -> Option<serde_json::Value> {
+    let has_mcap = Command::new("python3").args(["-c", "import mcap"]).status().is_ok_and(|s| s.success());
+    if !has_mcap {
+        assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with `mcap` is required but missing");
+        eprintln!("skipped: python3 -m pip install mcap (.ci/run installs it)");
+        return None;
+    }
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/mcap_check.py");
+    let output = Command::new("python3").arg(script).arg(path).output().expect("python3 runs");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    Some(serde_json::from_slice(&output.stdout).expect("the checker prints JSON"))
+}
+
+#[test]
+fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
+    let (dir, file) = workspace("every-topic", 2.0, "");
+    let out = dir.join("runs");
+    let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let run = run_dir(&out, "every-topic");
+    for name in ["recording.mcap", "robot.candump.log", "test.candump.log", "result.json", "report.html"] {
+        assert!(run.join(name).is_file(), "{name} missing in {}", run.display());
+    }
+    let recording = read_recording(&run.join("recording.mcap")).unwrap();
+    assert_eq!(recording.truncated, None);
+    for topic in Topic::ALL {
+        assert!(recording.count(topic) > 0, "{} is empty", topic.name());
+    }
+    assert_eq!(recording.metadata_entry("run", "seed").unwrap(), "7");
+    assert_eq!(recording.metadata_entry("run", "law").unwrap(), "shifted");
+    assert!(recording.metadata_entry("scenario", "text").unwrap().contains("name = \"every-topic\""));
+    let Some(found) = python_reads(&run.join("recording.mcap")) else { return };
+    assert_eq!(found["complete"], true, "{found}");
+    for topic in Topic::ALL {
+        let entry = &found["topics"][topic.name()];
+        assert_eq!(entry[0], topic.schema_name(), "{}", topic.name());
+        assert_eq!(entry[1].as_u64().unwrap() as usize, recording.count(topic), "{}", topic.name());
+    }
+    assert_eq!(found["metadata"]["run"]["project"], "cmor-hil");
+    assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("radius_m = 1.5"));
+}
+
+/// The run's recording while it is written, once it holds at least `bytes`.
+fn wait_for_recording(path: &Path, bytes: u64, deadline: Duration) {
+    let start = Instant::now();
+    while std::fs::metadata(path).map_or(0, |m| m.len()) < bytes {
+        assert!(start.elapsed() < deadline, "{} did not grow to {bytes} bytes", path.display());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A 10-minute run in a child process, once its recording holds `bytes`; and its folder.
+fn start_long_run(name: &str, bytes: u64) -> (std::process::Child, PathBuf) {
+    let (dir, file) = workspace(name, 600.0, "");
+    let out = dir.join("runs");
+    let child = Command::new(HARNESS)
+        .args(["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = run_dir(&out, name);
+    wait_for_recording(&run.join("recording.mcap"), bytes, Duration::from_secs(120));
+    (child, run)
+}
+
+#[test]
+fn recording_of_a_killed_writer_is_readable_up_to_its_last_chunk() {
+    let (mut child, run) = start_long_run("killed", 1_000_000);
+    let mcap = run.join("recording.mcap");
+    child.kill().unwrap(); // SIGKILL: no handler runs, nothing is finished
+    child.wait().unwrap();
+    let recording = read_recording(&mcap).unwrap();
+    assert!(recording.truncated.is_some(), "a killed writer cannot have written its footer");
+    let frames = recording.decode::<CanFrameMessage>(Topic::RobotBus).unwrap();
+    assert!(frames.len() > 10_000, "only {} frames survived", frames.len());
+    assert!(frames.windows(2).all(|w| w[0].0 <= w[1].0), "frames out of time order");
+    let poses = recording.count(Topic::TruePose);
+    assert!(poses > 500, "{poses} poses survived");
+    let Some(found) = python_reads(&mcap) else { return };
+    assert_eq!(found["complete"], false);
+    let python_frames = found["topics"]["/can/robot"][1].as_u64().unwrap() as usize;
+    assert!(python_frames > 10_000 && python_frames <= frames.len() + 1, "python read {python_frames} frames");
+}
+
+#[test]
+fn sigterm_ends_the_run_with_a_finished_recording() {
+    if !have_tool("kill", &["-l"]) {
+        return;
+    }
+    let (mut child, run) = start_long_run("sigterm", 300_000);
+    let status = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "an interrupted run exits 130");
+    let recording = read_recording(&run.join("recording.mcap")).unwrap();
+    assert_eq!(recording.truncated, None, "the handler finishes the file");
+    let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
+    assert!(logs.iter().any(|(_, log)| log.message.contains("interrupted")), "{logs:?}");
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap();
+    assert_eq!(result["interrupted"], true);
+    assert_eq!(result["passed"], false);
+    assert!(result["simulated_s"].as_f64().unwrap() < 600.0);
+}
+
+#[test]
+fn failing_assertion_exits_1_with_a_finished_recording_and_report() {
+    let (dir, file) = workspace("failing", 1.0, "max_rmse_y_m = 1e-12");
+    let out = dir.join("runs");
+    let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(output.status.code(), Some(1));
+    let run = run_dir(&out, "failing");
+    let recording = read_recording(&run.join("recording.mcap")).unwrap();
+    assert_eq!(recording.truncated, None);
+    let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
+    assert!(
+        logs.iter().any(|(_, log)| log.message.contains("max_rmse_y_m") && log.message.contains("FAIL")),
+        "{logs:?}"
+    );
+    let report = std::fs::read_to_string(run.join("report.html")).unwrap();
+    assert!(report.contains(">FAIL<"));
+}
+
+#[test]
+fn replay_of_a_lockstep_run_is_identical_and_another_law_diverges() {
+    let (dir, file) = workspace("replayed", 2.0, "");
+    let out = dir.join("runs");
+    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
+    let run = run_dir(&out, "replayed");
+    let same = harness(&["replay", run.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&same.stdout);
+    assert!(same.status.success(), "{text}");
+    assert!(text.contains("identical"), "{text}");
+    let other = harness(&["replay", run.to_str().unwrap(), "--law", "pid"]);
+    let text = String::from_utf8_lossy(&other.stdout);
+    assert_eq!(other.status.code(), Some(1), "{text}");
+    assert!(text.contains("DIVERGED at t ="), "{text}");
+}
+
+#[test]
+fn candump_log_holds_every_robot_frame_and_log2asc_converts_it() {
+    let (dir, file) = workspace("candump", 1.0, "");
+    let out = dir.join("runs");
+    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
+    let run = run_dir(&out, "candump");
+    let log = read_log(&run.join("robot.candump.log")).unwrap();
+    let recorded =
+        read_recording(&run.join("recording.mcap")).unwrap().decode::<CanFrameMessage>(Topic::RobotBus).unwrap();
+    assert_eq!(log.len(), recorded.len());
+    for ((at, interface, frame), (recorded_at, message)) in log.iter().zip(&recorded) {
+        assert_eq!(interface, "vcan0");
+        assert_eq!(at.as_micros(), recorded_at.as_micros());
+        assert_eq!((frame.id().raw(), frame.data()), (message.id, message.data.as_slice()));
+    }
+    if !have_tool("log2asc", &["-h"]) {
+        return;
+    }
+    let asc = dir.join("robot.asc");
+    let status = Command::new("log2asc")
+        .args(["-I", run.join("robot.candump.log").to_str().unwrap(), "-O", asc.to_str().unwrap(), "vcan0"])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let asc = std::fs::read_to_string(asc).unwrap();
+    // One ASC line per frame: `<time> <channel> <id> Rx d <dlc> <bytes>`.
+    let frame_lines = asc.lines().filter(|line| line.contains(" Rx ")).count();
+    assert_eq!(frame_lines, log.len(), "log2asc converted {frame_lines} of {} frames", log.len());
+}
+
+#[test]
+fn report_renders_its_plots_and_tables_in_headless_chromium() {
+    let (dir, file) = workspace("rendered", 2.0, "");
+    let out = dir.join("runs");
+    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
+    let run = run_dir(&out, "rendered");
+    if !have_tool("chromium", &["--version"]) {
+        return;
+    }
+    // A probe page next to the report loads it in a frame and writes what was laid out.
+    let probe = run.join("probe.html");
+    std::fs::write(
+        &probe,
+        r#"<!DOCTYPE html><html><body><iframe id="r" src="report.html" width="1600" height="1200"></iframe><pre id="probe">pending</pre>
+<script>
+document.getElementById('r').onload = function () {
+  var d = this.contentDocument;
+  var svgs = Array.from(d.querySelectorAll('figure.plot svg'));
+  var drawn = svgs.filter(function (s) { var b = s.getBoundingClientRect(); return b.width > 300 && b.height > 150 && s.querySelectorAll('polyline, path, rect').length > 3; });
+  var rows = d.querySelectorAll('#metrics tr').length;
+  var verdicts = d.querySelectorAll('#verdicts tr').length;
+  document.getElementById('probe').textContent = 'plots=' + svgs.length + ' drawn=' + drawn.length + ' metric_rows=' + rows + ' verdict_rows=' + verdicts + ' verdict=' + d.getElementById('verdict').textContent;
+};
+</script></body></html>"#,
+    )
+    .unwrap();
+    let profile = dir.join("chromium-profile");
+    let output = Command::new("chromium")
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--allow-file-access-from-files",
+            "--virtual-time-budget=10000",
+            &format!("--user-data-dir={}", profile.display()),
+            "--dump-dom",
+            &format!("file://{}", probe.display()),
+        ])
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&output.stdout);
+    let probe_line =
+        dom.lines().find(|line| line.contains("plots=")).unwrap_or_else(|| panic!("no probe output in {dom}"));
+    assert!(probe_line.contains("plots=7 drawn=7"), "{probe_line}");
+    assert!(probe_line.contains("verdict=PASS"), "{probe_line}");
+    let rows: usize =
+        probe_line.split("metric_rows=").nth(1).and_then(|s| s.split(' ').next()).unwrap().parse().unwrap();
+    assert!(rows > 20, "{probe_line}");
+}
+
+#[test]
+fn compare_writes_one_page_overlaying_the_laws() {
+    let (dir, file) = workspace("compared", 1.0, "");
+    let out = dir.join("runs");
+    let output =
+        harness(&["compare", file.to_str().unwrap(), "--controllers", "shifted,pid", "--out", out.to_str().unwrap()]);
+    let page = out.join("compared.compare.html");
+    assert!(page.is_file(), "{}", String::from_utf8_lossy(&output.stdout));
+    let html = std::fs::read_to_string(page).unwrap();
+    assert_eq!(html.matches("<svg").count(), 4);
+    assert!(html.contains("<th>shifted</th><th>pid</th>"));
+}
+
+#[test]
+fn report_of_a_folder_without_a_recording_names_the_file() {
+    let (dir, _) = workspace("no-recording", 1.0, "");
+    let output = harness(&["report", dir.to_str().unwrap()]);
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("recording.mcap"), "{stderr}");
+}

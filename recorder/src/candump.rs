@@ -1,0 +1,196 @@
+//! candump-format logs, as `candump -L` writes them and `canplayer`, `log2asc`, cantools and
+//! SavvyCAN read them: `(seconds.microseconds) interface id#data`, one frame per line, the
+//! identifier as 3 hex digits (11-bit) or 8 (29-bit), the data as hex bytes.
+//!
+//! Lockstep runs write the run's own clock (from 0 s); real-time runs their wall clock.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use cmor_protocol::{CanId, Frame};
+
+use crate::RecordError;
+use crate::digits::push_decimal;
+
+/// One line of a candump log, without its newline.
+pub fn format_line(time: Duration, interface: &str, frame: &Frame) -> String {
+    let mut line = Vec::with_capacity(48);
+    push_line(&mut line, time, interface, frame);
+    String::from_utf8(line).unwrap_or_default()
+}
+
+const HEX_DIGITS: &[u8; 16] = b"0123456789ABCDEF";
+
+/// `digits` upper-case hex digits of `value`, zero-padded.
+fn push_hex(line: &mut Vec<u8>, value: u32, digits: u32) {
+    for shift in (0..digits).rev() {
+        line.push(HEX_DIGITS[((value >> (4 * shift)) & 0xF) as usize]);
+    }
+}
+
+// Every frame of every run goes through here: bytes and digits by hand, not through `fmt`.
+fn push_line(line: &mut Vec<u8>, time: Duration, interface: &str, frame: &Frame) {
+    line.push(b'(');
+    push_decimal(line, time.as_secs());
+    line.push(b'.');
+    let micros = time.subsec_micros();
+    for place in [100_000, 10_000, 1_000, 100, 10, 1] {
+        line.push(b'0' + ((micros / place) % 10) as u8);
+    }
+    line.extend_from_slice(b") ");
+    line.extend_from_slice(interface.as_bytes());
+    line.push(b' ');
+    match frame.id() {
+        CanId::Standard(id) => push_hex(line, u32::from(id), 3),
+        CanId::Extended(id) => push_hex(line, id, 8),
+    }
+    line.push(b'#');
+    for &byte in frame.data() {
+        push_hex(line, u32::from(byte), 2);
+    }
+}
+
+/// Parse one line of a candump log: (time, interface, frame). Remote and CAN FD frames are
+/// reported as unsupported.
+pub fn parse_line(line: &str) -> Result<(Duration, String, Frame), String> {
+    let mut parts = line.split_whitespace();
+    let stamp = parts.next().ok_or("empty line")?;
+    let seconds = stamp
+        .strip_prefix('(')
+        .and_then(|s| s.strip_suffix(')'))
+        .ok_or_else(|| format!("timestamp `{stamp}` is not `(seconds.micros)`"))?;
+    let (whole, fraction) = seconds.split_once('.').ok_or_else(|| format!("timestamp `{seconds}` has no `.`"))?;
+    let whole: u64 = whole.parse().map_err(|_| format!("timestamp seconds `{whole}` is not a number"))?;
+    if fraction.len() != 6 || !fraction.bytes().all(|b| b.is_ascii_digit()) {
+        return Err(format!("timestamp fraction `{fraction}` is not 6 digits"));
+    }
+    let micros: u32 = fraction.parse().map_err(|_| format!("timestamp fraction `{fraction}` is not a number"))?;
+    let interface = parts.next().ok_or("no interface")?.to_string();
+    let body = parts.next().ok_or("no frame")?;
+    if let Some(extra) = parts.next() {
+        return Err(format!("unexpected `{extra}` after the frame"));
+    }
+    let (id_hex, data_hex) = body.split_once('#').ok_or_else(|| format!("frame `{body}` has no `#`"))?;
+    if data_hex.starts_with('#') {
+        return Err("CAN FD frames (`##`) are not supported".into());
+    }
+    if data_hex.starts_with(['R', 'r']) {
+        return Err("remote frames are not supported".into());
+    }
+    let raw = u32::from_str_radix(id_hex, 16).map_err(|_| format!("identifier `{id_hex}` is not hex"))?;
+    let id = match id_hex.len() {
+        3 => CanId::standard(raw as u16),
+        8 => CanId::extended(raw),
+        n => return Err(format!("identifier `{id_hex}` has {n} digits, not 3 or 8")),
+    }
+    .map_err(|e| e.to_string())?;
+    if data_hex.len() % 2 != 0 {
+        return Err(format!("data `{data_hex}` has an odd number of hex digits"));
+    }
+    let data: Vec<u8> = (0..data_hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&data_hex[i..i + 2], 16).map_err(|_| format!("data `{data_hex}` is not hex")))
+        .collect::<Result<_, _>>()?;
+    let frame = Frame::new(id, &data).map_err(|e| e.to_string())?;
+    Ok((Duration::new(whole, micros * 1000), interface, frame))
+}
+
+/// A candump log being written.
+#[derive(Debug)]
+pub struct CandumpLog {
+    path: PathBuf,
+    interface: String,
+    out: BufWriter<File>,
+    line: Vec<u8>,
+    frames: u64,
+}
+
+impl CandumpLog {
+    pub fn create(path: &Path, interface: &str) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Io { path: path.to_path_buf(), source })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            interface: interface.to_string(),
+            out: BufWriter::with_capacity(1 << 16, file),
+            line: Vec::with_capacity(64),
+            frames: 0,
+        })
+    }
+
+    pub fn write(&mut self, time: Duration, frame: &Frame) -> Result<(), RecordError> {
+        self.line.clear();
+        push_line(&mut self.line, time, &self.interface, frame);
+        self.line.push(b'\n');
+        self.frames += 1;
+        self.out.write_all(&self.line).map_err(|source| RecordError::Io { path: self.path.clone(), source })
+    }
+
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.out.flush().map_err(|source| RecordError::Io { path: self.path.clone(), source })
+    }
+
+    pub fn frames(&self) -> u64 {
+        self.frames
+    }
+}
+
+/// Read a whole candump log; an error names the file and line.
+pub fn read_log(path: &Path) -> Result<Vec<(Duration, String, Frame)>, RecordError> {
+    let text = std::fs::read_to_string(path).map_err(|source| RecordError::Io { path: path.to_path_buf(), source })?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, line)| !line.trim().is_empty())
+        .map(|(index, line)| {
+            parse_line(line).map_err(|reason| RecordError::CandumpLine {
+                path: path.to_path_buf(),
+                line: index + 1,
+                reason,
+            })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_standard_and_extended_frames_like_candump() {
+        let pdo = Frame::new(CanId::standard(0x181).unwrap(), &[0x00, 0x11, 0x22, 0xAB]).unwrap();
+        assert_eq!(
+            format_line(Duration::new(1_700_000_000, 1_500), "vcan0", &pdo),
+            "(1700000000.000001) vcan0 181#001122AB"
+        );
+        let sync = Frame::new(CanId::standard(0x80).unwrap(), &[]).unwrap();
+        assert_eq!(format_line(Duration::from_millis(2), "vcan0", &sync), "(0.002000) vcan0 080#");
+        let extended = Frame::new(CanId::extended(0x1234_5678).unwrap(), &[1]).unwrap();
+        assert_eq!(format_line(Duration::ZERO, "vcan1", &extended), "(0.000000) vcan1 12345678#01");
+    }
+
+    #[test]
+    fn parses_what_it_formats() {
+        let frame = Frame::new(CanId::standard(0x7FF).unwrap(), &[1, 2, 3, 4, 5, 6, 7, 8]).unwrap();
+        let line = format_line(Duration::new(12, 345_678_000), "can0", &frame);
+        assert_eq!(parse_line(&line).unwrap(), (Duration::new(12, 345_678_000), "can0".to_string(), frame));
+    }
+
+    #[test]
+    fn rejects_malformed_lines_with_the_reason() {
+        for (line, reason) in [
+            ("", "empty"),
+            ("0.1 vcan0 123#", "not `(seconds.micros)`"),
+            ("(0.1) vcan0 123#", "not 6 digits"),
+            ("(0.000001) vcan0 1234#", "not 3 or 8"),
+            ("(0.000001) vcan0 123#ABC", "odd number"),
+            ("(0.000001) vcan0 123#R", "remote"),
+            ("(0.000001) vcan0 123##1", "CAN FD"),
+            ("(0.000001) vcan0 800#", "11 bits"),
+            ("(0.000001) vcan0 123#00112233445566778899", "8"),
+        ] {
+            let error = parse_line(line).unwrap_err();
+            assert!(error.contains(reason), "{line}: {error}");
+        }
+    }
+}

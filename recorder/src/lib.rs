@@ -1,0 +1,16 @@
+//! Recordings of HIL runs in formats other tools open: MCAP files (Foxglove, the official
+//! `mcap` readers) and candump-format logs (can-utils, cantools, SavvyCAN).
+//!
+//! The message types in [`topics`] are the recording's wire format: the harness fills them,
+//! the report and replay read them back.
+
+pub mod candump;
+mod digits;
+mod error;
+pub mod mcap_file;
+pub mod reader;
+pub mod topics;
+
+pub use error::RecordError;
+pub use mcap_file::{McapRecording, RecordingMetadata};
+pub use reader::{Recording, read_recording};

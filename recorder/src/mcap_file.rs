@@ -1,0 +1,574 @@
+//! One MCAP file per run: a channel per [`Topic`], zstd-compressed chunks, the run's metadata,
+//! and a summary section (schemas, channels, statistics, chunk and metadata indexes) that
+//! indexed readers seek by.
+//!
+//! The records are written here rather than through the `mcap` crate's writer, which streams
+//! every field of every message into the compressor as its own small write: at ~25 messages
+//! per 1 ms cycle that cost ten times the simulation itself. Here a chunk's records are built
+//! in memory, and a second thread compresses each chunk in one call and appends it to the file
+//! (one write per chunk): after a crash, every chunk before the last one written is on disk
+//! whole, and readers (the `mcap` crate's with `IgnoreEndMagic`, the Python `NonSeekingReader`)
+//! stream the file up to it. Record layouts follow the MCAP specification
+//! (<https://mcap.dev/spec>); the tests read the files back with the `mcap` crate.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use serde::Serialize;
+
+use crate::RecordError;
+use crate::topics::Topic;
+
+/// Uncompressed bytes after which the open chunk is closed and handed to the compressor.
+pub const DEFAULT_CHUNK_BYTES: usize = 1 << 20;
+
+/// MCAP metadata records: name → key/value map.
+pub type RecordingMetadata = BTreeMap<String, BTreeMap<String, String>>;
+
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+const ZSTD_LEVEL: i32 = 1;
+/// Record opcodes (MCAP specification, "Records").
+mod op {
+    pub const HEADER: u8 = 0x01;
+    pub const FOOTER: u8 = 0x02;
+    pub const SCHEMA: u8 = 0x03;
+    pub const CHANNEL: u8 = 0x04;
+    pub const MESSAGE: u8 = 0x05;
+    pub const CHUNK: u8 = 0x06;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const STATISTICS: u8 = 0x0B;
+    pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const SUMMARY_OFFSET: u8 = 0x0E;
+    pub const DATA_END: u8 = 0x0F;
+}
+
+/// What a finished recording holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RecordingSummary {
+    pub messages: u64,
+    pub bytes: u64,
+}
+
+/// Little-endian MCAP primitives appended to a byte buffer.
+trait PutMcap {
+    fn put_u8(&mut self, value: u8);
+    fn put_u16(&mut self, value: u16);
+    fn put_u32(&mut self, value: u32);
+    fn put_u64(&mut self, value: u64);
+    fn put_str(&mut self, value: &str);
+    fn put_map(&mut self, map: &BTreeMap<String, String>);
+    /// A record: opcode, then the body `fill` writes, prefixed by its length.
+    fn put_record(&mut self, opcode: u8, fill: impl FnOnce(&mut Vec<u8>));
+}
+
+impl PutMcap for Vec<u8> {
+    fn put_u8(&mut self, value: u8) {
+        self.push(value);
+    }
+    fn put_u16(&mut self, value: u16) {
+        self.extend_from_slice(&value.to_le_bytes());
+    }
+    fn put_u32(&mut self, value: u32) {
+        self.extend_from_slice(&value.to_le_bytes());
+    }
+    fn put_u64(&mut self, value: u64) {
+        self.extend_from_slice(&value.to_le_bytes());
+    }
+    fn put_str(&mut self, value: &str) {
+        self.put_u32(value.len() as u32);
+        self.extend_from_slice(value.as_bytes());
+    }
+    fn put_map(&mut self, map: &BTreeMap<String, String>) {
+        let length: usize = map.iter().map(|(k, v)| 8 + k.len() + v.len()).sum();
+        self.put_u32(length as u32);
+        for (key, value) in map {
+            self.put_str(key);
+            self.put_str(value);
+        }
+    }
+    fn put_record(&mut self, opcode: u8, fill: impl FnOnce(&mut Vec<u8>)) {
+        self.push(opcode);
+        let length_at = self.len();
+        self.put_u64(0);
+        fill(self);
+        let length = (self.len() - length_at - 8) as u64;
+        self[length_at..length_at + 8].copy_from_slice(&length.to_le_bytes());
+    }
+}
+
+/// A closed chunk on its way to the compressor thread.
+struct OpenChunk {
+    records: Vec<u8>,
+    start_ns: u64,
+    end_ns: u64,
+}
+
+enum ToFile {
+    Chunk(OpenChunk),
+    /// Write the data end, the summary and the footer, then stop.
+    Finish {
+        summary_records: SummaryRecords,
+    },
+}
+
+/// What the summary repeats or counts, gathered by the writing side.
+struct SummaryRecords {
+    schemas_and_channels: Vec<u8>,
+    schema_count: u16,
+    channel_count: u32,
+    message_count: u64,
+    /// By topic, in [`Topic::ALL`] order.
+    channel_message_counts: [u64; Topic::ALL.len()],
+    message_bounds_ns: Option<(u64, u64)>,
+}
+
+/// The compressor thread's file.
+struct FileSide {
+    path: PathBuf,
+    file: File,
+    offset: u64,
+    chunk_indexes: Vec<u8>,
+    chunk_count: u32,
+    metadata_indexes: Vec<u8>,
+    metadata_count: u32,
+    compressor: zstd::bulk::Compressor<'static>,
+    scratch: Vec<u8>,
+}
+
+impl FileSide {
+    fn write(&mut self, bytes: &[u8]) -> Result<(), RecordError> {
+        self.file.write_all(bytes).map_err(|source| RecordError::Io { path: self.path.clone(), source })?;
+        self.offset += bytes.len() as u64;
+        Ok(())
+    }
+
+    fn chunk(&mut self, chunk: OpenChunk) -> Result<(), RecordError> {
+        let io = |source| RecordError::Io { path: self.path.clone(), source };
+        let compressed = self.compressor.compress(&chunk.records).map_err(io)?;
+        let crc = crc32fast::hash(&chunk.records);
+        let start = self.offset;
+        self.scratch.clear();
+        self.scratch.put_record(op::CHUNK, |b| {
+            b.put_u64(chunk.start_ns);
+            b.put_u64(chunk.end_ns);
+            b.put_u64(chunk.records.len() as u64);
+            b.put_u32(crc);
+            b.put_str("zstd");
+            b.put_u64(compressed.len() as u64);
+            b.extend_from_slice(&compressed);
+        });
+        let record = std::mem::take(&mut self.scratch);
+        let written = self.write(&record);
+        self.scratch = record;
+        written?;
+        let length = self.offset - start;
+        self.chunk_count += 1;
+        self.chunk_indexes.put_record(op::CHUNK_INDEX, |b| {
+            b.put_u64(chunk.start_ns);
+            b.put_u64(chunk.end_ns);
+            b.put_u64(start);
+            b.put_u64(length);
+            b.put_u32(0); // no message indexes
+            b.put_u64(0);
+            b.put_str("zstd");
+            b.put_u64(compressed.len() as u64);
+            b.put_u64(chunk.records.len() as u64);
+        });
+        Ok(())
+    }
+
+    fn finish(&mut self, records: SummaryRecords) -> Result<u64, RecordError> {
+        let mut tail = Vec::new();
+        tail.put_record(op::DATA_END, |b| b.put_u32(0)); // data section CRC not computed
+        let summary_start = self.offset + tail.len() as u64;
+        let mut groups: Vec<(u8, u64, u64)> = Vec::new();
+        let mut group = |tail: &mut Vec<u8>, opcode: u8, bytes: &[u8]| {
+            if !bytes.is_empty() {
+                groups.push((opcode, self.offset + tail.len() as u64, bytes.len() as u64));
+                tail.extend_from_slice(bytes);
+            }
+        };
+        // The schema and channel records alternate; one group each is what readers expect.
+        let (schemas, channels) = split_schemas_and_channels(&records.schemas_and_channels);
+        group(&mut tail, op::SCHEMA, &schemas);
+        group(&mut tail, op::CHANNEL, &channels);
+        let mut statistics = Vec::new();
+        statistics.put_record(op::STATISTICS, |b| {
+            b.put_u64(records.message_count);
+            b.put_u16(records.schema_count);
+            b.put_u32(records.channel_count);
+            b.put_u32(0); // attachments
+            b.put_u32(self.metadata_count);
+            b.put_u32(self.chunk_count);
+            let (start, end) = records.message_bounds_ns.unwrap_or((0, 0));
+            b.put_u64(start);
+            b.put_u64(end);
+            let counted: Vec<(Topic, u64)> =
+                Topic::ALL.into_iter().zip(records.channel_message_counts).filter(|(_, count)| *count > 0).collect();
+            b.put_u32((counted.len() * 10) as u32);
+            for (topic, count) in counted {
+                b.put_u16(channel_id(topic));
+                b.put_u64(count);
+            }
+        });
+        group(&mut tail, op::STATISTICS, &statistics);
+        let chunk_indexes = std::mem::take(&mut self.chunk_indexes);
+        group(&mut tail, op::CHUNK_INDEX, &chunk_indexes);
+        let metadata_indexes = std::mem::take(&mut self.metadata_indexes);
+        group(&mut tail, op::METADATA_INDEX, &metadata_indexes);
+        let summary_offset_start = self.offset + tail.len() as u64;
+        for (opcode, start, length) in groups {
+            tail.put_record(op::SUMMARY_OFFSET, |b| {
+                b.put_u8(opcode);
+                b.put_u64(start);
+                b.put_u64(length);
+            });
+        }
+        tail.put_record(op::FOOTER, |b| {
+            b.put_u64(summary_start);
+            b.put_u64(summary_offset_start);
+            b.put_u32(0); // summary CRC not computed
+        });
+        tail.extend_from_slice(MAGIC);
+        self.write(&tail)?;
+        Ok(self.offset)
+    }
+}
+
+/// Schema and channel records, as written in the data section, split by opcode.
+fn split_schemas_and_channels(records: &[u8]) -> (Vec<u8>, Vec<u8>) {
+    let (mut schemas, mut channels) = (Vec::new(), Vec::new());
+    let mut at = 0;
+    while at + 9 <= records.len() {
+        let length = u64::from_le_bytes(records[at + 1..at + 9].try_into().unwrap_or_default()) as usize;
+        let end = (at + 9 + length).min(records.len());
+        let target = if records[at] == op::SCHEMA { &mut schemas } else { &mut channels };
+        target.extend_from_slice(&records[at..end]);
+        at = end;
+    }
+    (schemas, channels)
+}
+
+/// A recording being written. Messages go into the open chunk; full chunks go to the
+/// compressor thread.
+pub struct McapRecording {
+    path: PathBuf,
+    chunk: OpenChunk,
+    chunk_bytes: usize,
+    sequences: [u32; Topic::ALL.len()],
+    encoded: Vec<u8>,
+    summary: SummaryRecords,
+    to_file: Option<mpsc::SyncSender<ToFile>>,
+    file_side: Option<JoinHandle<Result<u64, RecordError>>>,
+}
+
+impl std::fmt::Debug for McapRecording {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("McapRecording")
+            .field("path", &self.path)
+            .field("messages", &self.summary.message_count)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Channel id of a topic: its position in [`Topic::ALL`], from 1 (0 is "no channel").
+fn channel_id(topic: Topic) -> u16 {
+    topic as u16 + 1
+}
+
+impl McapRecording {
+    /// Create `path` (replacing it) with every topic's channel and the metadata records.
+    pub fn create(path: &Path, metadata: &RecordingMetadata, chunk_bytes: usize) -> Result<Self, RecordError> {
+        let io = |source| RecordError::Io { path: path.to_path_buf(), source };
+        let file = File::create(path).map_err(io)?;
+        let compressor = zstd::bulk::Compressor::new(ZSTD_LEVEL).map_err(io)?;
+        let mut head = Vec::new();
+        head.extend_from_slice(MAGIC);
+        head.put_record(op::HEADER, |b| {
+            b.put_str("");
+            b.put_str(concat!("cmor-recorder ", env!("CARGO_PKG_VERSION")));
+        });
+        let mut schemas_and_channels = Vec::new();
+        let mut schema_ids: Vec<&str> = Vec::new();
+        for topic in Topic::ALL {
+            let schema_id = match schema_ids.iter().position(|name| *name == topic.schema_name()) {
+                Some(index) => index as u16 + 1,
+                None => {
+                    schema_ids.push(topic.schema_name());
+                    let id = schema_ids.len() as u16;
+                    schemas_and_channels.put_record(op::SCHEMA, |b| {
+                        b.put_u16(id);
+                        b.put_str(topic.schema_name());
+                        b.put_str("jsonschema");
+                        b.put_u32(topic.schema().len() as u32);
+                        b.extend_from_slice(topic.schema().as_bytes());
+                    });
+                    id
+                }
+            };
+            schemas_and_channels.put_record(op::CHANNEL, |b| {
+                b.put_u16(channel_id(topic));
+                b.put_u16(schema_id);
+                b.put_str(topic.name());
+                b.put_str("json");
+                b.put_map(&BTreeMap::new());
+            });
+        }
+        head.extend_from_slice(&schemas_and_channels);
+        let mut metadata_indexes = Vec::new();
+        for (name, entries) in metadata {
+            let offset = head.len() as u64;
+            head.put_record(op::METADATA, |b| {
+                b.put_str(name);
+                b.put_map(entries);
+            });
+            metadata_indexes.put_record(op::METADATA_INDEX, |b| {
+                b.put_u64(offset);
+                b.put_u64(head.len() as u64 - offset);
+                b.put_str(name);
+            });
+        }
+        let mut file_side = FileSide {
+            path: path.to_path_buf(),
+            file,
+            offset: 0,
+            chunk_indexes: Vec::new(),
+            chunk_count: 0,
+            metadata_indexes,
+            metadata_count: metadata.len() as u32,
+            compressor,
+            scratch: Vec::new(),
+        };
+        file_side.write(&head)?;
+        let (to_file, from_writer) = mpsc::sync_channel::<ToFile>(4);
+        let handle = std::thread::Builder::new()
+            .name("mcap-compress".into())
+            .spawn(move || {
+                for job in from_writer {
+                    match job {
+                        ToFile::Chunk(chunk) => file_side.chunk(chunk)?,
+                        ToFile::Finish { summary_records } => return file_side.finish(summary_records),
+                    }
+                }
+                Ok(file_side.offset)
+            })
+            .map_err(io)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            chunk: OpenChunk { records: Vec::with_capacity(chunk_bytes + 4096), start_ns: u64::MAX, end_ns: 0 },
+            chunk_bytes: chunk_bytes.max(1),
+            sequences: [0; Topic::ALL.len()],
+            encoded: Vec::with_capacity(512),
+            summary: SummaryRecords {
+                schemas_and_channels,
+                schema_count: schema_ids.len() as u16,
+                channel_count: Topic::ALL.len() as u32,
+                message_count: 0,
+                channel_message_counts: [0; Topic::ALL.len()],
+                message_bounds_ns: None,
+            },
+            to_file: Some(to_file),
+            file_side: Some(handle),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Record `message` on `topic` at `time` (the run's clock: log and publish time alike).
+    pub fn write<T: Serialize>(&mut self, topic: Topic, time: Duration, message: &T) -> Result<(), RecordError> {
+        let mut encoded = std::mem::take(&mut self.encoded);
+        encoded.clear();
+        let result = serde_json::to_writer(&mut encoded, message);
+        let written = match result {
+            Ok(()) => self.write_json(topic, time, &encoded),
+            Err(source) => Err(RecordError::Message {
+                path: self.path.clone(),
+                topic: topic.name().to_string(),
+                index: self.sequences[topic as usize] as usize,
+                source,
+            }),
+        };
+        self.encoded = encoded;
+        written
+    }
+
+    /// Record an already encoded JSON message.
+    pub fn write_json(&mut self, topic: Topic, time: Duration, json: &[u8]) -> Result<(), RecordError> {
+        let time_ns = u64::try_from(time.as_nanos()).unwrap_or(u64::MAX);
+        let sequence = &mut self.sequences[topic as usize];
+        let records = &mut self.chunk.records;
+        records.put_u8(op::MESSAGE);
+        records.put_u64(22 + json.len() as u64);
+        records.put_u16(channel_id(topic));
+        records.put_u32(*sequence);
+        records.put_u64(time_ns);
+        records.put_u64(time_ns);
+        records.extend_from_slice(json);
+        *sequence = sequence.wrapping_add(1);
+        self.chunk.start_ns = self.chunk.start_ns.min(time_ns);
+        self.chunk.end_ns = self.chunk.end_ns.max(time_ns);
+        let summary = &mut self.summary;
+        summary.message_count += 1;
+        summary.channel_message_counts[topic as usize] += 1;
+        summary.message_bounds_ns = Some(match summary.message_bounds_ns {
+            None => (time_ns, time_ns),
+            Some((start, end)) => (start.min(time_ns), end.max(time_ns)),
+        });
+        if self.chunk.records.len() >= self.chunk_bytes {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Close the open chunk and hand it to the file.
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        if self.chunk.records.is_empty() {
+            return Ok(());
+        }
+        let chunk = std::mem::replace(
+            &mut self.chunk,
+            OpenChunk { records: Vec::with_capacity(self.chunk_bytes + 4096), start_ns: u64::MAX, end_ns: 0 },
+        );
+        self.send(ToFile::Chunk(chunk))
+    }
+
+    fn send(&mut self, job: ToFile) -> Result<(), RecordError> {
+        let sent = self.to_file.as_ref().is_some_and(|to_file| to_file.send(job).is_ok());
+        if sent {
+            return Ok(());
+        }
+        // The file side stopped: its error says why.
+        self.to_file = None;
+        Err(self.join_file_side().err().unwrap_or_else(|| RecordError::Io {
+            path: self.path.clone(),
+            source: std::io::Error::other("the compressor thread stopped"),
+        }))
+    }
+
+    fn join_file_side(&mut self) -> Result<u64, RecordError> {
+        match self.file_side.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err(RecordError::Io {
+                path: self.path.clone(),
+                source: std::io::Error::other("the compressor thread panicked"),
+            }),
+            None => Err(RecordError::Io { path: self.path.clone(), source: std::io::Error::other("already finished") }),
+        }
+    }
+
+    /// Write the last chunk, the summary and the footer. Without this the file is still
+    /// readable up to its last written chunk, but not indexed.
+    pub fn finish(mut self) -> Result<RecordingSummary, RecordError> {
+        self.flush()?;
+        let summary_records = std::mem::replace(
+            &mut self.summary,
+            SummaryRecords {
+                schemas_and_channels: Vec::new(),
+                schema_count: 0,
+                channel_count: 0,
+                message_count: 0,
+                channel_message_counts: [0; Topic::ALL.len()],
+                message_bounds_ns: None,
+            },
+        );
+        let messages = summary_records.message_count;
+        self.send(ToFile::Finish { summary_records })?;
+        self.to_file = None;
+        let bytes = self.join_file_side()?;
+        Ok(RecordingSummary { messages, bytes })
+    }
+}
+
+impl Drop for McapRecording {
+    /// Dropped without `finish` (an error path): the chunks already handed over are written,
+    /// the open one is lost, the file stays streamable.
+    fn drop(&mut self) {
+        self.to_file = None;
+        if let Some(handle) = self.file_side.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::read_recording;
+    use crate::topics::{LogLevel, LogMessage};
+
+    fn log(text: &str) -> LogMessage {
+        LogMessage {
+            timestamp: Default::default(),
+            level: LogLevel::Info,
+            message: text.into(),
+            name: "test".into(),
+            file: String::new(),
+            line: 0,
+        }
+    }
+
+    fn temp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join("cmor-recorder-tests");
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    fn metadata() -> RecordingMetadata {
+        BTreeMap::from([("run".to_string(), BTreeMap::from([("seed".to_string(), "3".to_string())]))])
+    }
+
+    #[test]
+    fn finished_file_is_indexed_for_the_mcap_crate() {
+        let path = temp("finished.mcap");
+        let mut recording = McapRecording::create(&path, &metadata(), 256).unwrap();
+        for i in 0..100u64 {
+            recording.write(Topic::Log, Duration::from_millis(i), &log(&format!("line {i}"))).unwrap();
+        }
+        let summary = recording.finish().unwrap();
+        assert_eq!(summary.messages, 100);
+        let bytes = std::fs::read(&path).unwrap();
+        let indexed = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+        assert!(indexed.chunk_indexes.len() > 5, "{} chunks", indexed.chunk_indexes.len());
+        let stats = indexed.stats.expect("statistics");
+        assert_eq!(stats.message_count, 100);
+        assert_eq!(stats.metadata_count, 1);
+        assert_eq!(indexed.channels.len(), Topic::ALL.len());
+        let messages: Vec<_> = mcap::MessageStream::new(&bytes).unwrap().collect::<Result<_, _>>().unwrap();
+        assert_eq!(messages.len(), 100);
+        assert_eq!(messages[7].channel.topic, "/log");
+        assert_eq!(messages[7].channel.schema.as_ref().unwrap().name, "foxglove.Log");
+        let index = &indexed.metadata_indexes[0];
+        assert_eq!(mcap::read::metadata(&bytes, index).unwrap().metadata["seed"], "3");
+        let read = read_recording(&path).unwrap();
+        assert_eq!(read.truncated, None);
+        assert_eq!(read.decode::<LogMessage>(Topic::Log).unwrap()[99].1.message, "line 99");
+    }
+
+    #[test]
+    fn file_cut_mid_chunk_reads_up_to_the_last_whole_chunk() {
+        let path = temp("cut.mcap");
+        let mut recording = McapRecording::create(&path, &metadata(), 1000).unwrap();
+        for i in 0..1000u64 {
+            recording.write(Topic::Log, Duration::from_millis(i), &log(&format!("line {i}"))).unwrap();
+        }
+        recording.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let cut = temp("cut-short.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let read = read_recording(&cut).unwrap();
+        assert!(read.truncated.is_some());
+        let logs = read.decode::<LogMessage>(Topic::Log).unwrap();
+        assert!(logs.len() > 300 && logs.len() < 1000, "{} messages", logs.len());
+        for (i, (_, message)) in logs.iter().enumerate() {
+            assert_eq!(message.message, format!("line {i}"));
+        }
+    }
+}

@@ -1,0 +1,376 @@
+//! The recording's topics, their JSON schemas and their message types.
+//!
+//! Raw frames are shaped like ROS `can_msgs/Frame` (id, is_extended, is_rtr, is_error, dlc,
+//! data) with the bus and the sending side added; poses are `foxglove.PoseInFrame` so that
+//! Foxglove's 3D panel shows the robot, and log lines `foxglove.Log`. Every schema is JSON
+//! Schema (`jsonschema` encoding) over `json` messages.
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::digits::push_decimal;
+
+/// Every topic a run records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Topic {
+    RobotBus,
+    TestBus,
+    ReferencePose,
+    EstimatedPose,
+    TruePose,
+    TrackingError,
+    Slip,
+    Wheels,
+    DriveStates,
+    Adhesion,
+    ControllerState,
+    Timing,
+    Log,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 13] = [
+        Topic::RobotBus,
+        Topic::TestBus,
+        Topic::ReferencePose,
+        Topic::EstimatedPose,
+        Topic::TruePose,
+        Topic::TrackingError,
+        Topic::Slip,
+        Topic::Wheels,
+        Topic::DriveStates,
+        Topic::Adhesion,
+        Topic::ControllerState,
+        Topic::Timing,
+        Topic::Log,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Topic::RobotBus => "/can/robot",
+            Topic::TestBus => "/can/test",
+            Topic::ReferencePose => "/pose/reference",
+            Topic::EstimatedPose => "/pose/estimate",
+            Topic::TruePose => "/pose/truth",
+            Topic::TrackingError => "/tracking/error",
+            Topic::Slip => "/slip",
+            Topic::Wheels => "/wheels",
+            Topic::DriveStates => "/drives",
+            Topic::Adhesion => "/adhesion",
+            Topic::ControllerState => "/controller/state",
+            Topic::Timing => "/timing",
+            Topic::Log => "/log",
+        }
+    }
+
+    pub fn schema_name(self) -> &'static str {
+        match self {
+            Topic::RobotBus | Topic::TestBus => "cmor.CanFrame",
+            Topic::ReferencePose | Topic::EstimatedPose | Topic::TruePose => "foxglove.PoseInFrame",
+            Topic::TrackingError => "cmor.TrackingError",
+            Topic::Slip => "cmor.Slip",
+            Topic::Wheels => "cmor.Wheels",
+            Topic::DriveStates => "cmor.DriveStates",
+            Topic::Adhesion => "cmor.MagnetForces",
+            Topic::ControllerState => "cmor.ControllerState",
+            Topic::Timing => "cmor.CycleTiming",
+            Topic::Log => "foxglove.Log",
+        }
+    }
+
+    pub fn schema(self) -> &'static str {
+        match self {
+            Topic::RobotBus | Topic::TestBus => include_str!("../schemas/cmor.CanFrame.json"),
+            Topic::ReferencePose | Topic::EstimatedPose | Topic::TruePose => {
+                include_str!("../schemas/foxglove.PoseInFrame.json")
+            }
+            Topic::TrackingError => include_str!("../schemas/cmor.TrackingError.json"),
+            Topic::Slip => include_str!("../schemas/cmor.Slip.json"),
+            Topic::Wheels => include_str!("../schemas/cmor.Wheels.json"),
+            Topic::DriveStates => include_str!("../schemas/cmor.DriveStates.json"),
+            Topic::Adhesion => include_str!("../schemas/cmor.MagnetForces.json"),
+            Topic::ControllerState => include_str!("../schemas/cmor.ControllerState.json"),
+            Topic::Timing => include_str!("../schemas/cmor.CycleTiming.json"),
+            Topic::Log => include_str!("../schemas/foxglove.Log.json"),
+        }
+    }
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// `builtin_interfaces/Time` as Foxglove's schemas write it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Timestamp {
+    pub sec: u64,
+    pub nsec: u32,
+}
+
+impl From<Duration> for Timestamp {
+    fn from(time: Duration) -> Self {
+        Self { sec: time.as_secs(), nsec: time.subsec_nanos() }
+    }
+}
+
+impl Timestamp {
+    pub fn as_duration(self) -> Duration {
+        Duration::new(self.sec, self.nsec)
+    }
+}
+
+/// One CAN frame as it crossed a bus (which bus: the topic; when: the message's log time).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CanFrameMessage {
+    /// The side that sent it: `controller`, `emulator` or `injected`.
+    pub source: String,
+    pub id: u32,
+    pub is_extended: bool,
+    pub is_rtr: bool,
+    pub is_error: bool,
+    pub dlc: u8,
+    pub data: Vec<u8>,
+}
+
+/// The JSON of a [`CanFrameMessage`], written by hand: every frame of every run is encoded,
+/// and serde's generic path costs several times this. `source` must need no JSON escaping.
+pub fn encode_can_frame(out: &mut Vec<u8>, source: &str, id: u32, is_extended: bool, data: &[u8]) {
+    out.extend_from_slice(b"{\"source\":\"");
+    out.extend_from_slice(source.as_bytes());
+    out.extend_from_slice(b"\",\"id\":");
+    push_decimal(out, u64::from(id));
+    out.extend_from_slice(if is_extended { b",\"is_extended\":true" } else { b",\"is_extended\":false" });
+    out.extend_from_slice(b",\"is_rtr\":false,\"is_error\":false,\"dlc\":");
+    push_decimal(out, data.len() as u64);
+    out.extend_from_slice(b",\"data\":[");
+    for (i, byte) in data.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        push_decimal(out, u64::from(*byte));
+    }
+    out.extend_from_slice(b"]}");
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Pose3 {
+    pub position: Vector3,
+    pub orientation: Quaternion,
+}
+
+/// `foxglove.PoseInFrame`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PoseInFrame {
+    pub timestamp: Timestamp,
+    pub frame_id: String,
+    pub pose: Pose3,
+}
+
+/// The frame of the plane the robot drives on: x, y in the plane, z out of it.
+pub const PLANE_FRAME: &str = "plane";
+
+impl PoseInFrame {
+    /// A planar pose: position in the plane, yaw about its normal.
+    pub fn planar(time: Duration, x_m: f64, y_m: f64, heading_rad: f64) -> Self {
+        let (sin_half, cos_half) = (0.5 * heading_rad).sin_cos();
+        Self {
+            timestamp: time.into(),
+            frame_id: PLANE_FRAME.to_string(),
+            pose: Pose3 {
+                position: Vector3 { x: x_m, y: y_m, z: 0.0 },
+                orientation: Quaternion { x: 0.0, y: 0.0, z: sin_half, w: cos_half },
+            },
+        }
+    }
+
+    /// The yaw of a planar pose.
+    pub fn heading_rad(&self) -> f64 {
+        let q = self.pose.orientation;
+        2.0 * q.z.atan2(q.w)
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackingErrorMessage {
+    pub timestamp: Timestamp,
+    /// The error the law acted on (estimate against reference), in the robot's frame (eq. 11).
+    pub law_x_e_m: f64,
+    pub law_y_e_m: f64,
+    pub law_theta_e_rad: f64,
+    /// True pose against reference, in the plane's frame.
+    pub true_x_error_m: f64,
+    pub true_y_error_m: f64,
+    pub true_position_error_m: f64,
+    pub true_heading_error_rad: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SlipMessage {
+    pub timestamp: Timestamp,
+    /// The controller's estimate p̂ of the slip parameter.
+    pub p_hat: f64,
+    /// The true slip parameter, mean of the two sides.
+    pub p_true: f64,
+    pub true_slip_ratio_right: f64,
+    pub true_slip_ratio_left: f64,
+}
+
+/// Wheels in the paper's eq. 1 order: front-left, front-right, rear-right, rear-left.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WheelsMessage {
+    pub timestamp: Timestamp,
+    pub commanded_right_rad_s: f64,
+    pub commanded_left_rad_s: f64,
+    /// Velocity actual from each drive's TPDO (FL, FR, RR, RL).
+    pub actual_rad_s: [f64; 4],
+    pub speed_limited: bool,
+    pub acceleration_limited: bool,
+}
+
+/// CiA 402 state of each drive from its statusword, on every change (FL, FR, RR, RL).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DriveStatesMessage {
+    pub timestamp: Timestamp,
+    pub states: Vec<String>,
+    pub statuswords: [u16; 4],
+}
+
+/// One force-sensor node's three magnet-group forces.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MagnetForcesMessage {
+    pub timestamp: Timestamp,
+    pub wheel: String,
+    pub group_forces_n: [f64; 3],
+    pub total_n: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerStateMessage {
+    pub timestamp: Timestamp,
+    pub phase: String,
+    pub stop_reason: Option<String>,
+    pub trajectory_time_s: Option<f64>,
+    pub command_speed_m_s: f64,
+    pub command_yaw_rate_rad_s: f64,
+    /// The paper law's singular-set guard acted this cycle.
+    pub guarded: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CycleTimingMessage {
+    pub timestamp: Timestamp,
+    /// Wall-clock time the cycle took to compute (both cores and the bus, in lockstep).
+    pub compute_us: f64,
+    pub robot_frames: u32,
+    pub test_frames: u32,
+}
+
+/// `foxglove.Log` levels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(into = "u8", try_from = "u8")]
+pub enum LogLevel {
+    Debug = 1,
+    Info = 2,
+    Warning = 3,
+    Error = 4,
+    Fatal = 5,
+}
+
+impl From<LogLevel> for u8 {
+    fn from(level: LogLevel) -> u8 {
+        level as u8
+    }
+}
+
+impl TryFrom<u8> for LogLevel {
+    type Error = String;
+    fn try_from(value: u8) -> Result<Self, String> {
+        Ok(match value {
+            1 => LogLevel::Debug,
+            2 => LogLevel::Info,
+            3 => LogLevel::Warning,
+            4 => LogLevel::Error,
+            5 => LogLevel::Fatal,
+            other => return Err(format!("log level {other} is not 1–5")),
+        })
+    }
+}
+
+/// `foxglove.Log`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogMessage {
+    pub timestamp: Timestamp,
+    pub level: LogLevel,
+    pub message: String,
+    pub name: String,
+    pub file: String,
+    pub line: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_schema_is_json_with_the_schema_name_as_title() {
+        for topic in Topic::ALL {
+            let schema: serde_json::Value =
+                serde_json::from_str(topic.schema()).unwrap_or_else(|e| panic!("{}: {e}", topic.name()));
+            assert_eq!(schema["title"], topic.schema_name(), "{}", topic.name());
+            assert_eq!(schema["type"], "object");
+        }
+    }
+
+    #[test]
+    fn hand_encoded_frame_is_the_serde_message() {
+        for (id, extended, data) in
+            [(0x181, false, vec![0, 17, 255, 9]), (0x1234_5678, true, vec![]), (0, false, vec![1; 8])]
+        {
+            let mut out = Vec::new();
+            encode_can_frame(&mut out, "emulator", id, extended, &data);
+            let message: CanFrameMessage = serde_json::from_slice(&out).unwrap();
+            let expected = CanFrameMessage {
+                source: "emulator".into(),
+                id,
+                is_extended: extended,
+                is_rtr: false,
+                is_error: false,
+                dlc: data.len() as u8,
+                data,
+            };
+            assert_eq!(message, expected);
+            assert_eq!(out, serde_json::to_vec(&expected).unwrap());
+        }
+    }
+
+    #[test]
+    fn planar_pose_round_trips_its_heading() {
+        for heading in [-3.0, -1.0, 0.0, 0.5, 3.1] {
+            let pose = PoseInFrame::planar(Duration::ZERO, 1.0, 2.0, heading);
+            assert!((pose.heading_rad() - heading).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn topic_index_matches_position_in_all() {
+        for (i, topic) in Topic::ALL.iter().enumerate() {
+            assert_eq!(topic.index(), i);
+        }
+    }
+}
