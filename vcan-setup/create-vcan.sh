@@ -6,8 +6,8 @@
 #   vcan-setup/create-vcan.sh vcan2 …    # other names
 #
 # On a kernel without CAN (CONFIG_CAN unset, as on this project's CI machines) it says so and
-# exits 3: there the harness runs on its in-memory bus, and real vcan needs a VM (see
-# ../shared/design/vcan-vm.md; the VM runner is the real-SocketCAN issue's work).
+# exits 3: there the harness runs on its in-memory bus, and real vcan runs in a User-mode Linux
+# guest: vcan-setup/vcan-vm.sh COMMAND (which calls this script where the host has vcan).
 set -euo pipefail
 
 interfaces=("$@")
