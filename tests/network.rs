@@ -108,3 +108,30 @@ fn malformed_and_unknown_frames_are_rejected_and_counted_without_harm() {
     step_until(&mut lockstep, at + 1, 500, |_| false);
     assert_eq!(lockstep.controller.phase(), Phase::Tracking);
 }
+
+/// vcan and lockstep carry any load; the bus-load model says what a real 1 Mbit/s bus would
+/// do with this PDO map: at 1 kHz the cycle's frames do not fit, at 200 Hz they do.
+#[test]
+fn one_khz_on_a_1_mbit_bus_shows_the_overload_and_the_rate_that_fits() {
+    let fast = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.001, "[bus]\nbitrate_bps = 1000000"));
+    let bus = fast.metrics.bus;
+    assert!(bus.load_percent > 100.0, "{bus:?}");
+    assert!(bus.overrun_cycles > 19_000, "{bus:?}");
+    assert!(bus.max_backlog_ms > 1000.0, "the backlog grows without bound: {bus:?}");
+    // SYNC + 4 RPDOs + 8 TPDOs alone are 1435 µs: no rate above ~700 Hz can fit.
+    assert!(bus.max_control_rate_hz < 700.0 && bus.max_control_rate_hz > 200.0, "{bus:?}");
+    let slow = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.005, "[bus]\nbitrate_bps = 1000000"));
+    assert_eq!(slow.metrics.bus.overrun_cycles, 0, "{:?}", slow.metrics.bus);
+    assert!(slow.metrics.bus.load_percent < 100.0);
+    // Half the bitrate, twice the bus time per cycle.
+    let half = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.005, "[bus]\nbitrate_bps = 500000"));
+    let ratio = half.metrics.bus.cycle_bus_time_p50_us / slow.metrics.bus.cycle_bus_time_p50_us;
+    assert!((ratio - 2.0).abs() < 0.02, "{ratio}");
+}
+
+#[test]
+fn a_bitrate_outside_canopen_range_is_rejected_with_its_key() {
+    let text = circle("shifted", LAGGED, 0.001, "[bus]\nbitrate_bps = 2000000");
+    let error = cmor_harness::scenario::parse(&text, std::path::Path::new("fast.toml")).unwrap_err().to_string();
+    assert!(error.contains("fast.toml:") && error.contains("bus.bitrate_bps"), "{error}");
+}

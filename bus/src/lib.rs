@@ -3,6 +3,7 @@
 //! that medium in memory, for the single-threaded lockstep runner; [`SocketCanPort`] is a
 //! real bus (vcan0, can0) through the kernel's SocketCAN.
 
+pub mod bit_timing;
 mod memory;
 mod socketcan;
 

@@ -20,6 +20,7 @@ use serde::Serialize;
 use cmor_recorder::topics::LogLevel;
 
 use crate::assertions::Verdict;
+use crate::bus_load::{BusLoad, BusLoadMetrics};
 use crate::metrics::{Metrics, MetricsAccumulator};
 use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
@@ -157,6 +158,7 @@ pub struct Lockstep {
     silenced: Option<Silence>,
     /// Frames put on either bus since the last [`Lockstep::take_tapped`], when tapping.
     tapped: Option<Vec<TappedFrame>>,
+    bus_load: BusLoad,
 }
 
 impl Lockstep {
@@ -185,6 +187,7 @@ impl Lockstep {
             truth: Truth::default(),
             silenced: None,
             tapped: None,
+            bus_load: BusLoad::new(scenario.bus, scenario.control_period()),
         })
     }
 
@@ -215,7 +218,15 @@ impl Lockstep {
         self.tapped.get_or_insert_with(Vec::new).drain(..)
     }
 
+    /// What the robot bus's traffic so far would cost a real bus (see [`crate::bus_load`]).
+    pub fn bus_load(&self) -> BusLoadMetrics {
+        self.bus_load.metrics()
+    }
+
     fn record(&mut self, bus: BusKind, source: FrameSource, at: Duration, frame: cmor_protocol::Frame) {
+        if bus == BusKind::Robot {
+            self.bus_load.frame(frame);
+        }
         if let Some(tapped) = &mut self.tapped {
             tapped.push(TappedFrame { bus, source, at, frame });
         }
@@ -261,7 +272,9 @@ impl Lockstep {
         loop {
             self.flush_emulator(now);
             self.flush_controller(now);
+            self.bus_load.end_round();
             if self.robot_bus.is_idle() && self.test_bus.is_idle() {
+                self.bus_load.end_cycle(self.controller.phase() == Phase::Tracking);
                 return Ok(());
             }
             rounds += 1;
@@ -400,6 +413,7 @@ pub fn run_recorded(
     metrics.robot_bus_frames = lockstep.robot_bus_frames();
     metrics.test_bus_frames = lockstep.test_bus_frames();
     metrics.decode_errors = counters.decode_errors + lockstep.emulator.stats().decode_errors;
+    metrics.bus = lockstep.bus_load();
     let metrics = accumulator.finish();
     let verdicts = scenario.assertions.check(&metrics);
     if let Some(recorder) = recorder {

@@ -5,6 +5,8 @@
 use cmor_controller::pose::{Pose, TrackingError};
 use serde::Serialize;
 
+use crate::bus_load::BusLoadMetrics;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct Metrics {
     /// When the controller started tracking (after start-up), run time.
@@ -38,6 +40,8 @@ pub struct Metrics {
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,
     pub decode_errors: u64,
+    /// What the robot bus's traffic would cost a real bus at the scenario's bitrate.
+    pub bus: BusLoadMetrics,
 }
 
 /// Streams per-cycle errors into [`Metrics`] without storing them.

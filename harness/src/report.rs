@@ -3,6 +3,7 @@
 
 use std::fmt::Write as _;
 
+use crate::bus_load::BusLoadMetrics;
 use crate::lockstep::RunOutcome;
 
 type Row = (&'static str, fn(&RunOutcome) -> String);
@@ -55,6 +56,7 @@ pub fn run_table(outcome: &RunOutcome) -> String {
     for (label, value) in ROWS {
         let _ = writeln!(text, "  {label:<width$}  {}", value(outcome));
     }
+    let _ = writeln!(text, "  {}", bus_line(&outcome.metrics.bus, outcome.control_period_s));
     for verdict in &outcome.verdicts {
         let status = if verdict.passed { "pass" } else { "FAIL" };
         let detail = match (verdict.value, verdict.limit) {
@@ -65,6 +67,30 @@ pub fn run_table(outcome: &RunOutcome) -> String {
         let _ = writeln!(text, "  [{status}] {} {detail}", verdict.name);
     }
     text
+}
+
+/// What the robot bus's traffic would have cost a real bus, in one line.
+pub fn bus_line(bus: &BusLoadMetrics, control_period_s: f64) -> String {
+    let verdict = if bus.overrun_cycles > 0 {
+        format!(
+            "OVERLOADED: {} cycles overran the {} ms period (backlog up to {:.1} ms)",
+            bus.overrun_cycles,
+            control_period_s * 1e3,
+            bus.max_backlog_ms
+        )
+    } else {
+        "every cycle fits its period".to_string()
+    };
+    format!(
+        "robot bus at {} kbit/s: load {:.0} %, busiest cycle {:.0} %, cycle bus time p50 {:.0} µs / p99 {:.0} µs, SYNC → last TPDO ≤ {:.0} µs; {verdict}; 99 % of cycles would fit their period up to {:.0} Hz",
+        bus.bitrate_bps / 1000,
+        bus.load_percent,
+        bus.peak_cycle_load_percent,
+        bus.cycle_bus_time_p50_us,
+        bus.cycle_bus_time_p99_us,
+        bus.max_sync_to_last_tpdo_us,
+        bus.max_control_rate_hz
+    )
 }
 
 /// A short verdict for a table cell.

@@ -13,6 +13,7 @@ use cmor_recorder::topics::{
 use cmor_recorder::{Recording, read_recording};
 use plotters::prelude::*;
 
+use crate::bus_load::BusLoadMetrics;
 use crate::recording::MCAP_FILE;
 
 pub const REPORT_FILE: &str = "report.html";
@@ -281,8 +282,17 @@ fn result_tables(result: &serde_json::Value) -> String {
         verdict_rows.join("")
     );
     let mut metric_rows = String::new();
+    let mut flat: Vec<(String, &serde_json::Value)> = Vec::new();
     if let Some(metrics) = result["metrics"].as_object() {
         for (name, value) in metrics {
+            match value.as_object() {
+                Some(group) => flat.extend(group.iter().map(|(key, inner)| (format!("{name}.{key}"), inner))),
+                None => flat.push((name.clone(), value)),
+            }
+        }
+    }
+    {
+        for (name, value) in flat {
             let shown = match value {
                 serde_json::Value::Number(n) => n.as_f64().map_or_else(
                     || n.to_string(),
@@ -291,7 +301,7 @@ fn result_tables(result: &serde_json::Value) -> String {
                 serde_json::Value::Null => "–".into(),
                 other => other.to_string().trim_matches('"').to_string(),
             };
-            let _ = write!(metric_rows, "<tr><td>{}</td><td>{}</td></tr>", escape(name), escape(&shown));
+            let _ = write!(metric_rows, "<tr><td>{}</td><td>{}</td></tr>", escape(&name), escape(&shown));
         }
     }
     let _ = write!(
@@ -359,6 +369,11 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         result["simulated_s"].as_f64().unwrap_or(0.0),
         result["duration_s"],
     );
+    if let Ok(bus) = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone()) {
+        let period_s = result["control_period_s"].as_f64().unwrap_or(f64::NAN);
+        let class = if bus.overrun_cycles > 0 { " class=\"warn\"" } else { "" };
+        let _ = writeln!(body, "<p id=\"bus\"{class}>{}</p>", escape(&crate::report::bus_line(&bus, period_s)));
+    }
     if let Some(reason) = &signals.truncated {
         let _ = writeln!(body, "<p class=\"warn\">The recording is incomplete: {}</p>", escape(reason));
     }

@@ -19,6 +19,7 @@ use cmor_drive_emulator::slip::SlipSchedule;
 use serde::{Deserialize, Serialize};
 
 use crate::assertions::Assertions;
+use crate::bus_load::BusConfig;
 
 /// A scenario as written in its file (before sweep expansion).
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -54,6 +55,9 @@ pub struct Scenario {
     pub controller: LawConfig,
     #[serde(default)]
     pub network: NetworkConfig,
+    /// The robot bus a real bench would have: its bitrate, for the bus-load figures.
+    #[serde(default)]
+    pub bus: BusConfig,
     #[serde(default)]
     pub metrics: MetricsConfig,
     #[serde(default, rename = "assert")]
@@ -152,6 +156,7 @@ impl Scenario {
                 None => (String::new(), text),
             }
         })?;
+        self.bus.validate()?;
         self.assertions.validate().map_err(|(key, reason)| (format!("assert.{key}"), reason))?;
         Ok(())
     }
