@@ -9,12 +9,19 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
+use std::path::PathBuf;
+use std::process::Child;
+use std::time::Instant;
+
 use cmor_bus::{Received, SocketCanPort};
+use cmor_protocol::cia301::FunctionCode;
+use cmor_protocol::cia402::{Command as DriveCommandKind, State};
 use cmor_protocol::robot::RobotMessage;
+use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 5;
+const VCAN_TESTS: usize = 8;
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -44,9 +51,12 @@ fn vcan_test_set_runs_on_real_vcan() {
     }
     let runner = Path::new(env!("CARGO_MANIFEST_DIR")).join("../vcan-setup/vcan-vm.sh");
     let this_binary = std::env::current_exe().unwrap();
+    // target/<profile>/deps/<this>: the tests write under target/.
+    let target_dir = this_binary.ancestors().nth(3).unwrap();
     let output = Command::new(runner)
-        .arg(this_binary)
-        .args(["--ignored", "--test-threads=1"])
+        .env("CMOR_VM_WRITABLE", target_dir)
+        .arg(&this_binary)
+        .args(["--ignored", "--test-threads=1", "--nocapture"])
         .stdin(Stdio::null())
         .output()
         .expect("vcan-setup/vcan-vm.sh runs");
@@ -147,4 +157,181 @@ fn receive_gives_up_after_its_timeout() {
     let start = std::time::Instant::now();
     assert_eq!(receiver.receive(Duration::from_millis(100)).unwrap(), None);
     assert!(start.elapsed() >= Duration::from_millis(90));
+}
+
+// --- the two programs on vcan ----------------------------------------------------------------
+
+/// The controller's heartbeat consumer time and its control period in these tests.
+const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(150);
+const PERIOD_S: f64 = 0.01;
+
+/// A workspace binary next to this test binary's folder (`target/<profile>/`).
+fn workspace_binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(Path::parent).unwrap();
+    let binary = profile_dir.join(name);
+    assert!(binary.is_file(), "{} is not built", binary.display());
+    binary
+}
+
+fn test_dir(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("vcan-tests").join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+const MISSION: &str = r#"
+[trajectory]
+kind = "circle"
+radius_m = 1.5
+speed_m_s = 1.0
+"#;
+
+/// The emulator and then the controller, started on vcan0/vcan1 from files in `dir`.
+fn start_programs(dir: &Path) -> (Child, Child) {
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(
+        &scenario,
+        format!("name = \"rt\"\nduration_s = 600.0\ncontrol_period_s = {PERIOD_S}\nseed = 5\n[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}"),
+    )
+    .unwrap();
+    let config = dir.join("controller.toml");
+    std::fs::write(&config, format!("control_period_s = {PERIOD_S}\n{MISSION}")).unwrap();
+    let emulator = Command::new(workspace_binary("drive-emulator"))
+        .args(["--bus", "vcan0", "--test-bus", "vcan1", "--scenario", scenario.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(100));
+    let controller = Command::new(workspace_binary("controller"))
+        .args(["--bus", "vcan0", "--config", config.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    (emulator, controller)
+}
+
+/// Watches vcan0 until `done` says so or `limit` passes; returns when it was done.
+fn watch(port: &SocketCanPort, limit: Duration, mut done: impl FnMut(&Frame) -> bool) -> Option<Instant> {
+    let start = Instant::now();
+    while start.elapsed() < limit {
+        if let Some(Received::Data(frame)) = port.receive(Duration::from_millis(20)).unwrap()
+            && done(&frame)
+        {
+            return Some(Instant::now());
+        }
+    }
+    None
+}
+
+/// Until all four drives report operation enabled and a drive command asks for motion.
+fn wait_until_tracking(robot: &SocketCanPort) {
+    let mut enabled = [false; 4];
+    let mut moving = false;
+    let tracking = watch(robot, Duration::from_secs(10), |frame| {
+        match RobotMessage::decode(frame) {
+            Ok(RobotMessage::DriveStatus(status)) => {
+                enabled[status.wheel.index()] = status.statusword.state() == Some(State::OperationEnabled)
+            }
+            Ok(RobotMessage::DriveCommand(command)) => moving |= command.target_velocity_rad_s.abs() > 0.5,
+            _ => {}
+        }
+        enabled.iter().all(|e| *e) && moving
+    });
+    assert!(tracking.is_some(), "the controller never drove the enabled drives: enabled {enabled:?}, moving {moving}");
+}
+
+fn kill_9(child: &mut Child) -> Instant {
+    child.kill().unwrap();
+    let at = Instant::now();
+    child.wait().unwrap();
+    at
+}
+
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn controller_and_emulator_close_the_loop_as_two_processes() {
+    let robot = SocketCanPort::open("vcan0").unwrap();
+    let test = SocketCanPort::open("vcan1").unwrap();
+    let (emulator, controller) = start_programs(&test_dir("closed-loop"));
+    wait_until_tracking(&robot);
+    // The robot moves: the true pose on the test bus leaves the start.
+    let mut start = None;
+    let moved = (0..400).any(|_| match test.receive(Duration::from_millis(20)).unwrap() {
+        Some(Received::Data(frame)) => match TestMessage::decode(&frame) {
+            Ok(TestMessage::TruePoseXy { x_m, y_m }) => {
+                let (x0, y0) = *start.get_or_insert((x_m, y_m));
+                (x_m - x0).hypot(y_m - y0) > 0.2
+            }
+            _ => false,
+        },
+        _ => false,
+    });
+    assert!(moved, "the true pose did not move 0.2 m");
+    // SIGTERM: the controller commands quick stop, then exits 0 with its timing figures.
+    let status = Command::new("kill").args(["-TERM", &controller.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let quick_stop = watch(
+        &robot,
+        Duration::from_secs(2),
+        |frame| matches!(RobotMessage::decode(frame), Ok(RobotMessage::DriveCommand(c)) if c.controlword.command() == DriveCommandKind::QuickStop),
+    );
+    assert!(quick_stop.is_some(), "no quick stop after SIGTERM");
+    let output = controller.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let figures: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert!(figures["cycles"].as_u64().unwrap() > 50, "{figures}");
+    println!("controller timing in the guest: {figures}");
+    let status = Command::new("kill").args(["-TERM", &emulator.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let output = emulator.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    println!("emulator timing in the guest: {}", String::from_utf8_lossy(&output.stdout));
+}
+
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn killed_emulator_makes_the_controller_stop_within_its_heartbeat_timeout() {
+    let robot = SocketCanPort::open("vcan0").unwrap();
+    let (mut emulator, mut controller) = start_programs(&test_dir("kill-emulator"));
+    wait_until_tracking(&robot);
+    let killed_at = kill_9(&mut emulator);
+    let stopped_at = watch(&robot, Duration::from_secs(2), |frame| {
+        matches!(RobotMessage::decode(frame), Ok(RobotMessage::DriveCommand(c)) if c.controlword.command() == DriveCommandKind::QuickStop)
+    })
+    .expect("the controller did not command a quick stop");
+    let reaction = stopped_at - killed_at;
+    println!("controller reaction to a killed emulator: {:.1} ms", reaction.as_secs_f64() * 1e3);
+    // The last heartbeat came up to one heartbeat period before the kill; the consumer time
+    // then runs out and the next cycle reacts. Two periods of margin for the guest's timer.
+    assert!(reaction <= HEARTBEAT_TIMEOUT + Duration::from_secs_f64(3.0 * PERIOD_S), "{reaction:?}");
+    kill_9(&mut controller);
+}
+
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn killed_controller_makes_the_drives_fault_within_their_heartbeat_timeout() {
+    let robot = SocketCanPort::open("vcan0").unwrap();
+    let (mut emulator, mut controller) = start_programs(&test_dir("kill-controller"));
+    wait_until_tracking(&robot);
+    let killed_at = kill_9(&mut controller);
+    let mut faulted = [false; 4];
+    let all_faulted_at = watch(&robot, Duration::from_secs(2), |frame| {
+        if let (Ok(FunctionCode::Emcy(node)), Ok(RobotMessage::Emcy(emcy))) =
+            (FunctionCode::of(frame.id()), RobotMessage::decode(frame))
+            && (1..=4).contains(&node.get())
+            && emcy.error_code == 0x8130
+        {
+            faulted[usize::from(node.get() - 1)] = true;
+        }
+        faulted.iter().all(|f| *f)
+    })
+    .unwrap_or_else(|| panic!("not every drive reported heartbeat loss (EMCY 0x8130): {faulted:?}"));
+    let reaction = all_faulted_at - killed_at;
+    println!("drives' reaction to a killed controller: {:.1} ms", reaction.as_secs_f64() * 1e3);
+    assert!(reaction <= HEARTBEAT_TIMEOUT + Duration::from_secs_f64(3.0 * PERIOD_S), "{reaction:?}");
+    kill_9(&mut emulator);
 }

@@ -7,9 +7,9 @@
 # with create-vcan.sh and the command runs here. Where it has no CAN at all (CONFIG_CAN unset,
 # as on this project's CI machines), the command runs inside a User-mode Linux guest (Debian's
 # `user-mode-linux`, whose kernel has CAN, CAN_RAW and VCAN as modules): the host's root is the
-# guest's, read-only, with the current directory (and $TMPDIR, $CARGO_TARGET_DIR) writable
-# through to the host and a fresh tmpfs on /tmp, so the working tree and its build outputs are
-# visible as they are. The guest gets one CPU, pinned (unpinned, every
+# guest's, read-only, with /tmp, the current directory, $TMPDIR, $CARGO_TARGET_DIR and the
+# folders in $CMOR_VM_WRITABLE (colon-separated) writable through to the host, so the working
+# tree and its build outputs are visible as they are. The guest gets one CPU, pinned (unpinned, every
 # guest syscall costs ~8× more). See ../shared/design/vcan-vm.md.
 #
 # The packages it needs (user-mode-linux kmod iproute2 can-utils) are installed from Debian's
@@ -77,9 +77,14 @@ ln -sfn "/usr/lib/uml/modules/$module_version" "$modules_root/lib/modules/$modul
     printf '\n'
 } > "$run_dir/command.sh"
 
-writable_dirs=("$PWD" "$work")
+# The root is read-only in the guest; these are writable through to the host.
+writable_dirs=(/tmp "$PWD" "$work")
 [ -n "${TMPDIR:-}" ] && [ -d "$TMPDIR" ] && writable_dirs+=("$TMPDIR")
 [ -d "${CARGO_TARGET_DIR:-}" ] && writable_dirs+=("$CARGO_TARGET_DIR")
+IFS=':' read -r -a extra_writable <<< "${CMOR_VM_WRITABLE:-}"
+for dir in "${extra_writable[@]}"; do
+    [ -d "$dir" ] && writable_dirs+=("$(cd "$dir" && pwd)")
+done
 
 cat > "$run_dir/init.sh" <<INIT
 #!/bin/sh
@@ -87,8 +92,7 @@ cat > "$run_dir/init.sh" <<INIT
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 mount -t tmpfs tmpfs /dev/shm 2>/dev/null
-mount -t tmpfs tmpfs /tmp
-$(for dir in "${writable_dirs[@]}"; do printf 'mkdir -p %q 2>/dev/null; mount -t hostfs none %q -o %q\n' "$dir" "$dir" "$dir"; done)
+$(for dir in "${writable_dirs[@]}"; do printf 'mount -t hostfs none %q -o %q\n' "$dir" "$dir"; done)
 status=0
 for module in can can-raw can-bcm can-gw vcan; do
     modprobe -d "$modules_root" "\$module" || status=\$?

@@ -50,6 +50,8 @@ pub enum StopReason {
     EnableFailed {
         node: u8,
     },
+    /// The program was asked to stop (SIGINT/SIGTERM).
+    Requested,
 }
 
 impl std::fmt::Display for StopReason {
@@ -64,6 +66,7 @@ impl std::fmt::Display for StopReason {
             }
             Self::ConfigurationFailed(failure) => write!(f, "configuration failed: {failure}"),
             Self::EnableFailed { node } => write!(f, "drive 0x{node:02X} could not be enabled"),
+            Self::Requested => write!(f, "stop requested"),
         }
     }
 }
@@ -202,6 +205,11 @@ impl Controller {
 
     pub fn poll_transmit(&mut self) -> Option<Frame> {
         self.out.pop_front()
+    }
+
+    /// Stop as on any fault: quick stop commanded to every drive from the next tick on.
+    pub fn request_stop(&mut self) {
+        self.safe_stop(StopReason::Requested);
     }
 
     fn safe_stop(&mut self, reason: StopReason) {

@@ -5,6 +5,7 @@
 //! [`Controller`] is a sans-IO core: `tick(now)`, `handle(frame, now)`, `poll_transmit()`.
 
 pub mod config;
+pub mod config_file;
 mod controller;
 pub mod estimator;
 pub mod laws;

@@ -1,0 +1,99 @@
+//! `controller`: the program that would run on the robot. CANopen master for the four drives,
+//! the force sensors and the pose source on a SocketCAN bus, tracking its mission in real time.
+//!
+//! SIGINT/SIGTERM: every drive is commanded to quick stop for a few cycles, then the program
+//! exits 0 and prints its timing figures (JSON) on stdout.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use cmor_bus::SocketCanPort;
+use cmor_controller::config_file::ControllerFile;
+use cmor_controller::{Controller, Phase};
+use cmor_protocol::Frame;
+use cmor_realtime::{BusPort, PeriodicCore, pin_to_cpu};
+
+/// Cycles of quick stop sent after a stop is requested, before the program exits.
+const STOPPING_CYCLES: u32 = 10;
+
+#[derive(Debug, Parser)]
+#[command(name = "controller", version, about = "CMo-R controller: CANopen master and tracking control over SocketCAN")]
+struct Cli {
+    /// The robot bus (SocketCAN interface).
+    #[arg(long, default_value = "vcan0")]
+    bus: String,
+    /// Configuration file (TOML): control_period_s, [robot], [limits], [controller], [network], [trajectory].
+    #[arg(long)]
+    config: PathBuf,
+    /// Stop after this long (default: run until SIGINT/SIGTERM).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Pin the control thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+}
+
+static SIGNALLED: AtomicBool = AtomicBool::new(false);
+
+struct ControllerNode {
+    controller: Controller,
+    stop: Arc<AtomicBool>,
+    stopping_for: Option<u32>,
+}
+
+impl PeriodicCore for ControllerNode {
+    fn tick(&mut self, now: Duration) {
+        if SIGNALLED.load(Ordering::Relaxed) && self.stopping_for.is_none() {
+            self.controller.request_stop();
+            self.stopping_for = Some(0);
+        }
+        self.controller.tick(now);
+        if let Some(cycles) = &mut self.stopping_for {
+            *cycles += 1;
+            if *cycles > STOPPING_CYCLES {
+                self.stop.store(true, Ordering::Relaxed);
+            }
+        }
+    }
+
+    fn handle(&mut self, _bus: usize, frame: &Frame, now: Duration) {
+        if let Err(error) = self.controller.handle(frame, now) {
+            tracing::warn!(%error, "frame rejected");
+        }
+    }
+
+    fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
+        self.controller.poll_transmit().map(|frame| (0, frame))
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    cmor_realtime::init_logging();
+    let cli = Cli::parse();
+    let text = std::fs::read_to_string(&cli.config).with_context(|| format!("reading {}", cli.config.display()))?;
+    let file: ControllerFile = toml::from_str(&text).with_context(|| format!("{}", cli.config.display()))?;
+    let config = file.config().with_context(|| format!("{}", cli.config.display()))?;
+    let controller = Controller::new(config).with_context(|| format!("{}", cli.config.display()))?;
+    let port = SocketCanPort::open(&cli.bus)?;
+    ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
+    if let Some(cpu) = cli.cpu
+        && let Err(reason) = pin_to_cpu(cpu)
+    {
+        tracing::warn!("not pinned: {reason}");
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    let mut node = ControllerNode { controller, stop: Arc::clone(&stop), stopping_for: None };
+    let until = cli.duration_s.map(Duration::from_secs_f64);
+    let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, until)?;
+    let phase = match node.controller.phase() {
+        Phase::SafeStop { reason } => format!("safe stop: {reason}"),
+        other => format!("{other:?}"),
+    };
+    eprintln!("controller: ended in {phase}");
+    println!("{}", serde_json::to_string(&figures)?);
+    Ok(())
+}

@@ -1,0 +1,69 @@
+//! The `controller` program's configuration file: the robot, its limits, the law, the network
+//! and the mission — what a robot would be given, nothing of a test scenario.
+//!
+//! ```toml
+//! control_period_s = 0.01
+//! [controller]
+//! law = "shifted"
+//! [trajectory]
+//! kind = "circle"
+//! radius_m = 1.5
+//! speed_m_s = 1.0
+//! ```
+
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
+use crate::trajectory::TrajectoryConfig;
+use crate::{ControllerConfig, ControllerConfigError};
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerFile {
+    /// Control period = SYNC period.
+    pub control_period_s: f64,
+    #[serde(default)]
+    pub robot: RobotModel,
+    #[serde(default)]
+    pub limits: RobotLimits,
+    #[serde(default)]
+    pub controller: LawConfig,
+    #[serde(default)]
+    pub network: NetworkConfig,
+    pub trajectory: TrajectoryConfig,
+}
+
+impl ControllerFile {
+    /// The configuration this file describes, checked.
+    pub fn config(&self) -> Result<ControllerConfig, ControllerConfigError> {
+        if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {
+            return Err(ControllerConfigError {
+                key: "control_period_s".into(),
+                reason: format!("{} s is outside (0, 0.1]", self.control_period_s),
+            });
+        }
+        let config = ControllerConfig {
+            model: self.robot,
+            limits: self.limits,
+            law: self.controller,
+            network: self.network,
+            period: Duration::from_secs_f64(self.control_period_s),
+            trajectory: self.trajectory,
+        };
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn from_config(config: &ControllerConfig) -> Self {
+        Self {
+            control_period_s: config.period.as_secs_f64(),
+            robot: config.model,
+            limits: config.limits,
+            controller: config.law,
+            network: config.network,
+            trajectory: config.trajectory,
+        }
+    }
+}

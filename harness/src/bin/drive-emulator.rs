@@ -1,0 +1,99 @@
+//! `drive-emulator`: the robot's hardware on SocketCAN — four CiA 402 drives, the force
+//! sensors and the pose source on the robot bus, the ground truth on the test bus — with the
+//! plant, sensors and slip schedule of a scenario file, in real time.
+//!
+//! SIGINT/SIGTERM ends it cleanly and prints its timing figures (JSON) on stdout. Killed
+//! outright, it simply falls silent, as powered-off hardware does.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::{Context, bail};
+use clap::Parser;
+use cmor_bus::SocketCanPort;
+use cmor_drive_emulator::{BusKind, Emulator};
+use cmor_harness::scenario;
+use cmor_protocol::Frame;
+use cmor_realtime::{BusPort, PeriodicCore, pin_to_cpu};
+
+#[derive(Debug, Parser)]
+#[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
+struct Cli {
+    /// The robot bus (SocketCAN interface).
+    #[arg(long, default_value = "vcan0")]
+    bus: String,
+    /// The test bus, for ground truth and plant commands.
+    #[arg(long, default_value = "vcan1")]
+    test_bus: String,
+    /// Scenario file (TOML): its plant, sensors, slip schedule, start pose and period are used.
+    #[arg(long)]
+    scenario: PathBuf,
+    /// Which sweep variant, by index, when the file has a sweep.
+    #[arg(long, default_value_t = 0)]
+    variant: usize,
+    /// Stop after this long (default: run until SIGINT/SIGTERM).
+    #[arg(long)]
+    duration_s: Option<f64>,
+    /// Pin the emulator thread to this CPU.
+    #[arg(long)]
+    cpu: Option<usize>,
+}
+
+const ROBOT: usize = 0;
+const TEST: usize = 1;
+
+struct EmulatorNode(Emulator);
+
+impl PeriodicCore for EmulatorNode {
+    fn tick(&mut self, now: Duration) {
+        self.0.tick(now);
+    }
+
+    fn handle(&mut self, bus: usize, frame: &Frame, now: Duration) {
+        let kind = if bus == TEST { BusKind::Test } else { BusKind::Robot };
+        if let Err(error) = self.0.handle(kind, frame, now) {
+            tracing::warn!(%error, "frame rejected");
+        }
+    }
+
+    fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
+        self.0.poll_transmit().map(|outgoing| {
+            let bus = match outgoing.bus {
+                BusKind::Robot => ROBOT,
+                BusKind::Test => TEST,
+            };
+            (bus, outgoing.frame)
+        })
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    cmor_realtime::init_logging();
+    let cli = Cli::parse();
+    let variants = scenario::load(&cli.scenario)?;
+    let Some(variant) = variants.get(cli.variant) else {
+        bail!("{}: variant {} asked for, the file has {}", cli.scenario.display(), cli.variant, variants.len());
+    };
+    let scenario = &variant.scenario;
+    let emulator = Emulator::new(scenario.emulator_config()).with_context(|| variant.name.clone())?;
+    let ports = [
+        BusPort { port: Arc::new(SocketCanPort::open(&cli.bus)?) },
+        BusPort { port: Arc::new(SocketCanPort::open(&cli.test_bus)?) },
+    ];
+    let stop = Arc::new(AtomicBool::new(false));
+    let on_signal = Arc::clone(&stop);
+    ctrlc::set_handler(move || on_signal.store(true, Ordering::SeqCst))
+        .context("installing the SIGINT/SIGTERM handler")?;
+    if let Some(cpu) = cli.cpu
+        && let Err(reason) = pin_to_cpu(cpu)
+    {
+        tracing::warn!("not pinned: {reason}");
+    }
+    let until = cli.duration_s.map(Duration::from_secs_f64);
+    let mut node = EmulatorNode(emulator);
+    let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
+    println!("{}", serde_json::to_string(&figures)?);
+    Ok(())
+}

@@ -1,0 +1,63 @@
+//! Absolute deadlines on `CLOCK_MONOTONIC`: a period is `start + k·T`, so a late wake-up does
+//! not shift every deadline after it (as a relative sleep would).
+
+use std::time::Duration;
+
+use nix::sys::time::TimeSpec;
+use nix::time::{ClockId, ClockNanosleepFlags, clock_gettime, clock_nanosleep};
+
+/// Monotonic time since the clock was made, and sleeps until absolute points of it.
+#[derive(Debug, Clone, Copy)]
+pub struct AbsoluteClock {
+    start: TimeSpec,
+}
+
+fn to_duration(spec: TimeSpec) -> Duration {
+    Duration::new(spec.tv_sec().max(0) as u64, spec.tv_nsec().clamp(0, 999_999_999) as u32)
+}
+
+impl AbsoluteClock {
+    pub fn start() -> Self {
+        Self { start: clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or_else(|_| TimeSpec::new(0, 0)) }
+    }
+
+    /// Time since [`AbsoluteClock::start`].
+    pub fn now(&self) -> Duration {
+        let now = clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or(self.start);
+        to_duration(now - self.start)
+    }
+
+    /// Sleep until `at` (time since start); returns at once if it has passed.
+    pub fn sleep_until(&self, at: Duration) {
+        let deadline = self.start + TimeSpec::from_duration(at);
+        // EINTR (a signal) ends the sleep early; the caller's loop looks at the time again.
+        let _ = clock_nanosleep(ClockId::CLOCK_MONOTONIC, ClockNanosleepFlags::TIMER_ABSTIME, &deadline);
+    }
+}
+
+/// Pin the calling thread to one CPU. Returns why not where that is not allowed.
+pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
+    let mut set = nix::sched::CpuSet::new();
+    set.set(cpu).map_err(|e| format!("CPU {cpu}: {e}"))?;
+    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).map_err(|e| format!("pinning to CPU {cpu}: {e}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sleeps_until_an_absolute_point_not_before_it() {
+        let clock = AbsoluteClock::start();
+        let target = clock.now() + Duration::from_millis(5);
+        clock.sleep_until(target);
+        assert!(clock.now() >= target);
+    }
+
+    #[test]
+    fn a_past_deadline_returns_at_once() {
+        let clock = AbsoluteClock::start();
+        clock.sleep_until(Duration::ZERO);
+        assert!(clock.now() < Duration::from_secs(1));
+    }
+}

@@ -1,0 +1,160 @@
+//! One core on one thread: ticks at absolute deadlines `k·T`, frames handled as they arrive in
+//! between (a drive answers SYNC at once, not at its next tick), everything the core wants sent
+//! sent right away.
+//!
+//! Each SocketCAN port has a reader thread that hands frames over a channel; the core thread
+//! waits on that channel until shortly before its deadline, then sleeps the rest of the way on
+//! the absolute clock, so its tick starts within the clock's jitter, not the channel's.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+use std::time::Duration;
+
+use cmor_bus::{Received, SocketCanError, SocketCanPort};
+use cmor_protocol::Frame;
+
+use crate::deadline::AbsoluteClock;
+use crate::timing::{TimingFigures, TimingRecorder};
+
+/// How long before a deadline the core stops waiting for frames and sleeps on the clock.
+const APPROACH: Duration = Duration::from_micros(300);
+/// Reader threads look at the stop flag this often.
+const READER_POLL: Duration = Duration::from_millis(20);
+
+/// What a real-time driver needs of a core; the controller and the emulator implement it in
+/// their binaries. `bus` indexes the ports the driver was given.
+pub trait PeriodicCore {
+    fn tick(&mut self, now: Duration);
+    fn handle(&mut self, bus: usize, frame: &Frame, now: Duration);
+    fn poll_transmit(&mut self) -> Option<(usize, Frame)>;
+}
+
+/// A port with the name it is known by in messages.
+#[derive(Debug, Clone)]
+pub struct BusPort {
+    pub port: Arc<SocketCanPort>,
+}
+
+/// A frame as a reader thread received it.
+#[derive(Debug, Clone, Copy)]
+pub struct Incoming {
+    pub bus: usize,
+    pub frame: Frame,
+}
+
+fn start_readers(
+    ports: &[BusPort],
+    stop: &Arc<AtomicBool>,
+) -> (mpsc::Receiver<Result<Incoming, SocketCanError>>, Vec<std::thread::JoinHandle<()>>) {
+    let (sender, receiver) = mpsc::channel();
+    let readers = ports
+        .iter()
+        .enumerate()
+        .map(|(bus, port)| {
+            let (port, sender, stop) = (Arc::clone(&port.port), sender.clone(), Arc::clone(stop));
+            std::thread::Builder::new()
+                .name(format!("rx-{}", port.interface()))
+                .spawn(move || {
+                    while !stop.load(Ordering::Relaxed) {
+                        match port.receive(READER_POLL) {
+                            Ok(Some(Received::Data(frame))) => {
+                                if sender.send(Ok(Incoming { bus, frame })).is_err() {
+                                    return;
+                                }
+                            }
+                            Ok(Some(Received::Remote { id })) => tracing::debug!(%id, "remote frame ignored"),
+                            Ok(Some(Received::Error { class })) => tracing::warn!(class, "CAN error frame"),
+                            Ok(None) => {}
+                            Err(error) => {
+                                let _ = sender.send(Err(error));
+                                return;
+                            }
+                        }
+                    }
+                })
+                .expect("a reader thread starts")
+        })
+        .collect();
+    (receiver, readers)
+}
+
+/// Run `core` at `period` until `stop` is set (or `until` has passed); returns its timing.
+/// A core that has something to do before it stops (the controller's quick stop) sets `stop`
+/// itself when done.
+pub fn run(
+    core: &mut impl PeriodicCore,
+    ports: &[BusPort],
+    period: Duration,
+    stop: &Arc<AtomicBool>,
+    until: Option<Duration>,
+) -> Result<TimingFigures, SocketCanError> {
+    let clock = AbsoluteClock::start();
+    let (incoming, readers) = start_readers(ports, stop);
+    let mut timing = TimingRecorder::new(period);
+    let mut next = Duration::ZERO;
+    let mut failure = None;
+    let send_all = |core: &mut dyn PeriodicCore, timing: &mut TimingRecorder| -> Result<(), SocketCanError> {
+        while let Some((bus, frame)) = core.poll_transmit() {
+            ports[bus].port.send(&frame)?;
+            timing.sent();
+        }
+        Ok(())
+    };
+    let core: &mut dyn PeriodicCore = core;
+    'cycles: loop {
+        if stop.load(Ordering::Relaxed) || until.is_some_and(|end| next > end) {
+            break;
+        }
+        // Frames until shortly before the deadline.
+        loop {
+            let now = clock.now();
+            if now + APPROACH >= next {
+                break;
+            }
+            match incoming.recv_timeout(next - APPROACH - now) {
+                Ok(Ok(Incoming { bus, frame })) => {
+                    timing.received();
+                    core.handle(bus, &frame, clock.now());
+                    if let Err(error) = send_all(core, &mut timing) {
+                        failure = Some(error);
+                        break 'cycles;
+                    }
+                }
+                Ok(Err(error)) => {
+                    failure = Some(error);
+                    break 'cycles;
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => break 'cycles,
+            }
+        }
+        clock.sleep_until(next);
+        let started = clock.now();
+        core.tick(started);
+        // Frames that came in during the approach are handled after the tick.
+        while let Ok(Ok(Incoming { bus, frame })) = incoming.try_recv() {
+            timing.received();
+            core.handle(bus, &frame, clock.now());
+        }
+        if let Err(error) = send_all(core, &mut timing) {
+            failure = Some(error);
+            break;
+        }
+        timing.cycle(started.saturating_sub(next), clock.now() - started);
+        next += period;
+        // A cycle that began a period or more late skips the deadlines it missed.
+        let now = clock.now();
+        while next + period <= now {
+            next += period;
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    for reader in readers {
+        let _ = reader.join();
+    }
+    match failure {
+        Some(error) => Err(error),
+        None => Ok(timing.figures(clock.now())),
+    }
+}

@@ -1,0 +1,22 @@
+//! Real-time drivers around the sans-IO cores: each core on a thread of its own, woken at
+//! absolute deadlines of `CLOCK_MONOTONIC` (not a tokio interval, whose timer jitter is in the
+//! hundreds of µs), frames handled as they arrive, and the cycle's timing measured.
+//!
+//! The cores do not change between lockstep and real time: a [`PeriodicCore`] is what both
+//! runners drive.
+
+pub mod deadline;
+pub mod driver;
+pub mod timing;
+
+pub use deadline::{AbsoluteClock, pin_to_cpu};
+pub use driver::{BusPort, Incoming, PeriodicCore, run};
+pub use timing::{TimingFigures, TimingRecorder};
+
+/// Log lines on stderr, filtered by `RUST_LOG` (default `warn`): what every program here uses.
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
+        .with_writer(std::io::stderr)
+        .init();
+}
