@@ -11,11 +11,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::time::Duration;
 
-use cmor_bus::{Received, SocketCanError, SocketCanPort};
+use cmor_bus::Received;
 use cmor_protocol::Frame;
 
 use crate::deadline::AbsoluteClock;
 use crate::timing::{TimingFigures, TimingRecorder};
+use crate::transport::{FrameTransport, TransportError};
 
 /// How long before a deadline the core stops waiting for frames and sleeps on the clock.
 const APPROACH: Duration = Duration::from_micros(300);
@@ -30,10 +31,10 @@ pub trait PeriodicCore {
     fn poll_transmit(&mut self) -> Option<(usize, Frame)>;
 }
 
-/// A port with the name it is known by in messages.
+/// One bus the core is on.
 #[derive(Debug, Clone)]
 pub struct BusPort {
-    pub port: Arc<SocketCanPort>,
+    pub port: Arc<dyn FrameTransport>,
 }
 
 /// A frame as a reader thread received it.
@@ -46,7 +47,7 @@ pub struct Incoming {
 fn start_readers(
     ports: &[BusPort],
     stop: &Arc<AtomicBool>,
-) -> (mpsc::Receiver<Result<Incoming, SocketCanError>>, Vec<std::thread::JoinHandle<()>>) {
+) -> (mpsc::Receiver<Result<Incoming, TransportError>>, Vec<std::thread::JoinHandle<()>>) {
     let (sender, receiver) = mpsc::channel();
     let readers = ports
         .iter()
@@ -54,7 +55,7 @@ fn start_readers(
         .map(|(bus, port)| {
             let (port, sender, stop) = (Arc::clone(&port.port), sender.clone(), Arc::clone(stop));
             std::thread::Builder::new()
-                .name(format!("rx-{}", port.interface()))
+                .name(format!("rx-{}", port.name()))
                 .spawn(move || {
                     while !stop.load(Ordering::Relaxed) {
                         match port.receive(READER_POLL) {
@@ -88,13 +89,18 @@ pub fn run(
     period: Duration,
     stop: &Arc<AtomicBool>,
     until: Option<Duration>,
-) -> Result<TimingFigures, SocketCanError> {
+) -> Result<TimingFigures, TransportError> {
+    // Linux lets a normal thread's timers fire up to 50 µs late to batch wake-ups; a control
+    // loop wants its deadline.
+    if let Err(error) = nix::sys::prctl::set_timerslack(1) {
+        tracing::warn!("timer slack stays at its default: {error}");
+    }
     let clock = AbsoluteClock::start();
     let (incoming, readers) = start_readers(ports, stop);
     let mut timing = TimingRecorder::new(period);
     let mut next = Duration::ZERO;
     let mut failure = None;
-    let send_all = |core: &mut dyn PeriodicCore, timing: &mut TimingRecorder| -> Result<(), SocketCanError> {
+    let send_all = |core: &mut dyn PeriodicCore, timing: &mut TimingRecorder| -> Result<(), TransportError> {
         while let Some((bus, frame)) = core.poll_transmit() {
             ports[bus].port.send(&frame)?;
             timing.sent();

@@ -8,10 +8,12 @@
 pub mod deadline;
 pub mod driver;
 pub mod timing;
+pub mod transport;
 
 pub use deadline::{AbsoluteClock, pin_to_cpu};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
 pub use timing::{TimingFigures, TimingRecorder};
+pub use transport::{FrameTransport, ThreadBus, ThreadBusPort, TransportError};
 
 /// Log lines on stderr, filtered by `RUST_LOG` (default `warn`): what every program here uses.
 pub fn init_logging() {

@@ -1,0 +1,118 @@
+//! What a real-time driver sends and receives frames through: a SocketCAN port, or — for runs
+//! on one host without CAN — an in-process broadcast bus between threads.
+
+use std::sync::mpsc;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use cmor_bus::{Received, SocketCanError, SocketCanPort};
+use cmor_protocol::Frame;
+
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error(transparent)]
+    SocketCan(#[from] SocketCanError),
+    #[error("{bus}: every other node has left the in-process bus")]
+    Disconnected { bus: String },
+}
+
+/// A bus endpoint a driver thread and its reader thread share.
+pub trait FrameTransport: Send + Sync + std::fmt::Debug {
+    fn name(&self) -> &str;
+    fn send(&self, frame: &Frame) -> Result<(), TransportError>;
+    /// The next frame, or `None` after `timeout`.
+    fn receive(&self, timeout: Duration) -> Result<Option<Received>, TransportError>;
+}
+
+impl FrameTransport for SocketCanPort {
+    fn name(&self) -> &str {
+        self.interface()
+    }
+
+    fn send(&self, frame: &Frame) -> Result<(), TransportError> {
+        Ok(SocketCanPort::send(self, frame)?)
+    }
+
+    fn receive(&self, timeout: Duration) -> Result<Option<Received>, TransportError> {
+        Ok(SocketCanPort::receive(self, timeout)?)
+    }
+}
+
+/// A broadcast bus between threads of one process: every port but the sender receives every
+/// frame, in the order sent.
+/// Each attached port's id and inbox.
+type Inboxes = Arc<Mutex<Vec<(usize, mpsc::Sender<Frame>)>>>;
+
+#[derive(Debug, Clone, Default)]
+pub struct ThreadBus {
+    name: String,
+    ports: Inboxes,
+}
+
+#[derive(Debug)]
+pub struct ThreadBusPort {
+    bus: ThreadBus,
+    id: usize,
+    inbox: Mutex<mpsc::Receiver<Frame>>,
+}
+
+impl ThreadBus {
+    pub fn new(name: &str) -> Self {
+        Self { name: name.to_string(), ports: Arc::default() }
+    }
+
+    pub fn attach(&self) -> ThreadBusPort {
+        let (sender, receiver) = mpsc::channel();
+        let mut ports = self.ports.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let id = ports.len();
+        ports.push((id, sender));
+        ThreadBusPort { bus: self.clone(), id, inbox: Mutex::new(receiver) }
+    }
+}
+
+impl FrameTransport for ThreadBusPort {
+    fn name(&self) -> &str {
+        &self.bus.name
+    }
+
+    fn send(&self, frame: &Frame) -> Result<(), TransportError> {
+        let ports = self.bus.ports.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        for (id, sender) in ports.iter() {
+            if *id != self.id {
+                // A port whose owner has gone is like a node switched off: the frame is lost.
+                let _ = sender.send(*frame);
+            }
+        }
+        Ok(())
+    }
+
+    fn receive(&self, timeout: Duration) -> Result<Option<Received>, TransportError> {
+        let inbox = self.inbox.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        match inbox.recv_timeout(timeout) {
+            Ok(frame) => Ok(Some(Received::Data(frame))),
+            Err(mpsc::RecvTimeoutError::Timeout) => Ok(None),
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                Err(TransportError::Disconnected { bus: self.bus.name.clone() })
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use cmor_protocol::CanId;
+
+    use super::*;
+
+    #[test]
+    fn every_port_but_the_sender_receives_each_frame() {
+        let bus = ThreadBus::new("bench0");
+        let (a, b, c) = (bus.attach(), bus.attach(), bus.attach());
+        let frame = Frame::new(CanId::standard(0x181).unwrap(), &[1, 2]).unwrap();
+        a.send(&frame).unwrap();
+        for port in [&b, &c] {
+            assert_eq!(port.receive(Duration::from_millis(100)).unwrap(), Some(Received::Data(frame)));
+        }
+        assert_eq!(a.receive(Duration::from_millis(10)).unwrap(), None);
+    }
+}
