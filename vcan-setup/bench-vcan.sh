@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
-# The real-time benchmarks on real vcan: builds realtime/benches/realtime_jitter.rs and the C
+# The real-time benchmarks on real vcan: builds harness/benches/realtime_jitter.rs and the C
 # baseline (vcan-setup/bench/can_round_trip.c), runs both in one vcan-vm.sh run (a UML guest
 # where the host has no CAN) and prints the Rust/C round-trip ratio.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bench=$(cargo bench -p cmor-realtime --bench realtime_jitter --no-run --message-format=json 2>/dev/null |
+bench=$(cargo bench -p cmor-harness --bench realtime_jitter --no-run --message-format=json 2>/dev/null |
     python3 -c 'import json,sys; print([m["executable"] for m in map(json.loads, sys.stdin) if m.get("executable") and m.get("target",{}).get("name")=="realtime_jitter"][-1])')
 mkdir -p target/vcan-bench
 gcc -O2 -Wall -pthread -o target/vcan-bench/can_round_trip vcan-setup/bench/can_round_trip.c

@@ -4,7 +4,9 @@
 pub mod assertions;
 pub mod bus_load;
 pub mod lockstep;
+pub mod measure;
 pub mod metrics;
+pub mod realtime_run;
 pub mod recording;
 pub mod replay;
 pub mod report;

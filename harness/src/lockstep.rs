@@ -21,7 +21,8 @@ use cmor_recorder::topics::LogLevel;
 
 use crate::assertions::Verdict;
 use crate::bus_load::{BusLoad, BusLoadMetrics};
-use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::measure::{RunEnd, RunMeasure, outcome};
+use crate::metrics::Metrics;
 use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
 
@@ -79,7 +80,7 @@ pub struct Truth {
 }
 
 impl Truth {
-    fn apply(&mut self, message: TestMessage) {
+    pub(crate) fn apply(&mut self, message: TestMessage) {
         match message {
             TestMessage::TruePoseXy { x_m, y_m } => (self.pose.x_m, self.pose.y_m) = (x_m, y_m),
             TestMessage::TrueHeadingSpeed { heading_rad, speed_m_s } => {
@@ -105,6 +106,13 @@ pub struct Sample {
     pub truth: Truth,
 }
 
+/// Timing of a real-time run's two cores.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct RealTimeFigures {
+    pub controller: cmor_realtime::TimingFigures,
+    pub emulator: cmor_realtime::TimingFigures,
+}
+
 /// A finished run.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunOutcome {
@@ -121,6 +129,9 @@ pub struct RunOutcome {
     pub passed: bool,
     /// Stopped early by a signal: neither passed nor failed on its merits.
     pub interrupted: bool,
+    /// Real-time runs: each core's timing figures.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<RealTimeFigures>,
     #[serde(skip)]
     pub samples: Vec<Sample>,
 }
@@ -133,6 +144,17 @@ pub enum RunError {
     Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
     #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },
+}
+
+/// The two cores a scenario describes, as every runner starts them.
+pub fn cores(variant: &ScenarioVariant) -> Result<(Controller, Emulator), RunError> {
+    let scenario = &variant.scenario;
+    let name = || variant.name.clone();
+    let controller = Controller::new(scenario.controller_config())
+        .map_err(|source| RunError::Controller { scenario: name(), source })?;
+    let emulator =
+        Emulator::new(scenario.emulator_config()).map_err(|source| RunError::Emulator { scenario: name(), source })?;
+    Ok((controller, emulator))
 }
 
 /// Which side of the robot bus goes silent: the stand-in, in lockstep, for a process killed
@@ -164,11 +186,7 @@ pub struct Lockstep {
 impl Lockstep {
     pub fn new(variant: &ScenarioVariant) -> Result<Self, RunError> {
         let scenario = &variant.scenario;
-        let name = || variant.name.clone();
-        let controller = Controller::new(scenario.controller_config())
-            .map_err(|source| RunError::Controller { scenario: name(), source })?;
-        let emulator = Emulator::new(scenario.emulator_config())
-            .map_err(|source| RunError::Emulator { scenario: name(), source })?;
+        let (controller, emulator) = cores(variant)?;
         let mut robot_bus = MemoryBus::new();
         let controller_port = robot_bus.attach();
         let emulator_port = robot_bus.attach();
@@ -319,14 +337,9 @@ pub fn run_recorded(
     }
     let period = scenario.control_period();
     let cycles = (scenario.duration_s / scenario.control_period_s).round() as u64;
-    let mut accumulator = MetricsAccumulator::new();
+    let mut measure = RunMeasure::new(variant);
     let mut samples = Vec::with_capacity(if options.keep_samples { cycles as usize + 1 } else { 0 });
-    let mut tracking_started_s = None;
-    let mut peak_wheel_command_rad_s: f64 = 0.0;
-    let mut peak_yaw_rate_command_rad_s: f64 = 0.0;
-    let mut diverged = false;
     let mut interrupted = false;
-    let mut last_now = Duration::ZERO;
     if let Some(recorder) = recorder.as_deref_mut() {
         recorder.log(
             Duration::ZERO,
@@ -341,7 +354,6 @@ pub fn run_recorded(
             break;
         }
         let now = period * k as u32;
-        last_now = now;
         let started = recorder.is_some().then(Instant::now);
         let step = lockstep.step(now).map_err(|error| match error {
             RunError::CycleDidNotSettle { at, .. } => {
@@ -367,76 +379,27 @@ pub fn run_recorded(
         if options.keep_samples {
             samples.push(Sample { controller: telemetry, truth });
         }
-        if telemetry.phase == Phase::Tracking {
-            let started = *tracking_started_s.get_or_insert(now.as_secs_f64());
-            peak_wheel_command_rad_s = peak_wheel_command_rad_s
-                .max(telemetry.setpoints.right_rad_s.abs())
-                .max(telemetry.setpoints.left_rad_s.abs());
-            let yaw = telemetry.command.yaw_rate_rad_s.abs();
-            peak_yaw_rate_command_rad_s =
-                if yaw.is_finite() { peak_yaw_rate_command_rad_s.max(yaw) } else { f64::INFINITY };
-            if now.as_secs_f64() - started >= scenario.metrics.settle_s {
-                accumulator.add(&truth.pose, &telemetry.reference.pose);
+        if let Err(error_m) = measure.cycle(now, &telemetry, &truth) {
+            if let Some(recorder) = recorder.as_deref_mut() {
+                recorder.log(now, LogLevel::Error, format!("diverged: {error_m:.3} m from the reference"));
             }
-            let reference = telemetry.reference.pose;
-            let error_m = (reference.x_m - truth.pose.x_m).hypot(reference.y_m - truth.pose.y_m);
-            if !(error_m <= scenario.metrics.divergence_m) {
-                diverged = true;
-                if let Some(recorder) = recorder.as_deref_mut() {
-                    recorder.log(now, LogLevel::Error, format!("diverged: {error_m:.3} m from the reference"));
-                }
-                break;
-            }
+            break;
         }
     }
 
     let controller = &lockstep.controller;
-    let truth = lockstep.truth();
-    let counters = controller.counters();
-    let final_p_hat = controller.telemetry().p_hat;
-    let metrics = accumulator.metrics_mut();
-    metrics.tracking_started_s = tracking_started_s;
-    metrics.measured_s = metrics.samples as f64 * scenario.control_period_s;
-    metrics.final_p_hat = final_p_hat;
-    metrics.final_true_p = truth.mean_p();
-    metrics.final_slip_error = (final_p_hat - metrics.final_true_p).abs() / metrics.final_true_p;
-    metrics.guard_cycles = counters.guard_cycles;
-    metrics.guard_fraction = counters.guard_cycles as f64 / counters.tracking_cycles.max(1) as f64;
-    metrics.saturated_cycles = counters.saturated_cycles;
-    metrics.peak_wheel_command_rad_s = peak_wheel_command_rad_s;
-    metrics.peak_yaw_rate_command_rad_s = peak_yaw_rate_command_rad_s;
-    metrics.diverged = diverged;
-    metrics.stop_reason = match controller.phase() {
-        Phase::SafeStop { reason } => Some(reason.to_string()),
-        _ => None,
-    };
-    metrics.robot_bus_frames = lockstep.robot_bus_frames();
-    metrics.test_bus_frames = lockstep.test_bus_frames();
-    metrics.decode_errors = counters.decode_errors + lockstep.emulator.stats().decode_errors;
-    metrics.bus = lockstep.bus_load();
-    let metrics = accumulator.finish();
-    let verdicts = scenario.assertions.check(&metrics);
-    if let Some(recorder) = recorder {
-        if interrupted {
-            recorder.log(last_now, LogLevel::Warning, "interrupted by a signal");
-        }
-        for verdict in &verdicts {
-            let level = if verdict.passed { LogLevel::Info } else { LogLevel::Error };
-            recorder.log(last_now, level, format!("assertion {}", verdict.describe()));
-        }
-    }
-    Ok(RunOutcome {
-        scenario: variant.name.clone(),
-        source: variant.source.display().to_string(),
-        law: scenario.controller.law.name().to_string(),
-        seed: scenario.seed,
-        control_period_s: scenario.control_period_s,
-        duration_s: scenario.duration_s,
-        simulated_s: last_now.as_secs_f64(),
-        passed: !interrupted && verdicts.iter().all(|v| v.passed),
+    let end = RunEnd {
+        counters: controller.counters(),
+        phase: controller.phase(),
+        final_p_hat: controller.telemetry().p_hat,
+        truth: lockstep.truth(),
+        robot_bus_frames: lockstep.robot_bus_frames(),
+        test_bus_frames: lockstep.test_bus_frames(),
+        emulator_decode_errors: lockstep.emulator.stats().decode_errors,
         interrupted,
-        metrics,
-        verdicts,
-        samples,
-    })
+    };
+    let simulated = measure.last_at();
+    let mut metrics = measure.metrics(scenario.control_period_s, &end);
+    metrics.bus = lockstep.bus_load();
+    Ok(outcome(variant, metrics, simulated, interrupted, samples, recorder))
 }

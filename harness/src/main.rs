@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
 use cmor_harness::scenario::{self, ScenarioVariant};
-use cmor_harness::{replay, report, report_html};
+use cmor_harness::{realtime_run, replay, report, report_html};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Set by SIGINT/SIGTERM: the current run ends at its next cycle, its files are finished.
@@ -44,6 +44,10 @@ enum Commands {
         /// Write only result.json: no MCAP, candump logs or report.
         #[arg(long)]
         no_record: bool,
+        /// Run in real time (wall-clock duration): the two cores on threads of their own at
+        /// absolute deadlines, over in-process buses, instead of lockstep.
+        #[arg(long)]
+        realtime: bool,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -102,7 +106,8 @@ fn main() -> ExitCode {
 /// `Ok(all passed)`; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
-        Commands::Run { files, law, out, no_record } => {
+        Commands::Run { files, law, out, no_record, realtime } => {
+            let mode = if realtime { Mode::RealTime } else { Mode::Lockstep };
             let mut variants = Vec::new();
             for file in &files {
                 variants.extend(scenario::load(file)?);
@@ -119,7 +124,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     None => variant.clone(),
                 };
                 progress.set_message(variant.name.clone());
-                let (outcome, notes) = run_variant(&variant, &out, !no_record)?;
+                let (outcome, notes) = run_variant(&variant, &out, !no_record, mode)?;
                 progress.suspend(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
                 progress.inc(1);
                 failed += usize::from(!outcome.passed);
@@ -147,7 +152,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     }
                     let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
                     progress.set_message(format!("{} / {}", variant.name, law.name()));
-                    let (outcome, _) = run_variant(&with_law, &out, !no_record)?;
+                    let (outcome, _) = run_variant(&with_law, &out, !no_record, Mode::Lockstep)?;
                     progress.inc(1);
                     all_passed &= outcome.passed;
                     run_dirs.push(run_dir(&out, &outcome.scenario, &outcome.law));
@@ -202,22 +207,40 @@ fn progress_bar(total: usize) -> ProgressBar {
 
 /// Run one variant into its folder: result.json always; the recording and the report unless
 /// `record` is off. Returns the outcome and lines saying where the files are.
-fn run_variant(variant: &ScenarioVariant, out: &Path, record: bool) -> anyhow::Result<(RunOutcome, String)> {
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    Lockstep,
+    RealTime,
+}
+
+fn run_variant(
+    variant: &ScenarioVariant,
+    out: &Path,
+    record: bool,
+    mode: Mode,
+) -> anyhow::Result<(RunOutcome, String)> {
     let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let options = LockstepOptions { stop: Some(&STOP_REQUESTED), ..LockstepOptions::default() };
     let mut recorder = if record {
-        Some(RunRecorder::start(&dir, recording::run_metadata(variant, "lockstep"), &RecordingOptions::default())?)
+        let mode_name = if mode == Mode::RealTime { "realtime" } else { "lockstep" };
+        Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &RecordingOptions::default())?)
     } else {
         None
     };
-    let outcome = lockstep::run_recorded(variant, options, recorder.as_mut());
+    let outcome: anyhow::Result<RunOutcome> = match mode {
+        Mode::Lockstep => lockstep::run_recorded(variant, options, recorder.as_mut()).map_err(Into::into),
+        Mode::RealTime => realtime_run::run_realtime(variant, options, recorder.as_mut()).map_err(Into::into),
+    };
     // The recording is finished whatever the outcome: it is valid up to the failure.
     let summary = recorder.map(RunRecorder::finish).transpose();
     let outcome = outcome?;
     let summary = summary?;
     write_json(&dir.join("result.json"), &outcome)?;
     let mut notes = format!("results: {}\n", dir.display());
+    if let Some(timing) = &outcome.timing {
+        notes += &report::timing_lines(timing);
+    }
     if let Some(summary) = summary {
         let page = report_html::write_report(&dir)?;
         notes += &format!(

@@ -126,3 +126,22 @@ pub fn compare_table(scenario: &str, outcomes: &[RunOutcome]) -> String {
     }
     text
 }
+
+/// A real-time run's timing, a line per core.
+pub fn timing_lines(timing: &crate::lockstep::RealTimeFigures) -> String {
+    let line = |name: &str, t: &cmor_realtime::TimingFigures| {
+        format!(
+            "  {name:<10} start jitter p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; compute p50 {:.0} µs, p99 {:.0} µs; {} deadline misses in {} cycles; {:.0} frames/s sent\n",
+            t.start_jitter.p50_us,
+            t.start_jitter.p99_us,
+            t.start_jitter.p999_us,
+            t.start_jitter.max_us,
+            t.compute.p50_us,
+            t.compute.p99_us,
+            t.deadline_misses,
+            t.cycles,
+            t.frames_sent_per_s
+        )
+    };
+    line("controller", &timing.controller) + &line("emulator", &timing.emulator)
+}

@@ -1,5 +1,5 @@
 /*
- * Baseline for the Rust round trip in realtime/benches/realtime_jitter.rs: one frame out
+ * Baseline for the Rust round trip in harness/benches/realtime_jitter.rs: one frame out
  * through one raw CAN socket on vcan0, echoed by a second socket on another thread, back
  * through the first; the same frame, ids and count. Prints p50, p99 and max in µs.
  */

@@ -13,10 +13,10 @@ use std::time::Duration;
 use anyhow::{Context, bail};
 use clap::Parser;
 use cmor_bus::SocketCanPort;
-use cmor_drive_emulator::{BusKind, Emulator};
+use cmor_drive_emulator::Emulator;
+use cmor_harness::realtime_run::EmulatorCore;
 use cmor_harness::scenario;
-use cmor_protocol::Frame;
-use cmor_realtime::{BusPort, PeriodicCore, pin_to_cpu};
+use cmor_realtime::{BusPort, pin_to_cpu};
 
 #[derive(Debug, Parser)]
 #[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
@@ -39,34 +39,6 @@ struct Cli {
     /// Pin the emulator thread to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
-}
-
-const ROBOT: usize = 0;
-const TEST: usize = 1;
-
-struct EmulatorNode(Emulator);
-
-impl PeriodicCore for EmulatorNode {
-    fn tick(&mut self, now: Duration) {
-        self.0.tick(now);
-    }
-
-    fn handle(&mut self, bus: usize, frame: &Frame, now: Duration) {
-        let kind = if bus == TEST { BusKind::Test } else { BusKind::Robot };
-        if let Err(error) = self.0.handle(kind, frame, now) {
-            tracing::warn!(%error, "frame rejected");
-        }
-    }
-
-    fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
-        self.0.poll_transmit().map(|outgoing| {
-            let bus = match outgoing.bus {
-                BusKind::Robot => ROBOT,
-                BusKind::Test => TEST,
-            };
-            (bus, outgoing.frame)
-        })
-    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -92,7 +64,7 @@ fn main() -> anyhow::Result<()> {
         tracing::warn!("not pinned: {reason}");
     }
     let until = cli.duration_s.map(Duration::from_secs_f64);
-    let mut node = EmulatorNode(emulator);
+    let mut node = EmulatorCore(emulator);
     let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
     println!("{}", serde_json::to_string(&figures)?);
     Ok(())

@@ -2,7 +2,7 @@
 //! 200 Hz, over an in-process bus (the host has no CAN) or, with `--vcan`, over vcan0/vcan1
 //! (run it in the guest: `vcan-setup/bench-vcan.sh`). Prints each core's cycle start jitter
 //! (p50, p99, max), compute time and deadline misses, and — with `--vcan` — the round trip of
-//! one frame between two sockets. Run with `cargo bench -p cmor-realtime --bench realtime_jitter`.
+//! one frame between two sockets. Run with `cargo bench -p cmor-harness --bench realtime_jitter`.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,7 +12,8 @@ use cmor_bus::{Received, SocketCanPort};
 use cmor_controller::config_file::ControllerFile;
 use cmor_controller::{Controller, Phase};
 use cmor_drive_emulator::plant::PlanePose;
-use cmor_drive_emulator::{BusKind, Emulator, EmulatorConfig};
+use cmor_drive_emulator::{Emulator, EmulatorConfig};
+use cmor_harness::realtime_run::EmulatorCore;
 use cmor_protocol::{CanId, Frame};
 use cmor_realtime::{BusPort, FrameTransport, PeriodicCore, ThreadBus, TimingFigures};
 
@@ -30,20 +31,6 @@ impl PeriodicCore for ControllerCore {
     }
     fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
         self.0.poll_transmit().map(|frame| (0, frame))
-    }
-}
-
-struct EmulatorCore(Emulator);
-
-impl PeriodicCore for EmulatorCore {
-    fn tick(&mut self, now: Duration) {
-        self.0.tick(now);
-    }
-    fn handle(&mut self, bus: usize, frame: &Frame, now: Duration) {
-        let _ = self.0.handle(if bus == 1 { BusKind::Test } else { BusKind::Robot }, frame, now);
-    }
-    fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
-        self.0.poll_transmit().map(|out| (usize::from(out.bus == BusKind::Test), out.frame))
     }
 }
 

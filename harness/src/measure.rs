@@ -1,0 +1,146 @@
+//! What every runner measures of a run, cycle by cycle, whatever carried its frames: tracking
+//! errors after the settling time, command peaks, divergence; and the outcome at the end.
+
+use std::time::Duration;
+
+use cmor_controller::{ControllerCounters, Phase, Telemetry};
+use cmor_recorder::topics::LogLevel;
+
+use crate::lockstep::{RunOutcome, Sample, Truth};
+use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::recording::RunRecorder;
+use crate::scenario::ScenarioVariant;
+
+#[derive(Debug, Clone)]
+pub struct RunMeasure {
+    settle_s: f64,
+    divergence_m: f64,
+    accumulator: MetricsAccumulator,
+    tracking_started_s: Option<f64>,
+    peak_wheel_command_rad_s: f64,
+    peak_yaw_rate_command_rad_s: f64,
+    diverged: bool,
+    last_at: Duration,
+}
+
+/// What the end of a run knows besides the cycles: the controller's counters and state, and
+/// the traffic.
+#[derive(Debug, Clone)]
+pub struct RunEnd {
+    pub counters: ControllerCounters,
+    pub phase: Phase,
+    pub final_p_hat: f64,
+    pub truth: Truth,
+    pub robot_bus_frames: u64,
+    pub test_bus_frames: u64,
+    pub emulator_decode_errors: u64,
+    pub interrupted: bool,
+}
+
+impl RunMeasure {
+    pub fn new(variant: &ScenarioVariant) -> Self {
+        let metrics = variant.scenario.metrics;
+        Self {
+            settle_s: metrics.settle_s,
+            divergence_m: metrics.divergence_m,
+            accumulator: MetricsAccumulator::new(),
+            tracking_started_s: None,
+            peak_wheel_command_rad_s: 0.0,
+            peak_yaw_rate_command_rad_s: 0.0,
+            diverged: false,
+            last_at: Duration::ZERO,
+        }
+    }
+
+    /// One cycle. `Err(distance)` when the true pose has left the reference by more than the
+    /// divergence limit: the run should end there.
+    pub fn cycle(&mut self, now: Duration, telemetry: &Telemetry, truth: &Truth) -> Result<(), f64> {
+        self.last_at = now;
+        if telemetry.phase != Phase::Tracking {
+            return Ok(());
+        }
+        let started = *self.tracking_started_s.get_or_insert(now.as_secs_f64());
+        self.peak_wheel_command_rad_s = self
+            .peak_wheel_command_rad_s
+            .max(telemetry.setpoints.right_rad_s.abs())
+            .max(telemetry.setpoints.left_rad_s.abs());
+        let yaw = telemetry.command.yaw_rate_rad_s.abs();
+        self.peak_yaw_rate_command_rad_s =
+            if yaw.is_finite() { self.peak_yaw_rate_command_rad_s.max(yaw) } else { f64::INFINITY };
+        if now.as_secs_f64() - started >= self.settle_s {
+            self.accumulator.add(&truth.pose, &telemetry.reference.pose);
+        }
+        let reference = telemetry.reference.pose;
+        let error_m = (reference.x_m - truth.pose.x_m).hypot(reference.y_m - truth.pose.y_m);
+        if !(error_m <= self.divergence_m) {
+            self.diverged = true;
+            return Err(error_m);
+        }
+        Ok(())
+    }
+
+    pub fn last_at(&self) -> Duration {
+        self.last_at
+    }
+
+    /// The metrics, before the runner adds what only it knows (bus load, timing).
+    pub fn metrics(mut self, control_period_s: f64, end: &RunEnd) -> Metrics {
+        let metrics = self.accumulator.metrics_mut();
+        metrics.tracking_started_s = self.tracking_started_s;
+        metrics.measured_s = metrics.samples as f64 * control_period_s;
+        metrics.final_p_hat = end.final_p_hat;
+        metrics.final_true_p = end.truth.mean_p();
+        metrics.final_slip_error = (end.final_p_hat - metrics.final_true_p).abs() / metrics.final_true_p;
+        metrics.guard_cycles = end.counters.guard_cycles;
+        metrics.guard_fraction = end.counters.guard_cycles as f64 / end.counters.tracking_cycles.max(1) as f64;
+        metrics.saturated_cycles = end.counters.saturated_cycles;
+        metrics.peak_wheel_command_rad_s = self.peak_wheel_command_rad_s;
+        metrics.peak_yaw_rate_command_rad_s = self.peak_yaw_rate_command_rad_s;
+        metrics.diverged = self.diverged;
+        metrics.stop_reason = match end.phase {
+            Phase::SafeStop { reason } => Some(reason.to_string()),
+            _ => None,
+        };
+        metrics.robot_bus_frames = end.robot_bus_frames;
+        metrics.test_bus_frames = end.test_bus_frames;
+        metrics.decode_errors = end.counters.decode_errors + end.emulator_decode_errors;
+        self.accumulator.finish()
+    }
+}
+
+/// The verdicts on `metrics`, told to the recorder, and the outcome.
+pub fn outcome(
+    variant: &ScenarioVariant,
+    metrics: Metrics,
+    simulated: Duration,
+    interrupted: bool,
+    samples: Vec<Sample>,
+    recorder: Option<&mut RunRecorder>,
+) -> RunOutcome {
+    let scenario = &variant.scenario;
+    let verdicts = scenario.assertions.check(&metrics);
+    if let Some(recorder) = recorder {
+        if interrupted {
+            recorder.log(simulated, LogLevel::Warning, "interrupted by a signal");
+        }
+        for verdict in &verdicts {
+            let level = if verdict.passed { LogLevel::Info } else { LogLevel::Error };
+            recorder.log(simulated, level, format!("assertion {}", verdict.describe()));
+        }
+    }
+    RunOutcome {
+        scenario: variant.name.clone(),
+        source: variant.source.display().to_string(),
+        law: scenario.controller.law.name().to_string(),
+        seed: scenario.seed,
+        control_period_s: scenario.control_period_s,
+        duration_s: scenario.duration_s,
+        simulated_s: simulated.as_secs_f64(),
+        passed: !interrupted && verdicts.iter().all(|v| v.passed),
+        interrupted,
+        metrics,
+        verdicts,
+        samples,
+        timing: None,
+    }
+}
