@@ -21,7 +21,7 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 8;
+const VCAN_TESTS: usize = 9;
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -283,7 +283,7 @@ fn controller_and_emulator_close_the_loop_as_two_processes() {
     let output = controller.wait_with_output().unwrap();
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let figures: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    assert!(figures["cycles"].as_u64().unwrap() > 50, "{figures}");
+    assert!(figures["timing"]["cycles"].as_u64().unwrap() > 50, "{figures}");
     println!("controller timing in the guest: {figures}");
     let status = Command::new("kill").args(["-TERM", &emulator.id().to_string()]).status().unwrap();
     assert!(status.success());
@@ -334,4 +334,52 @@ fn killed_controller_makes_the_drives_fault_within_their_heartbeat_timeout() {
     println!("drives' reaction to a killed controller: {:.1} ms", reaction.as_secs_f64() * 1e3);
     assert!(reaction <= HEARTBEAT_TIMEOUT + Duration::from_secs_f64(3.0 * PERIOD_S), "{reaction:?}");
     kill_9(&mut emulator);
+}
+
+/// `harness run --bus vcan0`: the harness starts both programs, taps both buses, measures,
+/// records and stops them. The guest has one slow CPU (timer jitter of milliseconds), so the
+/// position-error limit here is looser than the lockstep scenarios' (one run: 35 mm against
+/// 21 mm in lockstep).
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn harness_runs_a_scenario_over_vcan_with_both_programs() {
+    let dir = test_dir("harness-over-vcan");
+    let scenario = dir.join("circle.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"circle-over-vcan\"\nduration_s = 3.0\ncontrol_period_s = {PERIOD_S}\nseed = 2\n[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}\n[assert]\nmax_position_error_m = 0.1\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.join("runs");
+    let output = Command::new(workspace_binary("harness"))
+        .args([
+            "run",
+            scenario.to_str().unwrap(),
+            "--bus",
+            "vcan0",
+            "--test-bus",
+            "vcan1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    println!("{stdout}");
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let run = out.join("circle-over-vcan.shifted");
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap();
+    assert!(result["timing"]["controller"]["cycles"].as_u64().unwrap() > 200, "{}", result["timing"]);
+    assert!(result["metrics"]["stop_reason"].is_null(), "{}", result["metrics"]["stop_reason"]);
+    let recording = cmor_recorder::read_recording(&run.join("recording.mcap")).unwrap();
+    assert_eq!(recording.truncated, None);
+    let frames =
+        recording.decode::<cmor_recorder::topics::CanFrameMessage>(cmor_recorder::topics::Topic::RobotBus).unwrap();
+    for source in ["controller", "emulator"] {
+        assert!(frames.iter().any(|(_, f)| f.source == source), "no {source} frames recorded");
+    }
+    assert!(run.join("robot.candump.log").is_file() && run.join("report.html").is_file());
 }

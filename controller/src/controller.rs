@@ -30,7 +30,7 @@ use crate::trajectory::{ReferenceGenerator, ReferenceState};
 use crate::wheel_command::{Saturation, WheelSetpoints};
 
 /// Why the controller stopped the robot.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum StopReason {
     HeartbeatLost {
@@ -72,7 +72,7 @@ impl std::fmt::Display for StopReason {
 }
 
 /// Where the controller is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 #[serde(tag = "phase", rename_all = "snake_case")]
 pub enum Phase {
     /// Writing each node's configuration by SDO (nodes pre-operational).
@@ -87,7 +87,7 @@ pub enum Phase {
 }
 
 /// The controller's internal state after a cycle, for recording and metrics.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Telemetry {
     pub at_s: f64,
     pub phase: Phase,

@@ -15,7 +15,7 @@ use cmor_protocol::robot::{CONTROLLER_NODE, POSE_SOURCE_NODE, RobotMessage, Whee
 use crate::config::NetworkConfig;
 
 /// Why start-up could not complete.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum ConfigurationFailure {
     /// The node answered with an SDO abort (CiA 301 table 22 code).
     Rejected { node: u8, index: u16, sub: u8, abort_code: u32 },

@@ -181,7 +181,7 @@ impl TrajectoryConfig {
 }
 
 /// The reference state at one instant.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct ReferenceState {
     pub pose: Pose,
     pub twist: BodyTwist,

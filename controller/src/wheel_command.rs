@@ -7,14 +7,14 @@ use crate::config::{RobotLimits, RobotModel};
 use crate::pose::BodyTwist;
 
 /// Set-points of the right and left wheel pairs (both wheels of a pair get the same).
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct WheelSetpoints {
     pub right_rad_s: f64,
     pub left_rad_s: f64,
 }
 
 /// Which limit shaped the set-points this cycle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 pub struct Saturation {
     pub speed: bool,
     pub accel: bool,

@@ -10,6 +10,7 @@ use std::io::IsTerminal as _;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
+use cmor_harness::process_run::{self, Buses};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
 use cmor_harness::scenario::{self, ScenarioVariant};
 use cmor_harness::{realtime_run, replay, report, report_html};
@@ -46,8 +47,15 @@ enum Commands {
         no_record: bool,
         /// Run in real time (wall-clock duration): the two cores on threads of their own at
         /// absolute deadlines, over in-process buses, instead of lockstep.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "bus")]
         realtime: bool,
+        /// Run over this SocketCAN robot bus with the `controller` and `drive-emulator`
+        /// programs as child processes, in real time (e.g. vcan0; see vcan-setup/).
+        #[arg(long)]
+        bus: Option<String>,
+        /// The test bus for --bus.
+        #[arg(long, default_value = "vcan1", requires = "bus")]
+        test_bus: String,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -106,8 +114,12 @@ fn main() -> ExitCode {
 /// `Ok(all passed)`; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
-        Commands::Run { files, law, out, no_record, realtime } => {
-            let mode = if realtime { Mode::RealTime } else { Mode::Lockstep };
+        Commands::Run { files, law, out, no_record, realtime, bus, test_bus } => {
+            let mode = match (realtime, bus) {
+                (_, Some(robot)) => Mode::Programs(Buses { robot, test: test_bus }),
+                (true, None) => Mode::RealTime,
+                (false, None) => Mode::Lockstep,
+            };
             let mut variants = Vec::new();
             for file in &files {
                 variants.extend(scenario::load(file)?);
@@ -124,7 +136,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     None => variant.clone(),
                 };
                 progress.set_message(variant.name.clone());
-                let (outcome, notes) = run_variant(&variant, &out, !no_record, mode)?;
+                let (outcome, notes) = run_variant(&variant, &out, !no_record, &mode)?;
                 progress.suspend(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
                 progress.inc(1);
                 failed += usize::from(!outcome.passed);
@@ -152,7 +164,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     }
                     let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
                     progress.set_message(format!("{} / {}", variant.name, law.name()));
-                    let (outcome, _) = run_variant(&with_law, &out, !no_record, Mode::Lockstep)?;
+                    let (outcome, _) = run_variant(&with_law, &out, !no_record, &Mode::Lockstep)?;
                     progress.inc(1);
                     all_passed &= outcome.passed;
                     run_dirs.push(run_dir(&out, &outcome.scenario, &outcome.law));
@@ -205,25 +217,32 @@ fn progress_bar(total: usize) -> ProgressBar {
     bar
 }
 
-/// Run one variant into its folder: result.json always; the recording and the report unless
-/// `record` is off. Returns the outcome and lines saying where the files are.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// How a run's frames are carried and its clock kept.
+#[derive(Debug, Clone, PartialEq, Eq)]
 enum Mode {
     Lockstep,
     RealTime,
+    /// The two programs over SocketCAN.
+    Programs(Buses),
 }
 
+/// Run one variant into its folder: result.json always; the recording and the report unless
+/// `record` is off. Returns the outcome and lines saying where the files are.
 fn run_variant(
     variant: &ScenarioVariant,
     out: &Path,
     record: bool,
-    mode: Mode,
+    mode: &Mode,
 ) -> anyhow::Result<(RunOutcome, String)> {
     let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let options = LockstepOptions { stop: Some(&STOP_REQUESTED), ..LockstepOptions::default() };
     let mut recorder = if record {
-        let mode_name = if mode == Mode::RealTime { "realtime" } else { "lockstep" };
+        let mode_name = match mode {
+            Mode::Lockstep => "lockstep",
+            Mode::RealTime => "realtime",
+            Mode::Programs(_) => "programs over SocketCAN",
+        };
         Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &RecordingOptions::default())?)
     } else {
         None
@@ -231,6 +250,8 @@ fn run_variant(
     let outcome: anyhow::Result<RunOutcome> = match mode {
         Mode::Lockstep => lockstep::run_recorded(variant, options, recorder.as_mut()).map_err(Into::into),
         Mode::RealTime => realtime_run::run_realtime(variant, options, recorder.as_mut()).map_err(Into::into),
+        Mode::Programs(buses) => process_run::run_on_buses(variant, options, buses, &dir, recorder.as_mut())
+            .with_context(|| format!("{} over {}", variant.name, buses.robot)),
     };
     // The recording is finished whatever the outcome: it is valid up to the failure.
     let summary = recorder.map(RunRecorder::finish).transpose();

@@ -16,7 +16,7 @@ use std::sync::{Mutex, mpsc};
 use std::time::Duration;
 
 use cmor_bus::Received;
-use cmor_controller::{Controller, Telemetry};
+use cmor_controller::{Controller, ControllerCounters, Phase, Telemetry};
 use cmor_drive_emulator::{BusKind, Emulator};
 use cmor_protocol::Frame;
 use cmor_protocol::test_bus::TestMessage;
@@ -130,6 +130,144 @@ fn tapped(
     BusPort { port: Arc::new(Tapped { inner, bus, source, clock, events: Mutex::new(events.clone()) }) }
 }
 
+/// Measures and records a real-time run from what its cores report: frames as they were sent,
+/// and each controller cycle's telemetry with its time.
+#[derive(Debug)]
+pub(crate) struct Observer {
+    measure: RunMeasure,
+    truth: Truth,
+    truth_at: Duration,
+    keep_samples: bool,
+    samples: Vec<Sample>,
+    robot_frames: u64,
+    test_frames: u64,
+    cycle_robot_frames: u32,
+    cycle_test_frames: u32,
+    /// What the cycles showed, for a controller in another process.
+    last_telemetry: Option<Telemetry>,
+    seen: ControllerCounters,
+}
+
+impl Observer {
+    pub(crate) fn new(variant: &ScenarioVariant, keep_samples: bool) -> Self {
+        Self {
+            measure: RunMeasure::new(variant),
+            truth: Truth::default(),
+            truth_at: Duration::ZERO,
+            keep_samples,
+            samples: Vec::new(),
+            robot_frames: 0,
+            test_frames: 0,
+            cycle_robot_frames: 0,
+            cycle_test_frames: 0,
+            last_telemetry: None,
+            seen: ControllerCounters::default(),
+        }
+    }
+
+    pub(crate) fn frame(&mut self, tapped: TappedFrame, recorder: Option<&mut RunRecorder>) {
+        match tapped.bus {
+            BusKind::Robot => {
+                self.robot_frames += 1;
+                self.cycle_robot_frames += 1;
+            }
+            BusKind::Test => {
+                self.test_frames += 1;
+                self.cycle_test_frames += 1;
+                if let Ok(message) = TestMessage::decode(&tapped.frame) {
+                    if matches!(message, TestMessage::TruePoseXy { .. }) {
+                        self.truth_at = tapped.at;
+                    }
+                    self.truth.apply(message);
+                }
+            }
+        }
+        if let Some(recorder) = recorder {
+            recorder.frames([tapped]);
+        }
+    }
+
+    /// One controller cycle at `at`; `Err(distance)` when the run diverged.
+    pub(crate) fn cycle(
+        &mut self,
+        telemetry: &Telemetry,
+        at: Duration,
+        recorder: Option<&mut RunRecorder>,
+    ) -> Result<(), f64> {
+        let truth = carried_forward(&self.truth, at.saturating_sub(self.truth_at));
+        let sample = Sample { controller: *telemetry, truth };
+        self.last_telemetry = Some(*telemetry);
+        self.seen.cycles += 1;
+        if telemetry.phase == Phase::Tracking {
+            self.seen.tracking_cycles += 1;
+            self.seen.guard_cycles += u64::from(telemetry.guarded);
+            self.seen.saturated_cycles += u64::from(telemetry.saturation.speed || telemetry.saturation.accel);
+        }
+        let diverged = self.measure.cycle(at, telemetry, &truth);
+        if let Some(recorder) = recorder {
+            recorder.cycle(sample, Duration::ZERO, self.cycle_robot_frames, self.cycle_test_frames);
+            if let Err(error_m) = diverged {
+                recorder.log(at, LogLevel::Error, format!("diverged: {error_m:.3} m from the reference"));
+            }
+        }
+        (self.cycle_robot_frames, self.cycle_test_frames) = (0, 0);
+        if self.keep_samples {
+            self.samples.push(sample);
+        }
+        diverged
+    }
+
+    pub(crate) fn end(&self, controller: &Controller, emulator_decode_errors: u64, interrupted: bool) -> RunEnd {
+        RunEnd {
+            counters: controller.counters(),
+            phase: controller.phase(),
+            final_p_hat: controller.telemetry().p_hat,
+            truth: self.truth,
+            robot_bus_frames: self.robot_frames,
+            test_bus_frames: self.test_frames,
+            emulator_decode_errors,
+            interrupted,
+        }
+    }
+
+    /// A cycle seen after the harness asked the programs to stop: recorded, not measured (its
+    /// safe stop is the harness's doing, not the run's).
+    pub(crate) fn cycle_after_end(&mut self, telemetry: &Telemetry, recorder: Option<&mut RunRecorder>) {
+        if let Some(recorder) = recorder {
+            let sample = Sample { controller: *telemetry, truth: self.truth };
+            recorder.cycle(sample, Duration::ZERO, self.cycle_robot_frames, self.cycle_test_frames);
+        }
+        (self.cycle_robot_frames, self.cycle_test_frames) = (0, 0);
+    }
+
+    /// The end as the cycles showed it, for a controller in another process: its decode
+    /// errors and pose-fix counts are not seen (0).
+    pub(crate) fn end_observed(&self, interrupted: bool) -> RunEnd {
+        let last = self.last_telemetry;
+        RunEnd {
+            counters: self.seen,
+            phase: last.map_or(Phase::Configuring, |t| t.phase),
+            final_p_hat: last.map_or(f64::NAN, |t| t.p_hat),
+            truth: self.truth,
+            robot_bus_frames: self.robot_frames,
+            test_bus_frames: self.test_frames,
+            emulator_decode_errors: 0,
+            interrupted,
+        }
+    }
+
+    pub(crate) fn outcome(
+        self,
+        variant: &ScenarioVariant,
+        end: &RunEnd,
+        recorder: Option<&mut RunRecorder>,
+    ) -> RunOutcome {
+        let simulated = self.measure.last_at();
+        let metrics = self.measure.metrics(variant.scenario.control_period_s, end);
+        outcome(variant, metrics, simulated, end.interrupted, self.samples, recorder)
+    }
+}
+
 /// The true pose `gap` later, moving straight on at the true speed.
 fn carried_forward(truth: &Truth, gap: Duration) -> Truth {
     let distance_m = truth.speed_m_s * gap.as_secs_f64();
@@ -192,13 +330,8 @@ pub fn run_realtime(
             format!("run {name} ({}) started in real time", scenario.controller.law.name()),
         );
     }
-    let mut measure = RunMeasure::new(variant);
-    let mut truth = Truth::default();
-    let mut truth_at = Duration::ZERO;
-    let mut samples = Vec::new();
+    let mut observer = Observer::new(variant, options.keep_samples);
     let mut interrupted = false;
-    let (mut robot_frames, mut test_frames) = (0u64, 0u64);
-    let (mut cycle_robot_frames, mut cycle_test_frames) = (0u32, 0u32);
     // Ends when both cores' threads have ended and dropped their senders.
     for event in incoming {
         if options.stop.is_some_and(|s| s.load(Ordering::Relaxed)) && !interrupted {
@@ -206,37 +339,9 @@ pub fn run_realtime(
             stop.store(true, Ordering::Relaxed);
         }
         match event {
-            Event::Frame(tapped) => {
-                match tapped.bus {
-                    BusKind::Robot => (robot_frames, cycle_robot_frames) = (robot_frames + 1, cycle_robot_frames + 1),
-                    BusKind::Test => {
-                        (test_frames, cycle_test_frames) = (test_frames + 1, cycle_test_frames + 1);
-                        if let Ok(message) = TestMessage::decode(&tapped.frame) {
-                            if matches!(message, TestMessage::TruePoseXy { .. }) {
-                                truth_at = tapped.at;
-                            }
-                            truth.apply(message);
-                        }
-                    }
-                }
-                if let Some(recorder) = recorder.as_deref_mut() {
-                    recorder.frames([tapped]);
-                }
-            }
+            Event::Frame(tapped) => observer.frame(tapped, recorder.as_deref_mut()),
             Event::Cycle(telemetry, at) => {
-                let truth = carried_forward(&truth, at.saturating_sub(truth_at));
-                if let Some(recorder) = recorder.as_deref_mut() {
-                    let sample = Sample { controller: *telemetry, truth };
-                    recorder.cycle(sample, Duration::ZERO, cycle_robot_frames, cycle_test_frames);
-                }
-                (cycle_robot_frames, cycle_test_frames) = (0, 0);
-                if options.keep_samples {
-                    samples.push(Sample { controller: *telemetry, truth });
-                }
-                if let Err(error_m) = measure.cycle(at, &telemetry, &truth) {
-                    if let Some(recorder) = recorder.as_deref_mut() {
-                        recorder.log(at, LogLevel::Error, format!("diverged: {error_m:.3} m from the reference"));
-                    }
+                if observer.cycle(&telemetry, at, recorder.as_deref_mut()).is_err() {
                     stop.store(true, Ordering::Relaxed);
                 }
             }
@@ -252,19 +357,8 @@ pub fn run_realtime(
     };
     let controller_figures: TimingFigures = controller_figures.map_err(bus_error("controller"))?;
     let emulator_figures: TimingFigures = emulator_figures.map_err(bus_error("emulator"))?;
-    let end = RunEnd {
-        counters: controller.counters(),
-        phase: controller.phase(),
-        final_p_hat: controller.telemetry().p_hat,
-        truth,
-        robot_bus_frames: robot_frames,
-        test_bus_frames: test_frames,
-        emulator_decode_errors: emulator.stats().decode_errors,
-        interrupted,
-    };
-    let simulated = measure.last_at();
-    let metrics = measure.metrics(scenario.control_period_s, &end);
-    let mut result = outcome(variant, metrics, simulated, interrupted, samples, recorder);
+    let end = observer.end(&controller, emulator.stats().decode_errors, interrupted);
+    let mut result = observer.outcome(variant, &end, recorder);
     result.timing = Some(RealTimeFigures { controller: controller_figures, emulator: emulator_figures });
     Ok(result)
 }

@@ -56,7 +56,10 @@ pub fn run_table(outcome: &RunOutcome) -> String {
     for (label, value) in ROWS {
         let _ = writeln!(text, "  {label:<width$}  {}", value(outcome));
     }
-    let _ = writeln!(text, "  {}", bus_line(&outcome.metrics.bus, outcome.control_period_s));
+    // Only lockstep runs replay their traffic through the bit-timing model.
+    if outcome.metrics.bus.bitrate_bps > 0 {
+        let _ = writeln!(text, "  {}", bus_line(&outcome.metrics.bus, outcome.control_period_s));
+    }
     for verdict in &outcome.verdicts {
         let status = if verdict.passed { "pass" } else { "FAIL" };
         let detail = match (verdict.value, verdict.limit) {

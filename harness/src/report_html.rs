@@ -369,7 +369,9 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         result["simulated_s"].as_f64().unwrap_or(0.0),
         result["duration_s"],
     );
-    if let Ok(bus) = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone()) {
+    if let Ok(bus) = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone())
+        && bus.bitrate_bps > 0
+    {
         let period_s = result["control_period_s"].as_f64().unwrap_or(f64::NAN);
         let class = if bus.overrun_cycles > 0 { " class=\"warn\"" } else { "" };
         let _ = writeln!(body, "<p id=\"bus\"{class}>{}</p>", escape(&crate::report::bus_line(&bus, period_s)));

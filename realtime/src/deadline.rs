@@ -35,6 +35,12 @@ impl AbsoluteClock {
     }
 }
 
+/// `CLOCK_MONOTONIC` now: the same clock in every process of the machine, so that one process's
+/// timestamps can be compared with another's.
+pub fn monotonic_now() -> Duration {
+    clock_gettime(ClockId::CLOCK_MONOTONIC).map(to_duration).unwrap_or_default()
+}
+
 /// Pin the calling thread to one CPU. Returns why not where that is not allowed.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     let mut set = nix::sched::CpuSet::new();

@@ -10,7 +10,7 @@ pub mod driver;
 pub mod timing;
 pub mod transport;
 
-pub use deadline::{AbsoluteClock, pin_to_cpu};
+pub use deadline::{AbsoluteClock, monotonic_now, pin_to_cpu};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
 pub use timing::{TimingFigures, TimingRecorder};
 pub use transport::{FrameTransport, ThreadBus, ThreadBusPort, TransportError};

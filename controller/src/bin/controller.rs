@@ -2,8 +2,12 @@
 //! the force sensors and the pose source on a SocketCAN bus, tracking its mission in real time.
 //!
 //! SIGINT/SIGTERM: every drive is commanded to quick stop for a few cycles, then the program
-//! exits 0 and prints its timing figures (JSON) on stdout.
+//! exits 0 and prints its timing figures on stdout as one JSON line `{"timing": …}`. With
+//! `--telemetry` it also prints, after every cycle, `{"at_monotonic_ns": …, "telemetry": …}`:
+//! its reference, estimate, slip estimate and command, stamped on the machine's monotonic clock
+//! so that a bench can line them up with what it sees on the bus.
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,6 +39,9 @@ struct Cli {
     /// Pin the control thread to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Print each cycle's telemetry as a JSON line on stdout.
+    #[arg(long)]
+    telemetry: bool,
 }
 
 static SIGNALLED: AtomicBool = AtomicBool::new(false);
@@ -43,6 +50,7 @@ struct ControllerNode {
     controller: Controller,
     stop: Arc<AtomicBool>,
     stopping_for: Option<u32>,
+    telemetry: Option<std::io::Stdout>,
 }
 
 impl PeriodicCore for ControllerNode {
@@ -52,6 +60,14 @@ impl PeriodicCore for ControllerNode {
             self.stopping_for = Some(0);
         }
         self.controller.tick(now);
+        if let Some(out) = &self.telemetry {
+            let line = serde_json::json!({
+                "at_monotonic_ns": cmor_realtime::monotonic_now().as_nanos() as u64,
+                "telemetry": self.controller.telemetry(),
+            });
+            // A reader that went away does not stop the robot.
+            let _ = writeln!(out.lock(), "{line}");
+        }
         if let Some(cycles) = &mut self.stopping_for {
             *cycles += 1;
             if *cycles > STOPPING_CYCLES {
@@ -86,7 +102,8 @@ fn main() -> anyhow::Result<()> {
         tracing::warn!("not pinned: {reason}");
     }
     let stop = Arc::new(AtomicBool::new(false));
-    let mut node = ControllerNode { controller, stop: Arc::clone(&stop), stopping_for: None };
+    let telemetry = cli.telemetry.then(std::io::stdout);
+    let mut node = ControllerNode { controller, stop: Arc::clone(&stop), stopping_for: None, telemetry };
     let until = cli.duration_s.map(Duration::from_secs_f64);
     let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, until)?;
     let phase = match node.controller.phase() {
@@ -94,6 +111,6 @@ fn main() -> anyhow::Result<()> {
         other => format!("{other:?}"),
     };
     eprintln!("controller: ended in {phase}");
-    println!("{}", serde_json::to_string(&figures)?);
+    println!("{}", serde_json::json!({ "timing": figures }));
     Ok(())
 }

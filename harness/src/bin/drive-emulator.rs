@@ -2,7 +2,8 @@
 //! sensors and the pose source on the robot bus, the ground truth on the test bus — with the
 //! plant, sensors and slip schedule of a scenario file, in real time.
 //!
-//! SIGINT/SIGTERM ends it cleanly and prints its timing figures (JSON) on stdout. Killed
+//! SIGINT/SIGTERM ends it cleanly and prints its timing figures on stdout as one JSON line
+//! `{"timing": …}`. Killed
 //! outright, it simply falls silent, as powered-off hardware does.
 
 use std::path::PathBuf;
@@ -66,6 +67,6 @@ fn main() -> anyhow::Result<()> {
     let until = cli.duration_s.map(Duration::from_secs_f64);
     let mut node = EmulatorCore(emulator);
     let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
-    println!("{}", serde_json::to_string(&figures)?);
+    println!("{}", serde_json::json!({ "timing": figures }));
     Ok(())
 }

@@ -1,0 +1,272 @@
+//! A scenario over real SocketCAN buses with the two programs: the harness writes the run's
+//! `controller.toml` and resolved `scenario.toml`, starts `drive-emulator` and then
+//! `controller --telemetry` as child processes, taps both buses with sockets of its own, and
+//! measures and records as every runner does. At the end (the scenario's duration, a
+//! divergence, or SIGINT/SIGTERM) it sends SIGTERM to the controller (which commands quick
+//! stop and exits) and then to the emulator, and reads their timing figures.
+//!
+//! The controller's telemetry lines carry `CLOCK_MONOTONIC` times, the machine's one clock, as
+//! do the harness's receive times, so reference and truth are lined up as in the in-process
+//! real-time runner. A frame's sender is told by its identifier (the controller sends NMT,
+//! SYNC, RPDOs, SDO requests and its own heartbeat; the nodes the rest).
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
+use std::time::Duration;
+
+use cmor_bus::{Received, SocketCanError, SocketCanPort};
+use cmor_controller::Telemetry;
+use cmor_controller::config_file::ControllerFile;
+use cmor_drive_emulator::BusKind;
+use cmor_protocol::Frame;
+use cmor_protocol::cia301::FunctionCode;
+use cmor_protocol::robot::CONTROLLER_NODE;
+use cmor_realtime::{TimingFigures, monotonic_now};
+use cmor_recorder::topics::LogLevel;
+
+use crate::lockstep::{FrameSource, LockstepOptions, RealTimeFigures, RunOutcome, TappedFrame};
+use crate::realtime_run::Observer;
+use crate::recording::RunRecorder;
+use crate::scenario::ScenarioVariant;
+
+/// The buses of a bench.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Buses {
+    pub robot: String,
+    pub test: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessRunError {
+    #[error(transparent)]
+    Bus(#[from] SocketCanError),
+    #[error("{program} is not next to the harness ({path}); build it: cargo build --release --workspace")]
+    MissingProgram { program: &'static str, path: PathBuf },
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{program} exited with {status} before the run ended; its stderr:\n{stderr}")]
+    ProgramFailed { program: &'static str, status: String, stderr: String },
+}
+
+/// Time the emulator gets to open its sockets before the controller starts talking.
+const EMULATOR_HEAD_START: Duration = Duration::from_millis(200);
+/// How long a program may take to exit after SIGTERM.
+const EXIT_GRACE: Duration = Duration::from_secs(5);
+
+enum Event {
+    Frame(TappedFrame),
+    Cycle(Box<Telemetry>, Duration),
+}
+
+fn sibling(program: &'static str) -> Result<PathBuf, ProcessRunError> {
+    let harness =
+        std::env::current_exe().map_err(|source| ProcessRunError::Io { path: PathBuf::from(program), source })?;
+    let path = harness.with_file_name(program);
+    if path.is_file() { Ok(path) } else { Err(ProcessRunError::MissingProgram { program, path }) }
+}
+
+/// Who sent a robot-bus frame, by its identifier.
+fn robot_source(frame: &Frame) -> FrameSource {
+    match FunctionCode::of(frame.id()) {
+        Ok(FunctionCode::Nmt | FunctionCode::Sync | FunctionCode::Rpdo(..) | FunctionCode::SdoRequest(_)) => {
+            FrameSource::Controller
+        }
+        Ok(FunctionCode::Heartbeat(node)) if node == CONTROLLER_NODE => FrameSource::Controller,
+        _ => FrameSource::Emulator,
+    }
+}
+
+fn tap(port: SocketCanPort, bus: BusKind, start: Duration, stop: Arc<AtomicBool>, events: mpsc::Sender<Event>) {
+    std::thread::spawn(move || {
+        while !stop.load(Ordering::Relaxed) {
+            match port.receive(Duration::from_millis(20)) {
+                Ok(Some(Received::Data(frame))) => {
+                    let source = if bus == BusKind::Robot { robot_source(&frame) } else { FrameSource::Emulator };
+                    let at = monotonic_now().saturating_sub(start);
+                    if events.send(Event::Frame(TappedFrame { bus, source, at, frame })).is_err() {
+                        return;
+                    }
+                }
+                Ok(_) => {}
+                Err(error) => {
+                    tracing::error!(%error, "tap stopped");
+                    return;
+                }
+            }
+        }
+    });
+}
+
+fn write(path: &Path, text: &str) -> Result<(), ProcessRunError> {
+    std::fs::write(path, text).map_err(|source| ProcessRunError::Io { path: path.to_path_buf(), source })
+}
+
+fn spawn(program: &'static str, args: &[&str]) -> Result<Child, ProcessRunError> {
+    let path = sibling(program)?;
+    Command::new(&path)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|source| ProcessRunError::Io { path, source })
+}
+
+/// SIGTERM, then the timing line from stdout; kills the program if it does not exit in time.
+fn terminate(
+    program: &'static str,
+    mut child: Child,
+    lines: mpsc::Receiver<String>,
+) -> Result<TimingFigures, ProcessRunError> {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
+    let deadline = std::time::Instant::now() + EXIT_GRACE;
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(status)) => break status,
+            Ok(None) if std::time::Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+            _ => {
+                let _ = child.kill();
+                break child.wait().map_err(|source| ProcessRunError::Io { path: PathBuf::from(program), source })?;
+            }
+        }
+    };
+    let mut stderr = String::new();
+    if let Some(mut pipe) = child.stderr.take() {
+        let _ = std::io::Read::read_to_string(&mut pipe, &mut stderr);
+    }
+    let timing = lines
+        .try_iter()
+        .filter_map(|line| serde_json::from_str::<serde_json::Value>(&line).ok())
+        .find_map(|v| v.get("timing").and_then(|timing| serde_json::from_value::<TimingFigures>(timing.clone()).ok()));
+    match (status.success(), timing) {
+        (true, Some(timing)) => Ok(timing),
+        _ => Err(ProcessRunError::ProgramFailed { program, status: status.to_string(), stderr }),
+    }
+}
+
+/// Lines of a child's stdout, on a channel; telemetry lines also become cycle events.
+fn read_stdout(child: &mut Child, start: Duration, events: Option<mpsc::Sender<Event>>) -> mpsc::Receiver<String> {
+    let (lines_out, lines) = mpsc::channel();
+    if let Some(stdout) = child.stdout.take() {
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(events) = &events
+                    && let Ok(value) = serde_json::from_str::<serde_json::Value>(&line)
+                    && let (Some(at), Some(telemetry)) = (value["at_monotonic_ns"].as_u64(), value.get("telemetry"))
+                    && let Ok(telemetry) = serde_json::from_value::<Telemetry>(telemetry.clone())
+                {
+                    let at = Duration::from_nanos(at).saturating_sub(start);
+                    let _ = events.send(Event::Cycle(Box::new(telemetry), at));
+                    continue;
+                }
+                let _ = lines_out.send(line);
+            }
+        });
+    }
+    lines
+}
+
+/// Run one scenario variant over `buses` with the two programs; files go into `run_dir`.
+pub fn run_on_buses(
+    variant: &ScenarioVariant,
+    options: LockstepOptions,
+    buses: &Buses,
+    run_dir: &Path,
+    mut recorder: Option<&mut RunRecorder>,
+) -> Result<RunOutcome, ProcessRunError> {
+    let scenario = &variant.scenario;
+    let controller_toml = run_dir.join("controller.toml");
+    let scenario_toml = run_dir.join("scenario.toml");
+    let controller_file = ControllerFile::from_config(&scenario.controller_config());
+    write(&controller_toml, &toml::to_string(&controller_file).unwrap_or_default())?;
+    let mut resolved = scenario.clone();
+    resolved.sweep.clear();
+    write(&scenario_toml, &toml::to_string(&resolved).unwrap_or_default())?;
+
+    let start = monotonic_now();
+    let stop_taps = Arc::new(AtomicBool::new(false));
+    let (events, incoming) = mpsc::channel::<Event>();
+    tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, start, Arc::clone(&stop_taps), events.clone());
+    tap(SocketCanPort::open(&buses.test)?, BusKind::Test, start, Arc::clone(&stop_taps), events.clone());
+
+    let mut emulator = spawn(
+        "drive-emulator",
+        &["--bus", &buses.robot, "--test-bus", &buses.test, "--scenario", scenario_toml.to_str().unwrap_or_default()],
+    )?;
+    let emulator_lines = read_stdout(&mut emulator, start, None);
+    std::thread::sleep(EMULATOR_HEAD_START);
+    let mut controller = match spawn(
+        "controller",
+        &["--bus", &buses.robot, "--config", controller_toml.to_str().unwrap_or_default(), "--telemetry"],
+    ) {
+        Ok(child) => child,
+        Err(error) => {
+            let _ = emulator.kill();
+            return Err(error);
+        }
+    };
+    let controller_lines = read_stdout(&mut controller, start, Some(events.clone()));
+    drop(events);
+    if let Some(recorder) = recorder.as_deref_mut() {
+        recorder.log(
+            Duration::ZERO,
+            LogLevel::Info,
+            format!(
+                "run {} ({}) started on {} / {} with the two programs",
+                variant.name,
+                scenario.controller.law.name(),
+                buses.robot,
+                buses.test
+            ),
+        );
+    }
+
+    let mut observer = Observer::new(variant, options.keep_samples);
+    let end_at = EMULATOR_HEAD_START + Duration::from_secs_f64(scenario.duration_s);
+    let mut interrupted = false;
+    loop {
+        let now = monotonic_now().saturating_sub(start);
+        if now >= end_at {
+            break;
+        }
+        if options.stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            interrupted = true;
+            break;
+        }
+        if let Ok(Some(status)) = controller.try_wait() {
+            let _ = emulator.kill();
+            let mut stderr = String::new();
+            if let Some(mut pipe) = controller.stderr.take() {
+                let _ = std::io::Read::read_to_string(&mut pipe, &mut stderr);
+            }
+            return Err(ProcessRunError::ProgramFailed { program: "controller", status: status.to_string(), stderr });
+        }
+        match incoming.recv_timeout(Duration::from_millis(50).min(end_at - now)) {
+            Ok(Event::Frame(tapped)) => observer.frame(tapped, recorder.as_deref_mut()),
+            Ok(Event::Cycle(telemetry, at)) => {
+                if observer.cycle(&telemetry, at, recorder.as_deref_mut()).is_err() {
+                    break;
+                }
+            }
+            Err(_) => {}
+        }
+    }
+    let controller_timing = terminate("controller", controller, controller_lines);
+    let emulator_timing = terminate("drive-emulator", emulator, emulator_lines);
+    stop_taps.store(true, Ordering::Relaxed);
+    // What was still in flight when the programs stopped.
+    for event in incoming.try_iter() {
+        match event {
+            Event::Frame(tapped) => observer.frame(tapped, recorder.as_deref_mut()),
+            Event::Cycle(telemetry, _) => observer.cycle_after_end(&telemetry, recorder.as_deref_mut()),
+        }
+    }
+    let (controller_timing, emulator_timing) = (controller_timing?, emulator_timing?);
+    let end = observer.end_observed(interrupted);
+    let mut result = observer.outcome(variant, &end, recorder);
+    result.timing = Some(RealTimeFigures { controller: controller_timing, emulator: emulator_timing });
+    Ok(result)
+}
