@@ -111,6 +111,8 @@ pub struct Sample {
 pub struct RealTimeFigures {
     pub controller: cmor_realtime::TimingFigures,
     pub emulator: cmor_realtime::TimingFigures,
+    /// From each SYNC on the bus to the last drive TPDO answering it, as the harness saw them.
+    pub sync_to_last_tpdo: cmor_realtime::Percentiles,
 }
 
 /// A finished run.

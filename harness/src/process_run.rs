@@ -266,7 +266,9 @@ pub fn run_on_buses(
     }
     let (controller_timing, emulator_timing) = (controller_timing?, emulator_timing?);
     let end = observer.end_observed(interrupted);
+    let sync_to_last_tpdo = observer.sync_to_last_tpdo();
     let mut result = observer.outcome(variant, &end, recorder);
-    result.timing = Some(RealTimeFigures { controller: controller_timing, emulator: emulator_timing });
+    result.timing =
+        Some(RealTimeFigures { controller: controller_timing, emulator: emulator_timing, sync_to_last_tpdo });
     Ok(result)
 }

@@ -19,8 +19,12 @@ use cmor_bus::Received;
 use cmor_controller::{Controller, ControllerCounters, Phase, Telemetry};
 use cmor_drive_emulator::{BusKind, Emulator};
 use cmor_protocol::Frame;
+use cmor_protocol::cia301::FunctionCode;
+use cmor_protocol::robot::Wheel;
 use cmor_protocol::test_bus::TestMessage;
-use cmor_realtime::{AbsoluteClock, BusPort, FrameTransport, PeriodicCore, ThreadBus, TimingFigures, TransportError};
+use cmor_realtime::{
+    AbsoluteClock, BusPort, FrameTransport, Histogram, PeriodicCore, ThreadBus, TimingFigures, TransportError,
+};
 use cmor_recorder::topics::LogLevel;
 
 use crate::lockstep::{
@@ -146,6 +150,10 @@ pub(crate) struct Observer {
     /// What the cycles showed, for a controller in another process.
     last_telemetry: Option<Telemetry>,
     seen: ControllerCounters,
+    /// The last SYNC's time and the last TPDO after it, and the latencies so far.
+    sync_at: Option<Duration>,
+    last_tpdo_at: Option<Duration>,
+    sync_to_last_tpdo: Histogram,
 }
 
 impl Observer {
@@ -162,7 +170,31 @@ impl Observer {
             cycle_test_frames: 0,
             last_telemetry: None,
             seen: ControllerCounters::default(),
+            sync_at: None,
+            last_tpdo_at: None,
+            sync_to_last_tpdo: Histogram::new(),
         }
+    }
+
+    fn latency(&mut self, tapped: &TappedFrame) {
+        match FunctionCode::of(tapped.frame.id()) {
+            Ok(FunctionCode::Sync) => {
+                if let (Some(sync), Some(tpdo)) = (self.sync_at, self.last_tpdo_at) {
+                    self.sync_to_last_tpdo.add(tpdo.saturating_sub(sync));
+                }
+                (self.sync_at, self.last_tpdo_at) = (Some(tapped.at), None);
+            }
+            // The drives' TPDOs answer SYNC; the sensors' go at their own rates.
+            Ok(FunctionCode::Tpdo(_, node)) if self.sync_at.is_some() && Wheel::of_drive(node).is_some() => {
+                self.last_tpdo_at = Some(tapped.at)
+            }
+            _ => {}
+        }
+    }
+
+    /// SYNC → last TPDO over the run.
+    pub(crate) fn sync_to_last_tpdo(&self) -> cmor_realtime::Percentiles {
+        self.sync_to_last_tpdo.percentiles()
     }
 
     pub(crate) fn frame(&mut self, tapped: TappedFrame, recorder: Option<&mut RunRecorder>) {
@@ -170,6 +202,7 @@ impl Observer {
             BusKind::Robot => {
                 self.robot_frames += 1;
                 self.cycle_robot_frames += 1;
+                self.latency(&tapped);
             }
             BusKind::Test => {
                 self.test_frames += 1;
@@ -358,7 +391,9 @@ pub fn run_realtime(
     let controller_figures: TimingFigures = controller_figures.map_err(bus_error("controller"))?;
     let emulator_figures: TimingFigures = emulator_figures.map_err(bus_error("emulator"))?;
     let end = observer.end(&controller, emulator.stats().decode_errors, interrupted);
+    let sync_to_last_tpdo = observer.sync_to_last_tpdo();
     let mut result = observer.outcome(variant, &end, recorder);
-    result.timing = Some(RealTimeFigures { controller: controller_figures, emulator: emulator_figures });
+    result.timing =
+        Some(RealTimeFigures { controller: controller_figures, emulator: emulator_figures, sync_to_last_tpdo });
     Ok(result)
 }

@@ -146,5 +146,11 @@ pub fn timing_lines(timing: &crate::lockstep::RealTimeFigures) -> String {
             t.frames_sent_per_s
         )
     };
-    line("controller", &timing.controller) + &line("emulator", &timing.emulator)
+    let latency = &timing.sync_to_last_tpdo;
+    line("controller", &timing.controller)
+        + &line("emulator", &timing.emulator)
+        + &format!(
+            "  SYNC → last drive TPDO on the bus: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs\n",
+            latency.p50_us, latency.p99_us, latency.p999_us, latency.max_us
+        )
 }

@@ -99,7 +99,7 @@ impl Wheel {
         }
     }
 
-    fn of_drive(node: NodeId) -> Option<Self> {
+    pub fn of_drive(node: NodeId) -> Option<Self> {
         Self::ALL.into_iter().find(|w| w.drive_node() == node)
     }
 

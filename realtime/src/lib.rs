@@ -12,7 +12,7 @@ pub mod transport;
 
 pub use deadline::{AbsoluteClock, monotonic_now, pin_to_cpu};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
-pub use timing::{TimingFigures, TimingRecorder};
+pub use timing::{Histogram, Percentiles, TimingFigures, TimingRecorder};
 pub use transport::{FrameTransport, ThreadBus, ThreadBusPort, TransportError};
 
 /// Log lines on stderr, filtered by `RUST_LOG` (default `warn`): what every program here uses.

@@ -9,23 +9,44 @@ use serde::{Deserialize, Serialize};
 const BIN: Duration = Duration::from_micros(1);
 const BINS: usize = 100_000;
 
+/// Durations in 1 µs bins, for percentiles without keeping every value.
 #[derive(Debug, Clone)]
-struct Histogram {
+pub struct Histogram {
     counts: Vec<u64>,
     total: u64,
     max: Duration,
 }
 
+impl Default for Histogram {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Histogram {
-    fn new() -> Self {
+    pub fn new() -> Self {
         Self { counts: vec![0; BINS], total: 0, max: Duration::ZERO }
     }
 
-    fn add(&mut self, value: Duration) {
+    pub fn add(&mut self, value: Duration) {
         let bin = (value.as_nanos() / BIN.as_nanos()) as usize;
         self.counts[bin.min(BINS - 1)] += 1;
         self.total += 1;
         self.max = self.max.max(value);
+    }
+
+    pub fn count(&self) -> u64 {
+        self.total
+    }
+
+    /// p50, p99, p99.9 and max.
+    pub fn percentiles(&self) -> Percentiles {
+        Percentiles {
+            p50_us: self.quantile_us(0.5),
+            p99_us: self.quantile_us(0.99),
+            p999_us: self.quantile_us(0.999),
+            max_us: self.max.as_secs_f64() * 1e6,
+        }
     }
 
     /// The upper edge of the bin holding the `fraction` quantile, in µs.
@@ -107,12 +128,7 @@ impl TimingRecorder {
     }
 
     pub fn figures(&self, elapsed: Duration) -> TimingFigures {
-        let percentiles = |h: &Histogram| Percentiles {
-            p50_us: h.quantile_us(0.5),
-            p99_us: h.quantile_us(0.99),
-            p999_us: h.quantile_us(0.999),
-            max_us: h.max.as_secs_f64() * 1e6,
-        };
+        let percentiles = Histogram::percentiles;
         let per_s = |n: u64| if elapsed > Duration::ZERO { n as f64 / elapsed.as_secs_f64() } else { 0.0 };
         TimingFigures {
             period_us: self.period.as_secs_f64() * 1e6,
