@@ -84,6 +84,50 @@ pub enum EmulatorConfigError {
 pub struct EmulatorStats {
     pub frames_received: u64,
     pub decode_errors: u64,
+    /// From a drive command (RPDO) arriving to its target being applied at the next SYNC
+    /// (synchronous RPDO, CiA 301 §7.2.2.1): what the drive side adds to the loop's delay.
+    pub rpdo_to_applied: LatencyStats,
+}
+
+/// Latencies in bins of [`LatencyStats::BIN`], with their count, sum and maximum.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LatencyStats {
+    pub count: u64,
+    pub total: Duration,
+    pub max: Duration,
+    bins: [u32; LatencyStats::BINS],
+}
+
+impl Default for LatencyStats {
+    fn default() -> Self {
+        Self { count: 0, total: Duration::ZERO, max: Duration::ZERO, bins: [0; Self::BINS] }
+    }
+}
+
+impl LatencyStats {
+    pub const BIN: Duration = Duration::from_micros(10);
+    const BINS: usize = 1000;
+
+    fn add(&mut self, latency: Duration) {
+        self.count += 1;
+        self.total += latency;
+        self.max = self.max.max(latency);
+        let bin = (latency.as_nanos() / Self::BIN.as_nanos()) as usize;
+        self.bins[bin.min(Self::BINS - 1)] += 1;
+    }
+
+    /// The upper edge of the bin holding the `fraction` quantile; `None` before any sample.
+    pub fn quantile(&self, fraction: f64) -> Option<Duration> {
+        let wanted = ((fraction * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (bin, count) in self.bins.iter().enumerate() {
+            seen += u64::from(*count);
+            if seen >= wanted && self.count > 0 {
+                return Some(Self::BIN * (bin as u32 + 1));
+            }
+        }
+        None
+    }
 }
 
 /// Noise stream ids, one per sensor, so each sensor's noise is independent of the others.
@@ -108,6 +152,8 @@ pub struct Emulator {
     robot_out: VecDeque<Frame>,
     test_out: VecDeque<Frame>,
     stats: EmulatorStats,
+    /// When each drive's latest unapplied command arrived.
+    command_arrived_at: [Option<Duration>; 4],
 }
 
 impl Emulator {
@@ -155,6 +201,7 @@ impl Emulator {
             robot_out: VecDeque::new(),
             test_out: VecDeque::new(),
             stats: EmulatorStats::default(),
+            command_arrived_at: [None; 4],
             config,
         })
     }
@@ -262,7 +309,16 @@ impl Emulator {
                     }
                 }
             }
-            RobotMessage::Sync(_) => self.on_sync(),
+            RobotMessage::Sync(_) => {
+                for (drive, arrived) in self.drives.iter().zip(&mut self.command_arrived_at) {
+                    if let Some(at) = arrived.take()
+                        && drive.state() == cmor_protocol::cia402::State::OperationEnabled
+                    {
+                        self.stats.rpdo_to_applied.add(now.saturating_sub(at));
+                    }
+                }
+                self.on_sync()
+            }
             RobotMessage::Heartbeat(heartbeat) => {
                 for drive in &mut self.drives {
                     drive.on_heartbeat(heartbeat, now);
@@ -284,6 +340,8 @@ impl Emulator {
                 }
             }
             RobotMessage::DriveCommand(command) => {
+                // The latest command is the one SYNC applies.
+                self.command_arrived_at[command.wheel.index()] = Some(now);
                 let actual = self.plant.wheel(command.wheel).speed_rad_s;
                 self.drives[command.wheel.index()].on_command(command, actual, &mut self.robot_out);
             }
@@ -345,5 +403,24 @@ impl Emulator {
             return Some(Outgoing { bus: BusKind::Robot, frame });
         }
         self.test_out.pop_front().map(|frame| Outgoing { bus: BusKind::Test, frame })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn latency_quantiles_are_bin_edges_of_what_was_added() {
+        let mut stats = LatencyStats::default();
+        assert_eq!(stats.quantile(0.5), None);
+        for us in [3, 4, 5, 25, 200] {
+            stats.add(Duration::from_micros(us));
+        }
+        assert_eq!(stats.count, 5);
+        assert_eq!(stats.quantile(0.5), Some(Duration::from_micros(10)));
+        assert_eq!(stats.quantile(0.8), Some(Duration::from_micros(30)));
+        assert_eq!(stats.quantile(1.0), Some(Duration::from_micros(210)));
+        assert_eq!(stats.max, Duration::from_micros(200));
     }
 }

@@ -13,4 +13,4 @@ pub mod pose_sensor;
 mod sensor_node;
 pub mod slip;
 
-pub use emulator::{BusKind, Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, Outgoing};
+pub use emulator::{BusKind, Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};

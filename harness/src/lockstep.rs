@@ -113,6 +113,19 @@ pub struct RealTimeFigures {
     pub emulator: cmor_realtime::TimingFigures,
     /// From each SYNC on the bus to the last drive TPDO answering it, as the harness saw them.
     pub sync_to_last_tpdo: cmor_realtime::Percentiles,
+    /// In the emulator: from a drive command's arrival to its application at SYNC.
+    pub rpdo_to_applied: cmor_realtime::Percentiles,
+}
+
+/// The emulator's latency figures as percentiles (bin edges of 10 µs).
+pub fn latency_percentiles(stats: &cmor_drive_emulator::LatencyStats) -> cmor_realtime::Percentiles {
+    let us = |q: f64| stats.quantile(q).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+    cmor_realtime::Percentiles {
+        p50_us: us(0.5),
+        p99_us: us(0.99),
+        p999_us: us(0.999),
+        max_us: stats.max.as_secs_f64() * 1e6,
+    }
 }
 
 /// A finished run.

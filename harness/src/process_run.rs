@@ -115,12 +115,13 @@ fn spawn(program: &'static str, args: &[&str]) -> Result<Child, ProcessRunError>
         .map_err(|source| ProcessRunError::Io { path, source })
 }
 
-/// SIGTERM, then the timing line from stdout; kills the program if it does not exit in time.
+/// SIGTERM, then the last line from stdout (`{"timing": …}`); kills the program if it does not
+/// exit in time.
 fn terminate(
     program: &'static str,
     mut child: Child,
     lines: mpsc::Receiver<String>,
-) -> Result<TimingFigures, ProcessRunError> {
+) -> Result<serde_json::Value, ProcessRunError> {
     let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
     let deadline = std::time::Instant::now() + EXIT_GRACE;
     let status = loop {
@@ -137,12 +138,12 @@ fn terminate(
     if let Some(mut pipe) = child.stderr.take() {
         let _ = std::io::Read::read_to_string(&mut pipe, &mut stderr);
     }
-    let timing = lines
+    let last = lines
         .try_iter()
         .filter_map(|line| serde_json::from_str::<serde_json::Value>(&line).ok())
-        .find_map(|v| v.get("timing").and_then(|timing| serde_json::from_value::<TimingFigures>(timing.clone()).ok()));
-    match (status.success(), timing) {
-        (true, Some(timing)) => Ok(timing),
+        .find(|v| v.get("timing").is_some());
+    match (status.success(), last) {
+        (true, Some(last)) => Ok(last),
         _ => Err(ProcessRunError::ProgramFailed { program, status: status.to_string(), stderr }),
     }
 }
@@ -264,11 +265,25 @@ pub fn run_on_buses(
             Event::Cycle(telemetry, _) => observer.cycle_after_end(&telemetry, recorder.as_deref_mut()),
         }
     }
-    let (controller_timing, emulator_timing) = (controller_timing?, emulator_timing?);
+    let (controller_last, emulator_last) = (controller_timing?, emulator_timing?);
+    let figures = |last: &serde_json::Value, program: &'static str| {
+        serde_json::from_value::<TimingFigures>(last["timing"].clone()).map_err(|e| ProcessRunError::ProgramFailed {
+            program,
+            status: format!("its timing line does not parse: {e}"),
+            stderr: String::new(),
+        })
+    };
+    let controller_timing = figures(&controller_last, "controller")?;
+    let emulator_timing = figures(&emulator_last, "drive-emulator")?;
+    let rpdo_to_applied = serde_json::from_value(emulator_last["rpdo_to_applied"].clone()).unwrap_or_default();
     let end = observer.end_observed(interrupted);
     let sync_to_last_tpdo = observer.sync_to_last_tpdo();
     let mut result = observer.outcome(variant, &end, recorder);
-    result.timing =
-        Some(RealTimeFigures { controller: controller_timing, emulator: emulator_timing, sync_to_last_tpdo });
+    result.timing = Some(RealTimeFigures {
+        controller: controller_timing,
+        emulator: emulator_timing,
+        sync_to_last_tpdo,
+        rpdo_to_applied,
+    });
     Ok(result)
 }

@@ -29,6 +29,7 @@ use cmor_recorder::topics::LogLevel;
 
 use crate::lockstep::{
     FrameSource, LockstepOptions, RealTimeFigures, RunError, RunOutcome, Sample, TappedFrame, Truth, cores,
+    latency_percentiles,
 };
 use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::recording::RunRecorder;
@@ -393,7 +394,11 @@ pub fn run_realtime(
     let end = observer.end(&controller, emulator.stats().decode_errors, interrupted);
     let sync_to_last_tpdo = observer.sync_to_last_tpdo();
     let mut result = observer.outcome(variant, &end, recorder);
-    result.timing =
-        Some(RealTimeFigures { controller: controller_figures, emulator: emulator_figures, sync_to_last_tpdo });
+    result.timing = Some(RealTimeFigures {
+        controller: controller_figures,
+        emulator: emulator_figures,
+        sync_to_last_tpdo,
+        rpdo_to_applied: latency_percentiles(&emulator.stats().rpdo_to_applied),
+    });
     Ok(result)
 }

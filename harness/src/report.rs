@@ -146,11 +146,14 @@ pub fn timing_lines(timing: &crate::lockstep::RealTimeFigures) -> String {
             t.frames_sent_per_s
         )
     };
-    let latency = &timing.sync_to_last_tpdo;
+    let latency = |name: &str, p: &cmor_realtime::Percentiles| {
+        format!(
+            "  {name}: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs\n",
+            p.p50_us, p.p99_us, p.p999_us, p.max_us
+        )
+    };
     line("controller", &timing.controller)
         + &line("emulator", &timing.emulator)
-        + &format!(
-            "  SYNC → last drive TPDO on the bus: p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs\n",
-            latency.p50_us, latency.p99_us, latency.p999_us, latency.max_us
-        )
+        + &latency("SYNC → last drive TPDO on the bus", &timing.sync_to_last_tpdo)
+        + &latency("RPDO → applied in the emulator", &timing.rpdo_to_applied)
 }

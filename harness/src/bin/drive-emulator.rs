@@ -67,6 +67,7 @@ fn main() -> anyhow::Result<()> {
     let until = cli.duration_s.map(Duration::from_secs_f64);
     let mut node = EmulatorCore(emulator);
     let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
-    println!("{}", serde_json::json!({ "timing": figures }));
+    let rpdo_to_applied = cmor_harness::lockstep::latency_percentiles(&node.0.stats().rpdo_to_applied);
+    println!("{}", serde_json::json!({ "timing": figures, "rpdo_to_applied": rpdo_to_applied }));
     Ok(())
 }
