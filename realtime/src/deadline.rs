@@ -41,6 +41,22 @@ pub fn monotonic_now() -> Duration {
     clock_gettime(ClockId::CLOCK_MONOTONIC).map(to_duration).unwrap_or_default()
 }
 
+/// Run the calling thread under `SCHED_FIFO` at `priority` (1–99). Needs CAP_SYS_NICE or an
+/// rtprio limit; returns why not where that is not allowed.
+pub fn set_fifo_priority(priority: u8) -> Result<(), String> {
+    use thread_priority::{
+        RealtimeThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    let value = ThreadPriorityValue::try_from(priority).map_err(|e| format!("priority {priority}: {e}"))?;
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(value),
+        ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+    )
+    .map_err(|e| format!("SCHED_FIFO at priority {priority}: {e:?} (needs CAP_SYS_NICE or an rtprio limit)"))
+}
+
 /// Pin the calling thread to one CPU. Returns why not where that is not allowed.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     let mut set = nix::sched::CpuSet::new();

@@ -39,6 +39,9 @@ struct Cli {
     /// Pin the control thread to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Run the control thread under SCHED_FIFO at this priority (1–99), where permitted.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+    fifo: Option<u8>,
     /// Print each cycle's telemetry as a JSON line on stdout.
     #[arg(long)]
     telemetry: bool,
@@ -100,6 +103,11 @@ fn main() -> anyhow::Result<()> {
         && let Err(reason) = pin_to_cpu(cpu)
     {
         tracing::warn!("not pinned: {reason}");
+    }
+    if let Some(priority) = cli.fifo
+        && let Err(reason) = cmor_realtime::set_fifo_priority(priority)
+    {
+        tracing::warn!("normal scheduling: {reason}");
     }
     let stop = Arc::new(AtomicBool::new(false));
     let telemetry = cli.telemetry.then(std::io::stdout);

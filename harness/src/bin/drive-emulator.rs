@@ -40,6 +40,9 @@ struct Cli {
     /// Pin the emulator thread to this CPU.
     #[arg(long)]
     cpu: Option<usize>,
+    /// Run the emulator thread under SCHED_FIFO at this priority (1–99), where permitted.
+    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
+    fifo: Option<u8>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -63,6 +66,11 @@ fn main() -> anyhow::Result<()> {
         && let Err(reason) = pin_to_cpu(cpu)
     {
         tracing::warn!("not pinned: {reason}");
+    }
+    if let Some(priority) = cli.fifo
+        && let Err(reason) = cmor_realtime::set_fifo_priority(priority)
+    {
+        tracing::warn!("normal scheduling: {reason}");
     }
     let until = cli.duration_s.map(Duration::from_secs_f64);
     let mut node = EmulatorCore(emulator);
