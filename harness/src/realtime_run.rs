@@ -27,6 +27,7 @@ use cmor_realtime::{
 };
 use cmor_recorder::topics::LogLevel;
 
+use crate::bus_load::BusLoad;
 use crate::lockstep::{
     FrameSource, LockstepOptions, RealTimeFigures, RunError, RunOutcome, Sample, TappedFrame, Truth, cores,
     latency_percentiles,
@@ -71,13 +72,14 @@ impl FrameTransport for Tapped {
         self.inner.name()
     }
 
+    /// The frame is reported before it is sent, so that a reply can never be reported ahead
+    /// of what it replies to.
     fn send(&self, frame: &Frame) -> Result<(), TransportError> {
-        self.inner.send(frame)?;
         let tapped = TappedFrame { bus: self.bus, source: self.source, at: self.clock.now(), frame: *frame };
         if let Ok(events) = self.events.lock() {
             let _ = events.send(Event::Frame(tapped));
         }
-        Ok(())
+        self.inner.send(frame)
     }
 
     fn receive(&self, timeout: Duration) -> Result<Option<Received>, TransportError> {
@@ -151,6 +153,9 @@ pub(crate) struct Observer {
     /// What the cycles showed, for a controller in another process.
     last_telemetry: Option<Telemetry>,
     seen: ControllerCounters,
+    /// The robot bus's traffic through the bit-timing model, a SYNC period at a time.
+    bus_load: BusLoad,
+    tracking: bool,
     /// The last SYNC's time and the last TPDO after it, and the latencies so far.
     sync_at: Option<Duration>,
     last_tpdo_at: Option<Duration>,
@@ -171,6 +176,8 @@ impl Observer {
             cycle_test_frames: 0,
             last_telemetry: None,
             seen: ControllerCounters::default(),
+            bus_load: BusLoad::new(variant.scenario.bus, variant.scenario.control_period()),
+            tracking: false,
             sync_at: None,
             last_tpdo_at: None,
             sync_to_last_tpdo: Histogram::new(),
@@ -180,6 +187,8 @@ impl Observer {
     fn latency(&mut self, tapped: &TappedFrame) {
         match FunctionCode::of(tapped.frame.id()) {
             Ok(FunctionCode::Sync) => {
+                // A SYNC period's frames, as one delivery round, through the bit-timing model.
+                self.bus_load.end_cycle(self.tracking);
                 if let (Some(sync), Some(tpdo)) = (self.sync_at, self.last_tpdo_at) {
                     self.sync_to_last_tpdo.add(tpdo.saturating_sub(sync));
                 }
@@ -204,6 +213,7 @@ impl Observer {
                 self.robot_frames += 1;
                 self.cycle_robot_frames += 1;
                 self.latency(&tapped);
+                self.bus_load.frame(tapped.frame);
             }
             BusKind::Test => {
                 self.test_frames += 1;
@@ -231,6 +241,7 @@ impl Observer {
         let truth = carried_forward(&self.truth, at.saturating_sub(self.truth_at));
         let sample = Sample { controller: *telemetry, truth };
         self.last_telemetry = Some(*telemetry);
+        self.tracking = telemetry.phase == Phase::Tracking;
         self.seen.cycles += 1;
         if telemetry.phase == Phase::Tracking {
             self.seen.tracking_cycles += 1;
@@ -297,7 +308,9 @@ impl Observer {
         recorder: Option<&mut RunRecorder>,
     ) -> RunOutcome {
         let simulated = self.measure.last_at();
-        let metrics = self.measure.metrics(variant.scenario.control_period_s, end);
+        let bus = self.bus_load.metrics();
+        let mut metrics = self.measure.metrics(variant.scenario.control_period_s, end);
+        metrics.bus = bus;
         outcome(variant, metrics, simulated, end.interrupted, self.samples, recorder)
     }
 }
