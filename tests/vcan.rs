@@ -21,7 +21,7 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 9;
+const VCAN_TESTS: usize = 10;
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -147,6 +147,21 @@ fn cansend_frames_are_decoded_or_rejected_with_the_reason() {
     assert!(too_short.contains("expected 6 data bytes"), "{too_short}");
     let extended = RobotMessage::decode(&cansend("12345678#00")).unwrap_err().to_string();
     assert!(extended.contains("extended"), "{extended}");
+}
+
+#[test]
+#[ignore = "needs vcan0"]
+fn received_frames_carry_the_kernels_receive_time() {
+    let sender = SocketCanPort::open("vcan0").unwrap();
+    let receiver = SocketCanPort::open("vcan0").unwrap();
+    receiver.enable_receive_timestamps().unwrap();
+    let before = std::time::SystemTime::now();
+    sender.send(&frame(0x181, &[1, 2, 3, 4, 5, 6])).unwrap();
+    let (received, at) = receiver.receive_stamped(RECEIVE_TIMEOUT).unwrap().expect("a frame");
+    let after = std::time::SystemTime::now();
+    assert_eq!(received, Received::Data(frame(0x181, &[1, 2, 3, 4, 5, 6])));
+    assert!(before <= at && at <= after, "{before:?} ≤ {at:?} ≤ {after:?}");
+    assert_eq!(receiver.receive_stamped(Duration::from_millis(50)).unwrap(), None);
 }
 
 #[test]

@@ -6,7 +6,7 @@
 //! alternatives, instead of the bare "os error 97" (EAFNOSUPPORT) the socket call returns.
 
 use std::io;
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use cmor_protocol::{CanId, Frame};
 use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, SocketOptions, StandardId};
@@ -124,16 +124,38 @@ impl SocketCanPort {
         self.socket.write_frame(&frame).map_err(self.io("send"))
     }
 
+    /// Have the kernel stamp each received frame (`SO_TIMESTAMPNS`), for
+    /// [`SocketCanPort::receive_stamped`].
+    pub fn enable_receive_timestamps(&self) -> Result<(), SocketCanError> {
+        self.socket.set_recv_timestamp(true).map_err(self.io("enable receive timestamps"))
+    }
+
+    /// The next frame with the time the kernel received it, or `None` when `timeout` passes
+    /// first. Needs [`SocketCanPort::enable_receive_timestamps`].
+    pub fn receive_stamped(&self, timeout: Duration) -> Result<Option<(Received, SystemTime)>, SocketCanError> {
+        self.socket.set_read_timeout(timeout).map_err(self.io("set read timeout"))?;
+        match self.socket.read_frame_with_timestamp() {
+            Ok((frame, at)) => Ok(Self::received(frame).map(|received| (received, at))),
+            Err(error) if matches!(error.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => Ok(None),
+            Err(error) => Err(self.io("receive")(error)),
+        }
+    }
+
+    fn received(frame: CanFrame) -> Option<Received> {
+        match frame {
+            CanFrame::Data(frame) => {
+                let id = from_id(frame.id());
+                id.and_then(|id| Frame::new(id, frame.data()).ok()).map(Received::Data)
+            }
+            CanFrame::Remote(frame) => from_id(frame.id()).map(|id| Received::Remote { id }),
+            CanFrame::Error(frame) => Some(Received::Error { class: frame.error_bits() }),
+        }
+    }
+
     /// The next frame, or `None` when `timeout` passes first.
     pub fn receive(&self, timeout: Duration) -> Result<Option<Received>, SocketCanError> {
         match self.socket.read_frame_timeout(timeout) {
-            Ok(CanFrame::Data(frame)) => {
-                let id = from_id(frame.id());
-                let frame = id.and_then(|id| Frame::new(id, frame.data()).ok());
-                Ok(frame.map(Received::Data))
-            }
-            Ok(CanFrame::Remote(frame)) => Ok(from_id(frame.id()).map(|id| Received::Remote { id })),
-            Ok(CanFrame::Error(frame)) => Ok(Some(Received::Error { class: frame.error_bits() })),
+            Ok(frame) => Ok(Self::received(frame)),
             Err(error) if matches!(error.kind(), io::ErrorKind::WouldBlock | io::ErrorKind::TimedOut) => Ok(None),
             Err(error) => Err(self.io("receive")(error)),
         }

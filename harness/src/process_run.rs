@@ -5,9 +5,9 @@
 //! divergence, or SIGINT/SIGTERM) it sends SIGTERM to the controller (which commands quick
 //! stop and exits) and then to the emulator, and reads their timing figures.
 //!
-//! The controller's telemetry lines carry `CLOCK_MONOTONIC` times, the machine's one clock, as
-//! do the harness's receive times, so reference and truth are lined up as in the in-process
-//! real-time runner. A frame's sender is told by its identifier (the controller sends NMT,
+//! The controller's telemetry lines carry `CLOCK_MONOTONIC` times, the machine's one clock, and
+//! the taps take each frame's kernel receive stamp (`SO_TIMESTAMPNS`, on the wall clock) onto
+//! the same run clock, so reference and truth are lined up as in the in-process real-time runner. A frame's sender is told by its identifier (the controller sends NMT,
 //! SYNC, RPDOs, SDO requests and its own heartbeat; the nodes the rest).
 
 use std::io::{BufRead, BufReader};
@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use cmor_bus::{Received, SocketCanError, SocketCanPort};
 use cmor_controller::Telemetry;
@@ -79,13 +79,37 @@ fn robot_source(frame: &Frame) -> FrameSource {
     }
 }
 
-fn tap(port: SocketCanPort, bus: BusKind, start: Duration, stop: Arc<AtomicBool>, events: mpsc::Sender<Event>) {
+/// A frame's time on the run's clock: the kernel's receive stamp where it gave one (it is on
+/// the wall clock, so it is taken relative to the wall-clock start), else when the tap read it.
+fn run_time(kernel: Option<SystemTime>, start: Duration, wall_start: SystemTime) -> Duration {
+    kernel.and_then(|at| at.duration_since(wall_start).ok()).unwrap_or_else(|| monotonic_now().saturating_sub(start))
+}
+
+fn tap(
+    port: SocketCanPort,
+    bus: BusKind,
+    start: (Duration, SystemTime),
+    stop: Arc<AtomicBool>,
+    events: mpsc::Sender<Event>,
+) {
+    let stamped = match port.enable_receive_timestamps() {
+        Ok(()) => true,
+        Err(error) => {
+            tracing::warn!(%error, "frames are timed when read, not when received");
+            false
+        }
+    };
     std::thread::spawn(move || {
         while !stop.load(Ordering::Relaxed) {
-            match port.receive(Duration::from_millis(20)) {
-                Ok(Some(Received::Data(frame))) => {
+            let received = if stamped {
+                port.receive_stamped(Duration::from_millis(20)).map(|r| r.map(|(frame, at)| (frame, Some(at))))
+            } else {
+                port.receive(Duration::from_millis(20)).map(|r| r.map(|frame| (frame, None)))
+            };
+            match received {
+                Ok(Some((Received::Data(frame), kernel_at))) => {
                     let source = if bus == BusKind::Robot { robot_source(&frame) } else { FrameSource::Emulator };
-                    let at = monotonic_now().saturating_sub(start);
+                    let at = run_time(kernel_at, start.0, start.1);
                     if events.send(Event::Frame(TappedFrame { bus, source, at, frame })).is_err() {
                         return;
                     }
@@ -188,10 +212,12 @@ pub fn run_on_buses(
     write(&scenario_toml, &toml::to_string(&resolved).unwrap_or_default())?;
 
     let start = monotonic_now();
+    let wall_start = SystemTime::now();
     let stop_taps = Arc::new(AtomicBool::new(false));
     let (events, incoming) = mpsc::channel::<Event>();
-    tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, start, Arc::clone(&stop_taps), events.clone());
-    tap(SocketCanPort::open(&buses.test)?, BusKind::Test, start, Arc::clone(&stop_taps), events.clone());
+    let starts = (start, wall_start);
+    tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, starts, Arc::clone(&stop_taps), events.clone());
+    tap(SocketCanPort::open(&buses.test)?, BusKind::Test, starts, Arc::clone(&stop_taps), events.clone());
 
     let mut emulator = spawn(
         "drive-emulator",
