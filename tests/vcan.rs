@@ -286,6 +286,9 @@ fn controller_and_emulator_close_the_loop_as_two_processes() {
         _ => false,
     });
     assert!(moved, "the true pose did not move 0.2 m");
+    // A frame from outside (can-utils) that the controller cannot take: logged with the reason.
+    assert!(Command::new("cansend").args(["vcan0", "181#37"]).status().unwrap().success());
+    std::thread::sleep(Duration::from_millis(100));
     // SIGTERM: the controller commands quick stop, then exits 0 with its timing figures.
     let status = Command::new("kill").args(["-TERM", &controller.id().to_string()]).status().unwrap();
     assert!(status.success());
@@ -296,7 +299,9 @@ fn controller_and_emulator_close_the_loop_as_two_processes() {
     );
     assert!(quick_stop.is_some(), "no quick stop after SIGTERM");
     let output = controller.wait_with_output().unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stderr}");
+    assert!(stderr.contains("frame rejected") && stderr.contains("expected 6 data bytes"), "{stderr}");
     let figures: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert!(figures["timing"]["cycles"].as_u64().unwrap() > 50, "{figures}");
     println!("controller timing in the guest: {figures}");

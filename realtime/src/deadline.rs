@@ -64,6 +64,22 @@ pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(0), &set).map_err(|e| format!("pinning to CPU {cpu}: {e}"))
 }
 
+/// Pin the calling thread and put it under `SCHED_FIFO` where asked; what is not permitted is
+/// logged with the reason and the program goes on without it. Threads it starts afterwards
+/// inherit both.
+pub fn apply_thread_options(cpu: Option<usize>, fifo_priority: Option<u8>) {
+    if let Some(cpu) = cpu
+        && let Err(reason) = pin_to_cpu(cpu)
+    {
+        tracing::warn!("not pinned: {reason}");
+    }
+    if let Some(priority) = fifo_priority
+        && let Err(reason) = set_fifo_priority(priority)
+    {
+        tracing::warn!("normal scheduling: {reason}");
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,7 +10,7 @@ pub mod driver;
 pub mod timing;
 pub mod transport;
 
-pub use deadline::{AbsoluteClock, monotonic_now, pin_to_cpu, set_fifo_priority};
+pub use deadline::{AbsoluteClock, apply_thread_options, monotonic_now, pin_to_cpu, set_fifo_priority};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
 pub use timing::{Histogram, Percentiles, TimingFigures, TimingRecorder};
 pub use transport::{FrameTransport, ThreadBus, ThreadBusPort, TransportError};

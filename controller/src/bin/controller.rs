@@ -19,7 +19,7 @@ use cmor_bus::SocketCanPort;
 use cmor_controller::config_file::ControllerFile;
 use cmor_controller::{Controller, Phase};
 use cmor_protocol::Frame;
-use cmor_realtime::{BusPort, PeriodicCore, pin_to_cpu};
+use cmor_realtime::{BusPort, PeriodicCore};
 
 /// Cycles of quick stop sent after a stop is requested, before the program exits.
 const STOPPING_CYCLES: u32 = 10;
@@ -99,16 +99,7 @@ fn main() -> anyhow::Result<()> {
     let controller = Controller::new(config).with_context(|| format!("{}", cli.config.display()))?;
     let port = SocketCanPort::open(&cli.bus)?;
     ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
-    if let Some(cpu) = cli.cpu
-        && let Err(reason) = pin_to_cpu(cpu)
-    {
-        tracing::warn!("not pinned: {reason}");
-    }
-    if let Some(priority) = cli.fifo
-        && let Err(reason) = cmor_realtime::set_fifo_priority(priority)
-    {
-        tracing::warn!("normal scheduling: {reason}");
-    }
+    cmor_realtime::apply_thread_options(cli.cpu, cli.fifo);
     let stop = Arc::new(AtomicBool::new(false));
     let telemetry = cli.telemetry.then(std::io::stdout);
     let mut node = ControllerNode { controller, stop: Arc::clone(&stop), stopping_for: None, telemetry };

@@ -17,7 +17,7 @@ use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::Emulator;
 use cmor_harness::realtime_run::EmulatorCore;
 use cmor_harness::scenario;
-use cmor_realtime::{BusPort, pin_to_cpu};
+use cmor_realtime::BusPort;
 
 #[derive(Debug, Parser)]
 #[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
@@ -62,16 +62,7 @@ fn main() -> anyhow::Result<()> {
     let on_signal = Arc::clone(&stop);
     ctrlc::set_handler(move || on_signal.store(true, Ordering::SeqCst))
         .context("installing the SIGINT/SIGTERM handler")?;
-    if let Some(cpu) = cli.cpu
-        && let Err(reason) = pin_to_cpu(cpu)
-    {
-        tracing::warn!("not pinned: {reason}");
-    }
-    if let Some(priority) = cli.fifo
-        && let Err(reason) = cmor_realtime::set_fifo_priority(priority)
-    {
-        tracing::warn!("normal scheduling: {reason}");
-    }
+    cmor_realtime::apply_thread_options(cli.cpu, cli.fifo);
     let until = cli.duration_s.map(Duration::from_secs_f64);
     let mut node = EmulatorCore(emulator);
     let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
