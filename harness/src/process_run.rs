@@ -13,6 +13,7 @@
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
+
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, SystemTime};
@@ -128,24 +129,62 @@ fn write(path: &Path, text: &str) -> Result<(), ProcessRunError> {
     std::fs::write(path, text).map_err(|source| ProcessRunError::Io { path: path.to_path_buf(), source })
 }
 
-fn spawn(program: &'static str, args: &[&str]) -> Result<Child, ProcessRunError> {
+/// The tail of a program's stderr kept for error messages, and how much of it.
+const STDERR_KEPT_BYTES: usize = 16 * 1024;
+
+/// A child program whose stderr is read as it is written (a full pipe would stall it) and its
+/// tail kept.
+struct Program {
+    name: &'static str,
+    child: Child,
+    stderr: Arc<std::sync::Mutex<Vec<u8>>>,
+}
+
+impl Program {
+    fn stderr_tail(&self) -> String {
+        let kept = self.stderr.lock().map(|bytes| bytes.clone()).unwrap_or_default();
+        String::from_utf8_lossy(&kept).into_owned()
+    }
+
+    fn failed(&self, status: String) -> ProcessRunError {
+        ProcessRunError::ProgramFailed { program: self.name, status, stderr: self.stderr_tail() }
+    }
+}
+
+fn spawn(program: &'static str, args: &[&str]) -> Result<Program, ProcessRunError> {
     let path = sibling(program)?;
-    Command::new(&path)
+    let mut child = Command::new(&path)
         .args(args)
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .map_err(|source| ProcessRunError::Io { path, source })
+        .map_err(|source| ProcessRunError::Io { path, source })?;
+    let stderr = Arc::new(std::sync::Mutex::new(Vec::new()));
+    if let Some(mut pipe) = child.stderr.take() {
+        let kept = Arc::clone(&stderr);
+        std::thread::spawn(move || {
+            let mut buffer = [0u8; 4096];
+            while let Ok(n) = std::io::Read::read(&mut pipe, &mut buffer) {
+                if n == 0 {
+                    break;
+                }
+                if let Ok(mut kept) = kept.lock() {
+                    kept.extend_from_slice(&buffer[..n]);
+                    let excess = kept.len().saturating_sub(STDERR_KEPT_BYTES);
+                    kept.drain(..excess);
+                }
+            }
+        });
+    }
+    Ok(Program { name: program, child, stderr })
 }
 
 /// SIGTERM, then the last line from stdout (`{"timing": …}`); kills the program if it does not
 /// exit in time.
-fn terminate(
-    program: &'static str,
-    mut child: Child,
-    lines: mpsc::Receiver<String>,
-) -> Result<serde_json::Value, ProcessRunError> {
+fn terminate(mut program: Program, lines: mpsc::Receiver<String>) -> Result<serde_json::Value, ProcessRunError> {
+    let name = program.name;
+    let child = &mut program.child;
     let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
     let deadline = std::time::Instant::now() + EXIT_GRACE;
     let status = loop {
@@ -154,28 +193,26 @@ fn terminate(
             Ok(None) if std::time::Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
             _ => {
                 let _ = child.kill();
-                break child.wait().map_err(|source| ProcessRunError::Io { path: PathBuf::from(program), source })?;
+                break child.wait().map_err(|source| ProcessRunError::Io { path: PathBuf::from(name), source })?;
             }
         }
     };
-    let mut stderr = String::new();
-    if let Some(mut pipe) = child.stderr.take() {
-        let _ = std::io::Read::read_to_string(&mut pipe, &mut stderr);
-    }
+    // The stderr reader gets what was written before the exit.
+    std::thread::sleep(Duration::from_millis(20));
     let last = lines
         .try_iter()
         .filter_map(|line| serde_json::from_str::<serde_json::Value>(&line).ok())
         .find(|v| v.get("timing").is_some());
     match (status.success(), last) {
         (true, Some(last)) => Ok(last),
-        _ => Err(ProcessRunError::ProgramFailed { program, status: status.to_string(), stderr }),
+        _ => Err(program.failed(status.to_string())),
     }
 }
 
 /// Lines of a child's stdout, on a channel; telemetry lines also become cycle events.
-fn read_stdout(child: &mut Child, start: Duration, events: Option<mpsc::Sender<Event>>) -> mpsc::Receiver<String> {
+fn read_stdout(program: &mut Program, start: Duration, events: Option<mpsc::Sender<Event>>) -> mpsc::Receiver<String> {
     let (lines_out, lines) = mpsc::channel();
-    if let Some(stdout) = child.stdout.take() {
+    if let Some(stdout) = program.child.stdout.take() {
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 if let Some(events) = &events
@@ -231,7 +268,7 @@ pub fn run_on_buses(
     ) {
         Ok(child) => child,
         Err(error) => {
-            let _ = emulator.kill();
+            let _ = emulator.child.kill();
             return Err(error);
         }
     };
@@ -263,13 +300,11 @@ pub fn run_on_buses(
             interrupted = true;
             break;
         }
-        if let Ok(Some(status)) = controller.try_wait() {
-            let _ = emulator.kill();
-            let mut stderr = String::new();
-            if let Some(mut pipe) = controller.stderr.take() {
-                let _ = std::io::Read::read_to_string(&mut pipe, &mut stderr);
-            }
-            return Err(ProcessRunError::ProgramFailed { program: "controller", status: status.to_string(), stderr });
+        if let Ok(Some(status)) = controller.child.try_wait() {
+            let _ = emulator.child.kill();
+            stop_taps.store(true, Ordering::Relaxed);
+            std::thread::sleep(Duration::from_millis(20));
+            return Err(controller.failed(status.to_string()));
         }
         match incoming.recv_timeout(Duration::from_millis(50).min(end_at - now)) {
             Ok(Event::Frame(tapped)) => observer.frame(tapped, recorder.as_deref_mut()),
@@ -281,8 +316,8 @@ pub fn run_on_buses(
             Err(_) => {}
         }
     }
-    let controller_timing = terminate("controller", controller, controller_lines);
-    let emulator_timing = terminate("drive-emulator", emulator, emulator_lines);
+    let controller_timing = terminate(controller, controller_lines);
+    let emulator_timing = terminate(emulator, emulator_lines);
     stop_taps.store(true, Ordering::Relaxed);
     // What was still in flight when the programs stopped.
     for event in incoming.try_iter() {
