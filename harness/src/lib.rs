@@ -6,6 +6,7 @@ pub mod bus_load;
 pub mod lockstep;
 pub mod measure;
 pub mod metrics;
+mod observer;
 pub mod process_run;
 pub mod realtime_run;
 pub mod recording;

@@ -29,7 +29,7 @@ use cmor_realtime::{TimingFigures, monotonic_now};
 use cmor_recorder::topics::LogLevel;
 
 use crate::lockstep::{FrameSource, LockstepOptions, RealTimeFigures, RunOutcome, TappedFrame};
-use crate::realtime_run::Observer;
+use crate::observer::Observer;
 use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
 
