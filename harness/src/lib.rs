@@ -4,6 +4,7 @@
 pub mod assertions;
 pub mod bus_load;
 pub mod lockstep;
+pub mod log_capture;
 pub mod measure;
 pub mod metrics;
 mod observer;

@@ -92,10 +92,17 @@ fn parse_law(name: &str) -> Result<LawKind, String> {
 }
 
 fn main() -> ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))
-        .with_writer(std::io::stderr)
-        .init();
+    {
+        use tracing_subscriber::layer::SubscriberExt as _;
+        use tracing_subscriber::util::SubscriberInitExt as _;
+        let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into());
+        let stderr = tracing_subscriber::fmt::layer().with_writer(std::io::stderr);
+        // The recording gets INFO and above whatever RUST_LOG says for stderr.
+        tracing_subscriber::registry()
+            .with(cmor_harness::log_capture::LogCapture)
+            .with(tracing_subscriber::Layer::with_filter(stderr, filter))
+            .init();
+    }
     let cli = Cli::parse();
     if let Err(error) = ctrlc::set_handler(|| STOP_REQUESTED.store(true, Ordering::SeqCst)) {
         tracing::warn!("no SIGINT/SIGTERM handler ({error}): a signal will end runs without finishing their files");

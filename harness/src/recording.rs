@@ -26,6 +26,7 @@ use cmor_recorder::topics::{
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
 use crate::lockstep::{Sample, TappedFrame};
+use crate::log_capture::{CapturedEvent, set_capturing, take_captured};
 use crate::scenario::ScenarioVariant;
 
 /// File names inside a run's folder.
@@ -52,6 +53,12 @@ pub enum RecordEvent {
         at: Duration,
         level: LogLevel,
         message: String,
+    },
+    /// A `tracing` event from the cores or the harness, at the cycle it happened in (boxed for
+    /// the same reason as a cycle).
+    Traced {
+        at: Duration,
+        event: Box<CapturedEvent>,
     },
 }
 
@@ -143,6 +150,7 @@ impl RunRecorder {
                 writer.finish()
             })
             .map_err(|source| RecordError::Io { path: mcap_path.clone(), source })?;
+        set_capturing(true);
         Ok(Self {
             batch: Vec::with_capacity(BATCH_CYCLES * 32),
             cycles_in_batch: 0,
@@ -162,6 +170,8 @@ impl RunRecorder {
     }
 
     pub fn cycle(&mut self, sample: Sample, compute: Duration, robot_frames: u32, test_frames: u32) {
+        let at = Duration::from_secs_f64(sample.controller.at_s.max(0.0));
+        self.batch.extend(take_captured().into_iter().map(|event| RecordEvent::Traced { at, event: Box::new(event) }));
         self.batch.push(RecordEvent::Cycle(Box::new(CycleRecord { sample, compute, robot_frames, test_frames })));
         self.cycles_in_batch += 1;
         if self.cycles_in_batch >= BATCH_CYCLES {
@@ -190,6 +200,7 @@ impl RunRecorder {
 
     /// Hand over what is left, close the files and return what was written.
     pub fn finish(mut self) -> Result<RecordingSummary, RecordError> {
+        set_capturing(false);
         self.send_batch();
         self.sender = None;
         match self.writer.take().map(JoinHandle::join) {
@@ -205,6 +216,7 @@ impl RunRecorder {
 impl Drop for RunRecorder {
     /// A recorder dropped on an error path still closes its files.
     fn drop(&mut self) {
+        set_capturing(false);
         if self.writer.is_some() {
             self.send_batch();
             self.sender = None;
@@ -248,6 +260,18 @@ impl Writer {
                 self.cycle(&record.sample, record.compute, record.robot_frames, record.test_frames)
             }
             RecordEvent::Log { at, level, message } => self.log(at, level, message),
+            RecordEvent::Traced { at, event } => self.mcap.write(
+                Topic::Log,
+                at,
+                &LogMessage {
+                    timestamp: at.into(),
+                    level: event.level,
+                    message: event.message.clone(),
+                    name: event.target.clone(),
+                    file: event.file.clone(),
+                    line: event.line,
+                },
+            ),
         }
     }
 

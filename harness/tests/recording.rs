@@ -103,6 +103,13 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     assert_eq!(recording.metadata_entry("run", "seed").unwrap(), "7");
     assert_eq!(recording.metadata_entry("run", "law").unwrap(), "shifted");
     assert!(recording.metadata_entry("scenario", "text").unwrap().contains("name = \"every-topic\""));
+    // The cores' own `tracing` events land on /log too, with their source.
+    let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
+    assert!(
+        logs.iter()
+            .any(|(_, log)| log.message.starts_with("tracking started") && log.name == "cmor_controller::controller"),
+        "{logs:?}"
+    );
     let Some(found) = python_reads(&run.join("recording.mcap")) else { return };
     assert_eq!(found["complete"], true, "{found}");
     for topic in Topic::ALL {
