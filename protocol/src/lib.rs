@@ -11,6 +11,7 @@
 pub mod cia301;
 pub mod cia402;
 pub mod counts;
+pub mod dbc;
 pub mod error;
 pub mod frame;
 pub mod robot;
