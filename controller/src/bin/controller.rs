@@ -19,7 +19,7 @@ use cmor_bus::SocketCanPort;
 use cmor_controller::config_file::ControllerFile;
 use cmor_controller::{Controller, Phase};
 use cmor_protocol::Frame;
-use cmor_realtime::{BusPort, PeriodicCore};
+use cmor_realtime::{BusPort, PeriodicCore, RealTimeOptions};
 
 /// Cycles of quick stop sent after a stop is requested, before the program exits.
 const STOPPING_CYCLES: u32 = 10;
@@ -33,15 +33,8 @@ struct Cli {
     /// Configuration file (TOML): control_period_s, [robot], [limits], [controller], [network], [trajectory].
     #[arg(long)]
     config: PathBuf,
-    /// Stop after this long (default: run until SIGINT/SIGTERM).
-    #[arg(long)]
-    duration_s: Option<f64>,
-    /// Pin the control thread to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// Run the control thread under SCHED_FIFO at this priority (1–99), where permitted.
-    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
-    fifo: Option<u8>,
+    #[command(flatten)]
+    realtime: RealTimeOptions,
     /// Print each cycle's telemetry as a JSON line on stdout.
     #[arg(long)]
     telemetry: bool,
@@ -99,11 +92,11 @@ fn main() -> anyhow::Result<()> {
     let controller = Controller::new(config).with_context(|| format!("{}", cli.config.display()))?;
     let port = SocketCanPort::open(&cli.bus)?;
     ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
-    cmor_realtime::apply_thread_options(cli.cpu, cli.fifo);
+    cli.realtime.apply_to_this_thread();
     let stop = Arc::new(AtomicBool::new(false));
     let telemetry = cli.telemetry.then(std::io::stdout);
     let mut node = ControllerNode { controller, stop: Arc::clone(&stop), stopping_for: None, telemetry };
-    let until = cli.duration_s.map(Duration::from_secs_f64);
+    let until = cli.realtime.until();
     let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, until)?;
     let phase = match node.controller.phase() {
         Phase::SafeStop { reason } => format!("safe stop: {reason}"),

@@ -9,7 +9,6 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::Parser;
@@ -17,7 +16,7 @@ use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::Emulator;
 use cmor_harness::realtime_run::EmulatorCore;
 use cmor_harness::scenario;
-use cmor_realtime::BusPort;
+use cmor_realtime::{BusPort, RealTimeOptions};
 
 #[derive(Debug, Parser)]
 #[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
@@ -34,15 +33,8 @@ struct Cli {
     /// Which sweep variant, by index, when the file has a sweep.
     #[arg(long, default_value_t = 0)]
     variant: usize,
-    /// Stop after this long (default: run until SIGINT/SIGTERM).
-    #[arg(long)]
-    duration_s: Option<f64>,
-    /// Pin the emulator thread to this CPU.
-    #[arg(long)]
-    cpu: Option<usize>,
-    /// Run the emulator thread under SCHED_FIFO at this priority (1–99), where permitted.
-    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=99))]
-    fifo: Option<u8>,
+    #[command(flatten)]
+    realtime: RealTimeOptions,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -62,8 +54,8 @@ fn main() -> anyhow::Result<()> {
     let on_signal = Arc::clone(&stop);
     ctrlc::set_handler(move || on_signal.store(true, Ordering::SeqCst))
         .context("installing the SIGINT/SIGTERM handler")?;
-    cmor_realtime::apply_thread_options(cli.cpu, cli.fifo);
-    let until = cli.duration_s.map(Duration::from_secs_f64);
+    cli.realtime.apply_to_this_thread();
+    let until = cli.realtime.until();
     let mut node = EmulatorCore(emulator);
     let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
     let rpdo_to_applied = cmor_harness::lockstep::latency_percentiles(&node.0.stats().rpdo_to_applied);
