@@ -21,6 +21,8 @@ use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOpti
 use cmor_protocol::counts::{round_to_i64, to_counts};
 use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
 
+use crate::plant_model::WheelReading;
+
 /// Device type (0x1000) of a CiA 402 drive.
 const DEVICE_TYPE: u32 = 0x0002_0192;
 /// |velocity| below which a stopping drive counts as stopped.
@@ -33,7 +35,8 @@ const TARGET_WINDOW_RAD_S: f64 = 0.05;
 pub struct DriveSettings {
     /// Power-on value of 0x6085, the quick-stop deceleration.
     pub quick_stop_decel_rad_s2: f64,
-    /// Speed for full-scale torque-actual reporting: acceleration per 100 % rated torque.
+    /// Behind the kinematic plant (which has no torque), the wheel acceleration reported as
+    /// 100 % rated torque.
     pub rated_accel_rad_s2: f64,
 }
 
@@ -47,7 +50,6 @@ impl Default for DriveSettings {
 pub struct EmulatedDrive {
     wheel: Wheel,
     node: NodeId,
-    settings: DriveSettings,
     nmt: NmtState,
     state: State,
     last_controlword: Controlword,
@@ -70,7 +72,6 @@ impl EmulatedDrive {
         Self {
             wheel,
             node: wheel.drive_node(),
-            settings,
             nmt: NmtState::Initialising,
             state: State::NotReadyToSwitchOn,
             last_controlword: Controlword::default(),
@@ -207,7 +208,8 @@ impl EmulatedDrive {
     }
 
     /// SYNC: apply the latched target, then send TPDO1 and TPDO2 sampled now.
-    pub fn on_sync(&mut self, actual_rad_s: f64, angle_rad: f64, accel_rad_s2: f64, out: &mut VecDeque<Frame>) {
+    pub fn on_sync(&mut self, reading: WheelReading, out: &mut VecDeque<Frame>) {
+        let actual_rad_s = reading.speed_rad_s;
         if !self.nmt.pdo_allowed() {
             return;
         }
@@ -233,13 +235,8 @@ impl EmulatedDrive {
             .encode(),
         );
         // The encoder counter wraps like a real one: truncation of the i64 count is modular.
-        let position_actual_urad = round_to_i64(angle_rad * POSITION_COUNTS_PER_RAD) as i32;
-        let torque = to_counts(
-            accel_rad_s2 / self.settings.rated_accel_rad_s2,
-            1000.0,
-            i64::from(i16::MIN),
-            i64::from(i16::MAX),
-        ) as i16;
+        let position_actual_urad = round_to_i64(reading.angle_rad * POSITION_COUNTS_PER_RAD) as i32;
+        let torque = to_counts(reading.torque_permille, 1.0, i64::from(i16::MIN), i64::from(i16::MAX)) as i16;
         out.push_back(
             RobotMessage::DrivePosition(DrivePosition {
                 wheel: self.wheel,
@@ -327,6 +324,7 @@ impl EmulatedDrive {
 
 #[cfg(test)]
 mod tests {
+    const STILL: WheelReading = WheelReading { speed_rad_s: 0.0, angle_rad: 0.0, torque_permille: 0.0 };
     use super::*;
     use cmor_protocol::robot::CONTROLLER_NODE;
 
@@ -376,12 +374,12 @@ mod tests {
     fn target_is_applied_at_the_next_sync_only_when_enabled() {
         let (mut drive, mut out) = operational_drive();
         command(&mut drive, Command::Shutdown, 5.0, &mut out);
-        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        drive.on_sync(STILL, &mut out);
         assert_eq!(drive.demand_rad_s(), 0.0);
         enable(&mut drive, &mut out);
         command(&mut drive, Command::EnableOperation, 5.0, &mut out);
         assert_eq!(drive.demand_rad_s(), 0.0, "applied before SYNC");
-        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        drive.on_sync(STILL, &mut out);
         assert_eq!(drive.demand_rad_s(), 5.0);
     }
 
@@ -393,7 +391,7 @@ mod tests {
         command(&mut drive, Command::Shutdown, 0.0, &mut out);
         assert_eq!(drive.state(), State::SwitchOnDisabled);
         out.clear();
-        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        drive.on_sync(STILL, &mut out);
         assert!(out.is_empty());
     }
 
@@ -470,7 +468,7 @@ mod tests {
         drive.on_nmt(NmtCommand::StartRemoteNode);
         enable(&mut drive, &mut out);
         command(&mut drive, Command::EnableOperation, 5.0, &mut out);
-        drive.on_sync(0.0, 0.0, 0.0, &mut out);
+        drive.on_sync(STILL, &mut out);
         assert_eq!(drive.demand_rad_s(), 0.0);
     }
 }

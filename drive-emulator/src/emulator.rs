@@ -13,7 +13,8 @@ use cmor_protocol::{DecodeError, Frame};
 use crate::drive::{DriveSettings, EmulatedDrive};
 use crate::force_sensor::{ForceSensor, ForceSensorConfig};
 use crate::noise::NoiseSource;
-use crate::plant::{KinematicPlant, PlanePose, PlantGeometry, WheelDynamics};
+use crate::plant::{PlanePose, PlantGeometry};
+use crate::plant_model::{Plant, PlantModel};
 use crate::pose_sensor::{PoseSensor, PoseSensorConfig};
 use crate::sensor_node::SensorNode;
 use crate::slip::{SlipSchedule, SlipScheduleError, slip_parameter};
@@ -36,8 +37,9 @@ pub struct Outgoing {
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct EmulatorConfig {
+    /// The kinematic plant's geometry (the physical plant has its own body).
     pub geometry: PlantGeometry,
-    pub wheels: WheelDynamics,
+    pub plant: PlantModel,
     pub slip: SlipSchedule,
     pub pose_sensor: PoseSensorConfig,
     pub force_sensor: ForceSensorConfig,
@@ -54,7 +56,7 @@ impl Default for EmulatorConfig {
     fn default() -> Self {
         Self {
             geometry: PlantGeometry::default(),
-            wheels: WheelDynamics::Ideal,
+            plant: PlantModel::Ideal,
             slip: SlipSchedule::default(),
             pose_sensor: PoseSensorConfig::default(),
             force_sensor: ForceSensorConfig::default(),
@@ -76,7 +78,9 @@ pub enum EmulatorConfigError {
     #[error("force_sensor.rate_hz: {reason}")]
     ForceSensor { reason: String },
     #[error("plant.{key}: {reason}")]
-    Plant { key: &'static str, reason: String },
+    Plant { key: String, reason: String },
+    #[error("slip: {0}")]
+    SlipWithPhysicalPlant(&'static str),
 }
 
 /// Counters of what the emulator received that it could not use.
@@ -137,7 +141,7 @@ const FORCE_NOISE_STREAM: u64 = 0x10;
 #[derive(Debug)]
 pub struct Emulator {
     config: EmulatorConfig,
-    plant: KinematicPlant,
+    plant: Plant,
     drives: [EmulatedDrive; 4],
     force_nodes: [SensorNode; 4],
     force_sensors: [ForceSensor; 4],
@@ -158,13 +162,20 @@ pub struct Emulator {
 
 impl Emulator {
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
+        use crate::slip::SlipSchedule;
         config.slip.validate()?;
         config.pose_sensor.validate().map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {
             if !(value > 0.0 && value.is_finite()) {
-                return Err(EmulatorConfigError::Plant { key, reason: format!("{value} must be > 0") });
+                return Err(EmulatorConfigError::Plant { key: key.into(), reason: format!("{value} must be > 0") });
             }
+        }
+        if config.plant.is_physical() && config.slip != SlipSchedule::default() {
+            return Err(EmulatorConfigError::SlipWithPhysicalPlant(
+                "a physical plant's slip emerges from friction and adhesion; change plant.friction or \
+                 plant.adhesion instead of setting slip",
+            ));
         }
         let force = config.force_sensor;
         if !(force.rate_hz > 0.0
@@ -176,18 +187,13 @@ impl Emulator {
                 reason: format!("rate_hz ({}) must be > 0, forces and noise ≥ 0", force.rate_hz),
             });
         }
-        if let WheelDynamics::Lagged { time_constant_s, accel_limit_rad_s2 } = config.wheels {
-            for (key, value) in [("time_constant_s", time_constant_s), ("accel_limit_rad_s2", accel_limit_rad_s2)] {
-                if !(value > 0.0 && value.is_finite()) {
-                    return Err(EmulatorConfigError::Plant { key, reason: format!("{value} must be > 0") });
-                }
-            }
-        }
+        let plant = Plant::new(&config.plant, config.geometry, config.initial_pose)
+            .map_err(|(key, reason)| EmulatorConfigError::Plant { key, reason })?;
         let force_sensors = std::array::from_fn(|i| {
             ForceSensor::new(config.force_sensor, NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64))
         });
         Ok(Self {
-            plant: KinematicPlant::new(config.geometry, config.wheels, config.initial_pose),
+            plant,
             drives: Wheel::ALL.map(|wheel| EmulatedDrive::new(wheel, config.drive)),
             force_nodes: Wheel::ALL.map(|wheel| SensorNode::new(wheel.force_sensor_node())),
             force_sensors,
@@ -206,7 +212,7 @@ impl Emulator {
         })
     }
 
-    pub fn plant(&self) -> &KinematicPlant {
+    pub fn plant(&self) -> &Plant {
         &self.plant
     }
 
@@ -218,8 +224,12 @@ impl Emulator {
         self.stats
     }
 
-    /// The slip ratio of a side at time `t_s`: the test bus's override, else the schedule.
+    /// The true slip ratio of a side at time `t_s`: the physical plant's, else the test bus's
+    /// override, else the schedule.
     pub fn slip_ratio(&self, side: Side, t_s: f64) -> f64 {
+        if let Some(emergent) = self.plant.emergent_slip_ratio(side) {
+            return emergent;
+        }
         let slot = match side {
             Side::Right => 0,
             Side::Left => 1,
@@ -238,9 +248,13 @@ impl Emulator {
             for k in 0..substeps {
                 let mid_s = last.as_secs_f64() + (f64::from(k) + 0.5) * h_s;
                 let demand = self.drives.each_ref().map(EmulatedDrive::demand_rad_s);
-                let p_right = slip_parameter(self.slip_ratio(Side::Right, mid_s));
-                let p_left = slip_parameter(self.slip_ratio(Side::Left, mid_s));
-                self.plant.step(demand, p_right, p_left, h_s);
+                let is_kinematic = matches!(self.plant, Plant::Kinematic(_));
+                let p_right = if is_kinematic { slip_parameter(self.slip_ratio(Side::Right, mid_s)) } else { 1.0 };
+                let p_left = if is_kinematic { slip_parameter(self.slip_ratio(Side::Left, mid_s)) } else { 1.0 };
+                match &mut self.plant {
+                    Plant::Kinematic(plant) => plant.step(demand, p_right, p_left, h_s),
+                    Plant::Physical(plant) => plant.step(demand, mid_s - 0.5 * h_s, h_s),
+                }
                 for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
                     // Stop ramps advance at plant resolution so their deceleration is exact.
                     if drive.state().is_stopping() {
@@ -357,15 +371,15 @@ impl Emulator {
     }
 
     fn on_sync(&mut self) {
+        let rated_accel_rad_s2 = self.config.drive.rated_accel_rad_s2;
         for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
-            let state = self.plant.wheel(wheel);
-            drive.on_sync(state.speed_rad_s, state.angle_rad, state.accel_rad_s2, &mut self.robot_out);
+            drive.on_sync(self.plant.reading(wheel, rated_accel_rad_s2), &mut self.robot_out);
         }
         let force_due = self.syncs_seen.is_multiple_of(u64::from(self.syncs_per_force_sample));
         self.syncs_seen += 1;
         for ((node, sensor), wheel) in self.force_nodes.iter().zip(&mut self.force_sensors).zip(Wheel::ALL) {
             if force_due && node.is_operational() {
-                let group_forces_n = sensor.measure();
+                let group_forces_n = sensor.measure(self.plant.magnet_forces_n(wheel));
                 self.robot_out
                     .push_back(RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode());
             }
@@ -384,6 +398,23 @@ impl Emulator {
             },
         ] {
             self.test_out.push_back(truth.encode());
+        }
+        if let Some(physical) = self.plant.physical() {
+            let adhesion = physical.adhesion();
+            self.test_out.push_back(
+                TestMessage::TrueAdhesion {
+                    holding_margin: adhesion.holding_margin,
+                    min_normal_load_n: adhesion.min_normal_load_n,
+                }
+                .encode(),
+            );
+            self.test_out.push_back(
+                TestMessage::TrueMotion {
+                    lateral_speed_m_s: physical.lateral_speed_m_s(),
+                    yaw_rate_rad_s: physical.body_velocity().yaw_rate_rad_s,
+                }
+                .encode(),
+            );
         }
     }
 

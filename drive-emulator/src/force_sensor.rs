@@ -1,6 +1,6 @@
 //! The adhesion force sensors: one node per wheel module, each measuring its three
-//! permanent-magnet groups (paper §2.2). For now each group reads a nominal force plus noise;
-//! the physical plant will supply the real magnet forces.
+//! permanent-magnet groups (paper §2.2). Each reads its group's real pull (the physical
+//! plant's, or the nominal force behind the kinematic plant) with an offset and noise.
 
 use cmor_protocol::robot::MAGNET_GROUPS;
 use serde::{Deserialize, Serialize};
@@ -10,10 +10,14 @@ use crate::noise::NoiseSource;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForceSensorConfig {
-    /// Attraction of one magnet group on clean steel.
+    /// Attraction of one magnet group on clean steel, read behind the kinematic plant (the
+    /// physical plant supplies the real pull).
     pub nominal_group_force_n: f64,
     #[serde(default)]
     pub noise_n: f64,
+    /// Calibration offset added to every reading.
+    #[serde(default)]
+    pub offset_n: f64,
     /// Measurements per second. The TPDO is synchronous every n-th SYNC (CiA 301
     /// transmission type n), n chosen so the rate is at most this.
     #[serde(default = "ForceSensorConfig::default_rate_hz")]
@@ -33,7 +37,7 @@ impl ForceSensorConfig {
 
 impl Default for ForceSensorConfig {
     fn default() -> Self {
-        Self { nominal_group_force_n: 400.0, noise_n: 2.0, rate_hz: Self::default_rate_hz() }
+        Self { nominal_group_force_n: 400.0, noise_n: 2.0, offset_n: 0.0, rate_hz: Self::default_rate_hz() }
     }
 }
 
@@ -48,7 +52,9 @@ impl ForceSensor {
         Self { config, noise }
     }
 
-    pub fn measure(&mut self) -> [f64; MAGNET_GROUPS] {
-        std::array::from_fn(|_| (self.config.nominal_group_force_n + self.noise.gaussian(self.config.noise_n)).max(0.0))
+    /// A reading of each group; `true_forces_n` is `None` where the plant has no magnets.
+    pub fn measure(&mut self, true_forces_n: Option<[f64; MAGNET_GROUPS]>) -> [f64; MAGNET_GROUPS] {
+        let truth = true_forces_n.unwrap_or([self.config.nominal_group_force_n; MAGNET_GROUPS]);
+        truth.map(|force| (force + self.config.offset_n + self.noise.gaussian(self.config.noise_n)).max(0.0))
     }
 }

@@ -1,5 +1,6 @@
 //! The localisation pose source (lidar + AMCL on the real robot): samples the true pose at its
-//! own rate, adds Gaussian noise, and delivers each fix after its latency with the fix's age.
+//! own rate, adds Gaussian noise and, now and then, an AMCL-style jump (a fix off by a fixed
+//! distance in a random direction), and delivers each fix after its latency with its age.
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -21,12 +22,24 @@ pub struct PoseSensorConfig {
     pub position_noise_m: f64,
     #[serde(default)]
     pub heading_noise_rad: f64,
+    /// Chance that a fix is a jump, `jump_m` off in a random direction.
+    #[serde(default)]
+    pub jump_probability: f64,
+    #[serde(default)]
+    pub jump_m: f64,
 }
 
 impl Default for PoseSensorConfig {
     /// A perfect pose at 1 kHz, the paper's simulation.
     fn default() -> Self {
-        Self { rate_hz: 1000.0, latency_s: 0.0, position_noise_m: 0.0, heading_noise_rad: 0.0 }
+        Self {
+            rate_hz: 1000.0,
+            latency_s: 0.0,
+            position_noise_m: 0.0,
+            heading_noise_rad: 0.0,
+            jump_probability: 0.0,
+            jump_m: 0.0,
+        }
     }
 }
 
@@ -39,10 +52,14 @@ impl PoseSensorConfig {
             ("latency_s", self.latency_s),
             ("position_noise_m", self.position_noise_m),
             ("heading_noise_rad", self.heading_noise_rad),
+            ("jump_m", self.jump_m),
         ] {
             if !(value >= 0.0 && value.is_finite()) {
                 return Err((key, format!("{value} must be ≥ 0")));
             }
+        }
+        if !(0.0..=1.0).contains(&self.jump_probability) {
+            return Err(("jump_probability", format!("{} is outside 0..=1", self.jump_probability)));
         }
         Ok(())
     }
@@ -82,11 +99,17 @@ impl PoseSensor {
         if now < self.next_sample {
             return;
         }
-        let pose = PlanePose {
+        let mut pose = PlanePose {
             x_m: truth.x_m + self.noise.gaussian(self.config.position_noise_m),
             y_m: truth.y_m + self.noise.gaussian(self.config.position_noise_m),
             heading_rad: truth.heading_rad + self.noise.gaussian(self.config.heading_noise_rad),
         };
+        // Drawn only when jumps are on, so enabling them does not shift the noise of other runs.
+        if self.config.jump_probability > 0.0 && self.noise.uniform() < self.config.jump_probability {
+            let (sin, cos) = (std::f64::consts::TAU * self.noise.uniform()).sin_cos();
+            pose.x_m += self.config.jump_m * cos;
+            pose.y_m += self.config.jump_m * sin;
+        }
         self.in_flight.push_back(PoseFix { pose, measured_at: now });
         // Keep the nominal grid even when ticks are coarser than the sensor period.
         while self.next_sample <= now {
@@ -118,5 +141,23 @@ mod tests {
             }
         }
         assert_eq!(delivered, [(30, 0, 0.0), (80, 50, 50.0), (130, 100, 100.0), (180, 150, 150.0)]);
+    }
+
+    #[test]
+    fn jumps_land_at_their_distance_about_as_often_as_configured() {
+        let config = PoseSensorConfig { jump_probability: 0.1, jump_m: 0.3, ..PoseSensorConfig::default() };
+        let mut sensor = PoseSensor::new(config, NoiseSource::new(3, 1));
+        let mut jumps = 0;
+        for ms in 0..10_000u64 {
+            let now = Duration::from_millis(ms);
+            sensor.sample(now, PlanePose::default());
+            let fix = sensor.deliver(now).unwrap();
+            let distance = fix.pose.x_m.hypot(fix.pose.y_m);
+            if distance > 0.0 {
+                assert!((distance - 0.3).abs() < 1e-12);
+                jumps += 1;
+            }
+        }
+        assert!((850..1150).contains(&jumps), "{jumps} jumps in 10 000 fixes");
     }
 }

@@ -1,5 +1,6 @@
 //! Lockstep speed: simulated seconds per wall-clock second at a 1 ms control period on the
-//! kinematic plant (ideal and lagged), no samples kept; then the lagged plant with full
+//! kinematic plant (ideal and lagged) and the physical plant on the vertical plane, no samples
+//! kept; then the lagged plant with full
 //! recording (MCAP, candump logs; the report is not part of the run) against the same without,
 //! and the recording's bytes per simulated second. Prints medians of several runs and the
 //! ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
@@ -23,9 +24,6 @@ duration_s = {SIMULATED_S}
 control_period_s = {CONTROL_PERIOD_S}
 seed = 1
 {plant}
-[slip]
-right_ratio = 0.1
-left_ratio = 0.1
 [trajectory]
 kind = "circle"
 radius_m = 1.5
@@ -73,13 +71,16 @@ fn print(label: &str, figures: &Figures) {
 }
 
 fn main() {
-    let lagged = "[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n";
+    let slip = "[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n";
+    let lagged = format!("[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n{slip}");
+    let physical = "[plant]\nmodel = \"physical\"\ntilt_deg = 90.0\n";
     println!("lockstep speed, 1 ms control period, {SIMULATED_S} s simulated per run, median of {RUNS} runs");
     let parse = |plant: &str| {
         scenario::parse(&scenario_text(plant), Path::new("bench.toml")).expect("bench scenario parses").remove(0)
     };
-    print("ideal kinematic plant", &measure(&parse(""), None));
-    let lagged = parse(lagged);
+    print("ideal kinematic plant", &measure(&parse(slip), None));
+    print("physical plant, vertical", &measure(&parse(physical), None));
+    let lagged = parse(&lagged);
     let plain = measure(&lagged, None);
     print("lagged kinematic plant", &plain);
     let dir = std::env::temp_dir().join("cmor-bench-recording");

@@ -21,6 +21,8 @@ pub struct Assertions {
     pub max_final_slip_error: Option<f64>,
     pub max_guard_cycles: Option<u64>,
     pub max_peak_wheel_command_rad_s: Option<f64>,
+    /// Physical plant: the holding margin never fell below this.
+    pub min_holding_margin: Option<f64>,
 }
 
 /// One assertion's outcome.
@@ -48,6 +50,11 @@ impl Assertions {
             ("max_final_slip_error", self.max_final_slip_error),
             ("max_peak_wheel_command_rad_s", self.max_peak_wheel_command_rad_s),
         ];
+        if let Some(limit) = self.min_holding_margin
+            && !(limit <= 1.0 && limit.is_finite())
+        {
+            return Err(("min_holding_margin", format!("{limit} is not a margin ≤ 1")));
+        }
         for (key, limit) in limits {
             if let Some(limit) = limit
                 && !(limit >= 0.0 && limit.is_finite())
@@ -84,6 +91,11 @@ impl Assertions {
         at_most("max_final_slip_error", self.max_final_slip_error, when(m.final_slip_error));
         at_most("max_guard_cycles", self.max_guard_cycles.map(|c| c as f64), when(m.guard_cycles as f64));
         at_most("max_peak_wheel_command_rad_s", self.max_peak_wheel_command_rad_s, when(m.peak_wheel_command_rad_s));
+        if let Some(limit) = self.min_holding_margin {
+            let value = m.min_holding_margin;
+            let passed = value.is_some_and(|v| v >= limit);
+            verdicts.push(Verdict { name: "min_holding_margin".into(), limit: Some(limit), value, passed });
+        }
         verdicts
     }
 }

@@ -8,6 +8,7 @@ pub mod log_capture;
 pub mod measure;
 pub mod metrics;
 mod observer;
+pub mod paper_table;
 pub mod process_run;
 pub mod realtime_run;
 pub mod recording;

@@ -77,6 +77,11 @@ pub struct Truth {
     pub speed_m_s: f64,
     pub slip_ratio_right: f64,
     pub slip_ratio_left: f64,
+    /// The physical plant's: see [`TestMessage::TrueAdhesion`] and [`TestMessage::TrueMotion`].
+    pub holding_margin: Option<f64>,
+    pub min_normal_load_n: Option<f64>,
+    pub lateral_speed_m_s: Option<f64>,
+    pub yaw_rate_rad_s: Option<f64>,
 }
 
 impl Truth {
@@ -88,6 +93,12 @@ impl Truth {
             }
             TestMessage::TrueSlip { right_ratio, left_ratio } => {
                 (self.slip_ratio_right, self.slip_ratio_left) = (right_ratio, left_ratio)
+            }
+            TestMessage::TrueAdhesion { holding_margin, min_normal_load_n } => {
+                (self.holding_margin, self.min_normal_load_n) = (Some(holding_margin), Some(min_normal_load_n))
+            }
+            TestMessage::TrueMotion { lateral_speed_m_s, yaw_rate_rad_s } => {
+                (self.lateral_speed_m_s, self.yaw_rate_rad_s) = (Some(lateral_speed_m_s), Some(yaw_rate_rad_s))
             }
             TestMessage::SetSlip { .. } => {}
         }

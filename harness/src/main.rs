@@ -13,7 +13,7 @@ use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::process_run::{self, Buses};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
 use cmor_harness::scenario::{self, ScenarioVariant};
-use cmor_harness::{realtime_run, replay, report, report_html};
+use cmor_harness::{paper_table, realtime_run, replay, report, report_html};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Set by SIGINT/SIGTERM: the current run ends at its next cycle, its files are finished.
@@ -67,6 +67,23 @@ enum Commands {
         out: PathBuf,
         #[arg(long)]
         no_record: bool,
+    },
+    /// Run linear-tracking scenarios on a physical plant with several laws and print the
+    /// paper's table 6 (RMSE x and y per plane, without and with slip estimation) beside the
+    /// paper's own numbers; writes table6.md and table6.json into --out.
+    Table6 {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        #[arg(long, value_delimiter = ',', value_parser = parse_law, default_value = "paper-fixed-slip,paper,shifted,pid")]
+        controllers: Vec<LawKind>,
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+        /// Record every run (MCAP, candump logs, report); off by default, as a table is many runs.
+        #[arg(long)]
+        record: bool,
+        /// Runs at once; the machine's cores by default.
+        #[arg(long)]
+        jobs: Option<usize>,
     },
     /// Write report.html for a recorded run folder (done after every `run`).
     Report {
@@ -188,6 +205,48 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             progress.finish_and_clear();
             Ok(all_passed)
         }
+        Commands::Table6 { files, controllers, out, record, jobs } => {
+            if controllers.is_empty() {
+                bail!("--controllers lists no law");
+            }
+            let mut runs = Vec::new();
+            for file in &files {
+                for variant in scenario::load(file)? {
+                    let Some(tilt_deg) = variant.scenario.plant.tilt_deg() else {
+                        bail!(
+                            "{}: {} runs on a kinematic plant; table 6 compares planes of a physical plant \
+                             ([plant] model = \"physical\")",
+                            file.display(),
+                            variant.name
+                        );
+                    };
+                    for law in &controllers {
+                        let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
+                        runs.push((tilt_deg, with_law));
+                    }
+                }
+            }
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)).max(1);
+            let table_runs = run_in_parallel(&runs, jobs, &out, record)?;
+            let table = paper_table::Table6::from_runs(&table_runs);
+            let text = table.markdown();
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let md = out.join("table6.md");
+            std::fs::write(&md, &text).with_context(|| format!("writing {}", md.display()))?;
+            let json = out.join("table6.json");
+            let body = serde_json::json!({ "table": table, "runs": table_runs });
+            std::fs::write(&json, serde_json::to_string_pretty(&body)?)
+                .with_context(|| format!("writing {}", json.display()))?;
+            let failed = table_runs.iter().filter(|r| !r.passed).count();
+            emit(&format!(
+                "{text}
+runs: {} passed, {failed} failed; table: {}, {}\n",
+                table_runs.len() - failed,
+                md.display(),
+                json.display()
+            ))?;
+            Ok(failed == 0)
+        }
         Commands::Report { run } => {
             let dir = run_folder(&run);
             let page = report_html::write_report(&dir)?;
@@ -201,6 +260,45 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             Ok(result.identical())
         }
     }
+}
+
+/// Run `(tilt, variant)` pairs on `jobs` threads; results in the input's order.
+fn run_in_parallel(
+    runs: &[(f64, ScenarioVariant)],
+    jobs: usize,
+    out: &Path,
+    record: bool,
+) -> anyhow::Result<Vec<paper_table::TableRun>> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let progress = progress_bar(runs.len());
+    let results: Vec<anyhow::Result<Vec<(usize, paper_table::TableRun)>>> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..jobs.min(runs.len()).max(1))
+            .map(|_| {
+                scope.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        if i >= runs.len() || STOP_REQUESTED.load(Ordering::SeqCst) {
+                            return Ok(done);
+                        }
+                        let (tilt_deg, variant) = &runs[i];
+                        progress.set_message(format!("{} / {}", variant.name, variant.scenario.controller.law.name()));
+                        let (outcome, _) = run_variant(variant, out, record, &Mode::Lockstep)?;
+                        progress.inc(1);
+                        done.push((i, paper_table::TableRun::new(*tilt_deg, &outcome)));
+                    }
+                })
+            })
+            .collect();
+        workers.into_iter().map(|w| w.join().unwrap_or_else(|_| Err(anyhow::anyhow!("a run panicked")))).collect()
+    });
+    progress.finish_and_clear();
+    let mut all = Vec::new();
+    for result in results {
+        all.extend(result?);
+    }
+    all.sort_by_key(|(i, _)| *i);
+    Ok(all.into_iter().map(|(_, run)| run).collect())
 }
 
 /// A run's folder from the folder itself or a file in it.

@@ -21,6 +21,8 @@ pub struct RunMeasure {
     peak_yaw_rate_command_rad_s: f64,
     diverged: bool,
     last_at: Duration,
+    min_holding_margin: Option<f64>,
+    min_normal_load_n: Option<f64>,
 }
 
 /// What the end of a run knows besides the cycles: the controller's counters and state, and
@@ -48,6 +50,8 @@ impl RunMeasure {
             peak_wheel_command_rad_s: 0.0,
             peak_yaw_rate_command_rad_s: 0.0,
             diverged: false,
+            min_holding_margin: None,
+            min_normal_load_n: None,
             last_at: Duration::ZERO,
         }
     }
@@ -56,6 +60,13 @@ impl RunMeasure {
     /// divergence limit: the run should end there.
     pub fn cycle(&mut self, now: Duration, telemetry: &Telemetry, truth: &Truth) -> Result<(), f64> {
         self.last_at = now;
+        // Adhesion matters from the first cycle on the wall, tracking or not.
+        let least = |kept: Option<f64>, value: Option<f64>| match (kept, value) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        self.min_holding_margin = least(self.min_holding_margin, truth.holding_margin);
+        self.min_normal_load_n = least(self.min_normal_load_n, truth.min_normal_load_n);
         if telemetry.phase != Phase::Tracking {
             return Ok(());
         }
@@ -97,6 +108,8 @@ impl RunMeasure {
         metrics.peak_wheel_command_rad_s = self.peak_wheel_command_rad_s;
         metrics.peak_yaw_rate_command_rad_s = self.peak_yaw_rate_command_rad_s;
         metrics.diverged = self.diverged;
+        metrics.min_holding_margin = self.min_holding_margin;
+        metrics.min_normal_load_n = self.min_normal_load_n;
         metrics.stop_reason = match end.phase {
             Phase::SafeStop { reason } => Some(reason.to_string()),
             _ => None,

@@ -36,6 +36,10 @@ pub struct Metrics {
     /// Largest |ω| a law asked for, before the wheel limits.
     pub peak_yaw_rate_command_rad_s: f64,
     pub diverged: bool,
+    /// Physical plant: the least holding margin (`1 − needed/available` friction) and the
+    /// least wheel normal load seen in the run (0 = a wheel lifted off).
+    pub min_holding_margin: Option<f64>,
+    pub min_normal_load_n: Option<f64>,
     pub stop_reason: Option<String>,
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,

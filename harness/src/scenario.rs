@@ -13,7 +13,8 @@ use cmor_controller::trajectory::TrajectoryConfig;
 use cmor_controller::{ControllerConfig, LawKind};
 use cmor_drive_emulator::EmulatorConfig;
 use cmor_drive_emulator::force_sensor::ForceSensorConfig;
-use cmor_drive_emulator::plant::{PlanePose, PlantGeometry, WheelDynamics};
+use cmor_drive_emulator::plant::{PlanePose, PlantGeometry};
+use cmor_drive_emulator::plant_model::PlantModel;
 use cmor_drive_emulator::pose_sensor::PoseSensorConfig;
 use cmor_drive_emulator::slip::SlipSchedule;
 use serde::{Deserialize, Serialize};
@@ -37,8 +38,8 @@ pub struct Scenario {
     pub robot: RobotModel,
     #[serde(default)]
     pub limits: RobotLimits,
-    #[serde(default = "Scenario::ideal_plant")]
-    pub plant: WheelDynamics,
+    #[serde(default)]
+    pub plant: PlantModel,
     /// The plant's true geometry, where it differs from the controller's model.
     pub plant_geometry: Option<PlantGeometry>,
     #[serde(default)]
@@ -91,10 +92,6 @@ impl Default for MetricsConfig {
 }
 
 impl Scenario {
-    fn ideal_plant() -> WheelDynamics {
-        WheelDynamics::Ideal
-    }
-
     pub fn control_period(&self) -> Duration {
         Duration::from_secs_f64(self.control_period_s)
     }
@@ -118,7 +115,7 @@ impl Scenario {
                 half_track_m: self.robot.half_track_m,
                 icr_offset_m: self.robot.icr_offset_m,
             }),
-            wheels: self.plant,
+            plant: self.plant.clone(),
             slip: self.slip.clone(),
             pose_sensor: self.pose_sensor,
             force_sensor: self.force_sensor,

@@ -7,7 +7,9 @@
 //! |---|---|---|
 //! | 0x100 | emulator → harness | true x, y (i32, 1 µm) |
 //! | 0x101 | emulator → harness | true heading (i32, 1 µrad), true body speed (i32, 1 µm/s) |
-//! | 0x102 | emulator → harness | true slip ratio right, left (u32, 1e-6) |
+//! | 0x102 | emulator → harness | true slip ratio right, left (i32, 1e-6; negative when braking) |
+//! | 0x103 | emulator → harness | physical plant: holding margin (i32, 1e-6), least wheel normal load (i32, 1 mN) |
+//! | 0x104 | emulator → harness | physical plant: true lateral speed (i32, 1 µm/s), yaw rate (i32, 1 µrad/s) |
 //! | 0x110 | harness → emulator | set slip ratio: side (u8: 1 right, 2 left, 3 both), ratio (u32, 1e-6) |
 
 use crate::error::DecodeError;
@@ -17,6 +19,8 @@ use crate::robot::Side;
 pub const TRUE_POSE_XY_ID: u16 = 0x100;
 pub const TRUE_HEADING_SPEED_ID: u16 = 0x101;
 pub const TRUE_SLIP_ID: u16 = 0x102;
+pub const TRUE_ADHESION_ID: u16 = 0x103;
+pub const TRUE_MOTION_ID: u16 = 0x104;
 pub const SET_SLIP_ID: u16 = 0x110;
 
 /// Counts per unit of every test-bus value (1 µm, 1 µrad, 1 µm/s, 1e-6 of slip ratio).
@@ -53,10 +57,27 @@ pub enum TestMessage {
         right_ratio: f64,
         left_ratio: f64,
     },
+    /// What holds the robot on the wall (see the drive emulator's `AdhesionTruth`).
+    TrueAdhesion {
+        holding_margin: f64,
+        min_normal_load_n: f64,
+    },
+    /// Side-slip and yaw rate of the body.
+    TrueMotion {
+        lateral_speed_m_s: f64,
+        yaw_rate_rad_s: f64,
+    },
     SetSlip {
         target: SlipTarget,
         ratio: f64,
     },
+}
+
+/// Normal loads travel in millinewtons.
+const MILLI_PER_UNIT: f64 = 1e3;
+
+fn milli_i32(value: f64) -> [u8; 4] {
+    (crate::counts::to_counts(value, MILLI_PER_UNIT, i64::from(i32::MIN), i64::from(i32::MAX)) as i32).to_le_bytes()
 }
 
 fn micro_i32(value: f64) -> [u8; 4] {
@@ -86,7 +107,13 @@ impl TestMessage {
                 Frame::standard(TRUE_HEADING_SPEED_ID, &pair(micro_i32(heading_rad), micro_i32(speed_m_s)))
             }
             Self::TrueSlip { right_ratio, left_ratio } => {
-                Frame::standard(TRUE_SLIP_ID, &pair(micro_u32(right_ratio), micro_u32(left_ratio)))
+                Frame::standard(TRUE_SLIP_ID, &pair(micro_i32(right_ratio), micro_i32(left_ratio)))
+            }
+            Self::TrueAdhesion { holding_margin, min_normal_load_n } => {
+                Frame::standard(TRUE_ADHESION_ID, &pair(micro_i32(holding_margin), milli_i32(min_normal_load_n)))
+            }
+            Self::TrueMotion { lateral_speed_m_s, yaw_rate_rad_s } => {
+                Frame::standard(TRUE_MOTION_ID, &pair(micro_i32(lateral_speed_m_s), micro_i32(yaw_rate_rad_s)))
             }
             Self::SetSlip { target, ratio } => {
                 let code = match target {
@@ -119,7 +146,16 @@ impl TestMessage {
             }
             TRUE_SLIP_ID => {
                 DecodeError::check_len(id, "true slip", data, 8)?;
-                Ok(Self::TrueSlip { right_ratio: u(0), left_ratio: u(4) })
+                Ok(Self::TrueSlip { right_ratio: i(0), left_ratio: i(4) })
+            }
+            TRUE_ADHESION_ID => {
+                DecodeError::check_len(id, "true adhesion", data, 8)?;
+                let milli = i32::from_le_bytes(word(data, 4)) as f64 / MILLI_PER_UNIT;
+                Ok(Self::TrueAdhesion { holding_margin: i(0), min_normal_load_n: milli })
+            }
+            TRUE_MOTION_ID => {
+                DecodeError::check_len(id, "true motion", data, 8)?;
+                Ok(Self::TrueMotion { lateral_speed_m_s: i(0), yaw_rate_rad_s: i(4) })
             }
             SET_SLIP_ID => {
                 DecodeError::check_len(id, "set slip", data, 5)?;
@@ -155,7 +191,9 @@ mod tests {
         for message in [
             TestMessage::TruePoseXy { x_m: -1.5, y_m: 2.000001 },
             TestMessage::TrueHeadingSpeed { heading_rad: -3.0, speed_m_s: 0.75 },
-            TestMessage::TrueSlip { right_ratio: 0.1, left_ratio: 0.5 },
+            TestMessage::TrueSlip { right_ratio: 0.1, left_ratio: -0.5 },
+            TestMessage::TrueAdhesion { holding_margin: -0.25, min_normal_load_n: 1234.567 },
+            TestMessage::TrueMotion { lateral_speed_m_s: -0.003, yaw_rate_rad_s: 0.4 },
             TestMessage::SetSlip { target: SlipTarget::Side(Side::Left), ratio: 0.25 },
         ] {
             assert_eq!(TestMessage::decode(&message.encode()), Ok(message));

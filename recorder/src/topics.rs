@@ -224,11 +224,21 @@ pub struct TrackingErrorMessage {
 pub struct SlipMessage {
     pub timestamp: Timestamp,
     /// The controller's estimate p̂ of the slip parameter.
+    #[serde(deserialize_with = "null_as_nan")]
     pub p_hat: f64,
-    /// The true slip parameter, mean of the two sides.
+    /// The true slip parameter, mean of the two sides: infinite while a wheel spins on a robot
+    /// that does not move (JSON has no infinity; it is written as `null`).
+    #[serde(deserialize_with = "null_as_nan")]
     pub p_true: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub true_slip_ratio_right: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub true_slip_ratio_left: f64,
+}
+
+/// JSON writes non-finite numbers as `null`; they read back as NaN, which plots leave out.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
 }
 
 /// Wheels in the paper's eq. 1 order: front-left, front-right, rear-right, rear-left.

@@ -1,0 +1,134 @@
+//! Which plant stands behind the emulated drives: the paper's kinematic model (for checking
+//! the controller against its own equations) or the physical plant (slip that emerges).
+
+use cmor_protocol::robot::{MAGNET_GROUPS, Side, Wheel};
+use serde::{Deserialize, Serialize};
+
+use crate::physics::{AdhesionTruth, PhysicalPlant, PhysicalPlantConfig};
+use crate::plant::{BodyVelocity, KinematicPlant, PlanePose, PlantGeometry, WheelDynamics, WheelState};
+
+/// The `[plant]` table of a scenario, selected by its `model` key.
+#[derive(Debug, Clone, PartialEq, Default, Deserialize, Serialize)]
+#[serde(tag = "model", rename_all = "snake_case")]
+pub enum PlantModel {
+    /// Kinematic, wheels at the demanded speed.
+    #[default]
+    Ideal,
+    /// Kinematic, first-order wheel lag with an acceleration limit.
+    Lagged { time_constant_s: f64, accel_limit_rad_s2: f64 },
+    /// Rigid body on inclined steel with magnets, tyre friction and motors.
+    Physical(Box<PhysicalPlantConfig>),
+}
+
+impl PlantModel {
+    pub fn is_physical(&self) -> bool {
+        matches!(self, Self::Physical(_))
+    }
+
+    /// The plane's tilt, where the plant has one.
+    pub fn tilt_deg(&self) -> Option<f64> {
+        match self {
+            Self::Physical(config) => Some(config.tilt_deg),
+            Self::Ideal | Self::Lagged { .. } => None,
+        }
+    }
+}
+
+/// What a drive reads from its wheel and motor at SYNC.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelReading {
+    pub speed_rad_s: f64,
+    /// As the encoder counts it.
+    pub angle_rad: f64,
+    /// Torque actual (CiA 402 0x6077), ‰ of rated.
+    pub torque_permille: f64,
+}
+
+#[derive(Debug, Clone)]
+pub enum Plant {
+    Kinematic(KinematicPlant),
+    Physical(Box<PhysicalPlant>),
+}
+
+impl Plant {
+    pub fn new(model: &PlantModel, geometry: PlantGeometry, start: PlanePose) -> Result<Self, (String, String)> {
+        Ok(match model {
+            PlantModel::Ideal => Self::Kinematic(KinematicPlant::new(geometry, WheelDynamics::Ideal, start)),
+            &PlantModel::Lagged { time_constant_s, accel_limit_rad_s2 } => {
+                for (key, value) in [("time_constant_s", time_constant_s), ("accel_limit_rad_s2", accel_limit_rad_s2)] {
+                    if !(value > 0.0 && value.is_finite()) {
+                        return Err((key.into(), format!("{value} must be > 0")));
+                    }
+                }
+                Self::Kinematic(KinematicPlant::new(
+                    geometry,
+                    WheelDynamics::Lagged { time_constant_s, accel_limit_rad_s2 },
+                    start,
+                ))
+            }
+            PlantModel::Physical(config) => Self::Physical(Box::new(PhysicalPlant::new((**config).clone(), start)?)),
+        })
+    }
+
+    pub fn pose(&self) -> PlanePose {
+        match self {
+            Self::Kinematic(p) => p.pose(),
+            Self::Physical(p) => p.pose(),
+        }
+    }
+
+    pub fn wheel(&self, wheel: Wheel) -> WheelState {
+        match self {
+            Self::Kinematic(p) => p.wheel(wheel),
+            Self::Physical(p) => p.wheel(wheel),
+        }
+    }
+
+    /// `rated_accel_rad_s2`: the kinematic plant has no torque; its drives report acceleration
+    /// against this as the torque stand-in.
+    pub fn reading(&self, wheel: Wheel, rated_accel_rad_s2: f64) -> WheelReading {
+        match self {
+            Self::Kinematic(p) => {
+                let state = p.wheel(wheel);
+                WheelReading {
+                    speed_rad_s: state.speed_rad_s,
+                    angle_rad: state.angle_rad,
+                    torque_permille: 1000.0 * state.accel_rad_s2 / rated_accel_rad_s2,
+                }
+            }
+            Self::Physical(p) => WheelReading {
+                speed_rad_s: p.wheel(wheel).speed_rad_s,
+                angle_rad: p.encoder_angle_rad(wheel),
+                torque_permille: p.torque_permille(wheel),
+            },
+        }
+    }
+
+    pub fn body_velocity(&self) -> BodyVelocity {
+        match self {
+            Self::Kinematic(p) => p.body_velocity(),
+            Self::Physical(p) => p.body_velocity(),
+        }
+    }
+
+    pub fn physical(&self) -> Option<&PhysicalPlant> {
+        match self {
+            Self::Kinematic(_) => None,
+            Self::Physical(p) => Some(p),
+        }
+    }
+
+    /// The magnets' true pull on a wheel, where the plant models magnets.
+    pub fn magnet_forces_n(&self, wheel: Wheel) -> Option<[f64; MAGNET_GROUPS]> {
+        self.physical().map(|p| p.magnet_forces_n(wheel))
+    }
+
+    /// The physical plant's slip per side; the kinematic plant's comes from its schedule.
+    pub fn emergent_slip_ratio(&self, side: Side) -> Option<f64> {
+        self.physical().map(|p| p.slip_ratio(side))
+    }
+
+    pub fn adhesion(&self) -> Option<AdhesionTruth> {
+        self.physical().map(PhysicalPlant::adhesion)
+    }
+}

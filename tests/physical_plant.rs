@@ -1,0 +1,96 @@
+//! The closed loop on the physical plant: the paper's planes (`scenarios/paper/`), table 6,
+//! and what the plant puts on the test bus.
+
+use std::path::{Path, PathBuf};
+
+use cmor_controller::LawKind;
+use cmor_harness::lockstep::{self, LockstepOptions};
+use cmor_harness::paper_table::{Table6, TableRun};
+use cmor_harness::scenario::{self, ScenarioVariant};
+
+fn paper_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper").join(name)
+}
+
+fn linear_variants() -> Vec<ScenarioVariant> {
+    scenario::load(&paper_file("linear.toml")).unwrap()
+}
+
+fn tilt(variant: &ScenarioVariant) -> f64 {
+    variant.scenario.plant.tilt_deg().expect("a physical plant")
+}
+
+/// The target is stated for table 6's cells (RMS over the four headings of a plane);
+/// single runs are reported beside it, since the horizontal traverses of the steep planes,
+/// where gravity pulls the tyres sideways, come closest to the limit.
+#[test]
+fn the_default_law_meets_the_10_mm_linear_target_on_every_plane_of_table_6() {
+    let mut runs = Vec::new();
+    let mut over_per_run = Vec::new();
+    for variant in linear_variants() {
+        let outcome = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+        assert!(!outcome.metrics.diverged && outcome.metrics.stop_reason.is_none(), "{}", outcome.scenario);
+        for verdict in outcome.verdicts.iter().filter(|v| !v.passed) {
+            over_per_run.push(format!("{}: {}", outcome.scenario, verdict.describe()));
+        }
+        runs.push(TableRun::new(tilt(&variant), &outcome));
+    }
+    println!("single runs over their 10 mm assertion:\n{}", over_per_run.join("\n"));
+    let table = Table6::from_runs(&runs);
+    let cells = &table.cells[cmor_controller::config::LawConfig::default().law.name()];
+    assert_eq!(cells.keys().copied().collect::<Vec<_>>(), [0, 500, 600, 900]);
+    for (plane, cell) in cells {
+        assert_eq!(cell.runs, 4);
+        assert!(cell.rmse_x_m <= 0.010 && cell.rmse_y_m <= 0.010, "plane {}°: {cell:?}", *plane as f64 / 10.0);
+    }
+}
+
+#[test]
+fn the_circle_on_every_plane_is_tracked_without_divergence_by_the_default_law() {
+    for variant in scenario::load(&paper_file("circle.toml")).unwrap() {
+        let outcome = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+        assert!(outcome.passed, "{}: {:?}", outcome.scenario, outcome.verdicts);
+    }
+}
+
+#[test]
+fn slip_estimation_beats_fixed_slip_on_every_plane_in_table_6() {
+    let mut runs = Vec::new();
+    for variant in linear_variants() {
+        for law in [LawKind::PaperFixedSlip, LawKind::Shifted] {
+            let with_law = ScenarioVariant { scenario: variant.scenario.with_law(law), ..variant.clone() };
+            let outcome = lockstep::run(&with_law, LockstepOptions::default()).unwrap();
+            runs.push(TableRun::new(tilt(&variant), &outcome));
+        }
+    }
+    let table = Table6::from_runs(&runs);
+    let without = &table.cells["paper-fixed-slip"];
+    let with = &table.cells["shifted"];
+    for (plane, cell) in with {
+        let baseline = without[plane];
+        assert!(
+            cell.rmse_x_m < baseline.rmse_x_m && cell.rmse_y_m < baseline.rmse_y_m,
+            "plane {}°: shifted {cell:?} against paper-fixed-slip {baseline:?}",
+            *plane as f64 / 10.0
+        );
+    }
+    let text = table.markdown();
+    assert!(text.contains("| x HP | x 50° IP | x 60° IP | x VP |"), "{text}");
+}
+
+#[test]
+fn the_physical_plant_reports_its_adhesion_and_emergent_slip_on_the_test_bus() {
+    let mut variant =
+        linear_variants().into_iter().find(|v| v.name.contains("tilt_deg=90.0,heading_deg=90.0")).unwrap();
+    variant.scenario.duration_s = 4.0;
+    let outcome =
+        lockstep::run(&variant, LockstepOptions { keep_samples: true, ..LockstepOptions::default() }).unwrap();
+    let last = outcome.samples.last().expect("samples kept").truth;
+    let margin = last.holding_margin.expect("the physical plant sends its holding margin");
+    assert!(margin > 0.0 && margin < 1.0, "a vertical wall needs some of the friction: {margin}");
+    assert!(last.min_normal_load_n.is_some_and(|n| n > 0.0));
+    // Climbing and descending a wall, the wheels slip: the truth is not the schedule's zero.
+    let slipped = outcome.samples.iter().any(|s| s.truth.slip_ratio_right.abs() > 1e-3);
+    assert!(slipped, "no emergent slip reported");
+    assert!(outcome.metrics.min_holding_margin.is_some_and(|m| m <= margin));
+}
