@@ -20,8 +20,9 @@ use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;
 use cmor_recorder::mcap_file::{DEFAULT_CHUNK_BYTES, RecordingSummary};
 use cmor_recorder::topics::{
-    ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, LogLevel, LogMessage, MagnetForcesMessage,
-    PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage, WheelsMessage, encode_can_frame,
+    AdhesionMarginMessage, ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, LogLevel, LogMessage,
+    MagnetForcesMessage, PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage, WheelsMessage,
+    encode_can_frame,
 };
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
@@ -381,6 +382,19 @@ impl Writer {
                 true_slip_ratio_left: truth.slip_ratio_left,
             },
         )?;
+        if let (Some(holding_margin), Some(min_normal_load_n)) = (truth.holding_margin, truth.min_normal_load_n) {
+            self.mcap.write(
+                Topic::AdhesionMargin,
+                at,
+                &AdhesionMarginMessage {
+                    timestamp,
+                    holding_margin,
+                    min_normal_load_n,
+                    lateral_speed_m_s: truth.lateral_speed_m_s.unwrap_or(f64::NAN),
+                    yaw_rate_rad_s: truth.yaw_rate_rad_s.unwrap_or(f64::NAN),
+                },
+            )?;
+        }
         self.mcap.write(
             Topic::Wheels,
             at,

@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cmor_recorder::topics::{
-    CycleTimingMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Topic, TrackingErrorMessage, WheelsMessage,
+    AdhesionMarginMessage, CycleTimingMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Topic,
+    TrackingErrorMessage, WheelsMessage,
 };
 use cmor_recorder::{Recording, read_recording};
 use plotters::prelude::*;
@@ -53,6 +54,8 @@ struct RunSignals {
     p_true: Vec<(f64, f64)>,
     wheels: Vec<(Duration, WheelsMessage)>,
     adhesion: Vec<(Duration, MagnetForcesMessage)>,
+    /// The physical plant's holding margin; empty behind the kinematic plant.
+    holding_margin: Vec<(f64, f64)>,
     compute_us: Vec<f64>,
     truncated: Option<String>,
 }
@@ -97,6 +100,13 @@ impl RunSignals {
             p_true: decimate(&slip.iter().map(|(t, s)| (secs(*t), s.p_true)).collect::<Vec<_>>()),
             wheels: decimate(&recording.decode::<WheelsMessage>(Topic::Wheels)?),
             adhesion: recording.decode::<MagnetForcesMessage>(Topic::Adhesion)?,
+            holding_margin: decimate(
+                &recording
+                    .decode::<AdhesionMarginMessage>(Topic::AdhesionMargin)?
+                    .iter()
+                    .map(|(t, m)| (secs(*t), m.holding_margin))
+                    .collect::<Vec<_>>(),
+            ),
             compute_us: recording
                 .decode::<CycleTimingMessage>(Topic::Timing)?
                 .into_iter()
@@ -428,6 +438,18 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
     body += &figure(&line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&wheels), false)?, "plot-wheels");
     let adhesion = adhesion_series(&signals);
     body += &figure(&line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&adhesion), false)?, "plot-adhesion");
+    if !signals.holding_margin.is_empty() {
+        body += &figure(
+            &line_plot(
+                "Holding margin (1 − friction needed / available; < 0 slides)",
+                "t (s)",
+                "margin",
+                &[("holding margin".into(), &signals.holding_margin)],
+                false,
+            )?,
+            "plot-margin",
+        );
+    }
     body += &figure(
         &histogram_plot("Cycle compute time", "µs per cycle (wall clock)", &signals.compute_us)?,
         "plot-timing",

@@ -249,12 +249,18 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
 /// point at the key's own line as well.
 fn with_key_line(text: &str, message: String) -> String {
     let message = message.trim_end().to_string();
-    let Some(key) = message.split("unknown field `").nth(1).and_then(|rest| rest.split('`').next()) else {
-        return message;
+    let quoted = |marker: &str| message.split(marker).nth(1).and_then(|rest| rest.split('`').next());
+    let line = if let Some(key) = quoted("unknown field `") {
+        text.lines().position(|line| line.trim_start().split(['=', ' ']).next() == Some(key)).map(|i| (key, i))
+    } else if let Some(value) = quoted("unknown variant `") {
+        // A misspelt name: the line that sets it as a string.
+        let written = format!("\"{value}\"");
+        text.lines().position(|line| line.split_once('=').is_some_and(|(_, v)| v.trim() == written)).map(|i| (value, i))
+    } else {
+        None
     };
-    let line = text.lines().position(|line| line.trim_start().split(['=', ' ']).next() == Some(key));
     match line {
-        Some(index) if !message.contains(&format!("line {}", index + 1)) => {
+        Some((key, index)) if !message.contains(&format!("line {}", index + 1)) => {
             format!("{message}\n(`{key}` is set at line {})", index + 1)
         }
         _ => message,
@@ -288,10 +294,19 @@ pub fn locate_key(text: &str, dotted: &str) -> Option<usize> {
     };
     let key = key.split('[').next().unwrap_or(&key).to_string();
     let mut current = String::new();
+    // `[[a.b]]` headers are numbered as the errors number them: `a.b[0]`, `a.b[1]`, …
+    let mut array_counts: BTreeMap<String, usize> = BTreeMap::new();
     for (number, line) in text.lines().enumerate() {
         let trimmed = line.trim();
+        if let Some(header) = trimmed.strip_prefix("[[") {
+            let name = header.split("]]").next().unwrap_or("").trim().to_string();
+            let count = array_counts.entry(name.clone()).or_default();
+            current = format!("{name}[{count}]");
+            *count += 1;
+            continue;
+        }
         if let Some(header) = trimmed.strip_prefix('[') {
-            current = header.trim_start_matches('[').split(']').next().unwrap_or("").trim().to_string();
+            current = header.split(']').next().unwrap_or("").trim().to_string();
             continue;
         }
         if let Some((name, _)) = trimmed.split_once('=') {
@@ -311,6 +326,54 @@ pub fn locate_key(text: &str, dotted: &str) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const PHYSICAL: &str = r#"
+name = "wall"
+duration_s = 5.0
+control_period_s = 0.001
+
+[plant]
+model = "physical"
+tilt_deg = 90.0
+
+[[plant.friction.changes]]
+at_s = 3.0
+mu_factor = 0.2
+ramp_s = 2.0
+
+[[plant.friction.changes]]
+at_s = 4.0
+wheels = "left"
+mu_factor = 1.0
+
+[trajectory]
+kind = "line"
+heading_deg = 0.0
+speed_m_s = 0.5
+length_m = 2.0
+"#;
+
+    #[test]
+    fn an_overlapping_fault_change_is_rejected_with_its_line_and_key() {
+        let error = parse(PHYSICAL, Path::new("wall.toml")).unwrap_err();
+        let ScenarioError::Invalid { line, key, reason, .. } = &error else { panic!("{error}") };
+        assert_eq!((line, key.as_str()), (&Some(16), "plant.friction.changes[1].at_s"), "{error}");
+        assert!(reason.contains("before the previous change"), "{reason}");
+    }
+
+    #[test]
+    fn a_misspelt_wheel_set_names_its_line() {
+        let text = PHYSICAL.replace("\"left\"", "\"lefty\"");
+        let error = parse(&text, Path::new("wall.toml")).unwrap_err().to_string();
+        assert!(error.contains("unknown variant `lefty`") && error.contains("set at line 17"), "{error}");
+    }
+
+    #[test]
+    fn a_slip_schedule_on_a_physical_plant_is_rejected() {
+        let text = PHYSICAL.replace("[trajectory]", "[slip]\nright_ratio = 0.1\n\n[trajectory]");
+        let error = parse(&text, Path::new("wall.toml")).unwrap_err().to_string();
+        assert!(error.contains("slip") && error.contains("emerges"), "{error}");
+    }
 
     const MINIMAL: &str = r#"
 name = "circle"

@@ -87,7 +87,17 @@ fn python_reads(path: &Path) -> Option<serde_json::Value> {
 
 #[test]
 fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
+    // The physical plant, so that its adhesion truth is recorded too.
     let (dir, file) = workspace("every-topic", 2.0, "");
+    let physical = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace(
+            "model = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n\n[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n",
+            "model = \"physical\"\ntilt_deg = 60.0\n",
+        )
+        .replace("kind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0", "kind = \"line\"\nheading_deg = 45.0\nspeed_m_s = 0.5\nlength_m = 2.0");
+    assert!(physical.contains("physical") && physical.contains("length_m"), "{physical}");
+    std::fs::write(&file, physical).unwrap();
     let out = dir.join("runs");
     let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
@@ -118,7 +128,7 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
         assert_eq!(entry[1].as_u64().unwrap() as usize, recording.count(topic), "{}", topic.name());
     }
     assert_eq!(found["metadata"]["run"]["project"], "cmor-hil");
-    assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("radius_m = 1.5"));
+    assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("tilt_deg = 60.0"));
 }
 
 /// The run's recording while it is written, once it holds at least `bytes`.

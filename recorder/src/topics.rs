@@ -24,13 +24,15 @@ pub enum Topic {
     Wheels,
     DriveStates,
     Adhesion,
+    /// The physical plant's truth about its hold on the plane; absent behind the kinematic plant.
+    AdhesionMargin,
     ControllerState,
     Timing,
     Log,
 }
 
 impl Topic {
-    pub const ALL: [Topic; 13] = [
+    pub const ALL: [Topic; 14] = [
         Topic::RobotBus,
         Topic::TestBus,
         Topic::ReferencePose,
@@ -41,6 +43,7 @@ impl Topic {
         Topic::Wheels,
         Topic::DriveStates,
         Topic::Adhesion,
+        Topic::AdhesionMargin,
         Topic::ControllerState,
         Topic::Timing,
         Topic::Log,
@@ -58,6 +61,7 @@ impl Topic {
             Topic::Wheels => "/wheels",
             Topic::DriveStates => "/drives",
             Topic::Adhesion => "/adhesion",
+            Topic::AdhesionMargin => "/adhesion/margin",
             Topic::ControllerState => "/controller/state",
             Topic::Timing => "/timing",
             Topic::Log => "/log",
@@ -73,6 +77,7 @@ impl Topic {
             Topic::Wheels => "cmor.Wheels",
             Topic::DriveStates => "cmor.DriveStates",
             Topic::Adhesion => "cmor.MagnetForces",
+            Topic::AdhesionMargin => "cmor.AdhesionMargin",
             Topic::ControllerState => "cmor.ControllerState",
             Topic::Timing => "cmor.CycleTiming",
             Topic::Log => "foxglove.Log",
@@ -90,6 +95,7 @@ impl Topic {
             Topic::Wheels => include_str!("../schemas/cmor.Wheels.json"),
             Topic::DriveStates => include_str!("../schemas/cmor.DriveStates.json"),
             Topic::Adhesion => include_str!("../schemas/cmor.MagnetForces.json"),
+            Topic::AdhesionMargin => include_str!("../schemas/cmor.AdhesionMargin.json"),
             Topic::ControllerState => include_str!("../schemas/cmor.ControllerState.json"),
             Topic::Timing => include_str!("../schemas/cmor.CycleTiming.json"),
             Topic::Log => include_str!("../schemas/foxglove.Log.json"),
@@ -268,6 +274,19 @@ pub struct MagnetForcesMessage {
     pub wheel: String,
     pub group_forces_n: [f64; 3],
     pub total_n: f64,
+}
+
+/// The physical plant's hold on the plane, from the test bus's ground truth.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct AdhesionMarginMessage {
+    pub timestamp: Timestamp,
+    /// `1 − needed/available` in-plane friction to hold against gravity; < 0: it slides.
+    pub holding_margin: f64,
+    /// The least loaded wheel; 0 when one has lifted off.
+    pub min_normal_load_n: f64,
+    /// Side-slip velocity of the body, to its left.
+    pub lateral_speed_m_s: f64,
+    pub yaw_rate_rad_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
