@@ -94,3 +94,15 @@ fn the_physical_plant_reports_its_adhesion_and_emergent_slip_on_the_test_bus() {
     assert!(slipped, "no emergent slip reported");
     assert!(outcome.metrics.min_holding_margin.is_some_and(|m| m <= margin));
 }
+
+#[test]
+fn a_physical_plant_run_is_identical_for_the_same_seed_and_differs_for_another() {
+    let mut variant = scenario::load(&paper_file("circle.toml")).unwrap().pop().unwrap();
+    variant.scenario.duration_s = 3.0;
+    let first = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+    let again = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+    assert_eq!(first.metrics, again.metrics);
+    variant.scenario.seed += 1;
+    let other = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+    assert_ne!(first.metrics.rmse_y_m, other.metrics.rmse_y_m, "the pose noise's seed must matter");
+}
