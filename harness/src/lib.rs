@@ -3,6 +3,7 @@
 
 pub mod assertions;
 pub mod bus_load;
+pub mod campaign;
 pub mod lockstep;
 pub mod log_capture;
 pub mod measure;

@@ -13,7 +13,7 @@ use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::process_run::{self, Buses};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
 use cmor_harness::scenario::{self, ScenarioVariant};
-use cmor_harness::{paper_table, realtime_run, replay, report, report_html};
+use cmor_harness::{campaign, paper_table, realtime_run, replay, report, report_html};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Set by SIGINT/SIGTERM: the current run ends at its next cycle, its files are finished.
@@ -85,6 +85,29 @@ enum Commands {
         #[arg(long)]
         jobs: Option<usize>,
     },
+    /// Run a campaign: every scenario file given and under the folders given, each variant with
+    /// each law, on all cores; prints a summary, writes campaign.json, exits 1 on any failure.
+    /// `harness campaign merge SHARE.json…` joins the shares of a partitioned campaign.
+    #[command(args_conflicts_with_subcommands = true)]
+    Campaign {
+        #[command(subcommand)]
+        merge: Option<CampaignCommand>,
+        /// Scenario files and folders.
+        inputs: Vec<PathBuf>,
+        /// Laws to run each variant with; each scenario's own when absent.
+        #[arg(long, value_delimiter = ',', value_parser = parse_law)]
+        controllers: Vec<LawKind>,
+        /// Run only the K-th of N shares (every N-th run from the K-th), e.g. for a CI matrix.
+        #[arg(long, default_value = "1/1")]
+        partition: campaign::Partition,
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+        /// Record every run (MCAP, candump logs, report).
+        #[arg(long)]
+        record: bool,
+    },
     /// Write report.html for a recorded run folder (done after every `run`).
     Report {
         /// A run's folder (or its recording.mcap).
@@ -98,6 +121,18 @@ enum Commands {
         /// Replay with another law than the recorded one.
         #[arg(long, value_parser = parse_law)]
         law: Option<LawKind>,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum CampaignCommand {
+    /// Join the campaign.json of each share into the summary of the whole campaign.
+    Merge {
+        #[arg(required = true)]
+        shares: Vec<PathBuf>,
+        /// Where the merged campaign.json goes.
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
     },
 }
 
@@ -226,8 +261,10 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                     }
                 }
             }
-            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)).max(1);
-            let table_runs = run_in_parallel(&runs, jobs, &out, record)?;
+            let variants: Vec<ScenarioVariant> = runs.iter().map(|(_, v)| v.clone()).collect();
+            let table_runs = run_in_parallel(&variants, default_jobs(jobs), &out, record, |i, outcome| {
+                paper_table::TableRun::new(runs[i].0, outcome)
+            })?;
             let table = paper_table::Table6::from_runs(&table_runs);
             let text = table.markdown();
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -247,6 +284,29 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
             ))?;
             Ok(failed == 0)
         }
+        Commands::Campaign { merge: Some(CampaignCommand::Merge { shares, out }), .. } => {
+            let mut read = Vec::new();
+            for share in shares {
+                let summary = campaign::CampaignSummary::read(&share)?;
+                read.push((share, summary));
+            }
+            let merged = campaign::CampaignSummary::merge(&read)?;
+            finish_campaign(&merged, &out)
+        }
+        Commands::Campaign { merge: None, inputs, controllers, partition, jobs, out, record } => {
+            if inputs.is_empty() {
+                bail!("campaign: give scenario files or folders (or `merge SHARE.json…`)");
+            }
+            let plan = campaign::plan(&campaign::scenario_files(&inputs)?, &controllers)?;
+            let plan_id = campaign::plan_id(&plan);
+            let share: Vec<&campaign::PlannedRun> = plan.iter().filter(|r| partition.includes(r.index)).collect();
+            let variants: Vec<ScenarioVariant> = share.iter().map(|r| r.variant.clone()).collect();
+            let runs = run_in_parallel(&variants, default_jobs(jobs), &out, record, |i, outcome| {
+                campaign::RunSummary::new(share[i].index, outcome)
+            })?;
+            let summary = campaign::CampaignSummary { plan_id, total_runs: plan.len(), partition, runs };
+            finish_campaign(&summary, &out)
+        }
         Commands::Report { run } => {
             let dir = run_folder(&run);
             let page = report_html::write_report(&dir)?;
@@ -262,16 +322,17 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
     }
 }
 
-/// Run `(tilt, variant)` pairs on `jobs` threads; results in the input's order.
-fn run_in_parallel(
-    runs: &[(f64, ScenarioVariant)],
+/// Run variants on `jobs` threads, keeping `keep(i, outcome)` of each; results in the input's order.
+fn run_in_parallel<T: Send>(
+    runs: &[ScenarioVariant],
     jobs: usize,
     out: &Path,
     record: bool,
-) -> anyhow::Result<Vec<paper_table::TableRun>> {
+    keep: impl Fn(usize, &RunOutcome) -> T + Sync,
+) -> anyhow::Result<Vec<T>> {
     let next = std::sync::atomic::AtomicUsize::new(0);
     let progress = progress_bar(runs.len());
-    let results: Vec<anyhow::Result<Vec<(usize, paper_table::TableRun)>>> = std::thread::scope(|scope| {
+    let results: Vec<anyhow::Result<Vec<(usize, T)>>> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..jobs.min(runs.len()).max(1))
             .map(|_| {
                 scope.spawn(|| {
@@ -281,11 +342,11 @@ fn run_in_parallel(
                         if i >= runs.len() || STOP_REQUESTED.load(Ordering::SeqCst) {
                             return Ok(done);
                         }
-                        let (tilt_deg, variant) = &runs[i];
+                        let variant = &runs[i];
                         progress.set_message(format!("{} / {}", variant.name, variant.scenario.controller.law.name()));
                         let (outcome, _) = run_variant(variant, out, record, &Mode::Lockstep)?;
                         progress.inc(1);
-                        done.push((i, paper_table::TableRun::new(*tilt_deg, &outcome)));
+                        done.push((i, keep(i, &outcome)));
                     }
                 })
             })
@@ -298,7 +359,33 @@ fn run_in_parallel(
         all.extend(result?);
     }
     all.sort_by_key(|(i, _)| *i);
-    Ok(all.into_iter().map(|(_, run)| run).collect())
+    Ok(all.into_iter().map(|(_, kept)| kept).collect())
+}
+
+/// Print a campaign's table and write its campaign.json; `Ok(no failures)`.
+fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::Result<bool> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let path = out.join("campaign.json");
+    std::fs::write(&path, serde_json::to_string_pretty(summary)? + "\n")
+        .with_context(|| format!("writing {}", path.display()))?;
+    let failed = summary.failed();
+    let p = summary.partition;
+    emit(&format!(
+        "{}\ncampaign {}: share {}/{}, {} of {} runs: {} passed, {failed} failed; summary: {}\n",
+        summary.table(),
+        summary.plan_id,
+        p.index,
+        p.count,
+        summary.runs.len(),
+        summary.total_runs,
+        summary.runs.len() - failed,
+        path.display()
+    ))?;
+    Ok(failed == 0)
+}
+
+fn default_jobs(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from)).max(1)
 }
 
 /// A run's folder from the folder itself or a file in it.

@@ -1,0 +1,328 @@
+//! Campaigns: many scenario files and their variants, each with one or more laws, run as one
+//! job with one verdict. A campaign is a numbered list of runs fixed by its inputs, so it can be
+//! split (`--partition K/N` takes every N-th run from the K-th) over machines and the shares
+//! merged into the summary a single machine would have written.
+//!
+//! The summary holds only what the runs decide (no wall times, no host names), so the same
+//! campaign gives the same bytes wherever and however split it ran.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::lockstep::RunOutcome;
+use crate::scenario::{self, ScenarioError, ScenarioVariant};
+use cmor_controller::LawKind;
+
+/// `K/N`: the K-th of N shares, from 1.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Partition {
+    pub index: usize,
+    pub count: usize,
+}
+
+impl Partition {
+    pub const WHOLE: Self = Self { index: 1, count: 1 };
+
+    pub fn includes(self, run: usize) -> bool {
+        run % self.count == self.index - 1
+    }
+}
+
+impl std::str::FromStr for Partition {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        let (k, n) = text.split_once('/').ok_or_else(|| format!("`{text}` is not K/N (e.g. 2/4)"))?;
+        let parse = |s: &str| s.trim().parse::<usize>().map_err(|_| format!("`{text}`: `{s}` is not a whole number"));
+        let (index, count) = (parse(k)?, parse(n)?);
+        if count == 0 || index == 0 || index > count {
+            return Err(format!("`{text}`: K must be in 1..=N and N ≥ 1"));
+        }
+        Ok(Self { index, count })
+    }
+}
+
+/// One run of a campaign, before it runs.
+#[derive(Debug, Clone)]
+pub struct PlannedRun {
+    pub index: usize,
+    pub variant: ScenarioVariant,
+}
+
+/// The campaign's scenario files: the files given, and every `*.toml` under the folders given,
+/// in name order.
+pub fn scenario_files(inputs: &[PathBuf]) -> Result<Vec<PathBuf>, CampaignError> {
+    let mut files = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut found = Vec::new();
+            collect_toml(input, &mut found)?;
+            found.sort();
+            files.extend(found);
+        } else {
+            files.push(input.clone());
+        }
+    }
+    if files.is_empty() {
+        return Err(CampaignError::Empty { inputs: inputs.to_vec() });
+    }
+    Ok(files)
+}
+
+fn collect_toml(dir: &Path, found: &mut Vec<PathBuf>) -> Result<(), CampaignError> {
+    let entries = std::fs::read_dir(dir).map_err(|source| CampaignError::Read { path: dir.to_path_buf(), source })?;
+    for entry in entries {
+        let path = entry.map_err(|source| CampaignError::Read { path: dir.to_path_buf(), source })?.path();
+        if path.is_dir() {
+            collect_toml(&path, found)?;
+        } else if path.extension().is_some_and(|e| e == "toml") {
+            found.push(path);
+        }
+    }
+    Ok(())
+}
+
+/// Every run of the campaign, numbered: files in order, their variants, then the laws (the
+/// scenario's own when `laws` is empty).
+pub fn plan(files: &[PathBuf], laws: &[LawKind]) -> Result<Vec<PlannedRun>, CampaignError> {
+    let mut runs = Vec::new();
+    for file in files {
+        for variant in scenario::load(file)? {
+            if laws.is_empty() {
+                runs.push(variant);
+            } else {
+                for law in laws {
+                    runs.push(ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() });
+                }
+            }
+        }
+    }
+    Ok(runs.into_iter().enumerate().map(|(index, variant)| PlannedRun { index, variant }).collect())
+}
+
+/// A fingerprint of the plan, so that shares of different campaigns are never merged.
+pub fn plan_id(runs: &[PlannedRun]) -> String {
+    // FNV-1a over each run's name and law: stable across platforms and versions.
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for run in runs {
+        for byte in run.variant.name.bytes().chain([0]).chain(run.variant.scenario.controller.law.name().bytes()) {
+            hash = (hash ^ u64::from(byte)).wrapping_mul(0x0100_0000_01b3);
+        }
+    }
+    format!("{hash:016x}-{}", runs.len())
+}
+
+/// What a campaign keeps of one run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSummary {
+    pub index: usize,
+    pub scenario: String,
+    pub source: String,
+    pub law: String,
+    pub seed: u64,
+    pub passed: bool,
+    pub diverged: bool,
+    pub rmse_x_m: f64,
+    pub rmse_y_m: f64,
+    pub max_position_error_m: f64,
+    pub min_holding_margin: Option<f64>,
+    /// `name: value (limit) FAIL` of each failed verdict.
+    pub failures: Vec<String>,
+}
+
+impl RunSummary {
+    pub fn new(index: usize, outcome: &RunOutcome) -> Self {
+        let m = &outcome.metrics;
+        Self {
+            index,
+            scenario: outcome.scenario.clone(),
+            source: outcome.source.clone(),
+            law: outcome.law.clone(),
+            seed: outcome.seed,
+            passed: outcome.passed,
+            diverged: m.diverged,
+            rmse_x_m: m.rmse_x_m,
+            rmse_y_m: m.rmse_y_m,
+            max_position_error_m: m.max_position_error_m,
+            min_holding_margin: m.min_holding_margin,
+            failures: outcome.verdicts.iter().filter(|v| !v.passed).map(|v| v.describe()).collect(),
+        }
+    }
+}
+
+/// A campaign's (or one share's) results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CampaignSummary {
+    pub plan_id: String,
+    pub total_runs: usize,
+    pub partition: Partition,
+    pub runs: Vec<RunSummary>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CampaignError {
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    #[error("{path}: cannot read: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("no scenario files in {inputs:?}")]
+    Empty { inputs: Vec<PathBuf> },
+    #[error("{path}: not a campaign summary: {reason}")]
+    NotASummary { path: PathBuf, reason: String },
+    #[error("{path}: from campaign {found}, the others are from {expected}")]
+    OtherCampaign { path: PathBuf, found: String, expected: String },
+    #[error("run {index} is in {first} and again in {second}")]
+    Duplicate { index: usize, first: PathBuf, second: PathBuf },
+    #[error("the shares miss runs {missing:?} of {total}")]
+    Missing { missing: Vec<usize>, total: usize },
+}
+
+impl CampaignSummary {
+    pub fn failed(&self) -> usize {
+        self.runs.iter().filter(|r| !r.passed).count()
+    }
+
+    /// Join shares into the whole campaign's summary; every run exactly once.
+    pub fn merge(shares: &[(PathBuf, CampaignSummary)]) -> Result<Self, CampaignError> {
+        let Some((_, first)) = shares.first() else {
+            return Err(CampaignError::Missing { missing: Vec::new(), total: 0 });
+        };
+        let mut runs: BTreeMap<usize, (PathBuf, RunSummary)> = BTreeMap::new();
+        for (path, share) in shares {
+            if share.plan_id != first.plan_id {
+                return Err(CampaignError::OtherCampaign {
+                    path: path.clone(),
+                    found: share.plan_id.clone(),
+                    expected: first.plan_id.clone(),
+                });
+            }
+            for run in &share.runs {
+                if let Some((earlier, _)) = runs.get(&run.index) {
+                    return Err(CampaignError::Duplicate {
+                        index: run.index,
+                        first: earlier.clone(),
+                        second: path.clone(),
+                    });
+                }
+                runs.insert(run.index, (path.clone(), run.clone()));
+            }
+        }
+        let missing: Vec<usize> = (0..first.total_runs).filter(|i| !runs.contains_key(i)).collect();
+        if !missing.is_empty() {
+            return Err(CampaignError::Missing { missing, total: first.total_runs });
+        }
+        Ok(Self {
+            plan_id: first.plan_id.clone(),
+            total_runs: first.total_runs,
+            partition: Partition::WHOLE,
+            runs: runs.into_values().map(|(_, run)| run).collect(),
+        })
+    }
+
+    pub fn read(path: &Path) -> Result<Self, CampaignError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| CampaignError::Read { path: path.to_path_buf(), source })?;
+        serde_json::from_str(&text)
+            .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })
+    }
+
+    /// Per scenario file and law: runs, failures, the worst position error and holding margin.
+    pub fn table(&self) -> String {
+        #[derive(Default)]
+        struct Row {
+            runs: usize,
+            failed: usize,
+            worst_error_m: f64,
+            least_margin: Option<f64>,
+        }
+        let mut rows: BTreeMap<(String, String), Row> = BTreeMap::new();
+        for run in &self.runs {
+            let row = rows.entry((run.source.clone(), run.law.clone())).or_default();
+            row.runs += 1;
+            row.failed += usize::from(!run.passed);
+            row.worst_error_m = row.worst_error_m.max(run.max_position_error_m);
+            row.least_margin = match (row.least_margin, run.min_holding_margin) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            };
+        }
+        let mut text = String::from(
+            "| scenario file | law | runs | failed | worst position error (mm) | least holding margin |\n|---|---|---|---|---|---|\n",
+        );
+        for ((source, law), row) in &rows {
+            let margin = row.least_margin.map_or_else(|| "-".into(), |m| format!("{m:.3}"));
+            let _ = writeln!(
+                text,
+                "| {source} | {law} | {} | {} | {:.1} | {margin} |",
+                row.runs,
+                row.failed,
+                row.worst_error_m * 1e3
+            );
+        }
+        for run in self.runs.iter().filter(|r| !r.passed) {
+            let _ = writeln!(text, "FAIL #{} {} ({}): {}", run.index, run.scenario, run.law, run.failures.join("; "));
+        }
+        text
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn partitions_cover_every_run_exactly_once() {
+        let shares: Vec<Partition> = (1..=3).map(|k| format!("{k}/3").parse().unwrap()).collect();
+        for run in 0..10 {
+            assert_eq!(shares.iter().filter(|p| p.includes(run)).count(), 1, "run {run}");
+        }
+    }
+
+    #[test]
+    fn a_bad_partition_says_what_is_wrong() {
+        assert!("0/3".parse::<Partition>().unwrap_err().contains("1..=N"));
+        assert!("2".parse::<Partition>().unwrap_err().contains("K/N"));
+        assert!("a/3".parse::<Partition>().unwrap_err().contains("whole number"));
+    }
+
+    fn summary(partition: Partition, indices: &[usize]) -> CampaignSummary {
+        CampaignSummary {
+            plan_id: "p".into(),
+            total_runs: 3,
+            partition,
+            runs: indices
+                .iter()
+                .map(|&index| RunSummary {
+                    index,
+                    scenario: format!("s{index}"),
+                    source: "a.toml".into(),
+                    law: "shifted".into(),
+                    seed: 1,
+                    passed: true,
+                    diverged: false,
+                    rmse_x_m: 0.001,
+                    rmse_y_m: 0.002,
+                    max_position_error_m: 0.003,
+                    min_holding_margin: None,
+                    failures: Vec::new(),
+                })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn merging_rejects_duplicates_and_gaps() {
+        let a = (PathBuf::from("a.json"), summary("1/2".parse().unwrap(), &[0, 2]));
+        let b = (PathBuf::from("b.json"), summary("2/2".parse().unwrap(), &[1]));
+        let merged = CampaignSummary::merge(&[b.clone(), a.clone()]).unwrap();
+        assert_eq!(merged, summary(Partition::WHOLE, &[0, 1, 2]));
+        assert!(matches!(
+            CampaignSummary::merge(&[a.clone(), a.clone()]),
+            Err(CampaignError::Duplicate { index: 0, .. })
+        ));
+        assert!(matches!(CampaignSummary::merge(&[a]), Err(CampaignError::Missing { .. })));
+    }
+}

@@ -1,0 +1,99 @@
+//! `harness campaign`: a campaign split into shares and merged gives the summary of the
+//! unsplit run, byte for byte; failures set the exit status; bad shares are refused.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
+
+fn harness(args: &[&str]) -> Output {
+    Command::new(HARNESS).args(args).output().expect("harness runs")
+}
+
+/// A folder of two scenario files (one nested), five variants in all.
+fn campaign_dir(test: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("campaign-tests").join(test);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("scenarios/wall")).unwrap();
+    let line = |name: &str, plant: &str, sweep: &str| {
+        format!(
+            "name = \"{name}\"\nduration_s = 1.5\ncontrol_period_s = 0.001\n{plant}\n[trajectory]\nkind = \"line\"\n\
+             heading_deg = 30.0\nspeed_m_s = 0.5\nlength_m = 2.0\n[sweep]\n{sweep}\n"
+        )
+    };
+    std::fs::write(dir.join("scenarios/floor.toml"), line("floor", "", "seed = [1, 2]")).unwrap();
+    std::fs::write(
+        dir.join("scenarios/wall/wall.toml"),
+        line("wall", "[plant]\nmodel = \"physical\"\ntilt_deg = 90.0\n", "\"plant.tilt_deg\" = [50.0, 60.0, 90.0]"),
+    )
+    .unwrap();
+    dir
+}
+
+fn path(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn a_campaign_split_in_three_and_merged_equals_the_unsplit_run() {
+    let dir = campaign_dir("split");
+    let scenarios = dir.join("scenarios");
+    let whole = dir.join("whole");
+    let output = harness(&["campaign", path(&scenarios), "--controllers", "shifted,pid", "--out", path(&whole)]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("10 of 10 runs: 10 passed, 0 failed"), "{stdout}");
+    let mut shares = Vec::new();
+    for k in 1..=3 {
+        let out = dir.join(format!("share{k}"));
+        let partition = format!("{k}/3");
+        let output = harness(&[
+            "campaign",
+            path(&scenarios),
+            "--controllers",
+            "shifted,pid",
+            "--partition",
+            &partition,
+            "--out",
+            path(&out),
+        ]);
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        shares.push(out.join("campaign.json"));
+    }
+    let merged = dir.join("merged");
+    let mut args = vec!["campaign", "merge"];
+    // Shares in any order.
+    args.extend(shares.iter().rev().map(|s| path(s)));
+    args.extend(["--out", path(&merged)]);
+    let output = harness(&args);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let whole_json = std::fs::read(whole.join("campaign.json")).unwrap();
+    assert_eq!(std::fs::read(merged.join("campaign.json")).unwrap(), whole_json);
+    // A share given twice is refused, naming both files.
+    let output = harness(&["campaign", "merge", path(&shares[0]), path(&shares[0]), "--out", path(&merged)]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("again in"),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+#[test]
+fn a_failing_run_fails_the_campaign_and_is_listed() {
+    let dir = campaign_dir("failing");
+    let file = dir.join("scenarios/floor.toml");
+    let text = std::fs::read_to_string(&file).unwrap() + "[assert]\nmax_rmse_y_m = 0.0\n";
+    std::fs::write(&file, text).unwrap();
+    let output = harness(&["campaign", path(&file), "--out", path(&dir.join("runs"))]);
+    assert_eq!(output.status.code(), Some(1));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("FAIL #0 floor[seed=1]") && stdout.contains("max_rmse_y_m"), "{stdout}");
+}
+
+#[test]
+fn a_bad_partition_is_a_clear_cli_error() {
+    let output = harness(&["campaign", "scenarios", "--partition", "4/3"]);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("K must be in 1..=N"));
+}
