@@ -218,6 +218,7 @@ pub struct ControllerConfig {
     /// Control period = SYNC period.
     pub period: Duration,
     pub trajectory: TrajectoryConfig,
+    pub supervisor: crate::supervisor::SupervisorConfig,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -230,6 +231,7 @@ pub struct ControllerConfigError {
 impl ControllerConfig {
     pub fn validate(&self) -> Result<(), ControllerConfigError> {
         let err = |key: &str, reason: String| ControllerConfigError { key: key.to_string(), reason };
+        self.supervisor.validate().map_err(|(key, reason)| ControllerConfigError { key, reason })?;
         if self.period.is_zero() || self.period > Duration::from_millis(100) {
             return Err(err("control_period_s", format!("{:?} is outside (0, 100 ms]", self.period)));
         }

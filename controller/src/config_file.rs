@@ -16,6 +16,7 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
+use crate::supervisor::SupervisorConfig;
 use crate::trajectory::TrajectoryConfig;
 use crate::{ControllerConfig, ControllerConfigError};
 
@@ -33,6 +34,8 @@ pub struct ControllerFile {
     #[serde(default)]
     pub network: NetworkConfig,
     pub trajectory: TrajectoryConfig,
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
 }
 
 impl ControllerFile {
@@ -51,6 +54,7 @@ impl ControllerFile {
             network: self.network,
             period: Duration::from_secs_f64(self.control_period_s),
             trajectory: self.trajectory,
+            supervisor: self.supervisor,
         };
         config.validate()?;
         Ok(config)
@@ -64,6 +68,7 @@ impl ControllerFile {
             controller: config.law,
             network: config.network,
             trajectory: config.trajectory,
+            supervisor: config.supervisor,
         }
     }
 }

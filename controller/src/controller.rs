@@ -26,6 +26,7 @@ use crate::estimator::PoseEstimator;
 use crate::laws::{Law, LawInput};
 use crate::master::{ConfigurationClient, ConfigurationFailure, DriveView};
 use crate::pose::{BodyTwist, Pose, TrackingError};
+use crate::supervisor::{Decision, Observation, Supervisor, SupervisorState, Transition};
 use crate::trajectory::{ReferenceGenerator, ReferenceState};
 use crate::wheel_command::{Saturation, WheelSetpoints};
 
@@ -52,6 +53,32 @@ pub enum StopReason {
     },
     /// The program was asked to stop (SIGINT/SIGTERM).
     Requested,
+    /// The supervisor: no pose fix for this long.
+    PoseLost {
+        age_ms: u32,
+    },
+    /// The supervisor: a wheel's force sensor stopped reporting.
+    ForceSensorSilent {
+        node: u8,
+    },
+    /// The supervisor: the force readings leave too little holding margin on the plane.
+    AdhesionLow {
+        margin_permille: i32,
+    },
+    TrackingErrorTooLarge {
+        error_mm: u32,
+    },
+    SlipTooLarge {
+        p_hat_permille: u32,
+    },
+    /// The supervisor: a force sensor reads beyond any magnet's pull.
+    ForceImplausible {
+        node: u8,
+    },
+    /// The drives were not all enabled in time; `node` is the first that was not.
+    EnableTimedOut {
+        node: u8,
+    },
 }
 
 impl std::fmt::Display for StopReason {
@@ -67,6 +94,17 @@ impl std::fmt::Display for StopReason {
             Self::ConfigurationFailed(failure) => write!(f, "configuration failed: {failure}"),
             Self::EnableFailed { node } => write!(f, "drive 0x{node:02X} could not be enabled"),
             Self::Requested => write!(f, "stop requested"),
+            Self::PoseLost { age_ms } => write!(f, "no pose fix for {age_ms} ms"),
+            Self::ForceSensorSilent { node } => write!(f, "force sensor 0x{node:02X} silent"),
+            Self::AdhesionLow { margin_permille } => {
+                write!(f, "holding margin {:.3} below the limit", f64::from(*margin_permille) / 1e3)
+            }
+            Self::ForceImplausible { node } => write!(f, "force sensor 0x{node:02X} out of range"),
+            Self::EnableTimedOut { node } => write!(f, "drive 0x{node:02X} not enabled in time"),
+            Self::TrackingErrorTooLarge { error_mm } => write!(f, "tracking error {error_mm} mm beyond the limit"),
+            Self::SlipTooLarge { p_hat_permille } => {
+                write!(f, "slip estimate p̂ = {:.3} beyond the limit", f64::from(*p_hat_permille) / 1e3)
+            }
         }
     }
 }
@@ -102,6 +140,7 @@ pub struct Telemetry {
     pub setpoints: WheelSetpoints,
     pub saturation: Saturation,
     pub guarded: bool,
+    pub supervisor: SupervisorState,
 }
 
 /// Counters over the whole run.
@@ -139,6 +178,10 @@ pub struct Controller {
     magnet_forces_n: [[f64; MAGNET_GROUPS]; 4],
     counters: ControllerCounters,
     telemetry: Telemetry,
+    supervisor: Supervisor,
+    /// The time of the latest `tick` or `handle`, for the supervisor's log.
+    now: Duration,
+    enabling_since: Option<Duration>,
 }
 
 impl Controller {
@@ -176,7 +219,11 @@ impl Controller {
                 setpoints: WheelSetpoints::default(),
                 saturation: Saturation::default(),
                 guarded: false,
+                supervisor: SupervisorState::Boot,
             },
+            supervisor: Supervisor::new(config.supervisor),
+            now: Duration::ZERO,
+            enabling_since: None,
             reference,
             tracking_started_at: None,
             p_hat,
@@ -212,15 +259,22 @@ impl Controller {
         self.safe_stop(StopReason::Requested);
     }
 
+    /// The supervisor's changes of state so far.
+    pub fn supervisor_transitions(&self) -> &[Transition] {
+        self.supervisor.transitions()
+    }
+
     fn safe_stop(&mut self, reason: StopReason) {
         if !matches!(self.phase, Phase::SafeStop { .. }) {
             tracing::warn!(%reason, "safe stop");
             self.phase = Phase::SafeStop { reason };
+            self.supervisor.stopped(self.now, &reason);
         }
     }
 
     /// One control cycle at `now`.
     pub fn tick(&mut self, now: Duration) {
+        self.now = now;
         self.counters.cycles += 1;
         self.update_estimate();
         if self.phase != Phase::Configuring {
@@ -242,15 +296,24 @@ impl Controller {
                             .encode(),
                     );
                     self.phase = Phase::Enabling;
+                    self.enabling_since = Some(now);
                 }
                 Ok(()) => {}
             },
             Phase::Enabling => {
+                let enabling_s = now.saturating_sub(self.enabling_since.unwrap_or(now)).as_secs_f64();
+                let not_enabled =
+                    Wheel::ALL.into_iter().find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled));
                 if let Some(wheel) = Wheel::ALL.into_iter().find(|w| self.drive_gave_up(*w)) {
                     self.safe_stop(StopReason::EnableFailed { node: wheel.drive_node().get() });
+                } else if let (true, Some(wheel)) =
+                    (enabling_s > self.supervisor.config().enable_timeout_s, not_enabled)
+                {
+                    self.safe_stop(StopReason::EnableTimedOut { node: wheel.drive_node().get() });
                 } else if self.ready_to_track() {
                     self.phase = Phase::Tracking;
                     self.tracking_started_at = Some(now);
+                    self.supervisor.tracking_started(now);
                     tracing::info!(at = ?now, "tracking started");
                 } else {
                     for wheel in Wheel::ALL {
@@ -273,6 +336,14 @@ impl Controller {
             saturation = output.1;
             guarded = output.2;
             law_error = output.3;
+            let position_error_m = self.estimator.pose().map(|estimate| {
+                let reference = self.reference.state().pose;
+                (reference.x_m - estimate.x_m).hypot(reference.y_m - estimate.y_m)
+            });
+            let seen = Observation { now, magnet_forces_n: &self.magnet_forces_n, position_error_m, p_hat: self.p_hat };
+            if let Decision::Stop(reason) = self.supervisor.check(&seen) {
+                self.safe_stop(reason);
+            }
         }
         if let Phase::SafeStop { .. } = self.phase {
             self.setpoints = WheelSetpoints::default();
@@ -306,6 +377,7 @@ impl Controller {
             setpoints: self.setpoints,
             saturation,
             guarded,
+            supervisor: self.supervisor.state(),
         };
     }
 
@@ -381,6 +453,7 @@ impl Controller {
     /// Take one received frame. Undecodable frames are counted and returned as errors;
     /// frames the controller has no use for are ignored.
     pub fn handle(&mut self, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
+        self.now = now;
         let message = RobotMessage::decode(frame).inspect_err(|_| self.counters.decode_errors += 1)?;
         match message {
             RobotMessage::Heartbeat(heartbeat) => {
@@ -408,13 +481,17 @@ impl Controller {
                 view.position_urad = Some(position.position_actual_urad);
                 view.position_fresh = true;
             }
-            RobotMessage::MagnetForces(forces) => self.magnet_forces_n[forces.wheel.index()] = forces.group_forces_n,
+            RobotMessage::MagnetForces(forces) => {
+                self.magnet_forces_n[forces.wheel.index()] = forces.group_forces_n;
+                self.supervisor.on_forces(forces.wheel, now);
+            }
             RobotMessage::PoseXy(xy) => self.pending_xy = Some(xy),
             RobotMessage::PoseHeading(heading) => match self.pending_xy.take() {
                 Some(xy) => {
                     let measured_at = now.saturating_sub(Duration::from_secs_f64(heading.age_s));
                     self.pending_fixes.push((Pose::new(xy.x_m, xy.y_m, heading.heading_rad), measured_at));
                     self.counters.pose_fixes += 1;
+                    self.supervisor.on_pose_fix(now);
                 }
                 None => self.counters.pose_fixes_unpaired += 1,
             },

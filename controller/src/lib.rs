@@ -11,6 +11,7 @@ pub mod estimator;
 pub mod laws;
 pub mod master;
 pub mod pose;
+pub mod supervisor;
 pub mod trajectory;
 pub mod wheel_command;
 

@@ -21,6 +21,7 @@ use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOpti
 use cmor_protocol::counts::{round_to_i64, to_counts};
 use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
 
+use crate::injection::WheelFaults;
 use crate::plant_model::WheelReading;
 
 /// Device type (0x1000) of a CiA 402 drive.
@@ -65,6 +66,11 @@ pub struct EmulatedDrive {
     consumer: Option<HeartbeatMonitor>,
     error_code: u16,
     boot_sent: bool,
+    // Injected faults (the scenario's timeline).
+    heartbeat_muted: bool,
+    refuses_enable: bool,
+    /// The angle the encoder stuck at.
+    stuck_angle_rad: Option<f64>,
 }
 
 impl EmulatedDrive {
@@ -86,6 +92,9 @@ impl EmulatedDrive {
             consumer: None,
             error_code: codes::NO_ERROR,
             boot_sent: false,
+            heartbeat_muted: false,
+            refuses_enable: false,
+            stuck_angle_rad: None,
         }
     }
 
@@ -122,7 +131,7 @@ impl EmulatedDrive {
             self.nmt = NmtState::PreOperational;
             self.state = State::SwitchOnDisabled; // transition 1 after self-test
         }
-        if self.producer_time_ms > 0 && now >= self.next_heartbeat {
+        if self.producer_time_ms > 0 && now >= self.next_heartbeat && !self.heartbeat_muted {
             out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: self.nmt }).encode());
             self.next_heartbeat = now + Duration::from_millis(u64::from(self.producer_time_ms));
         }
@@ -139,6 +148,14 @@ impl EmulatedDrive {
                 self.state = self.state.on_stop_complete(self.quick_stop);
             }
         }
+    }
+
+    /// The injected faults now active on this drive; `angle_rad` is the encoder's reading now.
+    pub fn set_faults(&mut self, faults: &WheelFaults, angle_rad: f64) {
+        self.heartbeat_muted = faults.drive_heartbeat_muted;
+        self.refuses_enable = faults.drive_refuses_enable;
+        self.stuck_angle_rad =
+            if faults.encoder_stuck { Some(self.stuck_angle_rad.unwrap_or(angle_rad)) } else { None };
     }
 
     /// A fault inside the drive (transition 13) with its EMCY.
@@ -185,6 +202,9 @@ impl EmulatedDrive {
             return;
         }
         self.state = before.on_command(decoded, self.quick_stop);
+        if self.refuses_enable && self.state == State::OperationEnabled && before != State::OperationEnabled {
+            self.state = before;
+        }
         if self.state == State::QuickStopActive && before != State::QuickStopActive {
             self.stop_demand_rad_s = actual_rad_s;
         }
@@ -209,6 +229,11 @@ impl EmulatedDrive {
 
     /// SYNC: apply the latched target, then send TPDO1 and TPDO2 sampled now.
     pub fn on_sync(&mut self, reading: WheelReading, out: &mut VecDeque<Frame>) {
+        let reading = match self.stuck_angle_rad {
+            // A stuck encoder: the drive sees its wheel stand still where it stuck.
+            Some(angle_rad) => WheelReading { speed_rad_s: 0.0, angle_rad, ..reading },
+            None => reading,
+        };
         let actual_rad_s = reading.speed_rad_s;
         if !self.nmt.pdo_allowed() {
             return;

@@ -11,7 +11,9 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{DecodeError, Frame};
 
 use crate::drive::{DriveSettings, EmulatedDrive};
+use crate::faults::Fault;
 use crate::force_sensor::{ForceSensor, ForceSensorConfig};
+use crate::injection::ActiveFaults;
 use crate::noise::NoiseSource;
 use crate::plant::{PlanePose, PlantGeometry};
 use crate::plant_model::{Plant, PlantModel};
@@ -50,6 +52,8 @@ pub struct EmulatorConfig {
     pub seed: u64,
     /// Longest plant integration step; ticks further apart are sub-stepped.
     pub max_substep: Duration,
+    /// The timeline's sensor and device faults (plant faults are in the plant's configuration).
+    pub faults: Vec<Fault>,
 }
 
 impl Default for EmulatorConfig {
@@ -65,6 +69,7 @@ impl Default for EmulatorConfig {
             sync_period: Duration::from_millis(1),
             seed: 0,
             max_substep: Duration::from_millis(1),
+            faults: Vec::new(),
         }
     }
 }
@@ -81,6 +86,8 @@ pub enum EmulatorConfigError {
     Plant { key: String, reason: String },
     #[error("slip: {0}")]
     SlipWithPhysicalPlant(&'static str),
+    #[error("{0}")]
+    Fault(#[from] crate::faults::FaultError),
 }
 
 /// Counters of what the emulator received that it could not use.
@@ -158,12 +165,24 @@ pub struct Emulator {
     stats: EmulatorStats,
     /// When each drive's latest unapplied command arrived.
     command_arrived_at: [Option<Duration>; 4],
+    active_faults: ActiveFaults,
+    /// Whether each drive's injected fault has been raised (once per event).
+    drive_fault_raised: [bool; 4],
 }
 
 impl Emulator {
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
         use crate::slip::SlipSchedule;
         config.slip.validate()?;
+        crate::faults::validate(&config.faults)?;
+        if let Some((index, fault)) = config.faults.iter().enumerate().find(|(_, f)| f.kind.is_plant()) {
+            return Err(crate::faults::FaultError {
+                index,
+                key: "kind",
+                reason: format!("{} is a plant event: give it to faults::apply_to_plant", fault.kind.name()),
+            }
+            .into());
+        }
         config.pose_sensor.validate().map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {
@@ -208,6 +227,8 @@ impl Emulator {
             test_out: VecDeque::new(),
             stats: EmulatorStats::default(),
             command_arrived_at: [None; 4],
+            active_faults: ActiveFaults::default(),
+            drive_fault_raised: [false; 4],
             config,
         })
     }
@@ -273,11 +294,14 @@ impl Emulator {
             let ramp_dt_s = if drive.state().is_stopping() { 0.0 } else { dt.as_secs_f64() };
             drive.tick(now, ramp_dt_s, self.plant.wheel(wheel).speed_rad_s, &mut self.robot_out);
         }
-        for node in &mut self.force_nodes {
-            node.tick(now, &mut self.robot_out);
+        if !self.config.faults.is_empty() {
+            self.apply_faults(now);
         }
-        self.pose_node.tick(now, &mut self.robot_out);
-        self.pose_sensor.sample(now, self.plant.pose());
+        for (node, faults) in self.force_nodes.iter_mut().zip(&self.active_faults.wheels) {
+            node.tick(now, faults.force_node_silent, &mut self.robot_out);
+        }
+        self.pose_node.tick(now, false, &mut self.robot_out);
+        self.pose_sensor.sample(now, self.plant.pose(), &self.active_faults.pose);
         while let Some(fix) = self.pose_sensor.deliver(now) {
             if !self.pose_node.is_operational() {
                 continue;
@@ -292,6 +316,23 @@ impl Emulator {
                 .encode(),
             );
             self.pose_sequence = self.pose_sequence.wrapping_add(1);
+        }
+    }
+
+    fn apply_faults(&mut self, now: Duration) {
+        self.active_faults = ActiveFaults::at(&self.config.faults, now.as_secs_f64());
+        for (i, wheel) in Wheel::ALL.into_iter().enumerate() {
+            let faults = self.active_faults.wheels[i];
+            let reading = self.plant.reading(wheel, self.config.drive.rated_accel_rad_s2);
+            self.drives[i].set_faults(&faults, reading.angle_rad);
+            match faults.drive_fault {
+                Some(code) if !self.drive_fault_raised[i] => {
+                    self.drive_fault_raised[i] = true;
+                    self.drives[i].raise_fault(code, reading.speed_rad_s, &mut self.robot_out);
+                }
+                Some(_) => {}
+                None => self.drive_fault_raised[i] = false,
+            }
         }
     }
 
@@ -378,8 +419,9 @@ impl Emulator {
         let force_due = self.syncs_seen.is_multiple_of(u64::from(self.syncs_per_force_sample));
         self.syncs_seen += 1;
         for ((node, sensor), wheel) in self.force_nodes.iter().zip(&mut self.force_sensors).zip(Wheel::ALL) {
-            if force_due && node.is_operational() {
-                let group_forces_n = sensor.measure(self.plant.magnet_forces_n(wheel));
+            let faults = &self.active_faults.wheels[wheel.index()];
+            if force_due && node.is_operational() && !faults.force_node_silent {
+                let group_forces_n = sensor.measure(self.plant.magnet_forces_n(wheel), faults);
                 self.robot_out
                     .push_back(RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode());
             }

@@ -5,6 +5,7 @@
 use cmor_protocol::robot::MAGNET_GROUPS;
 use serde::{Deserialize, Serialize};
 
+use crate::injection::WheelFaults;
 use crate::noise::NoiseSource;
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
@@ -45,16 +46,34 @@ impl Default for ForceSensorConfig {
 pub struct ForceSensor {
     config: ForceSensorConfig,
     noise: NoiseSource,
+    last: Option<[f64; MAGNET_GROUPS]>,
 }
+
+/// A reading beyond any group's pull: what an out-of-range sensor sends (the PDO saturates it).
+pub const OUT_OF_RANGE_N: f64 = 1e6;
 
 impl ForceSensor {
     pub fn new(config: ForceSensorConfig, noise: NoiseSource) -> Self {
-        Self { config, noise }
+        Self { config, noise, last: None }
     }
 
     /// A reading of each group; `true_forces_n` is `None` where the plant has no magnets.
-    pub fn measure(&mut self, true_forces_n: Option<[f64; MAGNET_GROUPS]>) -> [f64; MAGNET_GROUPS] {
+    /// `faults` are this wheel's active faults (stuck, offset, out of range).
+    pub fn measure(
+        &mut self,
+        true_forces_n: Option<[f64; MAGNET_GROUPS]>,
+        faults: &WheelFaults,
+    ) -> [f64; MAGNET_GROUPS] {
+        if faults.force_out_of_range {
+            return [OUT_OF_RANGE_N; MAGNET_GROUPS];
+        }
+        if let (true, Some(last)) = (faults.force_stuck, self.last) {
+            return last;
+        }
         let truth = true_forces_n.unwrap_or([self.config.nominal_group_force_n; MAGNET_GROUPS]);
-        truth.map(|force| (force + self.config.offset_n + self.noise.gaussian(self.config.noise_n)).max(0.0))
+        let offset = self.config.offset_n + faults.force_offset_n;
+        let reading = truth.map(|force| (force + offset + self.noise.gaussian(self.config.noise_n)).max(0.0));
+        self.last = Some(reading);
+        reading
     }
 }

@@ -6,7 +6,9 @@
 
 pub mod drive;
 mod emulator;
+pub mod faults;
 pub mod force_sensor;
+pub mod injection;
 pub mod noise;
 pub mod physics;
 pub mod plant;

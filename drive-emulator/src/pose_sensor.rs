@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+use crate::injection::PoseFaults;
 use crate::noise::NoiseSource;
 use crate::plant::PlanePose;
 
@@ -78,8 +79,10 @@ pub struct PoseSensor {
     period: Duration,
     latency: Duration,
     next_sample: Duration,
-    in_flight: VecDeque<PoseFix>,
+    /// Fixes measured and when each is due.
+    in_flight: VecDeque<(PoseFix, Duration)>,
     noise: NoiseSource,
+    last_pose: Option<PlanePose>,
 }
 
 impl PoseSensor {
@@ -91,17 +94,31 @@ impl PoseSensor {
             next_sample: Duration::ZERO,
             in_flight: VecDeque::new(),
             noise,
+            last_pose: None,
         }
     }
 
-    /// Sample the true pose if a sample is due at `now`.
-    pub fn sample(&mut self, now: Duration, truth: PlanePose) {
+    /// Sample the true pose if a sample is due at `now`, as the active `faults` distort it.
+    pub fn sample(&mut self, now: Duration, truth: PlanePose, faults: &PoseFaults) {
         if now < self.next_sample {
             return;
         }
+        // Keep the nominal grid even when ticks are coarser than the sensor period.
+        while self.next_sample <= now {
+            self.next_sample += self.period;
+        }
+        if faults.dropout {
+            return;
+        }
+        let due = now + self.latency + Duration::from_secs_f64(faults.extra_latency_s);
+        if let (true, Some(last)) = (faults.freeze, self.last_pose) {
+            self.in_flight.push_back((PoseFix { pose: last, measured_at: now }, due));
+            return;
+        }
+        let sigma = self.config.position_noise_m.hypot(faults.extra_noise_m);
         let mut pose = PlanePose {
-            x_m: truth.x_m + self.noise.gaussian(self.config.position_noise_m),
-            y_m: truth.y_m + self.noise.gaussian(self.config.position_noise_m),
+            x_m: truth.x_m + self.noise.gaussian(sigma) + faults.offset_m[0],
+            y_m: truth.y_m + self.noise.gaussian(sigma) + faults.offset_m[1],
             heading_rad: truth.heading_rad + self.noise.gaussian(self.config.heading_noise_rad),
         };
         // Drawn only when jumps are on, so enabling them does not shift the noise of other runs.
@@ -110,17 +127,14 @@ impl PoseSensor {
             pose.x_m += self.config.jump_m * cos;
             pose.y_m += self.config.jump_m * sin;
         }
-        self.in_flight.push_back(PoseFix { pose, measured_at: now });
-        // Keep the nominal grid even when ticks are coarser than the sensor period.
-        while self.next_sample <= now {
-            self.next_sample += self.period;
-        }
+        self.last_pose = Some(pose);
+        self.in_flight.push_back((PoseFix { pose, measured_at: now }, due));
     }
 
     /// The next fix whose latency has passed by `now`.
     pub fn deliver(&mut self, now: Duration) -> Option<PoseFix> {
-        let ready = self.in_flight.front().is_some_and(|fix| fix.measured_at + self.latency <= now);
-        if ready { self.in_flight.pop_front() } else { None }
+        let ready = self.in_flight.front().is_some_and(|(_, due)| *due <= now);
+        if ready { self.in_flight.pop_front().map(|(fix, _)| fix) } else { None }
     }
 }
 
@@ -135,7 +149,7 @@ mod tests {
         let mut delivered = Vec::new();
         for ms in 0..=200u64 {
             let now = Duration::from_millis(ms);
-            sensor.sample(now, PlanePose { x_m: ms as f64, ..PlanePose::default() });
+            sensor.sample(now, PlanePose { x_m: ms as f64, ..PlanePose::default() }, &PoseFaults::default());
             while let Some(fix) = sensor.deliver(now) {
                 delivered.push((ms, fix.measured_at.as_millis() as u64, fix.pose.x_m));
             }
@@ -150,7 +164,7 @@ mod tests {
         let mut jumps = 0;
         for ms in 0..10_000u64 {
             let now = Duration::from_millis(ms);
-            sensor.sample(now, PlanePose::default());
+            sensor.sample(now, PlanePose::default(), &PoseFaults::default());
             let fix = sensor.deliver(now).unwrap();
             let distance = fix.pose.x_m.hypot(fix.pose.y_m);
             if distance > 0.0 {
@@ -159,5 +173,31 @@ mod tests {
             }
         }
         assert!((850..1150).contains(&jumps), "{jumps} jumps in 10 000 fixes");
+    }
+
+    #[test]
+    fn a_frozen_source_repeats_its_last_fix_and_a_dropout_sends_nothing() {
+        let mut sensor =
+            PoseSensor::new(PoseSensorConfig { rate_hz: 100.0, ..PoseSensorConfig::default() }, NoiseSource::new(1, 1));
+        let mut seen = Vec::new();
+        for ms in (0..60u64).step_by(10) {
+            let faults = PoseFaults { freeze: (20..40).contains(&ms), dropout: ms >= 40, ..PoseFaults::default() };
+            let now = Duration::from_millis(ms);
+            sensor.sample(now, PlanePose { x_m: ms as f64, ..PlanePose::default() }, &faults);
+            while let Some(fix) = sensor.deliver(now) {
+                seen.push((ms, fix.pose.x_m));
+            }
+        }
+        assert_eq!(seen, [(0, 0.0), (10, 10.0), (20, 10.0), (30, 10.0)]);
+    }
+
+    #[test]
+    fn growing_latency_delays_delivery() {
+        let mut sensor =
+            PoseSensor::new(PoseSensorConfig { rate_hz: 100.0, ..PoseSensorConfig::default() }, NoiseSource::new(1, 1));
+        let faults = PoseFaults { extra_latency_s: 0.05, ..PoseFaults::default() };
+        sensor.sample(Duration::ZERO, PlanePose::default(), &faults);
+        assert!(sensor.deliver(Duration::from_millis(49)).is_none());
+        assert!(sensor.deliver(Duration::from_millis(50)).is_some());
     }
 }

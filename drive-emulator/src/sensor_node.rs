@@ -42,7 +42,8 @@ impl SensorNode {
         self.nmt.pdo_allowed()
     }
 
-    pub fn tick(&mut self, now: Duration, out: &mut VecDeque<Frame>) {
+    /// `muted`: the node has gone silent (a fault): no heartbeat, and the emulator sends no PDO.
+    pub fn tick(&mut self, now: Duration, muted: bool, out: &mut VecDeque<Frame>) {
         if !self.boot_sent {
             out.push_back(
                 RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: NmtState::Initialising }).encode(),
@@ -50,7 +51,7 @@ impl SensorNode {
             self.boot_sent = true;
             self.nmt = NmtState::PreOperational;
         }
-        if self.producer_time_ms > 0 && now >= self.next_heartbeat {
+        if self.producer_time_ms > 0 && now >= self.next_heartbeat && !muted {
             out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: self.nmt }).encode());
             self.next_heartbeat = now + Duration::from_millis(u64::from(self.producer_time_ms));
         }

@@ -1,6 +1,6 @@
 //! Pass/fail assertions of a scenario (`[assert]`), and their verdicts on a run's metrics.
-//! Two verdicts are always given: the run reached tracking without a safe stop, and it did
-//! not diverge.
+//! Two verdicts are always given: the run reached tracking without a safe stop (unless the
+//! scenario expects one: a fault the supervisor is to stop for), and it did not diverge.
 
 use serde::{Deserialize, Serialize};
 
@@ -23,6 +23,38 @@ pub struct Assertions {
     pub max_peak_wheel_command_rad_s: Option<f64>,
     /// Physical plant: the holding margin never fell below this.
     pub min_holding_margin: Option<f64>,
+    /// The supervisor's first reaction to the fault timeline. With `safe_stop` the built-in
+    /// `tracked_without_safe_stop` is not given.
+    pub reaction: Option<ExpectedReaction>,
+    /// From the first fault's start to the supervisor's reaction.
+    pub max_detection_s: Option<f64>,
+    /// Path the robot travels after the safe stop.
+    pub max_stop_distance_m: Option<f64>,
+    /// How far it slides downhill once at rest after the safe stop.
+    pub max_slide_m: Option<f64>,
+    /// Whether the run ends in a safe stop (the built-in `tracked_without_safe_stop` is then
+    /// not given).
+    pub ends_in_safe_stop: Option<bool>,
+}
+
+/// What the supervisor is to do about a scenario's faults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExpectedReaction {
+    SafeStop,
+    Degraded,
+    /// Neither degrade nor stop: the fault is within what the controller rides out.
+    None,
+}
+
+impl ExpectedReaction {
+    fn name(self) -> &'static str {
+        match self {
+            Self::SafeStop => "safe_stop",
+            Self::Degraded => "degraded",
+            Self::None => "none",
+        }
+    }
 }
 
 /// One assertion's outcome.
@@ -49,6 +81,9 @@ impl Assertions {
             ("max_final_heading_error_rad", self.max_final_heading_error_rad),
             ("max_final_slip_error", self.max_final_slip_error),
             ("max_peak_wheel_command_rad_s", self.max_peak_wheel_command_rad_s),
+            ("max_detection_s", self.max_detection_s),
+            ("max_stop_distance_m", self.max_stop_distance_m),
+            ("max_slide_m", self.max_slide_m),
         ];
         if let Some(limit) = self.min_holding_margin
             && !(limit <= 1.0 && limit.is_finite())
@@ -66,11 +101,17 @@ impl Assertions {
     }
 
     pub fn check(&self, metrics: &Metrics) -> Vec<Verdict> {
+        let stop_expected = self.reaction == Some(ExpectedReaction::SafeStop) || self.ends_in_safe_stop == Some(true);
         let tracked = metrics.tracking_started_s.is_some() && metrics.stop_reason.is_none();
-        let mut verdicts = vec![
-            Verdict { name: "tracked_without_safe_stop".into(), limit: None, value: None, passed: tracked },
-            Verdict { name: "no_divergence".into(), limit: None, value: None, passed: !metrics.diverged },
-        ];
+        let mut verdicts =
+            vec![Verdict { name: "no_divergence".into(), limit: None, value: None, passed: !metrics.diverged }];
+        // A run that is to stop is judged by its reaction instead.
+        if !stop_expected {
+            verdicts.insert(
+                0,
+                Verdict { name: "tracked_without_safe_stop".into(), limit: None, value: None, passed: tracked },
+            );
+        }
         let mut at_most = |name: &str, limit: Option<f64>, value: Option<f64>| {
             if let Some(limit) = limit {
                 let passed = value.is_some_and(|v| v <= limit);
@@ -91,6 +132,23 @@ impl Assertions {
         at_most("max_final_slip_error", self.max_final_slip_error, when(m.final_slip_error));
         at_most("max_guard_cycles", self.max_guard_cycles.map(|c| c as f64), when(m.guard_cycles as f64));
         at_most("max_peak_wheel_command_rad_s", self.max_peak_wheel_command_rad_s, when(m.peak_wheel_command_rad_s));
+        at_most("max_detection_s", self.max_detection_s, m.detection_s);
+        at_most("max_stop_distance_m", self.max_stop_distance_m, m.stop_distance_m);
+        at_most("max_slide_m", self.max_slide_m, m.slide_after_stop_m);
+        if let Some(expected) = self.ends_in_safe_stop {
+            let stopped = m.stop_reason.is_some();
+            let name = if expected { "ended_in_safe_stop" } else { "ended_without_safe_stop" };
+            verdicts.push(Verdict { name: name.into(), limit: None, value: None, passed: stopped == expected });
+        }
+        if let Some(expected) = self.reaction {
+            let happened = m.reaction.as_deref().unwrap_or("none");
+            verdicts.push(Verdict {
+                name: format!("reaction_{}", expected.name()),
+                limit: None,
+                value: None,
+                passed: happened == expected.name(),
+            });
+        }
         if let Some(limit) = self.min_holding_margin {
             let value = m.min_holding_margin;
             let passed = value.is_some_and(|v| v >= limit);

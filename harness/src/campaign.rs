@@ -129,13 +129,20 @@ pub struct RunSummary {
     pub rmse_y_m: f64,
     pub max_position_error_m: f64,
     pub min_holding_margin: Option<f64>,
+    /// The kinds of the scenario's fault events, and the supervisor's reaction to them.
+    pub faults: Vec<String>,
+    pub reaction: Option<String>,
+    pub detection_s: Option<f64>,
+    pub stop_distance_m: Option<f64>,
     /// `name: value (limit) FAIL` of each failed verdict.
     pub failures: Vec<String>,
 }
 
 impl RunSummary {
-    pub fn new(index: usize, outcome: &RunOutcome) -> Self {
+    pub fn new(index: usize, variant: &ScenarioVariant, outcome: &RunOutcome) -> Self {
         let m = &outcome.metrics;
+        let mut faults: Vec<String> = variant.scenario.faults.iter().map(|f| f.kind.name().to_string()).collect();
+        faults.dedup();
         Self {
             index,
             scenario: outcome.scenario.clone(),
@@ -148,6 +155,10 @@ impl RunSummary {
             rmse_y_m: m.rmse_y_m,
             max_position_error_m: m.max_position_error_m,
             min_holding_margin: m.min_holding_margin,
+            faults,
+            reaction: m.reaction.clone(),
+            detection_s: m.detection_s,
+            stop_distance_m: m.stop_distance_m,
             failures: outcome.verdicts.iter().filter(|v| !v.passed).map(|v| v.describe()).collect(),
         }
     }
@@ -262,10 +273,52 @@ impl CampaignSummary {
                 row.worst_error_m * 1e3
             );
         }
+        #[derive(Default)]
+        struct FaultRow<'a> {
+            runs: usize,
+            failed: usize,
+            worst_detection_s: Option<f64>,
+            worst_stop_distance_m: Option<f64>,
+            reactions: BTreeMap<&'a str, usize>,
+        }
+        let mut by_fault: BTreeMap<&str, FaultRow> = BTreeMap::new();
+        for run in &self.runs {
+            for kind in &run.faults {
+                let row = by_fault.entry(kind).or_default();
+                row.runs += 1;
+                row.failed += usize::from(!run.passed);
+                row.worst_detection_s = max_of(row.worst_detection_s, run.detection_s);
+                row.worst_stop_distance_m = max_of(row.worst_stop_distance_m, run.stop_distance_m);
+                *row.reactions.entry(run.reaction.as_deref().unwrap_or("none")).or_default() += 1;
+            }
+        }
+        if !by_fault.is_empty() {
+            text.push_str("\n| fault kind | runs | failed | reactions | worst detection (ms) | worst stop distance (mm) |\n|---|---|---|---|---|---|\n");
+            let ms = |v: Option<f64>| v.map_or_else(|| "-".into(), |v| format!("{:.0}", v * 1e3));
+            for (kind, row) in &by_fault {
+                let reactions: Vec<String> = row.reactions.iter().map(|(r, n)| format!("{r} ×{n}")).collect();
+                let _ = writeln!(
+                    text,
+                    "| {kind} | {} | {} | {} | {} | {} |",
+                    row.runs,
+                    row.failed,
+                    reactions.join(", "),
+                    ms(row.worst_detection_s),
+                    ms(row.worst_stop_distance_m)
+                );
+            }
+        }
         for run in self.runs.iter().filter(|r| !r.passed) {
             let _ = writeln!(text, "FAIL #{} {} ({}): {}", run.index, run.scenario, run.law, run.failures.join("; "));
         }
         text
+    }
+}
+
+fn max_of(kept: Option<f64>, value: Option<f64>) -> Option<f64> {
+    match (kept, value) {
+        (Some(a), Some(b)) => Some(a.max(b)),
+        (a, b) => a.or(b),
     }
 }
 
@@ -307,6 +360,10 @@ mod tests {
                     rmse_y_m: 0.002,
                     max_position_error_m: 0.003,
                     min_holding_margin: None,
+                    faults: Vec::new(),
+                    reaction: None,
+                    detection_s: None,
+                    stop_distance_m: None,
                     failures: Vec::new(),
                 })
                 .collect(),

@@ -302,7 +302,7 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
             let share: Vec<&campaign::PlannedRun> = plan.iter().filter(|r| partition.includes(r.index)).collect();
             let variants: Vec<ScenarioVariant> = share.iter().map(|r| r.variant.clone()).collect();
             let runs = run_in_parallel(&variants, default_jobs(jobs), &out, record, |i, outcome| {
-                campaign::RunSummary::new(share[i].index, outcome)
+                campaign::RunSummary::new(share[i].index, &share[i].variant, outcome)
             })?;
             let summary = campaign::CampaignSummary { plan_id, total_runs: plan.len(), partition, runs };
             finish_campaign(&summary, &out)
@@ -368,6 +368,8 @@ fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::R
     let path = out.join("campaign.json");
     std::fs::write(&path, serde_json::to_string_pretty(summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
+    let table = out.join("campaign.md");
+    std::fs::write(&table, summary.table()).with_context(|| format!("writing {}", table.display()))?;
     let failed = summary.failed();
     let p = summary.partition;
     emit(&format!(

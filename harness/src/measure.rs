@@ -3,11 +3,13 @@
 
 use std::time::Duration;
 
+use cmor_controller::pose::Pose;
+use cmor_controller::supervisor::SupervisorState;
 use cmor_controller::{ControllerCounters, Phase, Telemetry};
 use cmor_recorder::topics::LogLevel;
 
 use crate::lockstep::{RunOutcome, Sample, Truth};
-use crate::metrics::{Metrics, MetricsAccumulator};
+use crate::metrics::{Metrics, MetricsAccumulator, SupervisorEvent};
 use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
 
@@ -23,6 +25,76 @@ pub struct RunMeasure {
     last_at: Duration,
     min_holding_margin: Option<f64>,
     min_normal_load_n: Option<f64>,
+    reaction: ReactionMeasure,
+}
+
+/// The supervisor's reaction to the fault timeline, from the telemetry's supervisor state.
+#[derive(Debug, Clone, Default)]
+struct ReactionMeasure {
+    fault_start_s: Option<f64>,
+    state: SupervisorState,
+    events: Vec<SupervisorEvent>,
+    detected_at_s: Option<f64>,
+    reaction: Option<SupervisorState>,
+    /// Whether the supervisor has stopped the robot; the path travelled since, until it came
+    /// to rest; where it came to rest, and the most it slid downhill from there.
+    stopped: bool,
+    last_pose: Option<Pose>,
+    stop_distance_m: f64,
+    rest_at: Option<Pose>,
+    slide_m: f64,
+}
+
+/// Below this true speed a stopped robot is at rest.
+const AT_REST_M_S: f64 = 0.005;
+
+impl ReactionMeasure {
+    fn cycle(&mut self, now_s: f64, telemetry: &Telemetry, truth: &Truth) {
+        let state = telemetry.supervisor;
+        if state != self.state {
+            let cause = match telemetry.phase {
+                Phase::SafeStop { reason } => reason.to_string(),
+                _ if state == SupervisorState::Degraded => "pose stale".into(),
+                _ => String::new(),
+            };
+            self.events.push(SupervisorEvent { at_s: now_s, state: state.name().into(), cause });
+            self.state = state;
+            let reacting = matches!(state, SupervisorState::Degraded | SupervisorState::SafeStop);
+            if reacting && self.detected_at_s.is_none() && self.fault_start_s.is_some_and(|start| now_s >= start) {
+                self.detected_at_s = Some(now_s);
+                self.reaction = Some(state);
+            }
+            if state == SupervisorState::SafeStop {
+                self.stopped = true;
+            }
+        }
+        if !self.stopped {
+            return;
+        }
+        let pose = truth.pose;
+        match self.rest_at {
+            None => {
+                if let Some(last) = self.last_pose {
+                    self.stop_distance_m += (pose.x_m - last.x_m).hypot(pose.y_m - last.y_m);
+                }
+                self.last_pose = Some(pose);
+                if truth.speed_m_s.hypot(truth.lateral_speed_m_s.unwrap_or(0.0)) < AT_REST_M_S {
+                    self.rest_at = Some(pose);
+                }
+            }
+            // Downhill is −y in the plane's frame.
+            Some(rest) => self.slide_m = self.slide_m.max(rest.y_m - pose.y_m),
+        }
+    }
+
+    fn finish(&self, metrics: &mut Metrics) {
+        metrics.fault_start_s = self.fault_start_s;
+        metrics.detection_s = self.fault_start_s.zip(self.detected_at_s).map(|(start, at)| at - start);
+        metrics.reaction = self.reaction.map(|r| r.name().to_string());
+        metrics.stop_distance_m = self.stopped.then_some(self.stop_distance_m);
+        metrics.slide_after_stop_m = self.rest_at.map(|_| self.slide_m);
+        metrics.supervisor_events = self.events.clone();
+    }
 }
 
 /// What the end of a run knows besides the cycles: the controller's counters and state, and
@@ -52,6 +124,10 @@ impl RunMeasure {
             diverged: false,
             min_holding_margin: None,
             min_normal_load_n: None,
+            reaction: ReactionMeasure {
+                fault_start_s: cmor_drive_emulator::faults::first_start_s(&variant.scenario.faults),
+                ..ReactionMeasure::default()
+            },
             last_at: Duration::ZERO,
         }
     }
@@ -67,6 +143,7 @@ impl RunMeasure {
         };
         self.min_holding_margin = least(self.min_holding_margin, truth.holding_margin);
         self.min_normal_load_n = least(self.min_normal_load_n, truth.min_normal_load_n);
+        self.reaction.cycle(now.as_secs_f64(), telemetry, truth);
         if telemetry.phase != Phase::Tracking {
             return Ok(());
         }
@@ -110,6 +187,7 @@ impl RunMeasure {
         metrics.diverged = self.diverged;
         metrics.min_holding_margin = self.min_holding_margin;
         metrics.min_normal_load_n = self.min_normal_load_n;
+        self.reaction.finish(metrics);
         metrics.stop_reason = match end.phase {
             Phase::SafeStop { reason } => Some(reason.to_string()),
             _ => None,

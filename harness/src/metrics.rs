@@ -3,7 +3,7 @@
 //! saturation counts, the command peaks, and bus traffic.
 
 use cmor_controller::pose::{Pose, TrackingError};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::bus_load::BusLoadMetrics;
 
@@ -40,12 +40,31 @@ pub struct Metrics {
     /// least wheel normal load seen in the run (0 = a wheel lifted off).
     pub min_holding_margin: Option<f64>,
     pub min_normal_load_n: Option<f64>,
+    /// The fault timeline's first event, and the supervisor's first reaction after it: how
+    /// long it took (detection latency), which state it went to, and, after a safe stop, the
+    /// path the robot travelled until at rest (true speed < 5 mm/s) and the most it slid
+    /// downhill from there.
+    pub fault_start_s: Option<f64>,
+    pub detection_s: Option<f64>,
+    pub reaction: Option<String>,
+    pub stop_distance_m: Option<f64>,
+    pub slide_after_stop_m: Option<f64>,
+    /// Every change of the supervisor's state, with its cause.
+    pub supervisor_events: Vec<SupervisorEvent>,
     pub stop_reason: Option<String>,
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,
     pub decode_errors: u64,
     /// What the robot bus's traffic would cost a real bus at the scenario's bitrate.
     pub bus: BusLoadMetrics,
+}
+
+/// One change of the supervisor's state.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct SupervisorEvent {
+    pub at_s: f64,
+    pub state: String,
+    pub cause: String,
 }
 
 /// Streams per-cycle errors into [`Metrics`] without storing them.

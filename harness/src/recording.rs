@@ -448,6 +448,7 @@ impl Writer {
                 command_speed_m_s: telemetry.command.speed_m_s,
                 command_yaw_rate_rad_s: telemetry.command.yaw_rate_rad_s,
                 guarded: telemetry.guarded,
+                supervisor: telemetry.supervisor.name().into(),
             },
         )?;
         self.mcap.write(

@@ -9,9 +9,11 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cmor_controller::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
+use cmor_controller::supervisor::SupervisorConfig;
 use cmor_controller::trajectory::TrajectoryConfig;
 use cmor_controller::{ControllerConfig, LawKind};
 use cmor_drive_emulator::EmulatorConfig;
+use cmor_drive_emulator::faults::Fault;
 use cmor_drive_emulator::force_sensor::ForceSensorConfig;
 use cmor_drive_emulator::plant::{PlanePose, PlantGeometry};
 use cmor_drive_emulator::plant_model::PlantModel;
@@ -56,9 +58,15 @@ pub struct Scenario {
     pub controller: LawConfig,
     #[serde(default)]
     pub network: NetworkConfig,
+    /// The controller's safety supervisor (see `controller/src/supervisor.rs`).
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
     /// The robot bus a real bench would have: its bitrate, for the bus-load figures.
     #[serde(default)]
     pub bus: BusConfig,
+    /// The fault timeline (`[[faults]]`; see `drive-emulator/src/faults.rs`).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
     #[serde(default)]
     pub metrics: MetricsConfig,
     #[serde(default, rename = "assert")]
@@ -104,19 +112,34 @@ impl Scenario {
             network: self.network,
             period: self.control_period(),
             trajectory: self.trajectory,
+            supervisor: self.supervisor,
         }
+    }
+
+    /// The plant with the timeline's plant events in it, the slip schedule, and the other events.
+    fn plant_with_faults(
+        &self,
+    ) -> Result<(PlantModel, SlipSchedule, Vec<Fault>), cmor_drive_emulator::faults::FaultError> {
+        let (mut plant, mut slip) = (self.plant.clone(), self.slip.clone());
+        let rest = cmor_drive_emulator::faults::apply_to_plant(&self.faults, &mut plant, &mut slip)?;
+        Ok((plant, slip, rest))
     }
 
     pub fn emulator_config(&self) -> EmulatorConfig {
         let start = self.trajectory.start_pose();
+        // A timeline the plant cannot take is reported by `validate`; unconverted, the emulator
+        // refuses it too.
+        let (plant, slip, faults) =
+            self.plant_with_faults().unwrap_or_else(|_| (self.plant.clone(), self.slip.clone(), self.faults.clone()));
         EmulatorConfig {
             geometry: self.plant_geometry.unwrap_or(PlantGeometry {
                 wheel_radius_m: self.robot.wheel_radius_m,
                 half_track_m: self.robot.half_track_m,
                 icr_offset_m: self.robot.icr_offset_m,
             }),
-            plant: self.plant.clone(),
-            slip: self.slip.clone(),
+            plant,
+            slip,
+            faults,
             pose_sensor: self.pose_sensor,
             force_sensor: self.force_sensor,
             initial_pose: PlanePose {
@@ -146,6 +169,7 @@ impl Scenario {
             return Err(("control_period_s".into(), format!("{} s is outside (0, 0.1]", self.control_period_s)));
         }
         self.controller_config().validate().map_err(|e| (e.key, e.reason))?;
+        self.plant_with_faults().map_err(|e| (format!("faults[{}].{}", e.index, e.key), e.reason))?;
         cmor_drive_emulator::Emulator::new(self.emulator_config()).map_err(|e| {
             let text = e.to_string();
             match text.split_once(": ") {

@@ -299,6 +299,8 @@ pub struct ControllerStateMessage {
     pub command_yaw_rate_rad_s: f64,
     /// The paper law's singular-set guard acted this cycle.
     pub guarded: bool,
+    /// The safety supervisor's state: boot, tracking, degraded, safe_stop.
+    pub supervisor: String,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

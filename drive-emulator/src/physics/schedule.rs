@@ -22,6 +22,16 @@ pub enum WheelSet {
 }
 
 impl WheelSet {
+    /// The set of one wheel.
+    pub fn of(wheel: Wheel) -> Self {
+        match wheel {
+            Wheel::FrontLeft => Self::FrontLeft,
+            Wheel::FrontRight => Self::FrontRight,
+            Wheel::RearRight => Self::RearRight,
+            Wheel::RearLeft => Self::RearLeft,
+        }
+    }
+
     pub fn includes(self, wheel: Wheel) -> bool {
         let front = matches!(wheel, Wheel::FrontLeft | Wheel::FrontRight);
         match self {

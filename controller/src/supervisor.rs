@@ -1,0 +1,443 @@
+//! The safety supervisor: what the controller does when something goes wrong on the wall.
+//!
+//! ```text
+//!   Boot ──tracking starts──▶ Tracking ──pose stale > degrade_after──▶ Degraded
+//!     │                          │  ▲                                     │
+//!     │                          │  └────────── pose fixes again ─────────┘
+//!     └──────────── any stop rule ──┴──────────────▶ SafeStop ◀── any stop rule, or pose
+//!                                                               stale > stop_after
+//! ```
+//!
+//! Rules, checked every control cycle while tracking (reaction time: the cycle after the
+//! condition is seen, plus the drives' quick stop):
+//!
+//! | rule | condition | reaction |
+//! |---|---|---|
+//! | pose stale | no pose fix for `pose_degrade_after_s` | Degraded: track on odometry |
+//! | pose lost | no pose fix for `pose_stop_after_s` | SafeStop |
+//! | adhesion low | estimated holding margin `1 − m·g·sin α / (μ·(m·g·cos α + ΣF_magnets))` below `min_holding_margin` on `adhesion_samples` force readings in a row | SafeStop, before the robot slides |
+//! | force sensor silent | no reading from a wheel's force sensor for `force_timeout_s` | SafeStop |
+//! | force implausible | a group reads above `max_plausible_group_force_n` (out of range) | SafeStop |
+//! | enable timeout | the drives not all enabled `enable_timeout_s` after NMT start | SafeStop |
+//! | tracking error | estimated position error beyond `max_tracking_error_m` | SafeStop |
+//! | slip estimate | p̂ beyond `max_p_hat` | SafeStop |
+//! | drive fault, heartbeat loss, drive leaving operation | (the CANopen master's) | SafeStop, all drives quick-stopped |
+//!
+//! SafeStop is final: a robot stopped on a wall is recovered by its operator, not by itself.
+//! (Fault resets are bounded separately, during enabling: see `master::MAX_FAULT_RESETS`.)
+//! The rules that need mission knowledge (the plane's tilt, the error and slip limits) are off
+//! unless configured. Every transition is kept with its time and cause.
+
+use std::time::Duration;
+
+use cmor_protocol::robot::{MAGNET_GROUPS, Wheel};
+use serde::{Deserialize, Serialize};
+
+use crate::controller::StopReason;
+
+/// Standard gravity.
+const GRAVITY_M_S2: f64 = 9.80665;
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SupervisorConfig {
+    pub pose_degrade_after_s: f64,
+    pub pose_stop_after_s: f64,
+    /// The plane the robot is on, as the mission knows it; the adhesion rule is off without it.
+    pub plane_tilt_deg: Option<f64>,
+    /// Robot plus payload.
+    pub robot_mass_kg: f64,
+    /// The friction coefficient the mission plans with (a lower bound of the surface's).
+    pub assumed_mu: f64,
+    pub min_holding_margin: f64,
+    /// Consecutive low readings (of every wheel's sensor) before the adhesion rule fires.
+    pub adhesion_samples: u32,
+    /// A node that still sends heartbeats but no readings (a silent node is caught sooner by
+    /// its heartbeat's 150 ms consumer time).
+    pub force_timeout_s: f64,
+    /// A reading above this is a sensor fault, not adhesion.
+    pub max_plausible_group_force_n: f64,
+    pub enable_timeout_s: f64,
+    pub max_tracking_error_m: Option<f64>,
+    pub max_p_hat: Option<f64>,
+}
+
+impl Default for SupervisorConfig {
+    fn default() -> Self {
+        Self {
+            pose_degrade_after_s: 0.5,
+            pose_stop_after_s: 2.0,
+            plane_tilt_deg: None,
+            robot_mass_kg: 70.0,
+            assumed_mu: 0.5,
+            min_holding_margin: 0.2,
+            adhesion_samples: 3,
+            force_timeout_s: 0.3,
+            max_plausible_group_force_n: 3000.0,
+            enable_timeout_s: 5.0,
+            max_tracking_error_m: None,
+            max_p_hat: None,
+        }
+    }
+}
+
+impl SupervisorConfig {
+    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
+        let key = |k: &str| format!("supervisor.{k}");
+        let positive = [
+            ("pose_degrade_after_s", self.pose_degrade_after_s),
+            ("pose_stop_after_s", self.pose_stop_after_s),
+            ("robot_mass_kg", self.robot_mass_kg),
+            ("assumed_mu", self.assumed_mu),
+            ("force_timeout_s", self.force_timeout_s),
+            ("max_plausible_group_force_n", self.max_plausible_group_force_n),
+            ("enable_timeout_s", self.enable_timeout_s),
+        ];
+        for (name, value) in positive {
+            if !(value > 0.0 && value.is_finite()) {
+                return Err((key(name), format!("{value} must be > 0")));
+            }
+        }
+        if self.pose_stop_after_s < self.pose_degrade_after_s {
+            return Err((key("pose_stop_after_s"), "must not be shorter than pose_degrade_after_s".into()));
+        }
+        if let Some(tilt) = self.plane_tilt_deg
+            && !(0.0..=180.0).contains(&tilt)
+        {
+            return Err((key("plane_tilt_deg"), format!("{tilt} is outside 0..=180")));
+        }
+        if !(self.min_holding_margin < 1.0 && self.min_holding_margin.is_finite()) {
+            return Err((key("min_holding_margin"), format!("{} must be < 1", self.min_holding_margin)));
+        }
+        if self.adhesion_samples == 0 {
+            return Err((key("adhesion_samples"), "must be ≥ 1".into()));
+        }
+        for (name, limit) in [("max_tracking_error_m", self.max_tracking_error_m), ("max_p_hat", self.max_p_hat)] {
+            if let Some(limit) = limit
+                && !(limit > 0.0 && limit.is_finite())
+            {
+                return Err((key(name), format!("{limit} must be > 0")));
+            }
+        }
+        Ok(())
+    }
+
+    /// The holding margin the force readings promise on the configured plane.
+    pub fn estimated_holding_margin(&self, magnet_forces_n: &[[f64; MAGNET_GROUPS]; 4]) -> Option<f64> {
+        let tilt = self.plane_tilt_deg?.to_radians();
+        let weight_n = self.robot_mass_kg * GRAVITY_M_S2;
+        let pull_n: f64 = magnet_forces_n.iter().flatten().sum();
+        let available_n = self.assumed_mu * (weight_n * tilt.cos() + pull_n).max(0.0);
+        let needed_n = weight_n * tilt.sin().abs();
+        Some(if available_n > 0.0 { 1.0 - needed_n / available_n } else { f64::NEG_INFINITY })
+    }
+}
+
+/// The supervisor's state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SupervisorState {
+    #[default]
+    Boot,
+    Tracking,
+    /// Tracking on odometry alone: the pose source is stale.
+    Degraded,
+    SafeStop,
+}
+
+impl SupervisorState {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Boot => "boot",
+            Self::Tracking => "tracking",
+            Self::Degraded => "degraded",
+            Self::SafeStop => "safe_stop",
+        }
+    }
+}
+
+/// One change of state, with what caused it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    pub at_s: f64,
+    pub from: SupervisorState,
+    pub to: SupervisorState,
+    pub cause: String,
+}
+
+/// What the supervisor wants of the controller this cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Decision {
+    Continue,
+    Stop(StopReason),
+}
+
+/// What a cycle shows the supervisor.
+#[derive(Debug, Clone, Copy)]
+pub struct Observation<'a> {
+    pub now: Duration,
+    pub magnet_forces_n: &'a [[f64; MAGNET_GROUPS]; 4],
+    pub position_error_m: Option<f64>,
+    pub p_hat: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct Supervisor {
+    config: SupervisorConfig,
+    state: SupervisorState,
+    last_fix_at: Option<Duration>,
+    force_seen_at: [Option<Duration>; 4],
+    /// Consecutive force readings with a low margin.
+    low_margin_readings: u32,
+    fresh_forces: bool,
+    transitions: Vec<Transition>,
+}
+
+impl Supervisor {
+    pub fn new(config: SupervisorConfig) -> Self {
+        Self {
+            config,
+            state: SupervisorState::Boot,
+            last_fix_at: None,
+            force_seen_at: [None; 4],
+            low_margin_readings: 0,
+            fresh_forces: false,
+            transitions: Vec::new(),
+        }
+    }
+
+    pub fn state(&self) -> SupervisorState {
+        self.state
+    }
+
+    pub fn transitions(&self) -> &[Transition] {
+        &self.transitions
+    }
+
+    pub fn on_pose_fix(&mut self, now: Duration) {
+        self.last_fix_at = Some(now);
+    }
+
+    pub fn on_forces(&mut self, wheel: Wheel, now: Duration) {
+        self.force_seen_at[wheel.index()] = Some(now);
+        self.fresh_forces = true;
+    }
+
+    fn enter(&mut self, to: SupervisorState, now: Duration, cause: String) {
+        if self.state != to {
+            tracing::warn!(from = self.state.name(), to = to.name(), %cause, "supervisor");
+            self.transitions.push(Transition { at_s: now.as_secs_f64(), from: self.state, to, cause });
+            self.state = to;
+        }
+    }
+
+    pub fn config(&self) -> &SupervisorConfig {
+        &self.config
+    }
+
+    pub fn tracking_started(&mut self, now: Duration) {
+        // Staleness counts from the start of tracking, not from boot.
+        self.force_seen_at = self.force_seen_at.map(|seen| seen.or(Some(now)));
+        self.last_fix_at = self.last_fix_at.or(Some(now));
+        self.enter(SupervisorState::Tracking, now, "tracking started".into());
+    }
+
+    /// The controller stopped (by a rule here or by the CANopen master's).
+    pub fn stopped(&mut self, now: Duration, reason: &StopReason) {
+        self.enter(SupervisorState::SafeStop, now, reason.to_string());
+    }
+
+    /// Check every rule; called once per cycle while tracking.
+    pub fn check(&mut self, seen: &Observation<'_>) -> Decision {
+        if !matches!(self.state, SupervisorState::Tracking | SupervisorState::Degraded) {
+            return Decision::Continue;
+        }
+        let c = self.config;
+        let now = seen.now;
+        let since = |at: Option<Duration>| now.saturating_sub(at.unwrap_or(now)).as_secs_f64();
+        let pose_age_s = since(self.last_fix_at);
+        if pose_age_s > c.pose_stop_after_s {
+            return Decision::Stop(StopReason::PoseLost { age_ms: (pose_age_s * 1e3) as u32 });
+        }
+        if pose_age_s > c.pose_degrade_after_s {
+            self.enter(SupervisorState::Degraded, now, format!("no pose fix for {:.0} ms", pose_age_s * 1e3));
+        } else if self.state == SupervisorState::Degraded {
+            self.enter(SupervisorState::Tracking, now, "pose fixes again".into());
+        }
+        if let Some(wheel) = Wheel::ALL.into_iter().find(|w| since(self.force_seen_at[w.index()]) > c.force_timeout_s) {
+            return Decision::Stop(StopReason::ForceSensorSilent { node: wheel.force_sensor_node().get() });
+        }
+        let implausible = seen
+            .magnet_forces_n
+            .iter()
+            .position(|groups| groups.iter().any(|f| !(*f <= c.max_plausible_group_force_n)));
+        if let Some(i) = implausible {
+            return Decision::Stop(StopReason::ForceImplausible { node: Wheel::ALL[i].force_sensor_node().get() });
+        }
+        if std::mem::take(&mut self.fresh_forces)
+            && let Some(margin) = c.estimated_holding_margin(seen.magnet_forces_n)
+        {
+            self.low_margin_readings = if margin < c.min_holding_margin { self.low_margin_readings + 1 } else { 0 };
+            if self.low_margin_readings >= c.adhesion_samples {
+                return Decision::Stop(StopReason::AdhesionLow { margin_permille: (margin * 1e3).max(-1e6) as i32 });
+            }
+        }
+        if let (Some(limit), Some(error)) = (c.max_tracking_error_m, seen.position_error_m)
+            && error > limit
+        {
+            return Decision::Stop(StopReason::TrackingErrorTooLarge { error_mm: (error * 1e3) as u32 });
+        }
+        if let Some(limit) = c.max_p_hat
+            && seen.p_hat > limit
+        {
+            return Decision::Stop(StopReason::SlipTooLarge { p_hat_permille: (seen.p_hat * 1e3) as u32 });
+        }
+        Decision::Continue
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: fn(u64) -> Duration = Duration::from_millis;
+
+    fn started(config: SupervisorConfig) -> Supervisor {
+        let mut supervisor = Supervisor::new(config);
+        supervisor.tracking_started(MS(0));
+        supervisor
+    }
+
+    fn observe(supervisor: &mut Supervisor, at_ms: u64, forces_n: f64) -> Decision {
+        let forces = [[forces_n; MAGNET_GROUPS]; 4];
+        supervisor.check(&Observation {
+            now: MS(at_ms),
+            magnet_forces_n: &forces,
+            position_error_m: Some(0.0),
+            p_hat: 1.0,
+        })
+    }
+
+    fn feed(supervisor: &mut Supervisor, at_ms: u64) {
+        supervisor.on_pose_fix(MS(at_ms));
+        for wheel in Wheel::ALL {
+            supervisor.on_forces(wheel, MS(at_ms));
+        }
+    }
+
+    #[test]
+    fn a_stale_pose_degrades_then_recovers_then_stops_when_it_stays_away() {
+        let mut supervisor = started(SupervisorConfig::default());
+        for ms in (0..=400).step_by(10) {
+            feed(&mut supervisor, ms);
+            assert_eq!(observe(&mut supervisor, ms, 400.0), Decision::Continue);
+        }
+        // Forces keep coming, fixes stop after 400 ms.
+        let mut stop = None;
+        for ms in (410..=3100).step_by(10) {
+            for wheel in Wheel::ALL {
+                supervisor.on_forces(wheel, MS(ms));
+            }
+            if ms == 1000 {
+                assert_eq!(supervisor.state(), SupervisorState::Degraded);
+                supervisor.on_pose_fix(MS(ms));
+            }
+            if let Decision::Stop(reason) = observe(&mut supervisor, ms, 400.0) {
+                stop = Some((ms, reason));
+                break;
+            }
+        }
+        let states: Vec<_> = supervisor.transitions().iter().map(|t| (t.to, (t.at_s * 1e3).round() as u64)).collect();
+        assert_eq!(
+            states,
+            [
+                (SupervisorState::Tracking, 0),
+                (SupervisorState::Degraded, 910),
+                (SupervisorState::Tracking, 1000),
+                (SupervisorState::Degraded, 1510),
+            ]
+        );
+        // 2 s without a fix after the one at 1000 ms.
+        assert_eq!(stop.map(|(ms, _)| ms), Some(3010));
+        assert!(matches!(stop, Some((_, StopReason::PoseLost { .. }))));
+    }
+
+    #[test]
+    fn weak_magnets_on_a_wall_stop_the_robot_after_the_configured_readings() {
+        let config = SupervisorConfig { plane_tilt_deg: Some(90.0), ..SupervisorConfig::default() };
+        // 70 kg on a wall at μ 0.5: 12 groups of 400 N → margin 0.71; of 120 N → 0.05.
+        let strong = config.estimated_holding_margin(&[[400.0; 3]; 4]).unwrap();
+        assert!((strong - (1.0 - 686.5 / 2400.0)).abs() < 1e-3, "{strong}");
+        let mut supervisor = started(config);
+        let mut decisions = Vec::new();
+        for (i, ms) in (10..=50).step_by(10).enumerate() {
+            feed(&mut supervisor, ms);
+            decisions.push(observe(&mut supervisor, ms, if i == 0 { 400.0 } else { 120.0 }));
+        }
+        assert_eq!(&decisions[..3], &[Decision::Continue; 3]);
+        assert!(
+            matches!(decisions[3], Decision::Stop(StopReason::AdhesionLow { margin_permille: 46..=48 })),
+            "{decisions:?}"
+        );
+    }
+
+    #[test]
+    fn the_adhesion_rule_is_off_without_the_planes_tilt() {
+        let mut supervisor = started(SupervisorConfig::default());
+        for ms in (10..=100).step_by(10) {
+            feed(&mut supervisor, ms);
+            assert_eq!(observe(&mut supervisor, ms, 0.0), Decision::Continue);
+        }
+    }
+
+    #[test]
+    fn a_silent_force_sensor_stops_the_robot_after_its_timeout() {
+        let mut supervisor = started(SupervisorConfig::default());
+        let mut stop = None;
+        for ms in (10..=500).step_by(10) {
+            supervisor.on_pose_fix(MS(ms));
+            for wheel in [Wheel::FrontLeft, Wheel::FrontRight, Wheel::RearRight] {
+                supervisor.on_forces(wheel, MS(ms));
+            }
+            if let Decision::Stop(reason) = observe(&mut supervisor, ms, 400.0) {
+                stop = Some((ms, reason));
+                break;
+            }
+        }
+        let rear_left = Wheel::RearLeft.force_sensor_node().get();
+        assert_eq!(stop, Some((310, StopReason::ForceSensorSilent { node: rear_left })));
+    }
+
+    #[test]
+    fn tracking_error_and_slip_limits_stop_when_configured() {
+        let config = SupervisorConfig { max_tracking_error_m: Some(0.1), max_p_hat: Some(2.0), ..Default::default() };
+        let mut supervisor = started(config);
+        feed(&mut supervisor, 10);
+        let forces = [[400.0; MAGNET_GROUPS]; 4];
+        let seen =
+            |error, p_hat| Observation { now: MS(10), magnet_forces_n: &forces, position_error_m: Some(error), p_hat };
+        assert_eq!(supervisor.check(&seen(0.05, 1.5)), Decision::Continue);
+        assert!(matches!(
+            supervisor.check(&seen(0.15, 1.5)),
+            Decision::Stop(StopReason::TrackingErrorTooLarge { error_mm: 150 })
+        ));
+        assert!(matches!(supervisor.check(&seen(0.05, 2.5)), Decision::Stop(StopReason::SlipTooLarge { .. })));
+    }
+
+    #[test]
+    fn an_out_of_range_force_reading_is_a_sensor_fault() {
+        let mut supervisor = started(SupervisorConfig::default());
+        feed(&mut supervisor, 10);
+        let rear_right = Wheel::RearRight.force_sensor_node().get();
+        let mut forces = [[400.0; MAGNET_GROUPS]; 4];
+        forces[Wheel::RearRight.index()][1] = 6553.5;
+        let seen = Observation { now: MS(10), magnet_forces_n: &forces, position_error_m: None, p_hat: 1.0 };
+        assert_eq!(supervisor.check(&seen), Decision::Stop(StopReason::ForceImplausible { node: rear_right }));
+    }
+
+    #[test]
+    fn bad_limits_are_rejected_with_their_key() {
+        let config = SupervisorConfig { pose_stop_after_s: 0.1, ..Default::default() };
+        assert_eq!(config.validate().unwrap_err().0, "supervisor.pose_stop_after_s");
+    }
+}

@@ -1,0 +1,116 @@
+//! Fault injection and the supervisor's reactions: every file in `scenarios/faults/` meets
+//! its own assertions (reaction, detection time, stop distance, slide), and each fault changes
+//! what it should and nothing else.
+
+use std::path::{Path, PathBuf};
+
+use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
+use cmor_harness::scenario::{self, ScenarioVariant};
+
+fn faults_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/faults")
+}
+
+fn load(name: &str) -> ScenarioVariant {
+    scenario::load(&faults_dir().join(name)).unwrap().remove(0)
+}
+
+fn run(variant: &ScenarioVariant) -> RunOutcome {
+    lockstep::run(variant, LockstepOptions::default()).unwrap()
+}
+
+#[test]
+fn every_fault_scenario_meets_its_reaction_assertions() {
+    let mut files: Vec<_> = std::fs::read_dir(faults_dir()).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert!(files.len() >= 12, "{files:?}");
+    let mut failures = Vec::new();
+    for file in &files {
+        for variant in scenario::load(file).unwrap() {
+            assert!(!variant.scenario.faults.is_empty(), "{}: no [[faults]]", file.display());
+            assert!(variant.scenario.assertions.reaction.is_some(), "{}: no reaction asserted", file.display());
+            let outcome = run(&variant);
+            for verdict in outcome.verdicts.iter().filter(|v| !v.passed) {
+                failures.push(format!("{}: {}", outcome.scenario, verdict.describe()));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// The same scenario without its faults.
+fn without_faults(variant: &ScenarioVariant) -> ScenarioVariant {
+    let mut clean = variant.clone();
+    clean.scenario.faults.clear();
+    clean
+}
+
+#[test]
+fn without_the_fault_the_same_run_neither_degrades_nor_stops() {
+    for name in ["drive-fault.toml", "pose-dropout.toml", "force-offset.toml", "adhesion-loss.toml"] {
+        let outcome = run(&without_faults(&load(name)));
+        assert!(
+            outcome.metrics.supervisor_events.iter().all(|e| e.state == "tracking"),
+            "{name}: {:?}",
+            outcome.metrics
+        );
+        assert_eq!(outcome.metrics.stop_reason, None, "{name}");
+    }
+}
+
+#[test]
+fn a_fault_changes_nothing_before_it_starts() {
+    let variant = load("drive-fault.toml");
+    let keep = LockstepOptions { keep_samples: true, ..LockstepOptions::default() };
+    let faulty = lockstep::run(&variant, keep).unwrap();
+    let clean =
+        lockstep::run(&without_faults(&variant), LockstepOptions { keep_samples: true, ..LockstepOptions::default() })
+            .unwrap();
+    let start_s = variant.scenario.faults[0].start_s;
+    let before = |o: &RunOutcome| -> Vec<_> {
+        o.samples.iter().filter(|s| s.controller.at_s < start_s).map(|s| (s.truth.pose.x_m, s.truth.pose.y_m)).collect()
+    };
+    assert_eq!(before(&faulty), before(&clean));
+    assert_ne!(faulty.samples.last().unwrap().truth.pose, clean.samples.last().unwrap().truth.pose);
+}
+
+#[test]
+fn the_drive_fault_is_detected_the_cycle_its_emcy_arrives_and_every_drive_stops() {
+    let outcome = run(&load("drive-fault.toml"));
+    let m = &outcome.metrics;
+    assert!(m.detection_s.is_some_and(|d| d <= 0.002), "{m:?}");
+    assert!(m.stop_reason.as_deref().is_some_and(|r| r.contains("emergency 0x2310")), "{:?}", m.stop_reason);
+    assert_eq!(m.reaction.as_deref(), Some("safe_stop"));
+}
+
+#[test]
+fn a_lost_pose_degrades_at_half_a_second_and_stops_two_seconds_after_the_last_fix() {
+    let outcome = run(&load("pose-lost.toml"));
+    let events = &outcome.metrics.supervisor_events;
+    let at = |state: &str| events.iter().find(|e| e.state == state).map(|e| e.at_s).unwrap();
+    let start_s = 5.0;
+    // The last fix before 5 s is up to one 15 Hz period (67 ms) earlier, delivered 50 ms late.
+    assert!((start_s + 0.5 - 0.12..=start_s + 0.5 + 0.01).contains(&at("degraded")), "{events:?}");
+    assert!((at("safe_stop") - at("degraded") - 1.5).abs() < 0.01, "{events:?}");
+}
+
+#[test]
+fn bad_fault_definitions_are_rejected_with_file_line_and_reason() {
+    let text = std::fs::read_to_string(faults_dir().join("traction-loss.toml")).unwrap();
+    let path = Path::new("traction-loss.toml");
+    let ends_early = text.replace("end_s = 7.0", "end_s = 4.0");
+    let error = scenario::parse(&ends_early, path).unwrap_err().to_string();
+    assert!(error.contains("faults[0].end_s") && error.contains("not after its start"), "{error}");
+    assert!(error.starts_with("traction-loss.toml:"), "{error}");
+    let unknown_target = text.replace("wheels = \"right\"", "wheels = \"middle\"");
+    let error = scenario::parse(&unknown_target, path).unwrap_err().to_string();
+    assert!(error.contains("unknown variant `middle`") && error.contains("line"), "{error}");
+    let doubled = format!(
+        "{text}\n[[faults]]\nkind = \"traction_loss\"\nstart_s = 6.0\nwheels = \"front_right\"\nmu_factor = 0.5\n"
+    );
+    let error = scenario::parse(&doubled, path).unwrap_err().to_string();
+    assert!(error.contains("faults[1].start_s") && error.contains("overlaps faults[0]"), "{error}");
+    let wrong_plant = text.replace("model = \"physical\"", "model = \"ideal\"").replacen("tilt_deg = 90.0\n", "", 1);
+    let error = scenario::parse(&wrong_plant, path).unwrap_err().to_string();
+    assert!(error.contains("needs a physical plant"), "{error}");
+}
