@@ -23,7 +23,7 @@ fn run(variant: &ScenarioVariant) -> RunOutcome {
 fn every_fault_scenario_meets_its_reaction_assertions() {
     let mut files: Vec<_> = std::fs::read_dir(faults_dir()).unwrap().map(|e| e.unwrap().path()).collect();
     files.sort();
-    assert!(files.len() >= 12, "{files:?}");
+    assert!(files.len() >= 18, "{files:?}");
     let mut failures = Vec::new();
     for file in &files {
         for variant in scenario::load(file).unwrap() {
@@ -113,4 +113,31 @@ fn bad_fault_definitions_are_rejected_with_file_line_and_reason() {
     let wrong_plant = text.replace("model = \"physical\"", "model = \"ideal\"").replacen("tilt_deg = 90.0\n", "", 1);
     let error = scenario::parse(&wrong_plant, path).unwrap_err().to_string();
     assert!(error.contains("needs a physical plant"), "{error}");
+}
+
+#[test]
+fn bus_faults_act_on_the_traffic_as_counted_and_only_while_active() {
+    let loss = run(&load("frame-loss.toml"));
+    let counts = loss.metrics.bus_faults.expect("bus faults counted");
+    // 5 % of the frames of the 3 s the event lasts, at the clean run's frame rate.
+    let clean = run(&without_faults(&load("frame-loss.toml")));
+    let frames_per_s = clean.metrics.robot_bus_frames as f64 / clean.simulated_s;
+    let expected = 0.05 * 3.0 * frames_per_s;
+    assert!((counts.lost as f64 - expected).abs() < 0.15 * expected, "{counts:?}, expected about {expected:.0}");
+    assert_eq!(counts.corrupted + counts.delayed + counts.duplicated + counts.babbled, 0);
+    let corruption = run(&load("frame-corruption.toml")).metrics.bus_faults.unwrap();
+    assert!(corruption.corrupted > 0 && corruption.lost == 0, "{corruption:?}");
+    let babble = run(&load("babbling-idiot.toml"));
+    assert_eq!(babble.metrics.bus_faults.unwrap().babbled, 20 * 2000);
+    // Both cores saw the flood as frames they cannot decode.
+    assert!(babble.metrics.decode_errors >= 2 * 20 * 2000, "{}", babble.metrics.decode_errors);
+    assert_eq!(clean.metrics.bus_faults, None);
+}
+
+#[test]
+fn a_real_time_run_refuses_bus_faults_it_cannot_apply() {
+    let mut variant = load("frame-loss.toml");
+    variant.scenario.duration_s = 0.5;
+    let error = cmor_harness::realtime_run::run_realtime(&variant, LockstepOptions::default(), None).unwrap_err();
+    assert!(error.to_string().contains("only the lockstep runner applies"), "{error}");
 }

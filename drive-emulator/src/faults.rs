@@ -19,9 +19,14 @@
 //! | | `encoder_stuck` | `wheels` |
 //! | devices | `drive_fault` | `wheels`, `error_code` (CiA 301 EMCY, e.g. 0x2310 over-current) |
 //! | | `drive_heartbeat_stop`, `drive_refuses_enable`, `force_node_silent` | `wheels` |
+//! | robot bus | `frame_loss`, `frame_duplication`, `frame_reorder`, `frame_corruption` | `rate` (0–1 per frame) |
+//! | | `frame_delay` | `delay_s` |
+//! | | `bus_off` | `node` (its frames stop) |
+//! | | `babbling_idiot` | `id`, `frames_per_cycle` |
 //!
 //! Plant events become the physical plant's friction and adhesion timelines (or the kinematic
-//! plant's slip schedule); sensor and device events act in the emulator while active.
+//! plant's slip schedule); sensor and device events act in the emulator while active; bus
+//! events act on the bus between the two (the harness's, in lockstep).
 
 use serde::{Deserialize, Serialize};
 
@@ -52,6 +57,13 @@ pub enum FaultKind {
     DriveHeartbeatStop,
     DriveRefusesEnable,
     ForceNodeSilent,
+    FrameLoss,
+    FrameDelay,
+    FrameDuplication,
+    FrameReorder,
+    FrameCorruption,
+    BusOff,
+    BabblingIdiot,
 }
 
 impl FaultKind {
@@ -74,6 +86,13 @@ impl FaultKind {
             Self::DriveHeartbeatStop => "drive_heartbeat_stop",
             Self::DriveRefusesEnable => "drive_refuses_enable",
             Self::ForceNodeSilent => "force_node_silent",
+            Self::FrameLoss => "frame_loss",
+            Self::FrameDelay => "frame_delay",
+            Self::FrameDuplication => "frame_duplication",
+            Self::FrameReorder => "frame_reorder",
+            Self::FrameCorruption => "frame_corruption",
+            Self::BusOff => "bus_off",
+            Self::BabblingIdiot => "babbling_idiot",
         }
     }
 
@@ -92,7 +111,25 @@ impl FaultKind {
             Self::ForceOffset => (&["wheels", "offset_n"], &[]),
             Self::DriveFault => (&["wheels", "error_code"], &[]),
             Self::DriveHeartbeatStop | Self::DriveRefusesEnable | Self::ForceNodeSilent => (&["wheels"], &[]),
+            Self::FrameLoss | Self::FrameDuplication | Self::FrameReorder | Self::FrameCorruption => (&["rate"], &[]),
+            Self::FrameDelay => (&["delay_s"], &[]),
+            Self::BusOff => (&["node"], &[]),
+            Self::BabblingIdiot => (&["id", "frames_per_cycle"], &[]),
         }
+    }
+
+    /// Events of these kinds act on the robot bus, not on a node or the plant.
+    pub fn is_bus(self) -> bool {
+        matches!(
+            self,
+            Self::FrameLoss
+                | Self::FrameDelay
+                | Self::FrameDuplication
+                | Self::FrameReorder
+                | Self::FrameCorruption
+                | Self::BusOff
+                | Self::BabblingIdiot
+        )
     }
 
     /// Events of these kinds change the plant's parameters, not the emulator's nodes.
@@ -122,6 +159,11 @@ pub struct Fault {
     pub latency_s: Option<f64>,
     pub offset_n: Option<f64>,
     pub error_code: Option<u16>,
+    pub rate: Option<f64>,
+    pub delay_s: Option<f64>,
+    pub node: Option<u8>,
+    pub id: Option<u16>,
+    pub frames_per_cycle: Option<u32>,
 }
 
 /// What is wrong with an event: its index and key.
@@ -135,7 +177,7 @@ pub struct FaultError {
 
 impl Fault {
     /// Every optional key and whether the event sets it.
-    fn present(&self) -> [(&'static str, bool); 14] {
+    fn present(&self) -> [(&'static str, bool); 19] {
         [
             ("ramp_s", self.ramp_s.is_some()),
             ("wheels", self.wheels.is_some()),
@@ -151,6 +193,11 @@ impl Fault {
             ("latency_s", self.latency_s.is_some()),
             ("offset_n", self.offset_n.is_some()),
             ("error_code", self.error_code.is_some()),
+            ("rate", self.rate.is_some()),
+            ("delay_s", self.delay_s.is_some()),
+            ("node", self.node.is_some()),
+            ("id", self.id.is_some()),
+            ("frames_per_cycle", self.frames_per_cycle.is_some()),
         ]
     }
 
@@ -206,6 +253,21 @@ impl Fault {
         in_range("sigma_m", self.sigma_m, &|v| v >= 0.0, "a standard deviation ≥ 0")?;
         in_range("latency_s", self.latency_s, &|v| v >= 0.0, "a latency ≥ 0")?;
         in_range("offset_n", self.offset_n, &|_| true, "a force")?;
+        in_range("rate", self.rate, &|v| (0.0..=1.0).contains(&v), "a rate in 0..=1")?;
+        in_range("delay_s", self.delay_s, &|v| (0.0..=1.0).contains(&v), "a delay in 0..=1 s")?;
+        if let Some(node) = self.node
+            && !(1..=127).contains(&node)
+        {
+            return Err(err("node", format!("{node} is not a CANopen node id (1..=127)")));
+        }
+        if let Some(id) = self.id
+            && id > 0x7FF
+        {
+            return Err(err("id", format!("0x{id:X} is not an 11-bit identifier")));
+        }
+        if self.frames_per_cycle == Some(0) {
+            return Err(err("frames_per_cycle", "must be ≥ 1".into()));
+        }
         if let Some(group) = self.group
             && group >= cmor_protocol::robot::MAGNET_GROUPS
         {
@@ -223,6 +285,7 @@ impl Fault {
         let ends = |f: &Fault| f.end_s.unwrap_or(f64::INFINITY) + f.ramp();
         let overlap = self.start_s < ends(other) && other.start_s < ends(self);
         let shared = match (self.wheels, other.wheels, self.side, other.side) {
+            _ if self.node.is_some() && other.node.is_some() => self.node == other.node,
             (Some(a), Some(b), _, _) => Wheel::ALL.iter().any(|w| a.includes(*w) && b.includes(*w)),
             (_, _, Some(a), Some(b)) => a == b || a == SlipSide::Both || b == SlipSide::Both,
             _ => true,
@@ -370,6 +433,11 @@ mod tests {
             latency_s: None,
             offset_n: None,
             error_code: None,
+            rate: None,
+            delay_s: None,
+            node: None,
+            id: None,
+            frames_per_cycle: None,
         }
     }
 

@@ -2,6 +2,7 @@
 //! assertions and the tables that report them.
 
 pub mod assertions;
+pub mod bus_faults;
 pub mod bus_load;
 pub mod campaign;
 pub mod lockstep;

@@ -20,6 +20,7 @@ use serde::Serialize;
 use cmor_recorder::topics::LogLevel;
 
 use crate::assertions::Verdict;
+use crate::bus_faults::{BusFaultCounts, BusFaults};
 use crate::bus_load::{BusLoad, BusLoadMetrics};
 use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::metrics::Metrics;
@@ -170,6 +171,21 @@ pub enum RunError {
     Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
     #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },
+    #[error(
+        "{scenario}: faults[{index}] ({kind}) is a bus event, which only the lockstep runner applies \
+         (the fault gateway between two vcan buses is not built yet)"
+    )]
+    BusFaultNeedsLockstep { scenario: String, index: usize, kind: &'static str },
+}
+
+/// Refuse a scenario with bus events in a runner that cannot apply them.
+pub fn refuse_bus_faults(variant: &ScenarioVariant) -> Result<(), RunError> {
+    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.kind.is_bus()) {
+        Some((index, fault)) => {
+            Err(RunError::BusFaultNeedsLockstep { scenario: variant.name.clone(), index, kind: fault.kind.name() })
+        }
+        None => Ok(()),
+    }
 }
 
 /// The two cores a scenario describes, as every runner starts them.
@@ -207,6 +223,10 @@ pub struct Lockstep {
     /// Frames put on either bus since the last [`Lockstep::take_tapped`], when tapping.
     tapped: Option<Vec<TappedFrame>>,
     bus_load: BusLoad,
+    /// The timeline's bus events, between the cores; frames they release come from `fault_port`.
+    bus_faults: Option<BusFaults>,
+    fault_port: EndpointId,
+    faulted: Vec<cmor_protocol::Frame>,
 }
 
 impl Lockstep {
@@ -216,6 +236,7 @@ impl Lockstep {
         let mut robot_bus = MemoryBus::new();
         let controller_port = robot_bus.attach();
         let emulator_port = robot_bus.attach();
+        let fault_port = robot_bus.attach();
         let mut test_bus = MemoryBus::new();
         let emulator_test_port = test_bus.attach();
         let harness_test_port = test_bus.attach();
@@ -232,6 +253,9 @@ impl Lockstep {
             silenced: None,
             tapped: None,
             bus_load: BusLoad::new(scenario.bus, scenario.control_period()),
+            bus_faults: BusFaults::new(&scenario.faults, scenario.seed),
+            fault_port,
+            faulted: Vec::new(),
         })
     }
 
@@ -287,11 +311,43 @@ impl Lockstep {
         (self.emulator.handle(BusKind::Robot, &frame, now), self.controller.handle(&frame, now))
     }
 
+    /// What the bus faults did so far; `None` without bus events.
+    pub fn bus_fault_counts(&self) -> Option<BusFaultCounts> {
+        self.bus_faults.as_ref().map(|f| f.counts)
+    }
+
+    /// Put a core's frame on the robot bus through the bus faults, if any.
+    fn send_robot(&mut self, port: EndpointId, source: FrameSource, now: Duration, frame: cmor_protocol::Frame) {
+        let Some(faults) = self.bus_faults.as_mut() else {
+            self.record(BusKind::Robot, source, now, frame);
+            self.robot_bus.send(port, now, frame);
+            return;
+        };
+        let mut passed = std::mem::take(&mut self.faulted);
+        faults.pass(frame, now, &mut passed);
+        for frame in passed.drain(..) {
+            self.record(BusKind::Robot, source, now, frame);
+            self.robot_bus.send(port, now, frame);
+        }
+        self.faulted = passed;
+    }
+
+    /// Frames the bus faults release now (delayed, held, babbled).
+    fn release_faulted(&mut self, now: Duration) {
+        let Some(faults) = self.bus_faults.as_mut() else { return };
+        let mut due = std::mem::take(&mut self.faulted);
+        faults.due(now, &mut due);
+        for frame in due.drain(..) {
+            self.record(BusKind::Robot, FrameSource::Injected, now, frame);
+            self.robot_bus.send(self.fault_port, now, frame);
+        }
+        self.faulted = due;
+    }
+
     fn flush_controller(&mut self, now: Duration) {
         while let Some(frame) = self.controller.poll_transmit() {
             if self.silenced != Some(Silence::Controller) {
-                self.record(BusKind::Robot, FrameSource::Controller, now, frame);
-                self.robot_bus.send(self.controller_port, now, frame);
+                self.send_robot(self.controller_port, FrameSource::Controller, now, frame);
             }
         }
     }
@@ -299,11 +355,13 @@ impl Lockstep {
     fn flush_emulator(&mut self, now: Duration) {
         while let Some(outgoing) = self.emulator.poll_transmit() {
             match outgoing.bus {
-                BusKind::Robot if self.silenced == Some(Silence::Emulator) => continue,
-                BusKind::Robot => self.robot_bus.send(self.emulator_port, now, outgoing.frame),
-                BusKind::Test => self.test_bus.send(self.emulator_test_port, now, outgoing.frame),
+                BusKind::Robot if self.silenced == Some(Silence::Emulator) => {}
+                BusKind::Robot => self.send_robot(self.emulator_port, FrameSource::Emulator, now, outgoing.frame),
+                BusKind::Test => {
+                    self.test_bus.send(self.emulator_test_port, now, outgoing.frame);
+                    self.record(BusKind::Test, FrameSource::Emulator, now, outgoing.frame);
+                }
             }
-            self.record(outgoing.bus, FrameSource::Emulator, now, outgoing.frame);
         }
     }
 
@@ -312,6 +370,7 @@ impl Lockstep {
         self.controller.tick(now);
         self.flush_controller(now);
         self.emulator.tick(now);
+        self.release_faulted(now);
         let mut rounds = 0;
         loop {
             self.flush_emulator(now);
@@ -332,6 +391,8 @@ impl Lockstep {
             while let Some(carried) = self.robot_bus.receive(self.controller_port) {
                 let _ = self.controller.handle(&carried.frame, now);
             }
+            // The fault insertion point hears the bus too; it has no use for what it hears.
+            while self.robot_bus.receive(self.fault_port).is_some() {}
             while let Some(carried) = self.test_bus.receive(self.harness_test_port) {
                 if let Ok(message) = TestMessage::decode(&carried.frame) {
                     self.truth.apply(message);
@@ -427,5 +488,6 @@ pub fn run_recorded(
     let simulated = measure.last_at();
     let mut metrics = measure.metrics(scenario.control_period_s, &end);
     metrics.bus = lockstep.bus_load();
+    metrics.bus_faults = lockstep.bus_fault_counts();
     Ok(outcome(variant, metrics, simulated, interrupted, samples, recorder))
 }

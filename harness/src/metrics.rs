@@ -51,6 +51,8 @@ pub struct Metrics {
     pub slide_after_stop_m: Option<f64>,
     /// Every change of the supervisor's state, with its cause.
     pub supervisor_events: Vec<SupervisorEvent>,
+    /// What the timeline's bus events did to the robot bus's traffic (lockstep).
+    pub bus_faults: Option<crate::bus_faults::BusFaultCounts>,
     pub stop_reason: Option<String>,
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,

@@ -44,6 +44,8 @@ pub struct Buses {
 pub enum ProcessRunError {
     #[error(transparent)]
     Bus(#[from] SocketCanError),
+    #[error(transparent)]
+    Setup(#[from] crate::lockstep::RunError),
     #[error("{program} is not next to the harness ({path}); build it: cargo build --release --workspace")]
     MissingProgram { program: &'static str, path: PathBuf },
     #[error("{path}: {source}")]
@@ -239,6 +241,7 @@ pub fn run_on_buses(
     run_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, ProcessRunError> {
+    crate::lockstep::refuse_bus_faults(variant)?;
     let scenario = &variant.scenario;
     let controller_toml = run_dir.join("controller.toml");
     let scenario_toml = run_dir.join("scenario.toml");

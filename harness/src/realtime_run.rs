@@ -130,6 +130,7 @@ pub fn run_realtime(
 ) -> Result<RunOutcome, RealTimeError> {
     let scenario = &variant.scenario;
     let name = variant.name.clone();
+    crate::lockstep::refuse_bus_faults(variant)?;
     let (controller, emulator) = cores(variant)?;
     let period = scenario.control_period();
     let duration = Duration::from_secs_f64(scenario.duration_s);

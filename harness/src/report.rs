@@ -39,6 +39,13 @@ const ROWS: &[Row] = &[
         (Some(distance), Some(slide)) => format!("{:.1} / {:.1}", distance * 1e3, slide * 1e3),
         _ => "-".into(),
     }),
+    ("bus faults", |o| match o.metrics.bus_faults {
+        Some(c) => format!(
+            "lost {}, corrupted {}, delayed {}, duplicated {}, reordered {}, babbled {}",
+            c.lost, c.corrupted, c.delayed, c.duplicated, c.reordered, c.babbled
+        ),
+        None => "-".into(),
+    }),
     ("least holding margin", |o| o.metrics.min_holding_margin.map_or_else(|| "-".into(), |m| format!("{m:.3}"))),
     ("least wheel load (N)", |o| o.metrics.min_normal_load_n.map_or_else(|| "-".into(), |n| format!("{n:.0}"))),
     ("safe stop", |o| o.metrics.stop_reason.clone().unwrap_or_else(|| "-".into())),
