@@ -141,3 +141,28 @@ fn a_real_time_run_refuses_bus_faults_it_cannot_apply() {
     let error = cmor_harness::realtime_run::run_realtime(&variant, LockstepOptions::default(), None).unwrap_err();
     assert!(error.to_string().contains("only the lockstep runner applies"), "{error}");
 }
+
+#[test]
+fn the_innovation_gate_is_what_keeps_a_pose_jump_out() {
+    let gated = load("pose-jump.toml");
+    let with_gate = run(&gated);
+    assert!(with_gate.metrics.pose_fixes_rejected >= 3, "{}", with_gate.metrics.pose_fixes_rejected);
+    let mut open = gated.clone();
+    open.scenario.supervisor.max_pose_innovation_m = None;
+    let without = run(&open);
+    assert_eq!(without.metrics.pose_fixes_rejected, 0);
+    // The jump's 0.3 s of 40 cm fixes pull the robot off; the gate keeps most of that out.
+    let (gated_m, open_m) = (with_gate.metrics.max_position_error_m, without.metrics.max_position_error_m);
+    assert!(open_m > 1.5 * gated_m, "error {open_m} m without the gate, {gated_m} m with it");
+}
+
+#[test]
+fn a_frozen_localisation_is_caught_by_its_repeated_fixes() {
+    let outcome = run(&load("pose-freeze.toml"));
+    assert!(outcome.metrics.pose_fixes_rejected > 10, "{}", outcome.metrics.pose_fixes_rejected);
+    assert!(
+        outcome.metrics.stop_reason.as_deref().is_some_and(|r| r.contains("no pose fix")),
+        "{:?}",
+        outcome.metrics.stop_reason
+    );
+}

@@ -22,7 +22,7 @@ use cmor_protocol::{DecodeError, Frame};
 use serde::Serialize;
 
 use crate::config::{ControllerConfig, ControllerConfigError};
-use crate::estimator::PoseEstimator;
+use crate::estimator::{FixOutcome, PoseEstimator};
 use crate::laws::{Law, LawInput};
 use crate::master::{ConfigurationClient, ConfigurationFailure, DriveView};
 use crate::pose::{BodyTwist, Pose, TrackingError};
@@ -153,6 +153,8 @@ pub struct ControllerCounters {
     pub decode_errors: u64,
     pub pose_fixes: u64,
     pub pose_fixes_unpaired: u64,
+    /// Fixes beyond the estimator's innovation gate.
+    pub pose_fixes_rejected: u64,
     pub emergencies: u64,
 }
 
@@ -203,7 +205,7 @@ impl Controller {
             next_heartbeat_at: Duration::ZERO,
             sync_counter: SyncCounter::new(config.network.sync_counter_overflow),
             last_sync_at: None,
-            estimator: PoseEstimator::new(config.model),
+            estimator: PoseEstimator::new(config.model).with_innovation_gate(config.supervisor.max_pose_innovation_m),
             pending_xy: None,
             pending_fixes: Vec::new(),
             law: Law::new(&config.law, &config.model),
@@ -441,7 +443,11 @@ impl Controller {
             }
         }
         for (fix, measured_at) in self.pending_fixes.drain(..) {
-            self.estimator.on_fix(fix, measured_at);
+            match self.estimator.on_fix(fix, measured_at) {
+                FixOutcome::Applied => self.supervisor.on_pose_fix(self.now),
+                FixOutcome::Rejected { .. } | FixOutcome::Frozen => self.counters.pose_fixes_rejected += 1,
+                FixOutcome::TooOld => {}
+            }
         }
     }
 
@@ -491,7 +497,6 @@ impl Controller {
                     let measured_at = now.saturating_sub(Duration::from_secs_f64(heading.age_s));
                     self.pending_fixes.push((Pose::new(xy.x_m, xy.y_m, heading.heading_rad), measured_at));
                     self.counters.pose_fixes += 1;
-                    self.supervisor.on_pose_fix(now);
                 }
                 None => self.counters.pose_fixes_unpaired += 1,
             },

@@ -3,7 +3,9 @@
 //!
 //! A fix measured at `t_fix` arrives later. The estimator keeps the odometry poses of the last
 //! second; on a fix it replays the odometry motion since `t_fix` on top of it
-//! (`estimate = fix ⊕ odom(t_fix)⁻¹ ⊕ odom(now)`), so latency does not pull the estimate back.
+//! (`estimate = fix ⊕ odom(t_fix)⁻¹ ⊕ odom(now)`), so latency does not pull the estimate back. A fix farther from the estimate than the
+//! innovation gate is rejected as an outlier (an AMCL jump, a frozen localisation the robot has
+//! driven away from); the supervisor stops a robot whose fixes stay rejected.
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -21,9 +23,35 @@ pub struct PoseEstimator {
     /// Time the estimate refers to: the sample time of the last wheel positions.
     at: Duration,
     last_positions_urad: Option<[i32; 4]>,
+    /// Dead reckoning alone (never corrected by fixes) and its poses of the last second: the
+    /// motion since a fix was measured is taken from it, so corrections made by fixes still in
+    /// flight are not counted twice when the latency exceeds the fix period.
+    odometry: Pose,
     history: VecDeque<(Duration, Pose)>,
     fixes_applied: u64,
     fixes_too_old: u64,
+    fixes_rejected: u64,
+    innovation_gate_m: Option<f64>,
+    /// The last fix, and the dead reckoning when it first came: a live localisation never
+    /// sends the same pose twice while the wheels move.
+    last_fix: Option<(Pose, Pose)>,
+}
+
+/// Dead-reckoned motion past which a repeated fix counts as frozen.
+const FROZEN_AFTER_M: f64 = 0.01;
+
+/// What became of a fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum FixOutcome {
+    Applied,
+    /// Older than the odometry history.
+    TooOld,
+    /// Beyond the innovation gate by this distance from the estimate.
+    Rejected {
+        innovation_m: f64,
+    },
+    /// The same pose as before bit for bit, though the wheels moved: a frozen localisation.
+    Frozen,
 }
 
 impl PoseEstimator {
@@ -33,10 +61,24 @@ impl PoseEstimator {
             pose: None,
             at: Duration::ZERO,
             last_positions_urad: None,
+            odometry: Pose::new(0.0, 0.0, 0.0),
             history: VecDeque::new(),
             fixes_applied: 0,
             fixes_too_old: 0,
+            fixes_rejected: 0,
+            innovation_gate_m: None,
+            last_fix: None,
         }
+    }
+
+    /// Reject fixes farther than `gate_m` from the estimate (none: accept every fix).
+    pub fn with_innovation_gate(mut self, gate_m: Option<f64>) -> Self {
+        self.innovation_gate_m = gate_m;
+        self
+    }
+
+    pub fn fixes_rejected(&self) -> u64 {
+        self.fixes_rejected
     }
 
     /// The estimate, once a first fix has arrived.
@@ -71,30 +113,46 @@ impl PoseEstimator {
         // One step of constant twist over unit time carries exactly this distance and turn.
         let step = BodyTwist { speed_m_s: distance_m, yaw_rate_rad_s: turn_rad };
         let pose = pose.advanced(step, self.model.icr_offset_m, 1.0);
+        self.odometry = self.odometry.advanced(step, self.model.icr_offset_m, 1.0);
         self.set(pose, sampled_at);
     }
 
     /// A pose fix measured at `measured_at`.
-    pub fn on_fix(&mut self, fix: Pose, measured_at: Duration) {
+    pub fn on_fix(&mut self, fix: Pose, measured_at: Duration) -> FixOutcome {
+        match self.last_fix {
+            Some((last, odometry_then)) if last == fix => {
+                let moved_m = (self.odometry.x_m - odometry_then.x_m).hypot(self.odometry.y_m - odometry_then.y_m);
+                if moved_m > FROZEN_AFTER_M {
+                    self.fixes_rejected += 1;
+                    return FixOutcome::Frozen;
+                }
+            }
+            _ => self.last_fix = Some((fix, self.odometry)),
+        }
         let Some(current) = self.pose else {
             self.set(fix, measured_at.max(self.at));
             self.fixes_applied += 1;
-            return;
+            return FixOutcome::Applied;
         };
-        if measured_at >= self.at {
-            self.set(Pose { heading_rad: continuous(fix.heading_rad, current.heading_rad), ..fix }, self.at);
-            self.fixes_applied += 1;
-            return;
+        let pose = if measured_at >= self.at {
+            Pose { heading_rad: continuous(fix.heading_rad, current.heading_rad), ..fix }
+        } else {
+            let Some(&(_, then)) = self.history.iter().rev().find(|(t, _)| *t <= measured_at) else {
+                self.fixes_too_old += 1;
+                return FixOutcome::TooOld;
+            };
+            let motion_since = then.isometry().inverse() * self.odometry.isometry();
+            let compensated = fix.isometry() * motion_since;
+            Pose::from_isometry(&compensated, current.heading_rad)
+        };
+        let innovation_m = (pose.x_m - current.x_m).hypot(pose.y_m - current.y_m);
+        if self.innovation_gate_m.is_some_and(|gate| !(innovation_m <= gate)) {
+            self.fixes_rejected += 1;
+            return FixOutcome::Rejected { innovation_m };
         }
-        let Some(&(_, then)) = self.history.iter().rev().find(|(t, _)| *t <= measured_at) else {
-            self.fixes_too_old += 1;
-            return;
-        };
-        let motion_since = then.isometry().inverse() * current.isometry();
-        let compensated = fix.isometry() * motion_since;
-        let pose = Pose::from_isometry(&compensated, current.heading_rad);
         self.set(pose, self.at);
         self.fixes_applied += 1;
+        FixOutcome::Applied
     }
 
     /// The estimate carried forward from its sample time to `now` with the measured twist.
@@ -109,9 +167,9 @@ impl PoseEstimator {
         if let Some(last) = self.history.back_mut()
             && last.0 == at
         {
-            last.1 = pose;
+            last.1 = self.odometry;
         } else {
-            self.history.push_back((at, pose));
+            self.history.push_back((at, self.odometry));
         }
         while self.history.front().is_some_and(|(t, _)| *t + HISTORY < at) {
             self.history.pop_front();
@@ -173,5 +231,48 @@ mod tests {
         estimator.on_fix(Pose::new(0.05, 0.02, 0.0), MS(50));
         let pose = estimator.pose().unwrap();
         assert!((pose.x_m - 0.1).abs() < 1e-9 && (pose.y_m - 0.02).abs() < 1e-9, "{pose:?}");
+    }
+
+    #[test]
+    fn fixes_in_flight_together_are_each_carried_forward_from_uncorrected_odometry() {
+        let mut estimator = PoseEstimator::new(RobotModel::default());
+        estimator.on_fix(Pose::default(), MS(0));
+        straight(&mut estimator, 100, 10_000);
+        // Two late fixes, both saying the robot runs 2 cm left of the odometry: applying the
+        // first must not shift the second's reference.
+        estimator.on_fix(Pose::new(0.03, 0.02, 0.0), MS(30));
+        estimator.on_fix(Pose::new(0.06, 0.02, 0.0), MS(60));
+        let pose = estimator.pose().unwrap();
+        assert!((pose.x_m - 0.1).abs() < 1e-9 && (pose.y_m - 0.02).abs() < 1e-9, "{pose:?}");
+    }
+
+    #[test]
+    fn a_fix_beyond_the_gate_is_rejected_and_leaves_the_estimate() {
+        let mut estimator = PoseEstimator::new(RobotModel::default()).with_innovation_gate(Some(0.2));
+        estimator.on_fix(Pose::default(), MS(0));
+        straight(&mut estimator, 10, 10_000);
+        let before = estimator.pose();
+        let outcome = estimator.on_fix(Pose::new(0.01, 0.4, 0.0), MS(10));
+        assert!(
+            matches!(outcome, FixOutcome::Rejected { innovation_m } if (innovation_m - 0.4).abs() < 1e-9),
+            "{outcome:?}"
+        );
+        assert_eq!(estimator.pose(), before);
+    }
+
+    #[test]
+    fn a_fix_repeated_bit_for_bit_while_the_wheels_move_is_frozen() {
+        let mut estimator = PoseEstimator::new(RobotModel::default());
+        let fix = Pose::new(0.0, 0.0, 0.0);
+        estimator.on_fix(fix, MS(0));
+        straight(&mut estimator, 5, 10_000);
+        // 5 mm of motion: a repeat may still be a slow localisation.
+        assert_eq!(estimator.on_fix(fix, MS(5)), FixOutcome::Applied);
+        let mut positions = [50_000i32; 4];
+        for k in 6..=30 {
+            positions = positions.map(|p| p + 10_000);
+            estimator.on_wheel_positions(positions, MS(k), 1.0);
+        }
+        assert_eq!(estimator.on_fix(fix, MS(30)), FixOutcome::Frozen);
     }
 }

@@ -13,8 +13,8 @@
 //!
 //! | rule | condition | reaction |
 //! |---|---|---|
-//! | pose stale | no pose fix for `pose_degrade_after_s` | Degraded: track on odometry |
-//! | pose lost | no pose fix for `pose_stop_after_s` | SafeStop |
+//! | pose stale | no accepted pose fix for `pose_degrade_after_s` | Degraded: track on odometry |
+//! | pose lost | no accepted pose fix for `pose_stop_after_s` | SafeStop |
 //! | adhesion low | estimated holding margin `1 − m·g·sin α / (μ·(m·g·cos α + ΣF_magnets))` below `min_holding_margin` on `adhesion_samples` force readings in a row | SafeStop, before the robot slides |
 //! | force sensor silent | no reading from a wheel's force sensor for `force_timeout_s` | SafeStop |
 //! | force implausible | a group reads above `max_plausible_group_force_n` (out of range) | SafeStop |
@@ -22,6 +22,11 @@
 //! | tracking error | estimated position error beyond `max_tracking_error_m` | SafeStop |
 //! | slip estimate | p̂ beyond `max_p_hat` | SafeStop |
 //! | drive fault, heartbeat loss, drive leaving operation | (the CANopen master's) | SafeStop, all drives quick-stopped |
+//!
+//! A fix is accepted when it lies within `max_pose_innovation_m` of the estimate (the
+//! estimator's gate): jumps and a frozen localisation the robot drives away from are
+//! rejected, and rejected for long enough they degrade and then stop the robot. The price of
+//! the gate: after a real slide beyond it the fixes are rejected too, and the robot stops.
 //!
 //! SafeStop is final: a robot stopped on a wall is recovered by its operator, not by itself.
 //! (Fault resets are bounded separately, during enabling: see `master::MAX_FAULT_RESETS`.)
@@ -60,6 +65,8 @@ pub struct SupervisorConfig {
     pub enable_timeout_s: f64,
     pub max_tracking_error_m: Option<f64>,
     pub max_p_hat: Option<f64>,
+    /// The estimator's gate on pose fixes; none accepts every fix.
+    pub max_pose_innovation_m: Option<f64>,
 }
 
 impl Default for SupervisorConfig {
@@ -77,6 +84,7 @@ impl Default for SupervisorConfig {
             enable_timeout_s: 5.0,
             max_tracking_error_m: None,
             max_p_hat: None,
+            max_pose_innovation_m: Some(0.2),
         }
     }
 }
@@ -112,7 +120,11 @@ impl SupervisorConfig {
         if self.adhesion_samples == 0 {
             return Err((key("adhesion_samples"), "must be ≥ 1".into()));
         }
-        for (name, limit) in [("max_tracking_error_m", self.max_tracking_error_m), ("max_p_hat", self.max_p_hat)] {
+        for (name, limit) in [
+            ("max_tracking_error_m", self.max_tracking_error_m),
+            ("max_p_hat", self.max_p_hat),
+            ("max_pose_innovation_m", self.max_pose_innovation_m),
+        ] {
             if let Some(limit) = limit
                 && !(limit > 0.0 && limit.is_finite())
             {

@@ -182,6 +182,7 @@ impl RunMeasure {
         metrics.guard_cycles = end.counters.guard_cycles;
         metrics.guard_fraction = end.counters.guard_cycles as f64 / end.counters.tracking_cycles.max(1) as f64;
         metrics.saturated_cycles = end.counters.saturated_cycles;
+        metrics.pose_fixes_rejected = end.counters.pose_fixes_rejected;
         metrics.peak_wheel_command_rad_s = self.peak_wheel_command_rad_s;
         metrics.peak_yaw_rate_command_rad_s = self.peak_yaw_rate_command_rad_s;
         metrics.diverged = self.diverged;

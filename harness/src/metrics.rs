@@ -53,6 +53,8 @@ pub struct Metrics {
     pub supervisor_events: Vec<SupervisorEvent>,
     /// What the timeline's bus events did to the robot bus's traffic (lockstep).
     pub bus_faults: Option<crate::bus_faults::BusFaultCounts>,
+    /// Pose fixes the controller's estimator rejected (beyond its gate, or frozen).
+    pub pose_fixes_rejected: u64,
     pub stop_reason: Option<String>,
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,
