@@ -237,7 +237,11 @@ impl Supervisor {
 
     fn enter(&mut self, to: SupervisorState, now: Duration, cause: String) {
         if self.state != to {
-            tracing::warn!(from = self.state.name(), to = to.name(), %cause, "supervisor");
+            if to == SupervisorState::Tracking {
+                tracing::info!(from = self.state.name(), to = to.name(), %cause, "supervisor");
+            } else {
+                tracing::warn!(from = self.state.name(), to = to.name(), %cause, "supervisor");
+            }
             self.transitions.push(Transition { at_s: now.as_secs_f64(), from: self.state, to, cause });
             self.state = to;
         }
