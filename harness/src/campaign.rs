@@ -315,6 +315,58 @@ impl CampaignSummary {
     }
 }
 
+impl CampaignSummary {
+    /// The summary as a page that opens offline: the tables of [`CampaignSummary::table`].
+    pub fn html(&self) -> String {
+        let escape = |text: &str| text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
+        let mut body = String::new();
+        let mut in_table = false;
+        for line in self.table().lines() {
+            let cells: Vec<&str> = line.trim().trim_matches('|').split('|').map(str::trim).collect();
+            if line.starts_with('|') {
+                if cells.iter().all(|c| c.chars().all(|ch| ch == '-')) {
+                    continue;
+                }
+                let tag = if in_table { "td" } else { "th" };
+                if !in_table {
+                    body.push_str("<table>\n");
+                    in_table = true;
+                }
+                body.push_str("<tr>");
+                for cell in cells {
+                    let _ = write!(body, "<{tag}>{}</{tag}>", escape(cell));
+                }
+                body.push_str("</tr>\n");
+            } else {
+                if in_table {
+                    body.push_str("</table>\n");
+                    in_table = false;
+                }
+                if !line.trim().is_empty() {
+                    let class = if line.starts_with("FAIL") { " class=\"fail\"" } else { "" };
+                    let _ = writeln!(body, "<p{class}>{}</p>", escape(line));
+                }
+            }
+        }
+        if in_table {
+            body.push_str("</table>\n");
+        }
+        let failed = self.failed();
+        let verdict = if failed == 0 { "PASS".to_string() } else { format!("FAIL ({failed} runs)") };
+        format!(
+            "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>campaign {id}</title>\n\
+             <style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse;margin:1em 0}}\
+             td,th{{border:1px solid #ccc;padding:4px 8px;text-align:left}}.fail{{color:#b00}}</style></head>\n\
+             <body><h1>Campaign {id}: {verdict}</h1>\n<p>{runs} of {total} runs (share {k}/{n}).</p>\n{body}</body></html>\n",
+            id = self.plan_id,
+            runs = self.runs.len(),
+            total = self.total_runs,
+            k = self.partition.index,
+            n = self.partition.count,
+        )
+    }
+}
+
 fn max_of(kept: Option<f64>, value: Option<f64>) -> Option<f64> {
     match (kept, value) {
         (Some(a), Some(b)) => Some(a.max(b)),
@@ -368,6 +420,17 @@ mod tests {
                 })
                 .collect(),
         }
+    }
+
+    #[test]
+    fn the_page_holds_every_run_row_and_the_verdict() {
+        let mut whole = summary(Partition::WHOLE, &[0, 1, 2]);
+        whole.runs[1].passed = false;
+        whole.runs[1].failures.push("max_rmse_y_m: 0.02 (limit 0.01) FAIL".into());
+        let page = whole.html();
+        assert!(page.contains("<h1>Campaign p: FAIL (1 runs)</h1>"), "{page}");
+        assert!(page.contains("<td>a.toml</td><td>shifted</td><td>3</td><td>1</td>"), "{page}");
+        assert!(page.contains("<p class=\"fail\">FAIL #1 s1 (shifted)"), "{page}");
     }
 
     #[test]

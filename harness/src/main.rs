@@ -370,10 +370,12 @@ fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::R
         .with_context(|| format!("writing {}", path.display()))?;
     let table = out.join("campaign.md");
     std::fs::write(&table, summary.table()).with_context(|| format!("writing {}", table.display()))?;
+    let page = out.join("campaign.html");
+    std::fs::write(&page, summary.html()).with_context(|| format!("writing {}", page.display()))?;
     let failed = summary.failed();
     let p = summary.partition;
     emit(&format!(
-        "{}\ncampaign {}: share {}/{}, {} of {} runs: {} passed, {failed} failed; summary: {}\n",
+        "{}\ncampaign {}: share {}/{}, {} of {} runs: {} passed, {failed} failed; summary: {}, {}\n",
         summary.table(),
         summary.plan_id,
         p.index,
@@ -381,7 +383,8 @@ fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::R
         summary.runs.len(),
         summary.total_runs,
         summary.runs.len() - failed,
-        path.display()
+        path.display(),
+        page.display()
     ))?;
     Ok(failed == 0)
 }

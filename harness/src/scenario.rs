@@ -22,6 +22,10 @@ use cmor_drive_emulator::slip::SlipSchedule;
 use serde::{Deserialize, Serialize};
 
 use crate::assertions::Assertions;
+use cmor_drive_emulator::noise::NoiseSource;
+
+/// Noise stream of the Monte-Carlo draws.
+const MONTE_CARLO_STREAM: u64 = 0x4D43;
 use crate::bus_load::BusConfig;
 
 /// A scenario as written in its file (before sweep expansion).
@@ -74,6 +78,21 @@ pub struct Scenario {
     /// Dotted key → list of values; each combination is one run.
     #[serde(default)]
     pub sweep: BTreeMap<String, toml::Value>,
+    /// Random variations of each sweep combination.
+    pub monte_carlo: Option<MonteCarlo>,
+}
+
+/// `[monte_carlo]`: `runs` variations of the scenario (of each sweep combination), run k with
+/// seed `seed_from + k` and each `ranges` key drawn uniformly from its `[low, high]` with that
+/// seed, e.g. `"faults[0].start_s" = [4.0, 6.0]`, `"plant.friction.mu" = [0.4, 0.6]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MonteCarlo {
+    pub runs: u32,
+    /// The scenario's seed when absent.
+    pub seed_from: Option<u64>,
+    #[serde(default)]
+    pub ranges: BTreeMap<String, [f64; 2]>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
@@ -221,12 +240,29 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         key,
         reason,
     };
-    if base.sweep.is_empty() {
+    if base.sweep.is_empty() && base.monte_carlo.is_none() {
         base.validate().map_err(|(key, reason)| invalid(key, reason, None))?;
         return Ok(vec![ScenarioVariant { name: base.name.clone(), source: path.to_path_buf(), scenario: base }]);
     }
     let mut table: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
     table.remove("sweep");
+    table.remove("monte_carlo");
+    let monte_carlo = match &base.monte_carlo {
+        Some(mc) => {
+            if mc.runs == 0 {
+                return Err(invalid("monte_carlo.runs".into(), "must be ≥ 1".into(), None));
+            }
+            for (key, [low, high]) in &mc.ranges {
+                if !(low <= high && low.is_finite() && high.is_finite()) {
+                    let key = format!("monte_carlo.ranges.\"{key}\"");
+                    return Err(invalid(key, format!("[{low}, {high}] is not a range low ≤ high"), None));
+                }
+            }
+            Some(mc.clone())
+        }
+        None => None,
+    };
+    let mc_runs = monte_carlo.as_ref().map_or(1, |mc| mc.runs as usize);
     let mut axes = Vec::new();
     for (key, values) in &base.sweep {
         let toml::Value::Array(values) = values else {
@@ -238,11 +274,24 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         axes.push((key.clone(), values.clone()));
     }
     let mut variants = Vec::new();
-    let combinations: usize = axes.iter().map(|(_, v)| v.len()).product();
+    let combinations: usize = axes.iter().map(|(_, v)| v.len()).product::<usize>() * mc_runs;
     for index in 0..combinations {
         let mut variant_table = table.clone();
-        let mut rest = index;
+        let (combination, run) = (index / mc_runs, index % mc_runs);
+        let mut rest = combination;
         let mut labels = Vec::new();
+        if let Some(mc) = &monte_carlo {
+            let seed = mc.seed_from.unwrap_or(base.seed) + run as u64;
+            set_dotted(&mut variant_table, "seed", toml::Value::Integer(seed as i64))
+                .map_err(|reason| invalid("monte_carlo.seed_from".into(), reason, None))?;
+            let mut draws = NoiseSource::new(seed, MONTE_CARLO_STREAM);
+            for (key, [low, high]) in &mc.ranges {
+                let value = low + (high - low) * draws.uniform();
+                set_dotted(&mut variant_table, key, toml::Value::Float(value))
+                    .map_err(|reason| invalid(format!("monte_carlo.ranges.\"{key}\""), reason, None))?;
+            }
+            labels.push(format!("mc={run}"));
+        }
         for (key, values) in &axes {
             let value = &values[rest % values.len()];
             rest /= values.len();
@@ -256,7 +305,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         scenario.validate().map_err(|(key, reason)| {
             invalid(
                 key.clone(),
-                format!("{reason} (in sweep variant {})", labels.join(" ")),
+                format!("{reason} (in variant {})", labels.join(" ")),
                 axes.first().map(|(k, _)| k.as_str()),
             )
         })?;
@@ -291,6 +340,8 @@ fn with_key_line(text: &str, message: String) -> String {
     }
 }
 
+/// Set `a.b.c` (tables, made as needed) or `a[2].c` (an element of an array of tables that
+/// must exist) to `value`.
 fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Result<(), String> {
     let mut parts: Vec<&str> = dotted.split('.').collect();
     let Some(last) = parts.pop() else {
@@ -298,6 +349,20 @@ fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Resu
     };
     let mut current = table;
     for part in parts {
+        if let Some((name, index)) = part.strip_suffix(']').and_then(|p| p.split_once('[')) {
+            let index: usize = index.parse().map_err(|_| format!("`{part}`: `{index}` is not an index"))?;
+            let array = current
+                .get_mut(name)
+                .and_then(toml::Value::as_array_mut)
+                .ok_or_else(|| format!("`{name}` is not an array of tables"))?;
+            let length = array.len();
+            current = array
+                .get_mut(index)
+                .ok_or_else(|| format!("`{name}` has {length} entries, no [{index}]"))?
+                .as_table_mut()
+                .ok_or_else(|| format!("`{part}` is not a table"))?;
+            continue;
+        }
         let entry = current.entry(part.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
         current = entry.as_table_mut().ok_or_else(|| format!("`{part}` is not a table"))?;
     }
@@ -390,6 +455,36 @@ length_m = 2.0
         let text = PHYSICAL.replace("\"left\"", "\"lefty\"");
         let error = parse(&text, Path::new("wall.toml")).unwrap_err().to_string();
         assert!(error.contains("unknown variant `lefty`") && error.contains("set at line 17"), "{error}");
+    }
+
+    #[test]
+    fn monte_carlo_draws_seeds_and_values_in_range_reproducibly() {
+        let text = PHYSICAL
+            .replace("\n[[plant.friction.changes]]\nat_s = 4.0\nwheels = \"left\"\nmu_factor = 1.0\n", "\n")
+            + "[[faults]]\nkind = \"pose_dropout\"\nstart_s = 1.0\n\n[sweep]\n\"plant.tilt_deg\" = [60.0, 90.0]\n\n\
+               [monte_carlo]\nruns = 3\nseed_from = 100\nranges = { \"faults[0].start_s\" = [2.0, 4.0], \"plant.friction.mu\" = [0.4, 0.6] }\n";
+        let variants = parse(&text, Path::new("mc.toml")).unwrap();
+        assert_eq!(variants.len(), 6);
+        let seeds: Vec<u64> = variants.iter().map(|v| v.scenario.seed).collect();
+        assert_eq!(seeds, [100, 101, 102, 100, 101, 102]);
+        for v in &variants {
+            let start = v.scenario.faults[0].start_s;
+            assert!((2.0..4.0).contains(&start), "{start}");
+            let PlantModel::Physical(plant) = &v.scenario.plant else { panic!() };
+            assert!((0.4..0.6).contains(&plant.friction.mu.unwrap()));
+        }
+        // Run k draws the same values on every plane, and other values than run k + 1.
+        assert_eq!(variants[0].scenario.faults, variants[3].scenario.faults);
+        assert_ne!(variants[0].scenario.faults, variants[1].scenario.faults);
+        assert!(variants[4].name.contains("mc=1"), "{}", variants[4].name);
+        assert_eq!(parse(&text, Path::new("mc.toml")).unwrap(), variants);
+    }
+
+    #[test]
+    fn a_monte_carlo_key_into_a_missing_fault_is_rejected() {
+        let text = PHYSICAL.to_string() + "[monte_carlo]\nruns = 2\nranges = { \"faults[3].start_s\" = [2.0, 4.0] }\n";
+        let error = parse(&text, Path::new("mc.toml")).unwrap_err().to_string();
+        assert!(error.contains("faults") && error.contains("no [3]") || error.contains("not an array"), "{error}");
     }
 
     #[test]
