@@ -139,7 +139,7 @@ fn a_real_time_run_refuses_bus_faults_it_cannot_apply() {
     let mut variant = load("frame-loss.toml");
     variant.scenario.duration_s = 0.5;
     let error = cmor_harness::realtime_run::run_realtime(&variant, LockstepOptions::default(), None).unwrap_err();
-    assert!(error.to_string().contains("only the lockstep runner applies"), "{error}");
+    assert!(error.to_string().contains("only the lockstep runner applies, or the fault-gateway"), "{error}");
 }
 
 #[test]

@@ -21,7 +21,7 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 10;
+const VCAN_TESTS: usize = 12;
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -402,4 +402,101 @@ fn harness_runs_a_scenario_over_vcan_with_both_programs() {
         assert!(frames.iter().any(|(_, f)| f.source == source), "no {source} frames recorded");
     }
     assert!(run.join("robot.candump.log").is_file() && run.join("report.html").is_file());
+}
+
+#[test]
+#[ignore = "needs vcan0 and vcan2"]
+fn the_fault_gateway_applies_the_timelines_bus_faults_between_two_vcan_buses() {
+    let dir = test_dir("gateway");
+    let scenario = dir.join("faults.toml");
+    // Everything lost for the first second; then node 5 bus-off for good.
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"gateway\"\nduration_s = 3.0\ncontrol_period_s = {PERIOD_S}\nseed = 9\n{MISSION}\n\
+             [[faults]]\nkind = \"frame_loss\"\nstart_s = 0.0\nend_s = 1.0\nrate = 1.0\n\n\
+             [[faults]]\nkind = \"bus_off\"\nstart_s = 1.0\nnode = 5\n"
+        ),
+    )
+    .unwrap();
+    let controller_side = SocketCanPort::open("vcan0").unwrap();
+    let emulator_side = SocketCanPort::open("vcan2").unwrap();
+    let gateway = Command::new(workspace_binary("fault-gateway"))
+        .args(["--controller-bus", "vcan0", "--emulator-bus", "vcan2", "--duration-s", "2.5"])
+        .args(["--scenario", scenario.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    std::thread::sleep(Duration::from_millis(200));
+    let heartbeat = |node: u16| frame(0x700 + node, &[5]);
+    let drain = |port: &SocketCanPort| {
+        let mut frames = Vec::new();
+        while let Some(Received::Data(frame)) = port.receive(Duration::from_millis(50)).unwrap() {
+            frames.push(frame);
+        }
+        frames
+    };
+    for _ in 0..20 {
+        controller_side.send(&heartbeat(0x10)).unwrap();
+    }
+    assert!(drain(&emulator_side).is_empty(), "frames crossed during total loss");
+    while started.elapsed() < Duration::from_millis(1300) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    controller_side.send(&heartbeat(0x10)).unwrap();
+    controller_side.send(&heartbeat(0x05)).unwrap();
+    assert_eq!(drain(&emulator_side), [heartbeat(0x10)], "after the loss, all but the bus-off node's frames cross");
+    emulator_side.send(&heartbeat(0x01)).unwrap();
+    emulator_side.send(&heartbeat(0x05)).unwrap();
+    assert_eq!(drain(&controller_side), [heartbeat(0x01)], "the way back carries the same faults");
+    let output = gateway.wait_with_output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(summary["bus_faults"]["to_emulator"]["lost"], 21, "{summary}");
+    assert_eq!(summary["bus_faults"]["to_controller"]["lost"], 1, "{summary}");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and vcan2"]
+fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
+    let dir = test_dir("harness-gateway");
+    let scenario = dir.join("bus-off.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"bus-off-over-vcan\"\nduration_s = 4.0\ncontrol_period_s = {PERIOD_S}\nseed = 3\n\
+             [slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}\n\
+             [[faults]]\nkind = \"bus_off\"\nstart_s = 2.0\nnode = 2\n\n\
+             [assert]\nreaction = \"safe_stop\"\nmax_detection_s = 0.5\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.join("runs");
+    let run = |extra: &[&str]| {
+        Command::new(workspace_binary("harness"))
+            .args(["run", scenario.to_str().unwrap(), "--bus", "vcan0", "--test-bus", "vcan1", "--no-record"])
+            .args(["--out", out.to_str().unwrap()])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    // Without the gateway's bus the harness says what is missing.
+    let refused = run(&[]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--emulator-bus"));
+    let output = run(&["--emulator-bus", "vcan2"]);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    println!("{stdout}");
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("bus-off-over-vcan.shifted/result.json")).unwrap())
+            .unwrap();
+    let metrics = &result["metrics"];
+    assert!(metrics["stop_reason"].as_str().is_some_and(|r| r.contains("0x02")), "{metrics}");
+    assert!(metrics["bus_faults"]["lost"].as_u64().unwrap() > 0, "{metrics}");
+    // The guest's 100 Hz tick and slow process start-up make this far above lockstep's 102 ms;
+    // the gateway's clock also starts at its own spawn, a little after the run's.
+    println!("bus-off detected after {} s over vcan", metrics["detection_s"]);
 }

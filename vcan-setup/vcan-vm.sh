@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Run a command where real vcan0 and vcan1 exist, and return its exit status and output.
+# Run a command where real vcan0, vcan1 and vcan2 exist (vcan2: the emulator's side of the fault gateway), and return its exit status and output.
 #
 #   vcan-setup/vcan-vm.sh COMMAND [ARGS…]
 #
@@ -30,7 +30,7 @@ host_has_vcan() {
 if host_has_vcan; then
     sudo=""
     [ "$(id -u)" -eq 0 ] || sudo="sudo"
-    $sudo "$here/create-vcan.sh" vcan0 vcan1 >&2
+    $sudo "$here/create-vcan.sh" vcan0 vcan1 vcan2 >&2
     exec "$@"
 fi
 
@@ -88,7 +88,7 @@ done
 
 cat > "$run_dir/init.sh" <<INIT
 #!/bin/sh
-# PID 1 of the guest: mounts, CAN modules, vcan0/vcan1, the command, power off.
+# PID 1 of the guest: mounts, CAN modules, vcan0/vcan1/vcan2, the command, power off.
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 mount -t tmpfs tmpfs /dev/shm 2>/dev/null
@@ -97,7 +97,7 @@ status=0
 for module in can can-raw can-bcm can-gw vcan; do
     modprobe -d "$modules_root" "\$module" || status=\$?
 done
-for name in vcan0 vcan1; do
+for name in vcan0 vcan1 vcan2; do
     ip link add dev "\$name" type vcan && ip link set up "\$name" || status=\$?
 done
 if [ "\$status" -eq 0 ]; then

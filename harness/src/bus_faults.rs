@@ -28,6 +28,20 @@ pub struct BusFaultCounts {
     pub babbled: u64,
 }
 
+impl BusFaultCounts {
+    /// Both directions of a gateway together.
+    pub fn plus(&self, other: &Self) -> Self {
+        Self {
+            lost: self.lost + other.lost,
+            corrupted: self.corrupted + other.corrupted,
+            duplicated: self.duplicated + other.duplicated,
+            delayed: self.delayed + other.delayed,
+            reordered: self.reordered + other.reordered,
+            babbled: self.babbled + other.babbled,
+        }
+    }
+}
+
 #[derive(Debug)]
 pub struct BusFaults {
     faults: Vec<Fault>,
@@ -112,12 +126,22 @@ impl BusFaults {
     }
 
     /// Frames whose delay is over, a held frame no later one released, and the babbling
-    /// node's frames, due at `now`.
+    /// node's frames, due at `now` (called once per control cycle).
     pub fn due(&mut self, now: Duration, out: &mut Vec<Frame>) {
+        self.released(now, out);
+        self.babble(now, out);
+    }
+
+    /// Frames whose delay is over and a held frame no later one released.
+    pub fn released(&mut self, now: Duration, out: &mut Vec<Frame>) {
         while self.delayed.front().is_some_and(|(at, _)| *at <= now) {
             out.extend(self.delayed.pop_front().map(|(_, frame)| frame));
         }
         out.extend(self.held.take());
+    }
+
+    /// One control cycle's frames of the babbling node, if it babbles at `now`.
+    pub fn babble(&mut self, now: Duration, out: &mut Vec<Frame>) {
         let t_s = now.as_secs_f64();
         for fault in self.faults.iter().filter(|f| f.kind == FaultKind::BabblingIdiot && f.active(t_s)) {
             let Some(id) = fault.id.and_then(|id| CanId::standard(id).ok()) else { continue };

@@ -172,8 +172,8 @@ pub enum RunError {
     #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },
     #[error(
-        "{scenario}: faults[{index}] ({kind}) is a bus event, which only the lockstep runner applies \
-         (the fault gateway between two vcan buses is not built yet)"
+        "{scenario}: faults[{index}] ({kind}) is a bus event, which only the lockstep runner applies, \
+         or the fault-gateway program between two SocketCAN buses (harness run --bus … --emulator-bus …)"
     )]
     BusFaultNeedsLockstep { scenario: String, index: usize, kind: &'static str },
 }

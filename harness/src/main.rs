@@ -56,6 +56,10 @@ enum Commands {
         /// The test bus for --bus.
         #[arg(long, default_value = "vcan1", requires = "bus")]
         test_bus: String,
+        /// For scenarios with robot-bus faults: the drive emulator's bus, joined to --bus by the
+        /// `fault-gateway` program that applies them (e.g. vcan2).
+        #[arg(long, requires = "bus")]
+        emulator_bus: Option<String>,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -173,9 +177,9 @@ fn main() -> ExitCode {
 /// `Ok(all passed)`; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<bool> {
     match cli.command {
-        Commands::Run { files, law, out, no_record, realtime, bus, test_bus } => {
+        Commands::Run { files, law, out, no_record, realtime, bus, test_bus, emulator_bus } => {
             let mode = match (realtime, bus) {
-                (_, Some(robot)) => Mode::Programs(Buses { robot, test: test_bus }),
+                (_, Some(robot)) => Mode::Programs(Buses { robot, test: test_bus, emulator_side: emulator_bus }),
                 (true, None) => Mode::RealTime,
                 (false, None) => Mode::Lockstep,
             };

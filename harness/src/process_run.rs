@@ -28,6 +28,7 @@ use cmor_protocol::robot::CONTROLLER_NODE;
 use cmor_realtime::{TimingFigures, monotonic_now};
 use cmor_recorder::topics::LogLevel;
 
+use crate::bus_faults::BusFaultCounts;
 use crate::lockstep::{FrameSource, LockstepOptions, RealTimeFigures, RunOutcome, TappedFrame};
 use crate::observer::Observer;
 use crate::recording::RunRecorder;
@@ -38,6 +39,9 @@ use crate::scenario::ScenarioVariant;
 pub struct Buses {
     pub robot: String,
     pub test: String,
+    /// The drive emulator's side of the `fault-gateway`, for scenarios with robot-bus faults;
+    /// the controller stays on `robot`.
+    pub emulator_side: Option<String>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -46,6 +50,11 @@ pub enum ProcessRunError {
     Bus(#[from] SocketCanError),
     #[error(transparent)]
     Setup(#[from] crate::lockstep::RunError),
+    #[error(
+        "the scenario has robot-bus faults: give the emulator's side of the fault gateway with --emulator-bus \
+         (e.g. vcan2); the controller stays on --bus"
+    )]
+    NoGatewayBus,
     #[error("{program} is not next to the harness ({path}); build it: cargo build --release --workspace")]
     MissingProgram { program: &'static str, path: PathBuf },
     #[error("{path}: {source}")]
@@ -184,7 +193,12 @@ fn spawn(program: &'static str, args: &[&str]) -> Result<Program, ProcessRunErro
 
 /// SIGTERM, then the last line from stdout (`{"timing": …}`); kills the program if it does not
 /// exit in time.
-fn terminate(mut program: Program, lines: mpsc::Receiver<String>) -> Result<serde_json::Value, ProcessRunError> {
+/// SIGTERM, then the program's last stdout line that has `key` (its figures).
+fn terminate(
+    mut program: Program,
+    lines: mpsc::Receiver<String>,
+    key: &str,
+) -> Result<serde_json::Value, ProcessRunError> {
     let name = program.name;
     let child = &mut program.child;
     let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
@@ -204,7 +218,7 @@ fn terminate(mut program: Program, lines: mpsc::Receiver<String>) -> Result<serd
     let last = lines
         .try_iter()
         .filter_map(|line| serde_json::from_str::<serde_json::Value>(&line).ok())
-        .find(|v| v.get("timing").is_some());
+        .find(|v| v.get(key).is_some());
     match (status.success(), last) {
         (true, Some(last)) => Ok(last),
         _ => Err(program.failed(status.to_string())),
@@ -241,8 +255,13 @@ pub fn run_on_buses(
     run_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, ProcessRunError> {
-    crate::lockstep::refuse_bus_faults(variant)?;
     let scenario = &variant.scenario;
+    let with_gateway = scenario.faults.iter().any(|f| f.kind.is_bus());
+    let emulator_bus = match (&buses.emulator_side, with_gateway) {
+        (Some(side), true) => side.clone(),
+        (None, true) => return Err(ProcessRunError::NoGatewayBus),
+        (_, false) => buses.robot.clone(),
+    };
     let controller_toml = run_dir.join("controller.toml");
     let scenario_toml = run_dir.join("scenario.toml");
     let controller_file = ControllerFile::from_config(&scenario.controller_config());
@@ -259,10 +278,25 @@ pub fn run_on_buses(
     tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, starts, Arc::clone(&stop_taps), events.clone());
     tap(SocketCanPort::open(&buses.test)?, BusKind::Test, starts, Arc::clone(&stop_taps), events.clone());
 
-    let mut emulator = spawn(
-        "drive-emulator",
-        &["--bus", &buses.robot, "--test-bus", &buses.test, "--scenario", scenario_toml.to_str().unwrap_or_default()],
-    )?;
+    let scenario_arg = scenario_toml.to_str().unwrap_or_default();
+    // The gateway first, so that its clock (the faults' time) starts with the emulator's.
+    let gateway = if with_gateway {
+        let args = [
+            "--controller-bus",
+            buses.robot.as_str(),
+            "--emulator-bus",
+            emulator_bus.as_str(),
+            "--scenario",
+            scenario_arg,
+        ];
+        let mut program = spawn("fault-gateway", &args)?;
+        let lines = read_stdout(&mut program, start, None);
+        Some((program, lines))
+    } else {
+        None
+    };
+    let mut emulator =
+        spawn("drive-emulator", &["--bus", &emulator_bus, "--test-bus", &buses.test, "--scenario", scenario_arg])?;
     let emulator_lines = read_stdout(&mut emulator, start, None);
     std::thread::sleep(EMULATOR_HEAD_START);
     let mut controller = match spawn(
@@ -319,8 +353,9 @@ pub fn run_on_buses(
             Err(_) => {}
         }
     }
-    let controller_timing = terminate(controller, controller_lines);
-    let emulator_timing = terminate(emulator, emulator_lines);
+    let controller_timing = terminate(controller, controller_lines, "timing");
+    let emulator_timing = terminate(emulator, emulator_lines, "timing");
+    let gateway_counts = gateway.map(|(program, lines)| terminate(program, lines, "bus_faults")).transpose();
     stop_taps.store(true, Ordering::Relaxed);
     // What was still in flight when the programs stopped.
     for event in incoming.try_iter() {
@@ -343,6 +378,11 @@ pub fn run_on_buses(
     let end = observer.end_observed(interrupted);
     let sync_to_last_tpdo = observer.sync_to_last_tpdo();
     let mut result = observer.outcome(variant, &end, recorder);
+    result.metrics.bus_faults = gateway_counts?.map(|last| {
+        let direction =
+            |name: &str| serde_json::from_value::<BusFaultCounts>(last["bus_faults"][name].clone()).unwrap_or_default();
+        direction("to_emulator").plus(&direction("to_controller"))
+    });
     result.timing = Some(RealTimeFigures {
         controller: controller_timing,
         emulator: emulator_timing,
