@@ -219,6 +219,18 @@ pub enum ScenarioError {
     Parse { path: PathBuf, message: String },
     #[error("{path}:{}: {key}: {reason}", line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
     Invalid { path: PathBuf, line: Option<usize>, key: String, reason: String },
+    #[error("{path}: variant {index} asked for, the file has {count}")]
+    NoSuchVariant { path: PathBuf, index: usize, count: usize },
+}
+
+/// One variant of a scenario file, by its index in the expansion (what a program is told).
+pub fn load_variant(path: &Path, index: usize) -> Result<ScenarioVariant, ScenarioError> {
+    let mut variants = load(path)?;
+    let count = variants.len();
+    if index >= count {
+        return Err(ScenarioError::NoSuchVariant { path: path.to_path_buf(), index, count });
+    }
+    Ok(variants.swap_remove(index))
 }
 
 /// Read a scenario file and expand its sweep.

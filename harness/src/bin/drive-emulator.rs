@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use clap::Parser;
 use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::Emulator;
@@ -40,10 +40,7 @@ struct Cli {
 fn main() -> anyhow::Result<()> {
     cmor_realtime::init_logging();
     let cli = Cli::parse();
-    let variants = scenario::load(&cli.scenario)?;
-    let Some(variant) = variants.get(cli.variant) else {
-        bail!("{}: variant {} asked for, the file has {}", cli.scenario.display(), cli.variant, variants.len());
-    };
+    let variant = scenario::load_variant(&cli.scenario, cli.variant)?;
     let scenario = &variant.scenario;
     let emulator = Emulator::new(scenario.emulator_config()).with_context(|| variant.name.clone())?;
     let ports = [

@@ -83,10 +83,7 @@ fn forward(
 fn main() -> anyhow::Result<()> {
     cmor_realtime::init_logging();
     let cli = Cli::parse();
-    let variants = scenario::load(&cli.scenario)?;
-    let Some(variant) = variants.get(cli.variant) else {
-        bail!("{}: variant {} asked for, the file has {}", cli.scenario.display(), cli.variant, variants.len());
-    };
+    let variant = scenario::load_variant(&cli.scenario, cli.variant)?;
     let scenario = &variant.scenario;
     let faults = |seed| BusFaults::new(&scenario.faults, seed);
     let (Some(to_emulator), Some(to_controller)) = (faults(scenario.seed), faults(scenario.seed ^ 1)) else {
