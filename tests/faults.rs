@@ -28,7 +28,8 @@ fn every_fault_scenario_meets_its_reaction_assertions() {
     for file in &files {
         for variant in scenario::load(file).unwrap() {
             assert!(!variant.scenario.faults.is_empty(), "{}: no [[faults]]", file.display());
-            assert!(variant.scenario.assertions.reaction.is_some(), "{}: no reaction asserted", file.display());
+            let a = &variant.scenario.assertions;
+            assert!(a.reaction.is_some() || a.max_rest_s.is_some(), "{}: no reaction asserted", file.display());
             let outcome = run(&variant);
             for verdict in outcome.verdicts.iter().filter(|v| !v.passed) {
                 failures.push(format!("{}: {}", outcome.scenario, verdict.describe()));

@@ -166,6 +166,8 @@ pub struct Emulator {
     /// When each drive's latest unapplied command arrived.
     command_arrived_at: [Option<Duration>; 4],
     active_faults: ActiveFaults,
+    last_sync_at: Option<Duration>,
+    last_truth_at: Option<Duration>,
     /// Whether each drive's injected fault has been raised (once per event).
     drive_fault_raised: [bool; 4],
 }
@@ -228,6 +230,8 @@ impl Emulator {
             stats: EmulatorStats::default(),
             command_arrived_at: [None; 4],
             active_faults: ActiveFaults::default(),
+            last_sync_at: None,
+            last_truth_at: None,
             drive_fault_raised: [false; 4],
             config,
         })
@@ -296,6 +300,11 @@ impl Emulator {
         }
         if !self.config.faults.is_empty() {
             self.apply_faults(now);
+        }
+        let period = self.config.sync_period;
+        let sync_stopped = self.last_sync_at.is_some_and(|at| now.saturating_sub(at) > 2 * period);
+        if sync_stopped && self.last_truth_at.is_none_or(|at| now.saturating_sub(at) >= period) {
+            self.send_truth();
         }
         for (node, faults) in self.force_nodes.iter_mut().zip(&self.active_faults.wheels) {
             node.tick(now, faults.force_node_silent, &mut self.robot_out);
@@ -372,6 +381,7 @@ impl Emulator {
                         self.stats.rpdo_to_applied.add(now.saturating_sub(at));
                     }
                 }
+                self.last_sync_at = Some(now);
                 self.on_sync()
             }
             RobotMessage::Heartbeat(heartbeat) => {
@@ -426,6 +436,13 @@ impl Emulator {
                     .push_back(RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode());
             }
         }
+        self.send_truth();
+    }
+
+    /// The ground truth on the test bus: every SYNC, and on the emulator's own clock at the
+    /// SYNC period once SYNC has stopped (the controller gone), so that a run still sees the plant.
+    fn send_truth(&mut self) {
+        self.last_truth_at = self.last_tick;
         let pose = self.plant.pose();
         let t_s = self.last_tick.unwrap_or_default().as_secs_f64();
         for truth in [

@@ -23,6 +23,7 @@
 //! | | `frame_delay` | `delay_s` |
 //! | | `bus_off` | `node` (its frames stop) |
 //! | | `babbling_idiot` | `id`, `frames_per_cycle` |
+//! | processes | `process_crash` | `program` (`controller` or `drive_emulator`: killed outright) |
 //!
 //! Plant events become the physical plant's friction and adhesion timelines (or the kinematic
 //! plant's slip schedule); sensor and device events act in the emulator while active; bus
@@ -64,6 +65,15 @@ pub enum FaultKind {
     FrameCorruption,
     BusOff,
     BabblingIdiot,
+    ProcessCrash,
+}
+
+/// A program of the loop, for `process_crash`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LoopProgram {
+    Controller,
+    DriveEmulator,
 }
 
 impl FaultKind {
@@ -93,6 +103,7 @@ impl FaultKind {
             Self::FrameCorruption => "frame_corruption",
             Self::BusOff => "bus_off",
             Self::BabblingIdiot => "babbling_idiot",
+            Self::ProcessCrash => "process_crash",
         }
     }
 
@@ -115,6 +126,7 @@ impl FaultKind {
             Self::FrameDelay => (&["delay_s"], &[]),
             Self::BusOff => (&["node"], &[]),
             Self::BabblingIdiot => (&["id", "frames_per_cycle"], &[]),
+            Self::ProcessCrash => (&["program"], &[]),
         }
     }
 
@@ -164,6 +176,7 @@ pub struct Fault {
     pub node: Option<u8>,
     pub id: Option<u16>,
     pub frames_per_cycle: Option<u32>,
+    pub program: Option<LoopProgram>,
 }
 
 /// What is wrong with an event: its index and key.
@@ -177,7 +190,7 @@ pub struct FaultError {
 
 impl Fault {
     /// Every optional key and whether the event sets it.
-    fn present(&self) -> [(&'static str, bool); 19] {
+    fn present(&self) -> [(&'static str, bool); 20] {
         [
             ("ramp_s", self.ramp_s.is_some()),
             ("wheels", self.wheels.is_some()),
@@ -198,6 +211,7 @@ impl Fault {
             ("node", self.node.is_some()),
             ("id", self.id.is_some()),
             ("frames_per_cycle", self.frames_per_cycle.is_some()),
+            ("program", self.program.is_some()),
         ]
     }
 
@@ -224,6 +238,9 @@ impl Fault {
             && !(end > self.start_s && end.is_finite())
         {
             return Err(err("end_s", format!("{kind} ends at {end} s, not after its start at {} s", self.start_s)));
+        }
+        if self.kind == FaultKind::ProcessCrash && self.end_s.is_some() {
+            return Err(err("end_s", "a crashed program does not come back: process_crash takes no end_s".into()));
         }
         let (needed, optional) = self.kind.keys();
         for (key, present) in self.present() {
@@ -438,6 +455,7 @@ mod tests {
             node: None,
             id: None,
             frames_per_cycle: None,
+            program: None,
         }
     }
 

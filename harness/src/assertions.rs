@@ -35,6 +35,11 @@ pub struct Assertions {
     /// Whether the run ends in a safe stop (the built-in `tracked_without_safe_stop` is then
     /// not given).
     pub ends_in_safe_stop: Option<bool>,
+    /// The robot at rest for good within this of the first fault, whoever stopped it (the
+    /// drives, when the controller is gone).
+    pub max_rest_s: Option<f64>,
+    /// After degrading, the supervisor is back to tracking at the end.
+    pub recovers: Option<bool>,
 }
 
 /// What the supervisor is to do about a scenario's faults.
@@ -84,6 +89,7 @@ impl Assertions {
             ("max_detection_s", self.max_detection_s),
             ("max_stop_distance_m", self.max_stop_distance_m),
             ("max_slide_m", self.max_slide_m),
+            ("max_rest_s", self.max_rest_s),
         ];
         if let Some(limit) = self.min_holding_margin
             && !(limit <= 1.0 && limit.is_finite())
@@ -101,7 +107,9 @@ impl Assertions {
     }
 
     pub fn check(&self, metrics: &Metrics) -> Vec<Verdict> {
-        let stop_expected = self.reaction == Some(ExpectedReaction::SafeStop) || self.ends_in_safe_stop == Some(true);
+        let stop_expected = self.reaction == Some(ExpectedReaction::SafeStop)
+            || self.ends_in_safe_stop == Some(true)
+            || self.max_rest_s.is_some();
         let tracked = metrics.tracking_started_s.is_some() && metrics.stop_reason.is_none();
         let mut verdicts =
             vec![Verdict { name: "no_divergence".into(), limit: None, value: None, passed: !metrics.diverged }];
@@ -135,6 +143,18 @@ impl Assertions {
         at_most("max_detection_s", self.max_detection_s, m.detection_s);
         at_most("max_stop_distance_m", self.max_stop_distance_m, m.stop_distance_m);
         at_most("max_slide_m", self.max_slide_m, m.slide_after_stop_m);
+        at_most("max_rest_s", self.max_rest_s, m.at_rest_after_fault_s);
+        if let Some(expected) = self.recovers {
+            let degraded = m.supervisor_events.iter().any(|e| e.state == "degraded");
+            let back = m.supervisor_events.last().is_some_and(|e| e.state == "tracking");
+            let name = if expected { "recovered" } else { "did_not_recover" };
+            verdicts.push(Verdict {
+                name: name.into(),
+                limit: None,
+                value: None,
+                passed: (degraded && back) == expected,
+            });
+        }
         if let Some(expected) = self.ends_in_safe_stop {
             let stopped = m.stop_reason.is_some();
             let name = if expected { "ended_in_safe_stop" } else { "ended_without_safe_stop" };

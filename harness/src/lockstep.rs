@@ -26,6 +26,7 @@ use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::metrics::Metrics;
 use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
+use cmor_drive_emulator::faults::{FaultKind, LoopProgram};
 
 /// Frames exchanged within one cycle are delivered in rounds until the buses are idle; a
 /// cycle needing more rounds than this is a protocol loop, not traffic.
@@ -176,6 +177,19 @@ pub enum RunError {
          or the fault-gateway program between two SocketCAN buses (harness run --bus … --emulator-bus …)"
     )]
     BusFaultNeedsLockstep { scenario: String, index: usize, kind: &'static str },
+    #[error(
+        "{scenario}: faults[{index}] (process_crash) runs in lockstep; over SocketCAN, kill the program \
+         (tests/vcan.rs does, with kill -9)"
+    )]
+    ProcessCrashNeedsLockstep { scenario: String, index: usize },
+}
+
+/// Refuse a scenario with `process_crash` events in a runner that does not apply them.
+pub fn refuse_process_crashes(variant: &ScenarioVariant) -> Result<(), RunError> {
+    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.kind == FaultKind::ProcessCrash) {
+        Some((index, _)) => Err(RunError::ProcessCrashNeedsLockstep { scenario: variant.name.clone(), index }),
+        None => Ok(()),
+    }
 }
 
 /// Refuse a scenario with bus events in a runner that cannot apply them.
@@ -225,6 +239,8 @@ pub struct Lockstep {
     bus_load: BusLoad,
     /// The timeline's bus events, between the cores; frames they release come from `fault_port`.
     bus_faults: Option<BusFaults>,
+    /// `process_crash` events: from when which side falls silent.
+    crashes: Vec<(Duration, Silence)>,
     fault_port: EndpointId,
     faulted: Vec<cmor_protocol::Frame>,
 }
@@ -254,6 +270,17 @@ impl Lockstep {
             tapped: None,
             bus_load: BusLoad::new(scenario.bus, scenario.control_period()),
             bus_faults: BusFaults::new(&scenario.faults, scenario.seed),
+            crashes: scenario
+                .faults
+                .iter()
+                .filter_map(|f| {
+                    let side = match f.program? {
+                        LoopProgram::Controller => Silence::Controller,
+                        LoopProgram::DriveEmulator => Silence::Emulator,
+                    };
+                    Some((Duration::from_secs_f64(f.start_s), side))
+                })
+                .collect(),
             fault_port,
             faulted: Vec::new(),
         })
@@ -367,7 +394,16 @@ impl Lockstep {
 
     /// One control cycle at `now`.
     pub fn step(&mut self, now: Duration) -> Result<(), RunError> {
-        self.controller.tick(now);
+        // A crashed program's frames stop, as if it were killed. A crashed controller's core
+        // stops too (nothing of it may react any more); a crashed emulator's core runs on
+        // unheard, because it also hosts the plant, whose physics does not stop.
+        if let Some(&(_, side)) = self.crashes.iter().find(|(at, _)| now >= *at) {
+            self.silenced = Some(side);
+        }
+        let controller_alive = !self.crashes.iter().any(|(at, side)| now >= *at && *side == Silence::Controller);
+        if controller_alive {
+            self.controller.tick(now);
+        }
         self.flush_controller(now);
         self.emulator.tick(now);
         self.release_faulted(now);
@@ -389,7 +425,9 @@ impl Lockstep {
                 let _ = self.emulator.handle(BusKind::Robot, &carried.frame, now);
             }
             while let Some(carried) = self.robot_bus.receive(self.controller_port) {
-                let _ = self.controller.handle(&carried.frame, now);
+                if controller_alive {
+                    let _ = self.controller.handle(&carried.frame, now);
+                }
             }
             // The fault insertion point hears the bus too; it has no use for what it hears.
             while self.robot_bus.receive(self.fault_port).is_some() {}

@@ -43,6 +43,9 @@ struct ReactionMeasure {
     stop_distance_m: f64,
     rest_at: Option<Pose>,
     slide_m: f64,
+    /// After the first fault: when the robot last moved, and whether it moves now.
+    last_moving_s: Option<f64>,
+    moving: bool,
 }
 
 /// Below this true speed a stopped robot is at rest.
@@ -50,6 +53,12 @@ const AT_REST_M_S: f64 = 0.005;
 
 impl ReactionMeasure {
     fn cycle(&mut self, now_s: f64, telemetry: &Telemetry, truth: &Truth) {
+        if self.fault_start_s.is_some_and(|start| now_s >= start) {
+            self.moving = truth.speed_m_s.hypot(truth.lateral_speed_m_s.unwrap_or(0.0)) >= AT_REST_M_S;
+            if self.moving || self.last_moving_s.is_none() {
+                self.last_moving_s = Some(now_s);
+            }
+        }
         let state = telemetry.supervisor;
         if state != self.state {
             let cause = match telemetry.phase {
@@ -94,6 +103,10 @@ impl ReactionMeasure {
         metrics.stop_distance_m = self.stopped.then_some(self.stop_distance_m);
         metrics.slide_after_stop_m = self.rest_at.map(|_| self.slide_m);
         metrics.supervisor_events = self.events.clone();
+        metrics.at_rest_after_fault_s = match (self.fault_start_s, self.last_moving_s, self.moving) {
+            (Some(start), Some(last), false) => Some(last - start),
+            _ => None,
+        };
     }
 }
 

@@ -49,6 +49,9 @@ pub struct Metrics {
     pub reaction: Option<String>,
     pub stop_distance_m: Option<f64>,
     pub slide_after_stop_m: Option<f64>,
+    /// From the first fault until the robot was at rest for good (true speed < 5 mm/s to the
+    /// end of the run), whoever stopped it; none when it still moves at the end.
+    pub at_rest_after_fault_s: Option<f64>,
     /// Every change of the supervisor's state, with its cause.
     pub supervisor_events: Vec<SupervisorEvent>,
     /// What the timeline's bus events did to the robot bus's traffic (lockstep).

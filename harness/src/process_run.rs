@@ -255,6 +255,7 @@ pub fn run_on_buses(
     run_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, ProcessRunError> {
+    crate::lockstep::refuse_process_crashes(variant)?;
     let scenario = &variant.scenario;
     let with_gateway = scenario.faults.iter().any(|f| f.kind.is_bus());
     let emulator_bus = match (&buses.emulator_side, with_gateway) {
