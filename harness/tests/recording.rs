@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use cmor_recorder::candump::read_log;
 use cmor_recorder::read_recording;
-use cmor_recorder::topics::{CanFrameMessage, LogMessage, Topic};
+use cmor_recorder::topics::{CanFrameMessage, ControllerStateMessage, LogMessage, Topic};
 
 const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
 
@@ -333,4 +333,23 @@ fn report_of_a_folder_without_a_recording_names_the_file() {
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("recording.mcap"), "{stderr}");
+}
+
+#[test]
+fn a_faulty_run_records_the_supervisors_transitions_and_finishes_its_file() {
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/faults/drive-fault.toml");
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("recording-tests/faulty");
+    let _ = std::fs::remove_dir_all(&out);
+    let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let recording = read_recording(&out.join("fault-drive-fault.shifted/recording.mcap")).unwrap();
+    assert_eq!(recording.truncated, None);
+    let states = recording.decode::<ControllerStateMessage>(Topic::ControllerState).unwrap();
+    let first_stop = states.iter().find(|(_, s)| s.supervisor == "safe_stop").map(|(at, _)| at.as_secs_f64());
+    assert!(first_stop.is_some_and(|at| (5.0..5.01).contains(&at)), "{first_stop:?}");
+    assert_eq!(states.last().unwrap().1.supervisor, "safe_stop");
+    let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
+    let transition =
+        logs.iter().find(|(_, log)| log.name == "cmor_controller::supervisor" && log.message.contains("safe_stop"));
+    assert!(transition.is_some_and(|(_, log)| log.message.contains("emergency 0x2310")), "{logs:?}");
 }
