@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use cmor_drive_emulator::faults::FaultKind;
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::scenario::{self, ScenarioVariant};
 
@@ -60,19 +61,41 @@ fn without_the_fault_the_same_run_neither_degrades_nor_stops() {
 }
 
 #[test]
-fn a_fault_changes_nothing_before_it_starts() {
-    let variant = load("drive-fault.toml");
-    let keep = LockstepOptions { keep_samples: true, ..LockstepOptions::default() };
-    let faulty = lockstep::run(&variant, keep).unwrap();
-    let clean =
-        lockstep::run(&without_faults(&variant), LockstepOptions { keep_samples: true, ..LockstepOptions::default() })
-            .unwrap();
-    let start_s = variant.scenario.faults[0].start_s;
-    let before = |o: &RunOutcome| -> Vec<_> {
-        o.samples.iter().filter(|s| s.controller.at_s < start_s).map(|s| (s.truth.pose.x_m, s.truth.pose.y_m)).collect()
-    };
-    assert_eq!(before(&faulty), before(&clean));
-    assert_ne!(faulty.samples.last().unwrap().truth.pose, clean.samples.last().unwrap().truth.pose);
+fn every_fault_changes_nothing_before_it_starts_and_something_after() {
+    let keep = || LockstepOptions { keep_samples: true, ..LockstepOptions::default() };
+    let mut files: Vec<_> = std::fs::read_dir(faults_dir()).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    for file in files {
+        let variant = scenario::load(&file).unwrap().remove(0);
+        let start_s = variant.scenario.faults.iter().map(|f| f.start_s).fold(f64::INFINITY, f64::min);
+        if start_s == 0.0 {
+            continue; // a fault from power-on has no "before"
+        }
+        let faulty = lockstep::run(&variant, keep()).unwrap();
+        let clean = lockstep::run(&without_faults(&variant), keep()).unwrap();
+        // One sample per cycle from 0 s (a crashed controller's telemetry keeps its last time).
+        let cycles_before = (start_s / variant.scenario.control_period_s).round() as usize;
+        let before = |o: &RunOutcome| -> Vec<_> {
+            o.samples.iter().take(cycles_before).map(|s| (s.truth.pose, s.controller.setpoints)).collect()
+        };
+        let (a, b) = (before(&faulty), before(&clean));
+        let first = a.iter().zip(&b).position(|(x, y)| x != y);
+        assert!(
+            a == b,
+            "{}: differs before its fault at {start_s} s, first at sample {first:?}: {:?} vs {:?}",
+            file.display(),
+            first.map(|i| a[i]),
+            first.map(|i| b[i])
+        );
+        // The babbler's frames are rejected by both cores and the shuttle has no arbitration
+        // for them to delay anything: in lockstep it shows only in the counts and bus load.
+        if variant.scenario.faults.iter().any(|f| f.kind == FaultKind::BabblingIdiot) {
+            continue;
+        }
+        let after =
+            |o: &RunOutcome| -> Vec<_> { o.samples.iter().map(|s| (s.truth.pose, s.controller.setpoints)).collect() };
+        assert!(after(&faulty) != after(&clean), "{}: its fault changed nothing", file.display());
+    }
 }
 
 #[test]

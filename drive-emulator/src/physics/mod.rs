@@ -83,6 +83,8 @@ pub struct PhysicalPlant {
     com_m: [f64; 2],
     com_velocity_m_s: [f64; 2],
     heading_rad: f64,
+    /// sin and cos of `heading_rad`, kept with it: every output and sub-step needs them.
+    heading_sin_cos: (f64, f64),
     yaw_rate_rad_s: f64,
     wheels: [WheelState; 4],
     motors: [Motor; 4],
@@ -132,6 +134,7 @@ impl PhysicalPlant {
             com_m: [start.x_m + body.com_forward_m * cos, start.y_m + body.com_forward_m * sin],
             com_velocity_m_s: [0.0; 2],
             heading_rad: start.heading_rad,
+            heading_sin_cos: (sin, cos),
             yaw_rate_rad_s: 0.0,
             wheels: [WheelState::default(); 4],
             motors: [Motor::default(); 4],
@@ -196,7 +199,7 @@ impl PhysicalPlant {
 
     /// The footprint centre's pose.
     pub fn pose(&self) -> PlanePose {
-        let (sin, cos) = self.heading_rad.sin_cos();
+        let (sin, cos) = self.heading_sin_cos;
         let c = self.config.body.com_forward_m;
         PlanePose { x_m: self.com_m[0] - c * cos, y_m: self.com_m[1] - c * sin, heading_rad: self.heading_rad }
     }
@@ -228,7 +231,7 @@ impl PhysicalPlant {
     }
 
     fn body_frame_velocity(&self) -> [f64; 2] {
-        let (sin, cos) = self.heading_rad.sin_cos();
+        let (sin, cos) = self.heading_sin_cos;
         let [vx, vy] = self.com_velocity_m_s;
         [cos * vx + sin * vy, -sin * vx + cos * vy]
     }
@@ -274,7 +277,7 @@ impl PhysicalPlant {
     /// at `t_s`, held over one call of `step`.
     fn update_parameters(&mut self, t_s: f64) {
         let factors = self.mu_factor.values(t_s);
-        let (sin, cos) = self.heading_rad.sin_cos();
+        let (sin, cos) = self.heading_sin_cos;
         for (i, point) in self.contact_points_m.iter().enumerate() {
             let x = self.com_m[0] + cos * point[0] - sin * point[1];
             let y = self.com_m[1] + sin * point[0] + cos * point[1];
@@ -314,7 +317,7 @@ impl PhysicalPlant {
         self.update_normal_loads();
         let config = &self.config;
         let r = config.body.wheel_radius_m;
-        let (sin, cos) = self.heading_rad.sin_cos();
+        let (sin, cos) = self.heading_sin_cos;
         let [vx, vy] = self.com_velocity_m_s;
         let (forward, lateral) = (cos * vx + sin * vy, -sin * vx + cos * vy);
         let omega = self.yaw_rate_rad_s;
@@ -350,5 +353,6 @@ impl PhysicalPlant {
         self.com_m[0] += self.com_velocity_m_s[0] * h;
         self.com_m[1] += self.com_velocity_m_s[1] * h;
         self.heading_rad += self.yaw_rate_rad_s * h;
+        self.heading_sin_cos = self.heading_rad.sin_cos();
     }
 }
