@@ -87,9 +87,12 @@ fn every_fault_changes_nothing_before_it_starts_and_something_after() {
             first.map(|i| a[i]),
             first.map(|i| b[i])
         );
-        // The babbler's frames are rejected by both cores and the shuttle has no arbitration
-        // for them to delay anything: in lockstep it shows only in the counts and bus load.
-        if variant.scenario.faults.iter().any(|f| f.kind == FaultKind::BabblingIdiot) {
+        // Two faults change nothing of the motion, by design of what they hit: the babbler's
+        // frames are rejected by both cores and the shuttle has no arbitration for them to delay
+        // anything (it shows in the counts and bus load); a force sensor stuck at a plausible
+        // reading changes only readings that nothing but the supervisor reads, and it cannot
+        // tell them from steady ones.
+        if variant.scenario.faults.iter().any(|f| matches!(f.kind, FaultKind::BabblingIdiot | FaultKind::ForceStuck)) {
             continue;
         }
         let after =

@@ -9,6 +9,7 @@
 //! | plant (physical) | `traction_loss` | `wheels`, `mu_factor` |
 //! | | `adhesion_loss` | `wheels`, `strength`, optional `group` |
 //! | | `air_gap` | `wheels`, `gap_m` |
+//! | | `payload_change` | `payload_kg` (optional `ramp_s`) |
 //! | plant (kinematic) | `slip_surge` | `side`, `ratio` |
 //! | sensors | `pose_freeze`, `pose_dropout` | — |
 //! | | `pose_jump` | `distance_m`, `direction_deg` |
@@ -31,6 +32,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::physics::PayloadChange;
 use crate::physics::adhesion::AdhesionChange;
 use crate::physics::friction::FrictionChange;
 use crate::physics::schedule::WheelSet;
@@ -43,6 +45,7 @@ use cmor_protocol::robot::{Side, Wheel};
 pub enum FaultKind {
     TractionLoss,
     AdhesionLoss,
+    PayloadChange,
     AirGap,
     SlipSurge,
     PoseFreeze,
@@ -81,6 +84,7 @@ impl FaultKind {
         match self {
             Self::TractionLoss => "traction_loss",
             Self::AdhesionLoss => "adhesion_loss",
+            Self::PayloadChange => "payload_change",
             Self::AirGap => "air_gap",
             Self::SlipSurge => "slip_surge",
             Self::PoseFreeze => "pose_freeze",
@@ -113,6 +117,7 @@ impl FaultKind {
             Self::TractionLoss => (&["wheels", "mu_factor"], &["ramp_s"]),
             Self::AdhesionLoss => (&["wheels", "strength"], &["ramp_s", "group"]),
             Self::AirGap => (&["wheels", "gap_m"], &["ramp_s"]),
+            Self::PayloadChange => (&["payload_kg"], &["ramp_s"]),
             Self::SlipSurge => (&["side", "ratio"], &["ramp_s"]),
             Self::PoseFreeze | Self::PoseDropout => (&[], &[]),
             Self::PoseJump => (&["distance_m", "direction_deg"], &[]),
@@ -146,7 +151,7 @@ impl FaultKind {
 
     /// Events of these kinds change the plant's parameters, not the emulator's nodes.
     pub fn is_plant(self) -> bool {
-        matches!(self, Self::TractionLoss | Self::AdhesionLoss | Self::AirGap | Self::SlipSurge)
+        matches!(self, Self::TractionLoss | Self::AdhesionLoss | Self::AirGap | Self::PayloadChange | Self::SlipSurge)
     }
 }
 
@@ -177,6 +182,7 @@ pub struct Fault {
     pub id: Option<u16>,
     pub frames_per_cycle: Option<u32>,
     pub program: Option<LoopProgram>,
+    pub payload_kg: Option<f64>,
 }
 
 /// What is wrong with an event: its index and key.
@@ -190,7 +196,7 @@ pub struct FaultError {
 
 impl Fault {
     /// Every optional key and whether the event sets it.
-    fn present(&self) -> [(&'static str, bool); 20] {
+    fn present(&self) -> [(&'static str, bool); 21] {
         [
             ("ramp_s", self.ramp_s.is_some()),
             ("wheels", self.wheels.is_some()),
@@ -212,6 +218,7 @@ impl Fault {
             ("id", self.id.is_some()),
             ("frames_per_cycle", self.frames_per_cycle.is_some()),
             ("program", self.program.is_some()),
+            ("payload_kg", self.payload_kg.is_some()),
         ]
     }
 
@@ -270,6 +277,7 @@ impl Fault {
         in_range("sigma_m", self.sigma_m, &|v| v >= 0.0, "a standard deviation ≥ 0")?;
         in_range("latency_s", self.latency_s, &|v| v >= 0.0, "a latency ≥ 0")?;
         in_range("offset_n", self.offset_n, &|_| true, "a force")?;
+        in_range("payload_kg", self.payload_kg, &|v| v >= 0.0, "a mass ≥ 0")?;
         in_range("rate", self.rate, &|v| (0.0..=1.0).contains(&v), "a rate in 0..=1")?;
         in_range("delay_s", self.delay_s, &|v| (0.0..=1.0).contains(&v), "a delay in 0..=1 s")?;
         if let Some(node) = self.node
@@ -392,6 +400,12 @@ pub fn apply_to_plant(
                     }
                 }
             }
+            (FaultKind::PayloadChange, PlantModel::Physical(config)) => {
+                let before = config.body.payload_kg;
+                let at = |at_s, payload_kg| PayloadChange { at_s, payload_kg, ramp_s };
+                config.payload_changes.push(at(fault.start_s, fault.payload_kg.unwrap_or(before)));
+                config.payload_changes.extend(fault.end_s.map(|end| at(end, before)));
+            }
             (FaultKind::SlipSurge, PlantModel::Ideal | PlantModel::Lagged { .. }) => {
                 let side = fault.side.unwrap_or(SlipSide::Both);
                 let before = |s: Side| slip.ratio(s, fault.start_s);
@@ -417,6 +431,7 @@ pub fn apply_to_plant(
     if let PlantModel::Physical(config) = plant {
         config.friction.changes.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
         config.adhesion.changes.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
+        config.payload_changes.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     }
     slip.changes.sort_by(|a, b| a.at_s.total_cmp(&b.at_s));
     Ok(rest)
@@ -456,6 +471,7 @@ mod tests {
             id: None,
             frames_per_cycle: None,
             program: None,
+            payload_kg: None,
         }
     }
 

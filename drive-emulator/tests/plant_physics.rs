@@ -193,3 +193,20 @@ fn state_stays_finite_under_violent_and_non_finite_commands() {
         assert!(state.speed_rad_s.abs() < 30.0, "{wheel:?}: {state:?}");
     }
 }
+
+#[test]
+fn a_payload_picked_up_on_the_wall_takes_holding_margin_as_the_weight_grows() {
+    use cmor_drive_emulator::physics::PayloadChange;
+    let mut config = tilted(90.0);
+    config.payload_changes = vec![PayloadChange { at_s: 1.0, payload_kg: 70.0, ramp_s: 0.5 }];
+    let mu = config.friction.base_mu();
+    let pull_n = 12.0 * config.adhesion.group_force_n;
+    let mut plant = plant(config, 0.0);
+    let t = run(&mut plant, [0.0; 4], 0.0, 1.0);
+    let light = plant.adhesion().holding_margin;
+    run(&mut plant, [0.0; 4], t, 1.0);
+    let heavy = plant.adhesion().holding_margin;
+    assert!((plant.mass_kg() - 140.0).abs() < 1e-9);
+    let expected = |mass_kg: f64| 1.0 - mass_kg * GRAVITY_M_S2 / (mu * pull_n);
+    assert!((light - expected(70.0)).abs() < 1e-6 && (heavy - expected(140.0)).abs() < 1e-6, "{light} → {heavy}");
+}

@@ -37,6 +37,18 @@ pub struct PhysicalPlantConfig {
     pub motor: MotorConfig,
     /// Longest integration step; the plant picks a shorter one when its stiffness needs it.
     pub max_step_s: f64,
+    /// The payload over time (a load picked up or put down), from `body.payload_kg`.
+    pub payload_changes: Vec<PayloadChange>,
+}
+
+/// From `at_s`, over `ramp_s`, the payload becomes `payload_kg` (at the centre of mass).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PayloadChange {
+    pub at_s: f64,
+    pub payload_kg: f64,
+    #[serde(default)]
+    pub ramp_s: f64,
 }
 
 impl Default for PhysicalPlantConfig {
@@ -48,6 +60,7 @@ impl Default for PhysicalPlantConfig {
             friction: FrictionConfig::default(),
             motor: MotorConfig::default(),
             max_step_s: 0.0005,
+            payload_changes: Vec::new(),
         }
     }
 }
@@ -61,6 +74,10 @@ pub struct AdhesionTruth {
     pub holding_margin: f64,
     /// The least loaded wheel; 0 when it has lifted off.
     pub min_normal_load_n: f64,
+}
+
+fn config_payloads(config: &PhysicalPlantConfig) -> impl Iterator<Item = f64> + '_ {
+    config.payload_changes.iter().map(|c| c.payload_kg)
 }
 
 /// Slip speed under which a wheel counts as standing, for the slip ratio.
@@ -79,6 +96,7 @@ pub struct PhysicalPlant {
     step_s: f64,
     magnets: Magnets,
     mu_factor: Schedule,
+    payload: Schedule,
     // State.
     com_m: [f64; 2],
     com_velocity_m_s: [f64; 2],
@@ -120,6 +138,21 @@ impl PhysicalPlant {
             .collect();
         let mu_factor = Schedule::new([1.0; 4], changes)
             .map_err(|e| (format!("friction.changes[{}].{}", e.index, e.field), e.reason))?;
+        if let Some((i, bad)) =
+            config.payload_changes.iter().enumerate().find(|(_, c)| !(c.payload_kg >= 0.0 && c.payload_kg.is_finite()))
+        {
+            return Err((format!("payload_changes[{i}].payload_kg"), format!("{} is not a mass ≥ 0", bad.payload_kg)));
+        }
+        let payload_changes = config
+            .payload_changes
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                (i, Change { at_s: c.at_s, wheels: schedule::WheelSet::All, value: c.payload_kg, ramp_s: c.ramp_s })
+            })
+            .collect();
+        let payload = Schedule::new([config.body.payload_kg; 4], payload_changes)
+            .map_err(|e| (format!("payload_changes[{}].{}", e.index, e.field), e.reason))?;
         let body = config.body;
         let (sin, cos) = start.heading_rad.sin_cos();
         let mut plant = Self {
@@ -131,6 +164,7 @@ impl PhysicalPlant {
             step_s: config.max_step_s,
             magnets,
             mu_factor,
+            payload,
             com_m: [start.x_m + body.com_forward_m * cos, start.y_m + body.com_forward_m * sin],
             com_velocity_m_s: [0.0; 2],
             heading_rad: start.heading_rad,
@@ -147,7 +181,12 @@ impl PhysicalPlant {
             longitudinal_contact_m_s: [0.0; 4],
             config,
         };
+        // The lightest the robot gets is its stiffest.
+        let lightest_payload_kg = config_payloads(&plant.config).fold(plant.config.body.payload_kg, f64::min);
+        let (mass, inertia) = (plant.mass_kg, plant.yaw_inertia);
+        plant.set_payload(lightest_payload_kg);
         plant.step_s = plant.stable_step_s();
+        (plant.mass_kg, plant.yaw_inertia) = (mass, inertia);
         plant.update_parameters(0.0);
         plant.update_normal_loads();
         Ok(plant)
@@ -273,9 +312,28 @@ impl PhysicalPlant {
         AdhesionTruth { holding_margin, min_normal_load_n: self.normal_n.iter().copied().fold(f64::INFINITY, f64::min) }
     }
 
-    /// μ under each wheel (surface patches, then the timeline's factors) and the magnets' pull
-    /// at `t_s`, held over one call of `step`.
+    /// Mass and yaw inertia with this payload at the centre of mass (the inertia scales with
+    /// the mass: the payload is spread like the body).
+    fn set_payload(&mut self, payload_kg: f64) {
+        let body = BodyConfig { payload_kg, ..self.config.body };
+        self.mass_kg = body.total_mass_kg();
+        self.yaw_inertia = match self.config.body.yaw_inertia_kg_m2 {
+            Some(inertia) => inertia * self.mass_kg / self.config.body.total_mass_kg(),
+            None => body.yaw_inertia(),
+        };
+    }
+
+    /// The mass now, payload included.
+    pub fn mass_kg(&self) -> f64 {
+        self.mass_kg
+    }
+
+    /// μ under each wheel (surface patches, then the timeline's factors), the magnets' pull and
+    /// the payload at `t_s`, held over one call of `step`.
     fn update_parameters(&mut self, t_s: f64) {
+        if !self.config.payload_changes.is_empty() {
+            self.set_payload(self.payload.values(t_s)[0]);
+        }
         let factors = self.mu_factor.values(t_s);
         let (sin, cos) = self.heading_sin_cos;
         for (i, point) in self.contact_points_m.iter().enumerate() {
