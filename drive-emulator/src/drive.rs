@@ -22,6 +22,13 @@ use cmor_protocol::counts::{round_to_i64, to_counts};
 use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
 
 use crate::injection::WheelFaults;
+use cmor_protocol::drive_dictionary::drive_entry;
+use cmor_protocol::robot::VELOCITY_COUNTS_PER_RAD_S;
+
+/// A physical value as the i32 count an SDO upload carries (two's complement in the u32).
+fn counts_i32(value: f64, counts_per_unit: f64) -> u32 {
+    to_counts(value, counts_per_unit, i64::from(i32::MIN), i64::from(i32::MAX)) as i32 as u32
+}
 use crate::plant_model::WheelReading;
 
 /// Device type (0x1000) of a CiA 402 drive.
@@ -66,6 +73,8 @@ pub struct EmulatedDrive {
     consumer: Option<HeartbeatMonitor>,
     error_code: u16,
     boot_sent: bool,
+    /// The last SYNC's reading, for the actual-value objects served by SDO.
+    last_reading: Option<WheelReading>,
     // Injected faults (the scenario's timeline).
     heartbeat_muted: bool,
     refuses_enable: bool,
@@ -92,6 +101,7 @@ impl EmulatedDrive {
             consumer: None,
             error_code: codes::NO_ERROR,
             boot_sent: false,
+            last_reading: None,
             heartbeat_muted: false,
             refuses_enable: false,
             stuck_angle_rad: None,
@@ -234,6 +244,7 @@ impl EmulatedDrive {
             Some(angle_rad) => WheelReading { speed_rad_s: 0.0, angle_rad, ..reading },
             None => reading,
         };
+        self.last_reading = Some(reading);
         let actual_rad_s = reading.speed_rad_s;
         if !self.nmt.pdo_allowed() {
             return;
@@ -321,10 +332,13 @@ impl EmulatedDrive {
             (0x1000 | objects::STATUSWORD | objects::VELOCITY_ACTUAL | objects::POSITION_ACTUAL, 0) => {
                 return Err(abort::READ_ONLY);
             }
-            (CONSUMER_TIME_INDEX | objects::MODES_OF_OPERATION | PRODUCER_TIME_INDEX, _) => {
-                return Err(abort::SUB_INDEX_DOES_NOT_EXIST);
+            (index, sub) => {
+                return Err(match drive_entry(index, sub) {
+                    Some(_) => abort::READ_ONLY,
+                    None if drive_entry(index, 0).is_some() => abort::SUB_INDEX_DOES_NOT_EXIST,
+                    None => abort::OBJECT_DOES_NOT_EXIST,
+                });
             }
-            _ => return Err(abort::OBJECT_DOES_NOT_EXIST),
         }
         Ok(())
     }
@@ -342,7 +356,29 @@ impl EmulatedDrive {
             (PRODUCER_TIME_INDEX, 0) => (u32::from(self.producer_time_ms), 2),
             (CONSUMER_TIME_INDEX, 0) => (1, 1),
             (CONSUMER_TIME_INDEX, 1) => (self.consumer.map_or(0, |c| c.entry().to_u32()), 4),
-            _ => return Err(abort::OBJECT_DOES_NOT_EXIST),
+            // CiA 301 §7.5.2.2: bit 0 = generic error.
+            (0x1001, 0) => (u32::from(self.state == State::Fault || self.state == State::FaultReactionActive), 1),
+            (objects::CONTROLWORD, 0) => (u32::from(self.last_controlword.0), 2),
+            (objects::TARGET_VELOCITY, 0) => (counts_i32(self.latched_target_rad_s, VELOCITY_COUNTS_PER_RAD_S), 4),
+            (objects::VELOCITY_ACTUAL, 0) => {
+                (counts_i32(self.last_reading.map_or(0.0, |r| r.speed_rad_s), VELOCITY_COUNTS_PER_RAD_S), 4)
+            }
+            (objects::POSITION_ACTUAL, 0) => {
+                (counts_i32(self.last_reading.map_or(0.0, |r| r.angle_rad), POSITION_COUNTS_PER_RAD), 4)
+            }
+            (objects::TORQUE_ACTUAL, 0) => {
+                (counts_i32(self.last_reading.map_or(0.0, |r| r.torque_permille), 1.0) & 0xFFFF, 2)
+            }
+            // The rest (identity, PDO parameters) is constant: the dictionary's value.
+            (index, sub) => {
+                let entry = drive_entry(index, sub).ok_or(if drive_entry(index, 0).is_some() {
+                    abort::SUB_INDEX_DOES_NOT_EXIST
+                } else {
+                    abort::OBJECT_DOES_NOT_EXIST
+                })?;
+                let value = entry.default.for_node(self.node.get()).ok_or(abort::OBJECT_DOES_NOT_EXIST)?;
+                (value, entry.data_type.bytes())
+            }
         })
     }
 }
@@ -495,5 +531,34 @@ mod tests {
         command(&mut drive, Command::EnableOperation, 5.0, &mut out);
         drive.on_sync(STILL, &mut out);
         assert_eq!(drive.demand_rad_s(), 0.0);
+    }
+
+    #[test]
+    fn every_object_of_the_dictionary_is_served_with_its_width_and_constant_value() {
+        use cmor_protocol::drive_dictionary::{Access, drive_objects};
+        let mut drive = EmulatedDrive::new(Wheel::RearRight, DriveSettings::default());
+        let node = drive.node().get();
+        for entry in drive_objects().into_iter().flat_map(|o| o.entries) {
+            let address = ObjectAddress { index: entry.index, sub: entry.sub };
+            match drive.on_sdo(SdoRequest::Upload { address }) {
+                SdoResponse::Uploaded { value, len, .. } => {
+                    assert_eq!(len, entry.data_type.bytes(), "{:04X}sub{} {}", entry.index, entry.sub, entry.name);
+                    if entry.access == Access::Const {
+                        assert_eq!(Some(value), entry.default.for_node(node), "{}", entry.name);
+                    }
+                }
+                other => panic!("{:04X}sub{} {}: {other:?}", entry.index, entry.sub, entry.name),
+            }
+            if entry.access == Access::Const {
+                let written = drive.on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() });
+                assert!(
+                    matches!(written, SdoResponse::Abort { code: abort::READ_ONLY, .. }),
+                    "{}: {written:?}",
+                    entry.name
+                );
+            }
+        }
+        let missing = drive.on_sdo(SdoRequest::Upload { address: ObjectAddress { index: 0x1A01, sub: 7 } });
+        assert!(matches!(missing, SdoResponse::Abort { code: abort::SUB_INDEX_DOES_NOT_EXIST, .. }), "{missing:?}");
     }
 }

@@ -12,6 +12,8 @@ pub mod cia301;
 pub mod cia402;
 pub mod counts;
 pub mod dbc;
+pub mod drive_dictionary;
+pub mod eds;
 pub mod error;
 pub mod frame;
 pub mod robot;
