@@ -21,7 +21,7 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 12;
+const VCAN_TESTS: usize = 13;
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -499,4 +499,52 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     // The guest's 100 Hz tick and slow process start-up make this far above lockstep's 102 ms;
     // the gateway's clock also starts at its own spawn, a little after the run's.
     println!("bus-off detected after {} s over vcan", metrics["detection_s"]);
+}
+
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn a_scenarios_emulator_crash_kills_the_program_and_the_controller_stops_the_robot() {
+    let dir = test_dir("harness-crash");
+    let scenario = dir.join("crash.toml");
+    std::fs::write(
+        &scenario,
+        format!(
+            "name = \"crash-over-vcan\"\nduration_s = 4.0\ncontrol_period_s = {PERIOD_S}\nseed = 4\n\
+             [slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}\n\
+             [[faults]]\nkind = \"process_crash\"\nstart_s = 2.0\nprogram = \"drive_emulator\"\n\n\
+             [assert]\nreaction = \"safe_stop\"\nmax_detection_s = 0.5\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.join("runs");
+    let output = Command::new(workspace_binary("harness"))
+        .args([
+            "run",
+            scenario.to_str().unwrap(),
+            "--bus",
+            "vcan0",
+            "--test-bus",
+            "vcan1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    println!("{stdout}");
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let run = out.join("crash-over-vcan.shifted");
+    let result: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap();
+    assert!(
+        result["metrics"]["stop_reason"].as_str().is_some_and(|r| r.contains("heartbeat")),
+        "{}",
+        result["metrics"]
+    );
+    println!("emulator crash detected after {} s over vcan", result["metrics"]["detection_s"]);
+    // The recording is finished and says what was done.
+    let recording = cmor_recorder::read_recording(&run.join("recording.mcap")).unwrap();
+    assert_eq!(recording.truncated, None);
+    let logs = recording.decode::<cmor_recorder::topics::LogMessage>(cmor_recorder::topics::Topic::Log).unwrap();
+    assert!(logs.iter().any(|(_, l)| l.message.contains("drive-emulator killed")), "{logs:?}");
 }

@@ -132,6 +132,14 @@ impl BusFaults {
         self.babble(now, out);
     }
 
+    /// When the next held-back frame is due (`now` for a reordered one); none when none is held.
+    pub fn next_due(&self, now: Duration) -> Option<Duration> {
+        if self.held.is_some() {
+            return Some(now);
+        }
+        self.delayed.front().map(|(at, _)| *at)
+    }
+
     /// Frames whose delay is over and a held frame no later one released.
     pub fn released(&mut self, now: Duration, out: &mut Vec<Frame>) {
         while self.delayed.front().is_some_and(|(at, _)| *at <= now) {

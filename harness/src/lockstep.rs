@@ -178,8 +178,8 @@ pub enum RunError {
     )]
     BusFaultNeedsLockstep { scenario: String, index: usize, kind: &'static str },
     #[error(
-        "{scenario}: faults[{index}] (process_crash) runs in lockstep; over SocketCAN, kill the program \
-         (tests/vcan.rs does, with kill -9)"
+        "{scenario}: faults[{index}] (process_crash) runs in lockstep; over SocketCAN only the drive \
+         emulator's crash runs (the harness measures by the controller's telemetry), not in --realtime"
     )]
     ProcessCrashNeedsLockstep { scenario: String, index: usize },
 }

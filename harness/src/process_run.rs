@@ -33,6 +33,7 @@ use crate::lockstep::{FrameSource, LockstepOptions, RealTimeFigures, RunOutcome,
 use crate::observer::Observer;
 use crate::recording::RunRecorder;
 use crate::scenario::ScenarioVariant;
+use cmor_drive_emulator::faults::{FaultKind, LoopProgram};
 
 /// The buses of a bench.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -255,8 +256,17 @@ pub fn run_on_buses(
     run_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, ProcessRunError> {
-    crate::lockstep::refuse_process_crashes(variant)?;
     let scenario = &variant.scenario;
+    // A crashed emulator is killed outright at its time; a crashed controller would take the
+    // telemetry the harness measures by with it, so that case stays with the lockstep runner.
+    let mut emulator_crash_at = None;
+    for fault in scenario.faults.iter().filter(|f| f.kind == FaultKind::ProcessCrash) {
+        match fault.program {
+            Some(LoopProgram::DriveEmulator) => emulator_crash_at = Some(Duration::from_secs_f64(fault.start_s)),
+            _ => crate::lockstep::refuse_process_crashes(variant)?,
+        }
+    }
+    let mut emulator_crashed = false;
     let with_gateway = scenario.faults.iter().any(|f| f.kind.is_bus());
     let emulator_bus = match (&buses.emulator_side, with_gateway) {
         (Some(side), true) => side.clone(),
@@ -338,6 +348,16 @@ pub fn run_on_buses(
             interrupted = true;
             break;
         }
+        if let Some(at) = emulator_crash_at
+            && !emulator_crashed
+            && now >= at
+        {
+            let _ = emulator.child.kill();
+            emulator_crashed = true;
+            if let Some(recorder) = recorder.as_deref_mut() {
+                recorder.log(now, LogLevel::Warning, "process_crash: drive-emulator killed (SIGKILL)");
+            }
+        }
         if let Ok(Some(status)) = controller.child.try_wait() {
             let _ = emulator.child.kill();
             stop_taps.store(true, Ordering::Relaxed);
@@ -355,7 +375,14 @@ pub fn run_on_buses(
         }
     }
     let controller_timing = terminate(controller, controller_lines, "timing");
-    let emulator_timing = terminate(emulator, emulator_lines, "timing");
+    let emulator_timing = if emulator_crashed {
+        // Killed: no figures to read; reap it.
+        let mut emulator = emulator;
+        let _ = emulator.child.wait();
+        Ok(serde_json::Value::Null)
+    } else {
+        terminate(emulator, emulator_lines, "timing")
+    };
     let gateway_counts = gateway.map(|(program, lines)| terminate(program, lines, "bus_faults")).transpose();
     stop_taps.store(true, Ordering::Relaxed);
     // What was still in flight when the programs stopped.
@@ -374,7 +401,8 @@ pub fn run_on_buses(
         })
     };
     let controller_timing = figures(&controller_last, "controller")?;
-    let emulator_timing = figures(&emulator_last, "drive-emulator")?;
+    let emulator_timing =
+        if emulator_crashed { TimingFigures::default() } else { figures(&emulator_last, "drive-emulator")? };
     let rpdo_to_applied = serde_json::from_value(emulator_last["rpdo_to_applied"].clone()).unwrap_or_default();
     let end = observer.end_observed(interrupted);
     let sync_to_last_tpdo = observer.sync_to_last_tpdo();

@@ -42,8 +42,10 @@ struct Cli {
     duration_s: Option<f64>,
 }
 
-/// How long a receive waits, so delayed frames go out within this of their time.
-const POLL: Duration = Duration::from_micros(200);
+/// The longest a receive waits with nothing held back; a frame ends the wait at once. Short
+/// waits only when a delayed frame is due: a busy poll would starve a one-CPU guest.
+const IDLE_WAIT: Duration = Duration::from_millis(5);
+const MIN_WAIT: Duration = Duration::from_micros(100);
 
 /// Forward `from` → `to` through `faults` until `stop`; one direction of the gateway. The
 /// direction that carries the babbling node sends its frames to both buses.
@@ -59,7 +61,13 @@ fn forward(
     let mut out = Vec::new();
     let mut next_cycle = Duration::ZERO;
     while !stop.load(Ordering::SeqCst) {
-        let received = from.receive(POLL).with_context(|| format!("receiving on {}", from.interface()))?;
+        let now = start.elapsed();
+        let mut until = faults.next_due(now).unwrap_or(now + IDLE_WAIT).min(now + IDLE_WAIT);
+        if babbles {
+            until = until.min(next_cycle);
+        }
+        let wait = until.saturating_sub(now).max(MIN_WAIT);
+        let received = from.receive(wait).with_context(|| format!("receiving on {}", from.interface()))?;
         let now = start.elapsed();
         if let Some(Received::Data(frame)) = received {
             faults.pass(frame, now, &mut out);
