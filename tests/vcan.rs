@@ -189,6 +189,24 @@ fn workspace_binary(name: &str) -> PathBuf {
     binary
 }
 
+/// `harness run SCENARIO --bus vcan0 --test-bus vcan1 --out OUT EXTRA…`, its stdout printed.
+fn harness_over_vcan(scenario: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let output = Command::new(workspace_binary("harness"))
+        .args(["run", scenario.to_str().unwrap(), "--bus", "vcan0", "--test-bus", "vcan1"])
+        .args(["--out", out.to_str().unwrap()])
+        .args(extra)
+        .output()
+        .unwrap();
+    println!("{}", String::from_utf8_lossy(&output.stdout));
+    output
+}
+
+/// A successful run's result.json.
+fn run_result(output: &std::process::Output, run: &Path) -> serde_json::Value {
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap()
+}
+
 fn test_dir(name: &str) -> PathBuf {
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("vcan-tests").join(name);
     let _ = std::fs::remove_dir_all(&dir);
@@ -373,25 +391,8 @@ fn harness_runs_a_scenario_over_vcan_with_both_programs() {
     )
     .unwrap();
     let out = dir.join("runs");
-    let output = Command::new(workspace_binary("harness"))
-        .args([
-            "run",
-            scenario.to_str().unwrap(),
-            "--bus",
-            "vcan0",
-            "--test-bus",
-            "vcan1",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    println!("{stdout}");
-    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
     let run = out.join("circle-over-vcan.shifted");
-    let result: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap();
+    let result = run_result(&harness_over_vcan(&scenario, &out, &[]), &run);
     assert!(result["timing"]["controller"]["cycles"].as_u64().unwrap() > 200, "{}", result["timing"]);
     assert!(result["metrics"]["stop_reason"].is_null(), "{}", result["metrics"]["stop_reason"]);
     let recording = cmor_recorder::read_recording(&run.join("recording.mcap")).unwrap();
@@ -474,25 +475,12 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     )
     .unwrap();
     let out = dir.join("runs");
-    let run = |extra: &[&str]| {
-        Command::new(workspace_binary("harness"))
-            .args(["run", scenario.to_str().unwrap(), "--bus", "vcan0", "--test-bus", "vcan1", "--no-record"])
-            .args(["--out", out.to_str().unwrap()])
-            .args(extra)
-            .output()
-            .unwrap()
-    };
     // Without the gateway's bus the harness says what is missing.
-    let refused = run(&[]);
+    let refused = harness_over_vcan(&scenario, &out, &["--no-record"]);
     assert_eq!(refused.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("--emulator-bus"));
-    let output = run(&["--emulator-bus", "vcan2"]);
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    println!("{stdout}");
-    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
-    let result: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("bus-off-over-vcan.shifted/result.json")).unwrap())
-            .unwrap();
+    let output = harness_over_vcan(&scenario, &out, &["--no-record", "--emulator-bus", "vcan2"]);
+    let result = run_result(&output, &out.join("bus-off-over-vcan.shifted"));
     let metrics = &result["metrics"];
     assert!(metrics["stop_reason"].as_str().is_some_and(|r| r.contains("0x02")), "{metrics}");
     assert!(metrics["bus_faults"]["lost"].as_u64().unwrap() > 0, "{metrics}");
@@ -517,25 +505,8 @@ fn a_scenarios_emulator_crash_kills_the_program_and_the_controller_stops_the_rob
     )
     .unwrap();
     let out = dir.join("runs");
-    let output = Command::new(workspace_binary("harness"))
-        .args([
-            "run",
-            scenario.to_str().unwrap(),
-            "--bus",
-            "vcan0",
-            "--test-bus",
-            "vcan1",
-            "--out",
-            out.to_str().unwrap(),
-        ])
-        .output()
-        .unwrap();
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    println!("{stdout}");
-    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
     let run = out.join("crash-over-vcan.shifted");
-    let result: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("result.json")).unwrap()).unwrap();
+    let result = run_result(&harness_over_vcan(&scenario, &out, &[]), &run);
     assert!(
         result["metrics"]["stop_reason"].as_str().is_some_and(|r| r.contains("heartbeat")),
         "{}",
