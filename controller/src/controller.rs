@@ -340,7 +340,8 @@ impl Controller {
             law_error = output.3;
             let position_error_m = self.estimator.pose().map(|estimate| {
                 let reference = self.reference.state().pose;
-                (reference.x_m - estimate.x_m).hypot(reference.y_m - estimate.y_m)
+                let (dx, dy) = (reference.x_m - estimate.x_m, reference.y_m - estimate.y_m);
+                (dx * dx + dy * dy).sqrt()
             });
             let seen = Observation { now, magnet_forces_n: &self.magnet_forces_n, position_error_m, p_hat: self.p_hat };
             if let Decision::Stop(reason) = self.supervisor.check(&seen) {

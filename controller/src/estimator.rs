@@ -145,7 +145,9 @@ impl PoseEstimator {
             let compensated = fix.isometry() * motion_since;
             Pose::from_isometry(&compensated, current.heading_rad)
         };
-        let innovation_m = (pose.x_m - current.x_m).hypot(pose.y_m - current.y_m);
+        let (dx, dy) = (pose.x_m - current.x_m, pose.y_m - current.y_m);
+        // sqrt, not hypot: once per fix, and hypot's care for overflow costs here.
+        let innovation_m = (dx * dx + dy * dy).sqrt();
         if self.innovation_gate_m.is_some_and(|gate| !(innovation_m <= gate)) {
             self.fixes_rejected += 1;
             return FixOutcome::Rejected { innovation_m };

@@ -318,6 +318,7 @@ impl Lockstep {
         self.bus_load.metrics()
     }
 
+    #[inline]
     fn record(&mut self, bus: BusKind, source: FrameSource, at: Duration, frame: cmor_protocol::Frame) {
         if bus == BusKind::Robot {
             self.bus_load.frame(frame);
@@ -344,6 +345,7 @@ impl Lockstep {
     }
 
     /// Put a core's frame on the robot bus through the bus faults, if any.
+    #[inline]
     fn send_robot(&mut self, port: EndpointId, source: FrameSource, now: Duration, frame: cmor_protocol::Frame) {
         let Some(faults) = self.bus_faults.as_mut() else {
             self.record(BusKind::Robot, source, now, frame);
