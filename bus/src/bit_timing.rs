@@ -22,12 +22,14 @@ pub fn worst_case_bits(frame: &Frame) -> u32 {
     }
 }
 
-/// The arbitration priority of an identifier: lower wins. The 11 base bits decide first; on
-/// equal base bits a standard frame wins over an extended one (its RTR/IDE bits are dominant).
-fn priority(id: CanId) -> (u32, u8, u32) {
+/// The arbitration priority of an identifier as one number: lower wins. The 11 base bits decide
+/// first; on equal base bits a standard frame wins over an extended one (its RTR/IDE bits are
+/// dominant); then the extended frame's 18 low bits.
+#[inline]
+pub fn arbitration_key(id: CanId) -> u32 {
     match id {
-        CanId::Standard(raw) => (u32::from(raw), 0, 0),
-        CanId::Extended(raw) => (raw >> 18, 1, raw & 0x3_FFFF),
+        CanId::Standard(raw) => u32::from(raw) << 19,
+        CanId::Extended(raw) => ((raw >> 18) << 19) | (1 << 18) | (raw & 0x3_FFFF),
     }
 }
 
@@ -72,7 +74,7 @@ impl BitTiming {
                 .iter()
                 .enumerate()
                 .filter(|(_, (_, at))| *at <= start)
-                .min_by_key(|(_, (frame, at))| (priority(frame.id()), *at))
+                .min_by_key(|(_, (frame, at))| (arbitration_key(frame.id()), *at))
                 .unwrap_or((0, &pending[0]));
             let (frame, queued_at) = pending.swap_remove(index);
             let done_at = start + self.frame_time(&frame);
@@ -135,5 +137,12 @@ mod tests {
         let extended = Frame::new(CanId::extended(0x181 << 18).unwrap(), &[]).unwrap();
         let carried = timing.carry(&[(extended, Duration::ZERO), (standard(0x181, 0), Duration::ZERO)]);
         assert!(!carried[0].frame.id().is_extended());
+    }
+
+    #[test]
+    fn an_extended_frame_with_lower_base_bits_wins_over_a_standard_one() {
+        let extended = CanId::extended((0x100 << 18) | 0x3_FFFF).unwrap();
+        assert!(arbitration_key(extended) < arbitration_key(CanId::Standard(0x101)));
+        assert!(arbitration_key(CanId::Standard(0x100)) < arbitration_key(extended));
     }
 }

@@ -10,9 +10,8 @@
 
 use std::time::Duration;
 
-use cmor_bus::bit_timing::BitTiming;
-use cmor_protocol::Frame;
-use cmor_protocol::cia301::FunctionCode;
+use cmor_bus::bit_timing::{BitTiming, arbitration_key};
+use cmor_protocol::{CanId, Frame};
 use serde::{Deserialize, Serialize};
 
 /// The robot bus a scenario assumes.
@@ -69,90 +68,137 @@ pub struct BusLoadMetrics {
 const HISTOGRAM_BIN: Duration = Duration::from_micros(5);
 const HISTOGRAM_BINS: usize = 4000;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Kind {
-    Sync,
-    Tpdo,
-    Other,
-}
-
 /// A frame queued in a round: what arbitration and the figures need of it.
 #[derive(Debug, Clone, Copy)]
 struct Queued {
-    /// Lower wins arbitration (extended identifiers after standard ones).
+    /// [`arbitration_key`]: lower wins.
     priority: u32,
-    time: Duration,
-    kind: Kind,
+    time_ns: u64,
 }
 
+/// Runs on every frame of every cycle, so times are whole nanoseconds (the standard bitrates'
+/// bits are) and each frame's time comes from a table by identifier format and length.
 #[derive(Debug, Clone)]
 pub struct BusLoad {
-    timing: BitTiming,
-    period: Duration,
+    /// Worst-case frame time by [standard, extended] and data length.
+    frame_time_ns: [[u64; 9]; 2],
+    period_ns: u64,
     round: Vec<Queued>,
+    round_time_ns: u64,
+    /// The lowest priority (highest key) of a SYNC and of a TPDO queued in this round.
+    round_sync_key: Option<u32>,
+    round_tpdo_key: Option<u32>,
     /// Bus time used in this cycle so far, from the cycle's start (backlog included).
-    cycle_used: Duration,
-    backlog: Duration,
-    sync_done: Option<Duration>,
-    last_tpdo_done: Option<Duration>,
-    busy_total: Duration,
+    cycle_used_ns: u64,
+    sync_done_ns: Option<u64>,
+    last_tpdo_done_ns: Option<u64>,
+    busy_total_ns: u64,
     cycles: u64,
-    peak_cycle_busy: Duration,
+    peak_cycle_busy_ns: u64,
     /// Tracking cycles' bus time, in [`HISTOGRAM_BIN`]s (the last bin holds the rest).
     tracking_histogram: Vec<u64>,
-    cycle_busy: Duration,
-    metrics: BusLoadMetrics,
+    cycle_busy_ns: u64,
+    max_backlog_ns: u64,
+    max_sync_to_last_tpdo_ns: u64,
+    overrun_cycles: u64,
+    bitrate_bps: u32,
+}
+
+/// Whether an identifier is a SYNC or a TPDO of the predefined connection set (CiA 301 §7.3.5).
+#[inline]
+fn is_sync(id: CanId) -> bool {
+    id == CanId::Standard(cmor_protocol::cia301::sync::SYNC_COB_ID)
+}
+
+#[inline]
+fn is_tpdo(id: CanId) -> bool {
+    match id {
+        CanId::Standard(raw) => matches!(raw & 0x780, 0x180 | 0x280 | 0x380 | 0x480) && raw & 0x7F != 0,
+        CanId::Extended(_) => false,
+    }
+}
+
+fn nanos(duration: Duration) -> u64 {
+    u64::try_from(duration.as_nanos()).unwrap_or(u64::MAX)
 }
 
 impl BusLoad {
     pub fn new(config: BusConfig, period: Duration) -> Self {
+        let timing = BitTiming { bitrate_bps: config.bitrate_bps };
+        let time_ns = |id: CanId, len: usize| {
+            let frame = Frame::new(id, &[0; 8][..len]).expect("at most 8 bytes");
+            nanos(timing.frame_time(&frame))
+        };
         Self {
-            timing: BitTiming { bitrate_bps: config.bitrate_bps },
-            period,
+            frame_time_ns: [
+                std::array::from_fn(|len| time_ns(CanId::Standard(0), len)),
+                std::array::from_fn(|len| time_ns(CanId::Extended(0), len)),
+            ],
+            period_ns: nanos(period),
             round: Vec::with_capacity(32),
-            cycle_used: Duration::ZERO,
-            backlog: Duration::ZERO,
-            sync_done: None,
-            last_tpdo_done: None,
-            busy_total: Duration::ZERO,
+            round_time_ns: 0,
+            round_sync_key: None,
+            round_tpdo_key: None,
+            cycle_used_ns: 0,
+            sync_done_ns: None,
+            last_tpdo_done_ns: None,
+            busy_total_ns: 0,
             cycles: 0,
-            peak_cycle_busy: Duration::ZERO,
+            peak_cycle_busy_ns: 0,
             tracking_histogram: vec![0; HISTOGRAM_BINS],
-            cycle_busy: Duration::ZERO,
-            metrics: BusLoadMetrics { bitrate_bps: config.bitrate_bps, ..BusLoadMetrics::default() },
+            cycle_busy_ns: 0,
+            max_backlog_ns: 0,
+            max_sync_to_last_tpdo_ns: 0,
+            overrun_cycles: 0,
+            bitrate_bps: config.bitrate_bps,
         }
     }
 
     /// A robot-bus frame queued in the current delivery round.
+    #[inline]
     pub fn frame(&mut self, frame: Frame) {
-        let kind = match FunctionCode::of(frame.id()) {
-            Ok(FunctionCode::Sync) => Kind::Sync,
-            Ok(FunctionCode::Tpdo(..)) => Kind::Tpdo,
-            _ => Kind::Other,
-        };
-        let priority = frame.id().raw() | if frame.id().is_extended() { 1 << 31 } else { 0 };
-        self.round.push(Queued { priority, time: self.timing.frame_time(&frame), kind });
+        let id = frame.id();
+        let priority = arbitration_key(id);
+        let time_ns = self.frame_time_ns[usize::from(id.is_extended())][usize::from(frame.dlc())];
+        if is_sync(id) {
+            self.round_sync_key = self.round_sync_key.max(Some(priority));
+        } else if is_tpdo(id) {
+            self.round_tpdo_key = self.round_tpdo_key.max(Some(priority));
+        }
+        self.round_time_ns += time_ns;
+        self.round.push(Queued { priority, time_ns });
     }
 
     /// The round's frames cross the bus, highest priority first, after the rounds before it.
     /// Only the SYNC's and the last TPDO's end times depend on the order: each ends after every
-    /// frame of higher priority in its round, so two passes find them without sorting.
+    /// frame of higher priority in its round, so one pass finds them without sorting.
+    #[inline]
     pub fn end_round(&mut self) {
         if self.round.is_empty() {
             return;
         }
-        let round_time: Duration = self.round.iter().map(|q| q.time).sum();
-        let latest = |kind: Kind| self.round.iter().filter(|q| q.kind == kind).map(|q| q.priority).max();
-        let done_after =
-            |limit: u32| -> Duration { self.round.iter().filter(|q| q.priority <= limit).map(|q| q.time).sum() };
-        if let Some(limit) = latest(Kind::Sync) {
-            self.sync_done = Some(self.cycle_used + done_after(limit));
+        let sync_key = self.round_sync_key.take();
+        let tpdo_key = self.round_tpdo_key.take();
+        if sync_key.is_some() || tpdo_key.is_some() {
+            let (mut before_sync_ns, mut before_tpdo_ns) = (0, 0);
+            for queued in &self.round {
+                if Some(queued.priority) <= sync_key {
+                    before_sync_ns += queued.time_ns;
+                }
+                if Some(queued.priority) <= tpdo_key {
+                    before_tpdo_ns += queued.time_ns;
+                }
+            }
+            if sync_key.is_some() {
+                self.sync_done_ns = Some(self.cycle_used_ns + before_sync_ns);
+            }
+            if tpdo_key.is_some() {
+                self.last_tpdo_done_ns = Some(self.cycle_used_ns + before_tpdo_ns);
+            }
         }
-        if let Some(limit) = latest(Kind::Tpdo) {
-            self.last_tpdo_done = Some(self.cycle_used + done_after(limit));
-        }
-        self.cycle_used += round_time;
-        self.cycle_busy += round_time;
+        self.cycle_used_ns += self.round_time_ns;
+        self.cycle_busy_ns += self.round_time_ns;
+        self.round_time_ns = 0;
         self.round.clear();
     }
 
@@ -160,41 +206,44 @@ impl BusLoad {
     pub fn end_cycle(&mut self, tracking: bool) {
         self.end_round();
         self.cycles += 1;
-        self.busy_total += self.cycle_busy;
-        self.peak_cycle_busy = self.peak_cycle_busy.max(self.cycle_busy);
+        self.busy_total_ns += self.cycle_busy_ns;
+        self.peak_cycle_busy_ns = self.peak_cycle_busy_ns.max(self.cycle_busy_ns);
         if tracking {
-            let bin = (self.cycle_busy.as_nanos() / HISTOGRAM_BIN.as_nanos()) as usize;
+            let bin = (self.cycle_busy_ns / nanos(HISTOGRAM_BIN)) as usize;
             self.tracking_histogram[bin.min(HISTOGRAM_BINS - 1)] += 1;
         }
-        if tracking && self.cycle_used > self.period {
-            self.metrics.overrun_cycles += 1;
+        if tracking && self.cycle_used_ns > self.period_ns {
+            self.overrun_cycles += 1;
         }
-        if let (Some(sync), Some(tpdo)) = (self.sync_done, self.last_tpdo_done)
+        if let (Some(sync), Some(tpdo)) = (self.sync_done_ns, self.last_tpdo_done_ns)
             && tpdo > sync
         {
-            let latency_us = (tpdo - sync).as_secs_f64() * 1e6;
-            self.metrics.max_sync_to_last_tpdo_us = self.metrics.max_sync_to_last_tpdo_us.max(latency_us);
+            self.max_sync_to_last_tpdo_ns = self.max_sync_to_last_tpdo_ns.max(tpdo - sync);
         }
-        self.backlog = self.cycle_used.saturating_sub(self.period);
-        self.metrics.max_backlog_ms = self.metrics.max_backlog_ms.max(self.backlog.as_secs_f64() * 1e3);
-        self.cycle_used = self.backlog;
-        self.cycle_busy = Duration::ZERO;
-        self.sync_done = None;
-        self.last_tpdo_done = None;
+        let backlog_ns = self.cycle_used_ns.saturating_sub(self.period_ns);
+        self.max_backlog_ns = self.max_backlog_ns.max(backlog_ns);
+        self.cycle_used_ns = backlog_ns;
+        self.cycle_busy_ns = 0;
+        self.sync_done_ns = None;
+        self.last_tpdo_done_ns = None;
     }
 
     pub fn metrics(&self) -> BusLoadMetrics {
-        let period_s = self.period.as_secs_f64();
+        let seconds = |ns: u64| Duration::from_nanos(ns).as_secs_f64();
+        let period_s = seconds(self.period_ns);
         let simulated_s = self.cycles as f64 * period_s;
         let p50 = self.tracking_percentile(0.50);
         let p99 = self.tracking_percentile(0.99);
         BusLoadMetrics {
-            load_percent: if simulated_s > 0.0 { 100.0 * self.busy_total.as_secs_f64() / simulated_s } else { 0.0 },
-            peak_cycle_load_percent: 100.0 * self.peak_cycle_busy.as_secs_f64() / period_s,
+            bitrate_bps: self.bitrate_bps,
+            load_percent: if simulated_s > 0.0 { 100.0 * seconds(self.busy_total_ns) / simulated_s } else { 0.0 },
+            peak_cycle_load_percent: 100.0 * seconds(self.peak_cycle_busy_ns) / period_s,
+            overrun_cycles: self.overrun_cycles,
+            max_backlog_ms: seconds(self.max_backlog_ns) * 1e3,
+            max_sync_to_last_tpdo_us: seconds(self.max_sync_to_last_tpdo_ns) * 1e6,
             max_control_rate_hz: p99.map_or(f64::NAN, |p99| 1.0 / p99.as_secs_f64()),
             cycle_bus_time_p50_us: p50.map_or(f64::NAN, |d| d.as_secs_f64() * 1e6),
             cycle_bus_time_p99_us: p99.map_or(f64::NAN, |d| d.as_secs_f64() * 1e6),
-            ..self.metrics
         }
     }
 

@@ -318,7 +318,7 @@ impl Lockstep {
         self.bus_load.metrics()
     }
 
-    #[inline]
+    #[inline(always)]
     fn record(&mut self, bus: BusKind, source: FrameSource, at: Duration, frame: cmor_protocol::Frame) {
         if bus == BusKind::Robot {
             self.bus_load.frame(frame);
@@ -345,13 +345,25 @@ impl Lockstep {
     }
 
     /// Put a core's frame on the robot bus through the bus faults, if any.
-    #[inline]
+    #[inline(always)]
     fn send_robot(&mut self, port: EndpointId, source: FrameSource, now: Duration, frame: cmor_protocol::Frame) {
-        let Some(faults) = self.bus_faults.as_mut() else {
+        if self.bus_faults.is_some() {
+            self.send_robot_through_faults(port, source, now, frame);
+        } else {
             self.record(BusKind::Robot, source, now, frame);
             self.robot_bus.send(port, now, frame);
-            return;
-        };
+        }
+    }
+
+    #[inline(never)]
+    fn send_robot_through_faults(
+        &mut self,
+        port: EndpointId,
+        source: FrameSource,
+        now: Duration,
+        frame: cmor_protocol::Frame,
+    ) {
+        let Some(faults) = self.bus_faults.as_mut() else { return };
         let mut passed = std::mem::take(&mut self.faulted);
         faults.pass(frame, now, &mut passed);
         for frame in passed.drain(..) {

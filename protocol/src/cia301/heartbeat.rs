@@ -63,8 +63,8 @@ impl ConsumerEntry {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct HeartbeatMonitor {
     entry: ConsumerEntry,
-    last_seen: Option<Duration>,
-    last_state: Option<NmtState>,
+    /// The last heartbeat's state and when the producer expires without another.
+    last: Option<(NmtState, Duration)>,
     expired: bool,
 }
 
@@ -82,7 +82,7 @@ pub enum HeartbeatStatus {
 
 impl HeartbeatMonitor {
     pub fn new(entry: ConsumerEntry) -> Self {
-        Self { entry, last_seen: None, last_state: None, expired: false }
+        Self { entry, last: None, expired: false }
     }
 
     pub fn producer(&self) -> NodeId {
@@ -95,30 +95,24 @@ impl HeartbeatMonitor {
 
     pub fn record(&mut self, heartbeat: HeartbeatFrame, now: Duration) {
         if heartbeat.node == self.entry.producer {
-            self.last_seen = Some(now);
-            self.last_state = Some(heartbeat.state);
+            self.last = Some((heartbeat.state, now + self.entry.timeout()));
             self.expired = false;
         }
     }
 
     pub fn status(&self, now: Duration) -> HeartbeatStatus {
-        // (Called every control cycle for every monitored node: two compares and an add.)
-        match (self.last_seen, self.last_state) {
-            (Some(seen), Some(state)) => {
-                let deadline = seen + self.entry.timeout();
-                if now > deadline {
-                    HeartbeatStatus::Expired { since: deadline }
-                } else {
-                    HeartbeatStatus::Alive(state)
-                }
-            }
-            _ => HeartbeatStatus::Waiting,
+        match self.last {
+            Some((_, deadline)) if now > deadline => HeartbeatStatus::Expired { since: deadline },
+            Some((state, _)) => HeartbeatStatus::Alive(state),
+            None => HeartbeatStatus::Waiting,
         }
     }
 
     /// `true` exactly once per loss: at the first check after the consumer time passed.
+    /// (Called every control cycle for every monitored node: one compare once alive.)
+    #[inline]
     pub fn poll_expiry(&mut self, now: Duration) -> bool {
-        let newly = matches!(self.status(now), HeartbeatStatus::Expired { .. }) && !self.expired;
+        let newly = !self.expired && self.last.is_some_and(|(_, deadline)| now > deadline);
         if newly {
             self.expired = true;
         }

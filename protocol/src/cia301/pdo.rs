@@ -55,6 +55,8 @@ impl PdoLayout {
 
     /// Pack `values` (in mapping order) into a frame with identifier `cob_id`. Values are
     /// truncated to the object's width, as a device writing its dictionary entry would.
+    // Always inlined: the robot's layouts are constants, so the loop unrolls into fixed stores.
+    #[inline(always)]
     pub fn pack(&self, cob_id: u16, values: &[i64]) -> Frame {
         let mut data = [0u8; MAX_CLASSIC_DATA_LEN];
         let mut at = 0;
@@ -67,7 +69,8 @@ impl PdoLayout {
     }
 
     /// Unpack a frame into the mapped values; fails when its length is not the layout's.
-    #[inline]
+    // Always inlined: the robot's layouts are constants, so the loop unrolls into fixed loads.
+    #[inline(always)]
     pub fn unpack(&self, frame: &Frame) -> Result<PdoValues, DecodeError> {
         let data = frame.data();
         DecodeError::check_len(frame.id(), self.name, data, self.len_bytes())?;
