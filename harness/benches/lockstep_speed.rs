@@ -32,8 +32,22 @@ speed_m_s = 1.0
     )
 }
 
-/// Wall seconds of one run, and the recording's size in bytes when recording.
-fn run_once(variant: &ScenarioVariant, record_into: Option<&Path>) -> (f64, u64) {
+/// CPU seconds this process has used, all threads (Linux `/proc/self/stat`, in clock ticks of
+/// 10 ms: a run of a second is measured to about 1 %).
+fn process_cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    // Fields after the command name, which is in parentheses and may hold spaces.
+    let after_name = stat.rsplit_once(')').map_or("", |(_, rest)| rest);
+    let fields: Vec<&str> = after_name.split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+    // utime and stime are fields 14 and 15 of the whole line: 12 and 13 after the name.
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+/// Wall seconds of one run, its CPU seconds (all threads), and the recording's size in bytes
+/// when recording.
+fn run_once(variant: &ScenarioVariant, record_into: Option<&Path>) -> (f64, f64, u64) {
+    let cpu_start = process_cpu_s();
     let start = Instant::now();
     let mut recorder = record_into.map(|dir| {
         RunRecorder::start(dir, recording::run_metadata(variant, "lockstep"), &RecordingOptions::default())
@@ -42,29 +56,34 @@ fn run_once(variant: &ScenarioVariant, record_into: Option<&Path>) -> (f64, u64)
     let outcome = lockstep::run_recorded(variant, LockstepOptions::default(), recorder.as_mut()).expect("bench run");
     let bytes = recorder.map_or(0, |r| r.finish().expect("recording finishes").bytes);
     assert!(outcome.passed, "the bench scenario must track");
-    (start.elapsed().as_secs_f64(), bytes)
+    (start.elapsed().as_secs_f64(), process_cpu_s() - cpu_start, bytes)
 }
 
 struct Figures {
     median_s: f64,
+    /// CPU seconds of the median run, every thread.
+    cpu_s: f64,
     min_s: f64,
     max_s: f64,
     bytes: u64,
 }
 
 fn measure(variant: &ScenarioVariant, record_into: Option<&Path>) -> Figures {
-    let mut runs: Vec<(f64, u64)> = (0..RUNS).map(|_| run_once(variant, record_into)).collect();
+    let mut runs: Vec<(f64, f64, u64)> = (0..RUNS).map(|_| run_once(variant, record_into)).collect();
     runs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    Figures { median_s: runs[RUNS / 2].0, min_s: runs[0].0, max_s: runs[RUNS - 1].0, bytes: runs[RUNS / 2].1 }
+    let median = runs[RUNS / 2];
+    Figures { median_s: median.0, cpu_s: median.1, min_s: runs[0].0, max_s: runs[RUNS - 1].0, bytes: median.2 }
 }
 
 fn print(label: &str, figures: &Figures) {
     let cycles = SIMULATED_S / CONTROL_PERIOD_S;
     println!(
-        "  {label:<28} median {:.3} s wall → {:.0}× real time ({:.2} µs per cycle; min {:.3} s, max {:.3} s)",
+        "  {label:<28} median {:.3} s wall → {:.0}× real time ({:.2} µs per cycle, {:.2} µs of CPU on all \
+         threads; min {:.3} s, max {:.3} s)",
         figures.median_s,
         SIMULATED_S / figures.median_s,
         figures.median_s / cycles * 1e6,
+        figures.cpu_s / cycles * 1e6,
         figures.min_s,
         figures.max_s
     );

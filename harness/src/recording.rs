@@ -236,7 +236,7 @@ struct Writer {
     statuswords: [u16; 4],
     states_recorded: Option<[u16; 4]>,
     actual_rad_s: [f64; 4],
-    last_phase: Option<String>,
+    last_phase: Option<&'static str>,
     frame_json: Vec<u8>,
 }
 
@@ -321,7 +321,7 @@ impl Writer {
                     group_forces_n: forces.group_forces_n,
                     total_n: forces.group_forces_n.iter().sum(),
                 };
-                self.mcap.write(Topic::Adhesion, at, &message)
+                self.mcap.write_message(Topic::Adhesion, at, &message)
             }
             _ => Ok(()),
         }
@@ -339,7 +339,7 @@ impl Writer {
         let at = Duration::from_secs_f64(telemetry.at_s);
         let timestamp = Timestamp::from(at);
         let reference = telemetry.reference.pose;
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::ReferencePose,
             at,
             &PoseInFrame::planar(at, reference.x_m, reference.y_m, reference.heading_rad),
@@ -351,13 +351,13 @@ impl Writer {
                 &PoseInFrame::planar(at, estimate.x_m, estimate.y_m, estimate.heading_rad),
             )?;
         }
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::TruePose,
             at,
             &PoseInFrame::planar(at, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad),
         )?;
         let (dx_m, dy_m) = (reference.x_m - truth.pose.x_m, reference.y_m - truth.pose.y_m);
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::TrackingError,
             at,
             &TrackingErrorMessage {
@@ -371,7 +371,7 @@ impl Writer {
                 true_heading_error_rad: wrap_angle(reference.heading_rad - truth.pose.heading_rad),
             },
         )?;
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::Slip,
             at,
             &SlipMessage {
@@ -395,7 +395,7 @@ impl Writer {
                 },
             )?;
         }
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::Wheels,
             at,
             &WheelsMessage {
@@ -425,24 +425,26 @@ impl Writer {
             )?;
         }
         let (phase, stop_reason) = match telemetry.phase {
-            Phase::SafeStop { reason } => ("SafeStop".to_string(), Some(reason.to_string())),
-            other => (format!("{other:?}"), None),
+            Phase::SafeStop { reason } => ("SafeStop", Some(reason.to_string())),
+            Phase::Configuring => ("Configuring", None),
+            Phase::Enabling => ("Enabling", None),
+            Phase::Tracking => ("Tracking", None),
         };
-        if self.last_phase.as_deref() != Some(phase.as_str()) {
+        if self.last_phase != Some(phase) {
             let level = if stop_reason.is_some() { LogLevel::Warning } else { LogLevel::Info };
             let text = match &stop_reason {
                 Some(reason) => format!("controller phase {phase}: {reason}"),
                 None => format!("controller phase {phase}"),
             };
             self.log(at, level, text)?;
-            self.last_phase = Some(phase.clone());
+            self.last_phase = Some(phase);
         }
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::ControllerState,
             at,
             &ControllerStateMessage {
                 timestamp,
-                phase,
+                phase: phase.into(),
                 stop_reason,
                 trajectory_time_s: telemetry.trajectory_time_s,
                 command_speed_m_s: telemetry.command.speed_m_s,
@@ -451,7 +453,7 @@ impl Writer {
                 supervisor: telemetry.supervisor.name().into(),
             },
         )?;
-        self.mcap.write(
+        self.mcap.write_message(
             Topic::Timing,
             at,
             &CycleTimingMessage { timestamp, compute_us: compute.as_secs_f64() * 1e6, robot_frames, test_frames },

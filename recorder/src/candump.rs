@@ -12,7 +12,7 @@ use std::time::Duration;
 use cmor_protocol::{CanId, Frame};
 
 use crate::RecordError;
-use crate::digits::push_decimal;
+use crate::digits::{push_decimal, push_hex, push_hex_bytes, six_digits};
 
 /// One line of a candump log, without its newline.
 pub fn format_line(time: Duration, interface: &str, frame: &Frame) -> String {
@@ -21,25 +21,13 @@ pub fn format_line(time: Duration, interface: &str, frame: &Frame) -> String {
     String::from_utf8(line).unwrap_or_default()
 }
 
-const HEX_DIGITS: &[u8; 16] = b"0123456789ABCDEF";
-
-/// `digits` upper-case hex digits of `value`, zero-padded.
-fn push_hex(line: &mut Vec<u8>, value: u32, digits: u32) {
-    for shift in (0..digits).rev() {
-        line.push(HEX_DIGITS[((value >> (4 * shift)) & 0xF) as usize]);
-    }
-}
-
 // Every frame of every run goes through here: bytes and digits by hand, not through `fmt`.
 fn push_line(line: &mut Vec<u8>, time: Duration, interface: &str, frame: &Frame) {
     line.push(b'(');
     push_decimal(line, time.as_secs());
-    line.push(b'.');
-    let micros = time.subsec_micros();
-    for place in [100_000, 10_000, 1_000, 100, 10, 1] {
-        line.push(b'0' + ((micros / place) % 10) as u8);
-    }
-    line.extend_from_slice(b") ");
+    let mut fraction = *b".000000) ";
+    fraction[1..7].copy_from_slice(&six_digits(time.subsec_micros()));
+    line.extend_from_slice(&fraction);
     line.extend_from_slice(interface.as_bytes());
     line.push(b' ');
     match frame.id() {
@@ -47,9 +35,7 @@ fn push_line(line: &mut Vec<u8>, time: Duration, interface: &str, frame: &Frame)
         CanId::Extended(id) => push_hex(line, id, 8),
     }
     line.push(b'#');
-    for &byte in frame.data() {
-        push_hex(line, u32::from(byte), 2);
-    }
+    push_hex_bytes(line, frame.data());
 }
 
 /// Parse one line of a candump log: (time, interface, frame). Remote and CAN FD frames are

@@ -7,6 +7,7 @@
 pub mod candump;
 mod digits;
 mod error;
+pub mod json;
 pub mod mcap_file;
 pub mod reader;
 pub mod topics;

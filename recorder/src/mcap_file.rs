@@ -22,6 +22,7 @@ use std::time::Duration;
 use serde::Serialize;
 
 use crate::RecordError;
+use crate::json::WriteJson;
 use crate::topics::Topic;
 
 /// Uncompressed bytes after which the open chunk is closed and handed to the compressor.
@@ -396,6 +397,21 @@ impl McapRecording {
                 source,
             }),
         };
+        self.encoded = encoded;
+        written
+    }
+
+    /// Record a message that writes its own JSON ([`crate::json`]): the per-cycle topics.
+    pub fn write_message<T: WriteJson>(
+        &mut self,
+        topic: Topic,
+        time: Duration,
+        message: &T,
+    ) -> Result<(), RecordError> {
+        let mut encoded = std::mem::take(&mut self.encoded);
+        encoded.clear();
+        message.write_json(&mut encoded);
+        let written = self.write_json(topic, time, &encoded);
         self.encoded = encoded;
         written
     }

@@ -9,7 +9,8 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::digits::push_decimal;
+use crate::digits::{push_byte_array, push_decimal};
+use crate::json::Name;
 
 /// Every topic a run records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -149,14 +150,9 @@ pub fn encode_can_frame(out: &mut Vec<u8>, source: &str, id: u32, is_extended: b
     out.extend_from_slice(if is_extended { b",\"is_extended\":true" } else { b",\"is_extended\":false" });
     out.extend_from_slice(b",\"is_rtr\":false,\"is_error\":false,\"dlc\":");
     push_decimal(out, data.len() as u64);
-    out.extend_from_slice(b",\"data\":[");
-    for (i, byte) in data.iter().enumerate() {
-        if i > 0 {
-            out.push(b',');
-        }
-        push_decimal(out, u64::from(*byte));
-    }
-    out.extend_from_slice(b"]}");
+    out.extend_from_slice(b",\"data\":");
+    push_byte_array(out, data);
+    out.push(b'}');
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -184,7 +180,7 @@ pub struct Pose3 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PoseInFrame {
     pub timestamp: Timestamp,
-    pub frame_id: String,
+    pub frame_id: Name,
     pub pose: Pose3,
 }
 
@@ -197,7 +193,7 @@ impl PoseInFrame {
         let (sin_half, cos_half) = (0.5 * heading_rad).sin_cos();
         Self {
             timestamp: time.into(),
-            frame_id: PLANE_FRAME.to_string(),
+            frame_id: Name::Borrowed(PLANE_FRAME),
             pose: Pose3 {
                 position: Vector3 { x: x_m, y: y_m, z: 0.0 },
                 orientation: Quaternion { x: 0.0, y: 0.0, z: sin_half, w: cos_half },
@@ -292,7 +288,7 @@ pub struct AdhesionMarginMessage {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerStateMessage {
     pub timestamp: Timestamp,
-    pub phase: String,
+    pub phase: Name,
     pub stop_reason: Option<String>,
     pub trajectory_time_s: Option<f64>,
     pub command_speed_m_s: f64,
@@ -300,7 +296,7 @@ pub struct ControllerStateMessage {
     /// The paper law's singular-set guard acted this cycle.
     pub guarded: bool,
     /// The safety supervisor's state: boot, tracking, degraded, safe_stop.
-    pub supervisor: String,
+    pub supervisor: Name,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
