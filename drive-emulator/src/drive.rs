@@ -16,7 +16,7 @@ use cmor_protocol::cia301::heartbeat::{
     CONSUMER_TIME_INDEX, ConsumerEntry, HeartbeatFrame, HeartbeatMonitor, PRODUCER_TIME_INDEX,
 };
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
-use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, abort};
 use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
 use cmor_protocol::counts::{round_to_i64, to_counts};
 use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
@@ -285,19 +285,11 @@ impl EmulatedDrive {
 
     /// Serve an expedited SDO request addressed to this node.
     pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
-        match request {
-            SdoRequest::Download { address, value, len } => match self.write(address, value, len) {
-                Ok(()) => SdoResponse::DownloadDone { address },
-                Err(code) => SdoResponse::Abort { address, code },
-            },
-            SdoRequest::Upload { address } => match self.read(address) {
-                Ok((value, len)) => SdoResponse::Uploaded { address, value, len },
-                Err(code) => SdoResponse::Abort { address, code },
-            },
-            SdoRequest::Abort { address, .. } => SdoResponse::Abort { address, code: abort::COMMAND_SPECIFIER_INVALID },
-        }
+        self.serve(request)
     }
+}
 
+impl SdoServer for EmulatedDrive {
     fn write(&mut self, address: ObjectAddress, value: u32, len: u8) -> Result<(), u32> {
         let expect_len = |n: u8| {
             if len == n { Ok(()) } else { Err(abort::LENGTH_MISMATCH) }

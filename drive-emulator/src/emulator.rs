@@ -216,9 +216,14 @@ impl Emulator {
         Ok(Self {
             plant,
             drives: Wheel::ALL.map(|wheel| EmulatedDrive::new(wheel, config.drive)),
-            force_nodes: Wheel::ALL.map(|wheel| SensorNode::new(wheel.force_sensor_node())),
+            force_nodes: Wheel::ALL.map(|wheel| {
+                SensorNode::force_sensor(
+                    wheel.force_sensor_node(),
+                    config.force_sensor.syncs_per_sample(config.sync_period.as_secs_f64()),
+                )
+            }),
             force_sensors,
-            pose_node: SensorNode::new(POSE_SOURCE_NODE),
+            pose_node: SensorNode::pose_source(POSE_SOURCE_NODE),
             pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
             pose_sequence: 0,
             syncs_per_force_sample: config.force_sensor.syncs_per_sample(config.sync_period.as_secs_f64()),
@@ -315,15 +320,15 @@ impl Emulator {
             if !self.pose_node.is_operational() {
                 continue;
             }
-            self.robot_out.push_back(RobotMessage::PoseXy(PoseXy { x_m: fix.pose.x_m, y_m: fix.pose.y_m }).encode());
-            self.robot_out.push_back(
-                RobotMessage::PoseHeading(PoseHeading {
-                    heading_rad: fix.pose.heading_rad,
-                    age_s: now.saturating_sub(fix.measured_at).as_secs_f64(),
-                    sequence: self.pose_sequence,
-                })
-                .encode(),
-            );
+            let xy = RobotMessage::PoseXy(PoseXy { x_m: fix.pose.x_m, y_m: fix.pose.y_m }).encode();
+            self.pose_node.send_tpdo(1, xy, &mut self.robot_out);
+            let heading = RobotMessage::PoseHeading(PoseHeading {
+                heading_rad: fix.pose.heading_rad,
+                age_s: now.saturating_sub(fix.measured_at).as_secs_f64(),
+                sequence: self.pose_sequence,
+            })
+            .encode();
+            self.pose_node.send_tpdo(2, heading, &mut self.robot_out);
             self.pose_sequence = self.pose_sequence.wrapping_add(1);
         }
     }
@@ -428,12 +433,12 @@ impl Emulator {
         }
         let force_due = self.syncs_seen.is_multiple_of(u64::from(self.syncs_per_force_sample));
         self.syncs_seen += 1;
-        for ((node, sensor), wheel) in self.force_nodes.iter().zip(&mut self.force_sensors).zip(Wheel::ALL) {
+        for ((node, sensor), wheel) in self.force_nodes.iter_mut().zip(&mut self.force_sensors).zip(Wheel::ALL) {
             let faults = &self.active_faults.wheels[wheel.index()];
             if force_due && node.is_operational() && !faults.force_node_silent {
                 let group_forces_n = sensor.measure(self.plant.magnet_forces_n(wheel), faults);
-                self.robot_out
-                    .push_back(RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode());
+                let frame = RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode();
+                node.send_tpdo(1, frame, &mut self.robot_out);
             }
         }
         self.send_truth();

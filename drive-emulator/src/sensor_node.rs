@@ -1,5 +1,7 @@
 //! The CANopen side of a sensor node (force sensor, pose source): NMT slave, boot-up,
-//! heartbeat producer configured through 0x1017, and the SDO server for that object.
+//! heartbeat producer configured through 0x1017, and the SDO server for its object dictionary
+//! ([`cmor_protocol::sensor_dictionary`]): constants from the table, the mapped process values
+//! as the node last sent them in its TPDOs.
 
 use std::collections::VecDeque;
 use std::time::Duration;
@@ -8,11 +10,14 @@ use cmor_protocol::Frame;
 use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::heartbeat::{HeartbeatFrame, PRODUCER_TIME_INDEX};
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
-use cmor_protocol::cia301::sdo::{SdoRequest, SdoResponse, abort};
-use cmor_protocol::robot::RobotMessage;
+use cmor_protocol::cia301::pdo::PdoLayout;
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, abort};
+use cmor_protocol::dictionary::{Access, DefaultValue, Entry, Object};
+use cmor_protocol::robot::{FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, RobotMessage};
+use cmor_protocol::sensor_dictionary::{force_sensor_objects, pose_source_objects};
 
-/// Device type (0x1000) reported by the sensor nodes: generic I/O (CiA 401 class).
-const DEVICE_TYPE: u32 = 0x0000_0191;
+/// The most TPDOs a sensor node sends.
+const MAX_TPDOS: usize = 2;
 
 #[derive(Debug, Clone)]
 pub struct SensorNode {
@@ -21,17 +26,44 @@ pub struct SensorNode {
     producer_time_ms: u16,
     next_heartbeat: Duration,
     boot_sent: bool,
+    entries: Vec<Entry>,
+    tpdo_layouts: &'static [PdoLayout],
+    /// Each TPDO as last sent: where SDO reads of the mapped process values come from.
+    last_tpdos: [Option<Frame>; MAX_TPDOS],
 }
 
+static FORCE_TPDOS: [PdoLayout; 1] = [FORCE_TPDO1];
+static POSE_TPDOS: [PdoLayout; 2] = [POSE_TPDO1, POSE_TPDO2];
+
 impl SensorNode {
-    pub fn new(node: NodeId) -> Self {
+    /// A wheel's force-sensor node, sending its TPDO every `syncs_per_sample`-th SYNC.
+    pub fn force_sensor(node: NodeId, syncs_per_sample: u32) -> Self {
+        Self::new(node, force_sensor_objects(syncs_per_sample), &FORCE_TPDOS)
+    }
+
+    pub fn pose_source(node: NodeId) -> Self {
+        Self::new(node, pose_source_objects(), &POSE_TPDOS)
+    }
+
+    fn new(node: NodeId, objects: Vec<Object>, tpdo_layouts: &'static [PdoLayout]) -> Self {
         Self {
             node,
             nmt: NmtState::Initialising,
             producer_time_ms: 0,
             next_heartbeat: Duration::ZERO,
             boot_sent: false,
+            entries: objects.into_iter().flat_map(|o| o.entries).collect(),
+            tpdo_layouts,
+            last_tpdos: [None; MAX_TPDOS],
         }
+    }
+
+    /// Queue TPDO `number` (1-based), remembering it for SDO reads of what it maps.
+    pub fn send_tpdo(&mut self, number: usize, frame: Frame, out: &mut VecDeque<Frame>) {
+        if let Some(slot) = number.checked_sub(1).and_then(|i| self.last_tpdos.get_mut(i)) {
+            *slot = Some(frame);
+        }
+        out.push_back(frame);
     }
 
     pub fn node(&self) -> NodeId {
@@ -66,25 +98,129 @@ impl SensorNode {
     }
 
     pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
-        match request {
-            SdoRequest::Download { address, value, len } => {
-                if (address.index, address.sub) != (PRODUCER_TIME_INDEX, 0) {
-                    SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST }
-                } else if len != 2 {
-                    SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH }
+        self.serve(request)
+    }
+
+    fn entry(&self, address: ObjectAddress) -> Result<Entry, u32> {
+        let mut object = self.entries.iter().filter(|e| e.index == address.index).peekable();
+        if object.peek().is_none() {
+            return Err(abort::OBJECT_DOES_NOT_EXIST);
+        }
+        object.find(|e| e.sub == address.sub).copied().ok_or(abort::SUB_INDEX_DOES_NOT_EXIST)
+    }
+
+    /// A mapped object's value as the node last sent it; `None` before its first TPDO.
+    fn last_sent(&self, address: ObjectAddress) -> Option<u32> {
+        self.tpdo_layouts.iter().zip(&self.last_tpdos).find_map(|(layout, frame)| {
+            let position = layout.objects.iter().position(|o| o.address == address)?;
+            let values = layout.unpack(frame.as_ref()?).ok()?;
+            Some(values[position] as u32)
+        })
+    }
+}
+
+impl SdoServer for SensorNode {
+    fn write(&mut self, address: ObjectAddress, value: u32, len: u8) -> Result<(), u32> {
+        let entry = self.entry(address)?;
+        if !matches!(entry.access, Access::Rw | Access::Rww) {
+            return Err(abort::READ_ONLY);
+        }
+        if len != entry.data_type.bytes() {
+            return Err(abort::LENGTH_MISMATCH);
+        }
+        // The one writable object of a sensor node.
+        debug_assert_eq!((address.index, address.sub), (PRODUCER_TIME_INDEX, 0));
+        self.producer_time_ms = value as u16;
+        Ok(())
+    }
+
+    fn read(&self, address: ObjectAddress) -> Result<(u32, u8), u32> {
+        let entry = self.entry(address)?;
+        let len = entry.data_type.bytes();
+        let value = match ((address.index, address.sub), entry.default) {
+            ((PRODUCER_TIME_INDEX, 0), _) => u32::from(self.producer_time_ms),
+            // CiA 301 §7.5.2.2: no error is reported by the sensor nodes' error register.
+            ((0x1001, 0), _) => 0,
+            (_, DefaultValue::Live) => self.last_sent(address).unwrap_or(0),
+            (_, default) => default.for_node(self.node.get()).unwrap_or(0),
+        };
+        // Signed values travel as their two's complement in `len` bytes.
+        let mask = if len >= 4 { u32::MAX } else { (1u32 << (8 * u32::from(len))) - 1 };
+        Ok((value & mask, len))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use cmor_protocol::robot::{MagnetForces, Wheel};
+    use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_DEVICE_TYPE, force_sensor_objects};
+
+    use super::*;
+
+    fn upload(node: &mut SensorNode, index: u16, sub: u8) -> SdoResponse {
+        node.on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } })
+    }
+
+    #[test]
+    fn every_object_of_the_dictionary_is_served_with_its_width_and_constant_value() {
+        let wheel = Wheel::RearLeft;
+        let mut nodes = [
+            (SensorNode::force_sensor(wheel.force_sensor_node(), 7), force_sensor_objects(7)),
+            (SensorNode::pose_source(cmor_protocol::robot::POSE_SOURCE_NODE), pose_source_objects()),
+        ];
+        for (node, objects) in &mut nodes {
+            let id = node.node().get();
+            for entry in objects.iter().flat_map(|o| &o.entries) {
+                let what = format!("node {id} {:04X}sub{} {}", entry.index, entry.sub, entry.name);
+                match upload(node, entry.index, entry.sub) {
+                    SdoResponse::Uploaded { value, len, .. } => {
+                        assert_eq!(len, entry.data_type.bytes(), "{what}");
+                        if entry.access == Access::Const {
+                            assert_eq!(Some(value), entry.default.for_node(id), "{what}");
+                        }
+                    }
+                    other => panic!("{what}: {other:?}"),
+                }
+                let address = ObjectAddress { index: entry.index, sub: entry.sub };
+                let written = node.on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() });
+                if matches!(entry.access, Access::Const | Access::Ro) {
+                    assert!(
+                        matches!(written, SdoResponse::Abort { code: abort::READ_ONLY, .. }),
+                        "{what}: {written:?}"
+                    );
                 } else {
-                    self.producer_time_ms = value as u16;
-                    SdoResponse::DownloadDone { address }
+                    assert_eq!(written, SdoResponse::DownloadDone { address }, "{what}");
                 }
             }
-            SdoRequest::Upload { address } => match (address.index, address.sub) {
-                (0x1000, 0) => SdoResponse::Uploaded { address, value: DEVICE_TYPE, len: 4 },
-                (PRODUCER_TIME_INDEX, 0) => {
-                    SdoResponse::Uploaded { address, value: u32::from(self.producer_time_ms), len: 2 }
-                }
-                _ => SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST },
-            },
-            SdoRequest::Abort { address, .. } => SdoResponse::Abort { address, code: abort::COMMAND_SPECIFIER_INVALID },
         }
+        let (force, _) = &mut nodes[0];
+        assert!(matches!(upload(force, 0x1000, 0), SdoResponse::Uploaded { value: FORCE_SENSOR_DEVICE_TYPE, .. }));
+        assert!(matches!(upload(force, 0x1800, 2), SdoResponse::Uploaded { value: 7, .. }));
+        assert!(matches!(upload(force, 0x1A00, 9), SdoResponse::Abort { code: abort::SUB_INDEX_DOES_NOT_EXIST, .. }));
+        assert!(matches!(upload(force, 0x6041, 0), SdoResponse::Abort { code: abort::OBJECT_DOES_NOT_EXIST, .. }));
+    }
+
+    #[test]
+    fn mapped_process_values_read_as_last_sent() {
+        let wheel = Wheel::FrontRight;
+        let mut node = SensorNode::force_sensor(wheel.force_sensor_node(), 10);
+        assert!(matches!(upload(&mut node, 0x2100, 2), SdoResponse::Uploaded { value: 0, len: 2, .. }));
+        let frame =
+            RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n: [400.0, 401.5, 0.0], status: 3 }).encode();
+        let mut out = VecDeque::new();
+        node.send_tpdo(1, frame, &mut out);
+        assert_eq!(out.pop_front(), Some(frame));
+        assert!(matches!(upload(&mut node, 0x2100, 1), SdoResponse::Uploaded { value: 4000, len: 2, .. }));
+        assert!(matches!(upload(&mut node, 0x2100, 2), SdoResponse::Uploaded { value: 4015, len: 2, .. }));
+        assert!(matches!(upload(&mut node, 0x2101, 0), SdoResponse::Uploaded { value: 3, len: 1, .. }));
+    }
+
+    #[test]
+    fn a_negative_pose_reads_as_its_twos_complement() {
+        let mut node = SensorNode::pose_source(cmor_protocol::robot::POSE_SOURCE_NODE);
+        let xy = RobotMessage::PoseXy(cmor_protocol::robot::PoseXy { x_m: -0.000_002, y_m: 1.0 }).encode();
+        node.send_tpdo(1, xy, &mut VecDeque::new());
+        assert!(matches!(upload(&mut node, 0x2200, 1), SdoResponse::Uploaded { value: 0xFFFF_FFFE, len: 4, .. }));
+        assert!(matches!(upload(&mut node, 0x2200, 2), SdoResponse::Uploaded { value: 1_000_000, len: 4, .. }));
     }
 }

@@ -1,12 +1,18 @@
-//! The wheel drive's electronic data sheet (CiA 306 EDS, INI format) generated from its object
-//! dictionary table ([`crate::drive_dictionary`]), so CANopen tools (the Python `canopen`
-//! package, CANopen configurators) see exactly what the emulated drive serves.
-//! `docs/cmor-drive.eds` is this output, checked in; a test fails when the two differ
-//! (`CMOR_BLESS=1 cargo test -p cmor-protocol eds` rewrites it).
+//! Electronic data sheets (CiA 306 EDS, INI format) of this robot's nodes, generated from their
+//! object dictionary tables ([`crate::drive_dictionary`], [`crate::sensor_dictionary`]), so
+//! CANopen tools (the Python `canopen` package, CANopen configurators) see exactly what the
+//! emulated nodes serve. `docs/cmor-drive.eds`, `docs/cmor-force-sensor.eds` and
+//! `docs/cmor-pose-source.eds` are this output, checked in; a test fails when they differ
+//! (`CMOR_BLESS=1 cargo test -p cmor-protocol eds` rewrites them).
 
 use std::fmt::Write as _;
 
-use crate::drive_dictionary::{DefaultValue, Entry, Object, drive_objects};
+use crate::dictionary::{DefaultValue, Entry, Object};
+use crate::drive_dictionary::{PRODUCT_CODE as DRIVE_PRODUCT_CODE, REVISION as DRIVE_REVISION, drive_objects};
+use crate::sensor_dictionary::{
+    DEFAULT_FORCE_SYNCS_PER_SAMPLE, FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE, REVISION as SENSOR_REVISION,
+    force_sensor_objects, pose_source_objects,
+};
 
 /// CiA 306 §4.6.3: 7 = VAR, 8 = ARRAY, 9 = RECORD.
 const OBJECT_TYPE_VAR: u8 = 0x7;
@@ -27,7 +33,11 @@ fn default_value(default: DefaultValue) -> String {
 
 fn write_entry(text: &mut String, section: &str, entry: &Entry) {
     let _ = writeln!(text, "[{section}]");
-    let _ = writeln!(text, "ParameterName={}", entry.name);
+    if entry.unit.is_empty() {
+        let _ = writeln!(text, "ParameterName={}", entry.name);
+    } else {
+        let _ = writeln!(text, "ParameterName={} [{}]", entry.name, entry.unit);
+    }
     let _ = writeln!(text, "ObjectType=0x{OBJECT_TYPE_VAR:X}");
     let _ = writeln!(text, "DataType=0x{:04X}", entry.data_type.code());
     let _ = writeln!(text, "AccessType={}", entry.access.eds_name());
@@ -60,21 +70,77 @@ fn object_list(text: &mut String, section: &str, indices: &[u16]) {
     text.push('\n');
 }
 
+/// What an EDS says about a device besides its objects.
+struct Device {
+    file_name: &'static str,
+    description: &'static str,
+    product_name: &'static str,
+    product_number: u32,
+    revision: u32,
+    rx_pdos: u8,
+    tx_pdos: u8,
+    objects: Vec<Object>,
+}
+
 /// The EDS of a wheel drive (any node id: node-dependent values use `$NODEID`).
 pub fn drive_eds() -> String {
-    let objects = drive_objects();
+    eds(&Device {
+        file_name: "cmor-drive.eds",
+        description: "CMo-R wheel drive (CiA 402, cyclic synchronous velocity), as emulated by cmor-hil",
+        product_name: "CMo-R wheel drive",
+        product_number: DRIVE_PRODUCT_CODE,
+        revision: DRIVE_REVISION,
+        rx_pdos: 1,
+        tx_pdos: 2,
+        objects: drive_objects(),
+    })
+}
+
+/// The EDS of a wheel's force-sensor node, its TPDO at the default rate.
+pub fn force_sensor_eds() -> String {
+    eds(&Device {
+        file_name: "cmor-force-sensor.eds",
+        description: "CMo-R magnet-group force sensor (three groups per wheel), as emulated by cmor-hil",
+        product_name: "CMo-R force sensor",
+        product_number: FORCE_SENSOR_PRODUCT_CODE,
+        revision: SENSOR_REVISION,
+        rx_pdos: 0,
+        tx_pdos: 1,
+        objects: force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE),
+    })
+}
+
+/// The EDS of the pose source (the localisation's CANopen node).
+pub fn pose_source_eds() -> String {
+    eds(&Device {
+        file_name: "cmor-pose-source.eds",
+        description: "CMo-R pose source (planar pose fixes with their age), as emulated by cmor-hil",
+        product_name: "CMo-R pose source",
+        product_number: POSE_SOURCE_PRODUCT_CODE,
+        revision: SENSOR_REVISION,
+        rx_pdos: 0,
+        tx_pdos: 2,
+        objects: pose_source_objects(),
+    })
+}
+
+fn eds(device: &Device) -> String {
+    let objects = &device.objects;
     let mut text = String::new();
-    text.push_str(
-        "[FileInfo]\nFileName=cmor-drive.eds\nFileVersion=1\nFileRevision=0\nEDSVersion=4.0\n\
-         Description=CMo-R wheel drive (CiA 402, cyclic synchronous velocity), as emulated by cmor-hil\n\
-         CreatedBy=cmor-protocol (generated from drive_dictionary.rs)\n\n",
+    let _ = write!(
+        text,
+        "[FileInfo]\nFileName={}\nFileVersion=1\nFileRevision=0\nEDSVersion=4.0\nDescription={}\n\
+         CreatedBy=cmor-protocol (generated from its dictionary tables)\n\n",
+        device.file_name, device.description
     );
-    text.push_str(
-        "[DeviceInfo]\nVendorName=cmor-hil\nVendorNumber=0x0\nProductName=CMo-R wheel drive\n\
-         ProductNumber=0x4020001\nRevisionNumber=0x10000\nOrderCode=\n\
+    let _ = write!(
+        text,
+        "[DeviceInfo]\nVendorName=cmor-hil\nVendorNumber=0x0\nProductName={}\nProductNumber=0x{:X}\n\
+         RevisionNumber=0x{:X}\nOrderCode=\n\
          BaudRate_10=0\nBaudRate_20=0\nBaudRate_50=0\nBaudRate_125=1\nBaudRate_250=1\nBaudRate_500=1\n\
          BaudRate_800=0\nBaudRate_1000=1\nSimpleBootUpMaster=0\nSimpleBootUpSlave=1\nGranularity=8\n\
-         DynamicChannelsSupported=0\nGroupMessaging=0\nNrOfRXPDO=1\nNrOfTXPDO=2\nLSS_Supported=0\n\n",
+         DynamicChannelsSupported=0\nGroupMessaging=0\nNrOfRXPDO={}\nNrOfTXPDO={}\nLSS_Supported=0\n\n",
+        device.product_name, device.product_number, device.revision, device.rx_pdos, device.tx_pdos
     );
     text.push_str(
         "[DummyUsage]\nDummy0001=0\nDummy0002=0\nDummy0003=0\nDummy0004=0\nDummy0005=0\nDummy0006=0\nDummy0007=0\n\n",
@@ -98,6 +164,11 @@ pub fn drive_eds() -> String {
         }
     }
     object_list(&mut text, "ManufacturerObjects", &manufacturer);
+    for index in &manufacturer {
+        if let Some(object) = objects.iter().find(|o| o.index == *index) {
+            write_object(&mut text, object);
+        }
+    }
     text
 }
 
@@ -107,26 +178,42 @@ mod tests {
 
     use super::*;
 
-    const CHECKED_IN: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/cmor-drive.eds");
+    /// Each checked-in EDS with its generator and its objects.
+    fn devices() -> [(&'static str, String, Vec<Object>); 3] {
+        [
+            ("cmor-drive.eds", drive_eds(), drive_objects()),
+            ("cmor-force-sensor.eds", force_sensor_eds(), force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE)),
+            ("cmor-pose-source.eds", pose_source_eds(), pose_source_objects()),
+        ]
+    }
 
     #[test]
-    fn checked_in_eds_is_what_the_dictionary_generates() {
-        let generated = drive_eds();
-        if std::env::var_os("CMOR_BLESS").is_some() {
-            std::fs::write(CHECKED_IN, &generated).unwrap();
+    fn checked_in_eds_files_are_what_the_dictionaries_generate() {
+        for (file, generated, _) in devices() {
+            let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs").join(file);
+            if std::env::var_os("CMOR_BLESS").is_some() {
+                std::fs::write(&path, &generated).unwrap();
+            }
+            let checked_in = std::fs::read_to_string(&path).unwrap_or_default();
+            assert!(checked_in == generated, "docs/{file} is stale: CMOR_BLESS=1 cargo test -p cmor-protocol eds");
         }
-        let checked_in = std::fs::read_to_string(Path::new(CHECKED_IN)).unwrap_or_default();
-        assert!(checked_in == generated, "docs/cmor-drive.eds is stale: CMOR_BLESS=1 cargo test -p cmor-protocol eds");
     }
 
     #[test]
     fn every_object_is_listed_once_and_described() {
-        let text = drive_eds();
-        for object in drive_objects() {
-            let header = format!("[{:04X}]", object.index);
-            assert_eq!(text.matches(&header).count(), 1, "{header}");
-            assert_eq!(text.matches(&format!("=0x{:04X}\n", object.index)).count(), 1, "{header} listed once");
+        for (file, text, objects) in devices() {
+            for object in objects {
+                let header = format!("[{:04X}]", object.index);
+                assert_eq!(text.matches(&header).count(), 1, "{file} {header}");
+                assert_eq!(
+                    text.matches(&format!("=0x{:04X}\n", object.index)).count(),
+                    1,
+                    "{file} {header} listed once"
+                );
+            }
         }
-        assert!(text.contains("[1800sub1]\nParameterName=COB-ID\nObjectType=0x7\nDataType=0x0007\nAccessType=const\nDefaultValue=$NODEID+0x180\n"));
+        assert!(drive_eds().contains("[1800sub1]\nParameterName=COB-ID\nObjectType=0x7\nDataType=0x0007\nAccessType=const\nDefaultValue=$NODEID+0x180\n"));
+        assert!(force_sensor_eds().contains("[2100sub1]\nParameterName=magnet_group_1_force [0.1 N]\n"));
+        assert!(pose_source_eds().contains("[1801sub2]\nParameterName=Transmission type\nObjectType=0x7\nDataType=0x0005\nAccessType=const\nDefaultValue=0xFE\n"));
     }
 }

@@ -12,11 +12,13 @@ pub mod cia301;
 pub mod cia402;
 pub mod counts;
 pub mod dbc;
+pub mod dictionary;
 pub mod drive_dictionary;
 pub mod eds;
 pub mod error;
 pub mod frame;
 pub mod robot;
+pub mod sensor_dictionary;
 pub mod test_bus;
 
 pub use error::DecodeError;

@@ -1,12 +1,21 @@
-//! The generated EDS, loaded by the Python `canopen` package (`pip install canopen`), describes
-//! the same objects, types, access and (for node 3) values as our dictionary. CI installs
-//! canopen and sets CMOR_REQUIRE_TOOLS=1.
+//! The generated EDS files, loaded by the Python `canopen` package (`pip install canopen`),
+//! describe the same objects, types, access and (for node 3) values as our dictionaries. CI
+//! installs canopen and sets CMOR_REQUIRE_TOOLS=1.
 
 use std::process::Command;
 
+use cmor_protocol::dictionary::Object;
 use cmor_protocol::drive_dictionary::drive_objects;
+use cmor_protocol::sensor_dictionary::{DEFAULT_FORCE_SYNCS_PER_SAMPLE, force_sensor_objects, pose_source_objects};
 
-const EDS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/cmor-drive.eds");
+fn eds_files() -> [(String, Vec<Object>); 3] {
+    let docs = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/");
+    [
+        (format!("{docs}cmor-drive.eds"), drive_objects()),
+        (format!("{docs}cmor-force-sensor.eds"), force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE)),
+        (format!("{docs}cmor-pose-source.eds"), pose_source_objects()),
+    ]
+}
 
 const DUMP: &str = r#"
 import json, sys, canopen
@@ -21,29 +30,32 @@ print(json.dumps(out))
 "#;
 
 #[test]
-fn canopen_loads_the_eds_as_our_dictionary() {
+fn canopen_loads_every_eds_as_our_dictionary() {
     let has_canopen = Command::new("python3").args(["-c", "import canopen"]).status().is_ok_and(|s| s.success());
     if !has_canopen {
         assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with canopen is required but missing");
         eprintln!("skipped: python3 -m pip install canopen (.ci/run installs it)");
         return;
     }
-    let output = Command::new("python3").args(["-c", DUMP, EDS]).output().expect("python3 runs");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let loaded: Vec<serde_json::Value> = serde_json::from_slice(&output.stdout).expect("the dump is JSON");
-    let ours: Vec<_> = drive_objects().into_iter().flat_map(|o| o.entries).collect();
-    assert_eq!(loaded.len(), ours.len(), "{loaded:?}");
-    for entry in ours {
-        let found = loaded
-            .iter()
-            .find(|v| v["index"] == entry.index && v["sub"] == entry.sub)
-            .unwrap_or_else(|| panic!("{:04X}sub{} {} not loaded", entry.index, entry.sub, entry.name));
-        assert_eq!(found["type"], entry.data_type.code(), "{}", entry.name);
-        assert_eq!(found["access"], entry.access.eds_name(), "{}", entry.name);
-        assert_eq!(found["mappable"], entry.pdo_mappable, "{}", entry.name);
-        if let Some(value) = entry.default.for_node(3) {
-            // canopen reads signed types as signed; every constant here is non-negative.
-            assert_eq!(found["default"], value, "{}", entry.name);
+    for (eds, objects) in eds_files() {
+        let output = Command::new("python3").args(["-c", DUMP, &eds]).output().expect("python3 runs");
+        assert!(output.status.success(), "{eds}: {}", String::from_utf8_lossy(&output.stderr));
+        let loaded: Vec<serde_json::Value> = serde_json::from_slice(&output.stdout).expect("the dump is JSON");
+        let ours: Vec<_> = objects.into_iter().flat_map(|o| o.entries).collect();
+        assert_eq!(loaded.len(), ours.len(), "{eds}: {loaded:?}");
+        for entry in ours {
+            let what = format!("{eds} {:04X}sub{} {}", entry.index, entry.sub, entry.name);
+            let found = loaded
+                .iter()
+                .find(|v| v["index"] == entry.index && v["sub"] == entry.sub)
+                .unwrap_or_else(|| panic!("{what} not loaded"));
+            assert_eq!(found["type"], entry.data_type.code(), "{what}");
+            assert_eq!(found["access"], entry.access.eds_name(), "{what}");
+            assert_eq!(found["mappable"], entry.pdo_mappable, "{what}");
+            if let Some(value) = entry.default.for_node(3) {
+                // canopen reads signed types as signed; every constant here is non-negative.
+                assert_eq!(found["default"], value, "{what}");
+            }
         }
     }
 }

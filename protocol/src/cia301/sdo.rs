@@ -107,6 +107,30 @@ fn mask(value: u32, len: u8) -> u32 {
     if len >= 4 { value } else { value & ((1u32 << (8 * u32::from(len))) - 1) }
 }
 
+/// An expedited SDO server (CiA 301 §7.2.4.3.3): reads and writes of one entry, answered with
+/// the value or an abort code.
+pub trait SdoServer {
+    /// The entry's value and its length in bytes, or the abort code.
+    fn read(&self, address: ObjectAddress) -> Result<(u32, u8), u32>;
+    /// Write `len` bytes of `value` to the entry, or say why not with the abort code.
+    fn write(&mut self, address: ObjectAddress, value: u32, len: u8) -> Result<(), u32>;
+
+    /// The answer to a client's request.
+    fn serve(&mut self, request: SdoRequest) -> SdoResponse {
+        match request {
+            SdoRequest::Download { address, value, len } => match self.write(address, value, len) {
+                Ok(()) => SdoResponse::DownloadDone { address },
+                Err(code) => SdoResponse::Abort { address, code },
+            },
+            SdoRequest::Upload { address } => match self.read(address) {
+                Ok((value, len)) => SdoResponse::Uploaded { address, value, len },
+                Err(code) => SdoResponse::Abort { address, code },
+            },
+            SdoRequest::Abort { address, .. } => SdoResponse::Abort { address, code: abort::COMMAND_SPECIFIER_INVALID },
+        }
+    }
+}
+
 impl SdoRequest {
     pub fn encode(&self, server: NodeId) -> Frame {
         let cob_id = FunctionCode::SdoRequest(server).cob_id();

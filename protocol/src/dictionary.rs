@@ -1,0 +1,290 @@
+//! Object dictionaries (CiA 301 §7.4) as tables: entries with their type, access and value,
+//! built once per node kind. The emulated nodes serve SDO from them and the EDS files
+//! ([`crate::eds`]) are generated from them, so the two cannot drift apart.
+
+use crate::cia301::pdo::{MappedObject, PdoLayout};
+
+/// CiA 301 §7.1 basic data types, with their EDS codes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DataType {
+    I8,
+    I16,
+    I32,
+    U8,
+    U16,
+    U32,
+}
+
+impl DataType {
+    pub fn code(self) -> u16 {
+        match self {
+            Self::I8 => 0x0002,
+            Self::I16 => 0x0003,
+            Self::I32 => 0x0004,
+            Self::U8 => 0x0005,
+            Self::U16 => 0x0006,
+            Self::U32 => 0x0007,
+        }
+    }
+
+    /// The type of a mapped object of `bits` (8, 16 or 32).
+    pub fn of_width(bits: u8, signed: bool) -> Self {
+        match (bits, signed) {
+            (8, false) => Self::U8,
+            (8, true) => Self::I8,
+            (16, false) => Self::U16,
+            (16, true) => Self::I16,
+            (_, false) => Self::U32,
+            (_, true) => Self::I32,
+        }
+    }
+
+    pub fn bytes(self) -> u8 {
+        match self {
+            Self::I8 | Self::U8 => 1,
+            Self::I16 | Self::U16 => 2,
+            Self::I32 | Self::U32 => 4,
+        }
+    }
+}
+
+/// SDO access (CiA 306 `AccessType`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Access {
+    Const,
+    Ro,
+    Rw,
+    /// Read-write, written by an RPDO.
+    Rww,
+}
+
+impl Access {
+    pub fn eds_name(self) -> &'static str {
+        match self {
+            Self::Const => "const",
+            Self::Ro => "ro",
+            Self::Rw => "rw",
+            Self::Rww => "rww",
+        }
+    }
+}
+
+/// How a value depends on the node: COB-IDs are `base + node id`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DefaultValue {
+    Value(u32),
+    NodeIdPlus(u32),
+    /// Changes at run time (a measured value, a state).
+    Live,
+}
+
+impl DefaultValue {
+    pub fn for_node(self, node: u8) -> Option<u32> {
+        match self {
+            Self::Value(v) => Some(v),
+            Self::NodeIdPlus(base) => Some(base + u32::from(node)),
+            Self::Live => None,
+        }
+    }
+}
+
+/// One sub-index of the dictionary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Entry {
+    pub index: u16,
+    pub sub: u8,
+    pub name: &'static str,
+    /// Physical unit of one count, e.g. "0.1 N"; "" for bit fields and plain numbers.
+    pub unit: &'static str,
+    pub data_type: DataType,
+    pub access: Access,
+    pub pdo_mappable: bool,
+    pub default: DefaultValue,
+}
+
+/// An object: one variable (sub 0 only) or a record/array with sub 0 = highest sub-index.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Object {
+    pub index: u16,
+    pub name: &'static str,
+    pub entries: Vec<Entry>,
+}
+
+impl Object {
+    pub fn is_variable(&self) -> bool {
+        self.entries.len() == 1 && self.entries[0].sub == 0
+    }
+}
+
+/// This project has no CiA vendor ID: 0 is "unassigned", honest for an emulator.
+pub const VENDOR_ID: u32 = 0;
+
+pub(crate) fn var(
+    index: u16,
+    name: &'static str,
+    data_type: DataType,
+    access: Access,
+    mappable: bool,
+    default: DefaultValue,
+) -> Object {
+    Object {
+        index,
+        name,
+        entries: vec![Entry { index, sub: 0, name, unit: "", data_type, access, pdo_mappable: mappable, default }],
+    }
+}
+
+pub(crate) fn record(
+    index: u16,
+    name: &'static str,
+    subs: Vec<(&'static str, DataType, Access, DefaultValue)>,
+) -> Object {
+    let mut entries = vec![highest_sub_index(index, subs.len() as u32)];
+    entries.extend(subs.into_iter().enumerate().map(|(i, (name, data_type, access, default))| Entry {
+        index,
+        sub: i as u8 + 1,
+        name,
+        unit: "",
+        data_type,
+        access,
+        pdo_mappable: false,
+        default,
+    }));
+    Object { index, name, entries }
+}
+
+/// Communication (`cob_base` + node id, the transmission type: 1..=240 every n-th SYNC, 254
+/// event-driven, §7.2.2.1) and mapping parameters of one PDO.
+pub(crate) fn pdo_objects(comm_index: u16, cob_base: u32, transmission: u32, layout: &PdoLayout) -> [Object; 2] {
+    use Access::Const;
+    let tpdo = comm_index >= 0x1800;
+    let number = usize::from(comm_index - if tpdo { 0x1800 } else { 0x1400 });
+    let names = |tpdo_names: [&'static str; 4], rpdo_names: [&'static str; 4]| {
+        if tpdo { tpdo_names[number.min(3)] } else { rpdo_names[number.min(3)] }
+    };
+    let comm = record(
+        comm_index,
+        names(
+            [
+                "TPDO1 communication parameter",
+                "TPDO2 communication parameter",
+                "TPDO3 communication parameter",
+                "TPDO4 communication parameter",
+            ],
+            [
+                "RPDO1 communication parameter",
+                "RPDO2 communication parameter",
+                "RPDO3 communication parameter",
+                "RPDO4 communication parameter",
+            ],
+        ),
+        vec![
+            ("COB-ID", DataType::U32, Const, DefaultValue::NodeIdPlus(cob_base)),
+            ("Transmission type", DataType::U8, Const, DefaultValue::Value(transmission)),
+        ],
+    );
+    let mapping_names: [&'static str; 8] = [
+        "Mapped object 1",
+        "Mapped object 2",
+        "Mapped object 3",
+        "Mapped object 4",
+        "Mapped object 5",
+        "Mapped object 6",
+        "Mapped object 7",
+        "Mapped object 8",
+    ];
+    let mapping = record(
+        comm_index + 0x200,
+        names(
+            [
+                "TPDO1 mapping parameter",
+                "TPDO2 mapping parameter",
+                "TPDO3 mapping parameter",
+                "TPDO4 mapping parameter",
+            ],
+            [
+                "RPDO1 mapping parameter",
+                "RPDO2 mapping parameter",
+                "RPDO3 mapping parameter",
+                "RPDO4 mapping parameter",
+            ],
+        ),
+        layout
+            .objects
+            .iter()
+            .zip(mapping_names)
+            .map(|(object, name)| (name, DataType::U32, Const, DefaultValue::Value(object.mapping_entry())))
+            .collect(),
+    );
+    [comm, mapping]
+}
+
+/// Sub 0 of a record: the highest sub-index it has (CiA 301 §7.4.3).
+fn highest_sub_index(index: u16, highest: u32) -> Entry {
+    Entry {
+        index,
+        sub: 0,
+        name: "Highest sub-index supported",
+        unit: "",
+        data_type: DataType::U8,
+        access: Access::Const,
+        pdo_mappable: false,
+        default: DefaultValue::Value(highest),
+    }
+}
+
+/// The identity object 0x1018 (CiA 301 §7.5.2.20); the serial number is the node id.
+pub(crate) fn identity(product_code: u32, revision: u32) -> Object {
+    use Access::Const;
+    use DataType::U32;
+    use DefaultValue::Value;
+    record(
+        0x1018,
+        "Identity object",
+        vec![
+            ("Vendor-ID", U32, Const, Value(VENDOR_ID)),
+            ("Product code", U32, Const, Value(product_code)),
+            ("Revision number", U32, Const, Value(revision)),
+            ("Serial number", U32, Const, DefaultValue::NodeIdPlus(0)),
+        ],
+    )
+}
+
+/// The manufacturer objects a device's TPDOs map, as the dictionary describes them: read-only,
+/// mappable, live; grouped into one variable (sub 0) or one record (subs 1..) per index.
+pub(crate) fn mapped_objects(layouts: &[PdoLayout], names: &[(u16, &'static str)]) -> Vec<Object> {
+    let mapped: Vec<&MappedObject> =
+        layouts.iter().flat_map(|l| l.objects).filter(|o| o.address.index >= 0x2000).collect();
+    let mut indices: Vec<u16> = mapped.iter().map(|o| o.address.index).collect();
+    indices.dedup();
+    indices
+        .into_iter()
+        .map(|index| {
+            let name = names.iter().find(|(i, _)| *i == index).map_or("Manufacturer object", |(_, n)| n);
+            let subs: Vec<&MappedObject> = mapped.iter().copied().filter(|o| o.address.index == index).collect();
+            let entry = |o: &MappedObject| Entry {
+                index,
+                sub: o.address.sub,
+                name: o.name,
+                unit: o.unit,
+                data_type: DataType::of_width(o.bits, o.signed),
+                access: Access::Ro,
+                pdo_mappable: true,
+                default: DefaultValue::Live,
+            };
+            if subs.len() == 1 && subs[0].address.sub == 0 {
+                Object { index, name, entries: vec![entry(subs[0])] }
+            } else {
+                let highest = subs.iter().map(|o| o.address.sub).max().unwrap_or(0);
+                let mut entries = vec![highest_sub_index(index, u32::from(highest))];
+                entries.extend(subs.into_iter().map(entry));
+                Object { index, name, entries }
+            }
+        })
+        .collect()
+}
+
+/// The entry at an address among `objects`.
+pub fn find(objects: &[Object], index: u16, sub: u8) -> Option<Entry> {
+    objects.iter().filter(|o| o.index == index).flat_map(|o| &o.entries).find(|e| e.sub == sub).copied()
+}
