@@ -313,6 +313,11 @@ impl Lockstep {
         self.tapped.get_or_insert_with(Vec::new).drain(..)
     }
 
+    /// The frames tapped since the last call, to be moved out (`Vec::append`) in one copy.
+    pub fn tapped_mut(&mut self) -> &mut Vec<TappedFrame> {
+        self.tapped.get_or_insert_with(Vec::new)
+    }
+
     /// What the robot bus's traffic so far would cost a real bus (see [`crate::bus_load`]).
     pub fn bus_load(&self) -> BusLoadMetrics {
         self.bus_load.metrics()
@@ -504,11 +509,10 @@ pub fn run_recorded(
         let truth = lockstep.truth();
         if let Some(recorder) = recorder.as_deref_mut() {
             let compute = started.map(|s| s.elapsed()).unwrap_or_default();
-            let (mut robot_frames, mut test_frames) = (0, 0);
-            recorder.frames(lockstep.take_tapped().inspect(|frame| match frame.bus {
-                BusKind::Robot => robot_frames += 1,
-                BusKind::Test => test_frames += 1,
-            }));
+            let tapped = lockstep.tapped_mut();
+            let test_frames = tapped.iter().filter(|frame| frame.bus == BusKind::Test).count() as u32;
+            let robot_frames = tapped.len() as u32 - test_frames;
+            recorder.frames_from(tapped);
             recorder.cycle(Sample { controller: telemetry, truth }, compute, robot_frames, test_frames);
             if let Err(error) = &step {
                 recorder.log(now, LogLevel::Error, error.to_string());

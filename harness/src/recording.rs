@@ -43,24 +43,90 @@ const BATCH_CYCLES: usize = 64;
 /// Batches in flight before the loop waits for the writer.
 const BATCHES_IN_FLIGHT: usize = 64;
 
-/// What the loop hands to the recorder.
+/// What the loop hands to the recorder that is not a frame or a cycle.
 #[derive(Debug, Clone)]
-pub enum RecordEvent {
-    Frame(TappedFrame),
-    /// Boxed: frames outnumber cycles twenty to one, and an event is as large as its largest
-    /// variant.
-    Cycle(Box<CycleRecord>),
+enum Note {
     Log {
         at: Duration,
         level: LogLevel,
         message: String,
     },
-    /// A `tracing` event from the cores or the harness, at the cycle it happened in (boxed for
-    /// the same reason as a cycle).
+    /// A `tracing` event from the cores or the harness, at the cycle it happened in.
     Traced {
         at: Duration,
-        event: Box<CapturedEvent>,
+        event: CapturedEvent,
     },
+}
+
+/// Where a cycle or a note falls among the batch's frames.
+#[derive(Debug, Clone, Copy)]
+enum Mark {
+    Cycle,
+    Note,
+}
+
+/// A batch of events, kept by kind so that frames (twenty a cycle) are copied in bulk and
+/// nothing is allocated per cycle; `marks` keeps the order they came in.
+#[derive(Debug, Default)]
+struct Batch {
+    frames: Vec<TappedFrame>,
+    cycles: Vec<CycleRecord>,
+    notes: Vec<Note>,
+    /// Each cycle and note in order, with the number of frames that came before it.
+    marks: Vec<(usize, Mark)>,
+}
+
+impl Batch {
+    fn with_capacity() -> Self {
+        Self {
+            frames: Vec::with_capacity(BATCH_CYCLES * 32),
+            cycles: Vec::with_capacity(BATCH_CYCLES),
+            notes: Vec::new(),
+            marks: Vec::with_capacity(BATCH_CYCLES * 2),
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.frames.is_empty() && self.marks.is_empty()
+    }
+
+    fn clear(&mut self) {
+        self.frames.clear();
+        self.cycles.clear();
+        self.notes.clear();
+        self.marks.clear();
+    }
+
+    fn mark(&mut self, mark: Mark) {
+        self.marks.push((self.frames.len(), mark));
+    }
+
+    /// Hand every event to `write`, in the order it came.
+    fn drain_into(&mut self, writer: &mut Writer) -> Result<(), RecordError> {
+        let (mut frames, mut cycles, mut notes) = (0, 0, 0);
+        for &(frames_before, mark) in &self.marks {
+            for tapped in &self.frames[frames..frames_before] {
+                writer.frame(tapped)?;
+            }
+            frames = frames_before;
+            match mark {
+                Mark::Cycle => {
+                    let record = &self.cycles[cycles];
+                    writer.cycle(&record.sample, record.compute, record.robot_frames, record.test_frames)?;
+                    cycles += 1;
+                }
+                Mark::Note => {
+                    writer.note(&self.notes[notes])?;
+                    notes += 1;
+                }
+            }
+        }
+        for tapped in &self.frames[frames..] {
+            writer.frame(tapped)?;
+        }
+        self.clear();
+        Ok(())
+    }
 }
 
 /// One cycle's signals.
@@ -87,11 +153,10 @@ impl Default for RecordingOptions {
 /// A recording in progress.
 #[derive(Debug)]
 pub struct RunRecorder {
-    batch: Vec<RecordEvent>,
-    cycles_in_batch: usize,
-    sender: Option<mpsc::SyncSender<Vec<RecordEvent>>>,
+    batch: Batch,
+    sender: Option<mpsc::SyncSender<Batch>>,
     /// Emptied batches coming back from the writer, to be filled again without allocating.
-    recycled: mpsc::Receiver<Vec<RecordEvent>>,
+    recycled: mpsc::Receiver<Batch>,
     writer: Option<JoinHandle<Result<RecordingSummary, RecordError>>>,
     mcap_path: PathBuf,
 }
@@ -134,16 +199,14 @@ impl RunRecorder {
         let mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
         let robot_log = CandumpLog::create(&dir.join(ROBOT_CANDUMP_FILE), ROBOT_INTERFACE)?;
         let test_log = CandumpLog::create(&dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE)?;
-        let (sender, receiver) = mpsc::sync_channel::<Vec<RecordEvent>>(BATCHES_IN_FLIGHT);
-        let (recycle, recycled) = mpsc::channel::<Vec<RecordEvent>>();
+        let (sender, receiver) = mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
+        let (recycle, recycled) = mpsc::channel::<Batch>();
         let writer = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 let mut writer = Writer::new(mcap, robot_log, test_log);
                 for mut batch in receiver {
-                    for event in batch.drain(..) {
-                        writer.write(event)?;
-                    }
+                    batch.drain_into(&mut writer)?;
                     let _ = recycle.send(batch);
                     // A batch is a few tens of ms of the run: what a crash may lose of the logs.
                     writer.flush_logs()?;
@@ -152,14 +215,7 @@ impl RunRecorder {
             })
             .map_err(|source| RecordError::Io { path: mcap_path.clone(), source })?;
         set_capturing(true);
-        Ok(Self {
-            batch: Vec::with_capacity(BATCH_CYCLES * 32),
-            cycles_in_batch: 0,
-            sender: Some(sender),
-            recycled,
-            writer: Some(writer),
-            mcap_path,
-        })
+        Ok(Self { batch: Batch::with_capacity(), sender: Some(sender), recycled, writer: Some(writer), mcap_path })
     }
 
     pub fn mcap_path(&self) -> &Path {
@@ -167,29 +223,40 @@ impl RunRecorder {
     }
 
     pub fn frames(&mut self, frames: impl IntoIterator<Item = TappedFrame>) {
-        self.batch.extend(frames.into_iter().map(RecordEvent::Frame));
+        self.batch.frames.extend(frames);
+    }
+
+    /// Every frame of `frames`, moved in one copy (the lockstep runner's tap).
+    pub fn frames_from(&mut self, frames: &mut Vec<TappedFrame>) {
+        self.batch.frames.append(frames);
     }
 
     pub fn cycle(&mut self, sample: Sample, compute: Duration, robot_frames: u32, test_frames: u32) {
-        let at = Duration::from_secs_f64(sample.controller.at_s.max(0.0));
-        self.batch.extend(take_captured().into_iter().map(|event| RecordEvent::Traced { at, event: Box::new(event) }));
-        self.batch.push(RecordEvent::Cycle(Box::new(CycleRecord { sample, compute, robot_frames, test_frames })));
-        self.cycles_in_batch += 1;
-        if self.cycles_in_batch >= BATCH_CYCLES {
+        let captured = take_captured();
+        if !captured.is_empty() {
+            let at = Duration::from_secs_f64(sample.controller.at_s.max(0.0));
+            for event in captured {
+                self.batch.notes.push(Note::Traced { at, event });
+                self.batch.mark(Mark::Note);
+            }
+        }
+        self.batch.cycles.push(CycleRecord { sample, compute, robot_frames, test_frames });
+        self.batch.mark(Mark::Cycle);
+        if self.batch.cycles.len() >= BATCH_CYCLES {
             self.send_batch();
         }
     }
 
     pub fn log(&mut self, at: Duration, level: LogLevel, message: impl Into<String>) {
-        self.batch.push(RecordEvent::Log { at, level, message: message.into() });
+        self.batch.notes.push(Note::Log { at, level, message: message.into() });
+        self.batch.mark(Mark::Note);
     }
 
     fn send_batch(&mut self) {
-        self.cycles_in_batch = 0;
         if self.batch.is_empty() {
             return;
         }
-        let empty = self.recycled.try_recv().unwrap_or_else(|_| Vec::with_capacity(BATCH_CYCLES * 32));
+        let empty = self.recycled.try_recv().unwrap_or_else(|_| Batch::with_capacity());
         let batch = std::mem::replace(&mut self.batch, empty);
         if let Some(sender) = &self.sender {
             // A writer that stopped has an error waiting for `finish`.
@@ -254,18 +321,14 @@ impl Writer {
         }
     }
 
-    fn write(&mut self, event: RecordEvent) -> Result<(), RecordError> {
-        match event {
-            RecordEvent::Frame(tapped) => self.frame(&tapped),
-            RecordEvent::Cycle(record) => {
-                self.cycle(&record.sample, record.compute, record.robot_frames, record.test_frames)
-            }
-            RecordEvent::Log { at, level, message } => self.log(at, level, message),
-            RecordEvent::Traced { at, event } => self.mcap.write(
+    fn note(&mut self, note: &Note) -> Result<(), RecordError> {
+        match note {
+            Note::Log { at, level, message } => self.log(*at, *level, message.clone()),
+            Note::Traced { at, event } => self.mcap.write(
                 Topic::Log,
-                at,
+                *at,
                 &LogMessage {
-                    timestamp: at.into(),
+                    timestamp: (*at).into(),
                     level: event.level,
                     message: event.message.clone(),
                     name: event.target.clone(),
