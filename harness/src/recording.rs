@@ -408,7 +408,7 @@ impl Writer {
             &PoseInFrame::planar(at, reference.x_m, reference.y_m, reference.heading_rad),
         )?;
         if let Some(estimate) = telemetry.estimate {
-            self.mcap.write(
+            self.mcap.write_message(
                 Topic::EstimatedPose,
                 at,
                 &PoseInFrame::planar(at, estimate.x_m, estimate.y_m, estimate.heading_rad),
@@ -446,7 +446,7 @@ impl Writer {
             },
         )?;
         if let (Some(holding_margin), Some(min_normal_load_n)) = (truth.holding_margin, truth.min_normal_load_n) {
-            self.mcap.write(
+            self.mcap.write_message(
                 Topic::AdhesionMargin,
                 at,
                 &AdhesionMarginMessage {

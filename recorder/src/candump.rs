@@ -12,7 +12,7 @@ use std::time::Duration;
 use cmor_protocol::{CanId, Frame};
 
 use crate::RecordError;
-use crate::digits::{push_decimal, push_hex, push_hex_bytes, six_digits};
+use crate::digits::{Text, six_digits};
 
 /// One line of a candump log, without its newline.
 pub fn format_line(time: Duration, interface: &str, frame: &Frame) -> String {
@@ -21,21 +21,27 @@ pub fn format_line(time: Duration, interface: &str, frame: &Frame) -> String {
     String::from_utf8(line).unwrap_or_default()
 }
 
-// Every frame of every run goes through here: bytes and digits by hand, not through `fmt`.
+// Every frame of every run goes through here: bytes and digits by hand, not through `fmt`,
+// the line built in place and copied out once.
 fn push_line(line: &mut Vec<u8>, time: Duration, interface: &str, frame: &Frame) {
-    line.push(b'(');
-    push_decimal(line, time.as_secs());
-    let mut fraction = *b".000000) ";
-    fraction[1..7].copy_from_slice(&six_digits(time.subsec_micros()));
-    line.extend_from_slice(&fraction);
+    // "(" 20 digits ".123456) ", the interface, " " 8 digits "#" 16 hex digits.
+    let mut text = Text::<{ 40 + 8 + 1 + 16 }>::new();
+    text.put_byte(b'(');
+    text.put_decimal(time.as_secs());
+    text.put_byte(b'.');
+    text.put(&six_digits(time.subsec_micros()));
+    text.put(b") ");
+    line.extend_from_slice(text.as_bytes());
     line.extend_from_slice(interface.as_bytes());
-    line.push(b' ');
+    let mut text = Text::<{ 1 + 8 + 1 + 16 }>::new();
+    text.put_byte(b' ');
     match frame.id() {
-        CanId::Standard(id) => push_hex(line, u32::from(id), 3),
-        CanId::Extended(id) => push_hex(line, id, 8),
+        CanId::Standard(id) => text.put_hex(u32::from(id), 3),
+        CanId::Extended(id) => text.put_hex(id, 8),
     }
-    line.push(b'#');
-    push_hex_bytes(line, frame.data());
+    text.put_byte(b'#');
+    text.put_hex_bytes(frame.data());
+    line.extend_from_slice(text.as_bytes());
 }
 
 /// Parse one line of a candump log: (time, interface, frame). Remote and CAN FD frames are

@@ -38,33 +38,90 @@ static BYTES_COMMA: [([u8; 4], u8); 256] = {
     table
 };
 
-/// `bytes` as a JSON array of numbers (`[0,17,255]`), appended to `out` in one copy.
-#[inline]
-pub(crate) fn push_byte_array(out: &mut Vec<u8>, bytes: &[u8]) {
-    // 8 bytes of "255," and the brackets: 34; more bytes go through the slow path.
-    let mut text = [0u8; 40];
-    if bytes.len() > 8 {
-        out.push(b'[');
-        for (i, byte) in bytes.iter().enumerate() {
-            if i > 0 {
-                out.push(b',');
-            }
-            push_decimal(out, u64::from(*byte));
+/// A short text built in place: the per-frame encoders write a line or a message here and
+/// hand it on in one copy, each constant piece a fixed-size store rather than a growing
+/// vector's call.
+pub(crate) struct Text<const N: usize> {
+    bytes: [u8; N],
+    len: usize,
+}
+
+impl<const N: usize> Text<N> {
+    pub(crate) fn new() -> Self {
+        Self { bytes: [0; N], len: 0 }
+    }
+
+    /// # Panics
+    /// When the text outgrows `N`: the callers size `N` for their longest output.
+    #[inline(always)]
+    pub(crate) fn put(&mut self, piece: &[u8]) {
+        self.bytes[self.len..self.len + piece.len()].copy_from_slice(piece);
+        self.len += piece.len();
+    }
+
+    #[inline(always)]
+    pub(crate) fn put_byte(&mut self, byte: u8) {
+        self.bytes[self.len] = byte;
+        self.len += 1;
+    }
+
+    /// `value` in decimal.
+    #[inline]
+    pub(crate) fn put_decimal(&mut self, mut value: u64) {
+        if let Ok(byte) = u8::try_from(value) {
+            let (digits, len) = BYTES[usize::from(byte)];
+            self.put(&digits[..usize::from(len)]);
+            return;
         }
-        out.push(b']');
-        return;
+        let mut digits = [0u8; 20];
+        let mut at = digits.len();
+        loop {
+            at -= 1;
+            digits[at] = b'0' + (value % 10) as u8;
+            value /= 10;
+            if value == 0 {
+                break;
+            }
+        }
+        self.put(&digits[at..]);
     }
-    text[0] = b'[';
-    let mut at = 1;
-    for &byte in bytes {
-        let (entry, len) = BYTES_COMMA[usize::from(byte)];
-        text[at..at + 4].copy_from_slice(&entry);
-        at += usize::from(len);
+
+    /// At most eight bytes as a JSON array of numbers (`[0,17,255]`).
+    #[inline]
+    pub(crate) fn put_byte_array(&mut self, bytes: &[u8]) {
+        self.put_byte(b'[');
+        for &byte in bytes.iter().take(8) {
+            let (entry, len) = BYTES_COMMA[usize::from(byte)];
+            self.bytes[self.len..self.len + 4].copy_from_slice(&entry);
+            self.len += usize::from(len);
+        }
+        // The last comma, if any, becomes the closing bracket.
+        if bytes.is_empty() {
+            self.put_byte(b']');
+        } else {
+            self.bytes[self.len - 1] = b']';
+        }
     }
-    // The last comma, if any, becomes the closing bracket.
-    let end = if bytes.is_empty() { 1 } else { at - 1 };
-    text[end] = b']';
-    out.extend_from_slice(&text[..=end]);
+
+    /// `value`'s upper-case hex digits, zero-padded to `digits` (at most 8).
+    #[inline]
+    pub(crate) fn put_hex(&mut self, value: u32, digits: usize) {
+        for place in (0..digits).rev() {
+            self.put_byte(HEX_DIGITS[((value >> (4 * place)) & 0xF) as usize]);
+        }
+    }
+
+    /// At most eight bytes as upper-case hex pairs (candump's data field).
+    #[inline]
+    pub(crate) fn put_hex_bytes(&mut self, bytes: &[u8]) {
+        for &byte in bytes.iter().take(8) {
+            self.put(&[HEX_DIGITS[usize::from(byte >> 4)], HEX_DIGITS[usize::from(byte & 0xF)]]);
+        }
+    }
+
+    pub(crate) fn as_bytes(&self) -> &[u8] {
+        &self.bytes[..self.len]
+    }
 }
 
 /// "00" to "99".
@@ -88,63 +145,24 @@ pub(crate) fn six_digits(value: u32) -> [u8; 6] {
 
 const HEX_DIGITS: &[u8; 16] = b"0123456789ABCDEF";
 
-/// `value`'s upper-case hex digits, zero-padded to `digits` (at most 8), appended in one copy.
-#[inline]
-pub(crate) fn push_hex(out: &mut Vec<u8>, value: u32, digits: usize) {
-    let mut text = [0u8; 8];
-    for (place, slot) in text[..digits].iter_mut().rev().enumerate() {
-        *slot = HEX_DIGITS[((value >> (4 * place)) & 0xF) as usize];
-    }
-    out.extend_from_slice(&text[..digits]);
-}
-
-/// `bytes` as upper-case hex pairs (candump's data field), appended in one copy.
-#[inline]
-pub(crate) fn push_hex_bytes(out: &mut Vec<u8>, bytes: &[u8]) {
-    let mut text = [0u8; 16];
-    if bytes.len() > 8 {
-        for &byte in bytes {
-            push_hex(out, u32::from(byte), 2);
-        }
-        return;
-    }
-    for (pair, &byte) in text.chunks_exact_mut(2).zip(bytes) {
-        pair[0] = HEX_DIGITS[usize::from(byte >> 4)];
-        pair[1] = HEX_DIGITS[usize::from(byte & 0xF)];
-    }
-    out.extend_from_slice(&text[..2 * bytes.len()]);
-}
-
 /// `value` in decimal, appended to `out`.
 #[inline]
-pub(crate) fn push_decimal(out: &mut Vec<u8>, mut value: u64) {
-    if let Ok(byte) = u8::try_from(value) {
-        let (digits, len) = &BYTES[usize::from(byte)];
-        out.extend_from_slice(&digits[..usize::from(*len)]);
-        return;
-    }
-    let mut digits = [0u8; 20];
-    let mut at = digits.len();
-    loop {
-        at -= 1;
-        digits[at] = b'0' + (value % 10) as u8;
-        value /= 10;
-        if value == 0 {
-            break;
-        }
-    }
-    out.extend_from_slice(&digits[at..]);
+pub(crate) fn push_decimal(out: &mut Vec<u8>, value: u64) {
+    let mut text = Text::<20>::new();
+    text.put_decimal(value);
+    out.extend_from_slice(text.as_bytes());
 }
 
 #[cfg(test)]
 mod tests {
     #[test]
     fn byte_arrays_are_json_arrays() {
-        for bytes in [&[][..], &[0], &[255, 0, 17], &[9, 99, 100, 255, 1, 2, 3, 4], &[1; 12]] {
-            let mut out = b"x".to_vec();
-            super::push_byte_array(&mut out, bytes);
+        for bytes in [&[][..], &[0], &[255, 0, 17], &[9, 99, 100, 255, 1, 2, 3, 4]] {
+            let mut text = super::Text::<40>::new();
+            text.put(b"x");
+            text.put_byte_array(bytes);
             let expected = format!("x{}", serde_json::to_string(bytes).unwrap());
-            assert_eq!(String::from_utf8(out).unwrap(), expected);
+            assert_eq!(String::from_utf8(text.as_bytes().to_vec()).unwrap(), expected);
         }
     }
 
@@ -157,12 +175,20 @@ mod tests {
 
     #[test]
     fn hex_is_upper_case_and_zero_padded() {
-        let mut out = Vec::new();
-        super::push_hex(&mut out, 0x1A, 3);
-        super::push_hex(&mut out, 0x1234_ABCD, 8);
-        super::push_hex_bytes(&mut out, &[0x00, 0x0F, 0xF0, 0xFF]);
-        super::push_hex_bytes(&mut out, &[0xAB; 9]);
-        assert_eq!(String::from_utf8(out).unwrap(), format!("01A1234ABCD000FF0FF{}", "AB".repeat(9)));
+        let mut text = super::Text::<40>::new();
+        text.put_hex(0x1A, 3);
+        text.put_hex(0x1234_ABCD, 8);
+        text.put_hex_bytes(&[0x00, 0x0F, 0xF0, 0xFF]);
+        assert_eq!(text.as_bytes(), b"01A1234ABCD000FF0FF");
+    }
+
+    #[test]
+    fn text_decimals_write_like_display() {
+        for value in (0..=1000).chain([65_535, 1_000_000, u64::MAX]) {
+            let mut text = super::Text::<24>::new();
+            text.put_decimal(value);
+            assert_eq!(text.as_bytes(), value.to_string().as_bytes());
+        }
     }
 
     #[test]

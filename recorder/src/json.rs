@@ -116,7 +116,10 @@ impl<'a> Object<'a> {
 /// As `serde_json`: the shortest representation that reads back exactly; `null` for NaN and
 /// infinities, which JSON lacks.
 fn push_f64(out: &mut Vec<u8>, value: f64) {
-    if value.is_finite() {
+    // Poses in the plane have z, roll and pitch of exactly zero: no need to format those.
+    if value == 0.0 {
+        out.extend_from_slice(if value.is_sign_negative() { b"-0.0" } else { b"0.0" });
+    } else if value.is_finite() {
         let mut buffer = zmij::Buffer::new();
         out.extend_from_slice(buffer.format_finite(value).as_bytes());
     } else {

@@ -139,7 +139,11 @@ struct FileSide {
     metadata_indexes: Vec<u8>,
     metadata_count: u32,
     compressor: zstd::bulk::Compressor<'static>,
+    compressed: Vec<u8>,
     scratch: Vec<u8>,
+    /// Compressed chunks' record buffers go back to the writing side to be filled again:
+    /// a fresh megabyte per chunk costs a page fault per 4 kB on both sides.
+    recycle: mpsc::Sender<Vec<u8>>,
 }
 
 impl FileSide {
@@ -151,7 +155,10 @@ impl FileSide {
 
     fn chunk(&mut self, chunk: OpenChunk) -> Result<(), RecordError> {
         let io = |source| RecordError::Io { path: self.path.clone(), source };
-        let compressed = self.compressor.compress(&chunk.records).map_err(io)?;
+        let mut compressed = std::mem::take(&mut self.compressed);
+        compressed.clear();
+        compressed.reserve(zstd::zstd_safe::compress_bound(chunk.records.len()));
+        self.compressor.compress_to_buffer(&chunk.records, &mut compressed).map_err(io)?;
         let crc = crc32fast::hash(&chunk.records);
         let start = self.offset;
         self.scratch.clear();
@@ -181,6 +188,9 @@ impl FileSide {
             b.put_u64(compressed.len() as u64);
             b.put_u64(chunk.records.len() as u64);
         });
+        self.compressed = compressed;
+        // The writing side may have finished already; then the buffer is simply dropped.
+        let _ = self.recycle.send(chunk.records);
         Ok(())
     }
 
@@ -267,6 +277,8 @@ pub struct McapRecording {
     summary: SummaryRecords,
     to_file: Option<mpsc::SyncSender<ToFile>>,
     file_side: Option<JoinHandle<Result<u64, RecordError>>>,
+    /// Record buffers of chunks already compressed.
+    recycled: mpsc::Receiver<Vec<u8>>,
 }
 
 impl std::fmt::Debug for McapRecording {
@@ -289,6 +301,7 @@ impl McapRecording {
         let io = |source| RecordError::Io { path: path.to_path_buf(), source };
         let file = File::create(path).map_err(io)?;
         let compressor = zstd::bulk::Compressor::new(ZSTD_LEVEL).map_err(io)?;
+        let (recycle, recycled) = mpsc::channel::<Vec<u8>>();
         let mut head = Vec::new();
         head.extend_from_slice(MAGIC);
         head.put_record(op::HEADER, |b| {
@@ -344,7 +357,9 @@ impl McapRecording {
             metadata_indexes,
             metadata_count: metadata.len() as u32,
             compressor,
+            compressed: Vec::new(),
             scratch: Vec::new(),
+            recycle,
         };
         file_side.write(&head)?;
         let (to_file, from_writer) = mpsc::sync_channel::<ToFile>(4);
@@ -376,6 +391,7 @@ impl McapRecording {
             },
             to_file: Some(to_file),
             file_side: Some(handle),
+            recycled,
         })
     }
 
@@ -449,10 +465,14 @@ impl McapRecording {
         if self.chunk.records.is_empty() {
             return Ok(());
         }
-        let chunk = std::mem::replace(
-            &mut self.chunk,
-            OpenChunk { records: Vec::with_capacity(self.chunk_bytes + 4096), start_ns: u64::MAX, end_ns: 0 },
-        );
+        let records = match self.recycled.try_recv() {
+            Ok(mut records) => {
+                records.clear();
+                records
+            }
+            Err(_) => Vec::with_capacity(self.chunk_bytes + 4096),
+        };
+        let chunk = std::mem::replace(&mut self.chunk, OpenChunk { records, start_ns: u64::MAX, end_ns: 0 });
         self.send(ToFile::Chunk(chunk))
     }
 

@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::digits::{push_byte_array, push_decimal};
+use crate::digits::Text;
 use crate::json::Name;
 
 /// Every topic a run records.
@@ -141,18 +141,23 @@ pub struct CanFrameMessage {
 }
 
 /// The JSON of a [`CanFrameMessage`], written by hand: every frame of every run is encoded,
-/// and serde's generic path costs several times this. `source` must need no JSON escaping.
+/// and serde's generic path costs several times this. `source` must need no JSON escaping;
+/// `data` is a classic frame's, at most 8 bytes.
 pub fn encode_can_frame(out: &mut Vec<u8>, source: &str, id: u32, is_extended: bool, data: &[u8]) {
+    assert!(data.len() <= 8, "a classic CAN frame has at most 8 data bytes, not {}", data.len());
     out.extend_from_slice(b"{\"source\":\"");
     out.extend_from_slice(source.as_bytes());
-    out.extend_from_slice(b"\",\"id\":");
-    push_decimal(out, u64::from(id));
-    out.extend_from_slice(if is_extended { b",\"is_extended\":true" } else { b",\"is_extended\":false" });
-    out.extend_from_slice(b",\"is_rtr\":false,\"is_error\":false,\"dlc\":");
-    push_decimal(out, data.len() as u64);
-    out.extend_from_slice(b",\"data\":");
-    push_byte_array(out, data);
-    out.push(b'}');
+    // The rest is at most 150 bytes: built in place, copied once.
+    let mut text = Text::<160>::new();
+    text.put(b"\",\"id\":");
+    text.put_decimal(u64::from(id));
+    text.put(if is_extended { b",\"is_extended\":true" } else { b",\"is_extended\":false" });
+    text.put(b",\"is_rtr\":false,\"is_error\":false,\"dlc\":");
+    text.put_decimal(data.len() as u64);
+    text.put(b",\"data\":");
+    text.put_byte_array(data);
+    text.put_byte(b'}');
+    out.extend_from_slice(text.as_bytes());
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
