@@ -49,7 +49,13 @@ fn without_faults(variant: &ScenarioVariant) -> ScenarioVariant {
 
 #[test]
 fn without_the_fault_the_same_run_neither_degrades_nor_stops() {
-    for name in ["drive-fault.toml", "pose-dropout.toml", "force-offset.toml", "adhesion-loss.toml"] {
+    for name in [
+        "drive-fault.toml",
+        "pose-dropout.toml",
+        "force-offset.toml",
+        "adhesion-loss.toml",
+        "force-stuck-detected.toml",
+    ] {
         let outcome = run(&without_faults(&load(name)));
         assert!(
             outcome.metrics.supervisor_events.iter().all(|e| e.state == "tracking"),
@@ -90,9 +96,15 @@ fn every_fault_changes_nothing_before_it_starts_and_something_after() {
         // Two faults change nothing of the motion, by design of what they hit: the babbler's
         // frames are rejected by both cores and the shuttle has no arbitration for them to delay
         // anything (it shows in the counts and bus load); a force sensor stuck at a plausible
-        // reading changes only readings that nothing but the supervisor reads, and it cannot
-        // tell them from steady ones.
-        if variant.scenario.faults.iter().any(|f| matches!(f.kind, FaultKind::BabblingIdiot | FaultKind::ForceStuck)) {
+        // reading changes only readings that nothing but the supervisor reads, and without its
+        // stuck-reading rule it cannot tell them from steady ones.
+        let stuck_unseen = variant.scenario.supervisor.max_identical_force_readings.is_none();
+        if variant
+            .scenario
+            .faults
+            .iter()
+            .any(|f| f.kind == FaultKind::BabblingIdiot || (f.kind == FaultKind::ForceStuck && stuck_unseen))
+        {
             continue;
         }
         let after =
@@ -181,6 +193,22 @@ fn the_innovation_gate_is_what_keeps_a_pose_jump_out() {
     // The jump's 0.3 s of 40 cm fixes pull the robot off; the gate keeps most of that out.
     let (gated_m, open_m) = (with_gate.metrics.max_position_error_m, without.metrics.max_position_error_m);
     assert!(open_m > 1.5 * gated_m, "error {open_m} m without the gate, {gated_m} m with it");
+}
+
+#[test]
+fn a_stuck_force_sensor_is_caught_by_its_repeated_readings_when_the_rule_is_on() {
+    let outcome = run(&load("force-stuck-detected.toml"));
+    let m = &outcome.metrics;
+    let rear_right = cmor_protocol::robot::Wheel::RearRight.force_sensor_node().get();
+    assert!(
+        m.stop_reason.as_deref().is_some_and(|r| r.contains(&format!("0x{rear_right:02X} stuck"))),
+        "{:?}",
+        m.stop_reason
+    );
+    // Ten repeats of a 100 Hz reading: 0.09–0.11 s after the fault.
+    assert!(m.detection_s.is_some_and(|d| (0.08..=0.12).contains(&d)), "{m:?}");
+    let unseen = run(&load("force-stuck.toml"));
+    assert_eq!(unseen.metrics.stop_reason, None, "the rule is off by default");
 }
 
 #[test]

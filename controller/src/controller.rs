@@ -75,6 +75,11 @@ pub enum StopReason {
     ForceImplausible {
         node: u8,
     },
+    /// The supervisor: a force sensor repeated its reading exactly this many times in a row.
+    ForceSensorStuck {
+        node: u8,
+        readings: u32,
+    },
     /// The drives were not all enabled in time; `node` is the first that was not.
     EnableTimedOut {
         node: u8,
@@ -100,6 +105,9 @@ impl std::fmt::Display for StopReason {
                 write!(f, "holding margin {:.3} below the limit", f64::from(*margin_permille) / 1e3)
             }
             Self::ForceImplausible { node } => write!(f, "force sensor 0x{node:02X} out of range"),
+            Self::ForceSensorStuck { node, readings } => {
+                write!(f, "force sensor 0x{node:02X} stuck: {readings} identical readings in a row")
+            }
             Self::EnableTimedOut { node } => write!(f, "drive 0x{node:02X} not enabled in time"),
             Self::TrackingErrorTooLarge { error_mm } => write!(f, "tracking error {error_mm} mm beyond the limit"),
             Self::SlipTooLarge { p_hat_permille } => {
@@ -490,7 +498,7 @@ impl Controller {
             }
             RobotMessage::MagnetForces(forces) => {
                 self.magnet_forces_n[forces.wheel.index()] = forces.group_forces_n;
-                self.supervisor.on_forces(forces.wheel, now);
+                self.supervisor.on_forces(forces.wheel, forces.group_forces_n, now);
             }
             RobotMessage::PoseXy(xy) => self.pending_xy = Some(xy),
             RobotMessage::PoseHeading(heading) => match self.pending_xy.take() {

@@ -18,6 +18,7 @@
 //! | adhesion low | estimated holding margin `1 − m·g·sin α / (μ·(m·g·cos α + ΣF_magnets))` below `min_holding_margin` on `adhesion_samples` force readings in a row | SafeStop, before the robot slides |
 //! | force sensor silent | no reading from a wheel's force sensor for `force_timeout_s` | SafeStop |
 //! | force implausible | a group reads above `max_plausible_group_force_n` (out of range) | SafeStop |
+//! | force sensor stuck | a wheel's three groups read the same, bit for bit, `max_identical_force_readings` readings in a row (off unless configured) | SafeStop |
 //! | enable timeout | the drives not all enabled `enable_timeout_s` after NMT start | SafeStop |
 //! | tracking error | estimated position error beyond `max_tracking_error_m` | SafeStop |
 //! | slip estimate | p̂ beyond `max_p_hat` | SafeStop |
@@ -67,6 +68,11 @@ pub struct SupervisorConfig {
     pub max_p_hat: Option<f64>,
     /// The estimator's gate on pose fixes; none accepts every fix.
     pub max_pose_innovation_m: Option<f64>,
+    /// Readings in a row, each the same as the one before in all three groups bit for bit,
+    /// after which a wheel's force sensor counts as stuck: a live sensor's noise moves at
+    /// least one group. Off unless configured, because a noiseless sensor on a robot that
+    /// stands still reads the same too.
+    pub max_identical_force_readings: Option<u32>,
 }
 
 impl Default for SupervisorConfig {
@@ -85,6 +91,7 @@ impl Default for SupervisorConfig {
             max_tracking_error_m: None,
             max_p_hat: None,
             max_pose_innovation_m: Some(0.2),
+            max_identical_force_readings: None,
         }
     }
 }
@@ -119,6 +126,9 @@ impl SupervisorConfig {
         }
         if self.adhesion_samples == 0 {
             return Err((key("adhesion_samples"), "must be ≥ 1".into()));
+        }
+        if self.max_identical_force_readings == Some(0) {
+            return Err((key("max_identical_force_readings"), "must be ≥ 1".into()));
         }
         for (name, limit) in [
             ("max_tracking_error_m", self.max_tracking_error_m),
@@ -201,6 +211,9 @@ pub struct Supervisor {
     force_seen_at: [Option<Duration>; 4],
     /// Consecutive force readings with a low margin.
     low_margin_readings: u32,
+    /// Each wheel's last reading, and how many readings in a row have repeated it exactly.
+    last_forces_n: [Option<[f64; MAGNET_GROUPS]>; 4],
+    identical_readings: [u32; 4],
     fresh_forces: bool,
     transitions: Vec<Transition>,
 }
@@ -213,6 +226,8 @@ impl Supervisor {
             last_fix_at: None,
             force_seen_at: [None; 4],
             low_margin_readings: 0,
+            last_forces_n: [None; 4],
+            identical_readings: [0; 4],
             fresh_forces: false,
             transitions: Vec::new(),
         }
@@ -230,8 +245,14 @@ impl Supervisor {
         self.last_fix_at = Some(now);
     }
 
-    pub fn on_forces(&mut self, wheel: Wheel, now: Duration) {
-        self.force_seen_at[wheel.index()] = Some(now);
+    /// A force sensor's reading of its magnet groups arrived.
+    pub fn on_forces(&mut self, wheel: Wheel, group_forces_n: [f64; MAGNET_GROUPS], now: Duration) {
+        let i = wheel.index();
+        self.force_seen_at[i] = Some(now);
+        // Compared as bits: the wire's 0.1 N counts come back as the same f64 each time.
+        let same = self.last_forces_n[i].is_some_and(|last| last.map(f64::to_bits) == group_forces_n.map(f64::to_bits));
+        self.identical_readings[i] = if same { self.identical_readings[i] + 1 } else { 0 };
+        self.last_forces_n[i] = Some(group_forces_n);
         self.fresh_forces = true;
     }
 
@@ -290,6 +311,12 @@ impl Supervisor {
         if let Some(i) = implausible {
             return Decision::Stop(StopReason::ForceImplausible { node: Wheel::ALL[i].force_sensor_node().get() });
         }
+        if let Some(limit) = c.max_identical_force_readings
+            && let Some(i) = self.identical_readings.iter().position(|n| *n >= limit)
+        {
+            let node = Wheel::ALL[i].force_sensor_node().get();
+            return Decision::Stop(StopReason::ForceSensorStuck { node, readings: self.identical_readings[i] });
+        }
         if std::mem::take(&mut self.fresh_forces)
             && let Some(margin) = c.estimated_holding_margin(seen.magnet_forces_n)
         {
@@ -334,10 +361,15 @@ mod tests {
         })
     }
 
+    /// Readings that change every time, as a noisy live sensor's do.
+    fn live_reading(at_ms: u64) -> [f64; MAGNET_GROUPS] {
+        [400.0 + (at_ms % 7) as f64 * 0.1, 400.0, 400.0]
+    }
+
     fn feed(supervisor: &mut Supervisor, at_ms: u64) {
         supervisor.on_pose_fix(MS(at_ms));
         for wheel in Wheel::ALL {
-            supervisor.on_forces(wheel, MS(at_ms));
+            supervisor.on_forces(wheel, live_reading(at_ms), MS(at_ms));
         }
     }
 
@@ -352,7 +384,7 @@ mod tests {
         let mut stop = None;
         for ms in (410..=3100).step_by(10) {
             for wheel in Wheel::ALL {
-                supervisor.on_forces(wheel, MS(ms));
+                supervisor.on_forces(wheel, live_reading(ms), MS(ms));
             }
             if ms == 1000 {
                 assert_eq!(supervisor.state(), SupervisorState::Degraded);
@@ -413,7 +445,7 @@ mod tests {
         for ms in (10..=500).step_by(10) {
             supervisor.on_pose_fix(MS(ms));
             for wheel in [Wheel::FrontLeft, Wheel::FrontRight, Wheel::RearRight] {
-                supervisor.on_forces(wheel, MS(ms));
+                supervisor.on_forces(wheel, live_reading(ms), MS(ms));
             }
             if let Decision::Stop(reason) = observe(&mut supervisor, ms, 400.0) {
                 stop = Some((ms, reason));
@@ -449,6 +481,42 @@ mod tests {
         forces[Wheel::RearRight.index()][1] = 6553.5;
         let seen = Observation { now: MS(10), magnet_forces_n: &forces, position_error_m: None, p_hat: 1.0 };
         assert_eq!(supervisor.check(&seen), Decision::Stop(StopReason::ForceImplausible { node: rear_right }));
+    }
+
+    #[test]
+    fn a_force_sensor_repeating_its_reading_exactly_is_stuck_when_the_rule_is_on() {
+        let config = SupervisorConfig { max_identical_force_readings: Some(5), ..SupervisorConfig::default() };
+        let mut supervisor = started(config);
+        let mut stop = None;
+        for ms in (10..=200).step_by(10) {
+            supervisor.on_pose_fix(MS(ms));
+            for wheel in Wheel::ALL {
+                // The rear-left sensor sticks from 50 ms: its reading at 50 ms, again and again.
+                let reading = if wheel == Wheel::RearLeft { live_reading(ms.min(50)) } else { live_reading(ms) };
+                supervisor.on_forces(wheel, reading, MS(ms));
+            }
+            if let Decision::Stop(reason) = observe(&mut supervisor, ms, 400.0) {
+                stop = Some((ms, reason));
+                break;
+            }
+        }
+        let node = Wheel::RearLeft.force_sensor_node().get();
+        // Readings at 60…100 ms repeat the one at 50 ms: the fifth repeat stops the robot.
+        assert_eq!(stop, Some((100, StopReason::ForceSensorStuck { node, readings: 5 })));
+    }
+
+    #[test]
+    fn repeated_readings_are_no_fault_without_the_rule() {
+        let mut supervisor = started(SupervisorConfig::default());
+        for ms in (10..=500).step_by(10) {
+            supervisor.on_pose_fix(MS(ms));
+            for wheel in Wheel::ALL {
+                supervisor.on_forces(wheel, [400.0; MAGNET_GROUPS], MS(ms));
+            }
+            assert_eq!(observe(&mut supervisor, ms, 400.0), Decision::Continue);
+        }
+        let zero = SupervisorConfig { max_identical_force_readings: Some(0), ..Default::default() };
+        assert_eq!(zero.validate().unwrap_err().0, "supervisor.max_identical_force_readings");
     }
 
     #[test]
