@@ -234,7 +234,7 @@ pub struct Lockstep {
     harness_test_port: EndpointId,
     truth: Truth,
     silenced: Option<Silence>,
-    /// Frames put on either bus since the last [`Lockstep::take_tapped`], when tapping.
+    /// Frames put on either bus since they were last moved out ([`Lockstep::tapped_mut`]), when tapping.
     tapped: Option<Vec<TappedFrame>>,
     bus_load: BusLoad,
     /// The timeline's bus events, between the cores; frames they release come from `fault_port`.
@@ -303,17 +303,13 @@ impl Lockstep {
         self.test_bus.frames_carried()
     }
 
-    /// From now on, keep every frame put on a bus until [`Lockstep::take_tapped`].
+    /// From now on, keep every frame put on a bus until moved out ([`Lockstep::tapped_mut`]).
     pub fn tap(&mut self) {
         self.tapped.get_or_insert_with(Vec::new);
     }
 
-    /// The frames tapped since the last call, in the order they went onto the buses.
-    pub fn take_tapped(&mut self) -> std::vec::Drain<'_, TappedFrame> {
-        self.tapped.get_or_insert_with(Vec::new).drain(..)
-    }
-
-    /// The frames tapped since the last call, to be moved out (`Vec::append`) in one copy.
+    /// The frames tapped since they were last moved out (`Vec::append`, in one copy), in the
+    /// order they went onto the buses.
     pub fn tapped_mut(&mut self) -> &mut Vec<TappedFrame> {
         self.tapped.get_or_insert_with(Vec::new)
     }

@@ -2,9 +2,9 @@
 //! each bus into a candump log, written on a thread of their own so that the loop waits for
 //! neither JSON nor zstd.
 //!
-//! The loop hands over [`RecordEvent`]s in batches; the writer thread decodes the robot bus as
-//! the controller sees it (drive status, magnet forces) and writes the topics of
-//! [`cmor_recorder::topics`].
+//! The loop hands over its frames, cycles and log lines in batches; the writer thread decodes
+//! the robot bus as the controller sees it (drive status, magnet forces) and writes the topics
+//! of [`cmor_recorder::topics`].
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -101,7 +101,7 @@ impl Batch {
         self.marks.push((self.frames.len(), mark));
     }
 
-    /// Hand every event to `write`, in the order it came.
+    /// Hand every event to `writer`, in the order it came, and empty the batch.
     fn drain_into(&mut self, writer: &mut Writer) -> Result<(), RecordError> {
         let (mut frames, mut cycles, mut notes) = (0, 0, 0);
         for &(frames_before, mark) in &self.marks {
