@@ -19,20 +19,19 @@ use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, abort};
 use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
 use cmor_protocol::counts::{round_to_i64, to_counts};
-use cmor_protocol::robot::{DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, Wheel};
+use cmor_protocol::drive_dictionary::drive_entry;
+use cmor_protocol::robot::{
+    DriveCommand, DrivePosition, DriveStatus, POSITION_COUNTS_PER_RAD, RobotMessage, VELOCITY_COUNTS_PER_RAD_S, Wheel,
+};
 
 use crate::injection::WheelFaults;
-use cmor_protocol::drive_dictionary::drive_entry;
-use cmor_protocol::robot::VELOCITY_COUNTS_PER_RAD_S;
+use crate::plant_model::WheelReading;
 
 /// A physical value as the i32 count an SDO upload carries (two's complement in the u32).
 fn counts_i32(value: f64, counts_per_unit: f64) -> u32 {
     to_counts(value, counts_per_unit, i64::from(i32::MIN), i64::from(i32::MAX)) as i32 as u32
 }
-use crate::plant_model::WheelReading;
 
-/// Device type (0x1000) of a CiA 402 drive.
-const DEVICE_TYPE: u32 = 0x0002_0192;
 /// |velocity| below which a stopping drive counts as stopped.
 const STANDSTILL_RAD_S: f64 = 0.01;
 /// |actual − target| within which statusword bit 10 (target reached) is set.
@@ -337,7 +336,6 @@ impl SdoServer for EmulatedDrive {
 
     fn read(&self, address: ObjectAddress) -> Result<(u32, u8), u32> {
         Ok(match (address.index, address.sub) {
-            (0x1000, 0) => (DEVICE_TYPE, 4),
             (objects::STATUSWORD, 0) => (u32::from(Statusword::new(self.state, 0).0), 2),
             (objects::MODES_OF_OPERATION_DISPLAY | objects::MODES_OF_OPERATION, 0) => {
                 (u32::from(self.mode.code() as u8), 1)
