@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use cmor_closed_loop_tests::{LAGGED, circle, variant};
+use cmor_closed_loop_tests::{LAGGED, circle, run, variant};
 use cmor_controller::{Phase, StopReason};
 use cmor_harness::lockstep::{Lockstep, Silence};
 use cmor_protocol::cia301::nmt::NmtState;
@@ -134,4 +134,44 @@ fn a_bitrate_outside_canopen_range_is_rejected_with_its_key() {
     let text = circle("shifted", LAGGED, 0.001, "[bus]\nbitrate_bps = 2000000");
     let error = cmor_harness::scenario::parse(&text, std::path::Path::new("fast.toml")).unwrap_err().to_string();
     assert!(error.contains("fast.toml:") && error.contains("bus.bitrate_bps"), "{error}");
+}
+
+const ARBITRATED: &str = "[bus]\nbitrate_bps = 1000000\narbitration = true\n";
+
+#[test]
+fn an_arbitrated_bus_that_has_room_tracks_like_the_instant_one_only_later() {
+    let instant = run(&circle("shifted", LAGGED, 0.005, ""));
+    let arbitrated = run(&circle("shifted", LAGGED, 0.005, ARBITRATED));
+    let (a, b) = (&instant.metrics, &arbitrated.metrics);
+    assert!(instant.passed && arbitrated.passed, "{a:?}\n{b:?}");
+    let bus = b.bus.arbitration.expect("arbitration figures");
+    assert_eq!(bus.frames_dropped, 0, "{bus:?}");
+    assert_eq!(bus.frames_carried, b.robot_bus_frames);
+    // The drives' answers now arrive ~2 ms after the SYNC instead of at once: the tracking
+    // differs, by little.
+    assert_ne!(a.rmse_y_m, b.rmse_y_m);
+    assert!((a.rmse_y_m - b.rmse_y_m).abs() < 0.002, "{} vs {}", a.rmse_y_m, b.rmse_y_m);
+    assert!(bus.max_latency_us > 1000.0, "{bus:?}");
+}
+
+#[test]
+fn this_pdo_map_at_1_khz_starves_an_arbitrated_1_mbit_bus_and_the_loop_never_starts() {
+    let outcome = run(&circle("shifted", LAGGED, 0.001, ARBITRATED));
+    let m = &outcome.metrics;
+    let bus = m.bus.arbitration.expect("arbitration figures");
+    // 176 % of the bus asked for: heartbeats, the lowest priority, wait until their consumer
+    // times out, and transmit queues overflow.
+    assert!(bus.frames_dropped > 1000, "{bus:?}");
+    assert!(m.stop_reason.as_deref().is_some_and(|r| r.contains("heartbeat")), "{:?}", m.stop_reason);
+    assert_eq!(m.tracking_started_s, None);
+    assert!(!outcome.passed);
+}
+
+#[test]
+fn a_real_time_run_refuses_the_lockstep_runners_arbitrated_bus() {
+    let mut variant = variant(&circle("shifted", LAGGED, 0.005, ARBITRATED));
+    variant.scenario.duration_s = 0.5;
+    let options = cmor_harness::lockstep::LockstepOptions::default();
+    let error = cmor_harness::realtime_run::run_realtime(&variant, options, None).unwrap_err();
+    assert!(error.to_string().contains("bus.arbitration is the lockstep runner's model"), "{error}");
 }

@@ -20,16 +20,32 @@ use serde::{Deserialize, Serialize};
 pub struct BusConfig {
     /// CANopen's bitrates run from 10 kbit/s to 1 Mbit/s.
     pub bitrate_bps: u32,
+    /// Lockstep carries the robot bus as a real bus would ([`crate::arbitration`]): a frame
+    /// at a time at this bitrate, by priority, late when the cycle is full. Off: every frame
+    /// arrives within its cycle, as on vcan, and these figures say what a real bus would do.
+    #[serde(default)]
+    pub arbitration: bool,
+    /// Frames each node's transmit queue holds under arbitration before it loses new ones
+    /// (SocketCAN's default `txqueuelen` for CAN interfaces is 10).
+    #[serde(default = "BusConfig::default_tx_queue_frames")]
+    pub tx_queue_frames: u32,
 }
 
 impl Default for BusConfig {
     fn default() -> Self {
-        Self { bitrate_bps: 1_000_000 }
+        Self { bitrate_bps: 1_000_000, arbitration: false, tx_queue_frames: Self::default_tx_queue_frames() }
     }
 }
 
 impl BusConfig {
+    fn default_tx_queue_frames() -> u32 {
+        10
+    }
+
     pub fn validate(&self) -> Result<(), (String, String)> {
+        if self.tx_queue_frames == 0 {
+            return Err(("bus.tx_queue_frames".into(), "must be ≥ 1".into()));
+        }
         if !(10_000..=1_000_000).contains(&self.bitrate_bps) {
             return Err((
                 "bus.bitrate_bps".into(),
@@ -62,6 +78,9 @@ pub struct BusLoadMetrics {
     /// The tracking cycles' bus time: median and 99th percentile.
     pub cycle_bus_time_p50_us: f64,
     pub cycle_bus_time_p99_us: f64,
+    /// What the bus did to the frames when lockstep ran it arbitrated (`[bus] arbitration`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub arbitration: Option<crate::arbitration::ArbitrationMetrics>,
 }
 
 /// Bins of the cycle bus-time histogram.
@@ -244,6 +263,7 @@ impl BusLoad {
             max_control_rate_hz: p99.map_or(f64::NAN, |p99| 1.0 / p99.as_secs_f64()),
             cycle_bus_time_p50_us: p50.map_or(f64::NAN, |d| d.as_secs_f64() * 1e6),
             cycle_bus_time_p99_us: p99.map_or(f64::NAN, |d| d.as_secs_f64() * 1e6),
+            arbitration: None,
         }
     }
 

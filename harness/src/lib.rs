@@ -1,6 +1,7 @@
 //! The CMo-R hardware-in-the-loop harness: scenario files, the lockstep runner, metrics,
 //! assertions and the tables that report them.
 
+pub mod arbitration;
 pub mod assertions;
 pub mod bus_faults;
 pub mod bus_load;

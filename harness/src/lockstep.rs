@@ -19,6 +19,7 @@ use serde::Serialize;
 
 use cmor_recorder::topics::LogLevel;
 
+use crate::arbitration::ArbitratedBus;
 use crate::assertions::Verdict;
 use crate::bus_faults::{BusFaultCounts, BusFaults};
 use crate::bus_load::{BusLoad, BusLoadMetrics};
@@ -31,6 +32,9 @@ use cmor_drive_emulator::faults::{FaultKind, LoopProgram};
 /// Frames exchanged within one cycle are delivered in rounds until the buses are idle; a
 /// cycle needing more rounds than this is a protocol loop, not traffic.
 const MAX_ROUNDS_PER_CYCLE: usize = 64;
+/// An arbitrated bus carries at most ~25 frames in 1 ms at 1 Mbit/s; far more in one cycle is
+/// a protocol loop (a long period at a high bitrate is covered with room to spare).
+const MAX_ARBITRATED_FRAMES_PER_CYCLE: usize = 1 << 20;
 
 #[derive(Debug, Clone, Copy, Default)]
 pub struct LockstepOptions {
@@ -182,6 +186,20 @@ pub enum RunError {
          emulator's crash runs (the harness measures by the controller's telemetry), not in --realtime"
     )]
     ProcessCrashNeedsLockstep { scenario: String, index: usize },
+    #[error(
+        "{scenario}: bus.arbitration is the lockstep runner's model of a real bus; a real-time run's \
+         bus (in-process, vcan, or a real CAN interface, which arbitrates by itself) carries frames as it does"
+    )]
+    ArbitrationNeedsLockstep { scenario: String },
+}
+
+/// Refuse a scenario asking for the lockstep runner's arbitrated bus in a runner with a bus of
+/// its own.
+pub fn refuse_arbitration(variant: &ScenarioVariant) -> Result<(), RunError> {
+    if variant.scenario.bus.arbitration {
+        return Err(RunError::ArbitrationNeedsLockstep { scenario: variant.name.clone() });
+    }
+    Ok(())
 }
 
 /// Refuse a scenario with `process_crash` events in a runner that does not apply them.
@@ -243,6 +261,9 @@ pub struct Lockstep {
     crashes: Vec<(Duration, Silence)>,
     fault_port: EndpointId,
     faulted: Vec<cmor_protocol::Frame>,
+    /// `[bus] arbitration`: the robot bus carried a frame at a time, by priority.
+    arbitrated: Option<ArbitratedBus>,
+    period: Duration,
 }
 
 impl Lockstep {
@@ -283,6 +304,11 @@ impl Lockstep {
                 .collect(),
             fault_port,
             faulted: Vec::new(),
+            arbitrated: scenario
+                .bus
+                .arbitration
+                .then(|| ArbitratedBus::new(scenario.bus.bitrate_bps, scenario.bus.tx_queue_frames)),
+            period: scenario.control_period(),
         })
     }
 
@@ -296,7 +322,10 @@ impl Lockstep {
     }
 
     pub fn robot_bus_frames(&self) -> u64 {
-        self.robot_bus.frames_carried()
+        match &self.arbitrated {
+            Some(bus) => bus.metrics().frames_carried,
+            None => self.robot_bus.frames_carried(),
+        }
     }
 
     pub fn test_bus_frames(&self) -> u64 {
@@ -316,7 +345,7 @@ impl Lockstep {
 
     /// What the robot bus's traffic so far would cost a real bus (see [`crate::bus_load`]).
     pub fn bus_load(&self) -> BusLoadMetrics {
-        self.bus_load.metrics()
+        BusLoadMetrics { arbitration: self.arbitrated.as_ref().map(ArbitratedBus::metrics), ..self.bus_load.metrics() }
     }
 
     #[inline(always)]
@@ -351,8 +380,22 @@ impl Lockstep {
         if self.bus_faults.is_some() {
             self.send_robot_through_faults(port, source, now, frame);
         } else {
-            self.record(BusKind::Robot, source, now, frame);
-            self.robot_bus.send(port, now, frame);
+            self.put_on_robot_bus(port, source, now, frame);
+        }
+    }
+
+    /// Carried at once, or queued for the arbitrated bus (recorded when it has crossed).
+    #[inline(always)]
+    fn put_on_robot_bus(&mut self, port: EndpointId, source: FrameSource, now: Duration, frame: cmor_protocol::Frame) {
+        match &mut self.arbitrated {
+            None => {
+                self.record(BusKind::Robot, source, now, frame);
+                self.robot_bus.send(port, now, frame);
+            }
+            // A full transmit queue loses the frame; the bus counts it.
+            Some(bus) => {
+                bus.enqueue(frame, port, source, now);
+            }
         }
     }
 
@@ -368,8 +411,7 @@ impl Lockstep {
         let mut passed = std::mem::take(&mut self.faulted);
         faults.pass(frame, now, &mut passed);
         for frame in passed.drain(..) {
-            self.record(BusKind::Robot, source, now, frame);
-            self.robot_bus.send(port, now, frame);
+            self.put_on_robot_bus(port, source, now, frame);
         }
         self.faulted = passed;
     }
@@ -380,8 +422,7 @@ impl Lockstep {
         let mut due = std::mem::take(&mut self.faulted);
         faults.due(now, &mut due);
         for frame in due.drain(..) {
-            self.record(BusKind::Robot, FrameSource::Injected, now, frame);
-            self.robot_bus.send(self.fault_port, now, frame);
+            self.put_on_robot_bus(self.fault_port, FrameSource::Injected, now, frame);
         }
         self.faulted = due;
     }
@@ -422,6 +463,9 @@ impl Lockstep {
         self.flush_controller(now);
         self.emulator.tick(now);
         self.release_faulted(now);
+        if self.arbitrated.is_some() {
+            return self.carry_arbitrated(now, controller_alive);
+        }
         let mut rounds = 0;
         loop {
             self.flush_emulator(now);
@@ -446,15 +490,52 @@ impl Lockstep {
             }
             // The fault insertion point hears the bus too; it has no use for what it hears.
             while self.robot_bus.receive(self.fault_port).is_some() {}
-            while let Some(carried) = self.test_bus.receive(self.harness_test_port) {
-                if let Ok(message) = TestMessage::decode(&carried.frame) {
-                    self.truth.apply(message);
-                }
-            }
-            while let Some(carried) = self.test_bus.receive(self.emulator_test_port) {
-                let _ = self.emulator.handle(BusKind::Test, &carried.frame, now);
+            self.deliver_test_bus(now);
+        }
+    }
+
+    /// The harness takes in the ground truth; the emulator, the plant commands.
+    #[inline(always)]
+    fn deliver_test_bus(&mut self, now: Duration) {
+        while let Some(carried) = self.test_bus.receive(self.harness_test_port) {
+            if let Ok(message) = TestMessage::decode(&carried.frame) {
+                self.truth.apply(message);
             }
         }
+        while let Some(carried) = self.test_bus.receive(self.emulator_test_port) {
+            let _ = self.emulator.handle(BusKind::Test, &carried.frame, now);
+        }
+    }
+
+    /// The rest of a cycle on the arbitrated bus: each frame delivered when its last bit has
+    /// crossed, the cores answering at that time; what does not fit before the next tick waits
+    /// for it. The test bus (the harness's own) still carries everything at once.
+    #[inline(never)]
+    fn carry_arbitrated(&mut self, now: Duration, controller_alive: bool) -> Result<(), RunError> {
+        self.flush_emulator(now);
+        self.deliver_test_bus(now);
+        let end = now + self.period;
+        let mut carried_frames = 0;
+        while let Some(carried) = self.arbitrated.as_mut().and_then(|bus| bus.next_until(end)) {
+            carried_frames += 1;
+            if carried_frames > MAX_ARBITRATED_FRAMES_PER_CYCLE {
+                return Err(RunError::CycleDidNotSettle { scenario: String::new(), at: now });
+            }
+            let at = carried.done_at;
+            self.record(BusKind::Robot, carried.source, at, carried.frame);
+            // Every node but the sender hears it; the fault insertion point has no use for it.
+            if carried.sender != self.emulator_port {
+                let _ = self.emulator.handle(BusKind::Robot, &carried.frame, at);
+            }
+            if carried.sender != self.controller_port && controller_alive {
+                let _ = self.controller.handle(&carried.frame, at);
+            }
+            self.flush_controller(at);
+            self.flush_emulator(at);
+            self.deliver_test_bus(at);
+        }
+        self.bus_load.end_cycle(self.controller.phase() == Phase::Tracking);
+        Ok(())
     }
 }
 

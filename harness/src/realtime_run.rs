@@ -132,6 +132,7 @@ pub fn run_realtime(
     let name = variant.name.clone();
     crate::lockstep::refuse_bus_faults(variant)?;
     crate::lockstep::refuse_process_crashes(variant)?;
+    crate::lockstep::refuse_arbitration(variant)?;
     let (controller, emulator) = cores(variant)?;
     let period = scenario.control_period();
     let duration = Duration::from_secs_f64(scenario.duration_s);

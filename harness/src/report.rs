@@ -92,7 +92,11 @@ pub fn run_table(outcome: &RunOutcome) -> String {
 
 /// What the robot bus's traffic would have cost a real bus, in one line.
 pub fn bus_line(bus: &BusLoadMetrics, control_period_s: f64) -> String {
-    let verdict = if bus.overrun_cycles > 0 {
+    let lost = bus.arbitration.map_or(0, |a| a.frames_dropped);
+    let verdict = if lost > 0 {
+        // Arbitrated, the bus delivers late rather than overrunning: the loss is the verdict.
+        format!("OVERLOADED: {lost} frames lost to full transmit queues")
+    } else if bus.overrun_cycles > 0 {
         format!(
             "OVERLOADED: {} cycles overran the {} ms period (backlog up to {:.1} ms)",
             bus.overrun_cycles,
@@ -102,8 +106,14 @@ pub fn bus_line(bus: &BusLoadMetrics, control_period_s: f64) -> String {
     } else {
         "every cycle fits its period".to_string()
     };
+    let arbitrated = bus.arbitration.map_or(String::new(), |a| {
+        format!(
+            "; arbitrated: {} frames carried, up to {:.0} µs from queue to delivery",
+            a.frames_carried, a.max_latency_us
+        )
+    });
     format!(
-        "robot bus at {} kbit/s: load {:.0} %, busiest cycle {:.0} %, cycle bus time p50 {:.0} µs / p99 {:.0} µs, SYNC → last TPDO ≤ {:.0} µs; {verdict}; 99 % of cycles would fit their period up to {:.0} Hz",
+        "robot bus at {} kbit/s: load {:.0} %, busiest cycle {:.0} %, cycle bus time p50 {:.0} µs / p99 {:.0} µs, SYNC → last TPDO ≤ {:.0} µs; {verdict}; 99 % of cycles would fit their period up to {:.0} Hz{arbitrated}",
         bus.bitrate_bps / 1000,
         bus.load_percent,
         bus.peak_cycle_load_percent,

@@ -1,0 +1,241 @@
+//! The robot bus as a real CAN bus carries it, for lockstep runs with `[bus] arbitration = true`:
+//! one frame at a time at the scenario's bitrate, the highest-priority queued frame next
+//! whenever the bus falls idle (ISO 11898-1 §10.4 arbitration; a frame on the wire is not
+//! preempted), each node's transmit queue bounded, a frame delivered when its last bit has
+//! crossed. Frames that do not fit in a cycle wait for the next one; a node whose queue is full
+//! loses the frame (as a SocketCAN `write` fails with ENOBUFS and a CANopen stack drops it).
+//!
+//! Without it (the default) lockstep delivers every frame within its cycle, as vcan does, and
+//! [`crate::bus_load`] only reports what a real bus would have delayed.
+
+use std::time::Duration;
+
+use cmor_bus::EndpointId;
+use cmor_bus::bit_timing::{BitTiming, arbitration_key};
+use cmor_protocol::{CanId, Frame};
+use serde::{Deserialize, Serialize};
+
+use crate::lockstep::FrameSource;
+
+/// A frame waiting for the bus.
+#[derive(Debug, Clone, Copy)]
+struct Queued {
+    key: u32,
+    /// Arrival order: equal identifiers leave in the order they were queued.
+    sequence: u64,
+    queued_at: Duration,
+    frame: Frame,
+    sender: EndpointId,
+    source: FrameSource,
+    /// The node's transmit queue it occupies.
+    queue: usize,
+}
+
+/// A frame whose last bit has crossed the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Carried {
+    pub frame: Frame,
+    pub sender: EndpointId,
+    pub source: FrameSource,
+    pub queued_at: Duration,
+    pub done_at: Duration,
+}
+
+/// What the arbitrated bus did over a run.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ArbitrationMetrics {
+    pub frames_carried: u64,
+    /// Frames lost to a full transmit queue.
+    pub frames_dropped: u64,
+    /// Longest time a carried frame waited from its queueing to its last bit.
+    pub max_latency_us: f64,
+    /// Most frames waiting at once.
+    pub max_queued: u64,
+}
+
+/// Transmit queues are kept per sending node: the sender's endpoint and the node id in the
+/// identifier's low 7 bits (0 for the master's NMT and SYNC).
+#[derive(Debug, Clone)]
+pub struct ArbitratedBus {
+    timing: BitTiming,
+    queue_limit: u32,
+    queued: Vec<Queued>,
+    /// (endpoint, node) of each transmit queue, and its length.
+    queues: Vec<((EndpointId, u8), u32)>,
+    /// The frame on the wire when the last cycle ended, and when its last bit crosses.
+    in_flight: Option<Queued>,
+    bus_free_at: Duration,
+    sequence: u64,
+    metrics: ArbitrationMetrics,
+    max_latency: Duration,
+}
+
+impl ArbitratedBus {
+    pub fn new(bitrate_bps: u32, queue_limit: u32) -> Self {
+        Self {
+            timing: BitTiming { bitrate_bps },
+            queue_limit: queue_limit.max(1),
+            queued: Vec::new(),
+            queues: Vec::new(),
+            in_flight: None,
+            bus_free_at: Duration::ZERO,
+            sequence: 0,
+            metrics: ArbitrationMetrics::default(),
+            max_latency: Duration::ZERO,
+        }
+    }
+
+    fn queue_of(&mut self, sender: EndpointId, frame: &Frame) -> usize {
+        let node = match frame.id() {
+            CanId::Standard(id) => (id & 0x7F) as u8,
+            CanId::Extended(id) => (id & 0x7F) as u8,
+        };
+        match self.queues.iter().position(|(owner, _)| *owner == (sender, node)) {
+            Some(index) => index,
+            None => {
+                self.queues.push(((sender, node), 0));
+                self.queues.len() - 1
+            }
+        }
+    }
+
+    /// Queue a frame for transmission at `at`; `false` when its node's queue is full and the
+    /// frame is lost.
+    pub fn enqueue(&mut self, frame: Frame, sender: EndpointId, source: FrameSource, at: Duration) -> bool {
+        let queue = self.queue_of(sender, &frame);
+        if self.queues[queue].1 >= self.queue_limit {
+            self.metrics.frames_dropped += 1;
+            return false;
+        }
+        self.queues[queue].1 += 1;
+        self.queued.push(Queued {
+            key: arbitration_key(frame.id()),
+            sequence: self.sequence,
+            queued_at: at,
+            frame,
+            sender,
+            source,
+            queue,
+        });
+        self.sequence += 1;
+        self.metrics.max_queued = self.metrics.max_queued.max(self.queued.len() as u64);
+        true
+    }
+
+    /// The next frame whose last bit crosses the bus no later than `end`, in the order the bus
+    /// carries them; `None` when the rest do not fit before `end` (they wait; a frame already
+    /// on the wire finishes first).
+    pub fn next_until(&mut self, end: Duration) -> Option<Carried> {
+        let frame = match self.in_flight {
+            Some(on_wire) => on_wire,
+            None => {
+                let earliest = self.queued.iter().map(|q| q.queued_at).min()?;
+                let start = self.bus_free_at.max(earliest);
+                if start >= end {
+                    return None;
+                }
+                let (index, _) = self
+                    .queued
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, q)| q.queued_at <= start)
+                    .min_by_key(|(_, q)| (q.key, q.sequence))?;
+                let chosen = self.queued.swap_remove(index);
+                self.queues[chosen.queue].1 -= 1;
+                self.bus_free_at = start + self.timing.frame_time(&chosen.frame);
+                self.in_flight = Some(chosen);
+                chosen
+            }
+        };
+        if self.bus_free_at > end {
+            return None;
+        }
+        self.in_flight = None;
+        let latency = self.bus_free_at.saturating_sub(frame.queued_at);
+        self.max_latency = self.max_latency.max(latency);
+        self.metrics.frames_carried += 1;
+        Some(Carried {
+            frame: frame.frame,
+            sender: frame.sender,
+            source: frame.source,
+            queued_at: frame.queued_at,
+            done_at: self.bus_free_at,
+        })
+    }
+
+    pub fn metrics(&self) -> ArbitrationMetrics {
+        ArbitrationMetrics { max_latency_us: self.max_latency.as_secs_f64() * 1e6, ..self.metrics }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(id: u16, len: usize) -> Frame {
+        Frame::new(CanId::Standard(id), &[0; 8][..len]).unwrap()
+    }
+
+    /// Two distinct endpoints.
+    fn endpoints() -> (EndpointId, EndpointId) {
+        let mut memory = cmor_bus::MemoryBus::new();
+        (memory.attach(), memory.attach())
+    }
+
+    const US: fn(u64) -> Duration = Duration::from_micros;
+
+    fn carry_all(bus: &mut ArbitratedBus, end: Duration) -> Vec<(u32, Duration)> {
+        std::iter::from_fn(|| bus.next_until(end)).map(|c| (c.frame.id().raw(), c.done_at)).collect()
+    }
+
+    #[test]
+    fn queued_frames_cross_one_at_a_time_highest_priority_first() {
+        let mut bus = ArbitratedBus::new(1_000_000, 8);
+        let (a, _) = endpoints();
+        for (id, len) in [(0x282, 6), (0x181, 6), (0x080, 0)] {
+            assert!(bus.enqueue(frame(id, len), a, FrameSource::Emulator, Duration::ZERO));
+        }
+        // SYNC 55 µs, then each 6-byte TPDO 115 µs.
+        assert_eq!(carry_all(&mut bus, US(1000)), [(0x080, US(55)), (0x181, US(170)), (0x282, US(285))]);
+    }
+
+    #[test]
+    fn what_does_not_fit_waits_and_a_frame_on_the_wire_is_not_preempted() {
+        let mut bus = ArbitratedBus::new(1_000_000, 8);
+        let (sender, _) = endpoints();
+        for _ in 0..3 {
+            bus.enqueue(frame(0x300, 8), sender, FrameSource::Controller, Duration::ZERO);
+        }
+        // 135 µs each: two fit in 300 µs; the third starts at 270 µs and ends at 405 µs.
+        assert_eq!(carry_all(&mut bus, US(300)).len(), 2);
+        // A higher-priority frame queued at 300 µs waits for the one on the wire.
+        bus.enqueue(frame(0x001, 0), sender, FrameSource::Injected, US(300));
+        assert_eq!(carry_all(&mut bus, US(1000)), [(0x300, US(405)), (0x001, US(460))]);
+    }
+
+    #[test]
+    fn a_full_transmit_queue_loses_the_frame() {
+        let mut bus = ArbitratedBus::new(1_000_000, 2);
+        let (sender, _) = endpoints();
+        let sent: Vec<bool> =
+            (0..3).map(|_| bus.enqueue(frame(0x181, 6), sender, FrameSource::Emulator, Duration::ZERO)).collect();
+        assert_eq!(sent, [true, true, false]);
+        // Another node's queue is its own.
+        assert!(bus.enqueue(frame(0x182, 6), sender, FrameSource::Emulator, Duration::ZERO));
+        assert_eq!(bus.metrics().frames_dropped, 1);
+        assert_eq!(carry_all(&mut bus, US(1000)).len(), 3);
+        assert!((bus.metrics().max_latency_us - 345.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_high_priority_babbler_starves_everything_below_it() {
+        let mut bus = ArbitratedBus::new(1_000_000, 64);
+        let (node, babbler) = endpoints();
+        bus.enqueue(frame(0x701, 1), node, FrameSource::Emulator, Duration::ZERO);
+        for _ in 0..20 {
+            bus.enqueue(frame(0x001, 8), babbler, FrameSource::Injected, Duration::ZERO);
+        }
+        let carried = carry_all(&mut bus, US(1000));
+        assert!(carried.iter().all(|(id, _)| *id == 0x001), "{carried:?}");
+    }
+}
