@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use cmor_controller::supervisor::ForeignFramePolicy;
 use cmor_drive_emulator::faults::FaultKind;
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::scenario::{self, ScenarioVariant};
@@ -98,12 +99,17 @@ fn every_fault_changes_nothing_before_it_starts_and_something_after() {
         // anything (it shows in the counts and bus load); a force sensor stuck at a plausible
         // reading changes only readings that nothing but the supervisor reads, and without its
         // stuck-reading rule it cannot tell them from steady ones.
+        // Foreign SDO requests under the default policy (warn) are logged and counted only.
         let stuck_unseen = variant.scenario.supervisor.max_identical_force_readings.is_none();
-        if variant
-            .scenario
-            .faults
-            .iter()
-            .any(|f| f.kind == FaultKind::BabblingIdiot || (f.kind == FaultKind::ForceStuck && stuck_unseen))
+        let warned_only = variant.scenario.supervisor.foreign_masters.sdo == ForeignFramePolicy::Warn
+            && faulty.metrics.stop_reason.is_none()
+            && faulty.metrics.foreign_frames > 0;
+        if warned_only
+            || variant
+                .scenario
+                .faults
+                .iter()
+                .any(|f| f.kind == FaultKind::BabblingIdiot || (f.kind == FaultKind::ForceStuck && stuck_unseen))
         {
             continue;
         }
@@ -220,4 +226,75 @@ fn a_frozen_localisation_is_caught_by_its_repeated_fixes() {
         "{:?}",
         outcome.metrics.stop_reason
     );
+}
+
+/// Seconds from the first fault until the robot's true speed stayed below 1 mm/s, and why it
+/// stopped.
+fn time_to_rest(outcome: &RunOutcome) -> (f64, String) {
+    let m = &outcome.metrics;
+    let rest = m.at_rest_after_fault_s.unwrap_or_else(|| panic!("{}: never at rest: {m:?}", outcome.scenario));
+    (rest, m.stop_reason.clone().unwrap_or_default())
+}
+
+/// The same attack with every foreign-master rule at `warn`: what else sees it.
+fn with_foreign_masters_tolerated(variant: &ScenarioVariant) -> ScenarioVariant {
+    let mut tolerant = variant.clone();
+    let policy = &mut tolerant.scenario.supervisor.foreign_masters;
+    policy.nmt = ForeignFramePolicy::Warn;
+    policy.sync = ForeignFramePolicy::Warn;
+    policy.rpdo = ForeignFramePolicy::Warn;
+    policy.sdo_configured_object = ForeignFramePolicy::Warn;
+    tolerant
+}
+
+#[test]
+fn a_rogue_pre_operational_brings_the_true_speed_to_zero_and_names_the_other_master() {
+    let outcome = run(&load("rogue-nmt-pre-operational.toml"));
+    let (rest_s, reason) = time_to_rest(&outcome);
+    assert!(rest_s < 0.5, "at rest {rest_s} s after the attack");
+    assert!(reason.contains("another master on the bus: NMT command (0x000)"), "{reason}");
+    assert!(outcome.metrics.detection_s.is_some_and(|d| d <= 0.002), "{:?}", outcome.metrics.detection_s);
+}
+
+#[test]
+fn pre_operational_drives_are_caught_by_their_heartbeat_even_when_foreign_masters_are_tolerated() {
+    let outcome = run(&with_foreign_masters_tolerated(&load("rogue-nmt-pre-operational.toml")));
+    let (rest_s, reason) = time_to_rest(&outcome);
+    // The next heartbeat (50 ms period) reports pre-operational.
+    assert!(reason.contains("pre-operational"), "{reason}");
+    assert!(rest_s < 0.5, "at rest {rest_s} s after the attack");
+    assert!(outcome.metrics.foreign_frames >= 1);
+}
+
+#[test]
+fn one_drive_stopped_by_nmt_is_caught_by_its_heartbeat_or_its_missing_pdos() {
+    let outcome = run(&with_foreign_masters_tolerated(&load("rogue-nmt-stop-drive.toml")));
+    let (rest_s, reason) = time_to_rest(&outcome);
+    assert!(reason.contains("node 0x01 stopped") || reason.contains("no TPDO1 from drive 0x01"), "{reason}");
+    assert!(rest_s < 0.5, "at rest {rest_s} s after the attack");
+    let (default_rest_s, default_reason) = time_to_rest(&run(&load("rogue-nmt-stop-drive.toml")));
+    assert!(default_reason.contains("NMT command"), "{default_reason}");
+    assert!(default_rest_s < 0.5);
+}
+
+#[test]
+fn a_foreign_write_to_a_configured_object_stops_the_robot_and_other_sdo_is_only_counted() {
+    let (rest_s, reason) = time_to_rest(&run(&load("sdo-heartbeat-consumer-write.toml")));
+    assert!(reason.contains("SDO write to a configured object (0x601)"), "{reason}");
+    assert!(rest_s < 0.5);
+    let garbage = run(&load("sdo-garbage.toml"));
+    assert_eq!(garbage.metrics.stop_reason, None);
+    assert_eq!(garbage.metrics.foreign_frames, 1000, "one a cycle for 1 s");
+}
+
+#[test]
+fn a_drive_that_does_not_follow_its_set_point_is_stopped_before_the_tracking_error_grows() {
+    // A stuck encoder: the drive reports standing still while it is told to turn.
+    let outcome = run(&load("encoder-stuck.toml"));
+    let reason = outcome.metrics.stop_reason.clone().unwrap_or_default();
+    let front_left = cmor_protocol::robot::Wheel::FrontLeft.drive_node().get();
+    assert!(reason.contains(&format!("drive 0x{front_left:02X} not following its set-point")), "{reason}");
+    let detection_s = outcome.metrics.detection_s.unwrap();
+    // 0.3 s of deviation (the set-point is 5 rad/s, beyond the 3 rad/s bound at once).
+    assert!((0.29..0.35).contains(&detection_s), "{detection_s}");
 }

@@ -48,33 +48,35 @@ fn controller_stops_safely_when_the_drives_fall_silent() {
     let stopped_at =
         step_until(&mut lockstep, silent_from + 1, 1000, |l| matches!(l.controller.phase(), Phase::SafeStop { .. }))
             .expect("safe stop");
-    let Phase::SafeStop { reason: StopReason::HeartbeatLost { .. } } = lockstep.controller.phase() else {
+    // The drives' TPDO1, due every SYNC, is missed first: 50 ms, well before the heartbeat's
+    // consumer time (150 ms after the last heartbeat) runs out.
+    let Phase::SafeStop { reason: StopReason::DrivePdoMissing { .. } } = lockstep.controller.phase() else {
         panic!("{:?}", lockstep.controller.phase())
     };
-    // Consumer time 150 ms after the last heartbeat (sent at most 50 ms before the silence).
     let reaction_ms = stopped_at - silent_from;
-    assert!((100..=151).contains(&reaction_ms), "reaction {reaction_ms} ms");
+    assert!((50..=52).contains(&reaction_ms), "reaction {reaction_ms} ms");
 }
 
 #[test]
-fn drives_fault_and_stop_the_wheels_when_the_controller_falls_silent() {
+fn drives_quick_stop_the_wheels_when_the_controller_falls_silent() {
     let mut lockstep = lockstep();
     let silent_from =
         step_until(&mut lockstep, 0, 2000, |l| l.controller.telemetry().trajectory_time_s >= Some(1.0)).unwrap();
     let peak_wheel_rad_s =
         Wheel::ALL.iter().map(|w| lockstep.emulator.plant().wheel(*w).speed_rad_s.abs()).fold(0.0, f64::max);
     lockstep.silence(Silence::Controller);
+    // Configured at start-up: abort connection option 3, quick stop.
     let detected_at = step_until(&mut lockstep, silent_from + 1, 1000, |l| {
-        Wheel::ALL.iter().all(|w| l.emulator.drive(*w).state() == State::FaultReactionActive)
+        Wheel::ALL.iter().all(|w| l.emulator.drive(*w).state() == State::QuickStopActive)
     })
     .expect("every drive detects the loss");
     // Consumer time 150 ms after the last heartbeat, which was sent at most 50 ms before.
     let detection_ms = detected_at - silent_from;
     assert!((100..=151).contains(&detection_ms), "detection {detection_ms} ms");
     let stopped_at = step_until(&mut lockstep, detected_at + 1, 2000, |l| {
-        Wheel::ALL.iter().all(|w| l.emulator.drive(*w).state() == State::Fault)
+        Wheel::ALL.iter().all(|w| l.emulator.plant().wheel(*w).speed_rad_s.abs() < 0.01)
     })
-    .expect("every drive ends in fault");
+    .expect("every wheel stops");
     // The wheels follow the 100 rad/s² quick-stop ramp at most at the plant's 50 rad/s², plus
     // the 20 ms lag's tail down to standstill (0.01 rad/s).
     let ramp_ms = (stopped_at - detected_at) as f64;
@@ -97,7 +99,7 @@ fn malformed_and_unknown_frames_are_rejected_and_counted_without_harm() {
         Frame::new(CanId::Standard(0x181), &[0x27]).unwrap(), // drive TPDO1, too short
         Frame::new(CanId::Standard(0x1F0), &[0; 8]).unwrap(), // TPDO of node 0x70: no such node
         Frame::new(CanId::Extended(0x1234_5678), &[1, 2, 3]).unwrap(), // not CANopen here
-        Frame::new(CanId::Standard(0x000), &[0x55, 0x00]).unwrap(), // unknown NMT command
+        Frame::new(CanId::Standard(0x701), &[0x05, 0x00]).unwrap(), // heartbeat, too long
     ];
     for frame in bad {
         let (emulator, controller) = lockstep.inject_robot_frame(frame, now);

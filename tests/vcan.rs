@@ -508,7 +508,8 @@ fn a_scenarios_emulator_crash_kills_the_program_and_the_controller_stops_the_rob
     let run = out.join("crash-over-vcan.shifted");
     let result = run_result(&harness_over_vcan(&scenario, &out, &[]), &run);
     assert!(
-        result["metrics"]["stop_reason"].as_str().is_some_and(|r| r.contains("heartbeat")),
+        // The drives' TPDO1 (due every SYNC) is missed 50 ms on; their heartbeats 150 ms on.
+        result["metrics"]["stop_reason"].as_str().is_some_and(|r| r.contains("no TPDO1") || r.contains("heartbeat")),
         "{}",
         result["metrics"]
     );

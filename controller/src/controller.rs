@@ -10,11 +10,12 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::heartbeat::{ConsumerEntry, HeartbeatFrame, HeartbeatMonitor};
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtFrame, NmtState, NmtTarget};
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest};
 use cmor_protocol::cia301::sync::{SyncCounter, SyncFrame};
-use cmor_protocol::cia402::{Command, Controlword, State};
+use cmor_protocol::cia301::{FunctionCode, NodeId};
+use cmor_protocol::cia402::{Command, Controlword, State, objects};
 use cmor_protocol::robot::{
     CONTROLLER_NODE, DriveCommand, MAGNET_GROUPS, POSE_SOURCE_NODE, PoseXy, RobotMessage, Side, Wheel,
 };
@@ -26,7 +27,9 @@ use crate::estimator::{FixOutcome, PoseEstimator};
 use crate::laws::{Law, LawInput};
 use crate::master::{ConfigurationClient, ConfigurationFailure, DriveView};
 use crate::pose::{BodyTwist, Pose, TrackingError};
-use crate::supervisor::{Decision, Observation, Supervisor, SupervisorState, Transition};
+use crate::supervisor::{
+    Decision, ForeignFramePolicy, ForeignService, Observation, Supervisor, SupervisorState, Transition,
+};
 use crate::trajectory::{ReferenceGenerator, ReferenceState};
 use crate::wheel_command::{Saturation, WheelSetpoints};
 
@@ -84,6 +87,55 @@ pub enum StopReason {
     EnableTimedOut {
         node: u8,
     },
+    /// A monitored node reported a state other than operational while tracking.
+    NodeNotOperational {
+        node: u8,
+        state: ReportedState,
+    },
+    /// No TPDO1 from a drive for this long (due at every SYNC).
+    DrivePdoMissing {
+        node: u8,
+        missing_ms: u32,
+    },
+    /// A drive's velocity actual stayed away from its set-point.
+    DriveNotFollowing {
+        node: u8,
+        deviation_milli_rad_s: i32,
+    },
+    /// Another master used a service only the controller may use.
+    ForeignMaster {
+        service: ForeignService,
+        cob_id: u16,
+    },
+}
+
+/// A node's NMT state as its heartbeat reported it, where that is not operational.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReportedState {
+    /// A boot-up message: the node was reset.
+    BootUp,
+    Stopped,
+    PreOperational,
+}
+
+impl ReportedState {
+    fn of(state: NmtState) -> Option<Self> {
+        match state {
+            NmtState::Initialising => Some(Self::BootUp),
+            NmtState::Stopped => Some(Self::Stopped),
+            NmtState::PreOperational => Some(Self::PreOperational),
+            NmtState::Operational => None,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Self::BootUp => "booted (reset)",
+            Self::Stopped => "stopped",
+            Self::PreOperational => "pre-operational",
+        }
+    }
 }
 
 impl std::fmt::Display for StopReason {
@@ -109,6 +161,18 @@ impl std::fmt::Display for StopReason {
                 write!(f, "force sensor 0x{node:02X} stuck: {readings} identical readings in a row")
             }
             Self::EnableTimedOut { node } => write!(f, "drive 0x{node:02X} not enabled in time"),
+            Self::NodeNotOperational { node, state } => write!(f, "node 0x{node:02X} {}", state.name()),
+            Self::DrivePdoMissing { node, missing_ms } => {
+                write!(f, "no TPDO1 from drive 0x{node:02X} for {missing_ms} ms")
+            }
+            Self::DriveNotFollowing { node, deviation_milli_rad_s } => write!(
+                f,
+                "drive 0x{node:02X} not following its set-point ({:.3} rad/s off)",
+                f64::from(*deviation_milli_rad_s) / 1e3
+            ),
+            Self::ForeignMaster { service, cob_id } => {
+                write!(f, "another master on the bus: {} (0x{cob_id:03X})", service.name())
+            }
             Self::TrackingErrorTooLarge { error_mm } => write!(f, "tracking error {error_mm} mm beyond the limit"),
             Self::SlipTooLarge { p_hat_permille } => {
                 write!(f, "slip estimate p̂ = {:.3} beyond the limit", f64::from(*p_hat_permille) / 1e3)
@@ -164,6 +228,8 @@ pub struct ControllerCounters {
     /// Fixes beyond the estimator's innovation gate.
     pub pose_fixes_rejected: u64,
     pub emergencies: u64,
+    /// NMT, SYNC, RPDO and SDO requests of another master.
+    pub foreign_frames: u64,
 }
 
 #[derive(Debug)]
@@ -192,6 +258,16 @@ pub struct Controller {
     /// The time of the latest `tick` or `handle`, for the supervisor's log.
     now: Duration,
     enabling_since: Option<Duration>,
+    /// Per drive: when its last TPDO1 arrived.
+    status_seen_at: [Option<Duration>; 4],
+    /// Per drive: since when its velocity actual is away from its set-point.
+    deviating_since: [Option<Duration>; 4],
+    /// Per drive: the last state its heartbeat reported (boot-ups included).
+    reported_states: [Option<NmtState>; 4],
+    /// Per drive, in safe stop: when it may be sent NMT start and the SDO quick stop again.
+    next_recovery_at: [Duration; 4],
+    /// The foreign services seen so far, a bit each (each is logged once).
+    foreign_services_seen: u8,
 }
 
 impl Controller {
@@ -234,6 +310,11 @@ impl Controller {
             supervisor: Supervisor::new(config.supervisor),
             now: Duration::ZERO,
             enabling_since: None,
+            status_seen_at: [None; 4],
+            deviating_since: [None; 4],
+            reported_states: [None; 4],
+            next_recovery_at: [Duration::ZERO; 4],
+            foreign_services_seen: 0,
             reference,
             tracking_started_at: None,
             p_hat,
@@ -341,6 +422,9 @@ impl Controller {
             self.safe_stop(StopReason::DriveLeftOperation { node: wheel.drive_node().get() });
         }
         if self.phase == Phase::Tracking {
+            self.check_drive_feedback(now);
+        }
+        if self.phase == Phase::Tracking {
             let output = self.track(now);
             command = output.0;
             saturation = output.1;
@@ -362,6 +446,7 @@ impl Controller {
                 for wheel in Wheel::ALL {
                     self.send_drive_command(wheel, Controlword::for_command(Command::QuickStop), 0.0);
                 }
+                self.reach_drives_off_operational(now);
             }
         }
         if self.phase != Phase::Configuring
@@ -390,6 +475,84 @@ impl Controller {
             guarded,
             supervisor: self.supervisor.state(),
         };
+    }
+
+    /// The drives' TPDO1 is fresh and their speeds follow the set-points they were sent.
+    fn check_drive_feedback(&mut self, now: Duration) {
+        let config = *self.supervisor.config();
+        let start = self.tracking_started_at.unwrap_or(now);
+        for wheel in Wheel::ALL {
+            let i = wheel.index();
+            let node = wheel.drive_node().get();
+            let missing = now.saturating_sub(self.status_seen_at[i].unwrap_or(start).max(start));
+            if missing.as_secs_f64() > config.drive_pdo_timeout_s {
+                let missing_ms = u32::try_from(missing.as_millis()).unwrap_or(u32::MAX);
+                return self.safe_stop(StopReason::DrivePdoMissing { node, missing_ms });
+            }
+            // The set-point sent last cycle is the one the drive applied at the last SYNC.
+            let commanded = match wheel.side() {
+                Side::Right => self.setpoints.right_rad_s,
+                Side::Left => self.setpoints.left_rad_s,
+            };
+            let deviation = self.drives[i].velocity_rad_s - commanded;
+            if !(deviation.abs() <= config.max_setpoint_deviation_rad_s) {
+                let since = *self.deviating_since[i].get_or_insert(now);
+                if now.saturating_sub(since).as_secs_f64() > config.setpoint_deviation_time_s {
+                    let deviation_milli_rad_s = (deviation * 1e3).clamp(-1e9, 1e9) as i32;
+                    return self.safe_stop(StopReason::DriveNotFollowing { node, deviation_milli_rad_s });
+                }
+            } else {
+                self.deviating_since[i] = None;
+            }
+        }
+    }
+
+    /// In safe stop: a drive its heartbeat reports pre-operational or stopped ignores RPDOs.
+    /// Start it again by NMT and, where SDO works (pre-operational), write the quick-stop
+    /// controlword; once per heartbeat period until it reports operational.
+    fn reach_drives_off_operational(&mut self, now: Duration) {
+        let period = Duration::from_millis(u64::from(self.config.network.heartbeat_period_ms));
+        for wheel in Wheel::ALL {
+            let i = wheel.index();
+            let Some(state) = self.reported_states[i].and_then(ReportedState::of) else { continue };
+            if now < self.next_recovery_at[i] {
+                continue;
+            }
+            self.next_recovery_at[i] = now + period;
+            let node = wheel.drive_node();
+            tracing::warn!(node = node.get(), state = state.name(), "safe stop: restarting the drive to stop it");
+            self.out.push_back(
+                RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::Node(node) })
+                    .encode(),
+            );
+            if state == ReportedState::PreOperational {
+                let request = SdoRequest::Download {
+                    address: ObjectAddress { index: objects::CONTROLWORD, sub: 0 },
+                    value: u32::from(Controlword::for_command(Command::QuickStop).0),
+                    len: 2,
+                };
+                self.out.push_back(RobotMessage::SdoRequest { server: node, request }.encode());
+            }
+        }
+    }
+
+    /// A frame of a service only this controller may use on its bus.
+    fn on_foreign_frame(&mut self, service: ForeignService, cob_id: u16) {
+        self.counters.foreign_frames += 1;
+        let policy = self.supervisor.config().foreign_masters.for_service(service);
+        // The first of each service is logged; a storm of them is counted.
+        let bit = 1 << service as u8;
+        if self.foreign_services_seen & bit == 0 {
+            self.foreign_services_seen |= bit;
+            tracing::warn!(service = service.name(), cob_id, ?policy, "frame of another master");
+        }
+        match policy {
+            ForeignFramePolicy::Warn => {}
+            ForeignFramePolicy::Degrade => self
+                .supervisor
+                .degrade_for_good(self.now, format!("another master on the bus: {} (0x{cob_id:03X})", service.name())),
+            ForeignFramePolicy::SafeStop => self.safe_stop(StopReason::ForeignMaster { service, cob_id }),
+        }
     }
 
     fn drive_gave_up(&self, wheel: Wheel) -> bool {
@@ -469,7 +632,17 @@ impl Controller {
     /// frames the controller has no use for are ignored.
     pub fn handle(&mut self, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
         self.now = now;
-        let message = RobotMessage::decode(frame).inspect_err(|_| self.counters.decode_errors += 1)?;
+        let message = match RobotMessage::decode(frame) {
+            Ok(message) => message,
+            Err(error) => {
+                self.counters.decode_errors += 1;
+                // A malformed frame of a master's service is still another master's.
+                if let Some(service) = master_service(frame) {
+                    self.on_foreign_frame(service, frame.id().raw() as u16);
+                }
+                return Err(error);
+            }
+        };
         match message {
             RobotMessage::Heartbeat(heartbeat) => {
                 // A boot-up is not a heartbeat: monitoring starts with the first real one.
@@ -477,6 +650,15 @@ impl Controller {
                     for monitor in &mut self.monitors {
                         monitor.record(heartbeat, now);
                     }
+                }
+                if let Some(wheel) = Wheel::ALL.into_iter().find(|w| w.drive_node() == heartbeat.node) {
+                    self.reported_states[wheel.index()] = Some(heartbeat.state);
+                }
+                let monitored = self.monitors.iter().any(|m| m.producer() == heartbeat.node);
+                if let (true, Phase::Tracking, Some(state)) =
+                    (monitored, self.phase, ReportedState::of(heartbeat.state))
+                {
+                    self.safe_stop(StopReason::NodeNotOperational { node: heartbeat.node.get(), state });
                 }
             }
             RobotMessage::SdoResponse { server, response } => {
@@ -487,6 +669,7 @@ impl Controller {
                 }
             }
             RobotMessage::DriveStatus(status) => {
+                self.status_seen_at[status.wheel.index()] = Some(now);
                 let view = &mut self.drives[status.wheel.index()];
                 view.statusword = Some(status.statusword);
                 view.velocity_rad_s = status.velocity_actual_rad_s;
@@ -516,16 +699,223 @@ impl Controller {
                     self.safe_stop(StopReason::DriveEmergency { node: emcy.node.get(), error_code: emcy.error_code });
                 }
             }
-            RobotMessage::Nmt(_)
-            | RobotMessage::Sync(_)
-            | RobotMessage::SdoRequest { .. }
-            | RobotMessage::DriveCommand(_) => {}
+            // The controller is the only master on its bus, and a CAN socket does not hear its
+            // own frames: these are another's.
+            RobotMessage::Nmt(_) => self.on_foreign_frame(ForeignService::Nmt, frame.id().raw() as u16),
+            RobotMessage::Sync(_) => self.on_foreign_frame(ForeignService::Sync, frame.id().raw() as u16),
+            RobotMessage::DriveCommand(_) => self.on_foreign_frame(ForeignService::Rpdo, frame.id().raw() as u16),
+            RobotMessage::SdoRequest { server, request } => {
+                let service = match request {
+                    SdoRequest::Download { address, .. } if self.configuration.configures(server, address) => {
+                        ForeignService::SdoConfiguredObject
+                    }
+                    _ => ForeignService::Sdo,
+                };
+                self.on_foreign_frame(service, frame.id().raw() as u16);
+            }
         }
         Ok(())
+    }
+}
+
+/// The service of a frame only a master sends to this robot's nodes (NMT, SYNC, an RPDO or an
+/// SDO request to one of them), by its identifier alone.
+fn master_service(frame: &Frame) -> Option<ForeignService> {
+    let ours = |node: NodeId| monitored_nodes().contains(&node);
+    match FunctionCode::of(frame.id()).ok()? {
+        FunctionCode::Nmt => Some(ForeignService::Nmt),
+        FunctionCode::Sync => Some(ForeignService::Sync),
+        FunctionCode::Rpdo(_, node) if ours(node) => Some(ForeignService::Rpdo),
+        FunctionCode::SdoRequest(node) if ours(node) => Some(ForeignService::Sdo),
+        _ => None,
     }
 }
 
 /// The node ids the controller monitors by heartbeat.
 pub fn monitored_nodes() -> Vec<NodeId> {
     Wheel::ALL.iter().flat_map(|w| [w.drive_node(), w.force_sensor_node()]).chain([POSE_SOURCE_NODE]).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    //! The controller against a scripted network: every node answers as a well-behaved one
+    //! would, and the tests then break one thing.
+
+    use super::*;
+    use crate::config_file::ControllerFile;
+    use crate::supervisor::ForeignFramePolicy;
+    use cmor_protocol::cia301::sdo::SdoResponse;
+    use cmor_protocol::cia402::Statusword;
+    use cmor_protocol::robot::{DrivePosition, DriveStatus, MagnetForces, PoseHeading};
+
+    const PERIOD: Duration = Duration::from_millis(10);
+
+    struct Network {
+        controller: Controller,
+        now: Duration,
+        /// Every frame the controller sent, with when.
+        sent: Vec<(Duration, RobotMessage)>,
+        drive_nmt: NmtState,
+    }
+
+    impl Network {
+        fn new(tolerate_foreign_nmt: bool) -> Self {
+            let text = "control_period_s = 0.01\n[trajectory]\nkind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0\n";
+            let mut file: ControllerFile = toml::from_str(text).unwrap();
+            if tolerate_foreign_nmt {
+                file.supervisor.foreign_masters.nmt = ForeignFramePolicy::Warn;
+            }
+            let controller = Controller::new(file.config().unwrap()).unwrap();
+            Self { controller, now: Duration::ZERO, sent: Vec::new(), drive_nmt: NmtState::PreOperational }
+        }
+
+        fn deliver(&mut self, message: RobotMessage) {
+            let now = self.now;
+            self.controller.handle(&message.encode(), now).unwrap();
+        }
+
+        /// One cycle: the controller ticks, every node answers what it was sent, then reports.
+        fn cycle(&mut self) {
+            self.now += PERIOD;
+            self.controller.tick(self.now);
+            let mut replies = Vec::new();
+            while let Some(frame) = self.controller.poll_transmit() {
+                let message = RobotMessage::decode(&frame).unwrap();
+                if let RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, .. } } = message {
+                    replies.push(RobotMessage::SdoResponse { server, response: SdoResponse::DownloadDone { address } });
+                }
+                if let RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, .. }) = message {
+                    self.drive_nmt = NmtState::Operational;
+                }
+                self.sent.push((self.now, message));
+            }
+            for reply in replies {
+                self.deliver(reply);
+            }
+            if self.drive_nmt != NmtState::Operational {
+                return;
+            }
+            for node in monitored_nodes() {
+                let state = if Wheel::ALL.iter().any(|w| w.drive_node() == node) {
+                    self.drive_nmt
+                } else {
+                    NmtState::Operational
+                };
+                self.deliver(RobotMessage::Heartbeat(HeartbeatFrame { node, state }));
+            }
+            for wheel in Wheel::ALL {
+                let statusword = Statusword::new(State::OperationEnabled, 0);
+                self.deliver(RobotMessage::DriveStatus(DriveStatus { wheel, statusword, velocity_actual_rad_s: 0.0 }));
+                let position = DrivePosition { wheel, position_actual_urad: 0, torque_actual_permille: 0 };
+                self.deliver(RobotMessage::DrivePosition(position));
+                let forces = MagnetForces { wheel, group_forces_n: [400.0, 400.1, 400.2], status: 0 };
+                self.deliver(RobotMessage::MagnetForces(forces));
+            }
+            self.deliver(RobotMessage::PoseXy(PoseXy { x_m: 1.5, y_m: 0.0 }));
+            let heading = PoseHeading { heading_rad: std::f64::consts::FRAC_PI_2, age_s: 0.0, sequence: 0 };
+            self.deliver(RobotMessage::PoseHeading(heading));
+        }
+
+        fn until_tracking(&mut self) {
+            for _ in 0..100 {
+                self.cycle();
+                if self.controller.phase() == Phase::Tracking {
+                    return;
+                }
+            }
+            panic!("not tracking: {:?}", self.controller.phase());
+        }
+
+        fn sent_since(&self, since: Duration) -> impl Iterator<Item = &RobotMessage> {
+            self.sent.iter().filter(move |(at, _)| *at > since).map(|(_, m)| m)
+        }
+    }
+
+    #[test]
+    fn start_up_configures_every_drive_to_quick_stop_when_it_loses_its_master() {
+        let mut network = Network::new(false);
+        network.until_tracking();
+        for wheel in Wheel::ALL {
+            let configured = network.sent.iter().any(|(_, m)| {
+                matches!(m, RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, value: 3, len: 2 } }
+                    if *server == wheel.drive_node() && address.index == objects::ABORT_CONNECTION_OPTION_CODE)
+            });
+            assert!(configured, "{wheel:?}");
+        }
+    }
+
+    #[test]
+    fn drives_reported_pre_operational_are_restarted_and_sent_the_quick_stop_by_sdo() {
+        let mut network = Network::new(true);
+        network.until_tracking();
+        // Another master's NMT enter pre-operational (tolerated here), then the drives say so.
+        network
+            .deliver(RobotMessage::Nmt(NmtFrame { command: NmtCommand::EnterPreOperational, target: NmtTarget::All }));
+        assert_eq!(network.controller.phase(), Phase::Tracking, "tolerated");
+        network.drive_nmt = NmtState::PreOperational;
+        let attacked_at = network.now;
+        for node in Wheel::ALL.map(Wheel::drive_node) {
+            network.deliver(RobotMessage::Heartbeat(HeartbeatFrame { node, state: NmtState::PreOperational }));
+        }
+        let Phase::SafeStop { reason } = network.controller.phase() else { panic!("{:?}", network.controller.phase()) };
+        assert_eq!(reason, StopReason::NodeNotOperational { node: 1, state: ReportedState::PreOperational });
+        network.cycle();
+        let after: Vec<&RobotMessage> = network.sent_since(attacked_at).collect();
+        for wheel in Wheel::ALL {
+            let node = wheel.drive_node();
+            let start = NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::Node(node) };
+            assert!(after.contains(&&RobotMessage::Nmt(start)), "{wheel:?}: {after:?}");
+            let quick_stop = u32::from(Controlword::for_command(Command::QuickStop).0);
+            let by_sdo = after.iter().any(|m| {
+                matches!(m, RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, value, len: 2 } }
+                    if *server == node && address.index == objects::CONTROLWORD && *value == quick_stop)
+            });
+            assert!(by_sdo, "{wheel:?}");
+            let by_pdo = after.iter().any(|m| {
+                matches!(m, RobotMessage::DriveCommand(c) if c.wheel == wheel && c.controlword.command() == Command::QuickStop)
+            });
+            assert!(by_pdo, "{wheel:?}");
+        }
+        // Once back in operational (the scripted drives obey NMT start), no more of it.
+        let back_at = network.now;
+        for _ in 0..10 {
+            network.cycle();
+        }
+        assert!(!network.sent_since(back_at).any(|m| matches!(m, RobotMessage::Nmt(_))));
+    }
+
+    #[test]
+    fn a_foreign_nmt_command_stops_at_once_and_a_malformed_one_counts_too() {
+        let mut network = Network::new(false);
+        network.until_tracking();
+        let malformed = Frame::new(cmor_protocol::CanId::standard(0).unwrap(), &[0x80]).unwrap();
+        assert!(network.controller.handle(&malformed, network.now).is_err());
+        let Phase::SafeStop { reason } = network.controller.phase() else { panic!() };
+        assert_eq!(reason, StopReason::ForeignMaster { service: ForeignService::Nmt, cob_id: 0 });
+        assert_eq!(network.controller.counters().foreign_frames, 1);
+    }
+
+    #[test]
+    fn a_drive_whose_tpdos_stop_is_a_fault_after_the_timeout() {
+        let mut network = Network::new(false);
+        network.until_tracking();
+        // The nodes go quiet but for their heartbeats.
+        let silent_from = network.now;
+        let mut stop = None;
+        for _ in 0..20 {
+            network.now += PERIOD;
+            network.controller.tick(network.now);
+            while network.controller.poll_transmit().is_some() {}
+            for node in monitored_nodes() {
+                network.deliver(RobotMessage::Heartbeat(HeartbeatFrame { node, state: NmtState::Operational }));
+            }
+            if let Phase::SafeStop { reason } = network.controller.phase() {
+                stop = Some((network.now - silent_from, reason));
+                break;
+            }
+        }
+        let (after, reason) = stop.expect("no stop");
+        assert!(matches!(reason, StopReason::DrivePdoMissing { node: 1, missing_ms: 60 }), "{reason:?}");
+        assert_eq!(after, Duration::from_millis(60), "the first cycle past 50 ms");
+    }
 }

@@ -10,6 +10,7 @@ mod controller;
 pub mod estimator;
 pub mod laws;
 pub mod master;
+pub mod numeric_ranges;
 pub mod pose;
 pub mod supervisor;
 pub mod trajectory;

@@ -9,7 +9,9 @@ use cmor_protocol::Frame;
 use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::heartbeat::{CONSUMER_TIME_INDEX, ConsumerEntry, PRODUCER_TIME_INDEX};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse};
-use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
+use cmor_protocol::cia402::{
+    AbortConnectionOption, Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
+};
 use cmor_protocol::robot::{CONTROLLER_NODE, POSE_SOURCE_NODE, RobotMessage, Wheel};
 
 use crate::config::NetworkConfig;
@@ -59,6 +61,10 @@ struct NodePlan {
 /// the motors unpowered: on a wall the robot must keep holding.
 pub const QUICK_STOP_OPTION: QuickStopOption = QuickStopOption::RampThenStay { quick_ramp: true };
 
+/// Abort connection option configured into every drive: a drive that loses its master (its
+/// heartbeat expires, or NMT takes the drive out of operational) quick-stops by itself.
+pub const ABORT_CONNECTION_OPTION: AbortConnectionOption = AbortConnectionOption::QuickStop;
+
 /// Configures every node by SDO, one outstanding request per node, all nodes in parallel.
 #[derive(Debug, Clone)]
 pub struct ConfigurationClient {
@@ -77,6 +83,12 @@ impl ConfigurationClient {
                 writes: vec![
                     write(objects::MODES_OF_OPERATION, 0, u32::from(ModeOfOperation::CSV_CODE as u8), 1),
                     write(objects::QUICK_STOP_OPTION_CODE, 0, u32::from(QUICK_STOP_OPTION.code() as u16), 2),
+                    write(
+                        objects::ABORT_CONNECTION_OPTION_CODE,
+                        0,
+                        u32::from(ABORT_CONNECTION_OPTION.code() as u16),
+                        2,
+                    ),
                     write(
                         objects::QUICK_STOP_DECELERATION,
                         0,
@@ -99,6 +111,11 @@ impl ConfigurationClient {
             plans.push(NodePlan { node, writes: vec![heartbeat], next: 0, sent_at: None });
         }
         Self { plans, timeout: Duration::from_millis(u64::from(network.sdo_timeout_ms)) }
+    }
+
+    /// Whether start-up writes this object of this node.
+    pub fn configures(&self, node: NodeId, address: ObjectAddress) -> bool {
+        self.plans.iter().any(|plan| plan.node == node && plan.writes.iter().any(|w| w.address == address))
     }
 
     pub fn is_done(&self) -> bool {
@@ -231,7 +248,7 @@ mod tests {
                 client.on_response(server, SdoResponse::DownloadDone { address }, Duration::ZERO, &mut out).unwrap();
             }
         }
-        assert_eq!(rounds, 5, "five objects per drive");
+        assert_eq!(rounds, 6, "six objects per drive");
     }
 
     #[test]

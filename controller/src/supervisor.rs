@@ -23,6 +23,17 @@
 //! | tracking error | estimated position error beyond `max_tracking_error_m` | SafeStop |
 //! | slip estimate | p̂ beyond `max_p_hat` | SafeStop |
 //! | drive fault, heartbeat loss, drive leaving operation | (the CANopen master's) | SafeStop, all drives quick-stopped |
+//! | node not operational | a monitored node's heartbeat reports pre-operational, stopped or a boot-up while tracking | SafeStop |
+//! | drive PDO missing | no TPDO1 (statusword) from a drive for `drive_pdo_timeout_s` (it is due at every SYNC) | SafeStop |
+//! | drive not following | a drive's velocity actual differs from the set-point it was sent by more than `max_setpoint_deviation_rad_s` for `setpoint_deviation_time_s` | SafeStop |
+//! | foreign master | an NMT command, SYNC, RPDO or SDO request the controller did not send (it is the only master on its bus, and a CAN socket does not hear its own frames) | per `foreign_masters`: warn, degrade or SafeStop (defaults: SafeStop for NMT, SYNC, RPDO and SDO writes to objects the controller configured; warn for other SDO) |
+//!
+//! The safe stop reaches a drive by every path its NMT state leaves open: the quick stop by
+//! RPDO every cycle; a drive reported pre-operational or stopped is started again by NMT and,
+//! where pre-operational, sent the quick-stop controlword by SDO (0x6040), every heartbeat
+//! period until it is back. At start-up every drive is configured to quick stop on its own
+//! when it loses its master (abort connection option 0x6007 = 3), for the paths the
+//! controller has no part in.
 //!
 //! A fix is accepted when it lies within `max_pose_innovation_m` of the estimate (the
 //! estimator's gate): jumps and a frozen localisation the robot drives away from are
@@ -73,6 +84,81 @@ pub struct SupervisorConfig {
     /// least one group. Off unless configured, because a noiseless sensor on a robot that
     /// stands still reads the same too.
     pub max_identical_force_readings: Option<u32>,
+    /// A drive's TPDO1 is due at every SYNC: this long without one is a fault.
+    pub drive_pdo_timeout_s: f64,
+    /// A drive whose velocity actual is this far from its set-point …
+    pub max_setpoint_deviation_rad_s: f64,
+    /// … for this long does not follow it.
+    pub setpoint_deviation_time_s: f64,
+    /// What frames of another master on the bus lead to.
+    pub foreign_masters: ForeignMasterPolicy,
+}
+
+/// What the supervisor does when it sees a frame of a service only the controller may use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ForeignFramePolicy {
+    /// Log it and count it.
+    Warn,
+    /// Track on, but degraded for the rest of the run.
+    Degrade,
+    SafeStop,
+}
+
+/// `[supervisor.foreign_masters]`: the policy for each service of another master.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ForeignMasterPolicy {
+    pub nmt: ForeignFramePolicy,
+    pub sync: ForeignFramePolicy,
+    /// A drive command (RPDO) the controller did not send.
+    pub rpdo: ForeignFramePolicy,
+    /// An SDO request to one of the controller's nodes …
+    pub sdo: ForeignFramePolicy,
+    /// … that writes an object the controller configured (heartbeat, abort connection, …).
+    pub sdo_configured_object: ForeignFramePolicy,
+}
+
+impl Default for ForeignMasterPolicy {
+    fn default() -> Self {
+        use ForeignFramePolicy::{SafeStop, Warn};
+        Self { nmt: SafeStop, sync: SafeStop, rpdo: SafeStop, sdo: Warn, sdo_configured_object: SafeStop }
+    }
+}
+
+/// The services another master may be caught using.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ForeignService {
+    Nmt,
+    Sync,
+    Rpdo,
+    Sdo,
+    SdoConfiguredObject,
+}
+
+impl ForeignService {
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Nmt => "NMT command",
+            Self::Sync => "SYNC",
+            Self::Rpdo => "RPDO",
+            Self::Sdo => "SDO request",
+            Self::SdoConfiguredObject => "SDO write to a configured object",
+        }
+    }
+}
+
+impl ForeignMasterPolicy {
+    pub fn for_service(&self, service: ForeignService) -> ForeignFramePolicy {
+        match service {
+            ForeignService::Nmt => self.nmt,
+            ForeignService::Sync => self.sync,
+            ForeignService::Rpdo => self.rpdo,
+            ForeignService::Sdo => self.sdo,
+            ForeignService::SdoConfiguredObject => self.sdo_configured_object,
+        }
+    }
 }
 
 impl Default for SupervisorConfig {
@@ -92,6 +178,10 @@ impl Default for SupervisorConfig {
             max_p_hat: None,
             max_pose_innovation_m: Some(0.2),
             max_identical_force_readings: None,
+            drive_pdo_timeout_s: 0.05,
+            max_setpoint_deviation_rad_s: 3.0,
+            setpoint_deviation_time_s: 0.3,
+            foreign_masters: ForeignMasterPolicy::default(),
         }
     }
 }
@@ -107,6 +197,9 @@ impl SupervisorConfig {
             ("force_timeout_s", self.force_timeout_s),
             ("max_plausible_group_force_n", self.max_plausible_group_force_n),
             ("enable_timeout_s", self.enable_timeout_s),
+            ("drive_pdo_timeout_s", self.drive_pdo_timeout_s),
+            ("max_setpoint_deviation_rad_s", self.max_setpoint_deviation_rad_s),
+            ("setpoint_deviation_time_s", self.setpoint_deviation_time_s),
         ];
         for (name, value) in positive {
             if !(value > 0.0 && value.is_finite()) {
@@ -215,6 +308,8 @@ pub struct Supervisor {
     last_forces_n: [Option<[f64; MAGNET_GROUPS]>; 4],
     identical_readings: [u32; 4],
     fresh_forces: bool,
+    /// Why the run is degraded for good (a foreign master under the `degrade` policy).
+    degraded_for_good: Option<String>,
     transitions: Vec<Transition>,
 }
 
@@ -229,6 +324,7 @@ impl Supervisor {
             last_forces_n: [None; 4],
             identical_readings: [0; 4],
             fresh_forces: false,
+            degraded_for_good: None,
             transitions: Vec::new(),
         }
     }
@@ -279,6 +375,18 @@ impl Supervisor {
         self.enter(SupervisorState::Tracking, now, "tracking started".into());
     }
 
+    /// Degraded from now to the end of the run, whatever the pose does.
+    pub fn degrade_for_good(&mut self, now: Duration, cause: String) {
+        if matches!(self.state, SupervisorState::Tracking | SupervisorState::Degraded) {
+            self.degraded_for_good.get_or_insert_with(|| cause.clone());
+            if self.state == SupervisorState::Degraded {
+                // Already degraded (a stale pose): the cause is kept in the log.
+                tracing::warn!(%cause, "supervisor: degraded for the rest of the run");
+            }
+            self.enter(SupervisorState::Degraded, now, cause);
+        }
+    }
+
     /// The controller stopped (by a rule here or by the CANopen master's).
     pub fn stopped(&mut self, now: Duration, reason: &StopReason) {
         self.enter(SupervisorState::SafeStop, now, reason.to_string());
@@ -298,7 +406,7 @@ impl Supervisor {
         }
         if pose_age_s > c.pose_degrade_after_s {
             self.enter(SupervisorState::Degraded, now, format!("no pose fix for {:.0} ms", pose_age_s * 1e3));
-        } else if self.state == SupervisorState::Degraded {
+        } else if self.state == SupervisorState::Degraded && self.degraded_for_good.is_none() {
             self.enter(SupervisorState::Tracking, now, "pose fixes again".into());
         }
         if let Some(wheel) = Wheel::ALL.into_iter().find(|w| since(self.force_seen_at[w.index()]) > c.force_timeout_s) {

@@ -17,7 +17,9 @@ use cmor_protocol::cia301::heartbeat::{
 };
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, abort};
-use cmor_protocol::cia402::{Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects};
+use cmor_protocol::cia402::{
+    AbortConnectionOption, Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
+};
 use cmor_protocol::counts::{round_to_i64, to_counts};
 use cmor_protocol::drive_dictionary::drive_entry;
 use cmor_protocol::robot::{
@@ -63,6 +65,9 @@ pub struct EmulatedDrive {
     mode: ModeOfOperation,
     quick_stop: QuickStopOption,
     quick_stop_decel_rad_s2: f64,
+    /// 0x6007: what a lost master (heartbeat expired, NMT out of operational) does here.
+    abort_connection: AbortConnectionOption,
+    settings: DriveSettings,
     latched_target_rad_s: f64,
     applied_target_rad_s: f64,
     /// The demand while ramping to standstill (quick stop or fault reaction).
@@ -92,6 +97,8 @@ impl EmulatedDrive {
             mode: ModeOfOperation::Other(0),
             quick_stop: QuickStopOption::RampThenDisable { quick_ramp: true },
             quick_stop_decel_rad_s2: settings.quick_stop_decel_rad_s2,
+            abort_connection: AbortConnectionOption::default(),
+            settings,
             latched_target_rad_s: 0.0,
             applied_target_rad_s: 0.0,
             stop_demand_rad_s: 0.0,
@@ -147,8 +154,7 @@ impl EmulatedDrive {
         if let Some(consumer) = self.consumer.as_mut()
             && consumer.poll_expiry(now)
         {
-            // Abort connection option (0x6007) = 1: a lost master is a fault.
-            self.raise_fault(codes::HEARTBEAT_LOST, actual_rad_s, out);
+            self.connection_lost(actual_rad_s, out);
         }
         if self.state.is_stopping() {
             let step = self.quick_stop_decel_rad_s2 * dt_s;
@@ -181,8 +187,67 @@ impl EmulatedDrive {
         );
     }
 
-    pub fn on_nmt(&mut self, command: NmtCommand) {
+    /// The master is gone (its heartbeat expired): EMCY 0x8130, then the abort connection
+    /// option (0x6007).
+    fn connection_lost(&mut self, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
+        if self.abort_connection == AbortConnectionOption::Fault {
+            self.raise_fault(codes::HEARTBEAT_LOST, actual_rad_s, out);
+            return;
+        }
+        // Error register: generic (bit 0) and communication (bit 4).
+        out.push_back(
+            RobotMessage::Emcy(EmcyFrame {
+                node: self.node,
+                error_code: codes::HEARTBEAT_LOST,
+                error_register: 0x11,
+                manufacturer: [0; 5],
+            })
+            .encode(),
+        );
+        self.abort_connection_action(actual_rad_s, out);
+    }
+
+    /// What 0x6007 asks for when the connection to the master is lost.
+    fn abort_connection_action(&mut self, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
+        match self.abort_connection {
+            AbortConnectionOption::NoAction => {}
+            AbortConnectionOption::Fault => self.raise_fault(codes::HEARTBEAT_LOST, actual_rad_s, out),
+            AbortConnectionOption::DisableVoltage => {
+                self.state = self.state.on_command(Command::DisableVoltage, self.quick_stop);
+            }
+            AbortConnectionOption::QuickStop => self.enter_quick_stop(actual_rad_s),
+        }
+    }
+
+    fn enter_quick_stop(&mut self, actual_rad_s: f64) {
+        let before = self.state;
+        self.state = before.on_command(Command::QuickStop, self.quick_stop);
+        if self.state == State::QuickStopActive && before != State::QuickStopActive {
+            self.stop_demand_rad_s = actual_rad_s;
+        }
+    }
+
+    /// An NMT command. Leaving operational (stopped, pre-operational, reset) cuts the drive
+    /// off its RPDOs, so it counts as a lost connection: the abort connection option acts.
+    pub fn on_nmt(&mut self, command: NmtCommand, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
+        let before = self.nmt;
         self.nmt = self.nmt.after(command);
+        if before == NmtState::Operational && self.nmt != NmtState::Operational {
+            self.abort_connection_action(actual_rad_s, out);
+        }
+        match command {
+            NmtCommand::ResetNode => {
+                // The application's parameters (0x6000–0x9FFF) return to their power-on values.
+                self.mode = ModeOfOperation::Other(0);
+                self.quick_stop = QuickStopOption::RampThenDisable { quick_ramp: true };
+                self.quick_stop_decel_rad_s2 = self.settings.quick_stop_decel_rad_s2;
+                self.abort_connection = AbortConnectionOption::default();
+            }
+            NmtCommand::ResetCommunication
+            | NmtCommand::StartRemoteNode
+            | NmtCommand::StopRemoteNode
+            | NmtCommand::EnterPreOperational => {}
+        }
         if self.nmt == NmtState::Initialising {
             // Reset: announce boot-up again on the next tick.
             self.boot_sent = false;
@@ -202,7 +267,12 @@ impl EmulatedDrive {
         if !self.nmt.pdo_allowed() {
             return;
         }
-        let word = command.controlword;
+        self.apply_controlword(command.controlword, actual_rad_s, out);
+        self.latched_target_rad_s = command.target_velocity_rad_s;
+    }
+
+    /// A controlword, from RPDO1 or written by SDO (0x6040: also in pre-operational).
+    fn apply_controlword(&mut self, word: Controlword, actual_rad_s: f64, out: &mut VecDeque<Frame>) {
         let rising_fault_reset = word.fault_reset() && !self.last_controlword.fault_reset();
         self.last_controlword = word;
         let before = self.state;
@@ -233,7 +303,6 @@ impl EmulatedDrive {
             // Enabling must not jump to a stale target.
             self.applied_target_rad_s = actual_rad_s;
         }
-        self.latched_target_rad_s = command.target_velocity_rad_s;
     }
 
     /// SYNC: apply the latched target, then send TPDO1 and TPDO2 sampled now.
@@ -282,9 +351,21 @@ impl EmulatedDrive {
         );
     }
 
-    /// Serve an expedited SDO request addressed to this node.
-    pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
-        self.serve(request)
+    /// Serve an expedited SDO request addressed to this node. A controlword written by SDO
+    /// acts at once, as one from RPDO1 does.
+    pub fn on_sdo(&mut self, request: SdoRequest, actual_rad_s: f64, out: &mut VecDeque<Frame>) -> SdoResponse {
+        match request {
+            SdoRequest::Download { address, value, len }
+                if address == (ObjectAddress { index: objects::CONTROLWORD, sub: 0 }) =>
+            {
+                if len != 2 {
+                    return SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH };
+                }
+                self.apply_controlword(Controlword(value as u16), actual_rad_s, out);
+                SdoResponse::DownloadDone { address }
+            }
+            _ => self.serve(request),
+        }
     }
 }
 
@@ -297,6 +378,11 @@ impl SdoServer for EmulatedDrive {
             (objects::MODES_OF_OPERATION, 0) => {
                 expect_len(1)?;
                 self.mode = ModeOfOperation::from_code(value as u8 as i8);
+            }
+            (objects::ABORT_CONNECTION_OPTION_CODE, 0) => {
+                expect_len(2)?;
+                self.abort_connection =
+                    AbortConnectionOption::from_code(value as u16 as i16).ok_or(abort::VALUE_OUT_OF_RANGE)?;
             }
             (objects::QUICK_STOP_OPTION_CODE, 0) => {
                 expect_len(2)?;
@@ -317,7 +403,7 @@ impl SdoServer for EmulatedDrive {
                 expect_len(4)?;
                 self.consumer = ConsumerEntry::from_u32(value).map(HeartbeatMonitor::new);
             }
-            (objects::CONTROLWORD | objects::TARGET_VELOCITY, 0) => {
+            (objects::TARGET_VELOCITY, 0) => {
                 return Err(abort::WRONG_DEVICE_STATE);
             }
             (0x1000 | objects::STATUSWORD | objects::VELOCITY_ACTUAL | objects::POSITION_ACTUAL, 0) => {
@@ -341,6 +427,7 @@ impl SdoServer for EmulatedDrive {
                 (u32::from(self.mode.code() as u8), 1)
             }
             (objects::QUICK_STOP_OPTION_CODE, 0) => (u32::from(self.quick_stop.code() as u16), 2),
+            (objects::ABORT_CONNECTION_OPTION_CODE, 0) => (u32::from(self.abort_connection.code() as u16), 2),
             (objects::QUICK_STOP_DECELERATION, 0) => ((self.quick_stop_decel_rad_s2 * 1000.0).round() as u32, 4),
             (objects::ERROR_CODE, 0) => (u32::from(self.error_code), 2),
             (PRODUCER_TIME_INDEX, 0) => (u32::from(self.producer_time_ms), 2),
@@ -387,10 +474,10 @@ mod tests {
         drive.tick(MS(0), 0.0, 0.0, &mut out);
         let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 1 }),
+            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 1 }, 0.0, &mut VecDeque::new()),
             SdoResponse::DownloadDone { address }
         );
-        drive.on_nmt(NmtCommand::StartRemoteNode);
+        drive.on_nmt(NmtCommand::StartRemoteNode, 0.0, &mut VecDeque::new());
         (drive, out)
     }
 
@@ -472,8 +559,8 @@ mod tests {
     fn master_heartbeat_loss_faults_the_drive_with_emcy_and_fault_reset_needs_a_rising_edge() {
         let (mut drive, mut out) = operational_drive();
         let entry = ConsumerEntry { producer: CONTROLLER_NODE, time_ms: 100 };
-        let address = ObjectAddress { index: CONSUMER_TIME_INDEX, sub: 1 };
-        drive.on_sdo(SdoRequest::Download { address, value: entry.to_u32(), len: 4 });
+        write(&mut drive, CONSUMER_TIME_INDEX, 1, entry.to_u32(), 4);
+        write(&mut drive, objects::ABORT_CONNECTION_OPTION_CODE, 0, 1, 2);
         enable(&mut drive, &mut out);
         drive.on_heartbeat(HeartbeatFrame { node: CONTROLLER_NODE, state: NmtState::Operational }, MS(0));
         out.clear();
@@ -496,17 +583,101 @@ mod tests {
         assert_eq!(drive.state(), State::SwitchOnDisabled);
     }
 
+    fn write(drive: &mut EmulatedDrive, index: u16, sub: u8, value: u32, len: u8) {
+        let address = ObjectAddress { index, sub };
+        let response = drive.on_sdo(SdoRequest::Download { address, value, len }, 0.0, &mut VecDeque::new());
+        assert_eq!(response, SdoResponse::DownloadDone { address });
+    }
+
+    /// An operational, enabled drive running at 10 rad/s with this abort connection option.
+    fn running_drive(abort_connection_option: u32) -> (EmulatedDrive, VecDeque<Frame>) {
+        let (mut drive, mut out) = operational_drive();
+        write(&mut drive, objects::ABORT_CONNECTION_OPTION_CODE, 0, abort_connection_option, 2);
+        enable(&mut drive, &mut out);
+        command(&mut drive, Command::EnableOperation, 10.0, &mut out);
+        drive.on_sync(STILL, &mut out);
+        assert_eq!(drive.demand_rad_s(), 10.0);
+        out.clear();
+        (drive, out)
+    }
+
+    #[test]
+    fn leaving_operational_with_no_abort_action_keeps_the_last_set_point() {
+        let (mut drive, mut out) = running_drive(0);
+        drive.on_nmt(NmtCommand::EnterPreOperational, 10.0, &mut out);
+        assert_eq!((drive.state(), drive.demand_rad_s()), (State::OperationEnabled, 10.0));
+        // Its RPDOs are ignored now: a quick stop by PDO does not reach it …
+        let stop = DriveCommand {
+            wheel: Wheel::FrontRight,
+            controlword: Controlword::for_command(Command::QuickStop),
+            target_velocity_rad_s: 0.0,
+        };
+        drive.on_command(stop, 10.0, &mut out);
+        assert_eq!(drive.state(), State::OperationEnabled);
+        // … the controlword written by SDO does.
+        let address = ObjectAddress { index: objects::CONTROLWORD, sub: 0 };
+        let word = u32::from(Controlword::for_command(Command::QuickStop).0);
+        let response = drive.on_sdo(SdoRequest::Download { address, value: word, len: 2 }, 10.0, &mut out);
+        assert_eq!(response, SdoResponse::DownloadDone { address });
+        assert_eq!(drive.state(), State::QuickStopActive);
+    }
+
+    #[test]
+    fn leaving_operational_applies_the_abort_connection_option() {
+        for (option, command, expected) in [
+            (3, NmtCommand::EnterPreOperational, State::QuickStopActive),
+            (3, NmtCommand::StopRemoteNode, State::QuickStopActive),
+            (2, NmtCommand::EnterPreOperational, State::SwitchOnDisabled),
+            (1, NmtCommand::StopRemoteNode, State::FaultReactionActive),
+        ] {
+            let (mut drive, mut out) = running_drive(option);
+            drive.on_nmt(command, 10.0, &mut out);
+            assert_eq!(drive.state(), expected, "option {option}, {command:?}");
+        }
+        // Quick stop ramps the wheel down from its speed at 100 rad/s².
+        let (mut drive, mut out) = running_drive(3);
+        drive.on_nmt(NmtCommand::EnterPreOperational, 10.0, &mut out);
+        for ms in 1..=50 {
+            drive.tick(MS(ms), 0.001, drive.demand_rad_s(), &mut out);
+        }
+        assert!((drive.demand_rad_s() - 5.0).abs() < 1e-9, "{}", drive.demand_rad_s());
+    }
+
+    #[test]
+    fn a_lost_master_heartbeat_quick_stops_with_option_3_and_reports_it() {
+        let (mut drive, mut out) = running_drive(3);
+        let entry = ConsumerEntry { producer: CONTROLLER_NODE, time_ms: 100 };
+        write(&mut drive, CONSUMER_TIME_INDEX, 1, entry.to_u32(), 4);
+        drive.on_heartbeat(HeartbeatFrame { node: CONTROLLER_NODE, state: NmtState::Operational }, MS(0));
+        drive.tick(MS(101), 0.001, 10.0, &mut out);
+        assert_eq!(drive.state(), State::QuickStopActive);
+        assert_eq!(out.front().map(ToString::to_string).as_deref(), Some("082#3081110000000000"));
+    }
+
+    #[test]
+    fn reset_node_returns_the_abort_connection_option_to_its_power_on_value() {
+        let (mut drive, mut out) = running_drive(3);
+        drive.on_nmt(NmtCommand::ResetNode, 10.0, &mut out);
+        let address = ObjectAddress { index: objects::ABORT_CONNECTION_OPTION_CODE, sub: 0 };
+        assert_eq!(
+            drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut out),
+            SdoResponse::Uploaded { address, value: 0, len: 2 }
+        );
+        let bad = drive.on_sdo(SdoRequest::Download { address, value: 7, len: 2 }, 0.0, &mut out);
+        assert_eq!(bad, SdoResponse::Abort { address, code: abort::VALUE_OUT_OF_RANGE });
+    }
+
     #[test]
     fn sdo_to_an_unknown_object_is_aborted() {
         let (mut drive, _) = operational_drive();
         let address = ObjectAddress { index: 0x2FFF, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Upload { address }),
+            drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut VecDeque::new()),
             SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST }
         );
         let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 4 }),
+            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 4 }, 0.0, &mut VecDeque::new()),
             SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH }
         );
     }
@@ -516,7 +687,7 @@ mod tests {
         let mut drive = EmulatedDrive::new(Wheel::FrontRight, DriveSettings::default());
         let mut out = VecDeque::new();
         drive.tick(MS(0), 0.0, 0.0, &mut out);
-        drive.on_nmt(NmtCommand::StartRemoteNode);
+        drive.on_nmt(NmtCommand::StartRemoteNode, 0.0, &mut VecDeque::new());
         enable(&mut drive, &mut out);
         command(&mut drive, Command::EnableOperation, 5.0, &mut out);
         drive.on_sync(STILL, &mut out);
@@ -530,7 +701,7 @@ mod tests {
         let node = drive.node().get();
         for entry in drive_objects().into_iter().flat_map(|o| o.entries) {
             let address = ObjectAddress { index: entry.index, sub: entry.sub };
-            match drive.on_sdo(SdoRequest::Upload { address }) {
+            match drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut VecDeque::new()) {
                 SdoResponse::Uploaded { value, len, .. } => {
                     assert_eq!(len, entry.data_type.bytes(), "{:04X}sub{} {}", entry.index, entry.sub, entry.name);
                     if entry.access == Access::Const {
@@ -540,7 +711,11 @@ mod tests {
                 other => panic!("{:04X}sub{} {}: {other:?}", entry.index, entry.sub, entry.name),
             }
             if entry.access == Access::Const {
-                let written = drive.on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() });
+                let written = drive.on_sdo(
+                    SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() },
+                    0.0,
+                    &mut VecDeque::new(),
+                );
                 assert!(
                     matches!(written, SdoResponse::Abort { code: abort::READ_ONLY, .. }),
                     "{}: {written:?}",
@@ -548,7 +723,11 @@ mod tests {
                 );
             }
         }
-        let missing = drive.on_sdo(SdoRequest::Upload { address: ObjectAddress { index: 0x1A01, sub: 7 } });
+        let missing = drive.on_sdo(
+            SdoRequest::Upload { address: ObjectAddress { index: 0x1A01, sub: 7 } },
+            0.0,
+            &mut VecDeque::new(),
+        );
         assert!(matches!(missing, SdoResponse::Abort { code: abort::SUB_INDEX_DOES_NOT_EXIST, .. }), "{missing:?}");
     }
 }

@@ -367,9 +367,9 @@ impl Emulator {
     fn handle_robot(&mut self, message: RobotMessage, now: Duration) {
         match message {
             RobotMessage::Nmt(nmt) => {
-                for drive in &mut self.drives {
+                for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
                     if nmt.target.includes(drive.node()) {
-                        drive.on_nmt(nmt.command);
+                        drive.on_nmt(nmt.command, self.plant.wheel(wheel).speed_rad_s, &mut self.robot_out);
                     }
                 }
                 for node in self.force_nodes.iter_mut().chain(std::iter::once(&mut self.pose_node)) {
@@ -397,7 +397,9 @@ impl Emulator {
             RobotMessage::SdoRequest { server, request } => {
                 let response: Option<SdoResponse> =
                     if let Some(i) = Wheel::ALL.iter().position(|w| w.drive_node() == server) {
-                        self.drives[i].nmt_state().sdo_allowed().then(|| self.drives[i].on_sdo(request))
+                        let actual = self.plant.wheel(Wheel::ALL[i]).speed_rad_s;
+                        let drive = &mut self.drives[i];
+                        drive.nmt_state().sdo_allowed().then(|| drive.on_sdo(request, actual, &mut self.robot_out))
                     } else {
                         self.force_nodes
                             .iter_mut()

@@ -24,6 +24,8 @@
 //! | | `frame_delay` | `delay_s` |
 //! | | `bus_off` | `node` (its frames stop) |
 //! | | `babbling_idiot` | `id`, `frames_per_cycle` |
+//! | | `foreign_frames` | `frame` (cansend's `ID#DATA`, e.g. `"000#8000"`: another master's NMT enter pre-operational), optional `frames_per_cycle` (absent: sent once at `start_s`) |
+//! | | `random_frames` | `frames_per_cycle` (identifiers, lengths and data drawn from the seed) |
 //! | processes | `process_crash` | `program` (`controller` or `drive_emulator`: killed outright) |
 //!
 //! Plant events become the physical plant's friction and adhesion timelines (or the kinematic
@@ -68,7 +70,28 @@ pub enum FaultKind {
     FrameCorruption,
     BusOff,
     BabblingIdiot,
+    ForeignFrames,
+    RandomFrames,
     ProcessCrash,
+}
+
+/// A frame as cansend takes it (`ID#DATA`), for `foreign_frames`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(try_from = "String", into = "String")]
+pub struct FrameText(pub cmor_protocol::Frame);
+
+impl TryFrom<String> for FrameText {
+    type Error = cmor_protocol::FrameError;
+
+    fn try_from(text: String) -> Result<Self, Self::Error> {
+        text.parse().map(Self)
+    }
+}
+
+impl From<FrameText> for String {
+    fn from(frame: FrameText) -> Self {
+        frame.0.to_string()
+    }
 }
 
 /// A program of the loop, for `process_crash`.
@@ -107,6 +130,8 @@ impl FaultKind {
             Self::FrameCorruption => "frame_corruption",
             Self::BusOff => "bus_off",
             Self::BabblingIdiot => "babbling_idiot",
+            Self::ForeignFrames => "foreign_frames",
+            Self::RandomFrames => "random_frames",
             Self::ProcessCrash => "process_crash",
         }
     }
@@ -131,6 +156,8 @@ impl FaultKind {
             Self::FrameDelay => (&["delay_s"], &[]),
             Self::BusOff => (&["node"], &[]),
             Self::BabblingIdiot => (&["id", "frames_per_cycle"], &[]),
+            Self::ForeignFrames => (&["frame"], &["frames_per_cycle"]),
+            Self::RandomFrames => (&["frames_per_cycle"], &[]),
             Self::ProcessCrash => (&["program"], &[]),
         }
     }
@@ -146,6 +173,8 @@ impl FaultKind {
                 | Self::FrameCorruption
                 | Self::BusOff
                 | Self::BabblingIdiot
+                | Self::ForeignFrames
+                | Self::RandomFrames
         )
     }
 
@@ -181,6 +210,7 @@ pub struct Fault {
     pub node: Option<u8>,
     pub id: Option<u16>,
     pub frames_per_cycle: Option<u32>,
+    pub frame: Option<FrameText>,
     pub program: Option<LoopProgram>,
     pub payload_kg: Option<f64>,
 }
@@ -196,7 +226,7 @@ pub struct FaultError {
 
 impl Fault {
     /// Every optional key and whether the event sets it.
-    fn present(&self) -> [(&'static str, bool); 21] {
+    fn present(&self) -> [(&'static str, bool); 22] {
         [
             ("ramp_s", self.ramp_s.is_some()),
             ("wheels", self.wheels.is_some()),
@@ -217,6 +247,7 @@ impl Fault {
             ("node", self.node.is_some()),
             ("id", self.id.is_some()),
             ("frames_per_cycle", self.frames_per_cycle.is_some()),
+            ("frame", self.frame.is_some()),
             ("program", self.program.is_some()),
             ("payload_kg", self.payload_kg.is_some()),
         ]
@@ -304,7 +335,8 @@ impl Fault {
     /// Two events contradict when they are of one kind, overlap in time and act on a common
     /// wheel (or, for slip, side; for the pose source, always).
     fn contradicts(&self, other: &Fault) -> bool {
-        if self.kind != other.kind {
+        // Frames of another node add up; they contradict nothing.
+        if self.kind != other.kind || matches!(self.kind, FaultKind::ForeignFrames | FaultKind::RandomFrames) {
             return false;
         }
         let ends = |f: &Fault| f.end_s.unwrap_or(f64::INFINITY) + f.ramp();
@@ -470,6 +502,7 @@ mod tests {
             node: None,
             id: None,
             frames_per_cycle: None,
+            frame: None,
             program: None,
             payload_kg: None,
         }

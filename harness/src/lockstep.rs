@@ -256,11 +256,11 @@ pub struct Lockstep {
     tapped: Option<Vec<TappedFrame>>,
     bus_load: BusLoad,
     /// The timeline's bus events, between the cores; frames they release come from `fault_port`.
-    bus_faults: Option<BusFaults>,
+    bus_faults: Option<BusFaults<(EndpointId, FrameSource)>>,
     /// `process_crash` events: from when which side falls silent.
     crashes: Vec<(Duration, Silence)>,
     fault_port: EndpointId,
-    faulted: Vec<cmor_protocol::Frame>,
+    faulted: Vec<(cmor_protocol::Frame, (EndpointId, FrameSource))>,
     /// `[bus] arbitration`: the robot bus carried a frame at a time, by priority.
     arbitrated: Option<ArbitratedBus>,
     period: Duration,
@@ -409,8 +409,9 @@ impl Lockstep {
     ) {
         let Some(faults) = self.bus_faults.as_mut() else { return };
         let mut passed = std::mem::take(&mut self.faulted);
-        faults.pass(frame, now, &mut passed);
-        for frame in passed.drain(..) {
+        faults.pass(frame, (port, source), now, &mut passed);
+        // Each frame still from its sender: a held-back frame reaches only the others.
+        for (frame, (port, source)) in passed.drain(..) {
             self.put_on_robot_bus(port, source, now, frame);
         }
         self.faulted = passed;
@@ -420,9 +421,9 @@ impl Lockstep {
     fn release_faulted(&mut self, now: Duration) {
         let Some(faults) = self.bus_faults.as_mut() else { return };
         let mut due = std::mem::take(&mut self.faulted);
-        faults.due(now, &mut due);
-        for frame in due.drain(..) {
-            self.put_on_robot_bus(self.fault_port, FrameSource::Injected, now, frame);
+        faults.due(now, (self.fault_port, FrameSource::Injected), &mut due);
+        for (frame, (port, source)) in due.drain(..) {
+            self.put_on_robot_bus(port, source, now, frame);
         }
         self.faulted = due;
     }

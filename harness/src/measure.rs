@@ -49,7 +49,7 @@ struct ReactionMeasure {
 }
 
 /// Below this true speed a stopped robot is at rest.
-const AT_REST_M_S: f64 = 0.005;
+const AT_REST_M_S: f64 = 0.001;
 
 impl ReactionMeasure {
     fn cycle(&mut self, now_s: f64, telemetry: &Telemetry, truth: &Truth) {
@@ -196,6 +196,7 @@ impl RunMeasure {
         metrics.guard_fraction = end.counters.guard_cycles as f64 / end.counters.tracking_cycles.max(1) as f64;
         metrics.saturated_cycles = end.counters.saturated_cycles;
         metrics.pose_fixes_rejected = end.counters.pose_fixes_rejected;
+        metrics.foreign_frames = end.counters.foreign_frames;
         metrics.peak_wheel_command_rad_s = self.peak_wheel_command_rad_s;
         metrics.peak_yaw_rate_command_rad_s = self.peak_yaw_rate_command_rad_s;
         metrics.diverged = self.diverged;

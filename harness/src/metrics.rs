@@ -42,14 +42,14 @@ pub struct Metrics {
     pub min_normal_load_n: Option<f64>,
     /// The fault timeline's first event, and the supervisor's first reaction after it: how
     /// long it took (detection latency), which state it went to, and, after a safe stop, the
-    /// path the robot travelled until at rest (true speed < 5 mm/s) and the most it slid
+    /// path the robot travelled until at rest (true speed < 1 mm/s) and the most it slid
     /// downhill from there.
     pub fault_start_s: Option<f64>,
     pub detection_s: Option<f64>,
     pub reaction: Option<String>,
     pub stop_distance_m: Option<f64>,
     pub slide_after_stop_m: Option<f64>,
-    /// From the first fault until the robot was at rest for good (true speed < 5 mm/s to the
+    /// From the first fault until the robot was at rest for good (true speed < 1 mm/s to the
     /// end of the run), whoever stopped it; none when it still moves at the end.
     pub at_rest_after_fault_s: Option<f64>,
     /// Every change of the supervisor's state, with its cause.
@@ -58,6 +58,9 @@ pub struct Metrics {
     pub bus_faults: Option<crate::bus_faults::BusFaultCounts>,
     /// Pose fixes the controller's estimator rejected (beyond its gate, or frozen).
     pub pose_fixes_rejected: u64,
+    /// Frames of another master the controller saw (NMT, SYNC, RPDO, SDO requests).
+    #[serde(default)]
+    pub foreign_frames: u64,
     pub stop_reason: Option<String>,
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,

@@ -10,6 +10,7 @@
 pub mod objects {
     pub const CONTROLWORD: u16 = 0x6040;
     pub const STATUSWORD: u16 = 0x6041;
+    pub const ABORT_CONNECTION_OPTION_CODE: u16 = 0x6007;
     pub const QUICK_STOP_OPTION_CODE: u16 = 0x605A;
     pub const MODES_OF_OPERATION: u16 = 0x6060;
     pub const MODES_OF_OPERATION_DISPLAY: u16 = 0x6061;
@@ -180,6 +181,43 @@ pub enum QuickStopOption {
     RampThenStay { quick_ramp: bool },
 }
 
+/// Abort connection option code (0x6007, CiA 402 §6.3.2): what a drive does when its
+/// connection to the master is lost while operation is enabled: the master's heartbeat
+/// expires, or NMT takes the node out of operational (where its RPDOs no longer arrive).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum AbortConnectionOption {
+    /// 0: no action: the drive keeps its last set-point.
+    #[default]
+    NoAction,
+    /// 1: fault signal (fault reaction, then fault).
+    Fault,
+    /// 2: disable voltage command.
+    DisableVoltage,
+    /// 3: quick stop command.
+    QuickStop,
+}
+
+impl AbortConnectionOption {
+    pub fn from_code(code: i16) -> Option<Self> {
+        Some(match code {
+            0 => Self::NoAction,
+            1 => Self::Fault,
+            2 => Self::DisableVoltage,
+            3 => Self::QuickStop,
+            _ => return None,
+        })
+    }
+
+    pub fn code(self) -> i16 {
+        match self {
+            Self::NoAction => 0,
+            Self::Fault => 1,
+            Self::DisableVoltage => 2,
+            Self::QuickStop => 3,
+        }
+    }
+}
+
 impl QuickStopOption {
     pub fn from_code(code: i16) -> Option<Self> {
         Some(match code {
@@ -267,6 +305,15 @@ mod tests {
 
     const STAY: QuickStopOption = QuickStopOption::RampThenStay { quick_ramp: true };
     const DISABLE: QuickStopOption = QuickStopOption::RampThenDisable { quick_ramp: true };
+
+    #[test]
+    fn abort_connection_option_codes_round_trip_and_reject_the_rest() {
+        for code in 0..=3 {
+            assert_eq!(AbortConnectionOption::from_code(code).map(AbortConnectionOption::code), Some(code));
+        }
+        assert_eq!(AbortConnectionOption::from_code(4), None);
+        assert_eq!(AbortConnectionOption::from_code(-1), None);
+    }
 
     #[test]
     fn statusword_codes_decode_to_their_state_for_every_state() {

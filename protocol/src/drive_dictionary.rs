@@ -35,6 +35,8 @@ pub fn drive_objects() -> Vec<Object> {
         var(objects::ERROR_CODE, "Error code", U16, Ro, false, Live),
         var(objects::CONTROLWORD, "Controlword", U16, Rww, true, Live),
         var(objects::STATUSWORD, "Statusword", U16, Ro, true, Live),
+        // Power-on value 0 (no action), as on drives whose factory setting relies on the master.
+        var(objects::ABORT_CONNECTION_OPTION_CODE, "Abort connection option code", I16, Rw, false, Value(0)),
         var(objects::QUICK_STOP_OPTION_CODE, "Quick stop option code", I16, Rw, false, Value(2)),
         var(objects::MODES_OF_OPERATION, "Modes of operation", I8, Rw, false, Value(0)),
         var(objects::MODES_OF_OPERATION_DISPLAY, "Modes of operation display", I8, Ro, false, Live),

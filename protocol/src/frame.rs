@@ -123,8 +123,47 @@ impl fmt::Display for Frame {
     }
 }
 
+/// cansend's and candump's compact form back: `181#0011223344`, `00001234#` (3 hex digits
+/// for a standard identifier, 8 for an extended one).
+impl std::str::FromStr for Frame {
+    type Err = FrameError;
+
+    fn from_str(text: &str) -> Result<Self, FrameError> {
+        let syntax = |reason: String| FrameError::Syntax { text: text.chars().take(40).collect(), reason };
+        let (id_hex, data_hex) = text.split_once('#').ok_or_else(|| syntax("no `#`".into()))?;
+        if data_hex.starts_with('#') {
+            return Err(syntax("CAN FD frames (`##`) are not supported".into()));
+        }
+        if data_hex.starts_with(['R', 'r']) {
+            return Err(syntax("remote frames are not supported".into()));
+        }
+        let hex = |digits: &str| digits.bytes().all(|b| b.is_ascii_hexdigit());
+        if !hex(id_hex) {
+            return Err(syntax(format!("identifier `{id_hex}` is not hex")));
+        }
+        let id = match id_hex.len() {
+            3 => CanId::standard(u16::from_str_radix(id_hex, 16).map_err(|e| syntax(e.to_string()))?)?,
+            8 => CanId::extended(u32::from_str_radix(id_hex, 16).map_err(|e| syntax(e.to_string()))?)?,
+            n => return Err(syntax(format!("identifier `{id_hex}` has {n} digits, not 3 or 8"))),
+        };
+        if !hex(data_hex) || data_hex.len() % 2 != 0 {
+            return Err(syntax(format!("data `{data_hex}` is not an even number of hex digits")));
+        }
+        if data_hex.len() > 2 * MAX_CLASSIC_DATA_LEN {
+            return Err(FrameError::PayloadTooLong { id, len: data_hex.len() / 2 });
+        }
+        let mut data = [0; MAX_CLASSIC_DATA_LEN];
+        for (i, byte) in data.iter_mut().take(data_hex.len() / 2).enumerate() {
+            *byte = u8::from_str_radix(&data_hex[2 * i..2 * i + 2], 16).map_err(|e| syntax(e.to_string()))?;
+        }
+        Self::new(id, &data[..data_hex.len() / 2])
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 pub enum FrameError {
+    #[error("`{text}` is not a frame `ID#DATA`: {reason}")]
+    Syntax { text: String, reason: String },
     #[error("CAN id 0x{id:X} does not fit in {bits} bits")]
     IdOutOfRange { id: u32, bits: u8 },
     #[error("frame {id}: payload of {len} bytes exceeds the classic CAN maximum of 8")]
@@ -144,6 +183,27 @@ mod tests {
     fn payload_over_eight_bytes_is_rejected() {
         let id = CanId::Standard(0x181);
         assert!(matches!(Frame::new(id, &[0; 9]), Err(FrameError::PayloadTooLong { len: 9, .. })));
+    }
+
+    #[test]
+    fn the_compact_form_parses_back_and_bad_text_says_why() {
+        for text in ["181#0011AB", "000#8000", "080#", "00001234#0102030405060708"] {
+            assert_eq!(text.parse::<Frame>().unwrap().to_string(), text);
+        }
+        for (text, why) in [
+            ("181", "no `#`"),
+            ("18#00", "2 digits"),
+            ("181#0", "even number"),
+            ("181#zz", "even number"),
+            ("+81#00", "not hex"),
+            ("181##00", "CAN FD"),
+            ("181#R", "remote"),
+        ] {
+            let error = text.parse::<Frame>().unwrap_err().to_string();
+            assert!(error.contains(why), "{text}: {error}");
+        }
+        assert!(matches!("181#000000000000000000".parse::<Frame>(), Err(FrameError::PayloadTooLong { len: 9, .. })));
+        assert!(matches!("800#".parse::<Frame>(), Err(FrameError::IdOutOfRange { .. })));
     }
 
     #[test]

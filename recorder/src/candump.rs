@@ -64,28 +64,7 @@ pub fn parse_line(line: &str) -> Result<(Duration, String, Frame), String> {
     if let Some(extra) = parts.next() {
         return Err(format!("unexpected `{extra}` after the frame"));
     }
-    let (id_hex, data_hex) = body.split_once('#').ok_or_else(|| format!("frame `{body}` has no `#`"))?;
-    if data_hex.starts_with('#') {
-        return Err("CAN FD frames (`##`) are not supported".into());
-    }
-    if data_hex.starts_with(['R', 'r']) {
-        return Err("remote frames are not supported".into());
-    }
-    let raw = u32::from_str_radix(id_hex, 16).map_err(|_| format!("identifier `{id_hex}` is not hex"))?;
-    let id = match id_hex.len() {
-        3 => CanId::standard(raw as u16),
-        8 => CanId::extended(raw),
-        n => return Err(format!("identifier `{id_hex}` has {n} digits, not 3 or 8")),
-    }
-    .map_err(|e| e.to_string())?;
-    if data_hex.len() % 2 != 0 {
-        return Err(format!("data `{data_hex}` has an odd number of hex digits"));
-    }
-    let data: Vec<u8> = (0..data_hex.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&data_hex[i..i + 2], 16).map_err(|_| format!("data `{data_hex}` is not hex")))
-        .collect::<Result<_, _>>()?;
-    let frame = Frame::new(id, &data).map_err(|e| e.to_string())?;
+    let frame: Frame = body.parse().map_err(|e: cmor_protocol::FrameError| e.to_string())?;
     Ok((Duration::new(whole, micros * 1000), interface, frame))
 }
 
@@ -175,7 +154,7 @@ mod tests {
             ("0.1 vcan0 123#", "not `(seconds.micros)`"),
             ("(0.1) vcan0 123#", "not 6 digits"),
             ("(0.000001) vcan0 1234#", "not 3 or 8"),
-            ("(0.000001) vcan0 123#ABC", "odd number"),
+            ("(0.000001) vcan0 123#ABC", "not an even number of hex digits"),
             ("(0.000001) vcan0 123#R", "remote"),
             ("(0.000001) vcan0 123##1", "CAN FD"),
             ("(0.000001) vcan0 800#", "11 bits"),

@@ -117,6 +117,11 @@ pub struct PhysicalPlant {
     longitudinal_contact_m_s: [f64; 4],
 }
 
+/// The smallest integration step the plant takes: parameters that need a finer one (a
+/// stiffness or a mass off by orders of magnitude) are refused rather than run at millions of
+/// substeps per control cycle.
+const MIN_STEP_S: f64 = 1e-6;
+
 impl PhysicalPlant {
     pub fn new(config: PhysicalPlantConfig, start: PlanePose) -> Result<Self, (String, String)> {
         if !((0.0..=180.0).contains(&config.tilt_deg)) {
@@ -186,6 +191,19 @@ impl PhysicalPlant {
         let (mass, inertia) = (plant.mass_kg, plant.yaw_inertia);
         plant.set_payload(lightest_payload_kg);
         plant.step_s = plant.stable_step_s();
+        if !(plant.step_s >= MIN_STEP_S) {
+            return Err((
+                "friction.bristle_stiffness_per_m".into(),
+                format!(
+                    "with bristle stiffness {} /m, damping {} s/m, velocity kp {} N·m·s/rad and {} kg the stiffest mode                      needs a step of {:.3e} s, below the {MIN_STEP_S:.0e} s the plant steps at most",
+                    plant.config.friction.bristle_stiffness_per_m,
+                    plant.config.friction.bristle_damping_s_per_m,
+                    plant.config.motor.velocity_kp_nm_s_rad,
+                    plant.mass_kg,
+                    plant.step_s
+                ),
+            ));
+        }
         (plant.mass_kg, plant.yaw_inertia) = (mass, inertia);
         plant.update_parameters(0.0);
         plant.update_normal_loads();
@@ -366,7 +384,8 @@ impl PhysicalPlant {
         let h = dt_s / substeps;
         // Non-finite demands (a corrupted command) are held at zero rather than poisoning the state.
         let demand = demand_rad_s.map(|d| if d.is_finite() { d } else { 0.0 });
-        for _ in 0..substeps as u32 {
+        // Bounded: `step_s` ≥ MIN_STEP_S and a step is one control cycle (≤ 0.1 s).
+        for _ in 0..substeps as u64 {
             self.substep(&demand, h);
         }
     }

@@ -70,16 +70,16 @@ fn forward(
         let received = from.receive(wait).with_context(|| format!("receiving on {}", from.interface()))?;
         let now = start.elapsed();
         if let Some(Received::Data(frame)) = received {
-            faults.pass(frame, now, &mut out);
+            faults.pass(frame, (), now, &mut out);
         }
         faults.released(now, &mut out);
-        for frame in out.drain(..) {
+        for (frame, ()) in out.drain(..) {
             to.send(&frame).with_context(|| format!("sending on {}", to.interface()))?;
         }
         if babbles && now >= next_cycle {
             next_cycle = now + period;
-            faults.babble(now, &mut out);
-            for frame in out.drain(..) {
+            faults.babble(now, (), &mut out);
+            for (frame, ()) in out.drain(..) {
                 to.send(&frame).with_context(|| format!("sending on {}", to.interface()))?;
                 from.send(&frame).with_context(|| format!("sending on {}", from.interface()))?;
             }
