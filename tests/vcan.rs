@@ -21,7 +21,7 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 13;
+const VCAN_TESTS: usize = 20;
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -519,4 +519,145 @@ fn a_scenarios_emulator_crash_kills_the_program_and_the_controller_stops_the_rob
     assert_eq!(recording.truncated, None);
     let logs = recording.decode::<cmor_recorder::topics::LogMessage>(cmor_recorder::topics::Topic::Log).unwrap();
     assert!(logs.iter().any(|(_, l)| l.message.contains("drive-emulator killed")), "{logs:?}");
+}
+
+/// The robot's true speed, from the emulator's ground truth on the test bus.
+fn true_speed_m_s(frame: &Frame, lateral: &mut f64) -> Option<f64> {
+    match TestMessage::decode(frame) {
+        Ok(TestMessage::TrueHeadingSpeed { speed_m_s, .. }) => Some(speed_m_s.hypot(*lateral)),
+        Ok(TestMessage::TrueMotion { lateral_speed_m_s, .. }) => {
+            *lateral = lateral_speed_m_s;
+            None
+        }
+        _ => None,
+    }
+}
+
+/// Below this true speed the robot is at rest: it must stay there for `REST_HELD`.
+const AT_REST_M_S: f64 = 0.001;
+const REST_HELD: Duration = Duration::from_millis(500);
+/// What an attack may take, over vcan in the one-CPU guest, from the attack to true rest.
+const ATTACK_TO_REST: Duration = Duration::from_millis(1500);
+
+/// Starts both programs, waits for the robot to move, runs `attack` (can-utils on vcan0),
+/// and measures from it until the true speed is below 1 mm/s for good. Returns that time and
+/// the controller's stderr (where it names the cause).
+fn attack(name: &str, attack: &[&[&str]]) -> (Duration, String) {
+    let robot = SocketCanPort::open("vcan0").unwrap();
+    let test = SocketCanPort::open("vcan1").unwrap();
+    let (mut emulator, mut controller) = start_programs(&test_dir(name));
+    // Read as written: a program blocked on a full stderr pipe would freeze the plant.
+    let drain = |child: &mut Child| {
+        let mut pipe = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            let mut text = String::new();
+            let _ = std::io::Read::read_to_string(&mut pipe, &mut text);
+            text
+        })
+    };
+    let (emulator_stderr, controller_stderr) = (drain(&mut emulator), drain(&mut controller));
+    wait_until_tracking(&robot);
+    let mut lateral = 0.0;
+    let moving =
+        watch(&test, Duration::from_secs(5), |frame| true_speed_m_s(frame, &mut lateral).is_some_and(|v| v > 0.5));
+    assert!(moving.is_some(), "{name}: the robot never drove at 0.5 m/s");
+    let attacked_at = Instant::now();
+    for command in attack {
+        let status = Command::new(command[0]).args(&command[1..]).status().unwrap();
+        assert!(status.success(), "{name}: {command:?}");
+    }
+    let mut rest_since: Option<Instant> = None;
+    let mut last_speeds = std::collections::VecDeque::new();
+    let held = watch(&test, Duration::from_secs(6), |frame| {
+        let Some(speed) = true_speed_m_s(frame, &mut lateral) else { return false };
+        last_speeds.push_back(speed);
+        if last_speeds.len() > 5 {
+            last_speeds.pop_front();
+        }
+        if speed >= AT_REST_M_S {
+            rest_since = None;
+            return false;
+        }
+        let since = *rest_since.get_or_insert_with(Instant::now);
+        since.elapsed() >= REST_HELD
+    });
+    let stop = |mut child: Child, stderr: std::thread::JoinHandle<String>| {
+        let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
+        child.wait().unwrap();
+        stderr.join().unwrap()
+    };
+    let controller_stderr = stop(controller, controller_stderr);
+    let emulator_stderr = stop(emulator, emulator_stderr);
+    assert!(
+        held.is_some(),
+        "{name}: the true speed never stayed below 1 mm/s (last: {last_speeds:?} m/s)\ncontroller:\n{controller_stderr}\nemulator:\n{emulator_stderr}"
+    );
+    let to_rest = rest_since.unwrap() - attacked_at;
+    println!("{name}: true speed below 1 mm/s {:.0} ms after the attack", to_rest.as_secs_f64() * 1e3);
+    (to_rest, controller_stderr)
+}
+
+fn assert_stopped_for(name: &str, (to_rest, stderr): (Duration, String), cause: &str) {
+    assert!(to_rest <= ATTACK_TO_REST, "{name}: at rest only {to_rest:?} after the attack");
+    let ended = stderr.lines().find(|l| l.starts_with("controller: ended in")).unwrap_or_default();
+    assert!(ended.contains("safe stop") && ended.contains(cause), "{name}: `{ended}`\n{stderr}");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn a_rogue_nmt_pre_operational_stops_the_robot_and_is_named() {
+    let outcome = attack("rogue-pre-operational", &[&["cansend", "vcan0", "000#8000"]]);
+    assert_stopped_for("000#8000", outcome, "another master on the bus: NMT command (0x000)");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn a_rogue_nmt_stop_of_one_drive_stops_the_robot_and_is_named() {
+    let outcome = attack("rogue-stop", &[&["cansend", "vcan0", "000#0201"]]);
+    assert_stopped_for("000#0201", outcome, "NMT command");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn a_rogue_nmt_reset_of_every_node_stops_the_robot_and_is_named() {
+    let outcome = attack("rogue-reset", &[&["cansend", "vcan0", "000#8100"]]);
+    assert_stopped_for("000#8100", outcome, "NMT command");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn a_sync_storm_stops_the_robot_and_is_named() {
+    let outcome = attack("sync-storm", &[&["cangen", "vcan0", "-I", "080", "-L", "0", "-g", "1", "-n", "300"]]);
+    assert_stopped_for("SYNC storm", outcome, "SYNC (0x080)");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn a_random_flood_stops_the_robot() {
+    // Random standard identifiers, lengths and data; whatever they hit, the robot stops.
+    let outcome = attack("random-flood", &[&["cangen", "vcan0", "-g", "1", "-n", "500"]]);
+    let (to_rest, stderr) = &outcome;
+    assert!(*to_rest <= ATTACK_TO_REST + Duration::from_millis(500), "at rest {to_rest:?} after the flood");
+    assert!(stderr.contains("controller: ended in safe stop"), "{stderr}");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn a_forged_emcy_stops_the_robot_and_is_named() {
+    let outcome = attack("forged-emcy", &[&["cansend", "vcan0", "081#1023010000000000"]]);
+    assert_stopped_for("forged EMCY", outcome, "drive 0x01 emergency 0x2310");
+}
+
+#[test]
+#[ignore = "needs vcan0, vcan1 and can-utils"]
+fn sdo_garbage_and_a_write_to_the_heartbeat_consumer_stop_the_robot_and_are_named() {
+    // Garbage to drive 0x01 (logged, counted), then 0x1016:1 = 0: it would leave the drive
+    // blind to a controller crash, so it is a safe stop.
+    let outcome = attack(
+        "sdo-attack",
+        &[&["cansend", "vcan0", "601#DEADBEEF01020304"], &["cansend", "vcan0", "601#2316100100000000"]],
+    );
+    let stderr = outcome.1.clone();
+    assert!(stderr.contains("frame of another master") && stderr.contains("SDO request"), "{stderr}");
+    assert_stopped_for("SDO write 0x1016:1", outcome, "SDO write to a configured object (0x601)");
 }

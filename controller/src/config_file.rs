@@ -38,7 +38,38 @@ pub struct ControllerFile {
     pub supervisor: SupervisorConfig,
 }
 
+/// Why a configuration file cannot be used, with the file and, where known, line and key.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerFileError {
+    #[error(transparent)]
+    File(#[from] crate::config_text::TextFileError),
+    #[error("{}: {message}", path.display())]
+    Syntax { path: std::path::PathBuf, message: String },
+    #[error("{}:{}: {key}: {reason}", path.display(), line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
+    Invalid { path: std::path::PathBuf, line: Option<usize>, key: String, reason: String },
+}
+
 impl ControllerFile {
+    /// Read, parse and check a configuration file (`controller --config`): every number in its
+    /// range (see `numeric_ranges`), then the configuration's own rules.
+    pub fn load(path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
+        let text = crate::config_text::read(path)?;
+        crate::numeric_ranges::check_numbers(&text).map_err(|e| ControllerFileError::Invalid {
+            path: path.to_path_buf(),
+            line: Some(e.line),
+            key: e.key,
+            reason: e.reason,
+        })?;
+        let file: Self = toml::from_str(&text)
+            .map_err(|e| ControllerFileError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
+        file.config().map_err(|e| ControllerFileError::Invalid {
+            path: path.to_path_buf(),
+            line: crate::config_text::line_of_key(&text, &e.key),
+            key: e.key,
+            reason: e.reason,
+        })
+    }
+
     /// The configuration this file describes, checked.
     pub fn config(&self) -> Result<ControllerConfig, ControllerConfigError> {
         if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {

@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod config_file;
+pub mod config_text;
 mod controller;
 pub mod estimator;
 pub mod laws;

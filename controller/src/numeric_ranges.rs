@@ -30,11 +30,13 @@
 //! The tighter rules of each setting (a radius the robot can turn, a period the bus carries)
 //! are checked where the setting is used; this is the floor under them.
 
-/// A number out of its range: the dotted key (`faults[0].start_s`) and why.
+/// A number out of its range: the dotted key (`faults[0].start_s`), its line, and why.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{key}: {reason}")]
 pub struct RangeError {
     pub key: String,
+    /// 1-based line of the value in the text.
+    pub line: usize,
     pub reason: String,
 }
 
@@ -102,61 +104,98 @@ fn range_for(name: &str) -> Range {
     found
 }
 
-fn check(key: &str, name: &str, value: f64) -> Result<(), RangeError> {
+fn in_range(name: &str, value: f64) -> Result<(), String> {
     let r = range_for(name);
     let above_min = if r.min_exclusive { value > r.min } else { value >= r.min };
     if value.is_finite() && above_min && value <= r.max {
         return Ok(());
     }
     let open = if r.min_exclusive { "(" } else { "[" };
-    Err(RangeError {
-        key: key.to_string(),
-        reason: format!("{value} is not {} in {open}{}, {}]", r.what, r.min, r.max),
-    })
+    Err(format!("{} is not {} in {open}{}, {}]", compact(value), r.what, compact(r.min), compact(r.max)))
 }
 
-/// Check every number of a parsed file (tables, arrays of tables, arrays of numbers), skipping
-/// the top-level tables in `skip` (a sweep's lists, checked once expanded).
-pub fn check_numbers(table: &toml::Table, skip: &[&str]) -> Result<(), RangeError> {
-    for (name, value) in table {
-        if !skip.contains(&name.as_str()) {
-            check_value(name, name, value)?;
-        }
+/// A number as a reader takes it in: 1e308, not three hundred digits.
+fn compact(value: f64) -> String {
+    if value != 0.0 && value.is_finite() && !(1e-3..1e7).contains(&value.abs()) {
+        format!("{value:e}")
+    } else {
+        value.to_string()
     }
-    Ok(())
 }
 
-fn check_value(key: &str, name: &str, value: &toml::Value) -> Result<(), RangeError> {
-    match value {
-        toml::Value::Float(number) => check(key, name, *number),
-        // Integers are range-checked by their type on parsing; the unit's bound applies too.
-        toml::Value::Integer(number) => match name {
-            "seed" | "seed_from" | "id" | "node" | "error_code" => Ok(()),
-            _ => check(key, name, *number as f64),
-        },
-        toml::Value::Table(table) => {
-            for (inner, value) in table {
-                check_value(&format!("{key}.{inner}"), inner, value)?;
-            }
-            Ok(())
+/// The 1-based line and column of a byte offset.
+pub fn line_and_column(text: &str, offset: usize) -> (usize, usize) {
+    let before = text.get(..offset.min(text.len())).unwrap_or(text);
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, column)
+}
+
+/// Check every number of a TOML text (tables, arrays of tables, arrays of numbers). The lists
+/// of `[sweep]` and the pairs of `[monte_carlo.ranges]` are keyed by a dotted key
+/// (`"trajectory.radius_m"`): their numbers are checked against that key's unit. Text that
+/// does not parse passes: the deserializer reports it.
+pub fn check_numbers(text: &str) -> Result<(), RangeError> {
+    let Ok(document) = toml::de::DeTable::parse(text) else { return Ok(()) };
+    // The first bad number in the file is the one reported.
+    let mut first: Option<(usize, RangeError)> = None;
+    let mut fail = |key: String, span: std::ops::Range<usize>, reason: String| {
+        if first.as_ref().is_none_or(|(at, _)| span.start < *at) {
+            let line = line_and_column(text, span.start).0;
+            first = Some((span.start, RangeError { key, line, reason }));
         }
-        toml::Value::Array(items) => {
-            for (i, item) in items.iter().enumerate() {
-                check_value(&format!("{key}[{i}]"), name, item)?;
-            }
-            Ok(())
-        }
-        toml::Value::String(_) | toml::Value::Boolean(_) | toml::Value::Datetime(_) => Ok(()),
+    };
+    let mut pending: Vec<(String, String, &toml::Spanned<toml::de::DeValue<'_>>)> = Vec::new();
+    for (name, value) in document.get_ref().iter() {
+        let name = name.get_ref().to_string();
+        pending.push((name.clone(), name, value));
     }
+    while let Some((key, name, value)) = pending.pop() {
+        match value.get_ref() {
+            toml::de::DeValue::Float(number) => {
+                let parsed = number.as_str().replace('_', "").parse::<f64>().unwrap_or(f64::NAN);
+                if let Err(reason) = in_range(&name, parsed) {
+                    fail(key, value.span(), reason);
+                }
+            }
+            toml::de::DeValue::Integer(number) => {
+                if matches!(name.as_str(), "seed" | "seed_from" | "id" | "node" | "error_code") {
+                    continue;
+                }
+                let digits = number.as_str().replace('_', "");
+                let parsed = i128::from_str_radix(&digits, number.radix()).map_or(f64::INFINITY, |n| n as f64);
+                if let Err(reason) = in_range(&name, parsed) {
+                    fail(key, value.span(), reason);
+                }
+            }
+            toml::de::DeValue::Table(table) => {
+                let dotted_keys = key == "sweep" || key == "monte_carlo.ranges";
+                for (inner, item) in table.iter() {
+                    let inner = inner.get_ref().to_string();
+                    // `"plant.friction.changes[0].at_s"`: the unit is the last segment's.
+                    let inner_name = if dotted_keys {
+                        inner.rsplit('.').next().unwrap_or(&inner).split('[').next().unwrap_or("").to_string()
+                    } else {
+                        inner.clone()
+                    };
+                    let inner_key = if dotted_keys { format!("{key}.\"{inner}\"") } else { format!("{key}.{inner}") };
+                    pending.push((inner_key, inner_name, item));
+                }
+            }
+            toml::de::DeValue::Array(items) => {
+                for (i, item) in items.iter().enumerate() {
+                    pending.push((format!("{key}[{i}]"), name.clone(), item));
+                }
+            }
+            toml::de::DeValue::String(_) | toml::de::DeValue::Boolean(_) | toml::de::DeValue::Datetime(_) => {}
+        }
+    }
+    first.map_or(Ok(()), |(_, error)| Err(error))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn checked(text: &str) -> Result<(), RangeError> {
-        check_numbers(&toml::from_str(text).unwrap(), &["sweep"])
-    }
 
     #[test]
     fn nan_and_infinity_are_refused_wherever_they_stand() {
@@ -166,35 +205,43 @@ mod tests {
             "[[faults]]\nkind = \"x\"\nstart_s = -inf",
             "[controller.paper]\nk1 = nan",
         ] {
-            let error = checked(text).unwrap_err();
+            let error = check_numbers(text).unwrap_err();
             assert!(error.reason.contains("is not"), "{text}: {error}");
         }
-        assert_eq!(checked("[limits]\nmax_wheel_speed_rad_s = nan").unwrap_err().key, "limits.max_wheel_speed_rad_s");
-        assert_eq!(
-            checked("[[faults]]\nstart_s = 1.0\n[[faults]]\nstart_s = nan").unwrap_err().key,
-            "faults[1].start_s"
-        );
+        let error = check_numbers("[limits]\nmax_wheel_speed_rad_s = nan").unwrap_err();
+        assert_eq!((error.key.as_str(), error.line), ("limits.max_wheel_speed_rad_s", 2));
+        let error = check_numbers("[[faults]]\nstart_s = 1.0\n[[faults]]\nstart_s = nan").unwrap_err();
+        assert_eq!((error.key.as_str(), error.line), ("faults[1].start_s", 4));
     }
 
     #[test]
     fn units_bound_durations_rates_and_masses() {
-        assert!(checked("[pose_sensor]\nlatency_s = 1e308").is_err());
-        assert!(checked("[pose_sensor]\nrate_hz = 1e308").is_err());
-        assert!(checked("[pose_sensor]\nrate_hz = 0.0").is_err(), "a rate > 0");
-        assert!(checked("[plant.body]\nmass_kg = 1e12").is_err());
-        assert!(checked("[plant.body]\nmass_kg = -70.0").is_err());
-        assert!(checked("duration_s = -1.0").is_err());
-        assert!(checked("[monte_carlo]\nruns = 4294967295").is_err());
-        assert!(checked("[limits]\nmax_speed_m_s = -1.0").is_err(), "a limit ≥ 0");
-        assert!(checked("[pose_sensor]\nposition_noise_m = -0.1").is_err());
-        assert!(checked("[start_offset]\nx_m = -0.1\nheading_rad = -0.5").is_ok(), "offsets may be negative");
-        let error = checked("[plant]\ntilt_deg = 200.0").unwrap_err();
+        for bad in [
+            "[pose_sensor]\nlatency_s = 1e308",
+            "[pose_sensor]\nrate_hz = 1e308",
+            "[pose_sensor]\nrate_hz = 0.0",
+            "[plant.body]\nmass_kg = 1e12",
+            "[plant.body]\nmass_kg = -70.0",
+            "duration_s = -1.0",
+            "[monte_carlo]\nruns = 4294967295",
+            "[monte_carlo]\nruns = 0x7fff_ffff_ffff",
+            "[limits]\nmax_speed_m_s = -1.0",
+            "[pose_sensor]\nposition_noise_m = -0.1",
+        ] {
+            assert!(check_numbers(bad).is_err(), "{bad}");
+        }
+        assert!(check_numbers("[start_offset]\nx_m = -0.1\nheading_rad = -0.5").is_ok(), "offsets may be negative");
+        let error = check_numbers("[plant]\ntilt_deg = 200.0").unwrap_err();
         assert_eq!(error.to_string(), "plant.tilt_deg: 200 is not a tilt in [0, 180]");
     }
 
     #[test]
-    fn the_sweep_is_left_to_its_variants() {
-        assert!(checked("[sweep]\n\"plant.tilt_deg\" = [nan]").is_ok());
+    fn swept_and_drawn_values_are_checked_against_their_keys_unit() {
+        let error = check_numbers("[sweep]\n\"plant.tilt_deg\" = [90.0, 181.0]").unwrap_err();
+        assert_eq!((error.key.as_str(), error.line), ("sweep.\"plant.tilt_deg\"[1]", 2));
+        let error =
+            check_numbers("[monte_carlo]\nruns = 2\nranges = { \"faults[0].start_s\" = [-1.0, 4.0] }").unwrap_err();
+        assert_eq!(error.key, "monte_carlo.ranges.\"faults[0].start_s\"[0]");
     }
 
     #[test]
@@ -204,5 +251,10 @@ mod tests {
         assert_eq!(range_for("bristle_damping_s_per_m").what, "a damping");
         assert_eq!(range_for("duration_s").what, "a time");
         assert_eq!(range_for("k1").what, "a number");
+    }
+
+    #[test]
+    fn lines_and_columns_count_characters() {
+        assert_eq!(line_and_column("a\nbé = x", 6), (2, 4));
     }
 }

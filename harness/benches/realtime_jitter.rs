@@ -48,7 +48,7 @@ fn cores(period: Duration) -> (ControllerCore, EmulatorCore) {
         ..EmulatorConfig::default()
     })
     .expect("bench emulator");
-    (ControllerCore(Controller::new(config).expect("controller")), EmulatorCore(emulator))
+    (ControllerCore(Controller::new(config).expect("controller")), EmulatorCore(emulator, Default::default()))
 }
 
 /// Both cores for `RUN`, on the given buses: (controller, emulator, controller tracking?).

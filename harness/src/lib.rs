@@ -6,6 +6,8 @@ pub mod assertions;
 pub mod bus_faults;
 pub mod bus_load;
 pub mod campaign;
+pub mod files;
+pub mod interrupt;
 pub mod lockstep;
 pub mod log_capture;
 pub mod measure;

@@ -7,7 +7,7 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use cmor_controller::LawKind;
 use std::io::IsTerminal as _;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::process_run::{self, Buses};
@@ -16,11 +16,10 @@ use cmor_harness::scenario::{self, ScenarioVariant};
 use cmor_harness::{campaign, paper_table, realtime_run, replay, report, report_html};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
-/// Set by SIGINT/SIGTERM: the current run ends at its next cycle, its files are finished.
-static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
-
 /// Exit status of a run ended by a signal, as a shell reports SIGINT.
 const EXIT_INTERRUPTED: u8 = 130;
+/// Exit status of a replay whose recording is cut short or damaged (and matched as far as it went).
+const EXIT_INCOMPLETE: u8 = 3;
 
 #[derive(Debug, Parser)]
 #[command(name = "harness", version, about = "Hardware-in-the-loop harness for the CMo-R climbing robot")]
@@ -160,13 +159,14 @@ fn main() -> ExitCode {
             .init();
     }
     let cli = Cli::parse();
-    if let Err(error) = ctrlc::set_handler(|| STOP_REQUESTED.store(true, Ordering::SeqCst)) {
+    if let Err(error) = cmor_harness::interrupt::install() {
         tracing::warn!("no SIGINT/SIGTERM handler ({error}): a signal will end runs without finishing their files");
     }
     match run(cli) {
-        Ok(_) if STOP_REQUESTED.load(Ordering::SeqCst) => ExitCode::from(EXIT_INTERRUPTED),
-        Ok(true) => ExitCode::SUCCESS,
-        Ok(false) => ExitCode::from(1),
+        Ok(_) if cmor_harness::interrupt::requested() => ExitCode::from(EXIT_INTERRUPTED),
+        Ok(Verdict::Passed) => ExitCode::SUCCESS,
+        Ok(Verdict::Failed) => ExitCode::from(1),
+        Ok(Verdict::Incomplete) => ExitCode::from(EXIT_INCOMPLETE),
         Err(error) => {
             eprintln!("error: {error:#}");
             ExitCode::from(2)
@@ -174,8 +174,24 @@ fn main() -> ExitCode {
     }
 }
 
-/// `Ok(all passed)`; `Err` for bad input or a failure to write results.
-fn run(cli: Cli) -> anyhow::Result<bool> {
+/// How a command ended, when it ran to its end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Verdict {
+    Passed,
+    /// An assertion failed, or a replay diverged.
+    Failed,
+    /// A replay of a cut-short or damaged recording that matched as far as it went.
+    Incomplete,
+}
+
+impl From<bool> for Verdict {
+    fn from(passed: bool) -> Self {
+        if passed { Self::Passed } else { Self::Failed }
+    }
+}
+
+/// How it ended; `Err` for bad input or a failure to write results.
+fn run(cli: Cli) -> anyhow::Result<Verdict> {
     match cli.command {
         Commands::Run { files, law, out, no_record, realtime, bus, test_bus, emulator_bus } => {
             let mode = match (realtime, bus) {
@@ -187,11 +203,22 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             for file in &files {
                 variants.extend(scenario::load(file)?);
             }
+            let mut names = std::collections::BTreeMap::new();
+            for variant in &variants {
+                if let Some(first) = names.insert(variant.name.clone(), variant.source.clone()) {
+                    bail!(
+                        "{} and {} both name a run `{}`: their results would overwrite one folder",
+                        first.display(),
+                        variant.source.display(),
+                        variant.name
+                    );
+                }
+            }
             let progress = progress_bar(variants.len());
             let mut failed = 0;
             let mut done = 0;
             for variant in &variants {
-                if STOP_REQUESTED.load(Ordering::SeqCst) {
+                if cmor_harness::interrupt::requested() {
                     break;
                 }
                 let variant = match law {
@@ -209,7 +236,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let skipped = variants.len() - done;
             let skipped = if skipped > 0 { format!(", {skipped} not run (interrupted)") } else { String::new() };
             emit(&format!("scenarios: {} passed, {} failed{skipped}\n", done - failed, failed))?;
-            Ok(failed == 0)
+            Ok((failed == 0).into())
         }
         Commands::Compare { file, controllers, out, no_record } => {
             if controllers.is_empty() {
@@ -222,7 +249,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 let mut outcomes = Vec::new();
                 let mut run_dirs = Vec::new();
                 for law in &controllers {
-                    if STOP_REQUESTED.load(Ordering::SeqCst) {
+                    if cmor_harness::interrupt::requested() {
                         break;
                     }
                     let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
@@ -242,7 +269,7 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
                 progress.suspend(|| emit(&format!("{}\n{notes}", report::compare_table(&variant.name, &outcomes))))?;
             }
             progress.finish_and_clear();
-            Ok(all_passed)
+            Ok(all_passed.into())
         }
         Commands::Table6 { files, controllers, out, record, jobs } => {
             if controllers.is_empty() {
@@ -273,10 +300,10 @@ fn run(cli: Cli) -> anyhow::Result<bool> {
             let text = table.markdown();
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let md = out.join("table6.md");
-            std::fs::write(&md, &text).with_context(|| format!("writing {}", md.display()))?;
+            cmor_harness::files::write_whole(&md, &text).with_context(|| format!("writing {}", md.display()))?;
             let json = out.join("table6.json");
             let body = serde_json::json!({ "table": table, "runs": table_runs });
-            std::fs::write(&json, serde_json::to_string_pretty(&body)?)
+            cmor_harness::files::write_whole(&json, serde_json::to_string_pretty(&body)?)
                 .with_context(|| format!("writing {}", json.display()))?;
             let failed = table_runs.iter().filter(|r| !r.passed).count();
             emit(&format!(
@@ -286,7 +313,7 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
                 md.display(),
                 json.display()
             ))?;
-            Ok(failed == 0)
+            Ok((failed == 0).into())
         }
         Commands::Campaign { merge: Some(CampaignCommand::Merge { shares, out }), .. } => {
             let mut read = Vec::new();
@@ -315,13 +342,17 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
             let dir = run_folder(&run);
             let page = report_html::write_report(&dir)?;
             emit(&format!("{}\n", page.display()))?;
-            Ok(true)
+            Ok(Verdict::Passed)
         }
         Commands::Replay { run, law } => {
             let dir = run_folder(&run);
             let result = replay::replay(&dir.join(recording::MCAP_FILE), law)?;
             emit(&result.to_string())?;
-            Ok(result.identical())
+            Ok(match result.verdict() {
+                replay::ReplayVerdict::Identical => Verdict::Passed,
+                replay::ReplayVerdict::Diverged { .. } => Verdict::Failed,
+                replay::ReplayVerdict::Incomplete { .. } => Verdict::Incomplete,
+            })
         }
     }
 }
@@ -343,7 +374,7 @@ fn run_in_parallel<T: Send>(
                     let mut done = Vec::new();
                     loop {
                         let i = next.fetch_add(1, Ordering::SeqCst);
-                        if i >= runs.len() || STOP_REQUESTED.load(Ordering::SeqCst) {
+                        if i >= runs.len() || cmor_harness::interrupt::requested() {
                             return Ok(done);
                         }
                         let variant = &runs[i];
@@ -367,15 +398,16 @@ fn run_in_parallel<T: Send>(
 }
 
 /// Print a campaign's table and write its campaign.json; `Ok(no failures)`.
-fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::Result<bool> {
+fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::Result<Verdict> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let path = out.join("campaign.json");
-    std::fs::write(&path, serde_json::to_string_pretty(summary)? + "\n")
+    cmor_harness::files::write_whole(&path, serde_json::to_string_pretty(summary)? + "\n")
         .with_context(|| format!("writing {}", path.display()))?;
     let table = out.join("campaign.md");
-    std::fs::write(&table, summary.table()).with_context(|| format!("writing {}", table.display()))?;
+    cmor_harness::files::write_whole(&table, summary.table())
+        .with_context(|| format!("writing {}", table.display()))?;
     let page = out.join("campaign.html");
-    std::fs::write(&page, summary.html()).with_context(|| format!("writing {}", page.display()))?;
+    cmor_harness::files::write_whole(&page, summary.html()).with_context(|| format!("writing {}", page.display()))?;
     let failed = summary.failed();
     let p = summary.partition;
     emit(&format!(
@@ -390,7 +422,7 @@ fn finish_campaign(summary: &campaign::CampaignSummary, out: &Path) -> anyhow::R
         path.display(),
         page.display()
     ))?;
-    Ok(failed == 0)
+    Ok((failed == 0).into())
 }
 
 fn default_jobs(jobs: Option<usize>) -> usize {
@@ -437,14 +469,18 @@ fn run_variant(
 ) -> anyhow::Result<(RunOutcome, String)> {
     let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let options = LockstepOptions { stop: Some(&STOP_REQUESTED), ..LockstepOptions::default() };
+    let options = LockstepOptions { stop: Some(&cmor_harness::interrupt::STOP), ..LockstepOptions::default() };
     let mut recorder = if record {
         let mode_name = match mode {
             Mode::Lockstep => "lockstep",
             Mode::RealTime => "realtime",
             Mode::Programs(_) => "programs over SocketCAN",
         };
-        Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &RecordingOptions::default())?)
+        let options = match mode {
+            Mode::Lockstep => RecordingOptions::default(),
+            Mode::RealTime | Mode::Programs(_) => RecordingOptions::real_time(),
+        };
+        Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &options)?)
     } else {
         None
     };
@@ -494,5 +530,5 @@ fn run_dir(out: &Path, scenario: &str, law: &str) -> PathBuf {
 
 fn write_json(path: &Path, outcome: &RunOutcome) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(outcome).context("serialising results")?;
-    std::fs::write(path, json + "\n").with_context(|| format!("writing {}", path.display()))
+    cmor_harness::files::write_whole(path, json + "\n").with_context(|| format!("writing {}", path.display()))
 }

@@ -10,6 +10,7 @@
 //! the same run clock, so reference and truth are lined up as in the in-process real-time runner. A frame's sender is told by its identifier (the controller sends NMT,
 //! SYNC, RPDOs, SDO requests and its own heartbeat; the nodes the rest).
 
+use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -138,21 +139,85 @@ fn tap(
 }
 
 fn write(path: &Path, text: &str) -> Result<(), ProcessRunError> {
-    std::fs::write(path, text).map_err(|source| ProcessRunError::Io { path: path.to_path_buf(), source })
+    crate::files::write_whole(path, text).map_err(|source| ProcessRunError::Io { path: path.to_path_buf(), source })
 }
 
 /// The tail of a program's stderr kept for error messages, and how much of it.
 const STDERR_KEPT_BYTES: usize = 16 * 1024;
 
-/// A child program whose stderr is read as it is written (a full pipe would stall it) and its
-/// tail kept.
+/// How long a program left behind on an error path gets after SIGTERM before SIGKILL.
+const DROP_GRACE: Duration = Duration::from_secs(2);
+
+/// A child program, owned: its stderr is read as it is written (a full pipe would stall it)
+/// and its tail kept; whichever way the run ends, it is stopped (SIGTERM, then SIGKILL after a
+/// grace period) and reaped, and its readers joined.
 struct Program {
     name: &'static str,
     child: Child,
     stderr: Arc<std::sync::Mutex<Vec<u8>>>,
+    /// The threads reading its stdout and stderr; they end when it exits.
+    readers: Vec<std::thread::JoinHandle<()>>,
+    status: Option<std::process::ExitStatus>,
+}
+
+impl Drop for Program {
+    fn drop(&mut self) {
+        if self.status.is_none() {
+            let _ = self.stop(DROP_GRACE);
+        }
+    }
 }
 
 impl Program {
+    fn io_error(&self, source: std::io::Error) -> ProcessRunError {
+        ProcessRunError::Io { path: PathBuf::from(self.name), source }
+    }
+
+    /// SIGTERM, up to `grace` for it to exit, then SIGKILL; reaped either way, its readers
+    /// joined (its pipes close when it exits).
+    fn stop(&mut self, grace: Duration) -> Result<std::process::ExitStatus, ProcessRunError> {
+        if let Some(status) = self.status {
+            return Ok(status);
+        }
+        let pid = nix::unistd::Pid::from_raw(self.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM);
+        let deadline = std::time::Instant::now() + grace;
+        let status = loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => break status,
+                Ok(None) if std::time::Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
+                _ => {
+                    let _ = self.child.kill();
+                    break self.child.wait().map_err(|e| self.io_error(e))?;
+                }
+            }
+        };
+        self.reaped(status);
+        Ok(status)
+    }
+
+    /// SIGKILL (a crash), reaped at once.
+    fn kill(&mut self) -> Result<std::process::ExitStatus, ProcessRunError> {
+        let _ = self.child.kill();
+        let status = self.child.wait().map_err(|e| self.io_error(e))?;
+        self.reaped(status);
+        Ok(status)
+    }
+
+    /// It exited by itself: reaped, readers joined; `None` while it runs.
+    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        let status = self.child.try_wait().ok().flatten()?;
+        self.reaped(status);
+        Some(status)
+    }
+
+    fn reaped(&mut self, status: std::process::ExitStatus) {
+        self.status = Some(status);
+        for reader in self.readers.drain(..) {
+            let _ = reader.join();
+        }
+    }
+
     fn stderr_tail(&self) -> String {
         let kept = self.stderr.lock().map(|bytes| bytes.clone()).unwrap_or_default();
         String::from_utf8_lossy(&kept).into_owned()
@@ -163,7 +228,7 @@ impl Program {
     }
 }
 
-fn spawn(program: &'static str, args: &[&str]) -> Result<Program, ProcessRunError> {
+fn spawn(program: &'static str, args: &[&OsStr]) -> Result<Program, ProcessRunError> {
     let path = sibling(program)?;
     let mut child = Command::new(&path)
         .args(args)
@@ -173,9 +238,10 @@ fn spawn(program: &'static str, args: &[&str]) -> Result<Program, ProcessRunErro
         .spawn()
         .map_err(|source| ProcessRunError::Io { path, source })?;
     let stderr = Arc::new(std::sync::Mutex::new(Vec::new()));
+    let mut readers = Vec::new();
     if let Some(mut pipe) = child.stderr.take() {
         let kept = Arc::clone(&stderr);
-        std::thread::spawn(move || {
+        readers.push(std::thread::spawn(move || {
             let mut buffer = [0u8; 4096];
             while let Ok(n) = std::io::Read::read(&mut pipe, &mut buffer) {
                 if n == 0 {
@@ -187,35 +253,20 @@ fn spawn(program: &'static str, args: &[&str]) -> Result<Program, ProcessRunErro
                     kept.drain(..excess);
                 }
             }
-        });
+        }));
     }
-    Ok(Program { name: program, child, stderr })
+    Ok(Program { name: program, child, stderr, readers, status: None })
 }
 
-/// SIGTERM, then the last line from stdout (`{"timing": …}`); kills the program if it does not
-/// exit in time.
-/// SIGTERM, then the program's last stdout line that has `key` (its figures).
+/// SIGTERM (SIGKILL if it does not exit in time), then the program's last stdout line that
+/// has `key` (its figures).
 fn terminate(
     mut program: Program,
     lines: mpsc::Receiver<String>,
     key: &str,
 ) -> Result<serde_json::Value, ProcessRunError> {
-    let name = program.name;
-    let child = &mut program.child;
-    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(child.id() as i32), nix::sys::signal::Signal::SIGTERM);
-    let deadline = std::time::Instant::now() + EXIT_GRACE;
-    let status = loop {
-        match child.try_wait() {
-            Ok(Some(status)) => break status,
-            Ok(None) if std::time::Instant::now() < deadline => std::thread::sleep(Duration::from_millis(10)),
-            _ => {
-                let _ = child.kill();
-                break child.wait().map_err(|source| ProcessRunError::Io { path: PathBuf::from(name), source })?;
-            }
-        }
-    };
-    // The stderr reader gets what was written before the exit.
-    std::thread::sleep(Duration::from_millis(20));
+    // Its readers are joined: every line it wrote is in `lines`.
+    let status = program.stop(EXIT_GRACE)?;
     let last = lines
         .try_iter()
         .filter_map(|line| serde_json::from_str::<serde_json::Value>(&line).ok())
@@ -230,7 +281,7 @@ fn terminate(
 fn read_stdout(program: &mut Program, start: Duration, events: Option<mpsc::Sender<Event>>) -> mpsc::Receiver<String> {
     let (lines_out, lines) = mpsc::channel();
     if let Some(stdout) = program.child.stdout.take() {
-        std::thread::spawn(move || {
+        program.readers.push(std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 if let Some(events) = &events
                     && let Ok(value) = serde_json::from_str::<serde_json::Value>(&line)
@@ -243,9 +294,23 @@ fn read_stdout(program: &mut Program, start: Duration, events: Option<mpsc::Send
                 }
                 let _ = lines_out.send(line);
             }
-        });
+        }));
     }
     lines
+}
+
+/// Stops the taps however the run ends.
+struct StopOnDrop(Arc<AtomicBool>);
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+    }
+}
+
+fn toml_text<T: serde::Serialize>(value: &T, path: &Path) -> Result<String, ProcessRunError> {
+    toml::to_string(value)
+        .map_err(|e| ProcessRunError::Io { path: path.to_path_buf(), source: std::io::Error::other(e) })
 }
 
 /// Run one scenario variant over `buses` with the two programs; files go into `run_dir`.
@@ -277,28 +342,29 @@ pub fn run_on_buses(
     let controller_toml = run_dir.join("controller.toml");
     let scenario_toml = run_dir.join("scenario.toml");
     let controller_file = ControllerFile::from_config(&scenario.controller_config());
-    write(&controller_toml, &toml::to_string(&controller_file).unwrap_or_default())?;
+    write(&controller_toml, &toml_text(&controller_file, &controller_toml)?)?;
     let mut resolved = scenario.clone();
     resolved.sweep.clear();
-    write(&scenario_toml, &toml::to_string(&resolved).unwrap_or_default())?;
+    write(&scenario_toml, &toml_text(&resolved, &scenario_toml)?)?;
 
     let start = monotonic_now();
     let wall_start = SystemTime::now();
     let stop_taps = Arc::new(AtomicBool::new(false));
+    let _taps_stop = StopOnDrop(Arc::clone(&stop_taps));
     let (events, incoming) = mpsc::channel::<Event>();
     let starts = (start, wall_start);
     tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, starts, Arc::clone(&stop_taps), events.clone());
     tap(SocketCanPort::open(&buses.test)?, BusKind::Test, starts, Arc::clone(&stop_taps), events.clone());
 
-    let scenario_arg = scenario_toml.to_str().unwrap_or_default();
+    let scenario_arg = scenario_toml.as_os_str();
     // The gateway first, so that its clock (the faults' time) starts with the emulator's.
     let gateway = if with_gateway {
         let args = [
-            "--controller-bus",
-            buses.robot.as_str(),
-            "--emulator-bus",
-            emulator_bus.as_str(),
-            "--scenario",
+            OsStr::new("--controller-bus"),
+            OsStr::new(&buses.robot),
+            OsStr::new("--emulator-bus"),
+            OsStr::new(&emulator_bus),
+            OsStr::new("--scenario"),
             scenario_arg,
         ];
         let mut program = spawn("fault-gateway", &args)?;
@@ -307,20 +373,26 @@ pub fn run_on_buses(
     } else {
         None
     };
-    let mut emulator =
-        spawn("drive-emulator", &["--bus", &emulator_bus, "--test-bus", &buses.test, "--scenario", scenario_arg])?;
+    let emulator_args = [
+        OsStr::new("--bus"),
+        OsStr::new(&emulator_bus),
+        OsStr::new("--test-bus"),
+        OsStr::new(&buses.test),
+        OsStr::new("--scenario"),
+        scenario_arg,
+    ];
+    let mut emulator = spawn("drive-emulator", &emulator_args)?;
     let emulator_lines = read_stdout(&mut emulator, start, None);
     std::thread::sleep(EMULATOR_HEAD_START);
-    let mut controller = match spawn(
-        "controller",
-        &["--bus", &buses.robot, "--config", controller_toml.to_str().unwrap_or_default(), "--telemetry"],
-    ) {
-        Ok(child) => child,
-        Err(error) => {
-            let _ = emulator.child.kill();
-            return Err(error);
-        }
-    };
+    let controller_args = [
+        OsStr::new("--bus"),
+        OsStr::new(&buses.robot),
+        OsStr::new("--config"),
+        controller_toml.as_os_str(),
+        OsStr::new("--telemetry"),
+    ];
+    // On an error from here on, the programs already started are stopped and reaped as they drop.
+    let mut controller = spawn("controller", &controller_args)?;
     let controller_lines = read_stdout(&mut controller, start, Some(events.clone()));
     drop(events);
     if let Some(recorder) = recorder.as_deref_mut() {
@@ -353,16 +425,13 @@ pub fn run_on_buses(
             && !emulator_crashed
             && now >= at
         {
-            let _ = emulator.child.kill();
+            emulator.kill()?;
             emulator_crashed = true;
             if let Some(recorder) = recorder.as_deref_mut() {
                 recorder.log(now, LogLevel::Warning, "process_crash: drive-emulator killed (SIGKILL)");
             }
         }
-        if let Ok(Some(status)) = controller.child.try_wait() {
-            let _ = emulator.child.kill();
-            stop_taps.store(true, Ordering::Relaxed);
-            std::thread::sleep(Duration::from_millis(20));
+        if let Some(status) = controller.exited() {
             return Err(controller.failed(status.to_string()));
         }
         match incoming.recv_timeout(Duration::from_millis(50).min(end_at - now)) {
@@ -377,9 +446,7 @@ pub fn run_on_buses(
     }
     let controller_timing = terminate(controller, controller_lines, "timing");
     let emulator_timing = if emulator_crashed {
-        // Killed: no figures to read; reap it.
-        let mut emulator = emulator;
-        let _ = emulator.child.wait();
+        // Killed (and reaped then): no figures to read.
         Ok(serde_json::Value::Null)
     } else {
         terminate(emulator, emulator_lines, "timing")

@@ -93,7 +93,7 @@ impl PeriodicCore for ControllerCore {
 
 /// The emulator as a real-time core: bus 0 is the robot bus, bus 1 the test bus.
 #[derive(Debug)]
-pub struct EmulatorCore(pub Emulator);
+pub struct EmulatorCore(pub Emulator, pub cmor_realtime::RejectionLog);
 
 impl PeriodicCore for EmulatorCore {
     fn tick(&mut self, now: Duration) {
@@ -103,7 +103,7 @@ impl PeriodicCore for EmulatorCore {
     fn handle(&mut self, bus: usize, frame: &Frame, now: Duration) {
         let kind = if bus == 1 { BusKind::Test } else { BusKind::Robot };
         if let Err(error) = self.0.handle(kind, frame, now) {
-            tracing::warn!(%error, "frame rejected");
+            self.1.reject(now, &error);
         }
     }
 
@@ -149,10 +149,13 @@ pub fn run_realtime(
     ];
     let stop = Arc::new(AtomicBool::new(false));
     let emulator_stop = Arc::clone(&stop);
+    // The cores' events go into this run's recording.
+    let capture = crate::log_capture::current_run();
     let emulator_thread = std::thread::Builder::new()
         .name("emulator".into())
         .spawn(move || {
-            let mut core = EmulatorCore(emulator);
+            crate::log_capture::enter(capture);
+            let mut core = EmulatorCore(emulator, Default::default());
             let figures =
                 cmor_realtime::run(&mut core, &emulator_ports, period, &emulator_stop, Some(duration + period));
             (figures, core.0)
@@ -163,6 +166,7 @@ pub fn run_realtime(
     let controller_thread = std::thread::Builder::new()
         .name("controller".into())
         .spawn(move || {
+            crate::log_capture::enter(capture);
             let mut core = ControllerCore { controller, clock, events: controller_events };
             let figures = cmor_realtime::run(&mut core, &controller_ports, period, &controller_stop, Some(duration));
             (figures, core.controller)

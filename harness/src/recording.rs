@@ -27,7 +27,7 @@ use cmor_recorder::topics::{
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
 use crate::lockstep::{Sample, TappedFrame};
-use crate::log_capture::{CapturedEvent, set_capturing, take_captured};
+use crate::log_capture::{CapturedEvent, RunCapture, start_capture, stop_capture, take_captured};
 use crate::scenario::ScenarioVariant;
 
 /// File names inside a run's folder.
@@ -142,11 +142,22 @@ pub struct CycleRecord {
 #[derive(Debug, Clone)]
 pub struct RecordingOptions {
     pub chunk_bytes: usize,
+    /// Close the open chunk when it has been open this long (wall time), full or not: what
+    /// a killed run can lose. Real-time and process runs set it; a lockstep run's chunks close
+    /// by size alone, so its file does not depend on the machine's speed.
+    pub max_chunk_age: Option<Duration>,
 }
 
 impl Default for RecordingOptions {
     fn default() -> Self {
-        Self { chunk_bytes: DEFAULT_CHUNK_BYTES }
+        Self { chunk_bytes: DEFAULT_CHUNK_BYTES, max_chunk_age: None }
+    }
+}
+
+impl RecordingOptions {
+    /// For runs on the wall clock: a chunk at least every second.
+    pub fn real_time() -> Self {
+        Self { max_chunk_age: Some(Duration::from_secs(1)), ..Self::default() }
     }
 }
 
@@ -159,6 +170,8 @@ pub struct RunRecorder {
     recycled: mpsc::Receiver<Batch>,
     writer: Option<JoinHandle<Result<RecordingSummary, RecordError>>>,
     mcap_path: PathBuf,
+    /// This run's queue of captured `tracing` events.
+    capture: RunCapture,
 }
 
 /// The MCAP metadata of a run: the scenario as written and as resolved, the project version,
@@ -172,7 +185,7 @@ pub fn run_metadata(variant: &ScenarioVariant, mode: &str) -> RecordingMetadata 
         BTreeMap::from([
             ("name".into(), variant.name.clone()),
             ("source".into(), variant.source.display().to_string()),
-            ("text".into(), std::fs::read_to_string(&variant.source).unwrap_or_default()),
+            ("text".into(), cmor_controller::config_text::read(&variant.source).unwrap_or_default()),
             ("resolved_toml".into(), resolved),
         ]),
     );
@@ -201,21 +214,34 @@ impl RunRecorder {
         let test_log = CandumpLog::create(&dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE)?;
         let (sender, receiver) = mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
         let (recycle, recycled) = mpsc::channel::<Batch>();
+        let max_chunk_age = options.max_chunk_age;
         let writer = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
                 let mut writer = Writer::new(mcap, robot_log, test_log);
+                let mut chunk_opened = std::time::Instant::now();
                 for mut batch in receiver {
                     batch.drain_into(&mut writer)?;
                     let _ = recycle.send(batch);
                     // A batch is a few tens of ms of the run: what a crash may lose of the logs.
                     writer.flush_logs()?;
+                    if max_chunk_age.is_some_and(|age| chunk_opened.elapsed() >= age) {
+                        writer.mcap.flush()?;
+                        chunk_opened = std::time::Instant::now();
+                    }
                 }
                 writer.finish()
             })
             .map_err(|source| RecordError::Io { path: mcap_path.clone(), source })?;
-        set_capturing(true);
-        Ok(Self { batch: Batch::with_capacity(), sender: Some(sender), recycled, writer: Some(writer), mcap_path })
+        let capture = start_capture();
+        Ok(Self {
+            batch: Batch::with_capacity(),
+            sender: Some(sender),
+            recycled,
+            writer: Some(writer),
+            mcap_path,
+            capture,
+        })
     }
 
     pub fn mcap_path(&self) -> &Path {
@@ -232,7 +258,7 @@ impl RunRecorder {
     }
 
     pub fn cycle(&mut self, sample: Sample, compute: Duration, robot_frames: u32, test_frames: u32) {
-        let captured = take_captured();
+        let captured = take_captured(self.capture);
         if !captured.is_empty() {
             let at = Duration::from_secs_f64(sample.controller.at_s.max(0.0));
             for event in captured {
@@ -268,7 +294,7 @@ impl RunRecorder {
 
     /// Hand over what is left, close the files and return what was written.
     pub fn finish(mut self) -> Result<RecordingSummary, RecordError> {
-        set_capturing(false);
+        stop_capture(self.capture);
         self.send_batch();
         self.sender = None;
         match self.writer.take().map(JoinHandle::join) {
@@ -284,7 +310,7 @@ impl RunRecorder {
 impl Drop for RunRecorder {
     /// A recorder dropped on an error path still closes its files.
     fn drop(&mut self) {
-        set_capturing(false);
+        stop_capture(self.capture);
         if self.writer.is_some() {
             self.send_batch();
             self.sender = None;

@@ -43,7 +43,7 @@ pub struct Divergence {
     pub replayed: Option<String>,
 }
 
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ReplayResult {
     pub recorded_law: String,
     pub replayed_law: String,
@@ -56,11 +56,40 @@ pub struct ReplayResult {
     pub first_divergence: Option<Divergence>,
     /// Why the recording ends early, if it does.
     pub truncated: Option<String>,
+    /// Corrupt parts of the recording, skipped.
+    pub damage: Vec<String>,
+    /// Run time compared, and the run's length: outputs are compared only as far as the
+    /// recording holds every frame.
+    pub compared_s: f64,
+    pub duration_s: f64,
+    /// Whether the recording holds every frame of the run.
+    pub whole: bool,
+}
+
+/// What a replay concludes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReplayVerdict {
+    /// Every output frame matches a whole recording.
+    Identical,
+    /// The outputs part at this output frame.
+    Diverged { output_index: u64 },
+    /// The recording is cut short or damaged; as far as it goes the outputs match.
+    Incomplete { compared_percent: f64 },
 }
 
 impl ReplayResult {
+    pub fn verdict(&self) -> ReplayVerdict {
+        match (&self.first_divergence, self.whole) {
+            (Some(d), _) => ReplayVerdict::Diverged { output_index: d.output_index },
+            (None, true) => ReplayVerdict::Identical,
+            (None, false) => ReplayVerdict::Incomplete {
+                compared_percent: 100.0 * self.compared_s / self.duration_s.max(f64::MIN_POSITIVE),
+            },
+        }
+    }
+
     pub fn identical(&self) -> bool {
-        self.first_divergence.is_none()
+        self.verdict() == ReplayVerdict::Identical
     }
 }
 
@@ -70,21 +99,29 @@ impl fmt::Display for ReplayResult {
         writeln!(f, "  frames fed to the controller: {}", self.frames_fed)?;
         writeln!(f, "  controller outputs: recorded {}, replayed {}", self.recorded_outputs, self.replayed_outputs)?;
         if let Some(reason) = &self.truncated {
-            writeln!(f, "  the recording is incomplete ({reason}): replayed up to its end")?;
+            writeln!(f, "  the recording is cut short: {reason}")?;
         }
-        match &self.first_divergence {
-            None => writeln!(f, "  identical: every output frame matches the recording"),
-            Some(d) => {
+        for damage in &self.damage {
+            writeln!(f, "  the recording is damaged {damage}: skipped")?;
+        }
+        match (&self.first_divergence, self.verdict()) {
+            (Some(d), _) => {
                 writeln!(
                     f,
-                    "  DIVERGED at t = {:.6} s, output #{}: {} mismatched frames",
-                    d.at.as_secs_f64(),
+                    "  DIVERGED at frame {} (t = {:.6} s): {} mismatched frames",
                     d.output_index,
+                    d.at.as_secs_f64(),
                     self.mismatched
                 )?;
                 writeln!(f, "    recorded: {}", d.recorded.as_deref().unwrap_or("(nothing)"))?;
                 writeln!(f, "    replayed: {}", d.replayed.as_deref().unwrap_or("(nothing)"))
             }
+            (None, ReplayVerdict::Incomplete { compared_percent }) => writeln!(
+                f,
+                "  INCOMPLETE recording: {compared_percent:.1} % of the run compared ({:.3} of {:.3} s), identical as far as it goes",
+                self.compared_s, self.duration_s
+            ),
+            (None, _) => writeln!(f, "  identical: every output frame matches the recording"),
         }
     }
 }
@@ -152,12 +189,24 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
     let (mut recorded_outputs, mut replayed_outputs) = (0, 0);
     let mut next = 0;
     let last_at = messages.last().map_or(Duration::ZERO, |(at, _)| *at);
+    // Only cycles the recording holds whole: all of them, or those before the first damage
+    // or the cut (the cycle a cut falls in is partial).
+    let whole_until = recording.whole_until();
+    let mut compared_until: Option<Duration> = None;
     let mut k: u32 = 0;
     loop {
-        let now = period * k;
-        if now > last_at {
+        if crate::interrupt::requested() {
             break;
         }
+        let now = period * k;
+        let complete = match whole_until {
+            None => now <= last_at,
+            Some(until) => now + period <= until,
+        };
+        if !complete {
+            break;
+        }
+        compared_until = Some(now);
         k += 1;
         let mut recorded = Vec::new();
         let mut replayed = Vec::new();
@@ -195,6 +244,10 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
         replayed_outputs,
         mismatched: comparison.mismatched,
         first_divergence: comparison.first,
-        truncated: recording.truncated,
+        truncated: recording.truncated.clone(),
+        damage: recording.damage.iter().map(ToString::to_string).collect(),
+        compared_s: compared_until.map_or(0.0, |t| (t + period).as_secs_f64()).min(scenario.duration_s),
+        duration_s: scenario.duration_s,
+        whole: whole_until.is_none() && !messages.is_empty(),
     })
 }

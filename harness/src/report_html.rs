@@ -363,22 +363,53 @@ fn as_refs(series: &[(String, Vec<(f64, f64)>)]) -> Vec<(String, &[(f64, f64)])>
 /// Write `report.html` into a recorded run's folder; returns its path.
 pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
     let recording = read_recording(&dir.join(MCAP_FILE))?;
-    let result = read_result(dir)?;
-    let title =
-        format!("{} — law {}", result["scenario"].as_str().unwrap_or("run"), result["law"].as_str().unwrap_or("?"));
+    // A run killed outright leaves its recording (valid up to its last chunk) but no result:
+    // the report is then drawn from the recording alone.
+    let result_path = dir.join("result.json");
+    let result = if result_path.exists() { Some(read_result(dir)?) } else { None };
+    let entry = |key: &str| recording.metadata_entry("run", key).unwrap_or("?").to_string();
+    let name = recording.metadata_entry("scenario", "name").unwrap_or("run").to_string();
+    let title = match &result {
+        Some(result) => {
+            format!("{} — law {}", result["scenario"].as_str().unwrap_or(&name), result["law"].as_str().unwrap_or("?"))
+        }
+        None => format!("{name} — law {}", entry("law")),
+    };
     let signals = RunSignals::read(&recording, title.clone())?;
     let mut body = format!("<h1>{}</h1>\n", escape(&title));
-    let passed = result["passed"].as_bool().unwrap_or(false);
-    let _ = writeln!(
-        body,
-        "<p>Verdict: <span class=\"{}\" id=\"verdict\">{}</span> · seed {} · control period {} s · simulated {:.3} s of {} s</p>",
-        if passed { "pass" } else { "fail" },
-        if passed { "PASS" } else { "FAIL" },
-        result["seed"],
-        result["control_period_s"],
-        result["simulated_s"].as_f64().unwrap_or(0.0),
-        result["duration_s"],
-    );
+    let recorded_until_s = recording
+        .messages
+        .values()
+        .filter_map(|messages| messages.last())
+        .map(|(at, _)| at.as_secs_f64())
+        .fold(0.0, f64::max);
+    match &result {
+        Some(result) => {
+            let passed = result["passed"].as_bool().unwrap_or(false);
+            let _ = writeln!(
+                body,
+                "<p>Verdict: <span class=\"{}\" id=\"verdict\">{}</span> · seed {} · control period {} s · simulated {:.3} s of {} s</p>",
+                if passed { "pass" } else { "fail" },
+                if passed { "PASS" } else { "FAIL" },
+                result["seed"],
+                result["control_period_s"],
+                result["simulated_s"].as_f64().unwrap_or(0.0),
+                result["duration_s"],
+            );
+        }
+        None => {
+            let _ = writeln!(
+                body,
+                "<p class=\"warn\" id=\"cut-short\">Cut short at t = {recorded_until_s:.3} s of {} s: the run left no \
+                 result (it was killed); no verdict. What follows is what its recording holds.</p>\n\
+                 <p>Verdict: <span class=\"fail\" id=\"verdict\">NONE</span> · seed {} · control period {} s</p>",
+                entry("duration_s"),
+                entry("seed"),
+                entry("control_period_s"),
+            );
+        }
+    }
+    let result = result.unwrap_or(serde_json::Value::Null);
     if let Ok(bus) = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone())
         && bus.bitrate_bps > 0
     {
@@ -388,6 +419,10 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
     }
     if let Some(reason) = &signals.truncated {
         let _ = writeln!(body, "<p class=\"warn\">The recording is incomplete: {}</p>", escape(reason));
+    }
+    for damage in &recording.damage {
+        let _ =
+            writeln!(body, "<p class=\"warn\">The recording is damaged {}: skipped</p>", escape(&damage.to_string()));
     }
     body += "<div class=\"plots\">\n";
     body += &figure(
@@ -465,7 +500,8 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         escape(result["source"].as_str().unwrap_or("?")),
     );
     let path = dir.join(REPORT_FILE);
-    std::fs::write(&path, page(&title, &body)).map_err(|source| ReportError::Write { path: path.clone(), source })?;
+    crate::files::write_whole(&path, page(&title, &body))
+        .map_err(|source| ReportError::Write { path: path.clone(), source })?;
     Ok(path)
 }
 
@@ -537,6 +573,6 @@ pub fn write_comparison(run_dirs: &[PathBuf], page_path: &Path) -> Result<(), Re
         );
     }
     body += "</tr></table>\n";
-    std::fs::write(page_path, page(&title, &body))
+    crate::files::write_whole(page_path, page(&title, &body))
         .map_err(|source| ReportError::Write { path: page_path.to_path_buf(), source })
 }

@@ -22,6 +22,7 @@ use cmor_drive_emulator::slip::SlipSchedule;
 use serde::{Deserialize, Serialize};
 
 use crate::assertions::Assertions;
+use cmor_controller::config_text::line_of_key;
 use cmor_drive_emulator::noise::NoiseSource;
 
 /// Noise stream of the Monte-Carlo draws.
@@ -211,16 +212,23 @@ pub struct ScenarioVariant {
     pub scenario: Scenario,
 }
 
+/// The most runs one scenario file may expand to (sweep combinations × Monte-Carlo runs).
+pub const MAX_VARIANTS: usize = 100_000;
+/// The longest scenario name: it names the run's folder.
+pub const MAX_NAME_CHARS: usize = 100;
+
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("{path}: cannot read")]
-    Read { path: PathBuf, source: std::io::Error },
+    #[error(transparent)]
+    File(#[from] cmor_controller::config_text::TextFileError),
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}:{}: {key}: {reason}", line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
     Invalid { path: PathBuf, line: Option<usize>, key: String, reason: String },
     #[error("{path}: variant {index} asked for, the file has {count}")]
     NoSuchVariant { path: PathBuf, index: usize, count: usize },
+    #[error("{path}: interrupted while expanding its variants")]
+    Interrupted { path: PathBuf },
 }
 
 /// One variant of a scenario file, by its index in the expansion (what a program is told).
@@ -235,8 +243,7 @@ pub fn load_variant(path: &Path, index: usize) -> Result<ScenarioVariant, Scenar
 
 /// Read a scenario file and expand its sweep.
 pub fn load(path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
-    let text =
-        std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.to_path_buf(), source })?;
+    let text = cmor_controller::config_text::read(path)?;
     parse(&text, path)
 }
 
@@ -244,14 +251,26 @@ pub fn load(path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
 pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
     let parse_error =
         |message: String| ScenarioError::Parse { path: path.to_path_buf(), message: with_key_line(text, message) };
+    // Every number finite and within its unit's range, before anything is computed from it.
+    cmor_controller::numeric_ranges::check_numbers(text).map_err(|e| ScenarioError::Invalid {
+        path: path.to_path_buf(),
+        line: Some(e.line),
+        key: e.key,
+        reason: e.reason,
+    })?;
     // Deserialising straight from the text keeps toml's line and column in the message.
     let base: Scenario = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
     let invalid = |key: String, reason: String, sweep_key: Option<&str>| ScenarioError::Invalid {
         path: path.to_path_buf(),
-        line: locate_key(text, &key).or_else(|| sweep_key.and_then(|k| locate_key(text, &format!("sweep.\"{k}\"")))),
+        line: sweep_key.and_then(|k| line_of_key(text, &format!("sweep.\"{k}\""))).or_else(|| line_of_key(text, &key)),
         key,
         reason,
     };
+    if base.name.chars().count() > MAX_NAME_CHARS || base.name.is_empty() || base.name.contains(['/', '\\', '\0']) {
+        let reason =
+            format!("must be 1–{MAX_NAME_CHARS} characters without `/`, `\\` or NUL: it names the run's folder");
+        return Err(invalid("name".into(), reason, None));
+    }
     if base.sweep.is_empty() && base.monte_carlo.is_none() {
         base.validate().map_err(|(key, reason)| invalid(key, reason, None))?;
         return Ok(vec![ScenarioVariant { name: base.name.clone(), source: path.to_path_buf(), scenario: base }]);
@@ -275,8 +294,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         None => None,
     };
     let mc_runs = monte_carlo.as_ref().map_or(1, |mc| mc.runs as usize);
+    if let Some(mc) = &monte_carlo
+        && mc.seed_from.unwrap_or(base.seed).checked_add(u64::from(mc.runs)).is_none_or(|last| last > i64::MAX as u64)
+    {
+        let reason = format!("seeds from it pass TOML's largest integer (2⁶³ − 1) in {} runs", mc.runs);
+        return Err(invalid("monte_carlo.seed_from".into(), reason, None));
+    }
     let mut axes = Vec::new();
     for (key, values) in &base.sweep {
+        if key.is_empty() || key.split('.').any(str::is_empty) {
+            return Err(invalid(format!("sweep.\"{key}\""), "is not a dotted key (`table.key`)".into(), Some(key)));
+        }
         let toml::Value::Array(values) = values else {
             return Err(invalid(format!("sweep.{key}"), "must be an array of values".into(), Some(key)));
         };
@@ -286,8 +314,17 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         axes.push((key.clone(), values.clone()));
     }
     let mut variants = Vec::new();
-    let combinations: usize = axes.iter().map(|(_, v)| v.len()).product::<usize>() * mc_runs;
+    let combinations = axes.iter().try_fold(mc_runs, |n, (_, v)| n.checked_mul(v.len())).unwrap_or(usize::MAX);
+    if combinations > MAX_VARIANTS {
+        let reason =
+            format!("{combinations} runs (sweep × Monte-Carlo), more than the {MAX_VARIANTS} one file may have");
+        let key = if axes.is_empty() { "monte_carlo.runs".to_string() } else { "sweep".to_string() };
+        return Err(invalid(key, reason, None));
+    }
     for index in 0..combinations {
+        if crate::interrupt::requested() {
+            return Err(ScenarioError::Interrupted { path: path.to_path_buf() });
+        }
         let mut variant_table = table.clone();
         let (combination, run) = (index / mc_runs, index % mc_runs);
         let mut rest = combination;
@@ -382,48 +419,6 @@ fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Resu
     Ok(())
 }
 
-/// The 1-based line where a dotted key (`trajectory.radius_m`, `assert.max_rmse_y_m`) is set,
-/// found by following `[table]` headers; `None` where the key is not written in the file
-/// (a default) or is written in a form this simple scan does not follow.
-pub fn locate_key(text: &str, dotted: &str) -> Option<usize> {
-    let (table, key) = match dotted.rsplit_once('.') {
-        Some((table, key)) if !dotted.starts_with("sweep.") => (table.to_string(), key.to_string()),
-        _ => match dotted.strip_prefix("sweep.") {
-            Some(key) => ("sweep".to_string(), key.to_string()),
-            None => (String::new(), dotted.to_string()),
-        },
-    };
-    let key = key.split('[').next().unwrap_or(&key).to_string();
-    let mut current = String::new();
-    // `[[a.b]]` headers are numbered as the errors number them: `a.b[0]`, `a.b[1]`, …
-    let mut array_counts: BTreeMap<String, usize> = BTreeMap::new();
-    for (number, line) in text.lines().enumerate() {
-        let trimmed = line.trim();
-        if let Some(header) = trimmed.strip_prefix("[[") {
-            let name = header.split("]]").next().unwrap_or("").trim().to_string();
-            let count = array_counts.entry(name.clone()).or_default();
-            current = format!("{name}[{count}]");
-            *count += 1;
-            continue;
-        }
-        if let Some(header) = trimmed.strip_prefix('[') {
-            current = header.split(']').next().unwrap_or("").trim().to_string();
-            continue;
-        }
-        if let Some((name, _)) = trimmed.split_once('=') {
-            let name = name.trim();
-            if current == table && name == key {
-                return Some(number + 1);
-            }
-            if current.is_empty() && !table.is_empty() && name == format!("{table}.{key}") {
-                return Some(number + 1);
-            }
-        }
-    }
-    // A table set by a header only, e.g. an error on `plant` itself.
-    text.lines().position(|line| line.trim() == format!("[{dotted}]")).map(|n| n + 1)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -516,6 +511,52 @@ kind = "circle"
 radius_m = 1.5
 speed_m_s = 1.0
 "#;
+
+    #[test]
+    fn nan_infinity_and_out_of_range_numbers_are_refused_with_file_line_and_key() {
+        for (replace, with, line, key) in [
+            ("speed_m_s = 1.0", "speed_m_s = nan", 9, "trajectory.speed_m_s"),
+            ("duration_s = 5.0", "duration_s = 1e308", 3, "duration_s"),
+            ("radius_m = 1.5", "radius_m = inf", 8, "trajectory.radius_m"),
+            (
+                "[trajectory]",
+                "[limits]\nmax_wheel_speed_rad_s = nan\n[pose_sensor]\nlatency_s = 1e308\n[trajectory]",
+                7,
+                "limits.max_wheel_speed_rad_s",
+            ),
+            ("[trajectory]", "[pose_sensor]\nrate_hz = 1e308\n[trajectory]", 7, "pose_sensor.rate_hz"),
+            (
+                "[trajectory]",
+                "[[faults]]\nkind = \"process_crash\"\nstart_s = 1e308\nprogram = \"controller\"\n[trajectory]",
+                8,
+                "faults[0].start_s",
+            ),
+            ("[trajectory]", "[monte_carlo]\nruns = 4294967295\n[trajectory]", 7, "monte_carlo.runs"),
+        ] {
+            let text = MINIMAL.replace(replace, with);
+            let error = parse(&text, Path::new("bad.toml")).unwrap_err();
+            let ScenarioError::Invalid { line: Some(found), key: found_key, .. } = &error else { panic!("{error}") };
+            assert_eq!((*found, found_key.as_str()), (line, key), "{error}");
+            assert!(error.to_string().starts_with(&format!("bad.toml:{line}: {key}: ")), "{error}");
+        }
+    }
+
+    #[test]
+    fn names_seeds_and_sweep_keys_that_cannot_work_are_refused_by_key() {
+        let long = MINIMAL.replace("name = \"circle\"", &format!("name = \"{}\"", "x".repeat(300)));
+        assert!(parse(&long, Path::new("a.toml")).unwrap_err().to_string().starts_with("a.toml:2: name: "));
+        let slash = MINIMAL.replace("name = \"circle\"", "name = \"../up\"");
+        assert!(parse(&slash, Path::new("a.toml")).unwrap_err().to_string().contains("name:"));
+        let seed = format!("{MINIMAL}\n[monte_carlo]\nruns = 3\nseed_from = 9223372036854775806\n");
+        let error = parse(&seed, Path::new("a.toml")).unwrap_err().to_string();
+        assert!(error.contains(":13: monte_carlo.seed_from: ") && error.contains("largest integer"), "{error}");
+        let empty = format!("{MINIMAL}\n[sweep]\n\"\" = [1.0]\n");
+        let error = parse(&empty, Path::new("a.toml")).unwrap_err().to_string();
+        assert!(error.starts_with("a.toml:12: sweep.\"\": "), "{error}");
+        let huge = format!("{MINIMAL}\n[sweep]\nseed = [{}]\n[monte_carlo]\nruns = 100000\n", ["1"; 20].join(", "));
+        let error = parse(&huge, Path::new("a.toml")).unwrap_err().to_string();
+        assert!(error.contains("2000000 runs"), "{error}");
+    }
 
     #[test]
     fn minimal_scenario_takes_the_papers_defaults() {

@@ -225,7 +225,7 @@ fn replay_of_a_lockstep_run_is_identical_and_another_law_diverges() {
     let other = harness(&["replay", run.to_str().unwrap(), "--law", "pid"]);
     let text = String::from_utf8_lossy(&other.stdout);
     assert_eq!(other.status.code(), Some(1), "{text}");
-    assert!(text.contains("DIVERGED at t ="), "{text}");
+    assert!(text.contains("DIVERGED at frame"), "{text}");
 }
 
 #[test]
@@ -352,4 +352,71 @@ fn a_faulty_run_records_the_supervisors_transitions_and_finishes_its_file() {
     let transition =
         logs.iter().find(|(_, log)| log.name == "cmor_controller::supervisor" && log.message.contains("safe_stop"));
     assert!(transition.is_some_and(|(_, log)| log.message.contains("emergency 0x2310")), "{logs:?}");
+}
+
+#[test]
+fn a_killed_run_is_reported_from_its_recording_alone_with_a_cut_short_banner() {
+    let (mut child, run) = start_long_run("killed-report", 1_000_000);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!run.join("result.json").exists(), "a killed run writes no result");
+    let output = harness(&["report", run.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let page = std::fs::read_to_string(run.join("report.html")).unwrap();
+    assert!(page.contains("id=\"cut-short\"") && page.contains("Cut short at t = "), "no banner");
+    assert!(page.contains("killed-report — law shifted"), "title from the recording's metadata");
+    assert!(page.contains("plot-trajectory"));
+}
+
+#[test]
+fn replay_tells_identical_diverged_and_incomplete_apart_by_exit_code() {
+    let (dir, file) = workspace("replay-verdicts", 2.0, "");
+    let out = dir.join("runs");
+    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
+    let run = run_dir(&out, "replay-verdicts");
+    let mcap = run.join("recording.mcap");
+    let whole = std::fs::read(&mcap).unwrap();
+    // Cut at two thirds: identical as far as it goes, and says how far.
+    let cut = dir.join("cut");
+    std::fs::create_dir_all(&cut).unwrap();
+    std::fs::write(cut.join("recording.mcap"), &whole[..whole.len() * 2 / 3]).unwrap();
+    let output = harness(&["replay", cut.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert_eq!(output.status.code(), Some(3), "{text}");
+    assert!(text.contains("INCOMPLETE recording: ") && text.contains("% of the run compared"), "{text}");
+    // A corrupt chunk in the middle: skipped, named, and the replay stops comparing before it.
+    let damaged = dir.join("damaged");
+    std::fs::create_dir_all(&damaged).unwrap();
+    let mut bytes = whole.clone();
+    let middle = bytes.len() / 2;
+    for byte in &mut bytes[middle..middle + 16] {
+        *byte ^= 0x5A;
+    }
+    std::fs::write(damaged.join("recording.mcap"), &bytes).unwrap();
+    let output = harness(&["replay", damaged.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert_eq!(output.status.code(), Some(3), "{text}");
+    assert!(text.contains("damaged at offset") && text.contains("INCOMPLETE"), "{text}");
+    // With another law it diverges inside the part that is whole: exit 1.
+    let output = harness(&["replay", damaged.to_str().unwrap(), "--law", "pid"]);
+    assert_eq!(output.status.code(), Some(1), "{}", String::from_utf8_lossy(&output.stdout));
+}
+
+#[test]
+fn a_killed_real_time_run_keeps_all_but_its_last_second() {
+    let (dir, file) = workspace("killed-realtime", 600.0, "");
+    let out = dir.join("runs");
+    let mut child = Command::new(HARNESS)
+        .args(["run", file.to_str().unwrap(), "--realtime", "--out", out.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(3500));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let recording = read_recording(&run_dir(&out, "killed-realtime").join("recording.mcap")).unwrap();
+    assert!(recording.truncated.is_some());
+    // The run's clock starts with the loop, after start-up: of ~3 s at least ~1 s is kept.
+    let last_s = recording.messages.values().filter_map(|m| m.last()).map(|(t, _)| t.as_secs_f64()).fold(0.0, f64::max);
+    assert!(last_s >= 1.0, "the recording holds {last_s} s");
 }

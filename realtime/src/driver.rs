@@ -138,10 +138,21 @@ pub fn run(
         clock.sleep_until(next);
         let started = clock.now();
         core.tick(started);
-        // Frames that came in during the approach are handled after the tick.
-        while let Ok(Ok(Incoming { bus, frame })) = incoming.try_recv() {
-            timing.received();
-            core.handle(bus, &frame, clock.now());
+        // Frames that came in during the approach are handled after the tick. A reader's
+        // error ends the run with it: that reader has exited, and the bus would be deaf.
+        loop {
+            match incoming.try_recv() {
+                Ok(Ok(Incoming { bus, frame })) => {
+                    timing.received();
+                    core.handle(bus, &frame, clock.now());
+                }
+                Ok(Err(error)) => {
+                    failure = Some(error);
+                    break 'cycles;
+                }
+                Err(mpsc::TryRecvError::Empty) => break,
+                Err(mpsc::TryRecvError::Disconnected) => break 'cycles,
+            }
         }
         if let Err(error) = send_all(core, &mut timing) {
             failure = Some(error);
@@ -162,5 +173,52 @@ pub fn run(
     match failure {
         Some(error) => Err(error),
         None => Ok(timing.figures(clock.now())),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A port whose reader fails once, right away (a bus that went down).
+    #[derive(Debug)]
+    struct FailingPort;
+
+    impl FrameTransport for FailingPort {
+        fn name(&self) -> &str {
+            "failing"
+        }
+        fn send(&self, _frame: &Frame) -> Result<(), TransportError> {
+            Ok(())
+        }
+        fn receive(&self, _timeout: Duration) -> Result<Option<Received>, TransportError> {
+            Err(TransportError::Disconnected { bus: "failing".into() })
+        }
+    }
+
+    #[derive(Debug, Default)]
+    struct Idle {
+        ticks: u32,
+    }
+
+    impl PeriodicCore for Idle {
+        fn tick(&mut self, _now: Duration) {
+            self.ticks += 1;
+        }
+        fn handle(&mut self, _bus: usize, _frame: &Frame, _now: Duration) {}
+        fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
+            None
+        }
+    }
+
+    #[test]
+    fn a_reader_that_fails_ends_the_run_with_its_error_instead_of_going_deaf() {
+        let ports = [BusPort { port: Arc::new(FailingPort) }];
+        let stop = Arc::new(AtomicBool::new(false));
+        let mut core = Idle::default();
+        let result = run(&mut core, &ports, Duration::from_millis(1), &stop, Some(Duration::from_secs(2)));
+        let error = result.expect_err("the reader's error ends the run");
+        assert!(error.to_string().contains("failing"), "{error}");
+        assert!(core.ticks < 100, "ran {} cycles deaf", core.ticks);
     }
 }

@@ -8,12 +8,14 @@
 pub mod deadline;
 pub mod driver;
 mod options;
+pub mod rejections;
 pub mod timing;
 pub mod transport;
 
 pub use deadline::{AbsoluteClock, apply_thread_options, monotonic_now, pin_to_cpu, set_fifo_priority};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
 pub use options::RealTimeOptions;
+pub use rejections::RejectionLog;
 pub use timing::{Histogram, Percentiles, TimingFigures, TimingRecorder};
 pub use transport::{FrameTransport, ThreadBus, ThreadBusPort, TransportError};
 

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 pub enum RecordError {
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: MCAP: {source}")]
-    Mcap { path: PathBuf, source: mcap::McapError },
+    #[error("{path}: not an MCAP file (no leading magic)")]
+    NotMcap { path: PathBuf },
     #[error("{path}: topic {topic}: message {index}: {source}")]
     Message { path: PathBuf, topic: String, index: usize, source: serde_json::Error },
     #[error("{path}: metadata `{name}` is missing")]

@@ -31,10 +31,10 @@ pub const DEFAULT_CHUNK_BYTES: usize = 1 << 20;
 /// MCAP metadata records: name → key/value map.
 pub type RecordingMetadata = BTreeMap<String, BTreeMap<String, String>>;
 
-const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
 const ZSTD_LEVEL: i32 = 1;
 /// Record opcodes (MCAP specification, "Records").
-mod op {
+pub(crate) mod op {
     pub const HEADER: u8 = 0x01;
     pub const FOOTER: u8 = 0x02;
     pub const SCHEMA: u8 = 0x03;

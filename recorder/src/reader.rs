@@ -19,9 +19,38 @@ pub struct Recording {
     pub messages: BTreeMap<String, Vec<(Duration, Vec<u8>)>>,
     /// Why reading stopped before the end of a well-formed file (a writer that died), if it did.
     pub truncated: Option<String>,
+    /// Parts of the file that were corrupt and skipped, by offset.
+    pub damage: Vec<Damage>,
+}
+
+/// A corrupt part of a recording, skipped: where it starts and what is wrong with it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    pub offset: u64,
+    /// The log time of the last message read before it: what the recording holds whole.
+    pub after: Duration,
+    pub what: String,
+}
+
+impl std::fmt::Display for Damage {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "at offset {}: {}", self.offset, self.what)
+    }
 }
 
 impl Recording {
+    /// Up to when the recording holds every message: the first damage, the end of a cut file;
+    /// `None` for a whole file.
+    pub fn whole_until(&self) -> Option<Duration> {
+        let last = self.messages.values().filter_map(|m| m.last()).map(|(t, _)| *t).max().unwrap_or_default();
+        let damaged = self.damage.iter().map(|d| d.after).min();
+        match (damaged, &self.truncated) {
+            (Some(at), _) => Some(at),
+            (None, Some(_)) => Some(last),
+            (None, None) => None,
+        }
+    }
+
     pub fn count(&self, topic: Topic) -> usize {
         self.messages.get(topic.name()).map_or(0, Vec::len)
     }
@@ -55,47 +84,389 @@ impl Recording {
     }
 }
 
-/// Read a whole MCAP file into memory.
+use crate::mcap_file::{MAGIC, op};
+/// The largest chunk a recording's reader decompresses: the writer closes its chunks at 1 MiB.
+const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// A little-endian cursor over untrusted bytes: every read is bounds-checked, every length is
+/// checked against what is left before anything is allocated for it.
+struct Cursor<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Cursor<'a> {
+    fn take(&mut self, n: u64) -> Result<&'a [u8], String> {
+        let left = self.bytes.len() - self.at;
+        let n =
+            usize::try_from(n).ok().filter(|n| *n <= left).ok_or_else(|| format!("{n} bytes asked, {left} left"))?;
+        let out = &self.bytes[self.at..self.at + n];
+        self.at += n;
+        Ok(out)
+    }
+    fn u16(&mut self) -> Result<u16, String> {
+        Ok(u16::from_le_bytes(self.take(2)?.try_into().unwrap_or_default()))
+    }
+    fn u32(&mut self) -> Result<u32, String> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().unwrap_or_default()))
+    }
+    fn u64(&mut self) -> Result<u64, String> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().unwrap_or_default()))
+    }
+    fn string(&mut self) -> Result<String, String> {
+        let len = self.u32()?;
+        String::from_utf8(self.take(u64::from(len))?.to_vec()).map_err(|_| "a string is not UTF-8".to_string())
+    }
+    fn rest(&mut self) -> &'a [u8] {
+        let out = &self.bytes[self.at..];
+        self.at = self.bytes.len();
+        out
+    }
+}
+
+/// What the walk over a file's records has found so far.
+struct Walk {
+    recording: Recording,
+    topics: BTreeMap<u16, String>,
+    /// The latest log time read so far.
+    last_time: Duration,
+}
+
+impl Walk {
+    fn new(path: &Path, topics: BTreeMap<u16, String>) -> Self {
+        let recording = Recording {
+            path: path.to_path_buf(),
+            metadata: BTreeMap::new(),
+            messages: BTreeMap::new(),
+            truncated: None,
+            damage: Vec::new(),
+        };
+        Self { recording, topics, last_time: Duration::ZERO }
+    }
+
+    fn message(&mut self, body: &[u8]) -> Result<(), String> {
+        let mut c = Cursor { bytes: body, at: 0 };
+        let channel_id = c.u16()?;
+        let _sequence = c.u32()?;
+        let log_time = c.u64()?;
+        let _publish_time = c.u64()?;
+        let data = c.rest();
+        let topic = self
+            .topics
+            .get(&channel_id)
+            .cloned()
+            .ok_or_else(|| format!("a message on channel {channel_id}, which no channel record names"))?;
+        let time = Duration::from_nanos(log_time);
+        self.last_time = self.last_time.max(time);
+        self.recording.messages.entry(topic).or_default().push((time, data.to_vec()));
+        Ok(())
+    }
+
+    fn channel(&mut self, body: &[u8]) -> Result<(), String> {
+        let mut c = Cursor { bytes: body, at: 0 };
+        let id = c.u16()?;
+        let _schema = c.u16()?;
+        let topic = c.string()?;
+        // This reader reads this project's recordings: a topic they do not have is damage.
+        if !Topic::ALL.iter().any(|known| known.name() == topic) {
+            return Err(format!("channel {id} has topic `{}`, not one of a recording's", topic.escape_debug()));
+        }
+        self.topics.insert(id, topic);
+        Ok(())
+    }
+
+    fn metadata(&mut self, body: &[u8]) -> Result<(), String> {
+        let mut c = Cursor { bytes: body, at: 0 };
+        let name = c.string()?;
+        let map_len = c.u32()?;
+        let mut map = Cursor { bytes: c.take(u64::from(map_len))?, at: 0 };
+        let mut entries = BTreeMap::new();
+        while map.at < map.bytes.len() {
+            let key = map.string()?;
+            entries.insert(key, map.string()?);
+        }
+        self.recording.metadata.insert(name, entries);
+        Ok(())
+    }
+
+    /// The records inside a chunk, after its CRC is checked.
+    fn chunk(&mut self, body: &[u8]) -> Result<(), String> {
+        let mut c = Cursor { bytes: body, at: 0 };
+        let _start = c.u64()?;
+        let _end = c.u64()?;
+        let size = c.u64()?;
+        let crc = c.u32()?;
+        let compression = c.string()?;
+        let compressed_len = c.u64()?;
+        let compressed = c.take(compressed_len)?;
+        if size > MAX_CHUNK_BYTES {
+            return Err(format!("claims {size} bytes uncompressed, more than a recording's chunk has"));
+        }
+        let records = match compression.as_str() {
+            "" => compressed.to_vec(),
+            // The capacity is the claimed size, bounded above: never more than that is allocated.
+            "zstd" => zstd::bulk::decompress(compressed, size as usize).map_err(|e| format!("zstd: {e}"))?,
+            other => return Err(format!("compression `{other}` is not one this reader knows")),
+        };
+        if records.len() as u64 != size {
+            return Err(format!("{} bytes uncompressed, {size} claimed", records.len()));
+        }
+        if crc != 0 && crc32fast::hash(&records) != crc {
+            return Err(format!("CRC 0x{:08X}, the chunk says 0x{crc:08X}", crc32fast::hash(&records)));
+        }
+        let mut inner = Cursor { bytes: &records, at: 0 };
+        while inner.at < records.len() {
+            let opcode = inner.take(1)?[0];
+            let length = inner.u64()?;
+            let body = inner.take(length)?;
+            match opcode {
+                op::CHANNEL => self.channel(body)?,
+                op::MESSAGE => self.message(body)?,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Where the next chunk that checks out starts, after a record whose length cannot be trusted.
+fn next_good_chunk(bytes: &[u8], from: usize, topics: &BTreeMap<u16, String>) -> Option<usize> {
+    (from..bytes.len().saturating_sub(9)).find(|&at| {
+        bytes[at] == op::CHUNK && {
+            let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap_or_default());
+            let end = (at as u64 + 9).checked_add(length);
+            end.is_some_and(|end| end <= bytes.len() as u64) && {
+                let body = &bytes[at + 9..(at as u64 + 9 + length) as usize];
+                let mut probe = Walk::new(Path::new(""), topics.clone());
+                probe.chunk(body).is_ok()
+            }
+        }
+    })
+}
+
+/// Read a whole MCAP file into memory. Written for files that may be damaged: every length is
+/// checked against the file before anything is allocated for it (the `mcap` crate's reader
+/// allocates what a corrupt length asks for, and one flipped bit aborted the process), chunk
+/// CRCs are checked, a corrupt chunk is named with its offset and skipped, and a file that ends
+/// early is read up to its last whole record.
 pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
     let bytes = std::fs::read(path).map_err(|source| RecordError::Io { path: path.to_path_buf(), source })?;
-    let mut options = enumset::EnumSet::new();
-    options.insert(mcap::read::Options::IgnoreEndMagic);
-    let records = mcap::read::ChunkFlattener::new_with_options(&bytes, options)
-        .map_err(|source| RecordError::Mcap { path: path.to_path_buf(), source })?;
-    let mut topics: BTreeMap<u16, String> = BTreeMap::new();
-    let mut recording =
-        Recording { path: path.to_path_buf(), metadata: BTreeMap::new(), messages: BTreeMap::new(), truncated: None };
+    if !bytes.starts_with(MAGIC) {
+        return Err(RecordError::NotMcap { path: path.to_path_buf() });
+    }
+    let mut walk = Walk::new(path, BTreeMap::new());
+    let mut at = MAGIC.len();
     let mut saw_data_end = false;
-    for record in records {
-        let record = match record {
-            Ok(record) => record,
-            Err(error) => {
-                recording.truncated = Some(error.to_string());
-                break;
+    while at < bytes.len() {
+        let mut header = Cursor { bytes: &bytes, at };
+        let (Ok(opcode), Ok(length)) = (header.take(1).map(|b| b[0]), header.u64()) else {
+            walk.recording.truncated = Some(format!("the file ends inside a record header at offset {at}"));
+            break;
+        };
+        let Ok(body) = header.take(length) else {
+            // A length beyond the file: the file was cut there, or the length is corrupt.
+            match next_good_chunk(&bytes, at + 1, &walk.topics) {
+                Some(next) => {
+                    let what = format!("a record (opcode 0x{opcode:02X}) claims {length} bytes, beyond the file");
+                    walk.recording.damage.push(Damage { offset: at as u64, after: walk.last_time, what });
+                    at = next;
+                    continue;
+                }
+                None => {
+                    walk.recording.truncated = Some(format!("the file ends inside a record at offset {at}"));
+                    break;
+                }
             }
         };
-        match record {
-            mcap::records::Record::Channel(channel) => {
-                topics.insert(channel.id, channel.topic);
+        let result = match opcode {
+            op::CHUNK => walk.chunk(body),
+            op::CHANNEL => walk.channel(body),
+            op::MESSAGE => walk.message(body),
+            op::METADATA => walk.metadata(body),
+            op::HEADER | op::SCHEMA => Ok(()),
+            op::DATA_END => {
+                saw_data_end = true;
+                break;
             }
-            mcap::records::Record::Message { header, data } => {
-                let topic =
-                    topics.get(&header.channel_id).cloned().unwrap_or_else(|| format!("#{}", header.channel_id));
-                recording
-                    .messages
-                    .entry(topic)
-                    .or_default()
-                    .push((Duration::from_nanos(header.log_time), data.into_owned()));
-            }
-            mcap::records::Record::Metadata(metadata) => {
-                recording.metadata.insert(metadata.name, metadata.metadata);
-            }
-            mcap::records::Record::DataEnd(_) => saw_data_end = true,
-            _ => {}
+            // The writer puts nothing else in the data section.
+            other => Err(format!("a record of opcode 0x{other:02X} where the data section has none")),
+        };
+        if let Err(what) = result {
+            let kind = if opcode == op::CHUNK { "chunk" } else { "record" };
+            let what = format!("corrupt {kind}: {what}");
+            walk.recording.damage.push(Damage { offset: at as u64, after: walk.last_time, what });
         }
+        at = header.at;
     }
+    let recording = &mut walk.recording;
     if recording.truncated.is_none() && !saw_data_end {
         recording.truncated = Some("the file ends before its data-end record (the writer did not finish)".into());
     }
-    Ok(recording)
+    if recording.truncated.is_none() && !bytes.ends_with(MAGIC) {
+        recording.truncated = Some("the file does not end with the MCAP magic (its summary was cut)".into());
+    }
+    Ok(walk.recording)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mcap_file::McapRecording;
+    use crate::topics::{LogLevel, LogMessage};
+
+    fn log(i: u64) -> LogMessage {
+        LogMessage {
+            timestamp: Default::default(),
+            level: LogLevel::Info,
+            message: format!("line {i}"),
+            name: "test".into(),
+            file: String::new(),
+            line: 0,
+        }
+    }
+
+    fn temp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("cmor-reader-tests-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    /// A finished recording of `messages` log lines in chunks of about 512 bytes.
+    fn recording(name: &str, messages: u64) -> (PathBuf, Vec<u8>) {
+        let path = temp(name);
+        let metadata = BTreeMap::from([("run".to_string(), BTreeMap::from([("seed".to_string(), "3".to_string())]))]);
+        let mut recording = McapRecording::create(&path, &metadata, 512).unwrap();
+        for i in 0..messages {
+            recording.write(Topic::Log, Duration::from_millis(i), &log(i)).unwrap();
+        }
+        recording.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        (path, bytes)
+    }
+
+    /// Each top-level chunk record: its offset and the byte range of its compressed payload.
+    fn chunks(bytes: &[u8]) -> Vec<(usize, std::ops::Range<usize>)> {
+        let mut out = Vec::new();
+        let mut at = MAGIC.len();
+        while at + 9 <= bytes.len() {
+            let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+            if bytes[at] == op::CHUNK {
+                // start, end, size, crc, "zstd" (4 + 4), compressed length: 8 + 8 + 8 + 4 + 8 + 8.
+                out.push((at, at + 9 + 44..at + 9 + length));
+            }
+            if bytes[at] == op::DATA_END {
+                break;
+            }
+            at += 9 + length;
+        }
+        out
+    }
+
+    fn read_bytes(name: &str, bytes: &[u8]) -> Result<Recording, RecordError> {
+        let path = temp(name);
+        std::fs::write(&path, bytes).unwrap();
+        read_recording(&path)
+    }
+
+    #[test]
+    fn single_bit_flips_anywhere_never_panic_and_flips_in_a_chunk_are_named() {
+        let (path, clean) = recording("flips.mcap", 200);
+        let original = read_recording(&path).unwrap();
+        assert!(chunks(&clean).len() > 5, "{} chunks", chunks(&clean).len());
+        let flipped = temp("flipped.mcap");
+        let mut unnoticed_in_chunks = 0;
+        // Every other byte, a bit each that walks through the byte's eight.
+        for offset in (0..clean.len()).step_by(2) {
+            let mut bytes = clean.clone();
+            bytes[offset] ^= 1 << (offset / 2 % 8);
+            std::fs::write(&flipped, &bytes).unwrap();
+            let Ok(read) = read_recording(&flipped) else { continue };
+            assert!(read.count(Topic::Log) <= 200, "offset {offset}");
+            // Every message read is one that was written, where it was written.
+            let lines = read.messages.get("/log").cloned().unwrap_or_default();
+            let written = &original.messages["/log"];
+            assert!(lines.iter().all(|m| written.contains(m)), "flip at {offset}: a message changed unnoticed");
+            let noticed = !read.damage.is_empty() || read.truncated.is_some();
+            if !noticed && read.messages != original.messages {
+                unnoticed_in_chunks += 1;
+            }
+        }
+        // What goes unnoticed changed no message: bits of a chunk's time bounds, of a record
+        // zstd does not use, of the summary.
+        assert_eq!(unnoticed_in_chunks, 0);
+    }
+
+    #[test]
+    fn a_corrupt_chunk_is_named_by_offset_and_skipped_and_the_rest_read() {
+        let (_, clean) = recording("skip.mcap", 200);
+        let (offset, payload) = chunks(&clean)[2].clone();
+        let mut bytes = clean.clone();
+        bytes[payload.start + payload.len() / 2] ^= 0xFF;
+        let read = read_bytes("skip-corrupt.mcap", &bytes).unwrap();
+        assert_eq!(read.truncated, None);
+        assert_eq!(read.damage.len(), 1, "{:?}", read.damage);
+        assert_eq!(read.damage[0].offset, offset as u64);
+        let lines: Vec<String> =
+            read.decode::<LogMessage>(Topic::Log).unwrap().into_iter().map(|(_, m)| m.message).collect();
+        assert!(lines.len() > 150 && lines.len() < 200, "{}", lines.len());
+        assert_eq!(lines[0], "line 0");
+        assert_eq!(lines.last().map(String::as_str), Some("line 199"));
+    }
+
+    #[test]
+    fn a_chunk_length_beyond_the_file_is_skipped_to_the_next_good_chunk() {
+        let (_, clean) = recording("length.mcap", 200);
+        let (offset, _) = chunks(&clean)[1];
+        let mut bytes = clean.clone();
+        bytes[offset + 8] = 0x7F; // the length's top byte: petabytes
+        let read = read_bytes("length-corrupt.mcap", &bytes).unwrap();
+        assert_eq!(read.damage.first().map(|d| d.offset), Some(offset as u64), "{:?}", read.damage);
+        assert!(read.damage[0].what.contains("beyond the file"), "{}", read.damage[0]);
+        assert!(read.count(Topic::Log) > 150, "{}", read.count(Topic::Log));
+    }
+
+    #[test]
+    fn non_finite_numbers_written_as_null_read_back_as_nan_in_every_message() {
+        use crate::topics::{TrackingErrorMessage, WheelsMessage};
+        let path = temp("nan.mcap");
+        let mut recording = McapRecording::create(&path, &BTreeMap::new(), 512).unwrap();
+        let error = TrackingErrorMessage {
+            timestamp: Default::default(),
+            law_x_e_m: f64::NAN,
+            law_y_e_m: f64::INFINITY,
+            law_theta_e_rad: 0.5,
+            true_x_error_m: 0.0,
+            true_y_error_m: 0.0,
+            true_position_error_m: f64::NEG_INFINITY,
+            true_heading_error_rad: 0.0,
+        };
+        recording.write(Topic::TrackingError, Duration::ZERO, &error).unwrap();
+        let wheels = WheelsMessage {
+            timestamp: Default::default(),
+            commanded_right_rad_s: f64::NAN,
+            commanded_left_rad_s: 1.0,
+            actual_rad_s: [1.0, f64::NAN, 2.0, 3.0],
+            speed_limited: false,
+            acceleration_limited: false,
+        };
+        recording.write(Topic::Wheels, Duration::ZERO, &wheels).unwrap();
+        recording.finish().unwrap();
+        let read = read_recording(&path).unwrap();
+        let (_, error) = read.decode::<TrackingErrorMessage>(Topic::TrackingError).unwrap().remove(0);
+        assert!(error.law_x_e_m.is_nan() && error.law_y_e_m.is_nan() && error.true_position_error_m.is_nan());
+        assert_eq!(error.law_theta_e_rad, 0.5);
+        let (_, wheels) = read.decode::<WheelsMessage>(Topic::Wheels).unwrap().remove(0);
+        assert!(wheels.commanded_right_rad_s.is_nan() && wheels.actual_rad_s[1].is_nan());
+        assert_eq!(wheels.actual_rad_s[3], 3.0);
+    }
+
+    #[test]
+    fn a_missing_closing_magic_and_a_foreign_file_are_flagged() {
+        let (_, clean) = recording("magic.mcap", 20);
+        let read = read_bytes("no-magic.mcap", &clean[..clean.len() - 3]).unwrap();
+        assert!(read.truncated.as_deref().is_some_and(|t| t.contains("magic")), "{:?}", read.truncated);
+        assert_eq!(read.count(Topic::Log), 20);
+        assert!(matches!(read_bytes("foreign.mcap", b"PK\x03\x04 a zip"), Err(RecordError::NotMcap { .. })));
+        assert!(matches!(read_bytes("empty.mcap", b""), Err(RecordError::NotMcap { .. })));
+    }
 }

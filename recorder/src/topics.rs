@@ -162,16 +162,23 @@ pub fn encode_can_frame(out: &mut Vec<u8>, source: &str, id: u32, is_extended: b
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Vector3 {
+    #[serde(deserialize_with = "null_as_nan")]
     pub x: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub z: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Quaternion {
+    #[serde(deserialize_with = "null_as_nan")]
     pub x: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub z: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub w: f64,
 }
 
@@ -217,13 +224,20 @@ impl PoseInFrame {
 pub struct TrackingErrorMessage {
     pub timestamp: Timestamp,
     /// The error the law acted on (estimate against reference), in the robot's frame (eq. 11).
+    #[serde(deserialize_with = "null_as_nan")]
     pub law_x_e_m: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub law_y_e_m: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub law_theta_e_rad: f64,
     /// True pose against reference, in the plane's frame.
+    #[serde(deserialize_with = "null_as_nan")]
     pub true_x_error_m: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub true_y_error_m: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub true_position_error_m: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub true_heading_error_rad: f64,
 }
 
@@ -243,18 +257,32 @@ pub struct SlipMessage {
     pub true_slip_ratio_left: f64,
 }
 
-/// JSON writes non-finite numbers as `null`; they read back as NaN, which plots leave out.
+/// JSON writes non-finite numbers as `null` (the schemas say `["number", "null"]`); they
+/// read back as NaN, which plots leave out. Every number of every message reads so: a NaN in
+/// one must not make a recording unreadable.
 fn null_as_nan<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
+}
+
+/// [`null_as_nan`] for each element of an array (serde reads arrays of a fixed length only).
+fn nulls_as_nan<'de, D: serde::Deserializer<'de>, const N: usize>(deserializer: D) -> Result<[f64; N], D::Error> {
+    let values = Vec::<Option<f64>>::deserialize(deserializer)?;
+    let found = values.len();
+    let values: [Option<f64>; N] =
+        values.try_into().map_err(|_| serde::de::Error::invalid_length(found, &"an array of N numbers"))?;
+    Ok(values.map(|value| value.unwrap_or(f64::NAN)))
 }
 
 /// Wheels in the paper's eq. 1 order: front-left, front-right, rear-right, rear-left.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WheelsMessage {
     pub timestamp: Timestamp,
+    #[serde(deserialize_with = "null_as_nan")]
     pub commanded_right_rad_s: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub commanded_left_rad_s: f64,
     /// Velocity actual from each drive's TPDO (FL, FR, RR, RL).
+    #[serde(deserialize_with = "nulls_as_nan")]
     pub actual_rad_s: [f64; 4],
     pub speed_limited: bool,
     pub acceleration_limited: bool,
@@ -273,7 +301,9 @@ pub struct DriveStatesMessage {
 pub struct MagnetForcesMessage {
     pub timestamp: Timestamp,
     pub wheel: String,
+    #[serde(deserialize_with = "nulls_as_nan")]
     pub group_forces_n: [f64; 3],
+    #[serde(deserialize_with = "null_as_nan")]
     pub total_n: f64,
 }
 
@@ -282,11 +312,15 @@ pub struct MagnetForcesMessage {
 pub struct AdhesionMarginMessage {
     pub timestamp: Timestamp,
     /// `1 − needed/available` in-plane friction to hold against gravity; < 0: it slides.
+    #[serde(deserialize_with = "null_as_nan")]
     pub holding_margin: f64,
     /// The least loaded wheel; 0 when one has lifted off.
+    #[serde(deserialize_with = "null_as_nan")]
     pub min_normal_load_n: f64,
     /// Side-slip velocity of the body, to its left.
+    #[serde(deserialize_with = "null_as_nan")]
     pub lateral_speed_m_s: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub yaw_rate_rad_s: f64,
 }
 
@@ -296,7 +330,9 @@ pub struct ControllerStateMessage {
     pub phase: Name,
     pub stop_reason: Option<String>,
     pub trajectory_time_s: Option<f64>,
+    #[serde(deserialize_with = "null_as_nan")]
     pub command_speed_m_s: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub command_yaw_rate_rad_s: f64,
     /// The paper law's singular-set guard acted this cycle.
     pub guarded: bool,
@@ -308,6 +344,7 @@ pub struct ControllerStateMessage {
 pub struct CycleTimingMessage {
     pub timestamp: Timestamp,
     /// Wall-clock time the cycle took to compute (both cores and the bus, in lockstep).
+    #[serde(deserialize_with = "null_as_nan")]
     pub compute_us: f64,
     pub robot_frames: u32,
     pub test_frames: u32,

@@ -47,6 +47,7 @@ struct ControllerNode {
     stop: Arc<AtomicBool>,
     stopping_for: Option<u32>,
     telemetry: Option<std::io::Stdout>,
+    rejections: cmor_realtime::RejectionLog,
 }
 
 impl PeriodicCore for ControllerNode {
@@ -74,7 +75,7 @@ impl PeriodicCore for ControllerNode {
 
     fn handle(&mut self, _bus: usize, frame: &Frame, now: Duration) {
         if let Err(error) = self.controller.handle(frame, now) {
-            tracing::warn!(%error, "frame rejected");
+            self.rejections.reject(now, &error);
         }
     }
 
@@ -86,16 +87,20 @@ impl PeriodicCore for ControllerNode {
 fn main() -> anyhow::Result<()> {
     cmor_realtime::init_logging();
     let cli = Cli::parse();
-    let text = std::fs::read_to_string(&cli.config).with_context(|| format!("reading {}", cli.config.display()))?;
-    let file: ControllerFile = toml::from_str(&text).with_context(|| format!("{}", cli.config.display()))?;
-    let config = file.config().with_context(|| format!("{}", cli.config.display()))?;
+    let config = ControllerFile::load(&cli.config)?;
     let controller = Controller::new(config).with_context(|| format!("{}", cli.config.display()))?;
     let port = SocketCanPort::open(&cli.bus)?;
     ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
     cli.realtime.apply_to_this_thread();
     let stop = Arc::new(AtomicBool::new(false));
     let telemetry = cli.telemetry.then(std::io::stdout);
-    let mut node = ControllerNode { controller, stop: Arc::clone(&stop), stopping_for: None, telemetry };
+    let mut node = ControllerNode {
+        controller,
+        stop: Arc::clone(&stop),
+        stopping_for: None,
+        telemetry,
+        rejections: cmor_realtime::RejectionLog::default(),
+    };
     let until = cli.realtime.until();
     let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, until)?;
     let phase = match node.controller.phase() {

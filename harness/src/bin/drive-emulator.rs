@@ -53,7 +53,7 @@ fn main() -> anyhow::Result<()> {
         .context("installing the SIGINT/SIGTERM handler")?;
     cli.realtime.apply_to_this_thread();
     let until = cli.realtime.until();
-    let mut node = EmulatorCore(emulator);
+    let mut node = EmulatorCore(emulator, Default::default());
     let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
     let rpdo_to_applied = cmor_harness::lockstep::latency_percentiles(&node.0.stats().rpdo_to_applied);
     println!("{}", serde_json::json!({ "timing": figures, "rpdo_to_applied": rpdo_to_applied }));
