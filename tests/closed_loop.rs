@@ -53,7 +53,9 @@ fn paper_gains_on_the_paper_law_fail_on_the_lagged_plant_and_the_metrics_show_ho
     assert!(m.guard_cycles > 100, "{m:?}");
     assert!(m.saturated_cycles > 1000, "{m:?}");
     assert!(m.diverged || m.rmse_heading_rad > 0.5, "{m:?}");
-    assert!(!outcome.passed || outcome.verdicts.len() == 2);
+    // It stays within the 2 m divergence bound (its built-in verdicts pass), but it does
+    // not track: its position error is an order of magnitude beyond the shifted law's.
+    assert!(m.max_position_error_m > 0.1, "{m:?}");
 }
 
 const LINE: &str = r#"

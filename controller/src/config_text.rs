@@ -14,8 +14,8 @@ pub enum TextFileError {
     Read { path: PathBuf, source: std::io::Error },
     #[error("{}: not a regular file ({kind})", path.display())]
     NotARegularFile { path: PathBuf, kind: &'static str },
-    #[error("{}: {bytes} bytes, more than the {MAX_CONFIG_BYTES} a configuration file may have", path.display())]
-    TooLarge { path: PathBuf, bytes: u64 },
+    #[error("{}: {bytes} bytes, more than the {limit} such a file may have", path.display())]
+    TooLarge { path: PathBuf, bytes: u64, limit: u64 },
     #[error("{}:{line}:{column}: not UTF-8 (byte 0x{byte:02X})", path.display())]
     NotUtf8 { path: PathBuf, line: usize, column: usize, byte: u8 },
 }
@@ -39,21 +39,26 @@ fn kind_of(file_type: std::fs::FileType) -> &'static str {
 
 /// The text of a configuration file.
 pub fn read(path: &Path) -> Result<String, TextFileError> {
+    read_bounded(path, MAX_CONFIG_BYTES)
+}
+
+/// The text of a file of at most `limit` bytes (a summary, a results file).
+pub fn read_bounded(path: &Path, limit: u64) -> Result<String, TextFileError> {
     let read_error = |source| TextFileError::Read { path: path.to_path_buf(), source };
     // Follows symbolic links, as opening does; a FIFO is refused before it is opened.
     let metadata = std::fs::metadata(path).map_err(read_error)?;
     if !metadata.is_file() {
         return Err(TextFileError::NotARegularFile { path: path.to_path_buf(), kind: kind_of(metadata.file_type()) });
     }
-    if metadata.len() > MAX_CONFIG_BYTES {
-        return Err(TextFileError::TooLarge { path: path.to_path_buf(), bytes: metadata.len() });
+    if metadata.len() > limit {
+        return Err(TextFileError::TooLarge { path: path.to_path_buf(), bytes: metadata.len(), limit });
     }
     let file = std::fs::File::open(path).map_err(read_error)?;
     let mut bytes = Vec::new();
     // Bounded again: the file may have grown since it was looked at.
-    file.take(MAX_CONFIG_BYTES + 1).read_to_end(&mut bytes).map_err(read_error)?;
-    if bytes.len() as u64 > MAX_CONFIG_BYTES {
-        return Err(TextFileError::TooLarge { path: path.to_path_buf(), bytes: bytes.len() as u64 });
+    file.take(limit + 1).read_to_end(&mut bytes).map_err(read_error)?;
+    if bytes.len() as u64 > limit {
+        return Err(TextFileError::TooLarge { path: path.to_path_buf(), bytes: bytes.len() as u64, limit });
     }
     String::from_utf8(bytes).map_err(|error| {
         let bad_at = error.utf8_error().valid_up_to();

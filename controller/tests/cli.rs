@@ -37,6 +37,32 @@ fn an_invalid_period_is_rejected_with_its_key() {
     assert!(stderr.contains("control_period_s"), "{stderr}");
 }
 
+#[test]
+fn nan_infinity_and_out_of_range_numbers_are_rejected_with_file_line_and_key() {
+    for (name, line, key, value) in [
+        ("nan-limit.toml", 3, "limits.max_wheel_speed_rad_s", "nan"),
+        ("inf-timeout.toml", 3, "supervisor.force_timeout_s", "inf"),
+        ("huge-decel.toml", 3, "network.quick_stop_decel_rad_s2", "1e300"),
+        ("negative-radius.toml", 3, "robot.wheel_radius_m", "-0.1"),
+    ] {
+        let (table, leaf) = key.split_once('.').unwrap();
+        let text = format!(
+            "control_period_s = 0.01\n[{table}]\n{leaf} = {value}\n[trajectory]\nkind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0\n"
+        );
+        let path = config(name, &text);
+        let (code, stderr) = run(&["--config", path.to_str().unwrap()]);
+        assert_eq!(code, Some(1), "{stderr}");
+        assert!(stderr.contains(&format!("{name}:{line}: {key}: ")), "{name}: {stderr}");
+    }
+}
+
+#[test]
+fn a_config_that_is_not_a_regular_file_is_refused_without_reading_it() {
+    let (code, stderr) = run(&["--config", "/dev/zero"]);
+    assert_eq!(code, Some(1));
+    assert!(stderr.contains("/dev/zero: not a regular file (a character device)"), "{stderr}");
+}
+
 /// On this project's machines (no CAN in the kernel) the message says so; on a machine with CAN
 /// but no such interface it says how to create one. Either way it names the interface.
 #[test]

@@ -16,6 +16,9 @@ use crate::lockstep::RunOutcome;
 use crate::scenario::{self, ScenarioError, ScenarioVariant};
 use cmor_controller::LawKind;
 
+/// The largest campaign summary read back: a hundred thousand runs are a few tens of megabytes.
+const MAX_SUMMARY_BYTES: u64 = 256 << 20;
+
 /// `K/N`: the K-th of N shares, from 1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Partition {
@@ -187,6 +190,10 @@ pub enum CampaignError {
     OtherCampaign { path: PathBuf, found: String, expected: String },
     #[error("run {index} is in {first} and again in {second}")]
     Duplicate { index: usize, first: PathBuf, second: PathBuf },
+    #[error(
+        "{path} is share {found} of the campaign, {first} is share {expected}: a campaign is merged from the shares of one split"
+    )]
+    OtherSplit { path: PathBuf, found: String, first: PathBuf, expected: String },
     #[error("the shares miss runs {missing:?} of {total}")]
     Missing { missing: Vec<usize>, total: usize },
 }
@@ -202,7 +209,17 @@ impl CampaignSummary {
             return Err(CampaignError::Missing { missing: Vec::new(), total: 0 });
         };
         let mut runs: BTreeMap<usize, (PathBuf, RunSummary)> = BTreeMap::new();
+        let first_path = &shares[0].0;
         for (path, share) in shares {
+            if share.partition.count != first.partition.count {
+                let split = |p: Partition| format!("{}/{}", p.index, p.count);
+                return Err(CampaignError::OtherSplit {
+                    path: path.clone(),
+                    found: split(share.partition),
+                    first: first_path.clone(),
+                    expected: split(first.partition),
+                });
+            }
             if share.plan_id != first.plan_id {
                 return Err(CampaignError::OtherCampaign {
                     path: path.clone(),
@@ -234,8 +251,8 @@ impl CampaignSummary {
     }
 
     pub fn read(path: &Path) -> Result<Self, CampaignError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| CampaignError::Read { path: path.to_path_buf(), source })?;
+        let text = cmor_controller::config_text::read_bounded(path, MAX_SUMMARY_BYTES)
+            .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })?;
         serde_json::from_str(&text)
             .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })
     }

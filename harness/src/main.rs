@@ -167,8 +167,12 @@ fn main() -> ExitCode {
         Ok(Verdict::Passed) => ExitCode::SUCCESS,
         Ok(Verdict::Failed) => ExitCode::from(1),
         Ok(Verdict::Incomplete) => ExitCode::from(EXIT_INCOMPLETE),
+        Err(error) if cmor_harness::interrupt::requested() => {
+            eprintln!("interrupted: {}", error_chain(&error));
+            ExitCode::from(EXIT_INTERRUPTED)
+        }
         Err(error) => {
-            eprintln!("error: {error:#}");
+            eprintln!("error: {}", error_chain(&error));
             ExitCode::from(2)
         }
     }
@@ -188,6 +192,22 @@ impl From<bool> for Verdict {
     fn from(passed: bool) -> Self {
         if passed { Self::Passed } else { Self::Failed }
     }
+}
+
+/// An error and its causes, each said once (a message that already quotes its cause is not
+/// followed by it again).
+fn error_chain(error: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in error.chain() {
+        let cause = cause.to_string();
+        if !text.contains(&cause) {
+            if !text.is_empty() {
+                text.push_str(": ");
+            }
+            text.push_str(&cause);
+        }
+    }
+    text
 }
 
 /// How it ended; `Err` for bad input or a failure to write results.
@@ -339,13 +359,13 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
             finish_campaign(&summary, &out)
         }
         Commands::Report { run } => {
-            let dir = run_folder(&run);
+            let dir = run_folder(&run)?;
             let page = report_html::write_report(&dir)?;
             emit(&format!("{}\n", page.display()))?;
             Ok(Verdict::Passed)
         }
         Commands::Replay { run, law } => {
-            let dir = run_folder(&run);
+            let dir = run_folder(&run)?;
             let result = replay::replay(&dir.join(recording::MCAP_FILE), law)?;
             emit(&result.to_string())?;
             Ok(match result.verdict() {
@@ -430,12 +450,19 @@ fn default_jobs(jobs: Option<usize>) -> usize {
 }
 
 /// A run's folder from the folder itself or a file in it.
-fn run_folder(path: &Path) -> PathBuf {
-    if path.is_file() {
-        path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf)
-    } else {
-        path.to_path_buf()
+/// A run's folder, given as itself or as its `recording.mcap`.
+fn run_folder(path: &Path) -> anyhow::Result<PathBuf> {
+    if !path.is_file() {
+        return Ok(path.to_path_buf());
     }
+    if path.file_name().is_some_and(|name| name == recording::MCAP_FILE) {
+        return Ok(path.parent().map_or_else(|| PathBuf::from("."), Path::to_path_buf));
+    }
+    bail!(
+        "{} is a file, not a run's folder: give the folder a run left (runs/<scenario>.<law>/) or its {}",
+        path.display(),
+        recording::MCAP_FILE
+    )
 }
 
 /// A bar on a terminal; nothing in CI or a pipe.

@@ -420,3 +420,39 @@ fn a_killed_real_time_run_keeps_all_but_its_last_second() {
     let last_s = recording.messages.values().filter_map(|m| m.last()).map(|(t, _)| t.as_secs_f64()).fold(0.0, f64::max);
     assert!(last_s >= 1.0, "the recording holds {last_s} s");
 }
+
+/// SIGTERM while a file of 100 000 Monte-Carlo variants is being expanded: the command ends
+/// at the next variant with exit 130 (an expansion that ignored it would take minutes).
+#[test]
+fn a_signal_during_variant_expansion_ends_the_command() {
+    if !have_tool("kill", &["-l"]) {
+        return;
+    }
+    let (dir, _) = workspace("expansion", 1.0, "");
+    let file = dir.join("many.toml");
+    let text = scenario_text("many", 1.0, "")
+        + "\n[monte_carlo]\nruns = 100000\nranges = { \"slip.right_ratio\" = [0.0, 0.2] }\n";
+    std::fs::write(&file, text).unwrap();
+    let mut child = Command::new(HARNESS)
+        .args(["run", file.to_str().unwrap(), "--out", dir.join("runs").to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let signalled = Instant::now();
+    assert!(Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap().success());
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let status = loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            break status;
+        }
+        assert!(Instant::now() < deadline, "still running 20 s after SIGTERM");
+        std::thread::sleep(Duration::from_millis(5));
+    };
+    println!("ended {:.0} ms after SIGTERM", signalled.elapsed().as_secs_f64() * 1e3);
+    assert_eq!(status.code(), Some(130));
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert!(stderr.contains("interrupted"), "{stderr}");
+}

@@ -1,8 +1,8 @@
 //! `controller`: the program that would run on the robot. CANopen master for the four drives,
 //! the force sensors and the pose source on a SocketCAN bus, tracking its mission in real time.
 //!
-//! SIGINT/SIGTERM: every drive is commanded to quick stop for a few cycles, then the program
-//! exits 0 and prints its timing figures on stdout as one JSON line `{"timing": …}`. With
+//! SIGINT/SIGTERM, or the end of `--duration-s`: every drive is commanded to quick stop for a
+//! few cycles, then the program exits 0 and prints its timing figures on stdout as one JSON line `{"timing": …}`. With
 //! `--telemetry` it also prints, after every cycle, `{"at_monotonic_ns": …, "telemetry": …}`:
 //! its reference, estimate, slip estimate and command, stamped on the machine's monotonic clock
 //! so that a bench can line them up with what it sees on the bus.
@@ -48,11 +48,15 @@ struct ControllerNode {
     stopping_for: Option<u32>,
     telemetry: Option<std::io::Stdout>,
     rejections: cmor_realtime::RejectionLog,
+    /// When `--duration-s` ends the run.
+    until: Option<Duration>,
 }
 
 impl PeriodicCore for ControllerNode {
     fn tick(&mut self, now: Duration) {
-        if SIGNALLED.load(Ordering::Relaxed) && self.stopping_for.is_none() {
+        // A signal or the end of `--duration-s`: the drives are quick-stopped before the exit.
+        let over = self.until.is_some_and(|until| now >= until);
+        if (SIGNALLED.load(Ordering::Relaxed) || over) && self.stopping_for.is_none() {
             self.controller.request_stop();
             self.stopping_for = Some(0);
         }
@@ -100,9 +104,10 @@ fn main() -> anyhow::Result<()> {
         stopping_for: None,
         telemetry,
         rejections: cmor_realtime::RejectionLog::default(),
+        until: cli.realtime.until(),
     };
-    let until = cli.realtime.until();
-    let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, until)?;
+    // The loop itself runs until the stop cycles are sent (`stop`), however the stop came.
+    let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, None)?;
     let phase = match node.controller.phase() {
         Phase::SafeStop { reason } => format!("safe stop: {reason}"),
         other => format!("{other:?}"),
