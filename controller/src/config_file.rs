@@ -53,18 +53,22 @@ impl ControllerFile {
     /// Read, parse and check a configuration file (`controller --config`): every number in its
     /// range (see `numeric_ranges`), then the configuration's own rules.
     pub fn load(path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
-        let text = crate::config_text::read(path)?;
-        crate::numeric_ranges::check_numbers(&text).map_err(|e| ControllerFileError::Invalid {
+        Self::from_text(&crate::config_text::read(path)?, path)
+    }
+
+    /// [`load`](Self::load) of text already read; `path` names it in errors.
+    pub fn from_text(text: &str, path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
+        crate::numeric_ranges::check_numbers(text).map_err(|e| ControllerFileError::Invalid {
             path: path.to_path_buf(),
             line: Some(e.line),
             key: e.key,
             reason: e.reason,
         })?;
-        let file: Self = toml::from_str(&text)
+        let file: Self = toml::from_str(text)
             .map_err(|e| ControllerFileError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
         file.config().map_err(|e| ControllerFileError::Invalid {
             path: path.to_path_buf(),
-            line: crate::config_text::line_of_key(&text, &e.key),
+            line: crate::config_text::line_of_key(text, &e.key),
             key: e.key,
             reason: e.reason,
         })

@@ -378,6 +378,12 @@ fn with_key_line(text: &str, message: String) -> String {
         // A misspelt name: the line that sets it as a string.
         let written = format!("\"{value}\"");
         text.lines().position(|line| line.split_once('=').is_some_and(|(_, v)| v.trim() == written)).map(|i| (value, i))
+    } else if let Some(written) = wrongly_typed_value(&message) {
+        // A flattened table (`[trajectory]`) loses the value's span: the line that sets it.
+        text.lines().enumerate().find_map(|(i, line)| {
+            let (key, value) = line.split_once('=')?;
+            (value.split('#').next().unwrap_or("").trim() == written).then(|| (key.trim(), i))
+        })
     } else {
         None
     };
@@ -387,6 +393,17 @@ fn with_key_line(text: &str, message: String) -> String {
         }
         _ => message,
     }
+}
+
+/// The value as written of serde's "invalid type" message: `"big"` of `invalid type: string
+/// "big"`, `1.5` of ``invalid type: floating point `1.5` ``.
+fn wrongly_typed_value(message: &str) -> Option<String> {
+    let rest = message.split("invalid type: ").nth(1)?;
+    if let Some(string) = rest.strip_prefix("string \"") {
+        return string.split('"').next().map(|s| format!("\"{s}\""));
+    }
+    let (_, quoted) = rest.split_once('`')?;
+    quoted.split('`').next().map(str::to_string)
 }
 
 /// Set `a.b.c` (tables, made as needed) or `a[2].c` (an element of an array of tables that
@@ -556,6 +573,16 @@ speed_m_s = 1.0
         let huge = format!("{MINIMAL}\n[sweep]\nseed = [{}]\n[monte_carlo]\nruns = 100000\n", ["1"; 20].join(", "));
         let error = parse(&huge, Path::new("a.toml")).unwrap_err().to_string();
         assert!(error.contains("2000000 runs"), "{error}");
+    }
+
+    #[test]
+    fn a_wrong_type_in_a_flattened_table_names_the_keys_line() {
+        let text = MINIMAL.replace("radius_m = 1.5", "radius_m = \"big\"");
+        let error = parse(&text, Path::new("typed.toml")).unwrap_err().to_string();
+        assert!(error.contains("invalid type") && error.contains("(`radius_m` is set at line 8)"), "{error}");
+        let text = MINIMAL.replace("speed_m_s = 1.0", "speed_m_s = true");
+        let error = parse(&text, Path::new("typed.toml")).unwrap_err().to_string();
+        assert!(error.contains("(`speed_m_s` is set at line 9)"), "{error}");
     }
 
     #[test]

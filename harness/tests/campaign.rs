@@ -77,6 +77,24 @@ fn a_campaign_split_in_three_and_merged_equals_the_unsplit_run() {
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
+    // A share of another split (1/2 with the 1/3 shares) is named as such.
+    let half = dir.join("half");
+    let output = harness(&[
+        "campaign",
+        path(&scenarios),
+        "--controllers",
+        "shifted,pid",
+        "--partition",
+        "1/2",
+        "--out",
+        path(&half),
+    ]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let output =
+        harness(&["campaign", "merge", path(&half.join("campaign.json")), path(&shares[1]), "--out", path(&merged)]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("is share 2/3 of the campaign") && stderr.contains("is share 1/2"), "{stderr}");
 }
 
 #[test]

@@ -14,4 +14,4 @@ pub mod topics;
 
 pub use error::RecordError;
 pub use mcap_file::{McapRecording, RecordingMetadata};
-pub use reader::{Damage, Recording, read_recording};
+pub use reader::{Damage, Recording, parse_recording, read_recording};

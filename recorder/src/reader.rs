@@ -251,6 +251,11 @@ fn next_good_chunk(bytes: &[u8], from: usize, topics: &BTreeMap<u16, String>) ->
 /// early is read up to its last whole record.
 pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
     let bytes = std::fs::read(path).map_err(|source| RecordError::Io { path: path.to_path_buf(), source })?;
+    parse_recording(path, &bytes)
+}
+
+/// [`read_recording`] of bytes already read; `path` names them in errors.
+pub fn parse_recording(path: &Path, bytes: &[u8]) -> Result<Recording, RecordError> {
     if !bytes.starts_with(MAGIC) {
         return Err(RecordError::NotMcap { path: path.to_path_buf() });
     }
@@ -258,14 +263,14 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
     let mut at = MAGIC.len();
     let mut saw_data_end = false;
     while at < bytes.len() {
-        let mut header = Cursor { bytes: &bytes, at };
+        let mut header = Cursor { bytes, at };
         let (Ok(opcode), Ok(length)) = (header.take(1).map(|b| b[0]), header.u64()) else {
             walk.recording.truncated = Some(format!("the file ends inside a record header at offset {at}"));
             break;
         };
         let Ok(body) = header.take(length) else {
             // A length beyond the file: the file was cut there, or the length is corrupt.
-            match next_good_chunk(&bytes, at + 1, &walk.topics) {
+            match next_good_chunk(bytes, at + 1, &walk.topics) {
                 Some(next) => {
                     let what = format!("a record (opcode 0x{opcode:02X}) claims {length} bytes, beyond the file");
                     walk.recording.damage.push(Damage { offset: at as u64, after: walk.last_time, what });
