@@ -8,7 +8,7 @@
 //! | key | range |
 //! |---|---|
 //! | `*_s` (durations, times), `*_s_per_m` | 0 … 10⁶ |
-//! | `*_hz` | > 0 … 10⁴ |
+//! | `*_hz` | 10⁻³ … 10⁴ |
 //! | `*_m` (lengths, positions) | −10⁴ … 10⁴ |
 //! | `*_m_s`, `*_rad_s` (speeds) | −10⁴ … 10⁴ |
 //! | `*_m_s2`, `*_rad_s2` (accelerations) | −10⁶ … 10⁶ |
@@ -44,14 +44,12 @@ pub struct RangeError {
 struct Range {
     min: f64,
     max: f64,
-    /// Whether `min` itself is out.
-    min_exclusive: bool,
     /// What the range is, for the message.
     what: &'static str,
 }
 
 const fn range(min: f64, max: f64, what: &'static str) -> Range {
-    Range { min, max, min_exclusive: false, what }
+    Range { min, max, what }
 }
 
 /// The range for a key, by its last segment.
@@ -81,7 +79,8 @@ fn range_for(name: &str) -> Range {
         ("_rad_s2", range(-1e6, 1e6, "an acceleration")),
         ("_m_s", range(-1e4, 1e4, "a speed")),
         ("_rad_s", range(-1e4, 1e4, "a speed")),
-        ("_hz", Range { min: 0.0, max: 1e4, min_exclusive: true, what: "a rate" }),
+        // At least one event in 1000 s: a period converts to a `Duration`.
+        ("_hz", range(1e-3, 1e4, "a rate")),
         ("_us", range(0.0, 1e9, "a time")),
         ("_s", range(0.0, 1e6, "a time")),
         ("_deg", range(-3600.0, 3600.0, "an angle")),
@@ -106,12 +105,10 @@ fn range_for(name: &str) -> Range {
 
 fn in_range(name: &str, value: f64) -> Result<(), String> {
     let r = range_for(name);
-    let above_min = if r.min_exclusive { value > r.min } else { value >= r.min };
-    if value.is_finite() && above_min && value <= r.max {
+    if value.is_finite() && value >= r.min && value <= r.max {
         return Ok(());
     }
-    let open = if r.min_exclusive { "(" } else { "[" };
-    Err(format!("{} is not {} in {open}{}, {}]", compact(value), r.what, compact(r.min), compact(r.max)))
+    Err(format!("{} is not {} in [{}, {}]", compact(value), r.what, compact(r.min), compact(r.max)))
 }
 
 /// A number as a reader takes it in: 1e308, not three hundred digits.
@@ -219,6 +216,7 @@ mod tests {
         for bad in [
             "[pose_sensor]\nlatency_s = 1e308",
             "[pose_sensor]\nrate_hz = 1e308",
+            "[pose_sensor]\nrate_hz = 1e-300",
             "[pose_sensor]\nrate_hz = 0.0",
             "[plant.body]\nmass_kg = 1e12",
             "[plant.body]\nmass_kg = -70.0",

@@ -456,3 +456,26 @@ fn a_signal_during_variant_expansion_ends_the_command() {
     std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
     assert!(stderr.contains("interrupted"), "{stderr}");
 }
+
+#[test]
+fn the_same_run_named_twice_is_refused_before_anything_is_overwritten() {
+    let (dir, file) = workspace("twice", 0.2, "");
+    let out = dir.join("runs");
+    let output = harness(&["run", file.to_str().unwrap(), file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("both name a run `twice`"), "{stderr}");
+    assert!(!out.exists(), "nothing was run");
+}
+
+#[test]
+fn replay_of_a_file_that_is_not_a_run_says_so_once() {
+    let (_, file) = workspace("not-a-run", 0.2, "");
+    let output = harness(&["replay", file.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(2));
+    assert!(stderr.contains("is a file, not a run's folder"), "{stderr}");
+    let output = harness(&["replay", "/nonexistent/run"]);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(stderr.matches("No such file or directory").count(), 1, "{stderr}");
+}
