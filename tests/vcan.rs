@@ -21,7 +21,10 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::parse_line;
 
-const VCAN_TESTS: usize = 20;
+/// The tests the guest runs: every `#[ignore]`d one of this file, counted from its source.
+fn vcan_tests() -> usize {
+    include_str!("vcan.rs").matches(concat!("#[ignore = ", "\"needs vcan")).count()
+}
 const RECEIVE_TIMEOUT: Duration = Duration::from_secs(2);
 
 fn frame(id: u16, data: &[u8]) -> Frame {
@@ -65,7 +68,9 @@ fn vcan_test_set_runs_on_real_vcan() {
     println!("{stdout}");
     eprintln!("{stderr}");
     assert!(output.status.success(), "the vcan test set failed (exit {:?})", output.status.code());
-    assert!(stdout.contains(&format!("test result: ok. {VCAN_TESTS} passed")), "not every vcan test ran: {stdout}");
+    let expected = vcan_tests();
+    assert!(expected >= 20, "{expected} vcan tests found in the source");
+    assert!(stdout.contains(&format!("test result: ok. {expected} passed")), "not every vcan test ran: {stdout}");
 }
 
 #[test]
