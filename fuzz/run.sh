@@ -28,15 +28,20 @@ cargo build --release --locked --target "$triple" --bins
 bin=target/$triple/release
 
 corpus=target/corpus
-rm -rf "$corpus"
-mkdir -p "$corpus" artifacts
-for t in "${targets[@]}"; do mkdir -p "$corpus/$t" "artifacts/$t"; done
-seed() { [ -d "$corpus/$1" ] && cp "${@:2}" "$corpus/$1/" 2>/dev/null || true; }
+for t in "${targets[@]}"; do rm -rf "${corpus:?}/$t" && mkdir -p "$corpus/$t" "artifacts/$t"; done
+# Seeds only for the targets this run fuzzes (another run may be using the others' corpora).
+running() { [[ " ${targets[*]} " == *" $1 "* ]]; }
+seed() { running "$1" && cp "${@:2}" "$corpus/$1/" 2>/dev/null || true; }
 seed scenario_text ../scenarios/*.toml ../scenarios/faults/*.toml ../scenarios/paper/*.toml
-printf 'control_period_s = 0.01\n[trajectory]\nkind = "circle"\nradius_m = 1.5\nspeed_m_s = 1.0\n' >"$corpus/controller_config/circle.toml"
-printf '000#8000' >"$corpus/frame_text/nmt"; printf '181#0F0010270000' >"$corpus/frame_text/tpdo"
-printf '(1.000000) can0 181#0F00102700\n' >"$corpus/candump_line/line"
-if [ -d "$corpus/mcap_reader" ]; then
+if running controller_config; then
+    printf 'control_period_s = 0.01\n[trajectory]\nkind = "circle"\nradius_m = 1.5\nspeed_m_s = 1.0\n' >"$corpus/controller_config/circle.toml"
+fi
+if running frame_text; then
+    printf '000#8000' >"$corpus/frame_text/nmt"
+    printf '181#0F0010270000' >"$corpus/frame_text/tpdo"
+fi
+running candump_line && printf '(1.000000) can0 181#0F00102700\n' >"$corpus/candump_line/line"
+if running mcap_reader; then
     # A real recording of a short run, made by the harness, as the reader's seed.
     seed_run=target/seed-run
     rm -rf "$seed_run"
@@ -51,7 +56,10 @@ fi
 status=0
 for t in "${targets[@]}"; do
     start=$(date +%s%N)
-    if "$bin/$t" "$corpus/$t" -artifact_prefix="artifacts/$t/" -max_len=65536 -rss_limit_mb=2048 \
+    # A rogue node's input is a sequence of frames and cycles: longer inputs are longer runs.
+    max_len=65536
+    [ "$t" = nodes_on_the_bus ] && max_len=512
+    if "$bin/$t" "$corpus/$t" -artifact_prefix="artifacts/$t/" -max_len=$max_len -rss_limit_mb=2048 \
         -print_final_stats=1 "${limit[@]}" >"target/$t.log" 2>&1; then
         result=ok
     else
