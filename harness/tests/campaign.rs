@@ -34,6 +34,22 @@ fn path(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// One share of the campaign of `scenarios` under two laws, into `out`; its summary.
+fn share(scenarios: &Path, partition: &str, out: &Path) -> PathBuf {
+    let output = harness(&[
+        "campaign",
+        path(scenarios),
+        "--controllers",
+        "shifted,pid",
+        "--partition",
+        partition,
+        "--out",
+        path(out),
+    ]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    out.join("campaign.json")
+}
+
 #[test]
 fn a_campaign_split_in_three_and_merged_equals_the_unsplit_run() {
     let dir = campaign_dir("split");
@@ -45,20 +61,7 @@ fn a_campaign_split_in_three_and_merged_equals_the_unsplit_run() {
     assert!(stdout.contains("10 of 10 runs: 10 passed, 0 failed"), "{stdout}");
     let mut shares = Vec::new();
     for k in 1..=3 {
-        let out = dir.join(format!("share{k}"));
-        let partition = format!("{k}/3");
-        let output = harness(&[
-            "campaign",
-            path(&scenarios),
-            "--controllers",
-            "shifted,pid",
-            "--partition",
-            &partition,
-            "--out",
-            path(&out),
-        ]);
-        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-        shares.push(out.join("campaign.json"));
+        shares.push(share(&scenarios, &format!("{k}/3"), &dir.join(format!("share{k}"))));
     }
     let merged = dir.join("merged");
     let mut args = vec!["campaign", "merge"];
@@ -78,20 +81,8 @@ fn a_campaign_split_in_three_and_merged_equals_the_unsplit_run() {
         String::from_utf8_lossy(&output.stderr)
     );
     // A share of another split (1/2 with the 1/3 shares) is named as such.
-    let half = dir.join("half");
-    let output = harness(&[
-        "campaign",
-        path(&scenarios),
-        "--controllers",
-        "shifted,pid",
-        "--partition",
-        "1/2",
-        "--out",
-        path(&half),
-    ]);
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let output =
-        harness(&["campaign", "merge", path(&half.join("campaign.json")), path(&shares[1]), "--out", path(&merged)]);
+    let half = share(&scenarios, "1/2", &dir.join("half"));
+    let output = harness(&["campaign", "merge", path(&half), path(&shares[1]), "--out", path(&merged)]);
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("is share 2/3 of the campaign") && stderr.contains("is share 1/2"), "{stderr}");
