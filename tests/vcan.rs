@@ -269,7 +269,8 @@ fn watch(port: &SocketCanPort, limit: Duration, mut done: impl FnMut(&Frame) -> 
 fn wait_until_tracking(robot: &SocketCanPort) {
     let mut enabled = [false; 4];
     let mut moving = false;
-    let tracking = watch(robot, Duration::from_secs(10), |frame| {
+    // Generous: the first programs a fresh guest starts are read in through its host file system.
+    let tracking = watch(robot, Duration::from_secs(30), |frame| {
         match RobotMessage::decode(frame) {
             Ok(RobotMessage::DriveStatus(status)) => {
                 enabled[status.wheel.index()] = status.statusword.state() == Some(State::OperationEnabled)
@@ -538,6 +539,19 @@ fn true_speed_m_s(frame: &Frame, lateral: &mut f64) -> Option<f64> {
     }
 }
 
+/// A test's program, killed and reaped if the test fails before it stops it: a program left
+/// running would talk on the next test's bus.
+struct KillOnDrop(Option<Child>);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.0.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
 /// Below this true speed the robot is at rest: it must stay there for `REST_HELD`.
 const AT_REST_M_S: f64 = 0.001;
 const REST_HELD: Duration = Duration::from_millis(500);
@@ -550,10 +564,11 @@ const ATTACK_TO_REST: Duration = Duration::from_millis(1500);
 fn attack(name: &str, attack: &[&[&str]]) -> (Duration, String) {
     let robot = SocketCanPort::open("vcan0").unwrap();
     let test = SocketCanPort::open("vcan1").unwrap();
-    let (mut emulator, mut controller) = start_programs(&test_dir(name));
+    let (emulator, controller) = start_programs(&test_dir(name));
+    let (mut emulator, mut controller) = (KillOnDrop(Some(emulator)), KillOnDrop(Some(controller)));
     // Read as written: a program blocked on a full stderr pipe would freeze the plant.
-    let drain = |child: &mut Child| {
-        let mut pipe = child.stderr.take().unwrap();
+    let drain = |child: &mut KillOnDrop| {
+        let mut pipe = child.0.as_mut().and_then(|c| c.stderr.take()).unwrap();
         std::thread::spawn(move || {
             let mut text = String::new();
             let _ = std::io::Read::read_to_string(&mut pipe, &mut text);
@@ -586,7 +601,8 @@ fn attack(name: &str, attack: &[&[&str]]) -> (Duration, String) {
         let since = *rest_since.get_or_insert_with(Instant::now);
         since.elapsed() >= REST_HELD
     });
-    let stop = |mut child: Child, stderr: std::thread::JoinHandle<String>| {
+    let stop = |mut child: KillOnDrop, stderr: std::thread::JoinHandle<String>| {
+        let mut child = child.0.take().unwrap();
         let _ = Command::new("kill").args(["-TERM", &child.id().to_string()]).status();
         child.wait().unwrap();
         stderr.join().unwrap()

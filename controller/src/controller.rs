@@ -27,9 +27,7 @@ use crate::estimator::{FixOutcome, PoseEstimator};
 use crate::laws::{Law, LawInput};
 use crate::master::{ConfigurationClient, ConfigurationFailure, DriveView};
 use crate::pose::{BodyTwist, Pose, TrackingError};
-use crate::supervisor::{
-    Decision, ForeignFramePolicy, ForeignService, Observation, Supervisor, SupervisorState, Transition,
-};
+use crate::supervisor::{Decision, ForeignFramePolicy, ForeignService, Observation, Supervisor, SupervisorState};
 use crate::trajectory::{ReferenceGenerator, ReferenceState};
 use crate::wheel_command::{Saturation, WheelSetpoints};
 
@@ -337,10 +335,6 @@ impl Controller {
         self.counters
     }
 
-    pub fn magnet_forces_n(&self, wheel: Wheel) -> [f64; MAGNET_GROUPS] {
-        self.magnet_forces_n[wheel.index()]
-    }
-
     pub fn poll_transmit(&mut self) -> Option<Frame> {
         self.out.pop_front()
     }
@@ -348,11 +342,6 @@ impl Controller {
     /// Stop as on any fault: quick stop commanded to every drive from the next tick on.
     pub fn request_stop(&mut self) {
         self.safe_stop(StopReason::Requested);
-    }
-
-    /// The supervisor's changes of state so far.
-    pub fn supervisor_transitions(&self) -> &[Transition] {
-        self.supervisor.transitions()
     }
 
     fn safe_stop(&mut self, reason: StopReason) {

@@ -1,4 +1,5 @@
-//! `harness`: run scenarios in lockstep and say pass or fail.
+//! `harness`: run scenarios (in lockstep, in real time, or as the two programs over SocketCAN),
+//! campaigns of them, the paper's table 6, reports and replays; say pass or fail.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;

@@ -7,8 +7,9 @@
 //!
 //! The controller's telemetry lines carry `CLOCK_MONOTONIC` times, the machine's one clock, and
 //! the taps take each frame's kernel receive stamp (`SO_TIMESTAMPNS`, on the wall clock) onto
-//! the same run clock, so reference and truth are lined up as in the in-process real-time runner. A frame's sender is told by its identifier (the controller sends NMT,
-//! SYNC, RPDOs, SDO requests and its own heartbeat; the nodes the rest).
+//! the same run clock, so reference and truth are lined up as in the in-process real-time
+//! runner. A frame's sender is told by its identifier (the controller sends NMT, SYNC, RPDOs,
+//! SDO requests and its own heartbeat; the nodes the rest).
 
 use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};

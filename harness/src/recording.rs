@@ -244,10 +244,6 @@ impl RunRecorder {
         })
     }
 
-    pub fn mcap_path(&self) -> &Path {
-        &self.mcap_path
-    }
-
     pub fn frames(&mut self, frames: impl IntoIterator<Item = TappedFrame>) {
         self.batch.frames.extend(frames);
     }

@@ -1,9 +1,10 @@
 //! CiA 402 (IEC 61800-7-201) drive profile: the power drive system state machine
 //! (§6.1, figure "state machine"), controlword 0x6040 and statusword 0x6041, quick-stop option
-//! code 0x605A and modes of operation 0x6060 (cyclic synchronous velocity = 9).
+//! code 0x605A, abort connection option code 0x6007 and modes of operation 0x6060 (cyclic
+//! synchronous velocity = 9).
 //!
 //! The machine here is pure: [`State::on_command`] gives the next state for a decoded
-//! controlword, [`State::on_fault`] and [`State::on_quick_stop_complete`] cover the drive's
+//! controlword, [`State::on_fault`] and [`State::on_stop_complete`] cover the drive's
 //! internal events. Timing (the quick-stop ramp) belongs to whoever emulates the drive.
 
 /// Object indices of the profile used here.
@@ -83,8 +84,6 @@ impl Controlword {
     const QUICK_STOP: u16 = 1 << 2;
     const ENABLE_OPERATION: u16 = 1 << 3;
     const FAULT_RESET: u16 = 1 << 7;
-    /// Halt (bit 8): stop with the profile deceleration while staying enabled.
-    const HALT: u16 = 1 << 8;
 
     pub fn for_command(command: Command) -> Self {
         Self(match command {
@@ -99,10 +98,6 @@ impl Controlword {
 
     pub fn fault_reset(self) -> bool {
         self.0 & Self::FAULT_RESET != 0
-    }
-
-    pub fn halt(self) -> bool {
-        self.0 & Self::HALT != 0
     }
 
     /// The command of bits 0–3 (bit 7 handled by the caller as an edge). `SwitchOn` and
@@ -129,10 +124,8 @@ pub struct Statusword(pub u16);
 
 impl Statusword {
     pub const VOLTAGE_ENABLED: u16 = 1 << 4;
-    pub const WARNING: u16 = 1 << 7;
     pub const REMOTE: u16 = 1 << 9;
     pub const TARGET_REACHED: u16 = 1 << 10;
-    pub const INTERNAL_LIMIT_ACTIVE: u16 = 1 << 11;
 
     /// The state bits (0–3, 5, 6) for `state`, combined with the given extra flag bits.
     pub fn new(state: State, flags: u16) -> Self {
@@ -163,10 +156,6 @@ impl Statusword {
             (_, 0x0007) => Some(State::QuickStopActive),
             _ => None,
         }
-    }
-
-    pub fn has(self, flag: u16) -> bool {
-        self.0 & flag != 0
     }
 }
 
@@ -286,11 +275,6 @@ impl State {
             (Self::QuickStopActive, QuickStopOption::RampThenDisable { .. }) => Self::SwitchOnDisabled,
             (state, _) => state,
         }
-    }
-
-    /// Whether the drive applies its target (power on, operation enabled).
-    pub fn follows_target(self) -> bool {
-        self == Self::OperationEnabled
     }
 
     /// Whether the drive is ramping to standstill under power.

@@ -38,11 +38,11 @@ impl FrameTransport for SocketCanPort {
     }
 }
 
-/// A broadcast bus between threads of one process: every port but the sender receives every
-/// frame, in the order sent.
 /// Each attached port's id and inbox.
 type Inboxes = Arc<Mutex<Vec<(usize, mpsc::Sender<Frame>)>>>;
 
+/// A broadcast bus between threads of one process: every port but the sender receives every
+/// frame, in the order sent.
 #[derive(Debug, Clone, Default)]
 pub struct ThreadBus {
     name: String,

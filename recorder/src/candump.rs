@@ -75,7 +75,6 @@ pub struct CandumpLog {
     interface: String,
     out: BufWriter<File>,
     line: Vec<u8>,
-    frames: u64,
 }
 
 impl CandumpLog {
@@ -86,7 +85,6 @@ impl CandumpLog {
             interface: interface.to_string(),
             out: BufWriter::with_capacity(1 << 16, file),
             line: Vec::with_capacity(64),
-            frames: 0,
         })
     }
 
@@ -94,16 +92,11 @@ impl CandumpLog {
         self.line.clear();
         push_line(&mut self.line, time, &self.interface, frame);
         self.line.push(b'\n');
-        self.frames += 1;
         self.out.write_all(&self.line).map_err(|source| RecordError::Io { path: self.path.clone(), source })
     }
 
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.out.flush().map_err(|source| RecordError::Io { path: self.path.clone(), source })
-    }
-
-    pub fn frames(&self) -> u64 {
-        self.frames
     }
 }
 

@@ -395,10 +395,6 @@ impl McapRecording {
         })
     }
 
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// Record `message` on `topic` at `time` (the run's clock: log and publish time alike).
     pub fn write<T: Serialize>(&mut self, topic: Topic, time: Duration, message: &T) -> Result<(), RecordError> {
         let mut encoded = std::mem::take(&mut self.encoded);
