@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
-use cmor_harness::scenario::{self, ScenarioVariant};
+use cmor_scenario::{self as scenario, ScenarioVariant};
 
 /// The one variant of an inline scenario (no sweep).
 pub fn variant(toml: &str) -> ScenarioVariant {

@@ -5,9 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use cmor_controller::supervisor::ForeignFramePolicy;
-use cmor_drive_emulator::faults::FaultKind;
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
-use cmor_harness::scenario::{self, ScenarioVariant};
+use cmor_scenario::Fault;
+use cmor_scenario::{self as scenario, ScenarioVariant};
 
 fn faults_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/faults")
@@ -74,7 +74,7 @@ fn every_fault_changes_nothing_before_it_starts_and_something_after() {
     files.sort();
     for file in files {
         let variant = scenario::load(&file).unwrap().remove(0);
-        let start_s = variant.scenario.faults.iter().map(|f| f.start_s).fold(f64::INFINITY, f64::min);
+        let start_s = variant.scenario.faults.iter().map(|f| f.start_s()).fold(f64::INFINITY, f64::min);
         if start_s == 0.0 {
             continue; // a fault from power-on has no "before"
         }
@@ -105,11 +105,9 @@ fn every_fault_changes_nothing_before_it_starts_and_something_after() {
             && faulty.metrics.stop_reason.is_none()
             && faulty.metrics.foreign_frames > 0;
         if warned_only
-            || variant
-                .scenario
-                .faults
-                .iter()
-                .any(|f| f.kind == FaultKind::BabblingIdiot || (f.kind == FaultKind::ForceStuck && stuck_unseen))
+            || variant.scenario.faults.iter().any(|f| {
+                matches!(f, Fault::BabblingIdiot { .. }) || (matches!(f, Fault::ForceStuck { .. }) && stuck_unseen)
+            })
         {
             continue;
         }

@@ -134,7 +134,7 @@ fn one_khz_on_a_1_mbit_bus_shows_the_overload_and_the_rate_that_fits() {
 #[test]
 fn a_bitrate_outside_canopen_range_is_rejected_with_its_key() {
     let text = circle("shifted", LAGGED, 0.001, "[bus]\nbitrate_bps = 2000000");
-    let error = cmor_harness::scenario::parse(&text, std::path::Path::new("fast.toml")).unwrap_err().to_string();
+    let error = cmor_scenario::parse(&text, std::path::Path::new("fast.toml")).unwrap_err().to_string();
     assert!(error.contains("fast.toml:") && error.contains("bus.bitrate_bps"), "{error}");
 }
 

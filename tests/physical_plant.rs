@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use cmor_controller::LawKind;
 use cmor_harness::lockstep::{self, LockstepOptions};
 use cmor_harness::paper_table::{Table6, TableRun};
-use cmor_harness::scenario::{self, ScenarioVariant};
+use cmor_scenario::{self as scenario, ScenarioVariant};
 
 fn paper_file(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper").join(name)

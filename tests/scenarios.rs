@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use cmor_harness::lockstep::{self, LockstepOptions};
-use cmor_harness::scenario;
+use cmor_scenario as scenario;
 
 #[test]
 fn every_shipped_scenario_passes_its_assertions() {

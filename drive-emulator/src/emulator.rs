@@ -5,30 +5,21 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
+use cmor_bus::BusKind;
 use cmor_protocol::cia301::sdo::SdoResponse;
 use cmor_protocol::robot::{MagnetForces, POSE_SOURCE_NODE, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
 use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{DecodeError, Frame};
 
 use crate::drive::{DriveSettings, EmulatedDrive};
-use crate::faults::Fault;
 use crate::force_sensor::{ForceSensor, ForceSensorConfig};
-use crate::injection::ActiveFaults;
-use crate::noise::NoiseSource;
+use crate::injection::{ActiveFaults, NodeFault};
 use crate::plant::{PlanePose, PlantGeometry};
 use crate::plant_model::{Plant, PlantModel};
 use crate::pose_sensor::{PoseSensor, PoseSensorConfig};
 use crate::sensor_node::SensorNode;
 use crate::slip::{SlipSchedule, SlipScheduleError, slip_parameter};
-
-/// Which bus a frame belongs to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum BusKind {
-    /// Controller ↔ drives and sensors.
-    Robot,
-    /// Harness ↔ emulator: ground truth, plant commands.
-    Test,
-}
+use cmor_noise::NoiseSource;
 
 /// A frame the emulator wants sent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -52,8 +43,8 @@ pub struct EmulatorConfig {
     pub seed: u64,
     /// Longest plant integration step; ticks further apart are sub-stepped.
     pub max_substep: Duration,
-    /// The timeline's sensor and device faults (plant faults are in the plant's configuration).
-    pub faults: Vec<Fault>,
+    /// The sensor and device faults to inject (the plant's are in its own configuration).
+    pub faults: Vec<NodeFault>,
 }
 
 impl Default for EmulatorConfig {
@@ -86,8 +77,6 @@ pub enum EmulatorConfigError {
     Plant { key: String, reason: String },
     #[error("slip: {0}")]
     SlipWithPhysicalPlant(&'static str),
-    #[error("{0}")]
-    Fault(#[from] crate::faults::FaultError),
 }
 
 /// Counters of what the emulator received that it could not use.
@@ -176,15 +165,6 @@ impl Emulator {
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
         use crate::slip::SlipSchedule;
         config.slip.validate()?;
-        crate::faults::validate(&config.faults)?;
-        if let Some((index, fault)) = config.faults.iter().enumerate().find(|(_, f)| f.kind.is_plant()) {
-            return Err(crate::faults::FaultError {
-                index,
-                key: "kind",
-                reason: format!("{} is a plant event: give it to faults::apply_to_plant", fault.kind.name()),
-            }
-            .into());
-        }
         config.pose_sensor.validate().map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {

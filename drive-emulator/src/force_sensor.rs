@@ -6,7 +6,7 @@ use cmor_protocol::robot::MAGNET_GROUPS;
 use serde::{Deserialize, Serialize};
 
 use crate::injection::WheelFaults;
-use crate::noise::NoiseSource;
+use cmor_noise::NoiseSource;
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]

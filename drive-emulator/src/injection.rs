@@ -1,9 +1,91 @@
-//! The sensor and device faults of the timeline, as the emulated nodes see them at one
-//! instant: which pose, force, encoder and drive misbehaviours are active, and how strongly.
+//! The sensor and device faults the emulator injects ([`NodeFault`], from a scenario's fault
+//! timeline), and what the emulated nodes make of them at one instant: which pose, force,
+//! encoder and drive misbehaviours are active, and how strongly.
 
 use cmor_protocol::robot::Wheel;
 
-use crate::faults::{Fault, FaultKind};
+use crate::physics::schedule::WheelSet;
+
+/// A sensor or device misbehaving from `start_s` until `end_s` (absent: to the end of the run).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NodeFault {
+    pub start_s: f64,
+    pub end_s: Option<f64>,
+    pub kind: NodeFaultKind,
+}
+
+/// What misbehaves, and how.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NodeFaultKind {
+    /// The pose source repeats its last fix.
+    PoseFreeze,
+    /// The pose source sends nothing.
+    PoseDropout,
+    /// The pose source's fixes are off by this far, in this direction of the plane.
+    PoseJump {
+        distance_m: f64,
+        direction_deg: f64,
+    },
+    /// The pose source's noise grows to at least this.
+    PoseNoiseBurst {
+        sigma_m: f64,
+    },
+    /// The pose source's fixes are this much later, reached over `ramp_s`.
+    PoseLatency {
+        latency_s: f64,
+        ramp_s: f64,
+    },
+    ForceStuck {
+        wheels: WheelSet,
+    },
+    ForceOffset {
+        wheels: WheelSet,
+        offset_n: f64,
+    },
+    ForceOutOfRange {
+        wheels: WheelSet,
+    },
+    EncoderStuck {
+        wheels: WheelSet,
+    },
+    /// The drives raise this EMCY error code (once, at the event's start).
+    DriveFault {
+        wheels: WheelSet,
+        error_code: u16,
+    },
+    DriveHeartbeatStop {
+        wheels: WheelSet,
+    },
+    DriveRefusesEnable {
+        wheels: WheelSet,
+    },
+    ForceNodeSilent {
+        wheels: WheelSet,
+    },
+}
+
+impl NodeFault {
+    /// Whether it is active at `t_s`.
+    pub fn active(&self, t_s: f64) -> bool {
+        t_s >= self.start_s && self.end_s.is_none_or(|end| t_s < end)
+    }
+
+    /// The wheels it acts on; none for the pose source's.
+    fn wheels(&self) -> Option<WheelSet> {
+        use NodeFaultKind::*;
+        match self.kind {
+            ForceStuck { wheels }
+            | ForceOffset { wheels, .. }
+            | ForceOutOfRange { wheels }
+            | EncoderStuck { wheels }
+            | DriveFault { wheels, .. }
+            | DriveHeartbeatStop { wheels }
+            | DriveRefusesEnable { wheels }
+            | ForceNodeSilent { wheels } => Some(wheels),
+            PoseFreeze | PoseDropout | PoseJump { .. } | PoseNoiseBurst { .. } | PoseLatency { .. } => None,
+        }
+    }
+}
 
 /// The pose source's faults at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -39,41 +121,63 @@ pub struct ActiveFaults {
 }
 
 impl ActiveFaults {
-    pub fn at(faults: &[Fault], t_s: f64) -> Self {
+    pub fn at(faults: &[NodeFault], t_s: f64) -> Self {
         let mut active = Self::default();
         for fault in faults.iter().filter(|f| f.active(t_s)) {
             let pose = &mut active.pose;
             match fault.kind {
-                FaultKind::PoseFreeze => pose.freeze = true,
-                FaultKind::PoseDropout => pose.dropout = true,
-                FaultKind::PoseJump => {
-                    let (sin, cos) = fault.direction_deg.unwrap_or(0.0).to_radians().sin_cos();
-                    let distance = fault.distance_m.unwrap_or(0.0);
-                    pose.offset_m = [pose.offset_m[0] + distance * cos, pose.offset_m[1] + distance * sin];
+                NodeFaultKind::PoseFreeze => pose.freeze = true,
+                NodeFaultKind::PoseDropout => pose.dropout = true,
+                NodeFaultKind::PoseJump { distance_m, direction_deg } => {
+                    let (sin, cos) = direction_deg.to_radians().sin_cos();
+                    pose.offset_m = [pose.offset_m[0] + distance_m * cos, pose.offset_m[1] + distance_m * sin];
                 }
-                FaultKind::PoseNoiseBurst => pose.extra_noise_m = pose.extra_noise_m.max(fault.sigma_m.unwrap_or(0.0)),
-                FaultKind::PoseLatency => {
-                    let ramp = fault.ramp();
-                    let done = if ramp > 0.0 { ((t_s - fault.start_s) / ramp).min(1.0) } else { 1.0 };
-                    pose.extra_latency_s = pose.extra_latency_s.max(done * fault.latency_s.unwrap_or(0.0));
+                NodeFaultKind::PoseNoiseBurst { sigma_m } => pose.extra_noise_m = pose.extra_noise_m.max(sigma_m),
+                NodeFaultKind::PoseLatency { latency_s, ramp_s } => {
+                    let done = if ramp_s > 0.0 { ((t_s - fault.start_s) / ramp_s).min(1.0) } else { 1.0 };
+                    pose.extra_latency_s = pose.extra_latency_s.max(done * latency_s);
                 }
                 _ => {}
             }
-            for wheel in Wheel::ALL.into_iter().filter(|w| fault.includes(*w)) {
+            let Some(wheels) = fault.wheels() else { continue };
+            for wheel in Wheel::ALL.into_iter().filter(|w| wheels.includes(*w)) {
                 let w = &mut active.wheels[wheel.index()];
                 match fault.kind {
-                    FaultKind::ForceStuck => w.force_stuck = true,
-                    FaultKind::ForceOffset => w.force_offset_n += fault.offset_n.unwrap_or(0.0),
-                    FaultKind::ForceOutOfRange => w.force_out_of_range = true,
-                    FaultKind::EncoderStuck => w.encoder_stuck = true,
-                    FaultKind::DriveFault => w.drive_fault = fault.error_code,
-                    FaultKind::DriveHeartbeatStop => w.drive_heartbeat_muted = true,
-                    FaultKind::DriveRefusesEnable => w.drive_refuses_enable = true,
-                    FaultKind::ForceNodeSilent => w.force_node_silent = true,
+                    NodeFaultKind::ForceStuck { .. } => w.force_stuck = true,
+                    NodeFaultKind::ForceOffset { offset_n, .. } => w.force_offset_n += offset_n,
+                    NodeFaultKind::ForceOutOfRange { .. } => w.force_out_of_range = true,
+                    NodeFaultKind::EncoderStuck { .. } => w.encoder_stuck = true,
+                    NodeFaultKind::DriveFault { error_code, .. } => w.drive_fault = Some(error_code),
+                    NodeFaultKind::DriveHeartbeatStop { .. } => w.drive_heartbeat_muted = true,
+                    NodeFaultKind::DriveRefusesEnable { .. } => w.drive_refuses_enable = true,
+                    NodeFaultKind::ForceNodeSilent { .. } => w.force_node_silent = true,
                     _ => {}
                 }
             }
         }
         active
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_wheel_fault_acts_on_its_wheels_only_while_active() {
+        let stuck =
+            NodeFault { start_s: 1.0, end_s: Some(2.0), kind: NodeFaultKind::EncoderStuck { wheels: WheelSet::Right } };
+        let during = ActiveFaults::at(&[stuck], 1.5);
+        let stuck_wheels: Vec<bool> = during.wheels.iter().map(|w| w.encoder_stuck).collect();
+        assert_eq!(stuck_wheels, Wheel::ALL.map(|w| WheelSet::Right.includes(w)));
+        assert_eq!(ActiveFaults::at(&[stuck], 2.0), ActiveFaults::default());
+    }
+
+    #[test]
+    fn a_pose_latency_is_reached_over_its_ramp() {
+        let late =
+            NodeFault { start_s: 1.0, end_s: None, kind: NodeFaultKind::PoseLatency { latency_s: 0.2, ramp_s: 2.0 } };
+        assert!((ActiveFaults::at(&[late], 2.0).pose.extra_latency_s - 0.1).abs() < 1e-12);
+        assert!((ActiveFaults::at(&[late], 9.0).pose.extra_latency_s - 0.2).abs() < 1e-12);
     }
 }

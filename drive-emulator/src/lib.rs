@@ -6,10 +6,8 @@
 
 pub mod drive;
 mod emulator;
-pub mod faults;
 pub mod force_sensor;
 pub mod injection;
-pub mod noise;
 pub mod physics;
 pub mod plant;
 pub mod plant_model;
@@ -17,4 +15,4 @@ pub mod pose_sensor;
 mod sensor_node;
 pub mod slip;
 
-pub use emulator::{BusKind, Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};
+pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};

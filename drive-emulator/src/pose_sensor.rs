@@ -8,8 +8,8 @@ use std::time::Duration;
 use serde::{Deserialize, Serialize};
 
 use crate::injection::PoseFaults;
-use crate::noise::NoiseSource;
 use crate::plant::PlanePose;
+use cmor_noise::NoiseSource;
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]

@@ -6,9 +6,10 @@
 
 use std::time::Duration;
 
+use cmor_bus::BusKind;
 use cmor_controller::Controller;
 use cmor_controller::config_file::ControllerFile;
-use cmor_drive_emulator::{BusKind, Emulator, EmulatorConfig};
+use cmor_drive_emulator::{Emulator, EmulatorConfig};
 use cmor_protocol::{CanId, Frame};
 
 const CONFIG: &str = "control_period_s = 0.01\n[trajectory]\nkind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0\n";

@@ -10,7 +10,7 @@ use std::time::Instant;
 
 use cmor_harness::lockstep::{self, LockstepOptions};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
-use cmor_harness::scenario::{self, ScenarioVariant};
+use cmor_scenario::{self as scenario, ScenarioVariant};
 
 const RUNS: usize = 7;
 const SIMULATED_S: f64 = 60.0;

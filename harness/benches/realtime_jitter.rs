@@ -8,6 +8,7 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use cmor_bus::{FrameTransport, ThreadBus};
 use cmor_bus::{Received, SocketCanPort};
 use cmor_controller::config_file::ControllerFile;
 use cmor_controller::{Controller, Phase};
@@ -15,7 +16,7 @@ use cmor_drive_emulator::plant::PlanePose;
 use cmor_drive_emulator::{Emulator, EmulatorConfig};
 use cmor_harness::realtime_run::EmulatorCore;
 use cmor_protocol::{CanId, Frame};
-use cmor_realtime::{BusPort, FrameTransport, PeriodicCore, ThreadBus, TimingFigures};
+use cmor_realtime::{BusPort, PeriodicCore, TimingFigures};
 
 const RUN: Duration = Duration::from_secs(5);
 const ROUND_TRIPS: usize = 5000;

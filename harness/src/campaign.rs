@@ -13,8 +13,8 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::lockstep::RunOutcome;
-use crate::scenario::{self, ScenarioError, ScenarioVariant};
 use cmor_controller::LawKind;
+use cmor_scenario::{self as scenario, ScenarioError, ScenarioVariant};
 
 /// The largest campaign summary read back: a hundred thousand runs are a few tens of megabytes.
 const MAX_SUMMARY_BYTES: u64 = 256 << 20;
@@ -93,7 +93,7 @@ fn collect_toml(dir: &Path, found: &mut Vec<PathBuf>) -> Result<(), CampaignErro
 pub fn plan(files: &[PathBuf], laws: &[LawKind]) -> Result<Vec<PlannedRun>, CampaignError> {
     let mut runs = Vec::new();
     for file in files {
-        for variant in scenario::load(file)? {
+        for variant in scenario::load_until(file, &crate::interrupt::STOP)? {
             if laws.is_empty() {
                 runs.push(variant);
             } else {
@@ -144,7 +144,7 @@ pub struct RunSummary {
 impl RunSummary {
     pub fn new(index: usize, variant: &ScenarioVariant, outcome: &RunOutcome) -> Self {
         let m = &outcome.metrics;
-        let mut faults: Vec<String> = variant.scenario.faults.iter().map(|f| f.kind.name().to_string()).collect();
+        let mut faults: Vec<String> = variant.scenario.faults.iter().map(|f| f.name().to_string()).collect();
         faults.dedup();
         Self {
             index,

@@ -1,10 +1,6 @@
 //! The CMo-R hardware-in-the-loop harness: scenario files, the lockstep runner, metrics,
 //! assertions and the tables that report them.
 
-pub mod arbitration;
-pub mod assertions;
-pub mod bus_faults;
-pub mod bus_load;
 pub mod campaign;
 pub mod files;
 pub mod interrupt;
@@ -20,4 +16,4 @@ pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod report_html;
-pub mod scenario;
+pub mod verdict;

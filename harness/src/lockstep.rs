@@ -1,33 +1,32 @@
 //! The lockstep runner: controller and emulator cores on one thread, on a virtual clock paced
-//! by the SYNC period, with every frame carried by an in-memory broadcast bus through the same
-//! encode/decode as on a real one. Same scenario and seed, same results, to the byte.
+//! by the SYNC period, with every frame carried by a medium of `cmor-bus` through the same
+//! encode/decode as on a real bus. Same scenario and seed, same results, to the byte.
 //!
 //! One cycle at `t = k·T`: the controller ticks (RPDOs, then SYNC); the emulator advances its
-//! plant to `t`; frames are then shuttled until both buses are idle, the emulator answering
-//! the SYNC with its TPDOs and the ground truth, the controller taking them in for tick k+1.
+//! plant to `t`; the robot bus advances to `t`; then, batch by batch, the cores' frames go onto
+//! the buses and the buses deliver them, until a batch delivers nothing — the emulator
+//! answering the SYNC with its TPDOs and the ground truth, the controller taking them in for
+//! tick k+1.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use cmor_bus::{EndpointId, MemoryBus};
+use cmor_bus::{BusFaultCounts, BusKind, BusLoadMetrics, CanBus, FrameSource, InstantBus, Medium, TappedFrame};
 use cmor_controller::pose::Pose;
 use cmor_controller::{Controller, Phase, Telemetry};
+use cmor_drive_emulator::Emulator;
 use cmor_drive_emulator::slip::slip_parameter;
-use cmor_drive_emulator::{BusKind, Emulator};
 use cmor_protocol::test_bus::TestMessage;
 use serde::Serialize;
 
 use cmor_recorder::topics::LogLevel;
 
-use crate::arbitration::ArbitratedBus;
-use crate::assertions::Verdict;
-use crate::bus_faults::{BusFaultCounts, BusFaults};
-use crate::bus_load::{BusLoad, BusLoadMetrics};
 use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::metrics::Metrics;
 use crate::recording::RunRecorder;
-use crate::scenario::ScenarioVariant;
-use cmor_drive_emulator::faults::{FaultKind, LoopProgram};
+use crate::verdict::Verdict;
+use cmor_scenario::LoopProgram;
+use cmor_scenario::ScenarioVariant;
 
 /// Frames exchanged within one cycle are delivered in rounds until the buses are idle; a
 /// cycle needing more rounds than this is a protocol loop, not traffic.
@@ -42,38 +41,6 @@ pub struct LockstepOptions {
     pub keep_samples: bool,
     /// Set from elsewhere (a signal handler) to end the run early; the outcome says so.
     pub stop: Option<&'static AtomicBool>,
-}
-
-/// Which side put a frame on a bus.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum FrameSource {
-    Controller,
-    Emulator,
-    /// A frame from outside both cores (a test's `cansend`).
-    Injected,
-}
-
-impl FrameSource {
-    pub fn name(self) -> &'static str {
-        match self {
-            FrameSource::Controller => "controller",
-            FrameSource::Emulator => "emulator",
-            FrameSource::Injected => "injected",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        [FrameSource::Controller, FrameSource::Emulator, FrameSource::Injected].into_iter().find(|s| s.name() == name)
-    }
-}
-
-/// A frame as it went onto a bus, for the recording.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct TappedFrame {
-    pub bus: BusKind,
-    pub source: FrameSource,
-    pub at: Duration,
-    pub frame: cmor_protocol::Frame,
 }
 
 /// The ground truth as decoded from the test bus.
@@ -174,6 +141,8 @@ pub enum RunError {
     Controller { scenario: String, source: cmor_controller::ControllerConfigError },
     #[error("{scenario}: emulator configuration")]
     Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
+    #[error("{scenario}: {source}")]
+    Scenario { scenario: String, source: cmor_scenario::ConfigError },
     #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },
     #[error(
@@ -204,7 +173,7 @@ pub fn refuse_arbitration(variant: &ScenarioVariant) -> Result<(), RunError> {
 
 /// Refuse a scenario with `process_crash` events in a runner that does not apply them.
 pub fn refuse_process_crashes(variant: &ScenarioVariant) -> Result<(), RunError> {
-    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.kind == FaultKind::ProcessCrash) {
+    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.crashed_program().is_some()) {
         Some((index, _)) => Err(RunError::ProcessCrashNeedsLockstep { scenario: variant.name.clone(), index }),
         None => Ok(()),
     }
@@ -212,9 +181,9 @@ pub fn refuse_process_crashes(variant: &ScenarioVariant) -> Result<(), RunError>
 
 /// Refuse a scenario with bus events in a runner that cannot apply them.
 pub fn refuse_bus_faults(variant: &ScenarioVariant) -> Result<(), RunError> {
-    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.kind.is_bus()) {
+    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.is_bus()) {
         Some((index, fault)) => {
-            Err(RunError::BusFaultNeedsLockstep { scenario: variant.name.clone(), index, kind: fault.kind.name() })
+            Err(RunError::BusFaultNeedsLockstep { scenario: variant.name.clone(), index, kind: fault.name() })
         }
         None => Ok(()),
     }
@@ -226,8 +195,8 @@ pub fn cores(variant: &ScenarioVariant) -> Result<(Controller, Emulator), RunErr
     let name = || variant.name.clone();
     let controller = Controller::new(scenario.controller_config())
         .map_err(|source| RunError::Controller { scenario: name(), source })?;
-    let emulator =
-        Emulator::new(scenario.emulator_config()).map_err(|source| RunError::Emulator { scenario: name(), source })?;
+    let config = scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: name(), source })?;
+    let emulator = Emulator::new(config).map_err(|source| RunError::Emulator { scenario: name(), source })?;
     Ok((controller, emulator))
 }
 
@@ -244,25 +213,17 @@ pub enum Silence {
 pub struct Lockstep {
     pub controller: Controller,
     pub emulator: Emulator,
-    robot_bus: MemoryBus,
-    controller_port: EndpointId,
-    emulator_port: EndpointId,
-    test_bus: MemoryBus,
-    emulator_test_port: EndpointId,
-    harness_test_port: EndpointId,
+    /// The robot bus: its medium, the timeline's bus events and the load accounting.
+    robot_bus: CanBus,
+    /// Harness ↔ emulator: always instant, never faulted.
+    test_bus: InstantBus,
     truth: Truth,
     silenced: Option<Silence>,
-    /// Frames put on either bus since they were last moved out ([`Lockstep::tapped_mut`]), when tapping.
+    /// Frames that crossed either bus since they were last moved out ([`Lockstep::tapped_mut`]),
+    /// when tapping.
     tapped: Option<Vec<TappedFrame>>,
-    bus_load: BusLoad,
-    /// The timeline's bus events, between the cores; frames they release come from `fault_port`.
-    bus_faults: Option<BusFaults<(EndpointId, FrameSource)>>,
     /// `process_crash` events: from when which side falls silent.
     crashes: Vec<(Duration, Silence)>,
-    fault_port: EndpointId,
-    faulted: Vec<(cmor_protocol::Frame, (EndpointId, FrameSource))>,
-    /// `[bus] arbitration`: the robot bus carried a frame at a time, by priority.
-    arbitrated: Option<ArbitratedBus>,
     period: Duration,
 }
 
@@ -270,45 +231,27 @@ impl Lockstep {
     pub fn new(variant: &ScenarioVariant) -> Result<Self, RunError> {
         let scenario = &variant.scenario;
         let (controller, emulator) = cores(variant)?;
-        let mut robot_bus = MemoryBus::new();
-        let controller_port = robot_bus.attach();
-        let emulator_port = robot_bus.attach();
-        let fault_port = robot_bus.attach();
-        let mut test_bus = MemoryBus::new();
-        let emulator_test_port = test_bus.attach();
-        let harness_test_port = test_bus.attach();
+        let period = scenario.control_period();
         Ok(Self {
             controller,
             emulator,
-            robot_bus,
-            controller_port,
-            emulator_port,
-            test_bus,
-            emulator_test_port,
-            harness_test_port,
+            robot_bus: CanBus::new(scenario.bus, period, &scenario.bus_faults(), scenario.seed),
+            test_bus: InstantBus::new(),
             truth: Truth::default(),
             silenced: None,
             tapped: None,
-            bus_load: BusLoad::new(scenario.bus, scenario.control_period()),
-            bus_faults: BusFaults::new(&scenario.faults, scenario.seed),
             crashes: scenario
-                .faults
-                .iter()
-                .filter_map(|f| {
-                    let side = match f.program? {
+                .crashes()
+                .into_iter()
+                .map(|(start_s, program)| {
+                    let side = match program {
                         LoopProgram::Controller => Silence::Controller,
                         LoopProgram::DriveEmulator => Silence::Emulator,
                     };
-                    Some((Duration::from_secs_f64(f.start_s), side))
+                    (Duration::from_secs_f64(start_s), side)
                 })
                 .collect(),
-            fault_port,
-            faulted: Vec::new(),
-            arbitrated: scenario
-                .bus
-                .arbitration
-                .then(|| ArbitratedBus::new(scenario.bus.bitrate_bps, scenario.bus.tx_queue_frames)),
-            period: scenario.control_period(),
+            period,
         })
     }
 
@@ -322,44 +265,39 @@ impl Lockstep {
     }
 
     pub fn robot_bus_frames(&self) -> u64 {
-        match &self.arbitrated {
-            Some(bus) => bus.metrics().frames_carried,
-            None => self.robot_bus.frames_carried(),
-        }
+        self.robot_bus.frames_carried()
     }
 
     pub fn test_bus_frames(&self) -> u64 {
         self.test_bus.frames_carried()
     }
 
-    /// From now on, keep every frame put on a bus until moved out ([`Lockstep::tapped_mut`]).
+    /// From now on, keep every frame that crosses a bus until moved out ([`Lockstep::tapped_mut`]).
     pub fn tap(&mut self) {
         self.tapped.get_or_insert_with(Vec::new);
     }
 
     /// The frames tapped since they were last moved out (`Vec::append`, in one copy), in the
-    /// order they went onto the buses.
+    /// order they crossed the buses.
     pub fn tapped_mut(&mut self) -> &mut Vec<TappedFrame> {
         self.tapped.get_or_insert_with(Vec::new)
     }
 
-    /// What the robot bus's traffic so far would cost a real bus (see [`crate::bus_load`]).
+    /// What the robot bus's traffic so far would cost a real bus (see [`cmor_bus::BusLoad`]).
     pub fn bus_load(&self) -> BusLoadMetrics {
-        BusLoadMetrics { arbitration: self.arbitrated.as_ref().map(ArbitratedBus::metrics), ..self.bus_load.metrics() }
+        self.robot_bus.load()
     }
 
     #[inline(always)]
     fn record(&mut self, bus: BusKind, source: FrameSource, at: Duration, frame: cmor_protocol::Frame) {
-        if bus == BusKind::Robot {
-            self.bus_load.frame(frame);
-        }
         if let Some(tapped) = &mut self.tapped {
             tapped.push(TappedFrame { bus, source, at, frame });
         }
     }
 
     /// Put a frame on the robot bus as if another node had sent it (can-utils' `cansend`);
-    /// both cores receive it. Returns what each made of it: (emulator, controller).
+    /// both cores receive it at once, past the bus's medium. Returns what each made of it:
+    /// (emulator, controller).
     pub fn inject_robot_frame(
         &mut self,
         frame: cmor_protocol::Frame,
@@ -371,67 +309,13 @@ impl Lockstep {
 
     /// What the bus faults did so far; `None` without bus events.
     pub fn bus_fault_counts(&self) -> Option<BusFaultCounts> {
-        self.bus_faults.as_ref().map(|f| f.counts)
-    }
-
-    /// Put a core's frame on the robot bus through the bus faults, if any.
-    #[inline(always)]
-    fn send_robot(&mut self, port: EndpointId, source: FrameSource, now: Duration, frame: cmor_protocol::Frame) {
-        if self.bus_faults.is_some() {
-            self.send_robot_through_faults(port, source, now, frame);
-        } else {
-            self.put_on_robot_bus(port, source, now, frame);
-        }
-    }
-
-    /// Carried at once, or queued for the arbitrated bus (recorded when it has crossed).
-    #[inline(always)]
-    fn put_on_robot_bus(&mut self, port: EndpointId, source: FrameSource, now: Duration, frame: cmor_protocol::Frame) {
-        match &mut self.arbitrated {
-            None => {
-                self.record(BusKind::Robot, source, now, frame);
-                self.robot_bus.send(port, now, frame);
-            }
-            // A full transmit queue loses the frame; the bus counts it.
-            Some(bus) => {
-                bus.enqueue(frame, port, source, now);
-            }
-        }
-    }
-
-    #[inline(never)]
-    fn send_robot_through_faults(
-        &mut self,
-        port: EndpointId,
-        source: FrameSource,
-        now: Duration,
-        frame: cmor_protocol::Frame,
-    ) {
-        let Some(faults) = self.bus_faults.as_mut() else { return };
-        let mut passed = std::mem::take(&mut self.faulted);
-        faults.pass(frame, (port, source), now, &mut passed);
-        // Each frame still from its sender: a held-back frame reaches only the others.
-        for (frame, (port, source)) in passed.drain(..) {
-            self.put_on_robot_bus(port, source, now, frame);
-        }
-        self.faulted = passed;
-    }
-
-    /// Frames the bus faults release now (delayed, held, babbled).
-    fn release_faulted(&mut self, now: Duration) {
-        let Some(faults) = self.bus_faults.as_mut() else { return };
-        let mut due = std::mem::take(&mut self.faulted);
-        faults.due(now, (self.fault_port, FrameSource::Injected), &mut due);
-        for (frame, (port, source)) in due.drain(..) {
-            self.put_on_robot_bus(port, source, now, frame);
-        }
-        self.faulted = due;
+        self.robot_bus.fault_counts()
     }
 
     fn flush_controller(&mut self, now: Duration) {
         while let Some(frame) = self.controller.poll_transmit() {
             if self.silenced != Some(Silence::Controller) {
-                self.send_robot(self.controller_port, FrameSource::Controller, now, frame);
+                self.robot_bus.send(FrameSource::Controller, frame, now);
             }
         }
     }
@@ -440,11 +324,8 @@ impl Lockstep {
         while let Some(outgoing) = self.emulator.poll_transmit() {
             match outgoing.bus {
                 BusKind::Robot if self.silenced == Some(Silence::Emulator) => {}
-                BusKind::Robot => self.send_robot(self.emulator_port, FrameSource::Emulator, now, outgoing.frame),
-                BusKind::Test => {
-                    self.test_bus.send(self.emulator_test_port, now, outgoing.frame);
-                    self.record(BusKind::Test, FrameSource::Emulator, now, outgoing.frame);
-                }
+                BusKind::Robot => self.robot_bus.send(FrameSource::Emulator, outgoing.frame, now),
+                BusKind::Test => self.test_bus.send(FrameSource::Emulator, outgoing.frame, now),
             }
         }
     }
@@ -463,80 +344,61 @@ impl Lockstep {
         }
         self.flush_controller(now);
         self.emulator.tick(now);
-        self.release_faulted(now);
-        if self.arbitrated.is_some() {
-            return self.carry_arbitrated(now, controller_alive);
-        }
-        let mut rounds = 0;
+        self.robot_bus.advance_to(now);
+        // What does not cross before the next tick waits for it (on the arbitrated bus).
+        let until = now + self.period;
+        // A batch is a delivery round on the instant bus, a frame on the arbitrated one; far
+        // more in one cycle than the medium can carry is a protocol loop, not traffic.
+        let max_batches =
+            if self.robot_bus.is_arbitrated() { MAX_ARBITRATED_FRAMES_PER_CYCLE } else { MAX_ROUNDS_PER_CYCLE };
+        let mut at = now;
+        let mut batches = 0;
         loop {
-            self.flush_emulator(now);
-            self.flush_controller(now);
-            self.bus_load.end_round();
-            if self.robot_bus.is_idle() && self.test_bus.is_idle() {
-                self.bus_load.end_cycle(self.controller.phase() == Phase::Tracking);
-                return Ok(());
-            }
-            rounds += 1;
-            if rounds > MAX_ROUNDS_PER_CYCLE {
-                return Err(RunError::CycleDidNotSettle { scenario: String::new(), at: now });
-            }
-            while let Some(carried) = self.robot_bus.receive(self.emulator_port) {
-                // Undecodable frames are counted by the receiving core; the bus goes on.
-                let _ = self.emulator.handle(BusKind::Robot, &carried.frame, now);
-            }
-            while let Some(carried) = self.robot_bus.receive(self.controller_port) {
-                if controller_alive {
-                    let _ = self.controller.handle(&carried.frame, now);
+            self.flush_emulator(at);
+            self.flush_controller(at);
+            let mut delivered = false;
+            while let Some(carried) = self.robot_bus.deliver(until) {
+                delivered = true;
+                at = carried.at;
+                self.record(BusKind::Robot, carried.source, at, carried.frame);
+                // Every node but the sender hears it; undecodable frames are counted by the
+                // receiving core and the bus goes on.
+                if carried.source != FrameSource::Emulator {
+                    let _ = self.emulator.handle(BusKind::Robot, &carried.frame, at);
+                }
+                if carried.source != FrameSource::Controller && controller_alive {
+                    let _ = self.controller.handle(&carried.frame, at);
                 }
             }
-            // The fault insertion point hears the bus too; it has no use for what it hears.
-            while self.robot_bus.receive(self.fault_port).is_some() {}
-            self.deliver_test_bus(now);
-        }
-    }
-
-    /// The harness takes in the ground truth; the emulator, the plant commands.
-    #[inline(always)]
-    fn deliver_test_bus(&mut self, now: Duration) {
-        while let Some(carried) = self.test_bus.receive(self.harness_test_port) {
-            if let Ok(message) = TestMessage::decode(&carried.frame) {
-                self.truth.apply(message);
+            delivered |= self.deliver_test_bus(at);
+            if !delivered {
+                self.robot_bus.end_cycle(self.controller.phase() == Phase::Tracking);
+                return Ok(());
             }
-        }
-        while let Some(carried) = self.test_bus.receive(self.emulator_test_port) {
-            let _ = self.emulator.handle(BusKind::Test, &carried.frame, now);
-        }
-    }
-
-    /// The rest of a cycle on the arbitrated bus: each frame delivered when its last bit has
-    /// crossed, the cores answering at that time; what does not fit before the next tick waits
-    /// for it. The test bus (the harness's own) still carries everything at once.
-    #[inline(never)]
-    fn carry_arbitrated(&mut self, now: Duration, controller_alive: bool) -> Result<(), RunError> {
-        self.flush_emulator(now);
-        self.deliver_test_bus(now);
-        let end = now + self.period;
-        let mut carried_frames = 0;
-        while let Some(carried) = self.arbitrated.as_mut().and_then(|bus| bus.next_until(end)) {
-            carried_frames += 1;
-            if carried_frames > MAX_ARBITRATED_FRAMES_PER_CYCLE {
+            batches += 1;
+            if batches > max_batches {
                 return Err(RunError::CycleDidNotSettle { scenario: String::new(), at: now });
             }
-            let at = carried.done_at;
-            self.record(BusKind::Robot, carried.source, at, carried.frame);
-            // Every node but the sender hears it; the fault insertion point has no use for it.
-            if carried.sender != self.emulator_port {
-                let _ = self.emulator.handle(BusKind::Robot, &carried.frame, at);
-            }
-            if carried.sender != self.controller_port && controller_alive {
-                let _ = self.controller.handle(&carried.frame, at);
-            }
-            self.flush_controller(at);
-            self.flush_emulator(at);
-            self.deliver_test_bus(at);
         }
-        self.bus_load.end_cycle(self.controller.phase() == Phase::Tracking);
-        Ok(())
+    }
+
+    /// The harness takes in the ground truth; the emulator, the plant commands. Whether the
+    /// test bus carried anything.
+    #[inline(always)]
+    fn deliver_test_bus(&mut self, now: Duration) -> bool {
+        let mut delivered = false;
+        while let Some(carried) = self.test_bus.deliver(now) {
+            delivered = true;
+            self.record(BusKind::Test, carried.source, carried.at, carried.frame);
+            if carried.source == FrameSource::Emulator {
+                if let Ok(message) = TestMessage::decode(&carried.frame) {
+                    self.truth.apply(message);
+                }
+            } else {
+                let _ = self.emulator.handle(BusKind::Test, &carried.frame, now);
+            }
+        }
+        delivered
     }
 }
 

@@ -13,8 +13,8 @@ use std::sync::atomic::Ordering;
 use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
 use cmor_harness::process_run::{self, Buses};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
-use cmor_harness::scenario::{self, ScenarioVariant};
 use cmor_harness::{campaign, paper_table, realtime_run, replay, report, report_html};
+use cmor_scenario::{self as scenario, ScenarioVariant};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Exit status of a run ended by a signal, as a shell reports SIGINT.
@@ -222,7 +222,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             };
             let mut variants = Vec::new();
             for file in &files {
-                variants.extend(scenario::load(file)?);
+                variants.extend(scenario::load_until(file, &cmor_harness::interrupt::STOP)?);
             }
             let mut names = std::collections::BTreeMap::new();
             for variant in &variants {
@@ -263,7 +263,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             if controllers.is_empty() {
                 bail!("--controllers lists no law");
             }
-            let variants = scenario::load(&file)?;
+            let variants = scenario::load_until(&file, &cmor_harness::interrupt::STOP)?;
             let progress = progress_bar(variants.len() * controllers.len());
             let mut all_passed = true;
             for variant in variants {
@@ -298,7 +298,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             }
             let mut runs = Vec::new();
             for file in &files {
-                for variant in scenario::load(file)? {
+                for variant in scenario::load_until(file, &cmor_harness::interrupt::STOP)? {
                     let Some(tilt_deg) = variant.scenario.plant.tilt_deg() else {
                         bail!(
                             "{}: {} runs on a kinematic plant; table 6 compares planes of a physical plant \

@@ -11,7 +11,7 @@ use cmor_recorder::topics::LogLevel;
 use crate::lockstep::{RunOutcome, Sample, Truth};
 use crate::metrics::{Metrics, MetricsAccumulator, SupervisorEvent};
 use crate::recording::RunRecorder;
-use crate::scenario::ScenarioVariant;
+use cmor_scenario::ScenarioVariant;
 
 #[derive(Debug, Clone)]
 pub struct RunMeasure {
@@ -138,7 +138,7 @@ impl RunMeasure {
             min_holding_margin: None,
             min_normal_load_n: None,
             reaction: ReactionMeasure {
-                fault_start_s: cmor_drive_emulator::faults::first_start_s(&variant.scenario.faults),
+                fault_start_s: cmor_scenario::fault::first_start_s(&variant.scenario.faults),
                 ..ReactionMeasure::default()
             },
             last_at: Duration::ZERO,
@@ -224,7 +224,7 @@ pub fn outcome(
     recorder: Option<&mut RunRecorder>,
 ) -> RunOutcome {
     let scenario = &variant.scenario;
-    let verdicts = scenario.assertions.check(&metrics);
+    let verdicts = crate::verdict::verdicts(&scenario.assertions, &metrics);
     if let Some(recorder) = recorder {
         if interrupted {
             recorder.log(simulated, LogLevel::Warning, "interrupted by a signal");

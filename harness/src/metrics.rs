@@ -5,7 +5,7 @@
 use cmor_controller::pose::{Pose, TrackingError};
 use serde::{Deserialize, Serialize};
 
-use crate::bus_load::BusLoadMetrics;
+use cmor_bus::BusLoadMetrics;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct Metrics {
@@ -55,7 +55,7 @@ pub struct Metrics {
     /// Every change of the supervisor's state, with its cause.
     pub supervisor_events: Vec<SupervisorEvent>,
     /// What the timeline's bus events did to the robot bus's traffic (lockstep).
-    pub bus_faults: Option<crate::bus_faults::BusFaultCounts>,
+    pub bus_faults: Option<cmor_bus::BusFaultCounts>,
     /// Pose fixes the controller's estimator rejected (beyond its gate, or frozen).
     pub pose_fixes_rejected: u64,
     /// Frames of another master the controller saw (NMT, SYNC, RPDO, SDO requests).

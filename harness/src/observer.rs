@@ -10,19 +10,19 @@
 
 use std::time::Duration;
 
+use cmor_bus::BusKind;
 use cmor_controller::{Controller, ControllerCounters, Phase, Telemetry};
-use cmor_drive_emulator::BusKind;
 use cmor_protocol::cia301::FunctionCode;
 use cmor_protocol::robot::Wheel;
 use cmor_protocol::test_bus::TestMessage;
 use cmor_realtime::Histogram;
 use cmor_recorder::topics::LogLevel;
 
-use crate::bus_load::BusLoad;
-use crate::lockstep::{RunOutcome, Sample, TappedFrame, Truth};
+use crate::lockstep::{RunOutcome, Sample, Truth};
 use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::recording::RunRecorder;
-use crate::scenario::ScenarioVariant;
+use cmor_bus::{BusLoad, TappedFrame};
+use cmor_scenario::ScenarioVariant;
 
 /// One real-time run's measurements and recording so far.
 #[derive(Debug)]

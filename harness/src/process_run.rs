@@ -20,22 +20,22 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, mpsc};
 use std::time::{Duration, SystemTime};
 
+use cmor_bus::BusKind;
 use cmor_bus::{Received, SocketCanError, SocketCanPort};
 use cmor_controller::Telemetry;
 use cmor_controller::config_file::ControllerFile;
-use cmor_drive_emulator::BusKind;
 use cmor_protocol::Frame;
 use cmor_protocol::cia301::FunctionCode;
 use cmor_protocol::robot::CONTROLLER_NODE;
 use cmor_realtime::{TimingFigures, monotonic_now};
 use cmor_recorder::topics::LogLevel;
 
-use crate::bus_faults::BusFaultCounts;
-use crate::lockstep::{FrameSource, LockstepOptions, RealTimeFigures, RunOutcome, TappedFrame};
+use crate::lockstep::{LockstepOptions, RealTimeFigures, RunOutcome};
 use crate::observer::Observer;
 use crate::recording::RunRecorder;
-use crate::scenario::ScenarioVariant;
-use cmor_drive_emulator::faults::{FaultKind, LoopProgram};
+use cmor_bus::{BusFaultCounts, FrameSource, TappedFrame};
+use cmor_scenario::LoopProgram;
+use cmor_scenario::ScenarioVariant;
 
 /// The buses of a bench.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -327,14 +327,14 @@ pub fn run_on_buses(
     // A crashed emulator is killed outright at its time; a crashed controller would take the
     // telemetry the harness measures by with it, so that case stays with the lockstep runner.
     let mut emulator_crash_at = None;
-    for fault in scenario.faults.iter().filter(|f| f.kind == FaultKind::ProcessCrash) {
-        match fault.program {
-            Some(LoopProgram::DriveEmulator) => emulator_crash_at = Some(Duration::from_secs_f64(fault.start_s)),
-            _ => crate::lockstep::refuse_process_crashes(variant)?,
+    for (start_s, program) in scenario.crashes() {
+        match program {
+            LoopProgram::DriveEmulator => emulator_crash_at = Some(Duration::from_secs_f64(start_s)),
+            LoopProgram::Controller => crate::lockstep::refuse_process_crashes(variant)?,
         }
     }
     let mut emulator_crashed = false;
-    let with_gateway = scenario.faults.iter().any(|f| f.kind.is_bus());
+    let with_gateway = scenario.faults.iter().any(|f| f.is_bus());
     let emulator_bus = match (&buses.emulator_side, with_gateway) {
         (Some(side), true) => side.clone(),
         (None, true) => return Err(ProcessRunError::NoGatewayBus),

@@ -10,18 +10,17 @@ use std::sync::mpsc;
 use std::time::Duration;
 
 use cmor_bus::Received;
+use cmor_bus::{BusKind, FrameSource, FrameTransport, TappedFrame, ThreadBus, TransportError};
 use cmor_controller::{Controller, Telemetry};
-use cmor_drive_emulator::{BusKind, Emulator};
+use cmor_drive_emulator::Emulator;
 use cmor_protocol::Frame;
-use cmor_realtime::{AbsoluteClock, BusPort, FrameTransport, PeriodicCore, ThreadBus, TimingFigures, TransportError};
+use cmor_realtime::{AbsoluteClock, BusPort, PeriodicCore, TimingFigures};
 use cmor_recorder::topics::LogLevel;
 
-use crate::lockstep::{
-    FrameSource, LockstepOptions, RealTimeFigures, RunError, RunOutcome, TappedFrame, cores, latency_percentiles,
-};
+use crate::lockstep::{LockstepOptions, RealTimeFigures, RunError, RunOutcome, cores, latency_percentiles};
 use crate::observer::Observer;
 use crate::recording::RunRecorder;
-use crate::scenario::ScenarioVariant;
+use cmor_scenario::ScenarioVariant;
 
 #[derive(Debug, thiserror::Error)]
 pub enum RealTimeError {

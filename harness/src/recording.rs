@@ -12,9 +12,9 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
+use cmor_bus::BusKind;
 use cmor_controller::Phase;
 use cmor_controller::pose::wrap_angle;
-use cmor_drive_emulator::BusKind;
 use cmor_protocol::Frame;
 use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;
@@ -26,9 +26,10 @@ use cmor_recorder::topics::{
 };
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
-use crate::lockstep::{Sample, TappedFrame};
+use crate::lockstep::Sample;
 use crate::log_capture::{CapturedEvent, RunCapture, start_capture, stop_capture, take_captured};
-use crate::scenario::ScenarioVariant;
+use cmor_bus::TappedFrame;
+use cmor_scenario::ScenarioVariant;
 
 /// File names inside a run's folder.
 pub const MCAP_FILE: &str = "recording.mcap";

@@ -14,9 +14,9 @@ use cmor_recorder::candump::format_line;
 use cmor_recorder::read_recording;
 use cmor_recorder::topics::{CanFrameMessage, Topic};
 
-use crate::lockstep::FrameSource;
 use crate::recording::ROBOT_INTERFACE;
-use crate::scenario;
+use cmor_bus::FrameSource;
+use cmor_scenario as scenario;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -170,7 +170,7 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
     let recording = read_recording(mcap_path)?;
     let resolved = recording.metadata_entry("scenario", "resolved_toml")?;
     let source = recording.metadata_entry("scenario", "source")?;
-    let variants = scenario::parse(resolved, Path::new(source))
+    let variants = scenario::parse_until(resolved, Path::new(source), &crate::interrupt::STOP)
         .map_err(|source| ReplayError::Scenario { path: path.clone(), source })?;
     let [variant] = variants.as_slice() else {
         return Err(ReplayError::Variants { path, count: variants.len() });
@@ -221,7 +221,7 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
             let frame =
                 to_frame(message).map_err(|reason| ReplayError::Frame { path: path.clone(), index: next, reason })?;
             next += 1;
-            if FrameSource::from_name(&message.source) == Some(FrameSource::Controller) {
+            if message.source.parse::<FrameSource>() == Ok(FrameSource::Controller) {
                 recorded.push(frame);
             } else {
                 frames_fed += 1;

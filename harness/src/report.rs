@@ -3,8 +3,8 @@
 
 use std::fmt::Write as _;
 
-use crate::bus_load::BusLoadMetrics;
 use crate::lockstep::RunOutcome;
+use cmor_bus::BusLoadMetrics;
 
 type Row = (&'static str, fn(&RunOutcome) -> String);
 

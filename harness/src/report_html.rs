@@ -14,8 +14,8 @@ use cmor_recorder::topics::{
 use cmor_recorder::{Recording, read_recording};
 use plotters::prelude::*;
 
-use crate::bus_load::BusLoadMetrics;
 use crate::recording::MCAP_FILE;
+use cmor_bus::BusLoadMetrics;
 
 pub const REPORT_FILE: &str = "report.html";
 /// Points per plotted series: enough for the eye, small enough for a quick page.

@@ -16,7 +16,7 @@ use cmor_protocol::Frame;
 
 use crate::deadline::AbsoluteClock;
 use crate::timing::{TimingFigures, TimingRecorder};
-use crate::transport::{FrameTransport, TransportError};
+use cmor_bus::{FrameTransport, TransportError};
 
 /// How long before a deadline the core stops waiting for frames and sleeps on the clock.
 const APPROACH: Duration = Duration::from_micros(300);

@@ -10,14 +10,12 @@ pub mod driver;
 mod options;
 pub mod rejections;
 pub mod timing;
-pub mod transport;
 
 pub use deadline::{AbsoluteClock, apply_thread_options, monotonic_now, pin_to_cpu, set_fifo_priority};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
 pub use options::RealTimeOptions;
 pub use rejections::RejectionLog;
 pub use timing::{Histogram, Percentiles, TimingFigures, TimingRecorder};
-pub use transport::{FrameTransport, ThreadBus, ThreadBusPort, TransportError};
 
 /// Log lines on stderr, filtered by `RUST_LOG` (default `warn`): what every program here uses.
 pub fn init_logging() {

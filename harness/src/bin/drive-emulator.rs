@@ -15,8 +15,8 @@ use clap::Parser;
 use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::Emulator;
 use cmor_harness::realtime_run::EmulatorCore;
-use cmor_harness::scenario;
 use cmor_realtime::{BusPort, RealTimeOptions};
+use cmor_scenario as scenario;
 
 #[derive(Debug, Parser)]
 #[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
@@ -42,7 +42,7 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let variant = scenario::load_variant(&cli.scenario, cli.variant)?;
     let scenario = &variant.scenario;
-    let emulator = Emulator::new(scenario.emulator_config()).with_context(|| variant.name.clone())?;
+    let emulator = Emulator::new(scenario.emulator_config()?).with_context(|| variant.name.clone())?;
     let ports = [
         BusPort { port: Arc::new(SocketCanPort::open(&cli.bus)?) },
         BusPort { port: Arc::new(SocketCanPort::open(&cli.test_bus)?) },

@@ -18,9 +18,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Parser;
+use cmor_bus::{BusFaultCounts, BusFaults};
 use cmor_bus::{Received, SocketCanPort};
-use cmor_harness::bus_faults::{BusFaultCounts, BusFaults};
-use cmor_harness::scenario;
+use cmor_scenario as scenario;
 
 #[derive(Debug, Parser)]
 #[command(name = "fault-gateway", version, about = "Robot-bus faults between two SocketCAN buses")]
@@ -93,7 +93,8 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let variant = scenario::load_variant(&cli.scenario, cli.variant)?;
     let scenario = &variant.scenario;
-    let faults = |seed| BusFaults::new(&scenario.faults, seed);
+    let bus_faults = scenario.bus_faults();
+    let faults = |seed| BusFaults::new(&bus_faults, seed);
     let (Some(to_emulator), Some(to_controller)) = (faults(scenario.seed), faults(scenario.seed ^ 1)) else {
         bail!("{}: {} has no robot-bus faults for a gateway to apply", cli.scenario.display(), variant.name);
     };

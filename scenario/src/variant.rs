@@ -1,207 +1,17 @@
-//! Scenario files (TOML): the robot, the plant, slip, sensors, the trajectory, the controller
-//! and its gains, timing, seed, and the assertions a run must meet. A `[sweep]` table expands
-//! one file into the cartesian product of the values it lists.
-//!
-//! Every error names the file, and where it can the line and the key.
+//! Scenario files and the runs they expand to: a `[sweep]` table expands one file into the
+//! cartesian product of the values it lists, `[monte_carlo]` into seeded random variations of
+//! each. Every error names the file, and where it can the line and the key.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
 
-use cmor_controller::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
-use cmor_controller::supervisor::SupervisorConfig;
-use cmor_controller::trajectory::TrajectoryConfig;
-use cmor_controller::{ControllerConfig, LawKind};
-use cmor_drive_emulator::EmulatorConfig;
-use cmor_drive_emulator::faults::Fault;
-use cmor_drive_emulator::force_sensor::ForceSensorConfig;
-use cmor_drive_emulator::plant::{PlanePose, PlantGeometry};
-use cmor_drive_emulator::plant_model::PlantModel;
-use cmor_drive_emulator::pose_sensor::PoseSensorConfig;
-use cmor_drive_emulator::slip::SlipSchedule;
-use serde::{Deserialize, Serialize};
-
-use crate::assertions::Assertions;
 use cmor_controller::config_text::line_of_key;
-use cmor_drive_emulator::noise::NoiseSource;
+use cmor_noise::NoiseSource;
+
+use crate::scenario::Scenario;
 
 /// Noise stream of the Monte-Carlo draws.
 const MONTE_CARLO_STREAM: u64 = 0x4D43;
-use crate::bus_load::BusConfig;
-
-/// A scenario as written in its file (before sweep expansion).
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct Scenario {
-    pub name: String,
-    #[serde(default)]
-    pub description: String,
-    pub duration_s: f64,
-    pub control_period_s: f64,
-    #[serde(default)]
-    pub seed: u64,
-    /// The controller's model of the robot; also the plant's geometry unless `plant_geometry`.
-    #[serde(default)]
-    pub robot: RobotModel,
-    #[serde(default)]
-    pub limits: RobotLimits,
-    #[serde(default)]
-    pub plant: PlantModel,
-    /// The plant's true geometry, where it differs from the controller's model.
-    pub plant_geometry: Option<PlantGeometry>,
-    #[serde(default)]
-    pub slip: SlipSchedule,
-    #[serde(default)]
-    pub pose_sensor: PoseSensorConfig,
-    #[serde(default)]
-    pub force_sensor: ForceSensorConfig,
-    pub trajectory: TrajectoryConfig,
-    /// The robot's true start relative to the reference's start, in the plane's frame.
-    #[serde(default)]
-    pub start_offset: StartOffset,
-    #[serde(default)]
-    pub controller: LawConfig,
-    #[serde(default)]
-    pub network: NetworkConfig,
-    /// The controller's safety supervisor (see `controller/src/supervisor.rs`).
-    #[serde(default)]
-    pub supervisor: SupervisorConfig,
-    /// The robot bus a real bench would have: its bitrate, for the bus-load figures.
-    #[serde(default)]
-    pub bus: BusConfig,
-    /// The fault timeline (`[[faults]]`; see `drive-emulator/src/faults.rs`).
-    #[serde(default)]
-    pub faults: Vec<Fault>,
-    #[serde(default)]
-    pub metrics: MetricsConfig,
-    #[serde(default, rename = "assert")]
-    pub assertions: Assertions,
-    /// Dotted key → list of values; each combination is one run.
-    #[serde(default)]
-    pub sweep: BTreeMap<String, toml::Value>,
-    /// Random variations of each sweep combination.
-    pub monte_carlo: Option<MonteCarlo>,
-}
-
-/// `[monte_carlo]`: `runs` variations of the scenario (of each sweep combination), run k with
-/// seed `seed_from + k` and each `ranges` key drawn uniformly from its `[low, high]` with that
-/// seed, e.g. `"faults[0].start_s" = [4.0, 6.0]`, `"plant.friction.mu" = [0.4, 0.6]`.
-#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct MonteCarlo {
-    pub runs: u32,
-    /// The scenario's seed when absent.
-    pub seed_from: Option<u64>,
-    #[serde(default)]
-    pub ranges: BTreeMap<String, [f64; 2]>,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct StartOffset {
-    pub x_m: f64,
-    pub y_m: f64,
-    pub heading_rad: f64,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct MetricsConfig {
-    /// Tracking time excluded from the error statistics (initial convergence).
-    pub settle_s: f64,
-    /// Position error at which a run is declared diverged and stopped.
-    pub divergence_m: f64,
-}
-
-impl Default for MetricsConfig {
-    fn default() -> Self {
-        Self { settle_s: 0.0, divergence_m: 2.0 }
-    }
-}
-
-impl Scenario {
-    pub fn control_period(&self) -> Duration {
-        Duration::from_secs_f64(self.control_period_s)
-    }
-
-    pub fn controller_config(&self) -> ControllerConfig {
-        ControllerConfig {
-            model: self.robot,
-            limits: self.limits,
-            law: self.controller,
-            network: self.network,
-            period: self.control_period(),
-            trajectory: self.trajectory,
-            supervisor: self.supervisor,
-        }
-    }
-
-    /// The plant with the timeline's plant events in it, the slip schedule, and the other events.
-    fn plant_with_faults(
-        &self,
-    ) -> Result<(PlantModel, SlipSchedule, Vec<Fault>), cmor_drive_emulator::faults::FaultError> {
-        let (mut plant, mut slip) = (self.plant.clone(), self.slip.clone());
-        let rest = cmor_drive_emulator::faults::apply_to_plant(&self.faults, &mut plant, &mut slip)?;
-        Ok((plant, slip, rest))
-    }
-
-    pub fn emulator_config(&self) -> EmulatorConfig {
-        let start = self.trajectory.start_pose();
-        // A timeline the plant cannot take is reported by `validate`; unconverted, the emulator
-        // refuses it too.
-        let (plant, slip, faults) =
-            self.plant_with_faults().unwrap_or_else(|_| (self.plant.clone(), self.slip.clone(), self.faults.clone()));
-        EmulatorConfig {
-            geometry: self.plant_geometry.unwrap_or(PlantGeometry {
-                wheel_radius_m: self.robot.wheel_radius_m,
-                half_track_m: self.robot.half_track_m,
-                icr_offset_m: self.robot.icr_offset_m,
-            }),
-            plant,
-            slip,
-            faults,
-            pose_sensor: self.pose_sensor,
-            force_sensor: self.force_sensor,
-            initial_pose: PlanePose {
-                x_m: start.x_m + self.start_offset.x_m,
-                y_m: start.y_m + self.start_offset.y_m,
-                heading_rad: start.heading_rad + self.start_offset.heading_rad,
-            },
-            sync_period: self.control_period(),
-            seed: self.seed,
-            ..EmulatorConfig::default()
-        }
-    }
-
-    /// This scenario with another law.
-    pub fn with_law(&self, law: LawKind) -> Self {
-        let mut scenario = self.clone();
-        scenario.controller.law = law;
-        scenario
-    }
-
-    /// Semantic checks beyond the file's syntax; the error names the key.
-    fn validate(&self) -> Result<(), (String, String)> {
-        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
-            return Err(("duration_s".into(), format!("{} must be > 0", self.duration_s)));
-        }
-        if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {
-            return Err(("control_period_s".into(), format!("{} s is outside (0, 0.1]", self.control_period_s)));
-        }
-        self.controller_config().validate().map_err(|e| (e.key, e.reason))?;
-        self.plant_with_faults().map_err(|e| (format!("faults[{}].{}", e.index, e.key), e.reason))?;
-        cmor_drive_emulator::Emulator::new(self.emulator_config()).map_err(|e| {
-            let text = e.to_string();
-            match text.split_once(": ") {
-                Some((key, reason)) => (key.to_string(), reason.to_string()),
-                None => (String::new(), text),
-            }
-        })?;
-        self.bus.validate()?;
-        self.assertions.validate().map_err(|(key, reason)| (format!("assert.{key}"), reason))?;
-        Ok(())
-    }
-}
 
 /// One run to do: a scenario with its sweep values applied.
 #[derive(Debug, Clone, PartialEq)]
@@ -243,12 +53,23 @@ pub fn load_variant(path: &Path, index: usize) -> Result<ScenarioVariant, Scenar
 
 /// Read a scenario file and expand its sweep.
 pub fn load(path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
+    load_until(path, &AtomicBool::new(false))
+}
+
+/// [`load`], given up (with [`ScenarioError::Interrupted`]) once `stop` is set.
+pub fn load_until(path: &Path, stop: &AtomicBool) -> Result<Vec<ScenarioVariant>, ScenarioError> {
     let text = cmor_controller::config_text::read(path)?;
-    parse(&text, path)
+    parse_until(&text, path, stop)
 }
 
 /// Parse scenario text; `path` is only used in messages.
 pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
+    parse_until(text, path, &AtomicBool::new(false))
+}
+
+/// [`parse`], given up (with [`ScenarioError::Interrupted`]) once `stop` is set: a file may
+/// expand to many runs.
+pub fn parse_until(text: &str, path: &Path, stop: &AtomicBool) -> Result<Vec<ScenarioVariant>, ScenarioError> {
     let parse_error =
         |message: String| ScenarioError::Parse { path: path.to_path_buf(), message: with_key_line(text, message) };
     // Every number finite and within its unit's range, before anything is computed from it.
@@ -272,7 +93,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         return Err(invalid("name".into(), reason, None));
     }
     if base.sweep.is_empty() && base.monte_carlo.is_none() {
-        base.validate().map_err(|(key, reason)| invalid(key, reason, None))?;
+        base.validate().map_err(|e| invalid(e.key, e.reason, None))?;
         return Ok(vec![ScenarioVariant { name: base.name.clone(), source: path.to_path_buf(), scenario: base }]);
     }
     let mut table: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
@@ -322,7 +143,7 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         return Err(invalid(key, reason, None));
     }
     for index in 0..combinations {
-        if crate::interrupt::requested() {
+        if stop.load(Ordering::Relaxed) {
             return Err(ScenarioError::Interrupted { path: path.to_path_buf() });
         }
         let mut variant_table = table.clone();
@@ -351,10 +172,10 @@ pub fn parse(text: &str, path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioEr
         let scenario: Scenario = toml::Value::Table(variant_table).try_into().map_err(|e: toml::de::Error| {
             invalid(axes.iter().map(|(k, _)| k.as_str()).collect::<Vec<_>>().join(", "), e.to_string(), None)
         })?;
-        scenario.validate().map_err(|(key, reason)| {
+        scenario.validate().map_err(|e| {
             invalid(
-                key.clone(),
-                format!("{reason} (in variant {})", labels.join(" ")),
+                e.key.clone(),
+                format!("{} (in variant {})", e.reason, labels.join(" ")),
                 axes.first().map(|(k, _)| k.as_str()),
             )
         })?;
@@ -439,6 +260,9 @@ fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Resu
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cmor_controller::LawKind;
+    use cmor_controller::config::RobotModel;
+    use cmor_drive_emulator::plant_model::PlantModel;
 
     const PHYSICAL: &str = r#"
 name = "wall"
@@ -492,7 +316,7 @@ length_m = 2.0
         let seeds: Vec<u64> = variants.iter().map(|v| v.scenario.seed).collect();
         assert_eq!(seeds, [100, 101, 102, 100, 101, 102]);
         for v in &variants {
-            let start = v.scenario.faults[0].start_s;
+            let start = v.scenario.faults[0].start_s();
             assert!((2.0..4.0).contains(&start), "{start}");
             let PlantModel::Physical(plant) = &v.scenario.plant else { panic!() };
             assert!((0.4..0.6).contains(&plant.friction.mu.unwrap()));

@@ -5,17 +5,17 @@
 //! crossed. Frames that do not fit in a cycle wait for the next one; a node whose queue is full
 //! loses the frame (as a SocketCAN `write` fails with ENOBUFS and a CANopen stack drops it).
 //!
-//! Without it (the default) lockstep delivers every frame within its cycle, as vcan does, and
-//! [`crate::bus_load`] only reports what a real bus would have delayed.
+//! Without it (the default) lockstep delivers every frame within its cycle, as vcan does
+//! ([`crate::InstantBus`]), and [`crate::load`] only reports what a real bus would have delayed.
 
 use std::time::Duration;
 
-use cmor_bus::EndpointId;
-use cmor_bus::bit_timing::{BitTiming, arbitration_key};
 use cmor_protocol::{CanId, Frame};
 use serde::{Deserialize, Serialize};
 
-use crate::lockstep::FrameSource;
+use crate::FrameSource;
+use crate::bit_timing::{BitTiming, arbitration_key};
+use crate::medium::{Carried, Medium};
 
 /// A frame waiting for the bus.
 #[derive(Debug, Clone, Copy)]
@@ -25,20 +25,9 @@ struct Queued {
     sequence: u64,
     queued_at: Duration,
     frame: Frame,
-    sender: EndpointId,
     source: FrameSource,
     /// The node's transmit queue it occupies.
     queue: usize,
-}
-
-/// A frame whose last bit has crossed the bus.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct Carried {
-    pub frame: Frame,
-    pub sender: EndpointId,
-    pub source: FrameSource,
-    pub queued_at: Duration,
-    pub done_at: Duration,
 }
 
 /// What the arbitrated bus did over a run.
@@ -53,21 +42,23 @@ pub struct ArbitrationMetrics {
     pub max_queued: u64,
 }
 
-/// Transmit queues are kept per sending node: the sender's endpoint and the node id in the
-/// identifier's low 7 bits (0 for the master's NMT and SYNC).
+/// Transmit queues are kept per sending node: the sender and the node id in the identifier's
+/// low 7 bits (0 for the master's NMT and SYNC).
 #[derive(Debug, Clone)]
 pub struct ArbitratedBus {
     timing: BitTiming,
     queue_limit: u32,
     queued: Vec<Queued>,
-    /// (endpoint, node) of each transmit queue, and its length.
-    queues: Vec<((EndpointId, u8), u32)>,
+    /// (sender, node) of each transmit queue, and its length.
+    queues: Vec<((FrameSource, u8), u32)>,
     /// The frame on the wire when the last cycle ended, and when its last bit crosses.
     in_flight: Option<Queued>,
     bus_free_at: Duration,
     sequence: u64,
     metrics: ArbitrationMetrics,
     max_latency: Duration,
+    /// A frame was delivered in this batch: the next `deliver` ends it.
+    batch_delivered: bool,
 }
 
 impl ArbitratedBus {
@@ -82,10 +73,11 @@ impl ArbitratedBus {
             sequence: 0,
             metrics: ArbitrationMetrics::default(),
             max_latency: Duration::ZERO,
+            batch_delivered: false,
         }
     }
 
-    fn queue_of(&mut self, sender: EndpointId, frame: &Frame) -> usize {
+    fn queue_of(&mut self, sender: FrameSource, frame: &Frame) -> usize {
         let node = match frame.id() {
             CanId::Standard(id) => (id & 0x7F) as u8,
             CanId::Extended(id) => (id & 0x7F) as u8,
@@ -101,8 +93,8 @@ impl ArbitratedBus {
 
     /// Queue a frame for transmission at `at`; `false` when its node's queue is full and the
     /// frame is lost.
-    pub fn enqueue(&mut self, frame: Frame, sender: EndpointId, source: FrameSource, at: Duration) -> bool {
-        let queue = self.queue_of(sender, &frame);
+    pub fn enqueue(&mut self, frame: Frame, source: FrameSource, at: Duration) -> bool {
+        let queue = self.queue_of(source, &frame);
         if self.queues[queue].1 >= self.queue_limit {
             self.metrics.frames_dropped += 1;
             return false;
@@ -113,7 +105,6 @@ impl ArbitratedBus {
             sequence: self.sequence,
             queued_at: at,
             frame,
-            sender,
             source,
             queue,
         });
@@ -154,17 +145,38 @@ impl ArbitratedBus {
         let latency = self.bus_free_at.saturating_sub(frame.queued_at);
         self.max_latency = self.max_latency.max(latency);
         self.metrics.frames_carried += 1;
-        Some(Carried {
-            frame: frame.frame,
-            sender: frame.sender,
-            source: frame.source,
-            queued_at: frame.queued_at,
-            done_at: self.bus_free_at,
-        })
+        Some(Carried { frame: frame.frame, source: frame.source, at: self.bus_free_at })
     }
 
     pub fn metrics(&self) -> ArbitrationMetrics {
         ArbitrationMetrics { max_latency_us: self.max_latency.as_secs_f64() * 1e6, ..self.metrics }
+    }
+}
+
+/// Each batch is one frame: the nodes answer it at the time its last bit crossed.
+impl Medium for ArbitratedBus {
+    /// A full transmit queue loses the frame; the bus counts it.
+    #[inline]
+    fn send(&mut self, source: FrameSource, frame: Frame, at: Duration) {
+        self.enqueue(frame, source, at);
+    }
+
+    fn deliver(&mut self, until: Duration) -> Option<Carried> {
+        if self.batch_delivered {
+            self.batch_delivered = false;
+            return None;
+        }
+        let carried = self.next_until(until)?;
+        self.batch_delivered = true;
+        Some(carried)
+    }
+
+    fn delivers_in_rounds(&self) -> bool {
+        false
+    }
+
+    fn frames_carried(&self) -> u64 {
+        self.metrics.frames_carried
     }
 }
 
@@ -176,16 +188,15 @@ mod tests {
         Frame::new(CanId::Standard(id), &[0; 8][..len]).unwrap()
     }
 
-    /// Two distinct endpoints.
-    fn endpoints() -> (EndpointId, EndpointId) {
-        let mut memory = cmor_bus::MemoryBus::new();
-        (memory.attach(), memory.attach())
+    /// Two distinct senders.
+    fn endpoints() -> (FrameSource, FrameSource) {
+        (FrameSource::Emulator, FrameSource::Injected)
     }
 
     const US: fn(u64) -> Duration = Duration::from_micros;
 
     fn carry_all(bus: &mut ArbitratedBus, end: Duration) -> Vec<(u32, Duration)> {
-        std::iter::from_fn(|| bus.next_until(end)).map(|c| (c.frame.id().raw(), c.done_at)).collect()
+        std::iter::from_fn(|| bus.next_until(end)).map(|c| (c.frame.id().raw(), c.at)).collect()
     }
 
     #[test]
@@ -193,7 +204,7 @@ mod tests {
         let mut bus = ArbitratedBus::new(1_000_000, 8);
         let (a, _) = endpoints();
         for (id, len) in [(0x282, 6), (0x181, 6), (0x080, 0)] {
-            assert!(bus.enqueue(frame(id, len), a, FrameSource::Emulator, Duration::ZERO));
+            assert!(bus.enqueue(frame(id, len), a, Duration::ZERO));
         }
         // SYNC 55 µs, then each 6-byte TPDO 115 µs.
         assert_eq!(carry_all(&mut bus, US(1000)), [(0x080, US(55)), (0x181, US(170)), (0x282, US(285))]);
@@ -204,12 +215,12 @@ mod tests {
         let mut bus = ArbitratedBus::new(1_000_000, 8);
         let (sender, _) = endpoints();
         for _ in 0..3 {
-            bus.enqueue(frame(0x300, 8), sender, FrameSource::Controller, Duration::ZERO);
+            bus.enqueue(frame(0x300, 8), sender, Duration::ZERO);
         }
         // 135 µs each: two fit in 300 µs; the third starts at 270 µs and ends at 405 µs.
         assert_eq!(carry_all(&mut bus, US(300)).len(), 2);
         // A higher-priority frame queued at 300 µs waits for the one on the wire.
-        bus.enqueue(frame(0x001, 0), sender, FrameSource::Injected, US(300));
+        bus.enqueue(frame(0x001, 0), sender, US(300));
         assert_eq!(carry_all(&mut bus, US(1000)), [(0x300, US(405)), (0x001, US(460))]);
     }
 
@@ -217,23 +228,36 @@ mod tests {
     fn a_full_transmit_queue_loses_the_frame() {
         let mut bus = ArbitratedBus::new(1_000_000, 2);
         let (sender, _) = endpoints();
-        let sent: Vec<bool> =
-            (0..3).map(|_| bus.enqueue(frame(0x181, 6), sender, FrameSource::Emulator, Duration::ZERO)).collect();
+        let sent: Vec<bool> = (0..3).map(|_| bus.enqueue(frame(0x181, 6), sender, Duration::ZERO)).collect();
         assert_eq!(sent, [true, true, false]);
         // Another node's queue is its own.
-        assert!(bus.enqueue(frame(0x182, 6), sender, FrameSource::Emulator, Duration::ZERO));
+        assert!(bus.enqueue(frame(0x182, 6), sender, Duration::ZERO));
         assert_eq!(bus.metrics().frames_dropped, 1);
         assert_eq!(carry_all(&mut bus, US(1000)).len(), 3);
         assert!((bus.metrics().max_latency_us - 345.0).abs() < 1e-9);
     }
 
     #[test]
+    fn each_batch_is_one_frame_delivered_at_its_last_bit() {
+        let mut bus = ArbitratedBus::new(1_000_000, 8);
+        bus.send(FrameSource::Controller, frame(0x080, 0), Duration::ZERO);
+        bus.send(FrameSource::Controller, frame(0x201, 6), Duration::ZERO);
+        let sync = bus.deliver(US(1000)).unwrap();
+        assert_eq!((sync.frame.id().raw(), sync.at, sync.source), (0x080, US(55), FrameSource::Controller));
+        assert_eq!(bus.deliver(US(1000)), None);
+        assert_eq!(bus.deliver(US(1000)).map(|c| c.at), Some(US(170)));
+        assert_eq!(bus.deliver(US(1000)), None);
+        assert_eq!(bus.deliver(US(1000)), None);
+        assert_eq!(bus.frames_carried(), 2);
+    }
+
+    #[test]
     fn a_high_priority_babbler_starves_everything_below_it() {
         let mut bus = ArbitratedBus::new(1_000_000, 64);
         let (node, babbler) = endpoints();
-        bus.enqueue(frame(0x701, 1), node, FrameSource::Emulator, Duration::ZERO);
+        bus.enqueue(frame(0x701, 1), node, Duration::ZERO);
         for _ in 0..20 {
-            bus.enqueue(frame(0x001, 8), babbler, FrameSource::Injected, Duration::ZERO);
+            bus.enqueue(frame(0x001, 8), babbler, Duration::ZERO);
         }
         let carried = carry_all(&mut bus, US(1000));
         assert!(carried.iter().all(|(id, _)| *id == 0x001), "{carried:?}");

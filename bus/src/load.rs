@@ -1,6 +1,7 @@
-//! What the robot bus's traffic would cost a real CAN bus at the scenario's bitrate.
+//! What the robot bus's traffic would cost a real CAN bus at the scenario's bitrate: a layer
+//! ([`Accounted`]) a medium is wrapped in, which sees every frame the medium carries.
 //!
-//! Lockstep carries every frame within its cycle, as vcan does; this replays each cycle's
+//! The instant bus carries every frame within its cycle, as vcan does; this replays each cycle's
 //! robot-bus frames through [`BitTiming`] — a delivery round at a time, each round's frames
 //! queued when the round before it has crossed, in arbitration order — and carries what does
 //! not fit in the period over into the next cycle as a backlog. The run reports the load, the
@@ -10,9 +11,13 @@
 
 use std::time::Duration;
 
-use cmor_bus::bit_timing::{BitTiming, arbitration_key};
 use cmor_protocol::{CanId, Frame};
 use serde::{Deserialize, Serialize};
+
+use crate::FrameSource;
+use crate::arbitrated::ArbitrationMetrics;
+use crate::bit_timing::{BitTiming, arbitration_key};
+use crate::medium::{Carried, Medium};
 
 /// The robot bus a scenario assumes.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
@@ -20,7 +25,7 @@ use serde::{Deserialize, Serialize};
 pub struct BusConfig {
     /// CANopen's bitrates run from 10 kbit/s to 1 Mbit/s.
     pub bitrate_bps: u32,
-    /// Lockstep carries the robot bus as a real bus would ([`crate::arbitration`]): a frame
+    /// Lockstep carries the robot bus as a real bus would ([`crate::ArbitratedBus`]): a frame
     /// at a time at this bitrate, by priority, late when the cycle is full. Off: every frame
     /// arrives within its cycle, as on vcan, and these figures say what a real bus would do.
     #[serde(default)]
@@ -80,7 +85,7 @@ pub struct BusLoadMetrics {
     pub cycle_bus_time_p99_us: f64,
     /// What the bus did to the frames when lockstep ran it arbitrated (`[bus] arbitration`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub arbitration: Option<crate::arbitration::ArbitrationMetrics>,
+    pub arbitration: Option<ArbitrationMetrics>,
 }
 
 /// Bins of the cycle bus-time histogram.
@@ -283,6 +288,65 @@ impl BusLoad {
             }
         }
         None
+    }
+}
+
+/// A medium whose carried frames are accounted for: each frame as it crosses, a delivery round
+/// as it ends (on a medium that delivers in rounds; an arbitrated bus's cycle is one round),
+/// and the cycle.
+#[derive(Debug)]
+pub struct Accounted<M> {
+    inner: M,
+    load: BusLoad,
+}
+
+impl<M: Medium> Accounted<M> {
+    pub fn new(inner: M, config: BusConfig, period: Duration) -> Self {
+        Self { inner, load: BusLoad::new(config, period) }
+    }
+
+    pub fn inner(&self) -> &M {
+        &self.inner
+    }
+
+    /// The figures so far (without the arbitrated bus's own: see [`BusLoadMetrics::arbitration`]).
+    pub fn metrics(&self) -> BusLoadMetrics {
+        self.load.metrics()
+    }
+}
+
+impl<M: Medium> Medium for Accounted<M> {
+    #[inline(always)]
+    fn send(&mut self, source: FrameSource, frame: Frame, at: Duration) {
+        self.inner.send(source, frame, at);
+    }
+
+    fn advance_to(&mut self, now: Duration) {
+        self.inner.advance_to(now);
+    }
+
+    #[inline(always)]
+    fn deliver(&mut self, until: Duration) -> Option<Carried> {
+        let carried = self.inner.deliver(until);
+        match carried {
+            Some(carried) => self.load.frame(carried.frame),
+            None if self.inner.delivers_in_rounds() => self.load.end_round(),
+            None => {}
+        }
+        carried
+    }
+
+    fn delivers_in_rounds(&self) -> bool {
+        self.inner.delivers_in_rounds()
+    }
+
+    fn end_cycle(&mut self, tracking: bool) {
+        self.inner.end_cycle(tracking);
+        self.load.end_cycle(tracking);
+    }
+
+    fn frames_carried(&self) -> u64 {
+        self.inner.frames_carried()
     }
 }
 

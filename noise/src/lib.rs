@@ -1,6 +1,8 @@
-//! Seeded noise for the sensors. The generator is this crate's own (SplitMix64 with a
-//! Box–Muller transform) so a seed gives the same noise on every platform and for every
-//! future version of every dependency: same scenario, same seed, same bytes.
+//! Seeded noise for the emulated sensors, the bus faults and the Monte-Carlo draws: one named
+//! stream per user, so adding a sensor does not shift the noise of the others. The generator is
+//! this crate's own (SplitMix64 with a Box–Muller transform) so a seed gives the same noise on
+//! every platform and for every future version of every dependency: same scenario, same seed,
+//! same bytes. It is not a cryptographic generator, nor a general random-number library.
 
 /// SplitMix64 (Steele, Lea, Flood 2014): small, fast, and good enough for sensor noise.
 #[derive(Debug, Clone)]

@@ -1,0 +1,16 @@
+//! What is wrong with a scenario's values, by key.
+
+/// A value a scenario may not have: its dotted key (`faults[2].rate`, `bus.bitrate_bps`) and
+/// why. The file and line are added where the text is known ([`crate::ScenarioError`]).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{key}: {reason}")]
+pub struct ConfigError {
+    pub key: String,
+    pub reason: String,
+}
+
+impl ConfigError {
+    pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self { key: key.into(), reason: reason.into() }
+    }
+}

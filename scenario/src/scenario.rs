@@ -1,0 +1,208 @@
+//! A scenario as its file describes it: the robot, the plant, slip, sensors, the trajectory,
+//! the controller and its gains, timing, seed, the bus, the fault timeline and the assertions a
+//! run must meet; and the typed configurations of the controller, the emulator and the bus it
+//! gives.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+use cmor_controller::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
+use cmor_controller::supervisor::SupervisorConfig;
+use cmor_controller::trajectory::TrajectoryConfig;
+use cmor_controller::{ControllerConfig, LawKind};
+use cmor_drive_emulator::EmulatorConfig;
+use cmor_drive_emulator::force_sensor::ForceSensorConfig;
+use cmor_drive_emulator::plant::{PlanePose, PlantGeometry};
+use cmor_drive_emulator::plant_model::PlantModel;
+use cmor_drive_emulator::pose_sensor::PoseSensorConfig;
+use cmor_drive_emulator::slip::SlipSchedule;
+use serde::{Deserialize, Serialize};
+
+use cmor_bus::{BusConfig, BusFault};
+
+use crate::assertions::Assertions;
+use crate::config_error::ConfigError;
+use crate::fault::{Fault, LoopProgram};
+
+/// A scenario as written in its file (before sweep expansion).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    #[serde(default)]
+    pub description: String,
+    pub duration_s: f64,
+    pub control_period_s: f64,
+    #[serde(default)]
+    pub seed: u64,
+    /// The controller's model of the robot; also the plant's geometry unless `plant_geometry`.
+    #[serde(default)]
+    pub robot: RobotModel,
+    #[serde(default)]
+    pub limits: RobotLimits,
+    #[serde(default)]
+    pub plant: PlantModel,
+    /// The plant's true geometry, where it differs from the controller's model.
+    pub plant_geometry: Option<PlantGeometry>,
+    #[serde(default)]
+    pub slip: SlipSchedule,
+    #[serde(default)]
+    pub pose_sensor: PoseSensorConfig,
+    #[serde(default)]
+    pub force_sensor: ForceSensorConfig,
+    pub trajectory: TrajectoryConfig,
+    /// The robot's true start relative to the reference's start, in the plane's frame.
+    #[serde(default)]
+    pub start_offset: StartOffset,
+    #[serde(default)]
+    pub controller: LawConfig,
+    #[serde(default)]
+    pub network: NetworkConfig,
+    /// The controller's safety supervisor (see `controller/src/supervisor.rs`).
+    #[serde(default)]
+    pub supervisor: SupervisorConfig,
+    /// The robot bus a real bench would have: its bitrate, for the bus-load figures.
+    #[serde(default)]
+    pub bus: BusConfig,
+    /// The fault timeline (`[[faults]]`; see [`crate::fault`]).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+    #[serde(default)]
+    pub metrics: MetricsConfig,
+    #[serde(default, rename = "assert")]
+    pub assertions: Assertions,
+    /// Dotted key → list of values; each combination is one run.
+    #[serde(default)]
+    pub sweep: BTreeMap<String, toml::Value>,
+    /// Random variations of each sweep combination.
+    pub monte_carlo: Option<MonteCarlo>,
+}
+
+/// `[monte_carlo]`: `runs` variations of the scenario (of each sweep combination), run k with
+/// seed `seed_from + k` and each `ranges` key drawn uniformly from its `[low, high]` with that
+/// seed, e.g. `"faults[0].start_s" = [4.0, 6.0]`, `"plant.friction.mu" = [0.4, 0.6]`.
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MonteCarlo {
+    pub runs: u32,
+    /// The scenario's seed when absent.
+    pub seed_from: Option<u64>,
+    #[serde(default)]
+    pub ranges: BTreeMap<String, [f64; 2]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct StartOffset {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsConfig {
+    /// Tracking time excluded from the error statistics (initial convergence).
+    pub settle_s: f64,
+    /// Position error at which a run is declared diverged and stopped.
+    pub divergence_m: f64,
+}
+
+impl Default for MetricsConfig {
+    fn default() -> Self {
+        Self { settle_s: 0.0, divergence_m: 2.0 }
+    }
+}
+
+impl Scenario {
+    pub fn control_period(&self) -> Duration {
+        Duration::from_secs_f64(self.control_period_s)
+    }
+
+    pub fn controller_config(&self) -> ControllerConfig {
+        ControllerConfig {
+            model: self.robot,
+            limits: self.limits,
+            law: self.controller,
+            network: self.network,
+            period: self.control_period(),
+            trajectory: self.trajectory,
+            supervisor: self.supervisor,
+        }
+    }
+
+    /// The plant with the timeline's plant events in it, and the slip schedule.
+    fn plant_with_faults(&self) -> Result<(PlantModel, SlipSchedule), ConfigError> {
+        let (mut plant, mut slip) = (self.plant.clone(), self.slip.clone());
+        crate::plant_events::apply_to_plant(&self.faults, &mut plant, &mut slip)?;
+        Ok((plant, slip))
+    }
+
+    /// The emulator's configuration: the plant with the timeline's plant events, the sensor and
+    /// device events, the start pose.
+    pub fn emulator_config(&self) -> Result<EmulatorConfig, ConfigError> {
+        let start = self.trajectory.start_pose();
+        let (plant, slip) = self.plant_with_faults()?;
+        Ok(EmulatorConfig {
+            geometry: self.plant_geometry.unwrap_or(PlantGeometry {
+                wheel_radius_m: self.robot.wheel_radius_m,
+                half_track_m: self.robot.half_track_m,
+                icr_offset_m: self.robot.icr_offset_m,
+            }),
+            plant,
+            slip,
+            faults: self.faults.iter().filter_map(Fault::node_fault).collect(),
+            pose_sensor: self.pose_sensor,
+            force_sensor: self.force_sensor,
+            initial_pose: PlanePose {
+                x_m: start.x_m + self.start_offset.x_m,
+                y_m: start.y_m + self.start_offset.y_m,
+                heading_rad: start.heading_rad + self.start_offset.heading_rad,
+            },
+            sync_period: self.control_period(),
+            seed: self.seed,
+            ..EmulatorConfig::default()
+        })
+    }
+
+    /// The timeline's robot-bus events, in their order, for the bus's fault layer.
+    pub fn bus_faults(&self) -> Vec<BusFault> {
+        self.faults.iter().filter_map(Fault::bus_fault).collect()
+    }
+
+    /// The timeline's `process_crash` events: when which program dies.
+    pub fn crashes(&self) -> Vec<(f64, LoopProgram)> {
+        self.faults.iter().filter_map(|f| Some((f.start_s(), f.crashed_program()?))).collect()
+    }
+
+    /// This scenario with another law.
+    pub fn with_law(&self, law: LawKind) -> Self {
+        let mut scenario = self.clone();
+        scenario.controller.law = law;
+        scenario
+    }
+
+    /// Semantic checks beyond the file's syntax; the error names the key.
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
+        if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
+            return Err(ConfigError::new("duration_s", format!("{} must be > 0", self.duration_s)));
+        }
+        if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {
+            return Err(ConfigError::new(
+                "control_period_s",
+                format!("{} s is outside (0, 0.1]", self.control_period_s),
+            ));
+        }
+        self.controller_config().validate().map_err(|e| ConfigError::new(e.key, e.reason))?;
+        cmor_drive_emulator::Emulator::new(self.emulator_config()?).map_err(|e| {
+            let text = e.to_string();
+            match text.split_once(": ") {
+                Some((key, reason)) => ConfigError::new(key, reason),
+                None => ConfigError::new("", text),
+            }
+        })?;
+        self.bus.validate().map_err(|(key, reason)| ConfigError::new(key, reason))?;
+        self.assertions.validate().map_err(|e| ConfigError::new(format!("assert.{}", e.key), e.reason))?;
+        Ok(())
+    }
+}
