@@ -2,6 +2,8 @@
 //! its own assertions (reaction, detection time, stop distance, slide), and each fault changes
 //! what it should and nothing else.
 
+use cmor_controller::StopReason;
+use cmor_controller::supervisor::SupervisorState;
 use std::path::{Path, PathBuf};
 
 use cmor_controller::supervisor::ForeignFramePolicy;
@@ -59,7 +61,7 @@ fn without_the_fault_the_same_run_neither_degrades_nor_stops() {
     ] {
         let outcome = run(&without_faults(&load(name)));
         assert!(
-            outcome.metrics.supervisor_events.iter().all(|e| e.state == "tracking"),
+            outcome.metrics.supervisor_events.iter().all(|e| e.state == SupervisorState::Tracking),
             "{name}: {:?}",
             outcome.metrics
         );
@@ -122,19 +124,23 @@ fn the_drive_fault_is_detected_the_cycle_its_emcy_arrives_and_every_drive_stops(
     let outcome = run(&load("drive-fault.toml"));
     let m = &outcome.metrics;
     assert!(m.detection_s.is_some_and(|d| d <= 0.002), "{m:?}");
-    assert!(m.stop_reason.as_deref().is_some_and(|r| r.contains("emergency 0x2310")), "{:?}", m.stop_reason);
-    assert_eq!(m.reaction.as_deref(), Some("safe_stop"));
+    assert!(
+        matches!(m.stop_reason, Some(StopReason::DriveEmergency { error_code: 0x2310, .. })),
+        "{:?}",
+        m.stop_reason
+    );
+    assert_eq!(m.reaction, Some(SupervisorState::SafeStop));
 }
 
 #[test]
 fn a_lost_pose_degrades_at_half_a_second_and_stops_two_seconds_after_the_last_fix() {
     let outcome = run(&load("pose-lost.toml"));
     let events = &outcome.metrics.supervisor_events;
-    let at = |state: &str| events.iter().find(|e| e.state == state).map(|e| e.at_s).unwrap();
+    let at = |state: SupervisorState| events.iter().find(|e| e.state == state).map(|e| e.at_s).unwrap();
     let start_s = 5.0;
     // The last fix before 5 s is up to one 15 Hz period (67 ms) earlier, delivered 50 ms late.
-    assert!((start_s + 0.5 - 0.12..=start_s + 0.5 + 0.01).contains(&at("degraded")), "{events:?}");
-    assert!((at("safe_stop") - at("degraded") - 1.5).abs() < 0.01, "{events:?}");
+    assert!((start_s + 0.5 - 0.12..=start_s + 0.5 + 0.01).contains(&at(SupervisorState::Degraded)), "{events:?}");
+    assert!((at(SupervisorState::SafeStop) - at(SupervisorState::Degraded) - 1.5).abs() < 0.01, "{events:?}");
 }
 
 #[test]
@@ -205,7 +211,7 @@ fn a_stuck_force_sensor_is_caught_by_its_repeated_readings_when_the_rule_is_on()
     let m = &outcome.metrics;
     let rear_right = cmor_protocol::robot::Wheel::RearRight.force_sensor_node().get();
     assert!(
-        m.stop_reason.as_deref().is_some_and(|r| r.contains(&format!("0x{rear_right:02X} stuck"))),
+        matches!(m.stop_reason, Some(StopReason::ForceSensorStuck { node, .. }) if node == rear_right),
         "{:?}",
         m.stop_reason
     );
@@ -220,7 +226,7 @@ fn a_frozen_localisation_is_caught_by_its_repeated_fixes() {
     let outcome = run(&load("pose-freeze.toml"));
     assert!(outcome.metrics.pose_fixes_rejected > 10, "{}", outcome.metrics.pose_fixes_rejected);
     assert!(
-        outcome.metrics.stop_reason.as_deref().is_some_and(|r| r.contains("no pose fix")),
+        matches!(outcome.metrics.stop_reason, Some(StopReason::PoseLost { .. })),
         "{:?}",
         outcome.metrics.stop_reason
     );
@@ -231,7 +237,7 @@ fn a_frozen_localisation_is_caught_by_its_repeated_fixes() {
 fn time_to_rest(outcome: &RunOutcome) -> (f64, String) {
     let m = &outcome.metrics;
     let rest = m.at_rest_after_fault_s.unwrap_or_else(|| panic!("{}: never at rest: {m:?}", outcome.scenario));
-    (rest, m.stop_reason.clone().unwrap_or_default())
+    (rest, m.stop_reason.map(|reason| reason.to_string()).unwrap_or_default())
 }
 
 /// The same attack with every foreign-master rule at `warn`: what else sees it.
@@ -289,9 +295,9 @@ fn a_foreign_write_to_a_configured_object_stops_the_robot_and_other_sdo_is_only_
 fn a_drive_that_does_not_follow_its_set_point_is_stopped_before_the_tracking_error_grows() {
     // A stuck encoder: the drive reports standing still while it is told to turn.
     let outcome = run(&load("encoder-stuck.toml"));
-    let reason = outcome.metrics.stop_reason.clone().unwrap_or_default();
+    let reason = outcome.metrics.stop_reason;
     let front_left = cmor_protocol::robot::Wheel::FrontLeft.drive_node().get();
-    assert!(reason.contains(&format!("drive 0x{front_left:02X} not following its set-point")), "{reason}");
+    assert!(matches!(reason, Some(StopReason::DriveNotFollowing { node, .. }) if node == front_left), "{reason:?}");
     let detection_s = outcome.metrics.detection_s.unwrap();
     // 0.3 s of deviation (the set-point is 5 rad/s, beyond the 3 rad/s bound at once).
     assert!((0.29..0.35).contains(&detection_s), "{detection_s}");

@@ -164,7 +164,7 @@ fn this_pdo_map_at_1_khz_starves_an_arbitrated_1_mbit_bus_and_the_loop_never_sta
     // 176 % of the bus asked for: heartbeats, the lowest priority, wait until their consumer
     // times out, and transmit queues overflow.
     assert!(bus.frames_dropped > 1000, "{bus:?}");
-    assert!(m.stop_reason.as_deref().is_some_and(|r| r.contains("heartbeat")), "{:?}", m.stop_reason);
+    assert!(matches!(m.stop_reason, Some(cmor_controller::StopReason::HeartbeatLost { .. })), "{:?}", m.stop_reason);
     assert_eq!(m.tracking_started_s, None);
     assert!(!outcome.passed);
 }

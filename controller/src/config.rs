@@ -39,8 +39,21 @@ impl Default for RobotLimits {
 }
 
 /// The tracking laws, by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Hash,
+    Serialize,
+    Deserialize,
+    strum::IntoStaticStr,
+    strum::EnumString,
+    strum::VariantArray,
+)]
 #[serde(rename_all = "kebab-case")]
+#[strum(serialize_all = "kebab-case")]
 pub enum LawKind {
     /// Eq. 18 with the eq. 29 slip update and a guard near its singular set.
     Paper,
@@ -53,19 +66,12 @@ pub enum LawKind {
 }
 
 impl LawKind {
-    pub const ALL: [Self; 4] = [Self::Paper, Self::PaperFixedSlip, Self::Shifted, Self::Pid];
+    /// Every law, in the order tables list them.
+    pub const ALL: &'static [Self] = <Self as strum::VariantArray>::VARIANTS;
 
+    /// The name a file and the command line give it (`paper-fixed-slip`).
     pub fn name(self) -> &'static str {
-        match self {
-            Self::Paper => "paper",
-            Self::PaperFixedSlip => "paper-fixed-slip",
-            Self::Shifted => "shifted",
-            Self::Pid => "pid",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|law| law.name() == name)
+        self.into()
     }
 
     pub fn estimates_slip(self) -> bool {

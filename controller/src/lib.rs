@@ -13,9 +13,11 @@ pub mod laws;
 pub mod master;
 pub mod numeric_ranges;
 pub mod pose;
+mod stop_reason;
 pub mod supervisor;
 pub mod trajectory;
 pub mod wheel_command;
 
 pub use config::{ControllerConfig, ControllerConfigError, LawConfig, LawKind};
-pub use controller::{Controller, ControllerCounters, Phase, StopReason, Telemetry, monitored_nodes};
+pub use controller::{Controller, ControllerCounters, Phase, Telemetry, monitored_nodes};
+pub use stop_reason::{ReportedState, StopReason};

@@ -50,7 +50,7 @@ use std::time::Duration;
 use cmor_protocol::robot::{MAGNET_GROUPS, Wheel};
 use serde::{Deserialize, Serialize};
 
-use crate::controller::StopReason;
+use crate::stop_reason::StopReason;
 
 /// Standard gravity.
 const GRAVITY_M_S2: f64 = 9.80665;
@@ -249,8 +249,9 @@ impl SupervisorConfig {
 }
 
 /// The supervisor's state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, strum::IntoStaticStr)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum SupervisorState {
     #[default]
     Boot,
@@ -261,13 +262,9 @@ pub enum SupervisorState {
 }
 
 impl SupervisorState {
+    /// The name a run's metrics give it (`safe_stop`).
     pub fn name(self) -> &'static str {
-        match self {
-            Self::Boot => "boot",
-            Self::Tracking => "tracking",
-            Self::Degraded => "degraded",
-            Self::SafeStop => "safe_stop",
-        }
+        self.into()
     }
 }
 

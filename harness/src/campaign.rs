@@ -159,7 +159,7 @@ impl RunSummary {
             max_position_error_m: m.max_position_error_m,
             min_holding_margin: m.min_holding_margin,
             faults,
-            reaction: m.reaction.clone(),
+            reaction: m.reaction.map(|r| r.name().to_string()),
             detection_s: m.detection_s,
             stop_distance_m: m.stop_distance_m,
             failures: outcome.verdicts.iter().filter(|v| !v.passed).map(|v| v.describe()).collect(),

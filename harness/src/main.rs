@@ -141,7 +141,7 @@ enum CampaignCommand {
 }
 
 fn parse_law(name: &str) -> Result<LawKind, String> {
-    LawKind::from_name(name).ok_or_else(|| {
+    name.parse().map_err(|_| {
         let known: Vec<&str> = LawKind::ALL.iter().map(|law| law.name()).collect();
         format!("unknown law `{name}`; known laws: {}", known.join(", "))
     })

@@ -66,7 +66,7 @@ impl ReactionMeasure {
                 _ if state == SupervisorState::Degraded => "pose stale".into(),
                 _ => String::new(),
             };
-            self.events.push(SupervisorEvent { at_s: now_s, state: state.name().into(), cause });
+            self.events.push(SupervisorEvent { at_s: now_s, state, cause });
             self.state = state;
             let reacting = matches!(state, SupervisorState::Degraded | SupervisorState::SafeStop);
             if reacting && self.detected_at_s.is_none() && self.fault_start_s.is_some_and(|start| now_s >= start) {
@@ -99,7 +99,7 @@ impl ReactionMeasure {
     fn finish(&self, metrics: &mut Metrics) {
         metrics.fault_start_s = self.fault_start_s;
         metrics.detection_s = self.fault_start_s.zip(self.detected_at_s).map(|(start, at)| at - start);
-        metrics.reaction = self.reaction.map(|r| r.name().to_string());
+        metrics.reaction = self.reaction;
         metrics.stop_distance_m = self.stopped.then_some(self.stop_distance_m);
         metrics.slide_after_stop_m = self.rest_at.map(|_| self.slide_m);
         metrics.supervisor_events = self.events.clone();
@@ -204,7 +204,7 @@ impl RunMeasure {
         metrics.min_normal_load_n = self.min_normal_load_n;
         self.reaction.finish(metrics);
         metrics.stop_reason = match end.phase {
-            Phase::SafeStop { reason } => Some(reason.to_string()),
+            Phase::SafeStop { reason } => Some(reason),
             _ => None,
         };
         metrics.robot_bus_frames = end.robot_bus_frames;

@@ -2,7 +2,9 @@
 //! the true heading, and world x/y), the slip estimate against the true slip, the guard and
 //! saturation counts, the command peaks, and bus traffic.
 
+use cmor_controller::StopReason;
 use cmor_controller::pose::{Pose, TrackingError};
+use cmor_controller::supervisor::SupervisorState;
 use serde::{Deserialize, Serialize};
 
 use cmor_bus::BusLoadMetrics;
@@ -46,7 +48,7 @@ pub struct Metrics {
     /// downhill from there.
     pub fault_start_s: Option<f64>,
     pub detection_s: Option<f64>,
-    pub reaction: Option<String>,
+    pub reaction: Option<SupervisorState>,
     pub stop_distance_m: Option<f64>,
     pub slide_after_stop_m: Option<f64>,
     /// From the first fault until the robot was at rest for good (true speed < 1 mm/s to the
@@ -61,7 +63,9 @@ pub struct Metrics {
     /// Frames of another master the controller saw (NMT, SYNC, RPDO, SDO requests).
     #[serde(default)]
     pub foreign_frames: u64,
-    pub stop_reason: Option<String>,
+    /// Written as the sentence a person reads (`heartbeat of node 0x01 lost`).
+    #[serde(serialize_with = "as_sentence")]
+    pub stop_reason: Option<StopReason>,
     pub robot_bus_frames: u64,
     pub test_bus_frames: u64,
     pub decode_errors: u64,
@@ -73,8 +77,15 @@ pub struct Metrics {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SupervisorEvent {
     pub at_s: f64,
-    pub state: String,
+    pub state: SupervisorState,
     pub cause: String,
+}
+
+fn as_sentence<S: serde::Serializer>(reason: &Option<StopReason>, serializer: S) -> Result<S::Ok, S::Error> {
+    match reason {
+        Some(reason) => serializer.collect_str(reason),
+        None => serializer.serialize_none(),
+    }
 }
 
 /// Streams per-cycle errors into [`Metrics`] without storing them.

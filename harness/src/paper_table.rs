@@ -124,7 +124,7 @@ impl Table6 {
         let ordered: Vec<&String> = LawKind::ALL
             .iter()
             .filter_map(|law| self.cells.get_key_value(law.name()).map(|(k, _)| k))
-            .chain(self.cells.keys().filter(|k| LawKind::from_name(k).is_none()))
+            .chain(self.cells.keys().filter(|k| k.parse::<LawKind>().is_err()))
             .collect();
         for law in &ordered {
             let _ = write!(text, "| {law} |");

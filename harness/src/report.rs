@@ -31,7 +31,7 @@ const ROWS: &[Row] = &[
     ("peak \u{2223}ω\u{2223} asked (rad/s)", |o| format!("{:.3e}", o.metrics.peak_yaw_rate_command_rad_s)),
     ("diverged", |o| if o.metrics.diverged { "YES".into() } else { "no".into() }),
     ("supervisor reaction", |o| match (&o.metrics.reaction, o.metrics.detection_s) {
-        (Some(reaction), Some(detection)) => format!("{reaction} after {:.0} ms", detection * 1e3),
+        (Some(reaction), Some(detection)) => format!("{} after {:.0} ms", reaction.name(), detection * 1e3),
         _ if o.metrics.fault_start_s.is_some() => "none".into(),
         _ => "-".into(),
     }),
@@ -48,7 +48,7 @@ const ROWS: &[Row] = &[
     }),
     ("least holding margin", |o| o.metrics.min_holding_margin.map_or_else(|| "-".into(), |m| format!("{m:.3}"))),
     ("least wheel load (N)", |o| o.metrics.min_normal_load_n.map_or_else(|| "-".into(), |n| format!("{n:.0}"))),
-    ("safe stop", |o| o.metrics.stop_reason.clone().unwrap_or_else(|| "-".into())),
+    ("safe stop", |o| o.metrics.stop_reason.map_or_else(|| "-".into(), |reason| reason.to_string())),
     ("verdict", |o| {
         if o.passed {
             "PASS".into()

@@ -2,6 +2,7 @@
 //! the run reached tracking without a safe stop (unless the scenario expects one: a fault the
 //! supervisor is to stop for), and it did not diverge.
 
+use cmor_controller::supervisor::SupervisorState;
 use cmor_scenario::assertions::{Assertions, ExpectedReaction};
 use serde::Serialize;
 
@@ -60,8 +61,8 @@ pub fn verdicts(assertions: &Assertions, metrics: &Metrics) -> Vec<Verdict> {
     at_most("max_slide_m", assertions.max_slide_m, m.slide_after_stop_m);
     at_most("max_rest_s", assertions.max_rest_s, m.at_rest_after_fault_s);
     if let Some(expected) = assertions.recovers {
-        let degraded = m.supervisor_events.iter().any(|e| e.state == "degraded");
-        let back = m.supervisor_events.last().is_some_and(|e| e.state == "tracking");
+        let degraded = m.supervisor_events.iter().any(|e| e.state == SupervisorState::Degraded);
+        let back = m.supervisor_events.last().is_some_and(|e| e.state == SupervisorState::Tracking);
         let name = if expected { "recovered" } else { "did_not_recover" };
         verdicts.push(Verdict { name: name.into(), limit: None, value: None, passed: (degraded && back) == expected });
     }
@@ -71,7 +72,7 @@ pub fn verdicts(assertions: &Assertions, metrics: &Metrics) -> Vec<Verdict> {
         verdicts.push(Verdict { name: name.into(), limit: None, value: None, passed: stopped == expected });
     }
     if let Some(expected) = assertions.reaction {
-        let happened = m.reaction.as_deref().unwrap_or("none");
+        let happened = m.reaction.map_or("none", SupervisorState::name);
         verdicts.push(Verdict {
             name: format!("reaction_{}", expected.name()),
             limit: None,

@@ -42,8 +42,9 @@ pub struct Assertions {
 }
 
 /// What the supervisor is to do about a scenario's faults.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, strum::IntoStaticStr)]
 #[serde(rename_all = "snake_case")]
+#[strum(serialize_all = "snake_case")]
 pub enum ExpectedReaction {
     SafeStop,
     Degraded,
@@ -54,11 +55,7 @@ pub enum ExpectedReaction {
 impl ExpectedReaction {
     /// The name as written, and as a run's metrics report the reaction.
     pub fn name(self) -> &'static str {
-        match self {
-            Self::SafeStop => "safe_stop",
-            Self::Degraded => "degraded",
-            Self::None => "none",
-        }
+        self.into()
     }
 }
 
