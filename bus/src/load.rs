@@ -9,6 +9,7 @@
 //! rate this PDO map fits at this bitrate. The cores still see every frame in its cycle: the
 //! figures say what a real bus would have delayed.
 
+use cmor_config_file::ConfigError;
 use std::time::Duration;
 
 use cmor_protocol::{CanId, Frame};
@@ -47,13 +48,13 @@ impl BusConfig {
         10
     }
 
-    pub fn validate(&self) -> Result<(), (String, String)> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if self.tx_queue_frames == 0 {
-            return Err(("bus.tx_queue_frames".into(), "must be ≥ 1".into()));
+            return Err(ConfigError::new("bus.tx_queue_frames", "must be ≥ 1"));
         }
         if !(10_000..=1_000_000).contains(&self.bitrate_bps) {
-            return Err((
-                "bus.bitrate_bps".into(),
+            return Err(ConfigError::new(
+                "bus.bitrate_bps",
                 format!("{} is outside 10 000 – 1 000 000 bit/s", self.bitrate_bps),
             ));
         }

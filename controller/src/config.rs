@@ -3,6 +3,7 @@
 
 use std::time::Duration;
 
+use cmor_config_file::ConfigError;
 use serde::{Deserialize, Serialize};
 
 use crate::trajectory::TrajectoryConfig;
@@ -227,17 +228,10 @@ pub struct ControllerConfig {
     pub supervisor: crate::supervisor::SupervisorConfig,
 }
 
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{key}: {reason}")]
-pub struct ControllerConfigError {
-    pub key: String,
-    pub reason: String,
-}
-
 impl ControllerConfig {
-    pub fn validate(&self) -> Result<(), ControllerConfigError> {
-        let err = |key: &str, reason: String| ControllerConfigError { key: key.to_string(), reason };
-        self.supervisor.validate().map_err(|(key, reason)| ControllerConfigError { key, reason })?;
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let err = |key: &str, reason: String| ConfigError { key: key.to_string(), reason };
+        self.supervisor.validate()?;
         if self.period.is_zero() || self.period > Duration::from_millis(100) {
             return Err(err("control_period_s", format!("{:?} is outside (0, 100 ms]", self.period)));
         }
@@ -257,8 +251,6 @@ impl ControllerConfig {
         if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
             return Err(err("network.heartbeat_timeout_ms", "must exceed a non-zero heartbeat_period_ms".into()));
         }
-        self.trajectory
-            .validate(&self.limits, &self.model)
-            .map_err(|(key, reason)| err(&format!("trajectory.{key}"), reason))
+        self.trajectory.validate(&self.limits, &self.model).map_err(|e| err(&format!("trajectory.{}", e.key), e.reason))
     }
 }

@@ -15,10 +15,11 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+use crate::ControllerConfig;
 use crate::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
 use crate::supervisor::SupervisorConfig;
 use crate::trajectory::TrajectoryConfig;
-use crate::{ControllerConfig, ControllerConfigError};
+use cmor_config_file::ConfigError;
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -42,7 +43,7 @@ pub struct ControllerFile {
 #[derive(Debug, thiserror::Error)]
 pub enum ControllerFileError {
     #[error(transparent)]
-    File(#[from] crate::config_text::TextFileError),
+    File(#[from] cmor_config_file::text::TextFileError),
     #[error("{}: {message}", path.display())]
     Syntax { path: std::path::PathBuf, message: String },
     #[error("{}:{}: {key}: {reason}", path.display(), line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
@@ -53,12 +54,12 @@ impl ControllerFile {
     /// Read, parse and check a configuration file (`controller --config`): every number in its
     /// range (see `numeric_ranges`), then the configuration's own rules.
     pub fn load(path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
-        Self::from_text(&crate::config_text::read(path)?, path)
+        Self::from_text(&cmor_config_file::text::read(path)?, path)
     }
 
     /// [`load`](Self::load) of text already read; `path` names it in errors.
     pub fn from_text(text: &str, path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
-        crate::numeric_ranges::check_numbers(text).map_err(|e| ControllerFileError::Invalid {
+        cmor_config_file::numeric_ranges::check_numbers(text).map_err(|e| ControllerFileError::Invalid {
             path: path.to_path_buf(),
             line: Some(e.line),
             key: e.key,
@@ -68,16 +69,16 @@ impl ControllerFile {
             .map_err(|e| ControllerFileError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
         file.config().map_err(|e| ControllerFileError::Invalid {
             path: path.to_path_buf(),
-            line: crate::config_text::line_of_key(text, &e.key),
+            line: cmor_config_file::text::line_of_key(text, &e.key),
             key: e.key,
             reason: e.reason,
         })
     }
 
     /// The configuration this file describes, checked.
-    pub fn config(&self) -> Result<ControllerConfig, ControllerConfigError> {
+    pub fn config(&self) -> Result<ControllerConfig, ConfigError> {
         if !(self.control_period_s > 0.0 && self.control_period_s <= 0.1) {
-            return Err(ControllerConfigError {
+            return Err(ConfigError {
                 key: "control_period_s".into(),
                 reason: format!("{} s is outside (0, 0.1]", self.control_period_s),
             });

@@ -22,7 +22,7 @@ use cmor_protocol::robot::{
 use cmor_protocol::{DecodeError, Frame};
 use serde::Serialize;
 
-use crate::config::{ControllerConfig, ControllerConfigError};
+use crate::config::ControllerConfig;
 use crate::estimator::{FixOutcome, PoseEstimator};
 use crate::laws::{Law, LawInput};
 use crate::master::{ConfigurationClient, DriveView};
@@ -32,6 +32,7 @@ pub use crate::stop_reason::StopReason;
 use crate::supervisor::{Decision, ForeignFramePolicy, ForeignService, Observation, Supervisor, SupervisorState};
 use crate::trajectory::{ReferenceGenerator, ReferenceState};
 use crate::wheel_command::{Saturation, WheelSetpoints};
+use cmor_config_file::ConfigError;
 
 /// Where the controller is in its life.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
@@ -123,7 +124,7 @@ pub struct Controller {
 }
 
 impl Controller {
-    pub fn new(config: ControllerConfig) -> Result<Self, ControllerConfigError> {
+    pub fn new(config: ControllerConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         let timeout_ms = config.network.heartbeat_timeout_ms;
         let monitors = monitored_nodes()

@@ -6,18 +6,16 @@
 
 pub mod config;
 pub mod config_file;
-pub mod config_text;
 mod controller;
 pub mod estimator;
 pub mod laws;
 pub mod master;
-pub mod numeric_ranges;
 pub mod pose;
 mod stop_reason;
 pub mod supervisor;
 pub mod trajectory;
 pub mod wheel_command;
 
-pub use config::{ControllerConfig, ControllerConfigError, LawConfig, LawKind};
+pub use config::{ControllerConfig, LawConfig, LawKind};
 pub use controller::{Controller, ControllerCounters, Phase, Telemetry, monitored_nodes};
 pub use stop_reason::{ReportedState, StopReason};

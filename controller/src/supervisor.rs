@@ -45,6 +45,7 @@
 //! The rules that need mission knowledge (the plane's tilt, the error and slip limits) are off
 //! unless configured. Every transition is kept with its time and cause.
 
+use cmor_config_file::ConfigError;
 use std::time::Duration;
 
 use cmor_protocol::robot::{MAGNET_GROUPS, Wheel};
@@ -187,7 +188,7 @@ impl Default for SupervisorConfig {
 }
 
 impl SupervisorConfig {
-    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
         let key = |k: &str| format!("supervisor.{k}");
         let positive = [
             ("pose_degrade_after_s", self.pose_degrade_after_s),
@@ -203,25 +204,28 @@ impl SupervisorConfig {
         ];
         for (name, value) in positive {
             if !(value > 0.0 && value.is_finite()) {
-                return Err((key(name), format!("{value} must be > 0")));
+                return Err(ConfigError::new(key(name), format!("{value} must be > 0")));
             }
         }
         if self.pose_stop_after_s < self.pose_degrade_after_s {
-            return Err((key("pose_stop_after_s"), "must not be shorter than pose_degrade_after_s".into()));
+            return Err(ConfigError::new(key("pose_stop_after_s"), "must not be shorter than pose_degrade_after_s"));
         }
         if let Some(tilt) = self.plane_tilt_deg
             && !(0.0..=180.0).contains(&tilt)
         {
-            return Err((key("plane_tilt_deg"), format!("{tilt} is outside 0..=180")));
+            return Err(ConfigError::new(key("plane_tilt_deg"), format!("{tilt} is outside 0..=180")));
         }
         if !(self.min_holding_margin < 1.0 && self.min_holding_margin.is_finite()) {
-            return Err((key("min_holding_margin"), format!("{} must be < 1", self.min_holding_margin)));
+            return Err(ConfigError::new(
+                key("min_holding_margin"),
+                format!("{} must be < 1", self.min_holding_margin),
+            ));
         }
         if self.adhesion_samples == 0 {
-            return Err((key("adhesion_samples"), "must be ≥ 1".into()));
+            return Err(ConfigError::new(key("adhesion_samples"), "must be ≥ 1"));
         }
         if self.max_identical_force_readings == Some(0) {
-            return Err((key("max_identical_force_readings"), "must be ≥ 1".into()));
+            return Err(ConfigError::new(key("max_identical_force_readings"), "must be ≥ 1"));
         }
         for (name, limit) in [
             ("max_tracking_error_m", self.max_tracking_error_m),
@@ -231,7 +235,7 @@ impl SupervisorConfig {
             if let Some(limit) = limit
                 && !(limit > 0.0 && limit.is_finite())
             {
-                return Err((key(name), format!("{limit} must be > 0")));
+                return Err(ConfigError::new(key(name), format!("{limit} must be > 0")));
             }
         }
         Ok(())
@@ -621,12 +625,12 @@ mod tests {
             assert_eq!(observe(&mut supervisor, ms, 400.0), Decision::Continue);
         }
         let zero = SupervisorConfig { max_identical_force_readings: Some(0), ..Default::default() };
-        assert_eq!(zero.validate().unwrap_err().0, "supervisor.max_identical_force_readings");
+        assert_eq!(zero.validate().unwrap_err().key, "supervisor.max_identical_force_readings");
     }
 
     #[test]
     fn bad_limits_are_rejected_with_their_key() {
         let config = SupervisorConfig { pose_stop_after_s: 0.1, ..Default::default() };
-        assert_eq!(config.validate().unwrap_err().0, "supervisor.pose_stop_after_s");
+        assert_eq!(config.validate().unwrap_err().key, "supervisor.pose_stop_after_s");
     }
 }

@@ -5,6 +5,7 @@
 //! acceleration limit can follow that. Here starts are raised-cosine ramps and reversals are
 //! half-cosine speed profiles, both with peak acceleration `max_accel_m_s2`.
 
+use cmor_config_file::ConfigError;
 use std::f64::consts::PI;
 
 use serde::{Deserialize, Serialize};
@@ -123,22 +124,25 @@ impl TrajectoryConfig {
         &self,
         limits: &crate::config::RobotLimits,
         model: &crate::config::RobotModel,
-    ) -> Result<(), (&'static str, String)> {
+    ) -> Result<(), ConfigError> {
         let v = self.cruise_speed_m_s();
         let reverse_allowed = matches!(self.shape, TrajectoryShape::Line { .. });
         if !(v > 0.0 && v.is_finite()) || (self.speed_m_s() < 0.0 && !reverse_allowed) {
             let need = if reverse_allowed { "non-zero" } else { "> 0" };
-            return Err(("speed_m_s", format!("{} must be {need}", self.speed_m_s())));
+            return Err(ConfigError::new("speed_m_s", format!("{} must be {need}", self.speed_m_s())));
         }
         if v > limits.max_speed_m_s {
-            return Err(("speed_m_s", format!("{v} m/s exceeds the robot's {} m/s", limits.max_speed_m_s)));
+            return Err(ConfigError::new(
+                "speed_m_s",
+                format!("{v} m/s exceeds the robot's {} m/s", limits.max_speed_m_s),
+            ));
         }
         if !(self.max_accel_m_s2 > 0.0 && self.max_accel_m_s2.is_finite()) {
-            return Err(("max_accel_m_s2", format!("{} must be > 0", self.max_accel_m_s2)));
+            return Err(ConfigError::new("max_accel_m_s2", format!("{} must be > 0", self.max_accel_m_s2)));
         }
         let wheel_accel_m_s2 = limits.max_wheel_accel_rad_s2 * model.wheel_radius_m;
         if self.max_accel_m_s2 > wheel_accel_m_s2 {
-            return Err((
+            return Err(ConfigError::new(
                 "max_accel_m_s2",
                 format!("{} m/s² exceeds what the wheels give ({wheel_accel_m_s2} m/s²)", self.max_accel_m_s2),
             ));
@@ -146,7 +150,7 @@ impl TrajectoryConfig {
         let peak_wheel_m_s = match self.shape {
             TrajectoryShape::Circle { radius_m, .. } => {
                 if !(radius_m >= limits.min_turn_radius_m) {
-                    return Err((
+                    return Err(ConfigError::new(
                         "radius_m",
                         format!("{radius_m} m is below the robot's minimum turn radius {} m", limits.min_turn_radius_m),
                     ));
@@ -156,7 +160,7 @@ impl TrajectoryConfig {
             TrajectoryShape::Line { length_m, .. } => {
                 let needed_m = 2.0 * v * self.reversal_s() / PI + 0.5 * v * self.ramp_s();
                 if !(length_m >= needed_m) {
-                    return Err((
+                    return Err(ConfigError::new(
                         "length_m",
                         format!(
                             "{length_m} m is too short to reach {v} m/s and reverse smoothly (needs ≥ {needed_m:.3} m)"
@@ -168,7 +172,7 @@ impl TrajectoryConfig {
         };
         let peak_wheel_rad_s = peak_wheel_m_s / model.wheel_radius_m;
         if peak_wheel_rad_s > limits.max_wheel_speed_rad_s {
-            return Err((
+            return Err(ConfigError::new(
                 "speed_m_s",
                 format!(
                     "needs {peak_wheel_rad_s:.1} rad/s at the outer wheels, above the limit {} rad/s",
@@ -287,7 +291,7 @@ mod tests {
             start_y_m: 0.0,
             max_accel_m_s2: 1.0,
         };
-        let (key, _) = config.validate(&RobotLimits::default(), &RobotModel::default()).unwrap_err();
+        let key = config.validate(&RobotLimits::default(), &RobotModel::default()).unwrap_err().key;
         assert_eq!(key, "radius_m");
     }
 }

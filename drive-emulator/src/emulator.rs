@@ -6,6 +6,7 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use cmor_bus::BusKind;
+use cmor_config_file::ConfigError;
 use cmor_protocol::cia301::sdo::SdoResponse;
 use cmor_protocol::robot::{MagnetForces, POSE_SOURCE_NODE, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
 use cmor_protocol::test_bus::TestMessage;
@@ -69,12 +70,12 @@ impl Default for EmulatorConfig {
 pub enum EmulatorConfigError {
     #[error("slip.{0}")]
     Slip(#[from] SlipScheduleError),
-    #[error("pose_sensor.{key}: {reason}")]
-    PoseSensor { key: &'static str, reason: String },
+    #[error("pose_sensor.{}: {}", .0.key, .0.reason)]
+    PoseSensor(cmor_config_file::ConfigError),
     #[error("force_sensor.rate_hz: {reason}")]
     ForceSensor { reason: String },
-    #[error("plant.{key}: {reason}")]
-    Plant { key: String, reason: String },
+    #[error("plant.{}: {}", .0.key, .0.reason)]
+    Plant(cmor_config_file::ConfigError),
     #[error("slip: {0}")]
     SlipWithPhysicalPlant(&'static str),
 }
@@ -165,11 +166,11 @@ impl Emulator {
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
         use crate::slip::SlipSchedule;
         config.slip.validate()?;
-        config.pose_sensor.validate().map_err(|(key, reason)| EmulatorConfigError::PoseSensor { key, reason })?;
+        config.pose_sensor.validate().map_err(EmulatorConfigError::PoseSensor)?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {
             if !(value > 0.0 && value.is_finite()) {
-                return Err(EmulatorConfigError::Plant { key: key.into(), reason: format!("{value} must be > 0") });
+                return Err(EmulatorConfigError::Plant(ConfigError::new(key, format!("{value} must be > 0"))));
             }
         }
         if config.plant.is_physical() && config.slip != SlipSchedule::default() {
@@ -188,8 +189,8 @@ impl Emulator {
                 reason: format!("rate_hz ({}) must be > 0, forces and noise ≥ 0", force.rate_hz),
             });
         }
-        let plant = Plant::new(&config.plant, config.geometry, config.initial_pose)
-            .map_err(|(key, reason)| EmulatorConfigError::Plant { key, reason })?;
+        let plant =
+            Plant::new(&config.plant, config.geometry, config.initial_pose).map_err(EmulatorConfigError::Plant)?;
         let force_sensors = std::array::from_fn(|i| {
             ForceSensor::new(config.force_sensor, NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64))
         });

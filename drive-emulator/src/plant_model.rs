@@ -1,6 +1,7 @@
 //! Which plant stands behind the emulated drives: the paper's kinematic model (for checking
 //! the controller against its own equations) or the physical plant (slip that emerges).
 
+use cmor_config_file::ConfigError;
 use cmor_protocol::robot::{MAGNET_GROUPS, Side, Wheel};
 use serde::{Deserialize, Serialize};
 
@@ -51,13 +52,13 @@ pub enum Plant {
 }
 
 impl Plant {
-    pub fn new(model: &PlantModel, geometry: PlantGeometry, start: PlanePose) -> Result<Self, (String, String)> {
+    pub fn new(model: &PlantModel, geometry: PlantGeometry, start: PlanePose) -> Result<Self, ConfigError> {
         Ok(match model {
             PlantModel::Ideal => Self::Kinematic(KinematicPlant::new(geometry, WheelDynamics::Ideal, start)),
             &PlantModel::Lagged { time_constant_s, accel_limit_rad_s2 } => {
                 for (key, value) in [("time_constant_s", time_constant_s), ("accel_limit_rad_s2", accel_limit_rad_s2)] {
                     if !(value > 0.0 && value.is_finite()) {
-                        return Err((key.into(), format!("{value} must be > 0")));
+                        return Err(ConfigError::new(key, format!("{value} must be > 0")));
                     }
                 }
                 Self::Kinematic(KinematicPlant::new(

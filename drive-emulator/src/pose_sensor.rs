@@ -2,6 +2,7 @@
 //! own rate, adds Gaussian noise and, now and then, an AMCL-style jump (a fix off by a fixed
 //! distance in a random direction), and delivers each fix after its latency with its age.
 
+use cmor_config_file::ConfigError;
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -45,9 +46,9 @@ impl Default for PoseSensorConfig {
 }
 
 impl PoseSensorConfig {
-    pub fn validate(&self) -> Result<(), (&'static str, String)> {
+    pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.rate_hz > 0.0 && self.rate_hz.is_finite()) {
-            return Err(("rate_hz", format!("{} is not a rate > 0", self.rate_hz)));
+            return Err(ConfigError::new("rate_hz", format!("{} is not a rate > 0", self.rate_hz)));
         }
         for (key, value) in [
             ("latency_s", self.latency_s),
@@ -56,11 +57,11 @@ impl PoseSensorConfig {
             ("jump_m", self.jump_m),
         ] {
             if !(value >= 0.0 && value.is_finite()) {
-                return Err((key, format!("{value} must be ≥ 0")));
+                return Err(ConfigError::new(key, format!("{value} must be ≥ 0")));
             }
         }
         if !(0.0..=1.0).contains(&self.jump_probability) {
-            return Err(("jump_probability", format!("{} is outside 0..=1", self.jump_probability)));
+            return Err(ConfigError::new("jump_probability", format!("{} is outside 0..=1", self.jump_probability)));
         }
         Ok(())
     }

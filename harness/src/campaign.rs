@@ -251,7 +251,7 @@ impl CampaignSummary {
     }
 
     pub fn read(path: &Path) -> Result<Self, CampaignError> {
-        let text = cmor_controller::config_text::read_bounded(path, MAX_SUMMARY_BYTES)
+        let text = cmor_config_file::text::read_bounded(path, MAX_SUMMARY_BYTES)
             .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })?;
         serde_json::from_str(&text)
             .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })

@@ -138,7 +138,7 @@ pub struct RunOutcome {
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
     #[error("{scenario}: controller configuration")]
-    Controller { scenario: String, source: cmor_controller::ControllerConfigError },
+    Controller { scenario: String, source: cmor_config_file::ConfigError },
     #[error("{scenario}: emulator configuration")]
     Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
     #[error("{scenario}: {source}")]

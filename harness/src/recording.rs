@@ -186,7 +186,7 @@ pub fn run_metadata(variant: &ScenarioVariant, mode: &str) -> RecordingMetadata 
         BTreeMap::from([
             ("name".into(), variant.name.clone()),
             ("source".into(), variant.source.display().to_string()),
-            ("text".into(), cmor_controller::config_text::read(&variant.source).unwrap_or_default()),
+            ("text".into(), cmor_config_file::text::read(&variant.source).unwrap_or_default()),
             ("resolved_toml".into(), resolved),
         ]),
     );

@@ -27,7 +27,7 @@ pub enum ReplayError {
     #[error("{path}: the recorded scenario has {count} variants, not one")]
     Variants { path: PathBuf, count: usize },
     #[error("{path}: controller configuration: {source}")]
-    Controller { path: PathBuf, source: cmor_controller::ControllerConfigError },
+    Controller { path: PathBuf, source: cmor_config_file::ConfigError },
     #[error("{path}: /can/robot message {index}: {reason}")]
     Frame { path: PathBuf, index: usize, reason: String },
 }

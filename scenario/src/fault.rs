@@ -40,7 +40,7 @@ use cmor_drive_emulator::slip::SlipSide;
 use cmor_protocol::robot::Wheel;
 use serde::{Deserialize, Serialize};
 
-use crate::config_error::ConfigError;
+use cmor_config_file::ConfigError;
 
 /// A frame as cansend takes it (`ID#DATA`), for `foreign_frames`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]

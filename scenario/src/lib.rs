@@ -7,14 +7,13 @@
 //! and knows nothing of the runners above it, which run and judge it.
 
 pub mod assertions;
-mod config_error;
 pub mod fault;
 mod plant_events;
 mod scenario;
 mod variant;
 
 pub use assertions::{Assertions, ExpectedReaction};
-pub use config_error::ConfigError;
+pub use cmor_config_file::ConfigError;
 pub use fault::{Fault, FrameText, LoopProgram};
 pub use scenario::{MetricsConfig, MonteCarlo, Scenario, StartOffset};
 pub use variant::{

@@ -9,8 +9,8 @@ use cmor_drive_emulator::plant_model::PlantModel;
 use cmor_drive_emulator::slip::{SlipChange, SlipSchedule, SlipSide};
 use cmor_protocol::robot::{Side, Wheel};
 
-use crate::config_error::ConfigError;
 use crate::fault::{Fault, validate};
+use cmor_config_file::ConfigError;
 
 /// Put the timeline's plant events into `plant` and `slip`; the other events are left to the
 /// emulator, the bus and the runner. A plant event the plant cannot take is an error.

@@ -21,8 +21,8 @@ use serde::{Deserialize, Serialize};
 use cmor_bus::{BusConfig, BusFault};
 
 use crate::assertions::Assertions;
-use crate::config_error::ConfigError;
 use crate::fault::{Fault, LoopProgram};
+use cmor_config_file::ConfigError;
 
 /// A scenario as written in its file (before sweep expansion).
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -201,7 +201,7 @@ impl Scenario {
                 None => ConfigError::new("", text),
             }
         })?;
-        self.bus.validate().map_err(|(key, reason)| ConfigError::new(key, reason))?;
+        self.bus.validate()?;
         self.assertions.validate().map_err(|e| ConfigError::new(format!("assert.{}", e.key), e.reason))?;
         Ok(())
     }

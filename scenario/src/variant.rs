@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 
-use cmor_controller::config_text::line_of_key;
+use cmor_config_file::text::line_of_key;
 use cmor_noise::NoiseSource;
 
 use crate::scenario::Scenario;
@@ -30,7 +30,7 @@ pub const MAX_NAME_CHARS: usize = 100;
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     #[error(transparent)]
-    File(#[from] cmor_controller::config_text::TextFileError),
+    File(#[from] cmor_config_file::text::TextFileError),
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
     #[error("{path}:{}: {key}: {reason}", line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
@@ -58,7 +58,7 @@ pub fn load(path: &Path) -> Result<Vec<ScenarioVariant>, ScenarioError> {
 
 /// [`load`], given up (with [`ScenarioError::Interrupted`]) once `stop` is set.
 pub fn load_until(path: &Path, stop: &AtomicBool) -> Result<Vec<ScenarioVariant>, ScenarioError> {
-    let text = cmor_controller::config_text::read(path)?;
+    let text = cmor_config_file::text::read(path)?;
     parse_until(&text, path, stop)
 }
 
@@ -73,7 +73,7 @@ pub fn parse_until(text: &str, path: &Path, stop: &AtomicBool) -> Result<Vec<Sce
     let parse_error =
         |message: String| ScenarioError::Parse { path: path.to_path_buf(), message: with_key_line(text, message) };
     // Every number finite and within its unit's range, before anything is computed from it.
-    cmor_controller::numeric_ranges::check_numbers(text).map_err(|e| ScenarioError::Invalid {
+    cmor_config_file::numeric_ranges::check_numbers(text).map_err(|e| ScenarioError::Invalid {
         path: path.to_path_buf(),
         line: Some(e.line),
         key: e.key,

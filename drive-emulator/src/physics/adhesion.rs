@@ -4,6 +4,7 @@
 //! exponential fall-off that fits measured Halbach-array pull curves over a few millimetres,
 //! `F = F0 · strength · exp(−(gap − gap0)/λ)`.
 
+use cmor_config_file::ConfigError;
 use cmor_protocol::robot::MAGNET_GROUPS;
 use serde::{Deserialize, Serialize};
 
@@ -58,7 +59,7 @@ pub struct Magnets {
 }
 
 impl Magnets {
-    pub fn new(config: &AdhesionConfig) -> Result<Self, (String, String)> {
+    pub fn new(config: &AdhesionConfig) -> Result<Self, ConfigError> {
         for (key, value) in [
             ("group_force_n", config.group_force_n),
             ("nominal_gap_m", config.nominal_gap_m),
@@ -66,12 +67,12 @@ impl Magnets {
         ] {
             let ok = if key == "group_force_n" { value >= 0.0 } else { value > 0.0 };
             if !(ok && value.is_finite()) {
-                return Err((format!("adhesion.{key}"), format!("{value} is out of range")));
+                return Err(ConfigError::new(format!("adhesion.{key}"), format!("{value} is out of range")));
             }
         }
         let initial_gap = config.gap_m.unwrap_or([config.nominal_gap_m; 4]);
         if let Some(bad) = initial_gap.iter().find(|g| !(**g >= 0.0 && g.is_finite())) {
-            return Err(("adhesion.gap_m".into(), format!("{bad} is not a gap ≥ 0")));
+            return Err(ConfigError::new("adhesion.gap_m", format!("{bad} is not a gap ≥ 0")));
         }
         let mut gap_changes = Vec::new();
         let mut strength_changes: [Vec<(usize, Change)>; MAGNET_GROUPS] = Default::default();
@@ -80,24 +81,27 @@ impl Magnets {
             let at = |value| Change { at_s: change.at_s, wheels: change.wheels, value, ramp_s: change.ramp_s };
             match (change.gap_m, change.strength) {
                 (Some(_), Some(_)) | (None, None) => {
-                    return Err((key("gap_m"), "a change sets exactly one of gap_m and strength".into()));
+                    return Err(ConfigError::new(key("gap_m"), "a change sets exactly one of gap_m and strength"));
                 }
                 (Some(gap_m), None) => {
                     if change.group.is_some() {
-                        return Err((key("group"), "a gap change acts on the whole module".into()));
+                        return Err(ConfigError::new(key("group"), "a gap change acts on the whole module"));
                     }
                     if !(gap_m >= 0.0 && gap_m.is_finite()) {
-                        return Err((key("gap_m"), format!("{gap_m} is not a gap ≥ 0")));
+                        return Err(ConfigError::new(key("gap_m"), format!("{gap_m} is not a gap ≥ 0")));
                     }
                     gap_changes.push((i, at(gap_m)));
                 }
                 (None, Some(strength)) => {
                     if !(0.0..=1.0).contains(&strength) {
-                        return Err((key("strength"), format!("{strength} is outside 0..=1")));
+                        return Err(ConfigError::new(key("strength"), format!("{strength} is outside 0..=1")));
                     }
                     match change.group {
                         Some(group) if group >= MAGNET_GROUPS => {
-                            return Err((key("group"), format!("{group} is not a group (0..{MAGNET_GROUPS})")));
+                            return Err(ConfigError::new(
+                                key("group"),
+                                format!("{group} is not a group (0..{MAGNET_GROUPS})"),
+                            ));
                         }
                         Some(group) => strength_changes[group].push((i, at(strength))),
                         None => strength_changes.iter_mut().for_each(|list| list.push((i, at(strength)))),
@@ -105,8 +109,9 @@ impl Magnets {
                 }
             }
         }
-        let schedule_error =
-            |e: super::schedule::ScheduleError| (format!("adhesion.changes[{}].{}", e.index, e.field), e.reason);
+        let schedule_error = |e: super::schedule::ScheduleError| {
+            ConfigError::new(format!("adhesion.changes[{}].{}", e.index, e.field), e.reason)
+        };
         let gap = Schedule::new(initial_gap, gap_changes).map_err(schedule_error)?;
         let mut strength = Vec::with_capacity(MAGNET_GROUPS);
         for changes in strength_changes {
@@ -181,6 +186,6 @@ mod tests {
             }],
             ..AdhesionConfig::default()
         };
-        assert_eq!(Magnets::new(&config).unwrap_err().0, "adhesion.changes[0].gap_m");
+        assert_eq!(Magnets::new(&config).unwrap_err().key, "adhesion.changes[0].gap_m");
     }
 }

@@ -2,6 +2,7 @@
 //! four wheels touch the steel; and how the weight's normal component, the load transfer and
 //! the magnets' pull share out over the wheels.
 
+use cmor_config_file::ConfigError;
 use cmor_protocol::robot::{Side, Wheel};
 use serde::{Deserialize, Serialize};
 
@@ -67,12 +68,12 @@ impl BodyConfig {
         })
     }
 
-    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
         let check = |key: &str, value: f64, ok: bool| {
             if ok && value.is_finite() {
                 Ok(())
             } else {
-                Err((format!("body.{key}"), format!("{value} is out of range")))
+                Err(ConfigError::new(format!("body.{key}"), format!("{value} is out of range")))
             }
         };
         check("mass_kg", self.mass_kg, self.mass_kg > 0.0)?;

@@ -21,6 +21,7 @@
 //! (`σ1·exp(−(|v_r|/v_d)²)`, the 1995 paper's suggestion) so that it damps presliding
 //! without adding force beyond `μ·N` while sliding.
 
+use cmor_config_file::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// Named steel surfaces a polyurethane-coated wheel rolls on, with their friction coefficient.
@@ -130,19 +131,19 @@ impl FrictionConfig {
         self.patches.iter().rev().find(|p| p.contains(x_m, y_m)).map_or_else(|| self.base_mu(), SurfacePatch::mu)
     }
 
-    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
         let positive = |key: &str, value: f64| {
             if value > 0.0 && value.is_finite() {
                 Ok(())
             } else {
-                Err((format!("friction.{key}"), format!("{value} must be > 0")))
+                Err(ConfigError::new(format!("friction.{key}"), format!("{value} must be > 0")))
             }
         };
         let non_negative = |key: &str, value: f64| {
             if value >= 0.0 && value.is_finite() {
                 Ok(())
             } else {
-                Err((format!("friction.{key}"), format!("{value} must be ≥ 0")))
+                Err(ConfigError::new(format!("friction.{key}"), format!("{value} must be ≥ 0")))
             }
         };
         positive("mu", self.base_mu())?;
@@ -155,7 +156,10 @@ impl FrictionConfig {
         for (i, patch) in self.patches.iter().enumerate() {
             positive(&format!("patches[{i}].mu"), patch.mu())?;
             if !(patch.x_min_m <= patch.x_max_m && patch.y_min_m <= patch.y_max_m) {
-                return Err((format!("friction.patches[{i}]"), "x_min_m > x_max_m or y_min_m > y_max_m".into()));
+                return Err(ConfigError::new(
+                    format!("friction.patches[{i}]"),
+                    "x_min_m > x_max_m or y_min_m > y_max_m",
+                ));
             }
         }
         for (i, change) in self.changes.iter().enumerate() {

@@ -16,6 +16,7 @@ pub mod friction;
 pub mod motor;
 pub mod schedule;
 
+use cmor_config_file::ConfigError;
 use cmor_protocol::robot::{MAGNET_GROUPS, Side, Wheel};
 use serde::{Deserialize, Serialize};
 
@@ -123,12 +124,12 @@ pub struct PhysicalPlant {
 const MIN_STEP_S: f64 = 1e-6;
 
 impl PhysicalPlant {
-    pub fn new(config: PhysicalPlantConfig, start: PlanePose) -> Result<Self, (String, String)> {
+    pub fn new(config: PhysicalPlantConfig, start: PlanePose) -> Result<Self, ConfigError> {
         if !((0.0..=180.0).contains(&config.tilt_deg)) {
-            return Err(("tilt_deg".into(), format!("{} is outside 0..=180", config.tilt_deg)));
+            return Err(ConfigError::new("tilt_deg", format!("{} is outside 0..=180", config.tilt_deg)));
         }
         if !(config.max_step_s > 0.0 && config.max_step_s <= 0.01) {
-            return Err(("max_step_s".into(), format!("{} is outside (0, 0.01]", config.max_step_s)));
+            return Err(ConfigError::new("max_step_s", format!("{} is outside (0, 0.01]", config.max_step_s)));
         }
         config.body.validate()?;
         config.friction.validate()?;
@@ -142,11 +143,14 @@ impl PhysicalPlant {
             .map(|(i, c)| (i, Change { at_s: c.at_s, wheels: c.wheels, value: c.mu_factor, ramp_s: c.ramp_s }))
             .collect();
         let mu_factor = Schedule::new([1.0; 4], changes)
-            .map_err(|e| (format!("friction.changes[{}].{}", e.index, e.field), e.reason))?;
+            .map_err(|e| ConfigError::new(format!("friction.changes[{}].{}", e.index, e.field), e.reason))?;
         if let Some((i, bad)) =
             config.payload_changes.iter().enumerate().find(|(_, c)| !(c.payload_kg >= 0.0 && c.payload_kg.is_finite()))
         {
-            return Err((format!("payload_changes[{i}].payload_kg"), format!("{} is not a mass ≥ 0", bad.payload_kg)));
+            return Err(ConfigError::new(
+                format!("payload_changes[{i}].payload_kg"),
+                format!("{} is not a mass ≥ 0", bad.payload_kg),
+            ));
         }
         let payload_changes = config
             .payload_changes
@@ -157,7 +161,7 @@ impl PhysicalPlant {
             })
             .collect();
         let payload = Schedule::new([config.body.payload_kg; 4], payload_changes)
-            .map_err(|e| (format!("payload_changes[{}].{}", e.index, e.field), e.reason))?;
+            .map_err(|e| ConfigError::new(format!("payload_changes[{}].{}", e.index, e.field), e.reason))?;
         let body = config.body;
         let (sin, cos) = start.heading_rad.sin_cos();
         let mut plant = Self {
@@ -192,8 +196,8 @@ impl PhysicalPlant {
         plant.set_payload(lightest_payload_kg);
         plant.step_s = plant.stable_step_s();
         if !(plant.step_s >= MIN_STEP_S) {
-            return Err((
-                "friction.bristle_stiffness_per_m".into(),
+            return Err(ConfigError::new(
+                "friction.bristle_stiffness_per_m",
                 format!(
                     "with bristle stiffness {} /m, damping {} s/m, velocity kp {} N·m·s/rad and {} kg the stiffest mode                      needs a step of {:.3e} s, below the {MIN_STEP_S:.0e} s the plant steps at most",
                     plant.config.friction.bristle_stiffness_per_m,

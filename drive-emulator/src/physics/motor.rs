@@ -4,6 +4,7 @@
 //! current is limited by the drive's current limit and by what the supply voltage can push
 //! against the back-EMF, so commanded and actual speed part under load as a real drive's do.
 
+use cmor_config_file::ConfigError;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
@@ -66,7 +67,7 @@ impl MotorConfig {
         std::f64::consts::TAU / (f64::from(self.encoder_counts_per_rev) * self.gear_ratio)
     }
 
-    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
+    pub(crate) fn validate(&self) -> Result<(), ConfigError> {
         for (key, value) in [
             ("gear_ratio", self.gear_ratio),
             ("rotor_inertia_kg_m2", self.rotor_inertia_kg_m2),
@@ -79,18 +80,18 @@ impl MotorConfig {
             ("velocity_kp_nm_s_rad", self.velocity_kp_nm_s_rad),
         ] {
             if !(value > 0.0 && value.is_finite()) {
-                return Err((format!("motor.{key}"), format!("{value} must be > 0")));
+                return Err(ConfigError::new(format!("motor.{key}"), format!("{value} must be > 0")));
             }
         }
         for (key, value) in
             [("velocity_ki_nm_rad", self.velocity_ki_nm_rad), ("viscous_nm_s_rad", self.viscous_nm_s_rad)]
         {
             if !(value >= 0.0 && value.is_finite()) {
-                return Err((format!("motor.{key}"), format!("{value} must be ≥ 0")));
+                return Err(ConfigError::new(format!("motor.{key}"), format!("{value} must be ≥ 0")));
             }
         }
         if self.encoder_counts_per_rev == 0 {
-            return Err(("motor.encoder_counts_per_rev".into(), "must be ≥ 1".into()));
+            return Err(ConfigError::new("motor.encoder_counts_per_rev", "must be ≥ 1"));
         }
         Ok(())
     }

@@ -1,7 +1,8 @@
-//! What is wrong with a scenario's values, by key.
+//! What is wrong with a configuration's values, by key.
 
-/// A value a scenario may not have: its dotted key (`faults[2].rate`, `bus.bitrate_bps`) and
-/// why. The file and line are added where the text is known ([`crate::ScenarioError`]).
+/// A value a configuration may not have: its dotted key (`faults[2].rate`, `bus.bitrate_bps`)
+/// and why. The file and line are added where the text is known (a scenario's error, a
+/// program's file error).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{key}: {reason}")]
 pub struct ConfigError {
