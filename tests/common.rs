@@ -2,7 +2,8 @@
 
 use std::path::Path;
 
-use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
+use cmor_harness::lockstep;
+use cmor_harness::run::{RunOptions, RunOutcome};
 use cmor_scenario::{self as scenario, ScenarioVariant};
 
 /// The one variant of an inline scenario (no sweep).
@@ -13,7 +14,7 @@ pub fn variant(toml: &str) -> ScenarioVariant {
 }
 
 pub fn run(toml: &str) -> RunOutcome {
-    lockstep::run(&variant(toml), LockstepOptions::default()).expect("lockstep run")
+    lockstep::run(&variant(toml), RunOptions::default()).expect("lockstep run")
 }
 
 /// A circle scenario on the given plant and law, with extra TOML appended.

@@ -7,7 +7,8 @@ use cmor_controller::supervisor::SupervisorState;
 use std::path::{Path, PathBuf};
 
 use cmor_controller::supervisor::ForeignFramePolicy;
-use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
+use cmor_harness::lockstep;
+use cmor_harness::run::{RunOptions, RunOutcome};
 use cmor_scenario::Fault;
 use cmor_scenario::{self as scenario, ScenarioVariant};
 
@@ -20,7 +21,7 @@ fn load(name: &str) -> ScenarioVariant {
 }
 
 fn run(variant: &ScenarioVariant) -> RunOutcome {
-    lockstep::run(variant, LockstepOptions::default()).unwrap()
+    lockstep::run(variant, RunOptions::default()).unwrap()
 }
 
 #[test]
@@ -71,7 +72,7 @@ fn without_the_fault_the_same_run_neither_degrades_nor_stops() {
 
 #[test]
 fn every_fault_changes_nothing_before_it_starts_and_something_after() {
-    let keep = || LockstepOptions { keep_samples: true, ..LockstepOptions::default() };
+    let keep = || RunOptions { keep_samples: true, ..RunOptions::default() };
     let mut files: Vec<_> = std::fs::read_dir(faults_dir()).unwrap().map(|e| e.unwrap().path()).collect();
     files.sort();
     for file in files {
@@ -187,7 +188,7 @@ fn bus_faults_act_on_the_traffic_as_counted_and_only_while_active() {
 fn a_real_time_run_refuses_bus_faults_it_cannot_apply() {
     let mut variant = load("frame-loss.toml");
     variant.scenario.duration_s = 0.5;
-    let error = cmor_harness::realtime_run::run_realtime(&variant, LockstepOptions::default(), None).unwrap_err();
+    let error = cmor_harness::realtime_run::run_realtime(&variant, RunOptions::default(), None).unwrap_err();
     assert!(error.to_string().contains("only the lockstep runner applies, or the fault-gateway"), "{error}");
 }
 

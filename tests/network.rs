@@ -173,7 +173,7 @@ fn this_pdo_map_at_1_khz_starves_an_arbitrated_1_mbit_bus_and_the_loop_never_sta
 fn a_real_time_run_refuses_the_lockstep_runners_arbitrated_bus() {
     let mut variant = variant(&circle("shifted", LAGGED, 0.005, ARBITRATED));
     variant.scenario.duration_s = 0.5;
-    let options = cmor_harness::lockstep::LockstepOptions::default();
+    let options = cmor_harness::run::RunOptions::default();
     let error = cmor_harness::realtime_run::run_realtime(&variant, options, None).unwrap_err();
     assert!(error.to_string().contains("bus.arbitration is the lockstep runner's model"), "{error}");
 }

@@ -4,8 +4,9 @@
 use std::path::{Path, PathBuf};
 
 use cmor_controller::LawKind;
-use cmor_harness::lockstep::{self, LockstepOptions};
+use cmor_harness::lockstep;
 use cmor_harness::paper_table::{Table6, TableRun};
+use cmor_harness::run::RunOptions;
 use cmor_scenario::{self as scenario, ScenarioVariant};
 
 fn paper_file(name: &str) -> PathBuf {
@@ -28,7 +29,7 @@ fn the_default_law_meets_the_10_mm_linear_target_on_every_plane_of_table_6() {
     let mut runs = Vec::new();
     let mut over_per_run = Vec::new();
     for variant in linear_variants() {
-        let outcome = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+        let outcome = lockstep::run(&variant, RunOptions::default()).unwrap();
         assert!(!outcome.metrics.diverged && outcome.metrics.stop_reason.is_none(), "{}", outcome.scenario);
         for verdict in outcome.verdicts.iter().filter(|v| !v.passed) {
             over_per_run.push(format!("{}: {}", outcome.scenario, verdict.describe()));
@@ -48,7 +49,7 @@ fn the_default_law_meets_the_10_mm_linear_target_on_every_plane_of_table_6() {
 #[test]
 fn the_circle_on_every_plane_is_tracked_without_divergence_by_the_default_law() {
     for variant in scenario::load(&paper_file("circle.toml")).unwrap() {
-        let outcome = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+        let outcome = lockstep::run(&variant, RunOptions::default()).unwrap();
         assert!(outcome.passed, "{}: {:?}", outcome.scenario, outcome.verdicts);
     }
 }
@@ -59,7 +60,7 @@ fn slip_estimation_beats_fixed_slip_on_every_plane_in_table_6() {
     for variant in linear_variants() {
         for law in [LawKind::PaperFixedSlip, LawKind::Shifted] {
             let with_law = ScenarioVariant { scenario: variant.scenario.with_law(law), ..variant.clone() };
-            let outcome = lockstep::run(&with_law, LockstepOptions::default()).unwrap();
+            let outcome = lockstep::run(&with_law, RunOptions::default()).unwrap();
             runs.push(TableRun::new(tilt(&variant), &outcome));
         }
     }
@@ -83,8 +84,7 @@ fn the_physical_plant_reports_its_adhesion_and_emergent_slip_on_the_test_bus() {
     let mut variant =
         linear_variants().into_iter().find(|v| v.name.contains("tilt_deg=90.0,heading_deg=90.0")).unwrap();
     variant.scenario.duration_s = 4.0;
-    let outcome =
-        lockstep::run(&variant, LockstepOptions { keep_samples: true, ..LockstepOptions::default() }).unwrap();
+    let outcome = lockstep::run(&variant, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
     let last = outcome.samples.last().expect("samples kept").truth;
     let margin = last.holding_margin.expect("the physical plant sends its holding margin");
     assert!(margin > 0.0 && margin < 1.0, "a vertical wall needs some of the friction: {margin}");
@@ -99,10 +99,10 @@ fn the_physical_plant_reports_its_adhesion_and_emergent_slip_on_the_test_bus() {
 fn a_physical_plant_run_is_identical_for_the_same_seed_and_differs_for_another() {
     let mut variant = scenario::load(&paper_file("circle.toml")).unwrap().pop().unwrap();
     variant.scenario.duration_s = 3.0;
-    let first = lockstep::run(&variant, LockstepOptions::default()).unwrap();
-    let again = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+    let first = lockstep::run(&variant, RunOptions::default()).unwrap();
+    let again = lockstep::run(&variant, RunOptions::default()).unwrap();
     assert_eq!(first.metrics, again.metrics);
     variant.scenario.seed += 1;
-    let other = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+    let other = lockstep::run(&variant, RunOptions::default()).unwrap();
     assert_ne!(first.metrics.rmse_y_m, other.metrics.rmse_y_m, "the pose noise's seed must matter");
 }

@@ -2,14 +2,15 @@
 //! must agree, to within what real timing (deadline phase, thread wake-ups) moves.
 
 use cmor_closed_loop_tests::{LAGGED, circle, variant};
-use cmor_harness::lockstep::{self, LockstepOptions};
+use cmor_harness::lockstep;
 use cmor_harness::realtime_run::run_realtime;
+use cmor_harness::run::RunOptions;
 
 #[test]
 fn real_time_run_tracks_as_the_lockstep_run_does() {
     let scenario = variant(&circle("shifted", LAGGED, 0.01, "").replace("duration_s = 20.0", "duration_s = 3.0"));
-    let lockstep = lockstep::run(&scenario, LockstepOptions::default()).unwrap();
-    let real_time = run_realtime(&scenario, LockstepOptions::default(), None).unwrap();
+    let lockstep = lockstep::run(&scenario, RunOptions::default()).unwrap();
+    let real_time = run_realtime(&scenario, RunOptions::default(), None).unwrap();
     assert!(real_time.metrics.stop_reason.is_none(), "{:?}", real_time.metrics.stop_reason);
     assert!(!real_time.metrics.diverged);
     for (name, rt, ls) in [

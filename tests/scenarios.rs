@@ -2,7 +2,8 @@
 
 use std::path::Path;
 
-use cmor_harness::lockstep::{self, LockstepOptions};
+use cmor_harness::lockstep;
+use cmor_harness::run::RunOptions;
 use cmor_scenario as scenario;
 
 #[test]
@@ -19,7 +20,7 @@ fn every_shipped_scenario_passes_its_assertions() {
     let mut runs = 0;
     for file in &files {
         for variant in scenario::load(file).unwrap() {
-            let outcome = lockstep::run(&variant, LockstepOptions::default()).unwrap();
+            let outcome = lockstep::run(&variant, RunOptions::default()).unwrap();
             runs += 1;
             for verdict in outcome.verdicts.iter().filter(|v| !v.passed) {
                 failures.push(format!(

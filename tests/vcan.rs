@@ -226,18 +226,21 @@ radius_m = 1.5
 speed_m_s = 1.0
 "#;
 
-/// The emulator and then the controller, started on vcan0/vcan1 from files in `dir`.
+/// The emulator and then the controller, started on vcan0/vcan1 from files in `dir`: each
+/// program's own file, as a bench gives them (the emulator's from a scenario, as the harness
+/// writes it).
 fn start_programs(dir: &Path) -> (Child, Child) {
-    let scenario = dir.join("scenario.toml");
-    std::fs::write(
-        &scenario,
-        format!("name = \"rt\"\nduration_s = 600.0\ncontrol_period_s = {PERIOD_S}\nseed = 5\n[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}"),
-    )
-    .unwrap();
+    let scenario = format!(
+        "name = \"rt\"\nduration_s = 600.0\ncontrol_period_s = {PERIOD_S}\nseed = 5\n[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}"
+    );
+    let variant = cmor_scenario::parse(&scenario, Path::new("rt.toml")).unwrap().remove(0);
+    let emulator_file = cmor_drive_emulator::EmulatorFile::from_config(&variant.scenario.emulator_config().unwrap());
+    let emulator_config = dir.join("emulator.toml");
+    std::fs::write(&emulator_config, toml::to_string(&emulator_file).unwrap()).unwrap();
     let config = dir.join("controller.toml");
     std::fs::write(&config, format!("control_period_s = {PERIOD_S}\n{MISSION}")).unwrap();
     let emulator = Command::new(workspace_binary("drive-emulator"))
-        .args(["--bus", "vcan0", "--test-bus", "vcan1", "--scenario", scenario.to_str().unwrap()])
+        .args(["--bus", "vcan0", "--test-bus", "vcan1", "--config", emulator_config.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -7,7 +7,9 @@
 //! It knows TOML text and keys, not what any configuration means.
 
 mod config_error;
+mod file_error;
 pub mod numeric_ranges;
 pub mod text;
 
 pub use config_error::ConfigError;
+pub use file_error::{FileError, parse};

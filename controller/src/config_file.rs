@@ -19,7 +19,7 @@ use crate::ControllerConfig;
 use crate::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
 use crate::supervisor::SupervisorConfig;
 use crate::trajectory::TrajectoryConfig;
-use cmor_config_file::ConfigError;
+use cmor_config_file::{ConfigError, FileError};
 
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -39,40 +39,17 @@ pub struct ControllerFile {
     pub supervisor: SupervisorConfig,
 }
 
-/// Why a configuration file cannot be used, with the file and, where known, line and key.
-#[derive(Debug, thiserror::Error)]
-pub enum ControllerFileError {
-    #[error(transparent)]
-    File(#[from] cmor_config_file::text::TextFileError),
-    #[error("{}: {message}", path.display())]
-    Syntax { path: std::path::PathBuf, message: String },
-    #[error("{}:{}: {key}: {reason}", path.display(), line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
-    Invalid { path: std::path::PathBuf, line: Option<usize>, key: String, reason: String },
-}
-
 impl ControllerFile {
     /// Read, parse and check a configuration file (`controller --config`): every number in its
-    /// range (see `numeric_ranges`), then the configuration's own rules.
-    pub fn load(path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
+    /// range (see `cmor_config_file::numeric_ranges`), then the configuration's own rules.
+    pub fn load(path: &std::path::Path) -> Result<ControllerConfig, FileError> {
         Self::from_text(&cmor_config_file::text::read(path)?, path)
     }
 
     /// [`load`](Self::load) of text already read; `path` names it in errors.
-    pub fn from_text(text: &str, path: &std::path::Path) -> Result<ControllerConfig, ControllerFileError> {
-        cmor_config_file::numeric_ranges::check_numbers(text).map_err(|e| ControllerFileError::Invalid {
-            path: path.to_path_buf(),
-            line: Some(e.line),
-            key: e.key,
-            reason: e.reason,
-        })?;
-        let file: Self = toml::from_str(text)
-            .map_err(|e| ControllerFileError::Syntax { path: path.to_path_buf(), message: e.to_string() })?;
-        file.config().map_err(|e| ControllerFileError::Invalid {
-            path: path.to_path_buf(),
-            line: cmor_config_file::text::line_of_key(text, &e.key),
-            key: e.key,
-            reason: e.reason,
-        })
+    pub fn from_text(text: &str, path: &std::path::Path) -> Result<ControllerConfig, FileError> {
+        let file: Self = cmor_config_file::parse(text, path)?;
+        file.config().map_err(|e| FileError::invalid(text, path, e))
     }
 
     /// The configuration this file describes, checked.

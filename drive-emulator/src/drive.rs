@@ -40,7 +40,8 @@ const STANDSTILL_RAD_S: f64 = 0.01;
 const TARGET_WINDOW_RAD_S: f64 = 0.05;
 
 /// Emulated drive settings that are not configured over the bus.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct DriveSettings {
     /// Power-on value of 0x6085, the quick-stop deceleration.
     pub quick_stop_decel_rad_s2: f64,

@@ -3,24 +3,33 @@
 //! encoder and drive misbehaviours are active, and how strongly.
 
 use cmor_protocol::robot::Wheel;
+use serde::{Deserialize, Serialize};
 
 use crate::physics::schedule::WheelSet;
 
 /// A sensor or device misbehaving from `start_s` until `end_s` (absent: to the end of the run).
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// In a file, the kind is a table of its own (`[faults.what]`, `kind = "pose_jump"` and the
+/// kind's keys): serde cannot refuse unknown keys of a table flattened into another.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
 pub struct NodeFault {
     pub start_s: f64,
     pub end_s: Option<f64>,
+    #[serde(rename = "what")]
     pub kind: NodeFaultKind,
 }
 
 /// What misbehaves, and how.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum NodeFaultKind {
+    // Struct variants without keys, not unit variants: serde lets a unit variant of an
+    // internally tagged enum take any keys.
     /// The pose source repeats its last fix.
-    PoseFreeze,
+    PoseFreeze {},
     /// The pose source sends nothing.
-    PoseDropout,
+    PoseDropout {},
     /// The pose source's fixes are off by this far, in this direction of the plane.
     PoseJump {
         distance_m: f64,
@@ -82,7 +91,7 @@ impl NodeFault {
             | DriveHeartbeatStop { wheels }
             | DriveRefusesEnable { wheels }
             | ForceNodeSilent { wheels } => Some(wheels),
-            PoseFreeze | PoseDropout | PoseJump { .. } | PoseNoiseBurst { .. } | PoseLatency { .. } => None,
+            PoseFreeze {} | PoseDropout {} | PoseJump { .. } | PoseNoiseBurst { .. } | PoseLatency { .. } => None,
         }
     }
 }
@@ -126,8 +135,8 @@ impl ActiveFaults {
         for fault in faults.iter().filter(|f| f.active(t_s)) {
             let pose = &mut active.pose;
             match fault.kind {
-                NodeFaultKind::PoseFreeze => pose.freeze = true,
-                NodeFaultKind::PoseDropout => pose.dropout = true,
+                NodeFaultKind::PoseFreeze {} => pose.freeze = true,
+                NodeFaultKind::PoseDropout {} => pose.dropout = true,
                 NodeFaultKind::PoseJump { distance_m, direction_deg } => {
                     let (sin, cos) = direction_deg.to_radians().sin_cos();
                     pose.offset_m = [pose.offset_m[0] + distance_m * cos, pose.offset_m[1] + distance_m * sin];

@@ -6,13 +6,19 @@
 
 pub mod drive;
 mod emulator;
+mod emulator_file;
 pub mod force_sensor;
 pub mod injection;
 pub mod physics;
 pub mod plant;
 pub mod plant_model;
 pub mod pose_sensor;
+#[cfg(feature = "realtime")]
+mod realtime_core;
 mod sensor_node;
 pub mod slip;
 
 pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};
+pub use emulator_file::EmulatorFile;
+#[cfg(feature = "realtime")]
+pub use realtime_core::EmulatorCore;

@@ -8,8 +8,9 @@
 use std::path::Path;
 use std::time::Instant;
 
-use cmor_harness::lockstep::{self, LockstepOptions};
+use cmor_harness::lockstep;
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
+use cmor_harness::run::RunOptions;
 use cmor_scenario::{self as scenario, ScenarioVariant};
 
 const RUNS: usize = 7;
@@ -53,7 +54,7 @@ fn run_once(variant: &ScenarioVariant, record_into: Option<&Path>) -> (f64, f64,
         RunRecorder::start(dir, recording::run_metadata(variant, "lockstep"), &RecordingOptions::default())
             .expect("recorder starts")
     });
-    let outcome = lockstep::run_recorded(variant, LockstepOptions::default(), recorder.as_mut()).expect("bench run");
+    let outcome = lockstep::run_recorded(variant, RunOptions::default(), recorder.as_mut()).expect("bench run");
     let bytes = recorder.map_or(0, |r| r.finish().expect("recording finishes").bytes);
     assert!(outcome.passed, "the bench scenario must track");
     (start.elapsed().as_secs_f64(), process_cpu_s() - cpu_start, bytes)

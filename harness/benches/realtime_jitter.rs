@@ -12,9 +12,9 @@ use cmor_bus::{FrameTransport, ThreadBus};
 use cmor_bus::{Received, SocketCanPort};
 use cmor_controller::config_file::ControllerFile;
 use cmor_controller::{Controller, Phase};
+use cmor_drive_emulator::EmulatorCore;
 use cmor_drive_emulator::plant::PlanePose;
 use cmor_drive_emulator::{Emulator, EmulatorConfig};
-use cmor_harness::realtime_run::EmulatorCore;
 use cmor_protocol::{CanId, Frame};
 use cmor_realtime::{BusPort, PeriodicCore, TimingFigures};
 
@@ -49,7 +49,7 @@ fn cores(period: Duration) -> (ControllerCore, EmulatorCore) {
         ..EmulatorConfig::default()
     })
     .expect("bench emulator");
-    (ControllerCore(Controller::new(config).expect("controller")), EmulatorCore(emulator, Default::default()))
+    (ControllerCore(Controller::new(config).expect("controller")), EmulatorCore::new(emulator))
 }
 
 /// Both cores for `RUN`, on the given buses: (controller, emulator, controller tracking?).

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::lockstep::RunOutcome;
+use crate::run::RunOutcome;
 use cmor_controller::LawKind;
 use cmor_scenario::{self as scenario, ScenarioError, ScenarioVariant};
 

@@ -16,4 +16,5 @@ pub mod recording;
 pub mod replay;
 pub mod report;
 pub mod report_html;
+pub mod run;
 pub mod verdict;

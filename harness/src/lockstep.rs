@@ -8,197 +8,22 @@
 //! answering the SYNC with its TPDOs and the ground truth, the controller taking them in for
 //! tick k+1.
 
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use cmor_bus::{BusFaultCounts, BusKind, BusLoadMetrics, CanBus, FrameSource, InstantBus, Medium, TappedFrame};
-use cmor_controller::pose::Pose;
-use cmor_controller::{Controller, Phase, Telemetry};
+use cmor_controller::{Controller, Phase};
 use cmor_drive_emulator::Emulator;
-use cmor_drive_emulator::slip::slip_parameter;
 use cmor_protocol::test_bus::TestMessage;
-use serde::Serialize;
-
 use cmor_recorder::topics::LogLevel;
+use cmor_scenario::{LoopProgram, ScenarioVariant};
 
 use crate::measure::{RunEnd, RunMeasure, outcome};
-use crate::metrics::Metrics;
 use crate::recording::RunRecorder;
-use crate::verdict::Verdict;
-use cmor_scenario::LoopProgram;
-use cmor_scenario::ScenarioVariant;
-
-/// Frames exchanged within one cycle are delivered in rounds until the buses are idle; a
-/// cycle needing more rounds than this is a protocol loop, not traffic.
-const MAX_ROUNDS_PER_CYCLE: usize = 64;
+use crate::run::{MAX_ROUNDS_PER_CYCLE, RunError, RunOptions, RunOutcome, Sample, Truth, cores};
 /// An arbitrated bus carries at most ~25 frames in 1 ms at 1 Mbit/s; far more in one cycle is
 /// a protocol loop (a long period at a high bitrate is covered with room to spare).
 const MAX_ARBITRATED_FRAMES_PER_CYCLE: usize = 1 << 20;
-
-#[derive(Debug, Clone, Copy, Default)]
-pub struct LockstepOptions {
-    /// Keep one [`Sample`] per cycle in the outcome (for tests and plots).
-    pub keep_samples: bool,
-    /// Set from elsewhere (a signal handler) to end the run early; the outcome says so.
-    pub stop: Option<&'static AtomicBool>,
-}
-
-/// The ground truth as decoded from the test bus.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
-pub struct Truth {
-    pub pose: Pose,
-    pub speed_m_s: f64,
-    pub slip_ratio_right: f64,
-    pub slip_ratio_left: f64,
-    /// The physical plant's: see [`TestMessage::TrueAdhesion`] and [`TestMessage::TrueMotion`].
-    pub holding_margin: Option<f64>,
-    pub min_normal_load_n: Option<f64>,
-    pub lateral_speed_m_s: Option<f64>,
-    pub yaw_rate_rad_s: Option<f64>,
-}
-
-impl Truth {
-    pub(crate) fn apply(&mut self, message: TestMessage) {
-        match message {
-            TestMessage::TruePoseXy { x_m, y_m } => (self.pose.x_m, self.pose.y_m) = (x_m, y_m),
-            TestMessage::TrueHeadingSpeed { heading_rad, speed_m_s } => {
-                (self.pose.heading_rad, self.speed_m_s) = (heading_rad, speed_m_s)
-            }
-            TestMessage::TrueSlip { right_ratio, left_ratio } => {
-                (self.slip_ratio_right, self.slip_ratio_left) = (right_ratio, left_ratio)
-            }
-            TestMessage::TrueAdhesion { holding_margin, min_normal_load_n } => {
-                (self.holding_margin, self.min_normal_load_n) = (Some(holding_margin), Some(min_normal_load_n))
-            }
-            TestMessage::TrueMotion { lateral_speed_m_s, yaw_rate_rad_s } => {
-                (self.lateral_speed_m_s, self.yaw_rate_rad_s) = (Some(lateral_speed_m_s), Some(yaw_rate_rad_s))
-            }
-            TestMessage::SetSlip { .. } => {}
-        }
-    }
-
-    /// Mean true slip parameter of the two sides.
-    pub fn mean_p(&self) -> f64 {
-        0.5 * (slip_parameter(self.slip_ratio_right) + slip_parameter(self.slip_ratio_left))
-    }
-}
-
-/// One cycle of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Sample {
-    pub controller: Telemetry,
-    pub truth: Truth,
-}
-
-/// Timing of a real-time run's two cores.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct RealTimeFigures {
-    pub controller: cmor_realtime::TimingFigures,
-    pub emulator: cmor_realtime::TimingFigures,
-    /// From each SYNC on the bus to the last drive TPDO answering it, as the harness saw them.
-    pub sync_to_last_tpdo: cmor_realtime::Percentiles,
-    /// In the emulator: from a drive command's arrival to its application at SYNC.
-    pub rpdo_to_applied: cmor_realtime::Percentiles,
-}
-
-/// The emulator's latency figures as percentiles (bin edges of 10 µs).
-pub fn latency_percentiles(stats: &cmor_drive_emulator::LatencyStats) -> cmor_realtime::Percentiles {
-    let us = |q: f64| stats.quantile(q).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
-    cmor_realtime::Percentiles {
-        p50_us: us(0.5),
-        p99_us: us(0.99),
-        p999_us: us(0.999),
-        max_us: stats.max.as_secs_f64() * 1e6,
-    }
-}
-
-/// A finished run.
-#[derive(Debug, Clone, Serialize)]
-pub struct RunOutcome {
-    pub scenario: String,
-    pub source: String,
-    pub law: String,
-    pub seed: u64,
-    pub control_period_s: f64,
-    pub duration_s: f64,
-    /// Simulated time actually run (shorter when the run diverged).
-    pub simulated_s: f64,
-    pub metrics: Metrics,
-    pub verdicts: Vec<Verdict>,
-    pub passed: bool,
-    /// Stopped early by a signal: neither passed nor failed on its merits.
-    pub interrupted: bool,
-    /// Real-time runs: each core's timing figures.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub timing: Option<RealTimeFigures>,
-    #[serde(skip)]
-    pub samples: Vec<Sample>,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error("{scenario}: controller configuration")]
-    Controller { scenario: String, source: cmor_config_file::ConfigError },
-    #[error("{scenario}: emulator configuration")]
-    Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
-    #[error("{scenario}: {source}")]
-    Scenario { scenario: String, source: cmor_scenario::ConfigError },
-    #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
-    CycleDidNotSettle { scenario: String, at: Duration },
-    #[error(
-        "{scenario}: faults[{index}] ({kind}) is a bus event, which only the lockstep runner applies, \
-         or the fault-gateway program between two SocketCAN buses (harness run --bus … --emulator-bus …)"
-    )]
-    BusFaultNeedsLockstep { scenario: String, index: usize, kind: &'static str },
-    #[error(
-        "{scenario}: faults[{index}] (process_crash) runs in lockstep; over SocketCAN only the drive \
-         emulator's crash runs (the harness measures by the controller's telemetry), not in --realtime"
-    )]
-    ProcessCrashNeedsLockstep { scenario: String, index: usize },
-    #[error(
-        "{scenario}: bus.arbitration is the lockstep runner's model of a real bus; a real-time run's \
-         bus (in-process, vcan, or a real CAN interface, which arbitrates by itself) carries frames as it does"
-    )]
-    ArbitrationNeedsLockstep { scenario: String },
-}
-
-/// Refuse a scenario asking for the lockstep runner's arbitrated bus in a runner with a bus of
-/// its own.
-pub fn refuse_arbitration(variant: &ScenarioVariant) -> Result<(), RunError> {
-    if variant.scenario.bus.arbitration {
-        return Err(RunError::ArbitrationNeedsLockstep { scenario: variant.name.clone() });
-    }
-    Ok(())
-}
-
-/// Refuse a scenario with `process_crash` events in a runner that does not apply them.
-pub fn refuse_process_crashes(variant: &ScenarioVariant) -> Result<(), RunError> {
-    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.crashed_program().is_some()) {
-        Some((index, _)) => Err(RunError::ProcessCrashNeedsLockstep { scenario: variant.name.clone(), index }),
-        None => Ok(()),
-    }
-}
-
-/// Refuse a scenario with bus events in a runner that cannot apply them.
-pub fn refuse_bus_faults(variant: &ScenarioVariant) -> Result<(), RunError> {
-    match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.is_bus()) {
-        Some((index, fault)) => {
-            Err(RunError::BusFaultNeedsLockstep { scenario: variant.name.clone(), index, kind: fault.name() })
-        }
-        None => Ok(()),
-    }
-}
-
-/// The two cores a scenario describes, as every runner starts them.
-pub fn cores(variant: &ScenarioVariant) -> Result<(Controller, Emulator), RunError> {
-    let scenario = &variant.scenario;
-    let name = || variant.name.clone();
-    let controller = Controller::new(scenario.controller_config())
-        .map_err(|source| RunError::Controller { scenario: name(), source })?;
-    let config = scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: name(), source })?;
-    let emulator = Emulator::new(config).map_err(|source| RunError::Emulator { scenario: name(), source })?;
-    Ok((controller, emulator))
-}
 
 /// Which side of the robot bus goes silent: the stand-in, in lockstep, for a process killed
 /// mid-run (its frames stop; the other side's keep flowing).
@@ -403,7 +228,7 @@ impl Lockstep {
 }
 
 /// Run one scenario variant to its end (or its divergence).
-pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOutcome, RunError> {
+pub fn run(variant: &ScenarioVariant, options: RunOptions) -> Result<RunOutcome, RunError> {
     run_recorded(variant, options, None)
 }
 
@@ -411,7 +236,7 @@ pub fn run(variant: &ScenarioVariant, options: LockstepOptions) -> Result<RunOut
 /// The recorder is told of phase changes, the end and the verdicts; the caller finishes it.
 pub fn run_recorded(
     variant: &ScenarioVariant,
-    options: LockstepOptions,
+    options: RunOptions,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, RunError> {
     let scenario = &variant.scenario;

@@ -10,9 +10,10 @@ use cmor_controller::LawKind;
 use std::io::IsTerminal as _;
 use std::sync::atomic::Ordering;
 
-use cmor_harness::lockstep::{self, LockstepOptions, RunOutcome};
+use cmor_harness::lockstep;
 use cmor_harness::process_run::{self, Buses};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
+use cmor_harness::run::{RunOptions, RunOutcome};
 use cmor_harness::{campaign, paper_table, realtime_run, replay, report, report_html};
 use cmor_scenario::{self as scenario, ScenarioVariant};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -497,7 +498,7 @@ fn run_variant(
 ) -> anyhow::Result<(RunOutcome, String)> {
     let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-    let options = LockstepOptions { stop: Some(&cmor_harness::interrupt::STOP), ..LockstepOptions::default() };
+    let options = RunOptions { stop: Some(&cmor_harness::interrupt::STOP), ..RunOptions::default() };
     let mut recorder = if record {
         let mode_name = match mode {
             Mode::Lockstep => "lockstep",

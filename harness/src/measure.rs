@@ -8,9 +8,9 @@ use cmor_controller::supervisor::SupervisorState;
 use cmor_controller::{ControllerCounters, Phase, Telemetry};
 use cmor_recorder::topics::LogLevel;
 
-use crate::lockstep::{RunOutcome, Sample, Truth};
 use crate::metrics::{Metrics, MetricsAccumulator, SupervisorEvent};
 use crate::recording::RunRecorder;
+use crate::run::{RunOutcome, Sample, Truth};
 use cmor_scenario::ScenarioVariant;
 
 #[derive(Debug, Clone)]

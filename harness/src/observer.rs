@@ -18,9 +18,9 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_realtime::Histogram;
 use cmor_recorder::topics::LogLevel;
 
-use crate::lockstep::{RunOutcome, Sample, Truth};
 use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::recording::RunRecorder;
+use crate::run::{RunOutcome, Sample, Truth};
 use cmor_bus::{BusLoad, TappedFrame};
 use cmor_scenario::ScenarioVariant;
 

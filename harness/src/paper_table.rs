@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 use cmor_controller::LawKind;
 use serde::Serialize;
 
-use crate::lockstep::RunOutcome;
+use crate::run::RunOutcome;
 
 /// The paper's experiment (table 6), RMSE in metres: (tilt °, x without, x with, y without,
 /// y with slip consideration).

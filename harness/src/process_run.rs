@@ -1,5 +1,6 @@
 //! A scenario over real SocketCAN buses with the two programs: the harness writes the run's
-//! `controller.toml` and resolved `scenario.toml`, starts `drive-emulator` and then
+//! `controller.toml`, `emulator.toml` and resolved `scenario.toml` (the fault gateway's, and a
+//! record of the run), starts `drive-emulator` and then
 //! `controller --telemetry` as child processes, taps both buses with sockets of its own, and
 //! measures and records as every runner does. At the end (the scenario's duration, a
 //! divergence, or SIGINT/SIGTERM) it sends SIGTERM to the controller (which commands quick
@@ -11,6 +12,7 @@
 //! runner. A frame's sender is told by its identifier (the controller sends NMT, SYNC, RPDOs,
 //! SDO requests and its own heartbeat; the nodes the rest).
 
+use cmor_drive_emulator::EmulatorFile;
 use std::ffi::OsStr;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -30,9 +32,9 @@ use cmor_protocol::robot::CONTROLLER_NODE;
 use cmor_realtime::{TimingFigures, monotonic_now};
 use cmor_recorder::topics::LogLevel;
 
-use crate::lockstep::{LockstepOptions, RealTimeFigures, RunOutcome};
 use crate::observer::Observer;
 use crate::recording::RunRecorder;
+use crate::run::{RealTimeFigures, RunOptions, RunOutcome};
 use cmor_bus::{BusFaultCounts, FrameSource, TappedFrame};
 use cmor_scenario::LoopProgram;
 use cmor_scenario::ScenarioVariant;
@@ -52,7 +54,9 @@ pub enum ProcessRunError {
     #[error(transparent)]
     Bus(#[from] SocketCanError),
     #[error(transparent)]
-    Setup(#[from] crate::lockstep::RunError),
+    Setup(#[from] crate::run::RunError),
+    #[error("{scenario}: {source}")]
+    Scenario { scenario: String, source: cmor_config_file::ConfigError },
     #[error(
         "the scenario has robot-bus faults: give the emulator's side of the fault gateway with --emulator-bus \
          (e.g. vcan2); the controller stays on --bus"
@@ -317,20 +321,20 @@ fn toml_text<T: serde::Serialize>(value: &T, path: &Path) -> Result<String, Proc
 /// Run one scenario variant over `buses` with the two programs; files go into `run_dir`.
 pub fn run_on_buses(
     variant: &ScenarioVariant,
-    options: LockstepOptions,
+    options: RunOptions,
     buses: &Buses,
     run_dir: &Path,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, ProcessRunError> {
     let scenario = &variant.scenario;
-    crate::lockstep::refuse_arbitration(variant)?;
+    crate::run::refuse_arbitration(variant)?;
     // A crashed emulator is killed outright at its time; a crashed controller would take the
     // telemetry the harness measures by with it, so that case stays with the lockstep runner.
     let mut emulator_crash_at = None;
     for (start_s, program) in scenario.crashes() {
         match program {
             LoopProgram::DriveEmulator => emulator_crash_at = Some(Duration::from_secs_f64(start_s)),
-            LoopProgram::Controller => crate::lockstep::refuse_process_crashes(variant)?,
+            LoopProgram::Controller => crate::run::refuse_process_crashes(variant)?,
         }
     }
     let mut emulator_crashed = false;
@@ -341,9 +345,14 @@ pub fn run_on_buses(
         (_, false) => buses.robot.clone(),
     };
     let controller_toml = run_dir.join("controller.toml");
+    let emulator_toml = run_dir.join("emulator.toml");
     let scenario_toml = run_dir.join("scenario.toml");
     let controller_file = ControllerFile::from_config(&scenario.controller_config());
     write(&controller_toml, &toml_text(&controller_file, &controller_toml)?)?;
+    let emulator_config = scenario
+        .emulator_config()
+        .map_err(|source| ProcessRunError::Scenario { scenario: variant.name.clone(), source })?;
+    write(&emulator_toml, &toml_text(&EmulatorFile::from_config(&emulator_config), &emulator_toml)?)?;
     let mut resolved = scenario.clone();
     resolved.sweep.clear();
     write(&scenario_toml, &toml_text(&resolved, &scenario_toml)?)?;
@@ -379,8 +388,8 @@ pub fn run_on_buses(
         OsStr::new(&emulator_bus),
         OsStr::new("--test-bus"),
         OsStr::new(&buses.test),
-        OsStr::new("--scenario"),
-        scenario_arg,
+        OsStr::new("--config"),
+        emulator_toml.as_os_str(),
     ];
     let mut emulator = spawn("drive-emulator", &emulator_args)?;
     let emulator_lines = read_stdout(&mut emulator, start, None);

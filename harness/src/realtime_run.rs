@@ -12,14 +12,14 @@ use std::time::Duration;
 use cmor_bus::Received;
 use cmor_bus::{BusKind, FrameSource, FrameTransport, TappedFrame, ThreadBus, TransportError};
 use cmor_controller::{Controller, Telemetry};
-use cmor_drive_emulator::Emulator;
+use cmor_drive_emulator::EmulatorCore;
 use cmor_protocol::Frame;
 use cmor_realtime::{AbsoluteClock, BusPort, PeriodicCore, TimingFigures};
 use cmor_recorder::topics::LogLevel;
 
-use crate::lockstep::{LockstepOptions, RealTimeFigures, RunError, RunOutcome, cores, latency_percentiles};
 use crate::observer::Observer;
 use crate::recording::RunRecorder;
+use crate::run::{RealTimeFigures, RunError, RunOptions, RunOutcome, cores};
 use cmor_scenario::ScenarioVariant;
 
 #[derive(Debug, thiserror::Error)]
@@ -90,27 +90,6 @@ impl PeriodicCore for ControllerCore {
     }
 }
 
-/// The emulator as a real-time core: bus 0 is the robot bus, bus 1 the test bus.
-#[derive(Debug)]
-pub struct EmulatorCore(pub Emulator, pub cmor_realtime::RejectionLog);
-
-impl PeriodicCore for EmulatorCore {
-    fn tick(&mut self, now: Duration) {
-        self.0.tick(now);
-    }
-
-    fn handle(&mut self, bus: usize, frame: &Frame, now: Duration) {
-        let kind = if bus == 1 { BusKind::Test } else { BusKind::Robot };
-        if let Err(error) = self.0.handle(kind, frame, now) {
-            self.1.reject(now, &error);
-        }
-    }
-
-    fn poll_transmit(&mut self) -> Option<(usize, Frame)> {
-        self.0.poll_transmit().map(|out| (usize::from(out.bus == BusKind::Test), out.frame))
-    }
-}
-
 fn tapped(
     inner: Arc<dyn FrameTransport>,
     bus: BusKind,
@@ -124,14 +103,14 @@ fn tapped(
 /// Run one scenario variant in real time (its duration in wall-clock time).
 pub fn run_realtime(
     variant: &ScenarioVariant,
-    options: LockstepOptions,
+    options: RunOptions,
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, RealTimeError> {
     let scenario = &variant.scenario;
     let name = variant.name.clone();
-    crate::lockstep::refuse_bus_faults(variant)?;
-    crate::lockstep::refuse_process_crashes(variant)?;
-    crate::lockstep::refuse_arbitration(variant)?;
+    crate::run::refuse_bus_faults(variant)?;
+    crate::run::refuse_process_crashes(variant)?;
+    crate::run::refuse_arbitration(variant)?;
     let (controller, emulator) = cores(variant)?;
     let period = scenario.control_period();
     let duration = Duration::from_secs_f64(scenario.duration_s);
@@ -154,7 +133,7 @@ pub fn run_realtime(
         .name("emulator".into())
         .spawn(move || {
             crate::log_capture::enter(capture);
-            let mut core = EmulatorCore(emulator, Default::default());
+            let mut core = EmulatorCore::new(emulator);
             let figures =
                 cmor_realtime::run(&mut core, &emulator_ports, period, &emulator_stop, Some(duration + period));
             (figures, core.0)
@@ -214,7 +193,7 @@ pub fn run_realtime(
         controller: controller_figures,
         emulator: emulator_figures,
         sync_to_last_tpdo,
-        rpdo_to_applied: latency_percentiles(&emulator.stats().rpdo_to_applied),
+        rpdo_to_applied: emulator.stats().rpdo_to_applied.percentiles(),
     });
     Ok(result)
 }

@@ -26,8 +26,8 @@ use cmor_recorder::topics::{
 };
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
-use crate::lockstep::Sample;
 use crate::log_capture::{CapturedEvent, RunCapture, start_capture, stop_capture, take_captured};
+use crate::run::Sample;
 use cmor_bus::TappedFrame;
 use cmor_scenario::ScenarioVariant;
 

@@ -3,7 +3,7 @@
 
 use std::fmt::Write as _;
 
-use crate::lockstep::RunOutcome;
+use crate::run::RunOutcome;
 use cmor_bus::BusLoadMetrics;
 
 type Row = (&'static str, fn(&RunOutcome) -> String);
@@ -159,7 +159,7 @@ pub fn compare_table(scenario: &str, outcomes: &[RunOutcome]) -> String {
 }
 
 /// A real-time run's timing, a line per core.
-pub fn timing_lines(timing: &crate::lockstep::RealTimeFigures) -> String {
+pub fn timing_lines(timing: &crate::run::RealTimeFigures) -> String {
     let line = |name: &str, t: &cmor_realtime::TimingFigures| {
         format!(
             "  {name:<10} start jitter p50 {:.0} µs, p99 {:.0} µs, p99.9 {:.0} µs, max {:.0} µs; compute p50 {:.0} µs, p99 {:.0} µs; {} deadline misses in {} cycles; {:.0} frames/s sent\n",

@@ -7,17 +7,21 @@
 
 pub mod deadline;
 pub mod driver;
+#[cfg(feature = "cli")]
 mod options;
 pub mod rejections;
 pub mod timing;
 
 pub use deadline::{AbsoluteClock, apply_thread_options, monotonic_now, pin_to_cpu, set_fifo_priority};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
+#[cfg(feature = "cli")]
 pub use options::RealTimeOptions;
 pub use rejections::RejectionLog;
 pub use timing::{Histogram, Percentiles, TimingFigures, TimingRecorder};
 
-/// Log lines on stderr, filtered by `RUST_LOG` (default `warn`): what every program here uses.
+/// Log lines on stderr, filtered by `RUST_LOG` (default `warn`): what every real-time program
+/// sets up first.
+#[cfg(feature = "cli")]
 pub fn init_logging() {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()))

@@ -357,8 +357,8 @@ impl Fault {
     pub fn node_fault(&self) -> Option<NodeFault> {
         use NodeFaultKind as Node;
         let kind = match *self {
-            Self::PoseFreeze { .. } => Node::PoseFreeze,
-            Self::PoseDropout { .. } => Node::PoseDropout,
+            Self::PoseFreeze { .. } => Node::PoseFreeze {},
+            Self::PoseDropout { .. } => Node::PoseDropout {},
             Self::PoseJump { distance_m, direction_deg, .. } => Node::PoseJump { distance_m, direction_deg },
             Self::PoseNoiseBurst { sigma_m, .. } => Node::PoseNoiseBurst { sigma_m },
             Self::PoseLatency { latency_s, .. } => Node::PoseLatency { latency_s, ramp_s: self.ramp_s() },

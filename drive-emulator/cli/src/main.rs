@@ -1,6 +1,11 @@
 //! `drive-emulator`: the robot's hardware on SocketCAN — four CiA 402 drives, the force
 //! sensors and the pose source on the robot bus, the ground truth on the test bus — with the
-//! plant, sensors and slip schedule of a scenario file, in real time.
+//! plant, sensors, slip schedule and faults of an `emulator.toml` (see
+//! `cmor_drive_emulator::EmulatorFile`; `harness run --bus` writes one per run), in real time.
+//!
+//! ```sh
+//! drive-emulator --bus vcan0 --test-bus vcan1 --config emulator.toml
+//! ```
 //!
 //! SIGINT/SIGTERM ends it cleanly and prints its timing figures on stdout as one JSON line
 //! `{"timing": …}`. Killed
@@ -13,10 +18,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use anyhow::Context;
 use clap::Parser;
 use cmor_bus::SocketCanPort;
-use cmor_drive_emulator::Emulator;
-use cmor_harness::realtime_run::EmulatorCore;
+use cmor_drive_emulator::{Emulator, EmulatorCore, EmulatorFile};
 use cmor_realtime::{BusPort, RealTimeOptions};
-use cmor_scenario as scenario;
 
 #[derive(Debug, Parser)]
 #[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
@@ -27,12 +30,10 @@ struct Cli {
     /// The test bus, for ground truth and plant commands.
     #[arg(long, default_value = "vcan1")]
     test_bus: String,
-    /// Scenario file (TOML): its plant, sensors, slip schedule, start pose and period are used.
+    /// Configuration file (TOML): sync_period_s, seed, [plant], [slip], [pose_sensor],
+    /// [force_sensor], [initial_pose], [drive], [[faults]].
     #[arg(long)]
-    scenario: PathBuf,
-    /// Which sweep variant, by index, when the file has a sweep.
-    #[arg(long, default_value_t = 0)]
-    variant: usize,
+    config: PathBuf,
     #[command(flatten)]
     realtime: RealTimeOptions,
 }
@@ -40,9 +41,9 @@ struct Cli {
 fn main() -> anyhow::Result<()> {
     cmor_realtime::init_logging();
     let cli = Cli::parse();
-    let variant = scenario::load_variant(&cli.scenario, cli.variant)?;
-    let scenario = &variant.scenario;
-    let emulator = Emulator::new(scenario.emulator_config()?).with_context(|| variant.name.clone())?;
+    let config = EmulatorFile::load(&cli.config)?;
+    let period = config.sync_period;
+    let emulator = Emulator::new(config).with_context(|| cli.config.display().to_string())?;
     let ports = [
         BusPort { port: Arc::new(SocketCanPort::open(&cli.bus)?) },
         BusPort { port: Arc::new(SocketCanPort::open(&cli.test_bus)?) },
@@ -53,9 +54,9 @@ fn main() -> anyhow::Result<()> {
         .context("installing the SIGINT/SIGTERM handler")?;
     cli.realtime.apply_to_this_thread();
     let until = cli.realtime.until();
-    let mut node = EmulatorCore(emulator, Default::default());
-    let figures = cmor_realtime::run(&mut node, &ports, scenario.control_period(), &stop, until)?;
-    let rpdo_to_applied = cmor_harness::lockstep::latency_percentiles(&node.0.stats().rpdo_to_applied);
+    let mut node = EmulatorCore::new(emulator);
+    let figures = cmor_realtime::run(&mut node, &ports, period, &stop, until)?;
+    let rpdo_to_applied = node.0.stats().rpdo_to_applied.percentiles();
     println!("{}", serde_json::json!({ "timing": figures, "rpdo_to_applied": rpdo_to_applied }));
     Ok(())
 }
