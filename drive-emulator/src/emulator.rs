@@ -81,7 +81,7 @@ pub enum EmulatorConfigError {
 }
 
 /// Counters of what the emulator received that it could not use.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct EmulatorStats {
     pub frames_received: u64,
     pub decode_errors: u64,
@@ -90,44 +90,38 @@ pub struct EmulatorStats {
     pub rpdo_to_applied: LatencyStats,
 }
 
-/// Latencies in bins of [`LatencyStats::BIN`], with their count, sum and maximum.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Latencies, with their count, sum and maximum, in nanoseconds to three significant digits.
+#[derive(Debug, Clone, PartialEq)]
 pub struct LatencyStats {
     pub count: u64,
     pub total: Duration,
     pub max: Duration,
-    bins: [u32; LatencyStats::BINS],
+    recorded: hdrhistogram::Histogram<u64>,
 }
 
 impl Default for LatencyStats {
     fn default() -> Self {
-        Self { count: 0, total: Duration::ZERO, max: Duration::ZERO, bins: [0; Self::BINS] }
+        let recorded = hdrhistogram::Histogram::new_with_bounds(1, Self::LONGEST_NS, 3)
+            .expect("constant bounds: 1 ns to an hour, 3 digits");
+        Self { count: 0, total: Duration::ZERO, max: Duration::ZERO, recorded }
     }
 }
 
 impl LatencyStats {
-    pub const BIN: Duration = Duration::from_micros(10);
-    const BINS: usize = 1000;
+    /// Longer latencies are recorded as this (and kept in `max`).
+    const LONGEST_NS: u64 = 3_600_000_000_000;
 
     fn add(&mut self, latency: Duration) {
         self.count += 1;
         self.total += latency;
         self.max = self.max.max(latency);
-        let bin = (latency.as_nanos() / Self::BIN.as_nanos()) as usize;
-        self.bins[bin.min(Self::BINS - 1)] += 1;
+        self.recorded.saturating_record(u64::try_from(latency.as_nanos()).unwrap_or(u64::MAX).max(1));
     }
 
-    /// The upper edge of the bin holding the `fraction` quantile; `None` before any sample.
+    /// The `fraction` quantile (the highest value equivalent to it at three digits); `None`
+    /// before any sample.
     pub fn quantile(&self, fraction: f64) -> Option<Duration> {
-        let wanted = ((fraction * self.count as f64).ceil() as u64).max(1);
-        let mut seen = 0;
-        for (bin, count) in self.bins.iter().enumerate() {
-            seen += u64::from(*count);
-            if seen >= wanted && self.count > 0 {
-                return Some(Self::BIN * (bin as u32 + 1));
-            }
-        }
-        None
+        (self.count > 0).then(|| Duration::from_nanos(self.recorded.value_at_quantile(fraction)))
     }
 }
 
@@ -231,8 +225,8 @@ impl Emulator {
         &self.drives[wheel.index()]
     }
 
-    pub fn stats(&self) -> EmulatorStats {
-        self.stats
+    pub fn stats(&self) -> &EmulatorStats {
+        &self.stats
     }
 
     /// The true slip ratio of a side at time `t_s`: the physical plant's, else the test bus's
@@ -489,16 +483,18 @@ mod tests {
     use super::*;
 
     #[test]
-    fn latency_quantiles_are_bin_edges_of_what_was_added() {
+    fn latency_quantiles_are_what_was_added_to_three_digits() {
         let mut stats = LatencyStats::default();
         assert_eq!(stats.quantile(0.5), None);
         for us in [3, 4, 5, 25, 200] {
             stats.add(Duration::from_micros(us));
         }
         assert_eq!(stats.count, 5);
-        assert_eq!(stats.quantile(0.5), Some(Duration::from_micros(10)));
-        assert_eq!(stats.quantile(0.8), Some(Duration::from_micros(30)));
-        assert_eq!(stats.quantile(1.0), Some(Duration::from_micros(210)));
+        // The 3rd, 4th and 5th of five values, each to 0.1 %.
+        for (fraction, us) in [(0.6, 5.0), (0.8, 25.0), (1.0, 200.0)] {
+            let quantile_us = stats.quantile(fraction).unwrap().as_secs_f64() * 1e6;
+            assert!((quantile_us / us - 1.0).abs() <= 1e-3, "{fraction}: {quantile_us} µs, not {us}");
+        }
         assert_eq!(stats.max, Duration::from_micros(200));
     }
 }

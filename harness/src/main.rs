@@ -8,7 +8,6 @@ use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use cmor_controller::LawKind;
 use std::io::IsTerminal as _;
-use std::sync::atomic::Ordering;
 
 use cmor_harness::lockstep;
 use cmor_harness::process_run::{self, Buses};
@@ -387,36 +386,31 @@ fn run_in_parallel<T: Send>(
     record: bool,
     keep: impl Fn(usize, &RunOutcome) -> T + Sync,
 ) -> anyhow::Result<Vec<T>> {
-    let next = std::sync::atomic::AtomicUsize::new(0);
+    use rayon::prelude::*;
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs.max(1)).build().context("starting the job threads")?;
     let progress = progress_bar(runs.len());
-    let results: Vec<anyhow::Result<Vec<(usize, T)>>> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..jobs.min(runs.len()).max(1))
-            .map(|_| {
-                scope.spawn(|| {
-                    let mut done = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, Ordering::SeqCst);
-                        if i >= runs.len() || cmor_harness::interrupt::requested() {
-                            return Ok(done);
-                        }
-                        let variant = &runs[i];
-                        progress.set_message(format!("{} / {}", variant.name, variant.scenario.controller.law.name()));
-                        let (outcome, _) = run_variant(variant, out, record, &Mode::Lockstep)?;
-                        progress.inc(1);
-                        done.push((i, keep(i, &outcome)));
-                    }
-                })
+    // In the order of `runs`; a run not started because of a signal is left out.
+    let kept: anyhow::Result<Vec<Option<T>>> = pool.install(|| {
+        runs.par_iter()
+            .enumerate()
+            .map(|(i, variant)| {
+                if cmor_harness::interrupt::requested() {
+                    return Ok(None);
+                }
+                progress.set_message(format!("{} / {}", variant.name, variant.scenario.controller.law.name()));
+                // A panicking run is this run's error, not the campaign's end.
+                let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    run_variant(variant, out, record, &Mode::Lockstep)
+                }));
+                let (outcome, _) =
+                    ran.unwrap_or_else(|_| Err(anyhow::anyhow!("{}: the run panicked", variant.name)))?;
+                progress.inc(1);
+                Ok(Some(keep(i, &outcome)))
             })
-            .collect();
-        workers.into_iter().map(|w| w.join().unwrap_or_else(|_| Err(anyhow::anyhow!("a run panicked")))).collect()
+            .collect()
     });
     progress.finish_and_clear();
-    let mut all = Vec::new();
-    for result in results {
-        all.extend(result?);
-    }
-    all.sort_by_key(|(i, _)| *i);
-    Ok(all.into_iter().map(|(_, kept)| kept).collect())
+    Ok(kept?.into_iter().flatten().collect())
 }
 
 /// Print a campaign's table and write its campaign.json; `Ok(no failures)`.

@@ -24,6 +24,16 @@ use crate::run::{RunOutcome, Sample, Truth};
 use cmor_bus::{BusLoad, TappedFrame};
 use cmor_scenario::ScenarioVariant;
 
+/// What a real-time runner's cores (threads, or programs read from outside) tell the thread
+/// that observes them.
+#[derive(Debug)]
+pub(crate) enum Observed {
+    /// A frame on a bus, with its time on the run's clock.
+    Frame(TappedFrame),
+    /// A controller cycle's telemetry, with its time on the run's clock.
+    Cycle(Box<Telemetry>, Duration),
+}
+
 /// One real-time run's measurements and recording so far.
 #[derive(Debug)]
 pub struct Observer {

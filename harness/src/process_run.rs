@@ -32,7 +32,7 @@ use cmor_protocol::robot::CONTROLLER_NODE;
 use cmor_realtime::{TimingFigures, monotonic_now};
 use cmor_recorder::topics::LogLevel;
 
-use crate::observer::Observer;
+use crate::observer::{Observed, Observer};
 use crate::recording::RunRecorder;
 use crate::run::{RealTimeFigures, RunOptions, RunOutcome};
 use cmor_bus::{BusFaultCounts, FrameSource, TappedFrame};
@@ -75,11 +75,6 @@ const EMULATOR_HEAD_START: Duration = Duration::from_millis(200);
 /// How long a program may take to exit after SIGTERM.
 const EXIT_GRACE: Duration = Duration::from_secs(5);
 
-enum Event {
-    Frame(TappedFrame),
-    Cycle(Box<Telemetry>, Duration),
-}
-
 fn sibling(program: &'static str) -> Result<PathBuf, ProcessRunError> {
     let harness =
         std::env::current_exe().map_err(|source| ProcessRunError::Io { path: PathBuf::from(program), source })?;
@@ -109,7 +104,7 @@ fn tap(
     bus: BusKind,
     start: (Duration, SystemTime),
     stop: Arc<AtomicBool>,
-    events: mpsc::Sender<Event>,
+    events: mpsc::Sender<Observed>,
 ) {
     let stamped = match port.enable_receive_timestamps() {
         Ok(()) => true,
@@ -129,7 +124,7 @@ fn tap(
                 Ok(Some((Received::Data(frame), kernel_at))) => {
                     let source = if bus == BusKind::Robot { robot_source(&frame) } else { FrameSource::Emulator };
                     let at = run_time(kernel_at, start.0, start.1);
-                    if events.send(Event::Frame(TappedFrame { bus, source, at, frame })).is_err() {
+                    if events.send(Observed::Frame(TappedFrame { bus, source, at, frame })).is_err() {
                         return;
                     }
                 }
@@ -283,7 +278,11 @@ fn terminate(
 }
 
 /// Lines of a child's stdout, on a channel; telemetry lines also become cycle events.
-fn read_stdout(program: &mut Program, start: Duration, events: Option<mpsc::Sender<Event>>) -> mpsc::Receiver<String> {
+fn read_stdout(
+    program: &mut Program,
+    start: Duration,
+    events: Option<mpsc::Sender<Observed>>,
+) -> mpsc::Receiver<String> {
     let (lines_out, lines) = mpsc::channel();
     if let Some(stdout) = program.child.stdout.take() {
         program.readers.push(std::thread::spawn(move || {
@@ -294,7 +293,7 @@ fn read_stdout(program: &mut Program, start: Duration, events: Option<mpsc::Send
                     && let Ok(telemetry) = serde_json::from_value::<Telemetry>(telemetry.clone())
                 {
                     let at = Duration::from_nanos(at).saturating_sub(start);
-                    let _ = events.send(Event::Cycle(Box::new(telemetry), at));
+                    let _ = events.send(Observed::Cycle(Box::new(telemetry), at));
                     continue;
                 }
                 let _ = lines_out.send(line);
@@ -361,7 +360,7 @@ pub fn run_on_buses(
     let wall_start = SystemTime::now();
     let stop_taps = Arc::new(AtomicBool::new(false));
     let _taps_stop = StopOnDrop(Arc::clone(&stop_taps));
-    let (events, incoming) = mpsc::channel::<Event>();
+    let (events, incoming) = mpsc::channel::<Observed>();
     let starts = (start, wall_start);
     tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, starts, Arc::clone(&stop_taps), events.clone());
     tap(SocketCanPort::open(&buses.test)?, BusKind::Test, starts, Arc::clone(&stop_taps), events.clone());
@@ -445,8 +444,8 @@ pub fn run_on_buses(
             return Err(controller.failed(status.to_string()));
         }
         match incoming.recv_timeout(Duration::from_millis(50).min(end_at - now)) {
-            Ok(Event::Frame(tapped)) => observer.frame(tapped, recorder.as_deref_mut()),
-            Ok(Event::Cycle(telemetry, at)) => {
+            Ok(Observed::Frame(tapped)) => observer.frame(tapped, recorder.as_deref_mut()),
+            Ok(Observed::Cycle(telemetry, at)) => {
                 if observer.cycle(&telemetry, at, recorder.as_deref_mut()).is_err() {
                     break;
                 }
@@ -466,8 +465,8 @@ pub fn run_on_buses(
     // What was still in flight when the programs stopped.
     for event in incoming.try_iter() {
         match event {
-            Event::Frame(tapped) => observer.frame(tapped, recorder.as_deref_mut()),
-            Event::Cycle(telemetry, _) => observer.cycle_after_end(&telemetry, recorder.as_deref_mut()),
+            Observed::Frame(tapped) => observer.frame(tapped, recorder.as_deref_mut()),
+            Observed::Cycle(telemetry, _) => observer.cycle_after_end(&telemetry, recorder.as_deref_mut()),
         }
     }
     let (controller_last, emulator_last) = (controller_timing?, emulator_timing?);

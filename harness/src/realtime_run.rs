@@ -11,13 +11,13 @@ use std::time::Duration;
 
 use cmor_bus::Received;
 use cmor_bus::{BusKind, FrameSource, FrameTransport, TappedFrame, ThreadBus, TransportError};
-use cmor_controller::{Controller, Telemetry};
+use cmor_controller::Controller;
 use cmor_drive_emulator::EmulatorCore;
 use cmor_protocol::Frame;
 use cmor_realtime::{AbsoluteClock, BusPort, PeriodicCore, TimingFigures};
 use cmor_recorder::topics::LogLevel;
 
-use crate::observer::Observer;
+use crate::observer::{Observed, Observer};
 use crate::recording::RunRecorder;
 use crate::run::{RealTimeFigures, RunError, RunOptions, RunOutcome, cores};
 use cmor_scenario::ScenarioVariant;
@@ -32,19 +32,13 @@ pub enum RealTimeError {
     Panicked { scenario: String, core: &'static str },
 }
 
-/// What the cores' threads tell the harness thread.
-enum Event {
-    Frame(TappedFrame),
-    Cycle(Box<Telemetry>, Duration),
-}
-
 /// A port that reports every frame it sends, with its source and the run's time.
 struct Tapped {
     inner: Arc<dyn FrameTransport>,
     bus: BusKind,
     source: FrameSource,
     clock: AbsoluteClock,
-    events: mpsc::Sender<Event>,
+    events: mpsc::Sender<Observed>,
 }
 
 impl std::fmt::Debug for Tapped {
@@ -62,7 +56,7 @@ impl FrameTransport for Tapped {
     /// of what it replies to.
     fn send(&self, frame: &Frame) -> Result<(), TransportError> {
         let tapped = TappedFrame { bus: self.bus, source: self.source, at: self.clock.now(), frame: *frame };
-        let _ = self.events.send(Event::Frame(tapped));
+        let _ = self.events.send(Observed::Frame(tapped));
         self.inner.send(frame)
     }
 
@@ -74,13 +68,13 @@ impl FrameTransport for Tapped {
 struct ControllerCore {
     controller: Controller,
     clock: AbsoluteClock,
-    events: mpsc::Sender<Event>,
+    events: mpsc::Sender<Observed>,
 }
 
 impl PeriodicCore for ControllerCore {
     fn tick(&mut self, now: Duration) {
         self.controller.tick(now);
-        let _ = self.events.send(Event::Cycle(Box::new(*self.controller.telemetry()), self.clock.now()));
+        let _ = self.events.send(Observed::Cycle(Box::new(*self.controller.telemetry()), self.clock.now()));
     }
     fn handle(&mut self, _bus: usize, frame: &Frame, now: Duration) {
         let _ = self.controller.handle(frame, now);
@@ -95,7 +89,7 @@ fn tapped(
     bus: BusKind,
     source: FrameSource,
     clock: AbsoluteClock,
-    events: &mpsc::Sender<Event>,
+    events: &mpsc::Sender<Observed>,
 ) -> BusPort {
     BusPort { port: Arc::new(Tapped { inner, bus, source, clock, events: events.clone() }) }
 }
@@ -119,7 +113,7 @@ pub fn run_realtime(
     // The harness's own port on the test bus, as on a bench: the emulator sends to someone.
     let _harness_test = test.attach();
     let clock = AbsoluteClock::start();
-    let (events, incoming) = mpsc::channel::<Event>();
+    let (events, incoming) = mpsc::channel::<Observed>();
     let controller_ports = [tapped(Arc::new(robot.attach()), BusKind::Robot, FrameSource::Controller, clock, &events)];
     let emulator_ports = [
         tapped(Arc::new(robot.attach()), BusKind::Robot, FrameSource::Emulator, clock, &events),
@@ -168,8 +162,8 @@ pub fn run_realtime(
             stop.store(true, Ordering::Relaxed);
         }
         match event {
-            Event::Frame(tapped) => observer.frame(tapped, recorder.as_deref_mut()),
-            Event::Cycle(telemetry, at) => {
+            Observed::Frame(tapped) => observer.frame(tapped, recorder.as_deref_mut()),
+            Observed::Cycle(telemetry, at) => {
                 if observer.cycle(&telemetry, at, recorder.as_deref_mut()).is_err() {
                     stop.store(true, Ordering::Relaxed);
                 }

@@ -2,7 +2,7 @@
 //!
 //! Classic CAN (ISO 11898-1): an 11-bit or 29-bit identifier and 0–8 data bytes. The payload is
 //! stored inline so frames are `Copy` and the hot path never allocates; CAN FD (up to 64 bytes)
-//! would add a variant of [`Payload`] rather than change this type's users.
+//! would add a variant of its payload rather than change this type's users.
 
 use std::fmt;
 

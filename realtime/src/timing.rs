@@ -5,15 +5,15 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-/// Histogram bins of 1 µs up to 100 ms; later values land in the last bin (and in `max`).
-const BIN: Duration = Duration::from_micros(1);
-const BINS: usize = 100_000;
+/// Durations are recorded in nanoseconds, from 1 ns to an hour (longer ones as an hour, and in
+/// `max`), to three significant digits.
+const LONGEST_NS: u64 = 3_600_000_000_000;
+const SIGNIFICANT_DIGITS: u8 = 3;
 
-/// Durations in 1 µs bins, for percentiles without keeping every value.
+/// Durations, for percentiles without keeping every value.
 #[derive(Debug, Clone)]
 pub struct Histogram {
-    counts: Vec<u64>,
-    total: u64,
+    counts: hdrhistogram::Histogram<u64>,
     max: Duration,
 }
 
@@ -25,44 +25,31 @@ impl Default for Histogram {
 
 impl Histogram {
     pub fn new() -> Self {
-        Self { counts: vec![0; BINS], total: 0, max: Duration::ZERO }
+        let counts = hdrhistogram::Histogram::new_with_bounds(1, LONGEST_NS, SIGNIFICANT_DIGITS)
+            .expect("constant bounds: 1 ns to an hour, 3 digits");
+        Self { counts, max: Duration::ZERO }
     }
 
     pub fn add(&mut self, value: Duration) {
-        let bin = (value.as_nanos() / BIN.as_nanos()) as usize;
-        self.counts[bin.min(BINS - 1)] += 1;
-        self.total += 1;
+        let ns = u64::try_from(value.as_nanos()).unwrap_or(u64::MAX);
+        self.counts.saturating_record(ns.max(1));
         self.max = self.max.max(value);
     }
 
     pub fn count(&self) -> u64 {
-        self.total
+        self.counts.len()
+    }
+
+    /// The `fraction` quantile (the highest value equivalent to it at three digits); `None`
+    /// before any value.
+    pub fn quantile(&self, fraction: f64) -> Option<Duration> {
+        (!self.counts.is_empty()).then(|| Duration::from_nanos(self.counts.value_at_quantile(fraction)))
     }
 
     /// p50, p99, p99.9 and max.
     pub fn percentiles(&self) -> Percentiles {
-        Percentiles {
-            p50_us: self.quantile_us(0.5),
-            p99_us: self.quantile_us(0.99),
-            p999_us: self.quantile_us(0.999),
-            max_us: self.max.as_secs_f64() * 1e6,
-        }
-    }
-
-    /// The upper edge of the bin holding the `fraction` quantile, in µs.
-    fn quantile_us(&self, fraction: f64) -> f64 {
-        if self.total == 0 {
-            return f64::NAN;
-        }
-        let wanted = ((fraction * self.total as f64).ceil() as u64).max(1);
-        let mut seen = 0;
-        for (bin, count) in self.counts.iter().enumerate() {
-            seen += count;
-            if seen >= wanted {
-                return (bin + 1) as f64;
-            }
-        }
-        self.max.as_secs_f64() * 1e6
+        let us = |fraction: f64| self.quantile(fraction).map_or(f64::NAN, |d| d.as_secs_f64() * 1e6);
+        Percentiles { p50_us: us(0.5), p99_us: us(0.99), p999_us: us(0.999), max_us: self.max.as_secs_f64() * 1e6 }
     }
 }
 
@@ -132,7 +119,7 @@ impl TimingRecorder {
         let per_s = |n: u64| if elapsed > Duration::ZERO { n as f64 / elapsed.as_secs_f64() } else { 0.0 };
         TimingFigures {
             period_us: self.period.as_secs_f64() * 1e6,
-            cycles: self.jitter.total,
+            cycles: self.jitter.count(),
             start_jitter: percentiles(&self.jitter),
             compute: percentiles(&self.compute),
             deadline_misses: self.deadline_misses,
@@ -155,10 +142,12 @@ mod tests {
         recorder.cycle(Duration::from_millis(3), Duration::from_micros(10));
         let figures = recorder.figures(Duration::from_secs(1));
         assert_eq!(figures.cycles, 1001);
-        assert_eq!(figures.start_jitter.p50_us, 502.0);
+        // The 501st of 1001 values, and every compute time, each to three digits.
+        let within = |value: f64, expected: f64| (value / expected - 1.0).abs() <= 1e-3;
+        assert!(within(figures.start_jitter.p50_us, 501.0), "{:?}", figures.start_jitter);
         assert_eq!(figures.start_jitter.max_us, 3000.0);
         // 1000 µs itself is a whole period late, and so is 3 ms.
         assert_eq!(figures.deadline_misses, 2);
-        assert_eq!(figures.compute.p99_us, 11.0);
+        assert!(within(figures.compute.p99_us, 10.0), "{:?}", figures.compute);
     }
 }

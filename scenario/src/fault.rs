@@ -30,7 +30,7 @@
 //! | processes | `process_crash` | `program` (`controller` or `drive_emulator`: killed outright; no `end_s`) |
 //!
 //! Plant events become the physical plant's friction and adhesion timelines or the kinematic
-//! plant's slip schedule ([`crate::plant_events`]); sensor and device events are the emulator's
+//! plant's slip schedule (`plant_events.rs`); sensor and device events are the emulator's
 //! [`NodeFault`]s; bus events the bus's [`BusFault`]s; process crashes the runner's.
 
 use cmor_bus::{BusFault, BusFaultKind};

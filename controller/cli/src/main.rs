@@ -30,7 +30,7 @@ struct Cli {
     /// The robot bus (SocketCAN interface).
     #[arg(long, default_value = "vcan0")]
     bus: String,
-    /// Configuration file (TOML): control_period_s, [robot], [limits], [controller], [network], [trajectory].
+    /// Configuration file (TOML): `control_period_s`, `[robot]`, `[limits]`, `[controller]`, `[network]`, `[trajectory]`.
     #[arg(long)]
     config: PathBuf,
     #[command(flatten)]

@@ -30,8 +30,8 @@ struct Cli {
     /// The test bus, for ground truth and plant commands.
     #[arg(long, default_value = "vcan1")]
     test_bus: String,
-    /// Configuration file (TOML): sync_period_s, seed, [plant], [slip], [pose_sensor],
-    /// [force_sensor], [initial_pose], [drive], [[faults]].
+    /// Configuration file (TOML): `sync_period_s`, `seed`, `[plant]`, `[slip]`, `[pose_sensor]`,
+    /// `[force_sensor]`, `[initial_pose]`, `[drive]`, `[[faults]]`.
     #[arg(long)]
     config: PathBuf,
     #[command(flatten)]
