@@ -89,7 +89,10 @@ pub struct BusLoadMetrics {
     pub arbitration: Option<ArbitrationMetrics>,
 }
 
-/// Bins of the cycle bus-time histogram.
+/// Bins of the cycle bus-time histogram. Hand-written rather than `hdrhistogram` (which the
+/// timing figures use): the figures a run reports are these bins' upper edges, exact multiples of
+/// 5 µs that every recorded result holds; an HDR histogram's three-digit values would change
+/// them all.
 const HISTOGRAM_BIN: Duration = Duration::from_micros(5);
 const HISTOGRAM_BINS: usize = 4000;
 

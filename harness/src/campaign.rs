@@ -335,52 +335,51 @@ impl CampaignSummary {
 impl CampaignSummary {
     /// The summary as a page that opens offline: the tables of [`CampaignSummary::table`].
     pub fn html(&self) -> String {
-        let escape = |text: &str| text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
-        let mut body = String::new();
+        /// A line of the Markdown summary: a table row (its cells), or a paragraph.
+        enum Block<'a> {
+            Table(Vec<Vec<&'a str>>),
+            Paragraph(&'a str),
+        }
+        let text = self.table();
+        let mut blocks: Vec<Block> = Vec::new();
+        // Any other line, a blank one too, ends a table: the next row heads a new one.
         let mut in_table = false;
-        for line in self.table().lines() {
-            let cells: Vec<&str> = line.trim().trim_matches('|').split('|').map(str::trim).collect();
+        for line in text.lines() {
             if line.starts_with('|') {
+                let cells: Vec<&str> = line.trim().trim_matches('|').split('|').map(str::trim).collect();
                 if cells.iter().all(|c| c.chars().all(|ch| ch == '-')) {
                     continue;
                 }
-                let tag = if in_table { "td" } else { "th" };
-                if !in_table {
-                    body.push_str("<table>\n");
-                    in_table = true;
+                match blocks.last_mut() {
+                    Some(Block::Table(rows)) if in_table => rows.push(cells),
+                    _ => blocks.push(Block::Table(vec![cells])),
                 }
-                body.push_str("<tr>");
-                for cell in cells {
-                    let _ = write!(body, "<{tag}>{}</{tag}>", escape(cell));
-                }
-                body.push_str("</tr>\n");
+                in_table = true;
             } else {
-                if in_table {
-                    body.push_str("</table>\n");
-                    in_table = false;
-                }
+                in_table = false;
                 if !line.trim().is_empty() {
-                    let class = if line.starts_with("FAIL") { " class=\"fail\"" } else { "" };
-                    let _ = writeln!(body, "<p{class}>{}</p>", escape(line));
+                    blocks.push(Block::Paragraph(line));
                 }
             }
         }
-        if in_table {
-            body.push_str("</table>\n");
-        }
         let failed = self.failed();
         let verdict = if failed == 0 { "PASS".to_string() } else { format!("FAIL ({failed} runs)") };
-        format!(
-            "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>campaign {id}</title>\n\
-             <style>body{{font-family:sans-serif;margin:2em}}table{{border-collapse:collapse;margin:1em 0}}\
-             td,th{{border:1px solid #ccc;padding:4px 8px;text-align:left}}.fail{{color:#b00}}</style></head>\n\
-             <body><h1>Campaign {id}: {verdict}</h1>\n<p>{runs} of {total} runs (share {k}/{n}).</p>\n{body}</body></html>\n",
-            id = self.plan_id,
-            runs = self.runs.len(),
-            total = self.total_runs,
-            k = self.partition.index,
-            n = self.partition.count,
-        )
+        let title = format!("campaign {}", self.plan_id);
+        let body = maud::html! {
+            h1 { "Campaign " (self.plan_id) ": " (verdict) }
+            p { (format!("{} of {} runs (share {}/{}).", self.runs.len(), self.total_runs, self.partition.index, self.partition.count)) }
+            @for block in &blocks {
+                @match block {
+                    Block::Table(rows) => table {
+                        @for (i, row) in rows.iter().enumerate() {
+                            tr { @for cell in row { @if i == 0 { th { (cell) } } @else { td { (cell) } } } }
+                        }
+                    },
+                    Block::Paragraph(line) => @if line.starts_with("FAIL") { p.fail { (line) } } @else { p { (line) } },
+                }
+            }
+        };
+        crate::report_html::page(&title, body)
     }
 }
 
@@ -444,10 +443,17 @@ mod tests {
         let mut whole = summary(Partition::WHOLE, &[0, 1, 2]);
         whole.runs[1].passed = false;
         whole.runs[1].failures.push("max_rmse_y_m: 0.02 (limit 0.01) FAIL".into());
+        // A fault kind adds the table by kind after the table by file.
+        whole.runs[0].faults.push("frame_loss".into());
         let page = whole.html();
         assert!(page.contains("<h1>Campaign p: FAIL (1 runs)</h1>"), "{page}");
         assert!(page.contains("<td>a.toml</td><td>shifted</td><td>3</td><td>1</td>"), "{page}");
         assert!(page.contains("<p class=\"fail\">FAIL #1 s1 (shifted)"), "{page}");
+        // One HTML table per Markdown table, each headed by its own header row.
+        let tables = whole.table().lines().filter(|line| line.starts_with("|-") || line.starts_with("| -")).count();
+        assert!(tables >= 2, "{}", whole.table());
+        assert_eq!(page.matches("<table>").count(), tables, "{page}");
+        assert_eq!(page.matches("<table><tr><th>").count(), tables, "{page}");
     }
 
     #[test]

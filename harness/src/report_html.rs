@@ -2,7 +2,6 @@
 //! drawn from the run's MCAP file, the metrics table and each assertion's verdict. The page is
 //! one self-contained file (inline SVG and CSS, no script, no CDN) that opens offline.
 
-use std::fmt::Write as _;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -12,6 +11,7 @@ use cmor_recorder::topics::{
     TrackingErrorMessage, WheelsMessage,
 };
 use cmor_recorder::{Recording, read_recording};
+use maud::{DOCTYPE, Markup, PreEscaped, html};
 use plotters::prelude::*;
 
 use crate::recording::MCAP_FILE;
@@ -243,55 +243,37 @@ fn histogram_plot(title: &str, x_label: &str, values: &[f64]) -> Result<String, 
     Ok(svg)
 }
 
-fn escape(text: &str) -> String {
-    text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
-}
-
-const STYLE: &str = "body{font-family:sans-serif;margin:24px;max-width:1600px;color:#222}\
+pub(crate) const STYLE: &str = "body{font-family:sans-serif;margin:24px;max-width:1600px;color:#222}\
 h1{font-size:22px}h2{font-size:18px;margin-top:28px}\
 table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}\
 th{background:#f3f3f3}.pass{color:#1a7f37;font-weight:bold}.fail{color:#c62828;font-weight:bold}\
 .plots{display:flex;flex-wrap:wrap;gap:12px}.plot{border:1px solid #ddd}.warn{background:#fff3cd;padding:8px}";
 
-fn page(title: &str, body: &str) -> String {
-    format!(
-        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{}</title><style>{STYLE}</style></head>\n<body>\n{body}</body></html>\n",
-        escape(title)
-    )
+/// A whole page: every text put into it is escaped by the template; only the style sheet and
+/// the plots' SVG (plotters' output) go in as they are.
+pub(crate) fn page(title: &str, body: Markup) -> String {
+    html! {
+        (DOCTYPE)
+        html lang="en" {
+            head { meta charset="utf-8"; title { (title) } style { (PreEscaped(STYLE)) } }
+            body { (body) }
+        }
+    }
+    .into_string()
 }
 
-fn figure(svg: &str, id: &str) -> String {
-    format!("<figure class=\"plot\" id=\"{id}\">{svg}</figure>\n")
+fn figure(svg: &str, id: &str) -> Markup {
+    html! { figure.plot id=(id) { (PreEscaped(svg)) } }
+}
+
+/// `pass` / `fail` as a table cell's class, and the word shown.
+fn verdict_cell(passed: bool) -> (&'static str, &'static str) {
+    if passed { ("pass", "PASS") } else { ("fail", "FAIL") }
 }
 
 /// The metrics and verdicts of result.json as HTML tables.
-fn result_tables(result: &serde_json::Value) -> String {
-    let mut html = String::new();
-    let verdict_rows: Vec<String> = result["verdicts"]
-        .as_array()
-        .map(|verdicts| {
-            verdicts
-                .iter()
-                .map(|v| {
-                    let passed = v["passed"].as_bool().unwrap_or(false);
-                    format!(
-                        "<tr><td>{}</td><td>{}</td><td>{}</td><td class=\"{}\">{}</td></tr>",
-                        escape(v["name"].as_str().unwrap_or("?")),
-                        v["value"].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}")),
-                        v["limit"].as_f64().map_or_else(|| "–".into(), |x| format!("{x}")),
-                        if passed { "pass" } else { "fail" },
-                        if passed { "pass" } else { "FAIL" },
-                    )
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    let _ = write!(
-        html,
-        "<h2>Assertions</h2>\n<table id=\"verdicts\"><tr><th>assertion</th><th>measured</th><th>limit</th><th>verdict</th></tr>{}</table>\n",
-        verdict_rows.join("")
-    );
-    let mut metric_rows = String::new();
+fn result_tables(result: &serde_json::Value) -> Markup {
+    let verdicts = result["verdicts"].as_array().map(Vec::as_slice).unwrap_or_default();
     let mut flat: Vec<(String, &serde_json::Value)> = Vec::new();
     if let Some(metrics) = result["metrics"].as_object() {
         for (name, value) in metrics {
@@ -301,24 +283,33 @@ fn result_tables(result: &serde_json::Value) -> String {
             }
         }
     }
-    {
-        for (name, value) in flat {
-            let shown = match value {
-                serde_json::Value::Number(n) => n.as_f64().map_or_else(
-                    || n.to_string(),
-                    |x| if x.fract() == 0.0 { format!("{x}") } else { format!("{x:.6}") },
-                ),
-                serde_json::Value::Null => "–".into(),
-                other => other.to_string().trim_matches('"').to_string(),
-            };
-            let _ = write!(metric_rows, "<tr><td>{}</td><td>{}</td></tr>", escape(&name), escape(&shown));
+    let shown = |value: &serde_json::Value| match value {
+        serde_json::Value::Number(n) => n
+            .as_f64()
+            .map_or_else(|| n.to_string(), |x| if x.fract() == 0.0 { format!("{x}") } else { format!("{x:.6}") }),
+        serde_json::Value::Null => "–".into(),
+        other => other.to_string().trim_matches('"').to_string(),
+    };
+    html! {
+        h2 { "Assertions" }
+        table id="verdicts" {
+            tr { th { "assertion" } th { "measured" } th { "limit" } th { "verdict" } }
+            @for v in verdicts {
+                @let passed = v["passed"].as_bool().unwrap_or(false);
+                tr {
+                    td { (v["name"].as_str().unwrap_or("?")) }
+                    td { (v["value"].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}"))) }
+                    td { (v["limit"].as_f64().map_or_else(|| "–".into(), |x| format!("{x}"))) }
+                    td class=(verdict_cell(passed).0) { (if passed { "pass" } else { "FAIL" }) }
+                }
+            }
+        }
+        h2 { "Metrics" }
+        table id="metrics" {
+            tr { th { "metric" } th { "value" } }
+            @for (name, value) in &flat { tr { td { (name) } td { (shown(value)) } } }
         }
     }
-    let _ = write!(
-        html,
-        "<h2>Metrics</h2>\n<table id=\"metrics\"><tr><th>metric</th><th>value</th></tr>{metric_rows}</table>\n"
-    );
-    html
 }
 
 fn read_result(dir: &Path) -> Result<serde_json::Value, ReportError> {
@@ -376,105 +367,105 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         None => format!("{name} — law {}", entry("law")),
     };
     let signals = RunSignals::read(&recording, title.clone())?;
-    let mut body = format!("<h1>{}</h1>\n", escape(&title));
     let recorded_until_s = recording
         .messages
         .values()
         .filter_map(|messages| messages.last())
         .map(|(at, _)| at.as_secs_f64())
         .fold(0.0, f64::max);
-    match &result {
+    let headline = match &result {
         Some(result) => {
-            let passed = result["passed"].as_bool().unwrap_or(false);
-            let _ = writeln!(
-                body,
-                "<p>Verdict: <span class=\"{}\" id=\"verdict\">{}</span> · seed {} · control period {} s · simulated {:.3} s of {} s</p>",
-                if passed { "pass" } else { "fail" },
-                if passed { "PASS" } else { "FAIL" },
-                result["seed"],
-                result["control_period_s"],
-                result["simulated_s"].as_f64().unwrap_or(0.0),
-                result["duration_s"],
-            );
+            let (class, word) = verdict_cell(result["passed"].as_bool().unwrap_or(false));
+            html! {
+                p {
+                    "Verdict: " span class=(class) id="verdict" { (word) }
+                    (format!(
+                        " · seed {} · control period {} s · simulated {:.3} s of {} s",
+                        result["seed"],
+                        result["control_period_s"],
+                        result["simulated_s"].as_f64().unwrap_or(0.0),
+                        result["duration_s"],
+                    ))
+                }
+            }
         }
-        None => {
-            let _ = writeln!(
-                body,
-                "<p class=\"warn\" id=\"cut-short\">Cut short at t = {recorded_until_s:.3} s of {} s: the run left no \
-                 result (it was killed); no verdict. What follows is what its recording holds.</p>\n\
-                 <p>Verdict: <span class=\"fail\" id=\"verdict\">NONE</span> · seed {} · control period {} s</p>",
-                entry("duration_s"),
-                entry("seed"),
-                entry("control_period_s"),
-            );
-        }
-    }
+        None => html! {
+            p.warn id="cut-short" {
+                (format!(
+                    "Cut short at t = {recorded_until_s:.3} s of {} s: the run left no result (it was killed); \
+                     no verdict. What follows is what its recording holds.",
+                    entry("duration_s")
+                ))
+            }
+            p {
+                "Verdict: " span.fail id="verdict" { "NONE" }
+                (format!(" · seed {} · control period {} s", entry("seed"), entry("control_period_s")))
+            }
+        },
+    };
     let result = result.unwrap_or(serde_json::Value::Null);
-    if let Ok(bus) = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone())
-        && bus.bitrate_bps > 0
-    {
-        let period_s = result["control_period_s"].as_f64().unwrap_or(f64::NAN);
-        let class = if bus.overrun_cycles > 0 { " class=\"warn\"" } else { "" };
-        let _ = writeln!(body, "<p id=\"bus\"{class}>{}</p>", escape(&crate::report::bus_line(&bus, period_s)));
-    }
-    if let Some(reason) = &signals.truncated {
-        let _ = writeln!(body, "<p class=\"warn\">The recording is incomplete: {}</p>", escape(reason));
-    }
-    for damage in &recording.damage {
-        let _ =
-            writeln!(body, "<p class=\"warn\">The recording is damaged {}: skipped</p>", escape(&damage.to_string()));
-    }
-    body += "<div class=\"plots\">\n";
-    body += &figure(
-        &line_plot(
-            "Trajectory in the plane",
-            "x (m)",
-            "y (m)",
-            &[
-                ("reference".into(), &signals.reference),
-                ("true".into(), &signals.truth),
-                ("estimate".into(), &signals.estimate),
-            ],
-            true,
-        )?,
-        "plot-trajectory",
-    );
-    body += &figure(
-        &line_plot(
-            "Position error (true vs reference)",
-            "t (s)",
-            "error (mm)",
-            &[("|position error|".into(), &signals.position_error_mm)],
-            false,
-        )?,
-        "plot-position-error",
-    );
-    body += &figure(
-        &line_plot(
-            "Heading error (true vs reference)",
-            "t (s)",
-            "error (rad)",
-            &[("heading error".into(), &signals.heading_error_rad)],
-            false,
-        )?,
-        "plot-heading-error",
-    );
-    body += &figure(
-        &line_plot(
-            "Slip parameter",
-            "t (s)",
-            "p",
-            &[("estimate p̂".into(), &signals.p_hat), ("true p".into(), &signals.p_true)],
-            false,
-        )?,
-        "plot-slip",
-    );
+    let bus = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone())
+        .ok()
+        .filter(|bus| bus.bitrate_bps > 0)
+        .map(|bus| {
+            let period_s = result["control_period_s"].as_f64().unwrap_or(f64::NAN);
+            (bus.overrun_cycles > 0, crate::report::bus_line(&bus, period_s))
+        });
+    let mut figures = vec![
+        figure(
+            &line_plot(
+                "Trajectory in the plane",
+                "x (m)",
+                "y (m)",
+                &[
+                    ("reference".into(), &signals.reference),
+                    ("true".into(), &signals.truth),
+                    ("estimate".into(), &signals.estimate),
+                ],
+                true,
+            )?,
+            "plot-trajectory",
+        ),
+        figure(
+            &line_plot(
+                "Position error (true vs reference)",
+                "t (s)",
+                "error (mm)",
+                &[("|position error|".into(), &signals.position_error_mm)],
+                false,
+            )?,
+            "plot-position-error",
+        ),
+        figure(
+            &line_plot(
+                "Heading error (true vs reference)",
+                "t (s)",
+                "error (rad)",
+                &[("heading error".into(), &signals.heading_error_rad)],
+                false,
+            )?,
+            "plot-heading-error",
+        ),
+        figure(
+            &line_plot(
+                "Slip parameter",
+                "t (s)",
+                "p",
+                &[("estimate p̂".into(), &signals.p_hat), ("true p".into(), &signals.p_true)],
+                false,
+            )?,
+            "plot-slip",
+        ),
+    ];
     let wheels = wheel_series(&signals);
-    body += &figure(&line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&wheels), false)?, "plot-wheels");
+    figures.push(figure(&line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&wheels), false)?, "plot-wheels"));
     let adhesion = adhesion_series(&signals);
-    body += &figure(&line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&adhesion), false)?, "plot-adhesion");
+    figures.push(figure(
+        &line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&adhesion), false)?,
+        "plot-adhesion",
+    ));
     if !signals.holding_margin.is_empty() {
-        body += &figure(
+        figures.push(figure(
             &line_plot(
                 "Holding margin (1 − friction needed / available; < 0 slides)",
                 "t (s)",
@@ -483,24 +474,34 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
                 false,
             )?,
             "plot-margin",
-        );
+        ));
     }
-    body += &figure(
+    figures.push(figure(
         &histogram_plot("Cycle compute time", "µs per cycle (wall clock)", &signals.compute_us)?,
         "plot-timing",
-    );
-    body += "</div>\n";
-    body += &result_tables(&result);
-    let _ = writeln!(
-        body,
-        "<p>Recording: <code>{}</code> ({} messages on {} topics). Scenario <code>{}</code>.</p>",
-        MCAP_FILE,
-        recording.messages.values().map(Vec::len).sum::<usize>(),
-        recording.messages.len(),
-        escape(result["source"].as_str().unwrap_or("?")),
-    );
+    ));
+    let body = html! {
+        h1 { (title) }
+        (headline)
+        @if let Some((overrun, line)) = &bus {
+            @if *overrun { p.warn id="bus" { (line) } } @else { p id="bus" { (line) } }
+        }
+        @if let Some(reason) = &signals.truncated { p.warn { "The recording is incomplete: " (reason) } }
+        @for damage in &recording.damage { p.warn { "The recording is damaged " (damage.to_string()) ": skipped" } }
+        div.plots { @for plot in &figures { (plot) } }
+        (result_tables(&result))
+        p {
+            "Recording: " code { (MCAP_FILE) }
+            (format!(
+                " ({} messages on {} topics). Scenario ",
+                recording.messages.values().map(Vec::len).sum::<usize>(),
+                recording.messages.len()
+            ))
+            code { (result["source"].as_str().unwrap_or("?")) } "."
+        }
+    };
     let path = dir.join(REPORT_FILE);
-    crate::files::write_whole(&path, page(&title, &body))
+    crate::files::write_whole(&path, page(&title, body))
         .map_err(|source| ReportError::Write { path: path.clone(), source })?;
     Ok(path)
 }
@@ -517,30 +518,26 @@ pub fn write_comparison(run_dirs: &[PathBuf], page_path: &Path) -> Result<(), Re
     }
     let scenario = results.first().and_then(|r| r["scenario"].as_str()).unwrap_or("comparison").to_string();
     let title = format!("{scenario} — {}", runs.iter().map(|r| r.label.as_str()).collect::<Vec<_>>().join(" vs "));
-    let mut body = format!("<h1>{}</h1>\n<div class=\"plots\">\n", escape(&title));
+    let mut figures = Vec::new();
     let mut trajectory: Vec<(String, &[(f64, f64)])> = Vec::new();
     if let Some(first) = runs.first() {
         trajectory.push(("reference".into(), &first.reference));
     }
     trajectory.extend(runs.iter().map(|r| (r.label.clone(), r.truth.as_slice())));
-    body += &figure(&line_plot("Trajectory in the plane", "x (m)", "y (m)", &trajectory, true)?, "plot-trajectory");
+    figures
+        .push(figure(&line_plot("Trajectory in the plane", "x (m)", "y (m)", &trajectory, true)?, "plot-trajectory"));
     let errors: Vec<(String, &[(f64, f64)])> =
         runs.iter().map(|r| (r.label.clone(), r.position_error_mm.as_slice())).collect();
-    body += &figure(&line_plot("Position error", "t (s)", "error (mm)", &errors, false)?, "plot-position-error");
+    figures.push(figure(&line_plot("Position error", "t (s)", "error (mm)", &errors, false)?, "plot-position-error"));
     let heading: Vec<(String, &[(f64, f64)])> =
         runs.iter().map(|r| (r.label.clone(), r.heading_error_rad.as_slice())).collect();
-    body += &figure(&line_plot("Heading error", "t (s)", "error (rad)", &heading, false)?, "plot-heading-error");
+    figures.push(figure(&line_plot("Heading error", "t (s)", "error (rad)", &heading, false)?, "plot-heading-error"));
     let mut slip: Vec<(String, &[(f64, f64)])> =
         runs.iter().map(|r| (format!("{} p̂", r.label), r.p_hat.as_slice())).collect();
     if let Some(first) = runs.first() {
         slip.push(("true p".into(), &first.p_true));
     }
-    body += &figure(&line_plot("Slip parameter", "t (s)", "p", &slip, false)?, "plot-slip");
-    body += "</div>\n<h2>Side by side</h2>\n<table id=\"metrics\"><tr><th>metric</th>";
-    for run in &runs {
-        let _ = write!(body, "<th>{}</th>", escape(&run.label));
-    }
-    body += "</tr>";
+    figures.push(figure(&line_plot("Slip parameter", "t (s)", "p", &slip, false)?, "plot-slip"));
     let rows = [
         "rmse_x_m",
         "rmse_y_m",
@@ -551,28 +548,29 @@ pub fn write_comparison(run_dirs: &[PathBuf], page_path: &Path) -> Result<(), Re
         "guard_fraction",
         "peak_wheel_command_rad_s",
     ];
-    for row in rows {
-        let _ = write!(body, "<tr><td>{row}</td>");
-        for result in &results {
-            let _ = write!(
-                body,
-                "<td>{}</td>",
-                result["metrics"][row].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}"))
-            );
+    let body = html! {
+        h1 { (title) }
+        div.plots { @for plot in &figures { (plot) } }
+        h2 { "Side by side" }
+        table id="metrics" {
+            tr { th { "metric" } @for run in &runs { th { (run.label) } } }
+            @for row in rows {
+                tr {
+                    td { (row) }
+                    @for result in &results {
+                        td { (result["metrics"][row].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}"))) }
+                    }
+                }
+            }
+            tr {
+                td { "verdict" }
+                @for result in &results {
+                    @let (class, word) = verdict_cell(result["passed"].as_bool().unwrap_or(false));
+                    td class=(class) { (word) }
+                }
+            }
         }
-        body += "</tr>";
-    }
-    body += "<tr><td>verdict</td>";
-    for result in &results {
-        let passed = result["passed"].as_bool().unwrap_or(false);
-        let _ = write!(
-            body,
-            "<td class=\"{}\">{}</td>",
-            if passed { "pass" } else { "fail" },
-            if passed { "PASS" } else { "FAIL" }
-        );
-    }
-    body += "</tr></table>\n";
-    crate::files::write_whole(page_path, page(&title, &body))
+    };
+    crate::files::write_whole(page_path, page(&title, body))
         .map_err(|source| ReportError::Write { path: page_path.to_path_buf(), source })
 }
