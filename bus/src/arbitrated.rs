@@ -33,6 +33,7 @@ struct Queued {
 /// What the arbitrated bus did over a run.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct ArbitrationMetrics {
+    /// Frames whose last bit crossed the bus.
     pub frames_carried: u64,
     /// Frames lost to a full transmit queue.
     pub frames_dropped: u64,
@@ -62,6 +63,7 @@ pub struct ArbitratedBus {
 }
 
 impl ArbitratedBus {
+    /// An idle bus at `bitrate_bps` whose nodes' transmit queues hold `queue_limit` frames each.
     pub fn new(bitrate_bps: u32, queue_limit: u32) -> Self {
         Self {
             timing: BitTiming { bitrate_bps },
@@ -148,6 +150,7 @@ impl ArbitratedBus {
         Some(Carried { frame: frame.frame, source: frame.source, at: self.bus_free_at })
     }
 
+    /// What the bus did so far.
     pub fn metrics(&self) -> ArbitrationMetrics {
         ArbitrationMetrics { max_latency_us: self.max_latency.as_secs_f64() * 1e6, ..self.metrics }
     }

@@ -36,18 +36,23 @@ pub fn arbitration_key(id: CanId) -> u32 {
 /// A bus of a given bitrate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BitTiming {
+    /// Bits per second (CANopen: 10 kbit/s – 1 Mbit/s).
     pub bitrate_bps: u32,
 }
 
 /// One frame's passage: when it was queued and when its last bit (and intermission) ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Passage {
+    /// The frame that crossed.
     pub frame: Frame,
+    /// When it was queued for the bus.
     pub queued_at: Duration,
+    /// When its last bit and the intermission after it ended.
     pub done_at: Duration,
 }
 
 impl BitTiming {
+    /// How long `frame` occupies the bus, worst-case bit stuffing and the intermission included.
     #[inline]
     pub fn frame_time(&self, frame: &Frame) -> Duration {
         let bits = u64::from(worst_case_bits(frame));

@@ -25,13 +25,17 @@ const BUS_FAULT_STREAM: u64 = 0x100;
 /// the end of the run).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BusFault {
+    /// From when, in seconds of run time.
     pub start_s: f64,
+    /// Until when; `None`: to the end of the run.
     pub end_s: Option<f64>,
+    /// What it does.
     pub kind: BusFaultKind,
 }
 
-/// What a bus event does to the traffic.
+/// What a bus event does to the traffic. (Each variant's doc says what its fields are.)
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(missing_docs)]
 pub enum BusFaultKind {
     /// Each frame lost with this probability.
     FrameLoss { rate: f64 },
@@ -63,11 +67,17 @@ impl BusFault {
 /// What the faults did to the traffic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct BusFaultCounts {
+    /// Frames dropped: by loss, or because their node was off the bus.
     pub lost: u64,
+    /// Frames corrupted (lost to the receivers' CRC check).
     pub corrupted: u64,
+    /// Frames sent a second time.
     pub duplicated: u64,
+    /// Frames held back by a delay.
     pub delayed: u64,
+    /// Frames held back behind the next one.
     pub reordered: u64,
+    /// Frames of a babbling node.
     pub babbled: u64,
     /// Frames of `foreign_frames` and `random_frames` events put on the bus.
     #[serde(default)]
@@ -101,6 +111,7 @@ pub struct BusFaults<O = ()> {
     held: Option<(Frame, O)>,
     /// Per event: whether a once-only `foreign_frames` event has sent its frame.
     sent: Vec<bool>,
+    /// What the faults did so far.
     pub counts: BusFaultCounts,
 }
 
@@ -272,6 +283,7 @@ impl<M: Medium> Faulted<M> {
         Self { inner, faults: BusFaults::new(faults, seed), passed: Vec::new() }
     }
 
+    /// The medium inside the fault layer.
     pub fn inner(&self) -> &M {
         &self.inner
     }

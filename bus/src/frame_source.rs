@@ -5,7 +5,9 @@
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, strum::IntoStaticStr, strum::EnumString, strum::VariantArray)]
 #[strum(serialize_all = "snake_case")]
 pub enum FrameSource {
+    /// The controller core or program.
     Controller,
+    /// The emulated hardware: drives, sensors, pose source.
     Emulator,
     /// A frame from outside both cores: a fault's, or a test's `cansend`.
     Injected,

@@ -24,6 +24,7 @@ pub struct InstantBus {
 }
 
 impl InstantBus {
+    /// An idle bus.
     pub fn new() -> Self {
         Self::default()
     }

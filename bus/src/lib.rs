@@ -11,6 +11,8 @@
 //! It knows frames, not what they mean: the CANopen codecs are `cmor-protocol`'s, and no
 //! runner, scenario or core lives here.
 
+#![warn(missing_docs)]
+
 mod arbitrated;
 pub mod bit_timing;
 mod bus_kind;

@@ -48,6 +48,7 @@ impl BusConfig {
         10
     }
 
+    /// Whether a real bus could run this: a CANopen bitrate, a transmit queue of at least one frame.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.tx_queue_frames == 0 {
             return Err(ConfigError::new("bus.tx_queue_frames", "must be ≥ 1"));
@@ -65,6 +66,7 @@ impl BusConfig {
 /// The run's bus figures.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct BusLoadMetrics {
+    /// The bitrate the figures are for.
     pub bitrate_bps: u32,
     /// Bus time the robot bus's frames need, over the time simulated.
     pub load_percent: f64,
@@ -83,6 +85,7 @@ pub struct BusLoadMetrics {
     pub max_control_rate_hz: f64,
     /// The tracking cycles' bus time: median and 99th percentile.
     pub cycle_bus_time_p50_us: f64,
+    /// (See `cycle_bus_time_p50_us`.)
     pub cycle_bus_time_p99_us: f64,
     /// What the bus did to the frames when lockstep ran it arbitrated (`[bus] arbitration`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -151,6 +154,7 @@ fn nanos(duration: Duration) -> u64 {
 }
 
 impl BusLoad {
+    /// Accounting for a bus as `config` describes it, at a control period of `period`.
     pub fn new(config: BusConfig, period: Duration) -> Self {
         let timing = BitTiming { bitrate_bps: config.bitrate_bps };
         let time_ns = |id: CanId, len: usize| {
@@ -256,6 +260,7 @@ impl BusLoad {
         self.last_tpdo_done_ns = None;
     }
 
+    /// The figures so far.
     pub fn metrics(&self) -> BusLoadMetrics {
         let seconds = |ns: u64| Duration::from_nanos(ns).as_secs_f64();
         let period_s = seconds(self.period_ns);
@@ -305,10 +310,12 @@ pub struct Accounted<M> {
 }
 
 impl<M: Medium> Accounted<M> {
+    /// `inner`, accounted for as a bus as `config` describes it at a control period of `period`.
     pub fn new(inner: M, config: BusConfig, period: Duration) -> Self {
         Self { inner, load: BusLoad::new(config, period) }
     }
 
+    /// The medium accounted for.
     pub fn inner(&self) -> &M {
         &self.inner
     }

@@ -11,8 +11,11 @@ use crate::FrameSource;
 /// A frame that has crossed a medium: every node but its sender hears it, at `at`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Carried {
+    /// The frame, as it was sent.
     pub frame: Frame,
+    /// Who sent it: every other node hears it.
     pub source: FrameSource,
+    /// When it has crossed (its last bit, on the arbitrated bus).
     pub at: Duration,
 }
 

@@ -20,26 +20,45 @@ pub enum SocketCanError {
     #[error(
         "{interface}: this kernel has no CAN support (CONFIG_CAN is not set: no CAN socket can be created); {VM_HINT}"
     )]
-    NoCanInKernel { interface: String },
+    /// The kernel has no CAN sockets at all.
+    NoCanInKernel {
+        /// The interface asked for.
+        interface: String,
+    },
     #[error(
         "{interface}: no such network interface; create vcan0 and vcan1 with `sudo vcan-setup/create-vcan.sh`, or {VM_HINT}"
     )]
-    NoSuchInterface { interface: String },
+    /// The interface does not exist.
+    NoSuchInterface {
+        /// The interface asked for.
+        interface: String,
+    },
     #[error("{interface}: {operation}: {source}")]
-    Io { interface: String, operation: &'static str, source: io::Error },
+    /// An operation on the socket failed.
+    Io {
+        /// The socket's interface.
+        interface: String,
+        /// What was being done (`send`, `bind` …).
+        operation: &'static str,
+        /// The operating system's error.
+        source: io::Error,
+    },
 }
 
 /// What a read returned.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Received {
+    /// A data frame.
     Data(Frame),
     /// A remote frame: this project's protocol has none; reported so that callers can count it.
     Remote {
+        /// Its identifier.
         id: CanId,
     },
     /// An error frame (only after [`SocketCanPort::accept_error_frames`]): the error class
     /// bits of `linux/can/error.h`.
     Error {
+        /// The class bits.
         class: u32,
     },
 }
@@ -88,6 +107,7 @@ impl SocketCanPort {
         Ok(Self { interface: interface.to_string(), socket })
     }
 
+    /// The interface's name (`vcan0`).
     pub fn interface(&self) -> &str {
         &self.interface
     }
@@ -112,6 +132,7 @@ impl SocketCanPort {
         self.socket.set_recv_own_msgs(enabled).map_err(self.io("set receive own"))
     }
 
+    /// Write one frame; an error names the interface.
     pub fn send(&self, frame: &Frame) -> Result<(), SocketCanError> {
         let frame = to_socketcan(frame).ok_or_else(|| SocketCanError::Io {
             interface: self.interface.clone(),

@@ -9,8 +9,12 @@ use crate::{BusKind, FrameSource};
 /// A frame as it crossed a bus.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TappedFrame {
+    /// The bus it crossed.
     pub bus: BusKind,
+    /// Who sent it.
     pub source: FrameSource,
+    /// When, on the run's clock.
     pub at: Duration,
+    /// The frame.
     pub frame: Frame,
 }

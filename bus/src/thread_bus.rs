@@ -21,6 +21,7 @@ pub struct ThreadBus {
     ports: Inboxes,
 }
 
+/// One thread's attachment to a [`ThreadBus`].
 #[derive(Debug)]
 pub struct ThreadBusPort {
     bus: ThreadBus,
@@ -29,10 +30,12 @@ pub struct ThreadBusPort {
 }
 
 impl ThreadBus {
+    /// A bus with no ports yet; `name` names it in errors.
     pub fn new(name: &str) -> Self {
         Self { name: name.to_string(), ports: Arc::default() }
     }
 
+    /// A new port: it hears every frame the other ports send from now on.
     pub fn attach(&self) -> ThreadBusPort {
         let (sender, receiver) = mpsc::channel();
         let mut ports = self.ports.lock().unwrap_or_else(|poisoned| poisoned.into_inner());

@@ -6,11 +6,14 @@
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{key}: {reason}")]
 pub struct ConfigError {
+    /// The value's dotted key.
     pub key: String,
+    /// What is wrong with it.
     pub reason: String,
 }
 
 impl ConfigError {
+    /// The error `reason` about the value at `key`.
     pub fn new(key: impl Into<String>, reason: impl Into<String>) -> Self {
         Self { key: key.into(), reason: reason.into() }
     }

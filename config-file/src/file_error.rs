@@ -8,12 +8,17 @@ use serde::de::DeserializeOwned;
 use crate::ConfigError;
 use crate::text::TextFileError;
 
+/// Why a configuration file cannot be used (the variants' fields are what their messages say).
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum FileError {
+    /// Its text could not be read.
     #[error(transparent)]
     File(#[from] TextFileError),
+    /// Not TOML, or not this file's keys and types (serde's message, with its line and column).
     #[error("{}: {message}", path.display())]
     Syntax { path: PathBuf, message: String },
+    /// A value it may not have, at its line where known.
     #[error("{}:{}: {key}: {reason}", path.display(), line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
     Invalid { path: PathBuf, line: Option<usize>, key: String, reason: String },
 }

@@ -6,6 +6,8 @@
 //!
 //! It knows TOML text and keys, not what any configuration means.
 
+#![warn(missing_docs)]
+
 mod config_error;
 mod file_error;
 pub mod numeric_ranges;

@@ -34,9 +34,11 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{key}: {reason}")]
 pub struct RangeError {
+    /// The value's dotted key.
     pub key: String,
     /// 1-based line of the value in the text.
     pub line: usize,
+    /// What is wrong with it, and the range it must lie in.
     pub reason: String,
 }
 

@@ -8,14 +8,21 @@ use std::path::{Path, PathBuf};
 /// The largest configuration file read: scenarios are a few kilobytes.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
+/// Why a configuration file's text could not be read, with the file (the variants' fields are
+/// what their messages say).
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum TextFileError {
+    /// The operating system refused.
     #[error("{}: cannot read: {source}", path.display())]
     Read { path: PathBuf, source: std::io::Error },
+    /// A FIFO, a device, a directory: reading it could block or never end.
     #[error("{}: not a regular file ({kind})", path.display())]
     NotARegularFile { path: PathBuf, kind: &'static str },
+    /// Larger than such a file may be.
     #[error("{}: {bytes} bytes, more than the {limit} such a file may have", path.display())]
     TooLarge { path: PathBuf, bytes: u64, limit: u64 },
+    /// A byte that is not UTF-8, at its line and column.
     #[error("{}:{line}:{column}: not UTF-8 (byte 0x{byte:02X})", path.display())]
     NotUtf8 { path: PathBuf, line: usize, column: usize, byte: u8 },
 }

@@ -3,6 +3,8 @@
 //! with the slip estimate (plus a singularity-free default and a PID baseline).
 //!
 //! [`Controller`] is a sans-IO core: `tick(now)`, `handle(frame, now)`, `poll_transmit()`.
+//! It reads no clock and opens no socket (the `controller` program in `controller/cli` does),
+//! and knows nothing of scenarios, the emulator or the harness: it is what goes on the robot.
 
 pub mod config;
 pub mod config_file;

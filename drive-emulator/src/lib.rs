@@ -3,6 +3,9 @@
 //!
 //! [`Emulator`] is a sans-IO core: `tick(now)` advances the plant and the nodes' timers,
 //! `handle(bus, frame, now)` takes a received frame, `poll_transmit()` yields frames to send.
+//! It takes a typed configuration ([`EmulatorConfig`], or the `drive-emulator` program's
+//! [`EmulatorFile`]), not a scenario, and knows nothing of the controller's internals or the
+//! harness; the program that runs it on SocketCAN is `drive-emulator/cli`.
 
 pub mod drive;
 mod emulator;

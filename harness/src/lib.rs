@@ -1,5 +1,8 @@
-//! The CMo-R hardware-in-the-loop harness: scenario files, the lockstep runner, metrics,
-//! assertions and the tables that report them.
+//! The CMo-R hardware-in-the-loop harness: the runners (lockstep, real time in one process,
+//! the two programs over SocketCAN), what they measure ([`metrics`]) and judge ([`verdict`]),
+//! recordings, reports, replays and campaigns. It is the top of the stack: the scenario format
+//! is `cmor-scenario`'s, the media `cmor-bus`'s, the cores the controller's and the emulator's;
+//! nothing below it imports it.
 
 pub mod campaign;
 pub mod files;

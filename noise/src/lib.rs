@@ -4,6 +4,8 @@
 //! every platform and for every future version of every dependency: same scenario, same seed,
 //! same bytes. It is not a cryptographic generator, nor a general random-number library.
 
+#![warn(missing_docs)]
+
 /// SplitMix64 (Steele, Lea, Flood 2014): small, fast, and good enough for sensor noise.
 #[derive(Debug, Clone)]
 pub struct NoiseSource {
@@ -20,6 +22,7 @@ impl NoiseSource {
         source
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
         let mut z = self.state;

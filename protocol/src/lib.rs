@@ -7,6 +7,9 @@
 //! - [`cia402`]: the drive state machine, controlword and statusword.
 //! - [`robot`]: this robot's nodes, object dictionary and PDO map.
 //! - [`test_bus`]: the harness ↔ emulator bus (ground truth, plant commands).
+//!
+//! It is the one source for the wire, and only that: how frames cross is `cmor-bus`'s, what a
+//! node does with them the cores'.
 
 pub mod cia301;
 pub mod cia402;

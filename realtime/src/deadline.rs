@@ -17,6 +17,7 @@ fn to_duration(spec: TimeSpec) -> Duration {
 }
 
 impl AbsoluteClock {
+    /// A clock whose zero is now.
     pub fn start() -> Self {
         Self { start: clock_gettime(ClockId::CLOCK_MONOTONIC).unwrap_or_else(|_| TimeSpec::new(0, 0)) }
     }

@@ -26,21 +26,27 @@ const READER_POLL: Duration = Duration::from_millis(20);
 /// What a real-time driver needs of a core; the controller and the emulator implement it in
 /// their binaries. `bus` indexes the ports the driver was given.
 pub trait PeriodicCore {
+    /// The period's tick at `now` (run time).
     fn tick(&mut self, now: Duration);
+    /// A frame received on the port `bus` at `now`.
     fn handle(&mut self, bus: usize, frame: &Frame, now: Duration);
+    /// The next frame to send, and the port to send it on.
     fn poll_transmit(&mut self) -> Option<(usize, Frame)>;
 }
 
 /// One bus the core is on.
 #[derive(Debug, Clone)]
 pub struct BusPort {
+    /// The bus, shared by the driver's thread and the port's reader thread.
     pub port: Arc<dyn FrameTransport>,
 }
 
 /// A frame as a reader thread received it.
 #[derive(Debug, Clone, Copy)]
 pub struct Incoming {
+    /// The port it came in on.
     pub bus: usize,
+    /// The frame.
     pub frame: Frame,
 }
 

@@ -3,7 +3,10 @@
 //! hundreds of µs), frames handled as they arrive, and the cycle's timing measured.
 //!
 //! The cores do not change between lockstep and real time: a [`PeriodicCore`] is what both
-//! runners drive.
+//! runners drive. It keeps deadlines, drivers and timing figures; the media are `cmor-bus`'s,
+//! and the programs' command-line options and log set-up are behind the `cli` feature.
+
+#![warn(missing_docs)]
 
 pub mod deadline;
 pub mod driver;

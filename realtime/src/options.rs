@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use crate::deadline::apply_thread_options;
 
+/// How long a program runs, and where and how its core thread is scheduled.
 #[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct RealTimeOptions {
     /// Stop after this long (default: run until SIGINT/SIGTERM).

@@ -8,6 +8,8 @@ use std::time::Duration;
 /// Rejections logged in full per second.
 const LOGGED_PER_SECOND: u32 = 5;
 
+/// Frames a core could not use, logged in full a few times a second and counted the rest of
+/// the time, so that a flood of bad frames cannot flood the log.
 #[derive(Debug, Default)]
 pub struct RejectionLog {
     window_start: Option<Duration>,

@@ -24,18 +24,21 @@ impl Default for Histogram {
 }
 
 impl Histogram {
+    /// An empty histogram.
     pub fn new() -> Self {
         let counts = hdrhistogram::Histogram::new_with_bounds(1, LONGEST_NS, SIGNIFICANT_DIGITS)
             .expect("constant bounds: 1 ns to an hour, 3 digits");
         Self { counts, max: Duration::ZERO }
     }
 
+    /// Count one duration.
     pub fn add(&mut self, value: Duration) {
         let ns = u64::try_from(value.as_nanos()).unwrap_or(u64::MAX);
         self.counts.saturating_record(ns.max(1));
         self.max = self.max.max(value);
     }
 
+    /// How many were counted.
     pub fn count(&self) -> u64 {
         self.counts.len()
     }
@@ -56,15 +59,22 @@ impl Histogram {
 /// p50, p99, p99.9 and max of one quantity, in µs.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Percentiles {
+    /// Median.
     pub p50_us: f64,
+    /// 99th percentile.
     pub p99_us: f64,
+    /// 99.9th percentile.
     pub p999_us: f64,
+    /// Largest.
     pub max_us: f64,
 }
 
+/// A core's timing over a real-time run.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TimingFigures {
+    /// The period it ran at.
     pub period_us: f64,
+    /// Ticks run.
     pub cycles: u64,
     /// Tick start minus its deadline.
     pub start_jitter: Percentiles,
@@ -72,10 +82,13 @@ pub struct TimingFigures {
     pub compute: Percentiles,
     /// Cycles that began a whole period or more late (their deadline was skipped).
     pub deadline_misses: u64,
+    /// Frames the core sent, per second of run time.
     pub frames_sent_per_s: f64,
+    /// Frames the core received, per second of run time.
     pub frames_received_per_s: f64,
 }
 
+/// Gathers a core's [`TimingFigures`] as it runs.
 #[derive(Debug, Clone)]
 pub struct TimingRecorder {
     period: Duration,
@@ -87,6 +100,7 @@ pub struct TimingRecorder {
 }
 
 impl TimingRecorder {
+    /// Nothing recorded yet, for a core ticking every `period`.
     pub fn new(period: Duration) -> Self {
         Self {
             period,
@@ -98,6 +112,7 @@ impl TimingRecorder {
         }
     }
 
+    /// One cycle: how late its tick began, and how long the tick and its frames took.
     pub fn cycle(&mut self, lateness: Duration, compute: Duration) {
         self.jitter.add(lateness);
         self.compute.add(compute);
@@ -106,14 +121,17 @@ impl TimingRecorder {
         }
     }
 
+    /// One frame sent.
     pub fn sent(&mut self) {
         self.frames_sent += 1;
     }
 
+    /// One frame received.
     pub fn received(&mut self) {
         self.frames_received += 1;
     }
 
+    /// The figures so far, over `elapsed` of run time.
     pub fn figures(&self, elapsed: Duration) -> TimingFigures {
         let percentiles = Histogram::percentiles;
         let per_s = |n: u64| if elapsed > Duration::ZERO { n as f64 / elapsed.as_secs_f64() } else { 0.0 };

@@ -2,7 +2,8 @@
 //! `mcap` readers) and candump-format logs (can-utils, cantools, SavvyCAN).
 //!
 //! The message types in [`topics`] are the recording's wire format: the harness fills them,
-//! the report and replay read them back.
+//! the report and replay read them back. It writes and reads files; it does not run, measure
+//! or judge anything.
 
 pub mod candump;
 mod digits;

@@ -5,20 +5,31 @@ use serde::{Deserialize, Serialize};
 
 use cmor_config_file::ConfigError;
 
+/// `[assert]`: each limit given is a verdict of its own; absent ones are not checked.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Assertions {
+    /// Root-mean-square error of the true x against the reference's (world frame).
     pub max_rmse_x_m: Option<f64>,
+    /// Root-mean-square error of the true y against the reference's (world frame).
     pub max_rmse_y_m: Option<f64>,
+    /// Root-mean-square longitudinal error (eq. 11, robot frame).
     pub max_rmse_xe_m: Option<f64>,
+    /// Root-mean-square lateral error (eq. 11, robot frame).
     pub max_rmse_ye_m: Option<f64>,
+    /// Root-mean-square heading error.
     pub max_rmse_heading_rad: Option<f64>,
+    /// Largest distance of the true position from the reference's.
     pub max_position_error_m: Option<f64>,
+    /// Distance of the true position from the reference's at the end.
     pub max_final_position_error_m: Option<f64>,
+    /// |Heading error| at the end.
     pub max_final_heading_error_rad: Option<f64>,
     /// |p̂ − p| / p at the end of the run.
     pub max_final_slip_error: Option<f64>,
+    /// Cycles the paper law's guard near its singular set was active.
     pub max_guard_cycles: Option<u64>,
+    /// Largest |wheel set-point| sent to a drive.
     pub max_peak_wheel_command_rad_s: Option<f64>,
     /// Physical plant: the holding margin never fell below this.
     pub min_holding_margin: Option<f64>,
@@ -46,7 +57,9 @@ pub struct Assertions {
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
 pub enum ExpectedReaction {
+    /// A safe stop.
     SafeStop,
+    /// Degraded tracking (on odometry alone).
     Degraded,
     /// Neither degrade nor stop: the fault is within what the controller rides out.
     None,
@@ -60,6 +73,7 @@ impl ExpectedReaction {
 }
 
 impl Assertions {
+    /// Every limit a number the measure can be held to.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let limits = [
             ("max_rmse_x_m", self.max_rmse_x_m),

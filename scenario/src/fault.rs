@@ -65,7 +65,9 @@ impl From<FrameText> for String {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LoopProgram {
+    /// The `controller` program.
     Controller,
+    /// The `drive-emulator` program.
     DriveEmulator,
 }
 
@@ -240,6 +242,7 @@ impl Fault {
         self.into()
     }
 
+    /// When it starts, in seconds of run time.
     pub fn start_s(&self) -> f64 {
         self.window().0
     }

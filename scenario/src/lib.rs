@@ -6,6 +6,8 @@
 //! typed configurations of the parts below it — the controller's, the emulator's, the bus's —
 //! and knows nothing of the runners above it, which run and judge it.
 
+#![warn(missing_docs)]
+
 pub mod assertions;
 pub mod fault;
 mod plant_events;

@@ -28,34 +28,47 @@ use cmor_config_file::ConfigError;
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scenario {
+    /// Names the run and its folder.
     pub name: String,
+    /// What the scenario is for, for people.
     #[serde(default)]
     pub description: String,
+    /// Run time.
     pub duration_s: f64,
+    /// The control period = SYNC period.
     pub control_period_s: f64,
+    /// Seeds every noise stream of the run: same seed, same results.
     #[serde(default)]
     pub seed: u64,
     /// The controller's model of the robot; also the plant's geometry unless `plant_geometry`.
     #[serde(default)]
     pub robot: RobotModel,
+    /// What the controller may ask of the wheels.
     #[serde(default)]
     pub limits: RobotLimits,
+    /// The plant behind the drives: ideal, lagged or physical.
     #[serde(default)]
     pub plant: PlantModel,
     /// The plant's true geometry, where it differs from the controller's model.
     pub plant_geometry: Option<PlantGeometry>,
+    /// The kinematic plants' slip schedule (a physical plant's slip emerges).
     #[serde(default)]
     pub slip: SlipSchedule,
+    /// The pose source: rate, latency, noise, jumps.
     #[serde(default)]
     pub pose_sensor: PoseSensorConfig,
+    /// The magnet force sensors.
     #[serde(default)]
     pub force_sensor: ForceSensorConfig,
+    /// The reference the robot tracks.
     pub trajectory: TrajectoryConfig,
     /// The robot's true start relative to the reference's start, in the plane's frame.
     #[serde(default)]
     pub start_offset: StartOffset,
+    /// The law and its gains.
     #[serde(default)]
     pub controller: LawConfig,
+    /// Heartbeat and start-up timing of the CANopen network.
     #[serde(default)]
     pub network: NetworkConfig,
     /// The controller's safety supervisor (see `controller/src/supervisor.rs`).
@@ -67,8 +80,10 @@ pub struct Scenario {
     /// The fault timeline (`[[faults]]`; see [`crate::fault`]).
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// How the run is measured.
     #[serde(default)]
     pub metrics: MetricsConfig,
+    /// What the run must show.
     #[serde(default, rename = "assert")]
     pub assertions: Assertions,
     /// Dotted key → list of values; each combination is one run.
@@ -84,21 +99,28 @@ pub struct Scenario {
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct MonteCarlo {
+    /// Variations of each sweep combination.
     pub runs: u32,
     /// The scenario's seed when absent.
     pub seed_from: Option<u64>,
+    /// Dotted key → the range its value is drawn from.
     #[serde(default)]
     pub ranges: BTreeMap<String, [f64; 2]>,
 }
 
+/// Where the robot really starts against the reference's start.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct StartOffset {
+    /// Along the plane's x.
     pub x_m: f64,
+    /// Along the plane's y.
     pub y_m: f64,
+    /// Heading.
     pub heading_rad: f64,
 }
 
+/// `[metrics]`: how a run is measured.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MetricsConfig {
@@ -115,10 +137,12 @@ impl Default for MetricsConfig {
 }
 
 impl Scenario {
+    /// `control_period_s` as a duration.
     pub fn control_period(&self) -> Duration {
         Duration::from_secs_f64(self.control_period_s)
     }
 
+    /// The controller's configuration: what the robot would be given.
     pub fn controller_config(&self) -> ControllerConfig {
         ControllerConfig {
             model: self.robot,

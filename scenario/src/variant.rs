@@ -18,7 +18,9 @@ const MONTE_CARLO_STREAM: u64 = 0x4D43;
 pub struct ScenarioVariant {
     /// The scenario's name, with the sweep values when there are any.
     pub name: String,
+    /// The file it came from.
     pub source: PathBuf,
+    /// The scenario, with its sweep values and Monte-Carlo draws applied.
     pub scenario: Scenario,
 }
 
@@ -27,16 +29,24 @@ pub const MAX_VARIANTS: usize = 100_000;
 /// The longest scenario name: it names the run's folder.
 pub const MAX_NAME_CHARS: usize = 100;
 
+/// Why a scenario file cannot be run, with the file and, where known, line and key (the
+/// variants' fields are what their messages say).
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum ScenarioError {
+    /// Its text could not be read.
     #[error(transparent)]
     File(#[from] cmor_config_file::text::TextFileError),
+    /// Not TOML, or not a scenario's keys and types.
     #[error("{path}: {message}")]
     Parse { path: PathBuf, message: String },
+    /// A value it may not have.
     #[error("{path}:{}: {key}: {reason}", line.map_or_else(|| "?".to_string(), |l| l.to_string()))]
     Invalid { path: PathBuf, line: Option<usize>, key: String, reason: String },
+    /// A variant index beyond the expansion.
     #[error("{path}: variant {index} asked for, the file has {count}")]
     NoSuchVariant { path: PathBuf, index: usize, count: usize },
+    /// A signal arrived while its variants were expanded.
     #[error("{path}: interrupted while expanding its variants")]
     Interrupted { path: PathBuf },
 }
