@@ -78,6 +78,7 @@ pub struct CandumpLog {
 }
 
 impl CandumpLog {
+    /// A new log at `path` whose lines name the bus `interface`.
     pub fn create(path: &Path, interface: &str) -> Result<Self, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Io { path: path.to_path_buf(), source })?;
         Ok(Self {
@@ -88,6 +89,7 @@ impl CandumpLog {
         })
     }
 
+    /// One frame's line, at `time` since the run's start.
     pub fn write(&mut self, time: Duration, frame: &Frame) -> Result<(), RecordError> {
         self.line.clear();
         push_line(&mut self.line, time, &self.interface, frame);
@@ -95,6 +97,7 @@ impl CandumpLog {
         self.out.write_all(&self.line).map_err(|source| RecordError::Io { path: self.path.clone(), source })
     }
 
+    /// Write out what is buffered.
     pub fn flush(&mut self) -> Result<(), RecordError> {
         self.out.flush().map_err(|source| RecordError::Io { path: self.path.clone(), source })
     }

@@ -13,6 +13,7 @@ use crate::topics::{
 
 /// A message that appends its own JSON to a buffer.
 pub trait WriteJson {
+    /// Append this message's JSON to `out`.
     fn write_json(&self, out: &mut Vec<u8>);
 }
 

@@ -5,6 +5,8 @@
 //! the report and replay read them back. It writes and reads files; it does not run, measure
 //! or judge anything.
 
+#![warn(missing_docs)]
+
 pub mod candump;
 mod digits;
 mod error;

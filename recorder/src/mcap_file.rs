@@ -52,7 +52,9 @@ pub(crate) mod op {
 /// What a finished recording holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct RecordingSummary {
+    /// Messages written.
     pub messages: u64,
+    /// Bytes of the file.
     pub bytes: u64,
 }
 

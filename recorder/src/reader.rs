@@ -14,8 +14,11 @@ use crate::topics::Topic;
 /// A recording's metadata and messages, by topic name, in file order.
 #[derive(Debug, Clone)]
 pub struct Recording {
+    /// The file read.
     pub path: PathBuf,
+    /// What the run stored about itself.
     pub metadata: RecordingMetadata,
+    /// Each topic's messages: log time and JSON body, in file order.
     pub messages: BTreeMap<String, Vec<(Duration, Vec<u8>)>>,
     /// Why reading stopped before the end of a well-formed file (a writer that died), if it did.
     pub truncated: Option<String>,
@@ -26,9 +29,11 @@ pub struct Recording {
 /// A corrupt part of a recording, skipped: where it starts and what is wrong with it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Damage {
+    /// Where it starts in the file.
     pub offset: u64,
     /// The log time of the last message read before it: what the recording holds whole.
     pub after: Duration,
+    /// What is wrong with it.
     pub what: String,
 }
 
@@ -51,6 +56,7 @@ impl Recording {
         }
     }
 
+    /// How many messages `topic` has.
     pub fn count(&self, topic: Topic) -> usize {
         self.messages.get(topic.name()).map_or(0, Vec::len)
     }

@@ -15,24 +15,38 @@ use crate::json::Name;
 /// Every topic a run records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {
+    /// Every frame of the robot bus (`/can/robot`).
     RobotBus,
+    /// Every frame of the test bus (`/can/test`).
     TestBus,
+    /// The reference pose.
     ReferencePose,
+    /// The controller's estimated pose.
     EstimatedPose,
+    /// The true pose, from the test bus.
     TruePose,
+    /// Tracking errors, the law's and the true ones.
     TrackingError,
+    /// The slip estimate against the true slip.
     Slip,
+    /// Wheel commands and speeds.
     Wheels,
+    /// The drives' CiA 402 states.
     DriveStates,
+    /// The magnet groups' forces.
     Adhesion,
     /// The physical plant's truth about its hold on the plane; absent behind the kinematic plant.
     AdhesionMargin,
+    /// The controller's phase and supervisor state.
     ControllerState,
+    /// Each cycle's compute time and frames.
     Timing,
+    /// The run's log lines.
     Log,
 }
 
 impl Topic {
+    /// Every topic, in the order of the recording's channels.
     pub const ALL: [Topic; 14] = [
         Topic::RobotBus,
         Topic::TestBus,
@@ -50,6 +64,7 @@ impl Topic {
         Topic::Log,
     ];
 
+    /// The topic's name in the file (`/can/robot`).
     pub fn name(self) -> &'static str {
         match self {
             Topic::RobotBus => "/can/robot",
@@ -69,6 +84,7 @@ impl Topic {
         }
     }
 
+    /// The name of the topic's JSON schema.
     pub fn schema_name(self) -> &'static str {
         match self {
             Topic::RobotBus | Topic::TestBus => "cmor.CanFrame",
@@ -85,6 +101,7 @@ impl Topic {
         }
     }
 
+    /// The topic's JSON schema.
     pub fn schema(self) -> &'static str {
         match self {
             Topic::RobotBus | Topic::TestBus => include_str!("../schemas/cmor.CanFrame.json"),
@@ -103,6 +120,7 @@ impl Topic {
         }
     }
 
+    /// The topic's position in [`Topic::ALL`].
     pub fn index(self) -> usize {
         self as usize
     }
@@ -111,7 +129,9 @@ impl Topic {
 /// `builtin_interfaces/Time` as Foxglove's schemas write it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct Timestamp {
+    /// Whole seconds.
     pub sec: u64,
+    /// Nanoseconds within the second.
     pub nsec: u32,
 }
 
@@ -122,6 +142,7 @@ impl From<Duration> for Timestamp {
 }
 
 impl Timestamp {
+    /// As a duration since the run's start.
     pub fn as_duration(self) -> Duration {
         Duration::new(self.sec, self.nsec)
     }
@@ -132,11 +153,17 @@ impl Timestamp {
 pub struct CanFrameMessage {
     /// The side that sent it: `controller`, `emulator` or `injected`.
     pub source: String,
+    /// The identifier.
     pub id: u32,
+    /// A 29-bit identifier.
     pub is_extended: bool,
+    /// A remote frame.
     pub is_rtr: bool,
+    /// An error frame.
     pub is_error: bool,
+    /// The data length code.
     pub dlc: u8,
+    /// The data bytes.
     pub data: Vec<u8>,
 }
 
@@ -160,39 +187,54 @@ pub fn encode_can_frame(out: &mut Vec<u8>, source: &str, id: u32, is_extended: b
     out.extend_from_slice(text.as_bytes());
 }
 
+/// `foxglove.Vector3`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Vector3 {
+    /// x.
     #[serde(deserialize_with = "null_as_nan")]
     pub x: f64,
+    /// y.
     #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
+    /// z.
     #[serde(deserialize_with = "null_as_nan")]
     pub z: f64,
 }
 
+/// `foxglove.Quaternion`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Quaternion {
+    /// x.
     #[serde(deserialize_with = "null_as_nan")]
     pub x: f64,
+    /// y.
     #[serde(deserialize_with = "null_as_nan")]
     pub y: f64,
+    /// z.
     #[serde(deserialize_with = "null_as_nan")]
     pub z: f64,
+    /// w.
     #[serde(deserialize_with = "null_as_nan")]
     pub w: f64,
 }
 
+/// `foxglove.Pose`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Pose3 {
+    /// Position in the frame.
     pub position: Vector3,
+    /// Orientation in the frame.
     pub orientation: Quaternion,
 }
 
 /// `foxglove.PoseInFrame`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PoseInFrame {
+    /// When.
     pub timestamp: Timestamp,
+    /// The frame it is in ([`PLANE_FRAME`]).
     pub frame_id: Name,
+    /// The pose.
     pub pose: Pose3,
 }
 
@@ -220,29 +262,38 @@ impl PoseInFrame {
     }
 }
 
+/// The tracking errors of one cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackingErrorMessage {
+    /// When.
     pub timestamp: Timestamp,
     /// The error the law acted on (estimate against reference), in the robot's frame (eq. 11).
     #[serde(deserialize_with = "null_as_nan")]
     pub law_x_e_m: f64,
+    /// (See `law_x_e_m`.)
     #[serde(deserialize_with = "null_as_nan")]
     pub law_y_e_m: f64,
+    /// (See `law_x_e_m`.)
     #[serde(deserialize_with = "null_as_nan")]
     pub law_theta_e_rad: f64,
     /// True pose against reference, in the plane's frame.
     #[serde(deserialize_with = "null_as_nan")]
     pub true_x_error_m: f64,
+    /// (See `true_x_error_m`.)
     #[serde(deserialize_with = "null_as_nan")]
     pub true_y_error_m: f64,
+    /// (See `true_x_error_m`.)
     #[serde(deserialize_with = "null_as_nan")]
     pub true_position_error_m: f64,
+    /// (See `true_x_error_m`.)
     #[serde(deserialize_with = "null_as_nan")]
     pub true_heading_error_rad: f64,
 }
 
+/// The slip estimate against the truth, one cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SlipMessage {
+    /// When.
     pub timestamp: Timestamp,
     /// The controller's estimate p̂ of the slip parameter.
     #[serde(deserialize_with = "null_as_nan")]
@@ -251,8 +302,10 @@ pub struct SlipMessage {
     /// that does not move (JSON has no infinity; it is written as `null`).
     #[serde(deserialize_with = "null_as_nan")]
     pub p_true: f64,
+    /// The right side's true slip ratio.
     #[serde(deserialize_with = "null_as_nan")]
     pub true_slip_ratio_right: f64,
+    /// The left side's true slip ratio.
     #[serde(deserialize_with = "null_as_nan")]
     pub true_slip_ratio_left: f64,
 }
@@ -276,33 +329,45 @@ fn nulls_as_nan<'de, D: serde::Deserializer<'de>, const N: usize>(deserializer: 
 /// Wheels in the paper's eq. 1 order: front-left, front-right, rear-right, rear-left.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WheelsMessage {
+    /// When.
     pub timestamp: Timestamp,
+    /// The right side's wheel set-point.
     #[serde(deserialize_with = "null_as_nan")]
     pub commanded_right_rad_s: f64,
+    /// The left side's wheel set-point.
     #[serde(deserialize_with = "null_as_nan")]
     pub commanded_left_rad_s: f64,
     /// Velocity actual from each drive's TPDO (FL, FR, RR, RL).
     #[serde(deserialize_with = "nulls_as_nan")]
     pub actual_rad_s: [f64; 4],
+    /// The set-points were cut to the wheel speed limit.
     pub speed_limited: bool,
+    /// The set-points were cut to the acceleration limit.
     pub acceleration_limited: bool,
 }
 
 /// CiA 402 state of each drive from its statusword, on every change (FL, FR, RR, RL).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DriveStatesMessage {
+    /// When.
     pub timestamp: Timestamp,
+    /// Each drive's state's name.
     pub states: Vec<String>,
+    /// Each drive's statusword.
     pub statuswords: [u16; 4],
 }
 
 /// One force-sensor node's three magnet-group forces.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MagnetForcesMessage {
+    /// When.
     pub timestamp: Timestamp,
+    /// The wheel's name.
     pub wheel: String,
+    /// The three groups' pull.
     #[serde(deserialize_with = "nulls_as_nan")]
     pub group_forces_n: [f64; 3],
+    /// Their sum.
     #[serde(deserialize_with = "null_as_nan")]
     pub total_n: f64,
 }
@@ -310,6 +375,7 @@ pub struct MagnetForcesMessage {
 /// The physical plant's hold on the plane, from the test bus's ground truth.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct AdhesionMarginMessage {
+    /// When.
     pub timestamp: Timestamp,
     /// `1 − needed/available` in-plane friction to hold against gravity; < 0: it slides.
     #[serde(deserialize_with = "null_as_nan")]
@@ -320,18 +386,26 @@ pub struct AdhesionMarginMessage {
     /// Side-slip velocity of the body, to its left.
     #[serde(deserialize_with = "null_as_nan")]
     pub lateral_speed_m_s: f64,
+    /// The body's true yaw rate.
     #[serde(deserialize_with = "null_as_nan")]
     pub yaw_rate_rad_s: f64,
 }
 
+/// The controller's phase and command, one cycle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControllerStateMessage {
+    /// When.
     pub timestamp: Timestamp,
+    /// Start-up, tracking or safe stop.
     pub phase: Name,
+    /// Why it stopped, in a safe stop.
     pub stop_reason: Option<String>,
+    /// How far along the reference, while tracking.
     pub trajectory_time_s: Option<f64>,
+    /// The law's forward speed command.
     #[serde(deserialize_with = "null_as_nan")]
     pub command_speed_m_s: f64,
+    /// The law's yaw-rate command.
     #[serde(deserialize_with = "null_as_nan")]
     pub command_yaw_rate_rad_s: f64,
     /// The paper law's singular-set guard acted this cycle.
@@ -340,13 +414,17 @@ pub struct ControllerStateMessage {
     pub supervisor: Name,
 }
 
+/// One cycle's cost.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CycleTimingMessage {
+    /// When.
     pub timestamp: Timestamp,
     /// Wall-clock time the cycle took to compute (both cores and the bus, in lockstep).
     #[serde(deserialize_with = "null_as_nan")]
     pub compute_us: f64,
+    /// Robot-bus frames in the cycle.
     pub robot_frames: u32,
+    /// Test-bus frames in the cycle.
     pub test_frames: u32,
 }
 
@@ -354,10 +432,15 @@ pub struct CycleTimingMessage {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(into = "u8", try_from = "u8")]
 pub enum LogLevel {
+    /// Detail.
     Debug = 1,
+    /// Information.
     Info = 2,
+    /// Something to look at.
     Warning = 3,
+    /// Something went wrong.
     Error = 4,
+    /// The run cannot go on.
     Fatal = 5,
 }
 
@@ -384,11 +467,17 @@ impl TryFrom<u8> for LogLevel {
 /// `foxglove.Log`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LogMessage {
+    /// When.
     pub timestamp: Timestamp,
+    /// How bad.
     pub level: LogLevel,
+    /// The text.
     pub message: String,
+    /// Who logged it (the run, a core).
     pub name: String,
+    /// The source file, where known.
     pub file: String,
+    /// The source line, where known.
     pub line: u32,
 }
 
