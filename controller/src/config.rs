@@ -12,8 +12,11 @@ use crate::trajectory::TrajectoryConfig;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotModel {
+    /// Wheel radius r.
     pub wheel_radius_m: f64,
+    /// Half the distance between the left and right wheels.
     pub half_track_m: f64,
+    /// Offset b of the instantaneous centre of rotation ahead of the axle centre (eq. 8).
     pub icr_offset_m: f64,
 }
 
@@ -27,9 +30,13 @@ impl Default for RobotModel {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RobotLimits {
+    /// Fastest forward speed.
     pub max_speed_m_s: f64,
+    /// Tightest turn radius.
     pub min_turn_radius_m: f64,
+    /// Fastest wheel speed a drive is commanded.
     pub max_wheel_speed_rad_s: f64,
+    /// Largest wheel set-point change per second.
     pub max_wheel_accel_rad_s2: f64,
 }
 
@@ -75,6 +82,7 @@ impl LawKind {
         self.into()
     }
 
+    /// Whether the law adapts p̂ (the others hold it at `p_initial`).
     pub fn estimates_slip(self) -> bool {
         matches!(self, Self::Paper | Self::Shifted)
     }
@@ -114,9 +122,13 @@ impl Default for PaperGains {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ShiftedGains {
+    /// Gain of the slip estimate's loop.
     pub k1: f64,
+    /// Lateral-error gain.
     pub k2: f64,
+    /// Heading-error gain.
     pub k3: f64,
+    /// Adaptation gain of p̂.
     pub beta: f64,
 }
 
@@ -130,11 +142,17 @@ impl Default for ShiftedGains {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PidGains {
+    /// Proportional gain of the speed loop.
     pub kp_linear: f64,
+    /// Integral gain of the speed loop.
     pub ki_linear: f64,
+    /// Derivative gain of the speed loop.
     pub kd_linear: f64,
+    /// Proportional gain of the heading loop.
     pub kp_angular: f64,
+    /// Integral gain of the heading loop.
     pub ki_angular: f64,
+    /// Derivative gain of the heading loop.
     pub kd_angular: f64,
     /// Weight `c` of the lateral error in the angular loop's error `θe + c·sign(v_d)·Ye`.
     pub lateral_weight_rad_per_m: f64,
@@ -161,12 +179,17 @@ impl Default for PidGains {
     }
 }
 
+/// `[controller]`: which law runs, every law's gains, and the slip estimate's bounds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LawConfig {
+    /// The law that runs.
     pub law: LawKind,
+    /// Gains of `paper` and `paper-fixed-slip`.
     pub paper: PaperGains,
+    /// Gains of `shifted`.
     pub shifted: ShiftedGains,
+    /// Gains of `pid`.
     pub pid: PidGains,
     /// Upper bound of the slip estimate's projection (p̂ ∈ [1, p_max]).
     pub p_max: f64,
@@ -218,17 +241,24 @@ impl Default for NetworkConfig {
 /// Everything the controller needs to run a mission.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerConfig {
+    /// The robot's geometry as the controller knows it.
     pub model: RobotModel,
+    /// What the robot and its drives can do.
     pub limits: RobotLimits,
+    /// The law and its gains.
     pub law: LawConfig,
+    /// Node timing on the bus.
     pub network: NetworkConfig,
     /// Control period = SYNC period.
     pub period: Duration,
+    /// The mission.
     pub trajectory: TrajectoryConfig,
+    /// The safety supervisor's rules.
     pub supervisor: crate::supervisor::SupervisorConfig,
 }
 
 impl ControllerConfig {
+    /// Every value within what the robot and the law can do; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let err = |key: &str, reason: String| ConfigError { key: key.to_string(), reason };
         self.supervisor.validate()?;

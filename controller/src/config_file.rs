@@ -21,20 +21,27 @@ use crate::supervisor::SupervisorConfig;
 use crate::trajectory::TrajectoryConfig;
 use cmor_config_file::{ConfigError, FileError};
 
+/// The file's contents, key for key (the same sections, with the same defaults, as a scenario).
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerFile {
     /// Control period = SYNC period.
     pub control_period_s: f64,
+    /// `[robot]`.
     #[serde(default)]
     pub robot: RobotModel,
+    /// `[limits]`.
     #[serde(default)]
     pub limits: RobotLimits,
+    /// `[controller]`.
     #[serde(default)]
     pub controller: LawConfig,
+    /// `[network]`.
     #[serde(default)]
     pub network: NetworkConfig,
+    /// `[trajectory]`.
     pub trajectory: TrajectoryConfig,
+    /// `[supervisor]`.
     #[serde(default)]
     pub supervisor: SupervisorConfig,
 }
@@ -73,6 +80,7 @@ impl ControllerFile {
         Ok(config)
     }
 
+    /// The file that describes `config` (what a bench writes for the program).
     pub fn from_config(config: &ControllerConfig) -> Self {
         Self {
             control_period_s: config.period.as_secs_f64(),

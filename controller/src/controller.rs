@@ -42,9 +42,11 @@ pub enum Phase {
     Configuring,
     /// NMT started; enabling the drives and waiting for the first pose fix.
     Enabling,
+    /// Following the reference.
     Tracking,
     /// Quick stop commanded to every drive.
     SafeStop {
+        /// Why.
         reason: StopReason,
     },
 }
@@ -52,39 +54,59 @@ pub enum Phase {
 /// The controller's internal state after a cycle, for recording and metrics.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 pub struct Telemetry {
+    /// Run time of the cycle.
     pub at_s: f64,
+    /// Where start-up and tracking are.
     pub phase: Phase,
     /// Trajectory time; `None` before tracking starts.
     pub trajectory_time_s: Option<f64>,
+    /// The reference at this cycle.
     pub reference: ReferenceState,
+    /// The estimated pose; `None` before the first fix.
     pub estimate: Option<Pose>,
     /// The error the law acted on.
     pub law_error: TrackingError,
+    /// The slip estimate p̂.
     pub p_hat: f64,
+    /// The body velocity the law asked for.
     pub command: BodyTwist,
+    /// What the drives were sent.
     pub setpoints: WheelSetpoints,
+    /// Which limit cut the set-points.
     pub saturation: Saturation,
+    /// The paper law's singular-set guard acted.
     pub guarded: bool,
+    /// The safety supervisor's state.
     pub supervisor: SupervisorState,
 }
 
 /// Counters over the whole run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub struct ControllerCounters {
+    /// Cycles run.
     pub cycles: u64,
+    /// Of which tracking.
     pub tracking_cycles: u64,
+    /// Tracking cycles the singular-set guard acted.
     pub guard_cycles: u64,
+    /// Tracking cycles a wheel limit cut the set-points.
     pub saturated_cycles: u64,
+    /// Frames that did not decode.
     pub decode_errors: u64,
+    /// Pose fixes received.
     pub pose_fixes: u64,
+    /// Pose halves (xy or heading) that never found their other half.
     pub pose_fixes_unpaired: u64,
     /// Fixes beyond the estimator's innovation gate.
     pub pose_fixes_rejected: u64,
+    /// EMCY frames received.
     pub emergencies: u64,
     /// NMT, SYNC, RPDO and SDO requests of another master.
     pub foreign_frames: u64,
 }
 
+/// The controller core: the CANopen master, the estimator, the law and the supervisor, driven
+/// by `tick(now)`, `handle(frame, now)` and `poll_transmit()`.
 #[derive(Debug)]
 pub struct Controller {
     config: ControllerConfig,
@@ -124,6 +146,7 @@ pub struct Controller {
 }
 
 impl Controller {
+    /// A controller for `config`, before start-up; the error names the key that cannot be used.
     pub fn new(config: ControllerConfig) -> Result<Self, ConfigError> {
         config.validate()?;
         let timeout_ms = config.network.heartbeat_timeout_ms;
@@ -178,18 +201,22 @@ impl Controller {
         })
     }
 
+    /// Where start-up and tracking are.
     pub fn phase(&self) -> Phase {
         self.phase
     }
 
+    /// The last cycle's state.
     pub fn telemetry(&self) -> &Telemetry {
         &self.telemetry
     }
 
+    /// The run's counters so far.
     pub fn counters(&self) -> ControllerCounters {
         self.counters
     }
 
+    /// The next frame to send.
     pub fn poll_transmit(&mut self) -> Option<Frame> {
         self.out.pop_front()
     }

@@ -16,6 +16,8 @@ use crate::pose::{BodyTwist, Pose};
 /// How far back fixes can be compensated.
 const HISTORY: Duration = Duration::from_secs(1);
 
+/// Odometry from the wheel encoders with the slip estimate, corrected by pose fixes at the
+/// time they were measured (latency-compensated), with an innovation gate.
 #[derive(Debug, Clone)]
 pub struct PoseEstimator {
     model: RobotModel,
@@ -43,11 +45,13 @@ const FROZEN_AFTER_M: f64 = 0.01;
 /// What became of a fix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum FixOutcome {
+    /// Taken into the estimate.
     Applied,
     /// Older than the odometry history.
     TooOld,
     /// Beyond the innovation gate by this distance from the estimate.
     Rejected {
+        /// How far the fix was from the estimate.
         innovation_m: f64,
     },
     /// The same pose as before bit for bit, though the wheels moved: a frozen localisation.
@@ -55,6 +59,7 @@ pub enum FixOutcome {
 }
 
 impl PoseEstimator {
+    /// No estimate yet, for a robot of this geometry.
     pub fn new(model: RobotModel) -> Self {
         Self {
             model,
@@ -77,6 +82,7 @@ impl PoseEstimator {
         self
     }
 
+    /// Fixes beyond the innovation gate so far.
     pub fn fixes_rejected(&self) -> u64 {
         self.fixes_rejected
     }
@@ -86,10 +92,12 @@ impl PoseEstimator {
         self.pose
     }
 
+    /// Fixes taken so far.
     pub fn fixes_applied(&self) -> u64 {
         self.fixes_applied
     }
 
+    /// Fixes older than the odometry history so far.
     pub fn fixes_too_old(&self) -> u64 {
         self.fixes_too_old
     }

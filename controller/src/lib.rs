@@ -6,6 +6,8 @@
 //! It reads no clock and opens no socket (the `controller` program in `controller/cli` does),
 //! and knows nothing of scenarios, the emulator or the harness: it is what goes on the robot.
 
+#![warn(missing_docs)]
+
 pub mod config;
 pub mod config_file;
 mod controller;

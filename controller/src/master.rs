@@ -16,8 +16,9 @@ use cmor_protocol::robot::{CONTROLLER_NODE, POSE_SOURCE_NODE, RobotMessage, Whee
 
 use crate::config::NetworkConfig;
 
-/// Why start-up could not complete.
+/// Why start-up could not complete: the node and object (`index`:`sub`) whose write failed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[allow(missing_docs)]
 pub enum ConfigurationFailure {
     /// The node answered with an SDO abort (CiA 301 table 22 code).
     Rejected { node: u8, index: u16, sub: u8, abort_code: u32 },
@@ -73,6 +74,7 @@ pub struct ConfigurationClient {
 }
 
 impl ConfigurationClient {
+    /// Start-up of the network `network` describes, from its first step.
     pub fn new(network: &NetworkConfig) -> Self {
         let write = |index, sub, value, len| SdoWrite { address: ObjectAddress { index, sub }, value, len };
         let heartbeat = write(PRODUCER_TIME_INDEX, 0, u32::from(network.heartbeat_period_ms), 2);
@@ -118,6 +120,7 @@ impl ConfigurationClient {
         self.plans.iter().any(|plan| plan.node == node && plan.writes.iter().any(|w| w.address == address))
     }
 
+    /// Whether every node is configured.
     pub fn is_done(&self) -> bool {
         self.plans.iter().all(|plan| plan.next >= plan.writes.len())
     }
@@ -187,16 +190,21 @@ pub const MAX_FAULT_RESETS: u32 = 3;
 /// What the master knows of one drive, from its TPDOs.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct DriveView {
+    /// The last statusword.
     pub statusword: Option<Statusword>,
+    /// The last velocity actual.
     pub velocity_rad_s: f64,
+    /// The last position actual (µrad, wraps).
     pub position_urad: Option<i32>,
     /// Set when a new position arrived since the odometry last used one.
     pub position_fresh: bool,
+    /// Fault resets tried during enabling.
     pub fault_resets: u32,
     last_controlword: Controlword,
 }
 
 impl DriveView {
+    /// The CiA 402 state its statusword says; `None` before one arrived.
     pub fn state(&self) -> Option<State> {
         self.statusword.and_then(Statusword::state)
     }

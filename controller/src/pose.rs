@@ -6,16 +6,21 @@ use serde::{Deserialize, Serialize};
 /// A pose in the plane's frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Pose {
+    /// Position along the plane's x.
     pub x_m: f64,
+    /// Position along the plane's y.
     pub y_m: f64,
+    /// Heading from the plane's x axis.
     pub heading_rad: f64,
 }
 
 impl Pose {
+    /// A pose at `(x_m, y_m)` heading `heading_rad`.
     pub fn new(x_m: f64, y_m: f64, heading_rad: f64) -> Self {
         Self { x_m, y_m, heading_rad }
     }
 
+    /// As a rigid transform of the plane.
     pub fn isometry(&self) -> Isometry2<f64> {
         Isometry2::new(Vector2::new(self.x_m, self.y_m), self.heading_rad)
     }
@@ -63,7 +68,9 @@ impl Pose {
 /// Body velocity `u = (v, ω)`.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct BodyTwist {
+    /// Forward speed v.
     pub speed_m_s: f64,
+    /// Yaw rate ω.
     pub yaw_rate_rad_s: f64,
 }
 
@@ -77,8 +84,11 @@ pub fn wrap_angle(angle_rad: f64) -> f64 {
 /// error wrapped to (−π, π].
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct TrackingError {
+    /// Along the robot's heading.
     pub longitudinal_m: f64,
+    /// To the robot's left.
     pub lateral_m: f64,
+    /// Reference heading minus the robot's.
     pub heading_rad: f64,
 }
 

@@ -7,80 +7,48 @@ use crate::master::ConfigurationFailure;
 use crate::supervisor::ForeignService;
 use cmor_protocol::cia301::nmt::NmtState;
 
-/// Why the controller stopped the robot.
+/// Why the controller stopped the robot. The fields name the node (`node`: its CANopen id)
+/// and the figure that tripped the rule, in the unit their names carry.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
+#[allow(missing_docs)]
 pub enum StopReason {
-    HeartbeatLost {
-        node: u8,
-    },
+    /// A monitored node's heartbeat stopped.
+    HeartbeatLost { node: u8 },
     /// A drive reported an emergency with this error code.
-    DriveEmergency {
-        node: u8,
-        error_code: u16,
-    },
+    DriveEmergency { node: u8, error_code: u16 },
     /// A drive left operation enabled while tracking.
-    DriveLeftOperation {
-        node: u8,
-    },
+    DriveLeftOperation { node: u8 },
+    /// Start-up could not configure a node.
     ConfigurationFailed(ConfigurationFailure),
     /// Enabling did not complete (a drive stayed faulted through its resets).
-    EnableFailed {
-        node: u8,
-    },
+    EnableFailed { node: u8 },
     /// The program was asked to stop (SIGINT/SIGTERM).
     Requested,
     /// The supervisor: no pose fix for this long.
-    PoseLost {
-        age_ms: u32,
-    },
+    PoseLost { age_ms: u32 },
     /// The supervisor: a wheel's force sensor stopped reporting.
-    ForceSensorSilent {
-        node: u8,
-    },
+    ForceSensorSilent { node: u8 },
     /// The supervisor: the force readings leave too little holding margin on the plane.
-    AdhesionLow {
-        margin_permille: i32,
-    },
-    TrackingErrorTooLarge {
-        error_mm: u32,
-    },
-    SlipTooLarge {
-        p_hat_permille: u32,
-    },
+    AdhesionLow { margin_permille: i32 },
+    /// The supervisor: the position error grew beyond its bound.
+    TrackingErrorTooLarge { error_mm: u32 },
+    /// The supervisor: the slip estimate grew beyond its bound.
+    SlipTooLarge { p_hat_permille: u32 },
     /// The supervisor: a force sensor reads beyond any magnet's pull.
-    ForceImplausible {
-        node: u8,
-    },
+    ForceImplausible { node: u8 },
     /// The supervisor: a force sensor repeated its reading exactly this many times in a row.
-    ForceSensorStuck {
-        node: u8,
-        readings: u32,
-    },
+    ForceSensorStuck { node: u8, readings: u32 },
     /// The drives were not all enabled in time; `node` is the first that was not.
-    EnableTimedOut {
-        node: u8,
-    },
+    EnableTimedOut { node: u8 },
     /// A monitored node reported a state other than operational while tracking.
-    NodeNotOperational {
-        node: u8,
-        state: ReportedState,
-    },
+    NodeNotOperational { node: u8, state: ReportedState },
     /// No TPDO1 from a drive for this long (due at every SYNC).
-    DrivePdoMissing {
-        node: u8,
-        missing_ms: u32,
-    },
+    DrivePdoMissing { node: u8, missing_ms: u32 },
     /// A drive's velocity actual stayed away from its set-point.
-    DriveNotFollowing {
-        node: u8,
-        deviation_milli_rad_s: i32,
-    },
+    DriveNotFollowing { node: u8, deviation_milli_rad_s: i32 },
     /// Another master used a service only the controller may use.
-    ForeignMaster {
-        service: ForeignService,
-        cob_id: u16,
-    },
+    ForeignMaster { service: ForeignService, cob_id: u16 },
 }
 
 /// A node's NMT state as its heartbeat reported it, where that is not operational.
@@ -89,7 +57,9 @@ pub enum StopReason {
 pub enum ReportedState {
     /// A boot-up message: the node was reset.
     BootUp,
+    /// Stopped by NMT.
     Stopped,
+    /// Pre-operational (NMT enter pre-operational, or back from a reset).
     PreOperational,
 }
 

@@ -56,10 +56,13 @@ use crate::stop_reason::StopReason;
 /// Standard gravity.
 const GRAVITY_M_S2: f64 = 9.80665;
 
+/// `[supervisor]`: the safety supervisor's rules and their thresholds.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SupervisorConfig {
+    /// No pose fix for this long: track on odometry alone (degraded).
     pub pose_degrade_after_s: f64,
+    /// No pose fix for this long: safe stop.
     pub pose_stop_after_s: f64,
     /// The plane the robot is on, as the mission knows it; the adhesion rule is off without it.
     pub plane_tilt_deg: Option<f64>,
@@ -67,6 +70,7 @@ pub struct SupervisorConfig {
     pub robot_mass_kg: f64,
     /// The friction coefficient the mission plans with (a lower bound of the surface's).
     pub assumed_mu: f64,
+    /// Holding margin below which the adhesion rule stops the robot.
     pub min_holding_margin: f64,
     /// Consecutive low readings (of every wheel's sensor) before the adhesion rule fires.
     pub adhesion_samples: u32,
@@ -75,8 +79,11 @@ pub struct SupervisorConfig {
     pub force_timeout_s: f64,
     /// A reading above this is a sensor fault, not adhesion.
     pub max_plausible_group_force_n: f64,
+    /// The drives are to be enabled within this of start-up.
     pub enable_timeout_s: f64,
+    /// A position error beyond this stops the robot; none: no such rule.
     pub max_tracking_error_m: Option<f64>,
+    /// A slip estimate beyond this stops the robot; none: no such rule.
     pub max_p_hat: Option<f64>,
     /// The estimator's gate on pose fixes; none accepts every fix.
     pub max_pose_innovation_m: Option<f64>,
@@ -103,6 +110,7 @@ pub enum ForeignFramePolicy {
     Warn,
     /// Track on, but degraded for the rest of the run.
     Degrade,
+    /// Stop the robot.
     SafeStop,
 }
 
@@ -110,7 +118,9 @@ pub enum ForeignFramePolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ForeignMasterPolicy {
+    /// An NMT command.
     pub nmt: ForeignFramePolicy,
+    /// A SYNC.
     pub sync: ForeignFramePolicy,
     /// A drive command (RPDO) the controller did not send.
     pub rpdo: ForeignFramePolicy,
@@ -131,14 +141,20 @@ impl Default for ForeignMasterPolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ForeignService {
+    /// NMT commands.
     Nmt,
+    /// SYNC.
     Sync,
+    /// Drive commands (RPDOs).
     Rpdo,
+    /// SDO requests to the controller's nodes.
     Sdo,
+    /// SDO writes to objects the controller configured.
     SdoConfiguredObject,
 }
 
 impl ForeignService {
+    /// How a log line names it.
     pub fn name(self) -> &'static str {
         match self {
             Self::Nmt => "NMT command",
@@ -151,6 +167,7 @@ impl ForeignService {
 }
 
 impl ForeignMasterPolicy {
+    /// The policy for `service`.
     pub fn for_service(&self, service: ForeignService) -> ForeignFramePolicy {
         match service {
             ForeignService::Nmt => self.nmt,
@@ -257,11 +274,14 @@ impl SupervisorConfig {
 #[serde(rename_all = "snake_case")]
 #[strum(serialize_all = "snake_case")]
 pub enum SupervisorState {
+    /// Before tracking.
     #[default]
     Boot,
+    /// Tracking with pose fixes.
     Tracking,
     /// Tracking on odometry alone: the pose source is stale.
     Degraded,
+    /// Stopped, for good.
     SafeStop,
 }
 
@@ -275,28 +295,40 @@ impl SupervisorState {
 /// One change of state, with what caused it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Transition {
+    /// When.
     pub at_s: f64,
+    /// The state before.
     pub from: SupervisorState,
+    /// The state after.
     pub to: SupervisorState,
+    /// Why, as a sentence.
     pub cause: String,
 }
 
 /// What the supervisor wants of the controller this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Decision {
+    /// Go on.
     Continue,
+    /// Stop, for this reason.
     Stop(StopReason),
 }
 
 /// What a cycle shows the supervisor.
 #[derive(Debug, Clone, Copy)]
 pub struct Observation<'a> {
+    /// The cycle's time.
     pub now: Duration,
+    /// Each wheel's three magnet-group forces.
     pub magnet_forces_n: &'a [[f64; MAGNET_GROUPS]; 4],
+    /// The estimate's distance from the reference, while tracking.
     pub position_error_m: Option<f64>,
+    /// The slip estimate.
     pub p_hat: f64,
 }
 
+/// The safety supervisor: what the cycle shows, against its rules, decides tracking on,
+/// degraded or a safe stop.
 #[derive(Debug, Clone)]
 pub struct Supervisor {
     config: SupervisorConfig,
@@ -315,6 +347,7 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
+    /// A supervisor with `config`'s rules, in boot.
     pub fn new(config: SupervisorConfig) -> Self {
         Self {
             config,
@@ -330,14 +363,17 @@ impl Supervisor {
         }
     }
 
+    /// Where it is.
     pub fn state(&self) -> SupervisorState {
         self.state
     }
 
+    /// Every change of state so far.
     pub fn transitions(&self) -> &[Transition] {
         &self.transitions
     }
 
+    /// A pose fix arrived at `now`.
     pub fn on_pose_fix(&mut self, now: Duration) {
         self.last_fix_at = Some(now);
     }
@@ -365,10 +401,12 @@ impl Supervisor {
         }
     }
 
+    /// Its rules.
     pub fn config(&self) -> &SupervisorConfig {
         &self.config
     }
 
+    /// Tracking began at `now`.
     pub fn tracking_started(&mut self, now: Duration) {
         // Staleness counts from the start of tracking, not from boot.
         self.force_seen_at = self.force_seen_at.map(|seen| seen.or(Some(now)));

@@ -18,26 +18,40 @@ use crate::pose::{BodyTwist, Pose};
 pub enum TrajectoryShape {
     /// A circle through the start point, counter-clockwise unless `clockwise`.
     Circle {
+        /// The circle's radius.
         radius_m: f64,
+        /// Speed along it.
         speed_m_s: f64,
+        /// Clockwise instead.
         #[serde(default)]
         clockwise: bool,
+        /// Heading at the start point.
         #[serde(default)]
         start_heading_deg: f64,
     },
     /// Forward `length_m` along `heading_deg`, back in reverse, and again, for as long as
     /// the run lasts. The heading never turns: the robot drives backwards on return legs.
     /// A negative speed starts with the reverse leg.
-    Line { heading_deg: f64, speed_m_s: f64, length_m: f64 },
+    Line {
+        /// The line's direction.
+        heading_deg: f64,
+        /// Speed along it.
+        speed_m_s: f64,
+        /// Length of a leg.
+        length_m: f64,
+    },
 }
 
 /// Unknown keys are rejected by the flattened shape (serde cannot deny them on both).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryConfig {
+    /// The path and its speed.
     #[serde(flatten)]
     pub shape: TrajectoryShape,
+    /// Where it starts, along the plane's x.
     #[serde(default)]
     pub start_x_m: f64,
+    /// Where it starts, along the plane's y.
     #[serde(default)]
     pub start_y_m: f64,
     /// Peak longitudinal acceleration of the reference.
@@ -187,7 +201,9 @@ impl TrajectoryConfig {
 /// The reference state at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct ReferenceState {
+    /// Where the reference is.
     pub pose: Pose,
+    /// How it moves there (the feed-forward).
     pub twist: BodyTwist,
 }
 
@@ -201,11 +217,13 @@ pub struct ReferenceGenerator {
 }
 
 impl ReferenceGenerator {
+    /// The reference of `config` for a robot whose ICR is `icr_offset_m` ahead, at its start.
     pub fn new(config: TrajectoryConfig, icr_offset_m: f64) -> Self {
         let state = ReferenceState { pose: config.start_pose(), twist: config.twist_at(0.0) };
         Self { config, icr_offset_m, t_s: 0.0, state }
     }
 
+    /// The reference now.
     pub fn state(&self) -> ReferenceState {
         self.state
     }

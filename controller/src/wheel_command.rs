@@ -9,18 +9,23 @@ use crate::pose::BodyTwist;
 /// Set-points of the right and left wheel pairs (both wheels of a pair get the same).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, serde::Deserialize)]
 pub struct WheelSetpoints {
+    /// Both right wheels.
     pub right_rad_s: f64,
+    /// Both left wheels.
     pub left_rad_s: f64,
 }
 
 /// Which limit shaped the set-points this cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, serde::Deserialize)]
 pub struct Saturation {
+    /// A wheel speed limit.
     pub speed: bool,
+    /// The acceleration limit.
     pub accel: bool,
 }
 
 impl Saturation {
+    /// Whether either limit acted.
     pub fn any(self) -> bool {
         self.speed || self.accel
     }

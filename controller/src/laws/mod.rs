@@ -17,14 +17,18 @@ pub use shifted::ShiftedLaw;
 /// What a law sees each cycle.
 #[derive(Debug, Clone, Copy)]
 pub struct LawInput {
+    /// The estimated pose.
     pub estimate: Pose,
+    /// The reference pose and twist.
     pub reference: ReferenceState,
+    /// Time since the last cycle.
     pub dt_s: f64,
 }
 
 /// What a law asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct LawOutput {
+    /// The body velocity asked for.
     pub command: BodyTwist,
     /// dp̂/dt; 0 for laws that do not estimate slip.
     pub p_hat_rate_per_s: f64,
@@ -37,12 +41,16 @@ pub struct LawOutput {
 /// One of the laws with its state.
 #[derive(Debug, Clone)]
 pub enum Law {
+    /// `paper` or `paper-fixed-slip`.
     Paper(PaperLaw),
+    /// `shifted`.
     Shifted(ShiftedLaw),
+    /// `pid`.
     Pid(PidLaw),
 }
 
 impl Law {
+    /// The law `config` names, with its gains, for a robot of `model`.
     pub fn new(config: &LawConfig, model: &RobotModel) -> Self {
         match config.law {
             LawKind::Paper => Self::Paper(PaperLaw::new(config.paper, model.icr_offset_m, true)),
@@ -52,6 +60,7 @@ impl Law {
         }
     }
 
+    /// One cycle's command.
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
         match self {
             Self::Paper(law) => law.compute(input),

@@ -13,6 +13,7 @@ use super::{LawInput, LawOutput};
 use crate::config::PaperGains;
 use crate::pose::{BodyTwist, TrackingError};
 
+/// The paper's law (eq. 18), with the eq. 29 slip update when it adapts.
 #[derive(Debug, Clone)]
 pub struct PaperLaw {
     gains: PaperGains,
@@ -21,10 +22,12 @@ pub struct PaperLaw {
 }
 
 impl PaperLaw {
+    /// The law with `gains` on a robot whose ICR is `icr_offset_m` ahead; `adapts_slip`: eq. 29.
     pub fn new(gains: PaperGains, icr_offset_m: f64, adapts_slip: bool) -> Self {
         Self { gains, icr_offset_m, adapts_slip }
     }
 
+    /// One cycle's command.
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
         let PaperGains { k1, k2, k3, beta, guard_eps } = self.gains;
         let b = self.icr_offset_m;

@@ -28,6 +28,7 @@ impl PidTerm {
     }
 }
 
+/// The PID baseline with its integrators.
 #[derive(Debug, Clone)]
 pub struct PidLaw {
     gains: PidGains,
@@ -36,10 +37,12 @@ pub struct PidLaw {
 }
 
 impl PidLaw {
+    /// The baseline with `gains`, integrators at zero.
     pub fn new(gains: PidGains) -> Self {
         Self { gains, linear: PidTerm::default(), angular: PidTerm::default() }
     }
 
+    /// One cycle's command.
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
         let g = self.gains;
         let error = TrackingError::between(&input.estimate, &input.reference.pose);

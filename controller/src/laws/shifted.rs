@@ -10,6 +10,7 @@ use super::{LawInput, LawOutput};
 use crate::config::ShiftedGains;
 use crate::pose::{BodyTwist, TrackingError};
 
+/// Kanayama's law on the ICR-shifted point, with its slip update.
 #[derive(Debug, Clone)]
 pub struct ShiftedLaw {
     gains: ShiftedGains,
@@ -17,10 +18,12 @@ pub struct ShiftedLaw {
 }
 
 impl ShiftedLaw {
+    /// The law with `gains` on a robot whose ICR is `icr_offset_m` ahead.
     pub fn new(gains: ShiftedGains, icr_offset_m: f64) -> Self {
         Self { gains, icr_offset_m }
     }
 
+    /// One cycle's command.
     pub fn compute(&mut self, input: &LawInput) -> LawOutput {
         let ShiftedGains { k1, k2, k3, beta } = self.gains;
         let error = TrackingError::between_shifted(&input.estimate, &input.reference.pose, self.icr_offset_m);
