@@ -56,6 +56,8 @@ impl Default for DriveSettings {
     }
 }
 
+/// One emulated CiA 402 drive: NMT and the CiA 402 state machine, its object dictionary by
+/// SDO, heartbeat producer and consumer, and its PDOs.
 #[derive(Debug, Clone)]
 pub struct EmulatedDrive {
     wheel: Wheel,
@@ -88,6 +90,7 @@ pub struct EmulatedDrive {
 }
 
 impl EmulatedDrive {
+    /// The drive of `wheel`, powered on (NMT initialising, switch-on disabled).
     pub fn new(wheel: Wheel, settings: DriveSettings) -> Self {
         Self {
             wheel,
@@ -115,14 +118,17 @@ impl EmulatedDrive {
         }
     }
 
+    /// Its CiA 402 state.
     pub fn state(&self) -> State {
         self.state
     }
 
+    /// Its node id.
     pub fn node(&self) -> NodeId {
         self.node
     }
 
+    /// Its NMT state.
     pub fn nmt_state(&self) -> NmtState {
         self.nmt
     }
@@ -257,6 +263,7 @@ impl EmulatedDrive {
         }
     }
 
+    /// A heartbeat on the bus, for its consumer (it watches the controller's).
     pub fn on_heartbeat(&mut self, heartbeat: HeartbeatFrame, now: Duration) {
         if let Some(consumer) = self.consumer.as_mut() {
             consumer.record(heartbeat, now);

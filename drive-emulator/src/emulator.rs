@@ -25,22 +25,33 @@ use cmor_noise::NoiseSource;
 /// A frame the emulator wants sent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Outgoing {
+    /// The bus it goes on.
     pub bus: BusKind,
+    /// The frame.
     pub frame: Frame,
 }
 
+/// Everything the emulated hardware is: the plant, the sensors, the drives' settings, the
+/// faults to inject, the start pose, the network's SYNC period and the seed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EmulatorConfig {
     /// The kinematic plant's geometry (the physical plant has its own body).
     pub geometry: PlantGeometry,
+    /// The plant behind the drives.
     pub plant: PlantModel,
+    /// The kinematic plants' slip schedule.
     pub slip: SlipSchedule,
+    /// The pose source.
     pub pose_sensor: PoseSensorConfig,
+    /// The magnet force sensors.
     pub force_sensor: ForceSensorConfig,
+    /// Where the robot starts.
     pub initial_pose: PlanePose,
+    /// The drives' own settings.
     pub drive: DriveSettings,
     /// The SYNC period the network runs at, for SYNC-counted transmission types.
     pub sync_period: Duration,
+    /// Seeds every noise stream.
     pub seed: u64,
     /// Longest plant integration step; ticks further apart are sub-stepped.
     pub max_substep: Duration,
@@ -66,16 +77,25 @@ impl Default for EmulatorConfig {
     }
 }
 
+/// What the emulator cannot be built from, with the key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EmulatorConfigError {
+    /// The slip schedule.
     #[error("slip.{0}")]
     Slip(#[from] SlipScheduleError),
+    /// The pose source's configuration.
     #[error("pose_sensor.{}: {}", .0.key, .0.reason)]
     PoseSensor(cmor_config_file::ConfigError),
+    /// The force sensors' configuration.
     #[error("force_sensor.rate_hz: {reason}")]
-    ForceSensor { reason: String },
+    ForceSensor {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The plant's configuration.
     #[error("plant.{}: {}", .0.key, .0.reason)]
     Plant(cmor_config_file::ConfigError),
+    /// A slip schedule given to a physical plant, whose slip emerges.
     #[error("slip: {0}")]
     SlipWithPhysicalPlant(&'static str),
 }
@@ -83,7 +103,9 @@ pub enum EmulatorConfigError {
 /// Counters of what the emulator received that it could not use.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct EmulatorStats {
+    /// Frames received on either bus.
     pub frames_received: u64,
+    /// Of which did not decode.
     pub decode_errors: u64,
     /// From a drive command (RPDO) arriving to its target being applied at the next SYNC
     /// (synchronous RPDO, CiA 301 §7.2.2.1): what the drive side adds to the loop's delay.
@@ -93,8 +115,11 @@ pub struct EmulatorStats {
 /// Latencies, with their count, sum and maximum, in nanoseconds to three significant digits.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LatencyStats {
+    /// Latencies counted.
     pub count: u64,
+    /// Their sum.
     pub total: Duration,
+    /// The longest.
     pub max: Duration,
     recorded: hdrhistogram::Histogram<u64>,
 }
@@ -129,6 +154,7 @@ impl LatencyStats {
 const POSE_NOISE_STREAM: u64 = 1;
 const FORCE_NOISE_STREAM: u64 = 0x10;
 
+/// The emulator core: every node of the robot bus and the plant behind them.
 #[derive(Debug)]
 pub struct Emulator {
     config: EmulatorConfig,
@@ -157,6 +183,7 @@ pub struct Emulator {
 }
 
 impl Emulator {
+    /// The hardware `config` describes, powered on; the error names the key.
     pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
         use crate::slip::SlipSchedule;
         config.slip.validate()?;
@@ -217,14 +244,17 @@ impl Emulator {
         })
     }
 
+    /// The plant.
     pub fn plant(&self) -> &Plant {
         &self.plant
     }
 
+    /// The drive of `wheel`.
     pub fn drive(&self, wheel: Wheel) -> &EmulatedDrive {
         &self.drives[wheel.index()]
     }
 
+    /// What it received and could not use, and its latency figures.
     pub fn stats(&self) -> &EmulatorStats {
         &self.stats
     }

@@ -31,30 +31,40 @@ use crate::pose_sensor::PoseSensorConfig;
 use crate::slip::SlipSchedule;
 use crate::{Emulator, EmulatorConfig};
 
+/// The file's contents, key for key.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EmulatorFile {
     /// The SYNC period the network runs at.
     pub sync_period_s: f64,
+    /// Seeds every noise stream.
     #[serde(default)]
     pub seed: u64,
     /// Longest plant integration step; ticks further apart are sub-stepped.
     #[serde(default = "EmulatorFile::default_max_substep_s")]
     pub max_substep_s: f64,
+    /// The kinematic plant's geometry.
     #[serde(default)]
     pub geometry: PlantGeometry,
+    /// The plant behind the drives, with its timelines.
     #[serde(default)]
     pub plant: PlantModel,
+    /// The kinematic plants' slip schedule.
     #[serde(default)]
     pub slip: SlipSchedule,
+    /// The pose source.
     #[serde(default)]
     pub pose_sensor: PoseSensorConfig,
+    /// The magnet force sensors.
     #[serde(default)]
     pub force_sensor: ForceSensorConfig,
+    /// Where the robot starts.
     #[serde(default)]
     pub initial_pose: PlanePose,
+    /// The drives' own settings.
     #[serde(default)]
     pub drive: DriveSettings,
+    /// The sensor and device faults to inject.
     #[serde(default)]
     pub faults: Vec<NodeFault>,
 }
@@ -107,6 +117,7 @@ impl EmulatorFile {
         })
     }
 
+    /// The file that describes `config` (what a bench writes for the program).
     pub fn from_config(config: &EmulatorConfig) -> Self {
         Self {
             sync_period_s: config.sync_period.as_secs_f64(),

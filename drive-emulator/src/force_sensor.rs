@@ -8,12 +8,14 @@ use serde::{Deserialize, Serialize};
 use crate::injection::WheelFaults;
 use cmor_noise::NoiseSource;
 
+/// One force-sensor node per wheel: three magnet groups' pull, with noise and an offset.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForceSensorConfig {
     /// Attraction of one magnet group on clean steel, read behind the kinematic plant (the
     /// physical plant supplies the real pull).
     pub nominal_group_force_n: f64,
+    /// Standard deviation of each reading's noise.
     #[serde(default)]
     pub noise_n: f64,
     /// Calibration offset added to every reading.
@@ -42,6 +44,7 @@ impl Default for ForceSensorConfig {
     }
 }
 
+/// One wheel's force sensor: readings from the pull, its noise and the faults.
 #[derive(Debug, Clone)]
 pub struct ForceSensor {
     config: ForceSensorConfig,
@@ -53,6 +56,7 @@ pub struct ForceSensor {
 pub const OUT_OF_RANGE_N: f64 = 1e6;
 
 impl ForceSensor {
+    /// A sensor as `config` describes it, its noise from `noise`.
     pub fn new(config: ForceSensorConfig, noise: NoiseSource) -> Self {
         Self { config, noise, last: None }
     }

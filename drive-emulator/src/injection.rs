@@ -14,15 +14,20 @@ use crate::physics::schedule::WheelSet;
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct NodeFault {
+    /// From when.
     pub start_s: f64,
+    /// Until when; `None`: to the end of the run.
     pub end_s: Option<f64>,
+    /// What misbehaves.
     #[serde(rename = "what")]
     pub kind: NodeFaultKind,
 }
 
-/// What misbehaves, and how.
+/// What misbehaves, and how: `wheels` names the wheels whose nodes misbehave, the other
+/// fields are the scenario keys of the same names.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+#[allow(missing_docs)]
 pub enum NodeFaultKind {
     // Struct variants without keys, not unit variants: serde lets a unit variant of an
     // internally tagged enum take any keys.
@@ -31,46 +36,27 @@ pub enum NodeFaultKind {
     /// The pose source sends nothing.
     PoseDropout {},
     /// The pose source's fixes are off by this far, in this direction of the plane.
-    PoseJump {
-        distance_m: f64,
-        direction_deg: f64,
-    },
+    PoseJump { distance_m: f64, direction_deg: f64 },
     /// The pose source's noise grows to at least this.
-    PoseNoiseBurst {
-        sigma_m: f64,
-    },
+    PoseNoiseBurst { sigma_m: f64 },
     /// The pose source's fixes are this much later, reached over `ramp_s`.
-    PoseLatency {
-        latency_s: f64,
-        ramp_s: f64,
-    },
-    ForceStuck {
-        wheels: WheelSet,
-    },
-    ForceOffset {
-        wheels: WheelSet,
-        offset_n: f64,
-    },
-    ForceOutOfRange {
-        wheels: WheelSet,
-    },
-    EncoderStuck {
-        wheels: WheelSet,
-    },
+    PoseLatency { latency_s: f64, ramp_s: f64 },
+    /// The force sensors repeat their last reading.
+    ForceStuck { wheels: WheelSet },
+    /// The force sensors read this much more.
+    ForceOffset { wheels: WheelSet, offset_n: f64 },
+    /// The force sensors read beyond any magnet's pull.
+    ForceOutOfRange { wheels: WheelSet },
+    /// The encoders report a fixed angle.
+    EncoderStuck { wheels: WheelSet },
     /// The drives raise this EMCY error code (once, at the event's start).
-    DriveFault {
-        wheels: WheelSet,
-        error_code: u16,
-    },
-    DriveHeartbeatStop {
-        wheels: WheelSet,
-    },
-    DriveRefusesEnable {
-        wheels: WheelSet,
-    },
-    ForceNodeSilent {
-        wheels: WheelSet,
-    },
+    DriveFault { wheels: WheelSet, error_code: u16 },
+    /// The drives' heartbeats stop.
+    DriveHeartbeatStop { wheels: WheelSet },
+    /// The drives stay disabled when told to enable.
+    DriveRefusesEnable { wheels: WheelSet },
+    /// The force-sensor nodes send nothing.
+    ForceNodeSilent { wheels: WheelSet },
 }
 
 impl NodeFault {
@@ -103,33 +89,46 @@ pub struct PoseFaults {
     pub freeze: bool,
     /// Send nothing.
     pub dropout: bool,
+    /// Added to each fix, along the plane's x and y.
     pub offset_m: [f64; 2],
+    /// Added noise (standard deviation).
     pub extra_noise_m: f64,
+    /// Added latency.
     pub extra_latency_s: f64,
 }
 
 /// One wheel's sensor and drive faults at one instant.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WheelFaults {
+    /// The sensor repeats its last reading.
     pub force_stuck: bool,
+    /// Added to every reading.
     pub force_offset_n: f64,
+    /// The sensor reads beyond any magnet's pull.
     pub force_out_of_range: bool,
+    /// The encoder reports a fixed angle.
     pub encoder_stuck: bool,
     /// An EMCY error code the drive is to raise (once, at the event's start).
     pub drive_fault: Option<u16>,
+    /// The drive's heartbeat stops.
     pub drive_heartbeat_muted: bool,
+    /// The drive stays disabled when told to enable.
     pub drive_refuses_enable: bool,
+    /// The force-sensor node sends nothing.
     pub force_node_silent: bool,
 }
 
 /// Every non-plant fault active at `t_s`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ActiveFaults {
+    /// The pose source's.
     pub pose: PoseFaults,
+    /// Each wheel's (FL, FR, RR, RL).
     pub wheels: [WheelFaults; 4],
 }
 
 impl ActiveFaults {
+    /// Which of `faults` act at `t_s`, and how strongly.
     pub fn at(faults: &[NodeFault], t_s: f64) -> Self {
         let mut active = Self::default();
         for fault in faults.iter().filter(|f| f.active(t_s)) {

@@ -7,6 +7,8 @@
 //! [`EmulatorFile`]), not a scenario, and knows nothing of the controller's internals or the
 //! harness; the program that runs it on SocketCAN is `drive-emulator/cli`.
 
+#![warn(missing_docs)]
+
 pub mod drive;
 mod emulator;
 mod emulator_file;

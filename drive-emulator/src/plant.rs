@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlantGeometry {
+    /// Wheel radius.
     pub wheel_radius_m: f64,
     /// Half the track width, `d` of eq. 9.
     pub half_track_m: f64,
@@ -31,21 +32,30 @@ pub enum WheelDynamics {
     /// The wheel turns at the demanded speed from the SYNC that applies it.
     Ideal,
     /// `τ·φ̈ = φ̇_demand − φ̇`, with `|φ̈|` limited.
-    Lagged { time_constant_s: f64, accel_limit_rad_s2: f64 },
+    Lagged {
+        /// τ.
+        time_constant_s: f64,
+        /// The bound on |φ̈|.
+        accel_limit_rad_s2: f64,
+    },
 }
 
 /// Pose in the plane's frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PlanePose {
+    /// Along the plane's x.
     pub x_m: f64,
+    /// Along the plane's y.
     pub y_m: f64,
+    /// From the plane's x axis.
     pub heading_rad: f64,
 }
 
 /// One wheel's state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WheelState {
+    /// Wheel speed.
     pub speed_rad_s: f64,
     /// Accumulated angle (not wrapped; the drive wraps it for the wire).
     pub angle_rad: f64,
@@ -56,10 +66,13 @@ pub struct WheelState {
 /// Body velocity `u = (v, ω)` of eq. 9.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct BodyVelocity {
+    /// Forward speed v.
     pub speed_m_s: f64,
+    /// Yaw rate ω.
     pub yaw_rate_rad_s: f64,
 }
 
+/// The paper's kinematic plant (eq. 8 with the ICR offset, eq. 9 with per-side slip).
 #[derive(Debug, Clone)]
 pub struct KinematicPlant {
     geometry: PlantGeometry,
@@ -70,18 +83,22 @@ pub struct KinematicPlant {
 }
 
 impl KinematicPlant {
+    /// At rest at `pose`.
     pub fn new(geometry: PlantGeometry, dynamics: WheelDynamics, pose: PlanePose) -> Self {
         Self { geometry, dynamics, pose, wheels: [WheelState::default(); 4], body: BodyVelocity::default() }
     }
 
+    /// Where it is.
     pub fn pose(&self) -> PlanePose {
         self.pose
     }
 
+    /// One wheel's state.
     pub fn wheel(&self, wheel: Wheel) -> WheelState {
         self.wheels[wheel.index()]
     }
 
+    /// How it moves.
     pub fn body_velocity(&self) -> BodyVelocity {
         self.body
     }

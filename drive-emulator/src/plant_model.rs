@@ -16,12 +16,18 @@ pub enum PlantModel {
     #[default]
     Ideal,
     /// Kinematic, first-order wheel lag with an acceleration limit.
-    Lagged { time_constant_s: f64, accel_limit_rad_s2: f64 },
+    Lagged {
+        /// The wheels' time constant τ.
+        time_constant_s: f64,
+        /// The bound on their acceleration.
+        accel_limit_rad_s2: f64,
+    },
     /// Rigid body on inclined steel with magnets, tyre friction and motors.
     Physical(Box<PhysicalPlantConfig>),
 }
 
 impl PlantModel {
+    /// Whether it is the physical plant.
     pub fn is_physical(&self) -> bool {
         matches!(self, Self::Physical(_))
     }
@@ -38,6 +44,7 @@ impl PlantModel {
 /// What a drive reads from its wheel and motor at SYNC.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WheelReading {
+    /// Wheel speed.
     pub speed_rad_s: f64,
     /// As the encoder counts it.
     pub angle_rad: f64,
@@ -45,13 +52,17 @@ pub struct WheelReading {
     pub torque_permille: f64,
 }
 
+/// The plant a [`PlantModel`] describes, as it runs.
 #[derive(Debug, Clone)]
 pub enum Plant {
+    /// A kinematic plant (ideal or lagged wheels).
     Kinematic(KinematicPlant),
+    /// The physical plant.
     Physical(Box<PhysicalPlant>),
 }
 
 impl Plant {
+    /// The plant `model` describes, at rest at `start`; the error names the key.
     pub fn new(model: &PlantModel, geometry: PlantGeometry, start: PlanePose) -> Result<Self, ConfigError> {
         Ok(match model {
             PlantModel::Ideal => Self::Kinematic(KinematicPlant::new(geometry, WheelDynamics::Ideal, start)),
@@ -71,6 +82,7 @@ impl Plant {
         })
     }
 
+    /// Where the robot is.
     pub fn pose(&self) -> PlanePose {
         match self {
             Self::Kinematic(p) => p.pose(),
@@ -78,6 +90,7 @@ impl Plant {
         }
     }
 
+    /// One wheel's state.
     pub fn wheel(&self, wheel: Wheel) -> WheelState {
         match self {
             Self::Kinematic(p) => p.wheel(wheel),
@@ -105,6 +118,7 @@ impl Plant {
         }
     }
 
+    /// How the robot moves.
     pub fn body_velocity(&self) -> BodyVelocity {
         match self {
             Self::Kinematic(p) => p.body_velocity(),
@@ -112,6 +126,7 @@ impl Plant {
         }
     }
 
+    /// The physical plant, if it is one.
     pub fn physical(&self) -> Option<&PhysicalPlant> {
         match self {
             Self::Kinematic(_) => None,
@@ -129,6 +144,7 @@ impl Plant {
         self.physical().map(|p| p.slip_ratio(side))
     }
 
+    /// The physical plant's hold on the plane; none behind a kinematic plant.
     pub fn adhesion(&self) -> Option<AdhesionTruth> {
         self.physical().map(PhysicalPlant::adhesion)
     }

@@ -12,21 +12,25 @@ use crate::injection::PoseFaults;
 use crate::plant::PlanePose;
 use cmor_noise::NoiseSource;
 
+/// The pose source, modelled on a lidar with AMCL: rate, latency, noise and jumps.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PoseSensorConfig {
     /// Fixes per second. At or above the control rate, one fix arrives every cycle.
     pub rate_hz: f64,
+    /// From measurement to delivery.
     #[serde(default)]
     pub latency_s: f64,
     /// Standard deviation of the position noise on each axis.
     #[serde(default)]
     pub position_noise_m: f64,
+    /// Standard deviation of the heading noise.
     #[serde(default)]
     pub heading_noise_rad: f64,
     /// Chance that a fix is a jump, `jump_m` off in a random direction.
     #[serde(default)]
     pub jump_probability: f64,
+    /// How far a jump is off.
     #[serde(default)]
     pub jump_m: f64,
 }
@@ -46,6 +50,7 @@ impl Default for PoseSensorConfig {
 }
 
 impl PoseSensorConfig {
+    /// Every value within its range; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if !(self.rate_hz > 0.0 && self.rate_hz.is_finite()) {
             return Err(ConfigError::new("rate_hz", format!("{} is not a rate > 0", self.rate_hz)));
@@ -70,10 +75,13 @@ impl PoseSensorConfig {
 /// A fix ready to send: the measured pose and when it was measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseFix {
+    /// The pose as measured (noise included).
     pub pose: PlanePose,
+    /// When it was measured.
     pub measured_at: Duration,
 }
 
+/// The pose source's sampling and delivery queue.
 #[derive(Debug, Clone)]
 pub struct PoseSensor {
     config: PoseSensorConfig,
@@ -87,6 +95,7 @@ pub struct PoseSensor {
 }
 
 impl PoseSensor {
+    /// A source as `config` describes it, its noise from `noise`.
     pub fn new(config: PoseSensorConfig, noise: NoiseSource) -> Self {
         Self {
             config,

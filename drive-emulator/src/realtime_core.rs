@@ -15,6 +15,7 @@ use crate::{Emulator, LatencyStats};
 pub struct EmulatorCore(pub Emulator, pub RejectionLog);
 
 impl EmulatorCore {
+    /// `emulator`, nothing rejected yet.
     pub fn new(emulator: Emulator) -> Self {
         Self(emulator, RejectionLog::default())
     }

@@ -14,8 +14,11 @@ pub const MAX_SLIP_RATIO: f64 = 0.95;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SlipSide {
+    /// Both sides.
     Both,
+    /// The right side.
     Right,
+    /// The left side.
     Left,
 }
 
@@ -33,10 +36,14 @@ impl SlipSide {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SlipChange {
+    /// From when.
     pub at_s: f64,
+    /// Which side changes.
     #[serde(default = "SlipChange::both")]
     pub side: SlipSide,
+    /// The new slip ratio.
     pub ratio: f64,
+    /// How long the change takes (0: a step).
     #[serde(default)]
     pub ramp_s: f64,
 }
@@ -51,10 +58,13 @@ impl SlipChange {
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct SlipSchedule {
+    /// The right side's slip ratio at the start.
     #[serde(default)]
     pub right_ratio: f64,
+    /// The left side's slip ratio at the start.
     #[serde(default)]
     pub left_ratio: f64,
+    /// Changes over time.
     #[serde(default)]
     pub changes: Vec<SlipChange>,
 }
@@ -63,7 +73,9 @@ pub struct SlipSchedule {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{key}: {reason}")]
 pub struct SlipScheduleError {
+    /// The key at fault.
     pub key: String,
+    /// What is wrong.
     pub reason: String,
 }
 

@@ -15,7 +15,9 @@ use super::schedule::{Change, Schedule, WheelSet};
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct AdhesionChange {
+    /// From when.
     pub at_s: f64,
+    /// The wheels whose magnets change.
     #[serde(default)]
     pub wheels: WheelSet,
     /// New air gap of every group of those wheels.
@@ -24,20 +26,24 @@ pub struct AdhesionChange {
     pub strength: Option<f64>,
     /// Only this group (0, 1 or 2) for a strength change; all groups when absent.
     pub group: Option<usize>,
+    /// How long the change takes (0: a step).
     #[serde(default)]
     pub ramp_s: f64,
 }
 
+/// The magnets: three groups per wheel, their pull falling off with the air gap.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct AdhesionConfig {
     /// One group's pull at the nominal gap.
     pub group_force_n: f64,
+    /// The air gap at which a group pulls `group_force_n`.
     pub nominal_gap_m: f64,
     /// λ: the gap growth that divides the pull by e.
     pub decay_length_m: f64,
     /// Air gap per wheel (front-left, front-right, rear-right, rear-left); nominal if absent.
     pub gap_m: Option<[f64; 4]>,
+    /// Gap and strength changes over time.
     pub changes: Vec<AdhesionChange>,
 }
 
@@ -59,6 +65,7 @@ pub struct Magnets {
 }
 
 impl Magnets {
+    /// The magnets `config` describes; the error names the change that cannot be followed.
     pub fn new(config: &AdhesionConfig) -> Result<Self, ConfigError> {
         for (key, value) in [
             ("group_force_n", config.group_force_n),

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 /// Standard gravity.
 pub const GRAVITY_M_S2: f64 = 9.80665;
 
+/// The rigid body: masses, inertia, centre of mass and footprint.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BodyConfig {
@@ -26,6 +27,7 @@ pub struct BodyConfig {
     pub wheelbase_m: f64,
     /// `d`: half the distance between left and right wheels.
     pub half_track_m: f64,
+    /// Wheel radius.
     pub wheel_radius_m: f64,
 }
 
@@ -48,10 +50,12 @@ impl Default for BodyConfig {
 const FOOTPRINT_M: (f64, f64) = (0.66, 0.64);
 
 impl BodyConfig {
+    /// The robot and its payload.
     pub fn total_mass_kg(&self) -> f64 {
         self.mass_kg + self.payload_kg
     }
 
+    /// Yaw inertia about the plane's normal through the centre of mass.
     pub fn yaw_inertia(&self) -> f64 {
         self.yaw_inertia_kg_m2.unwrap_or_else(|| {
             self.total_mass_kg() * (FOOTPRINT_M.0 * FOOTPRINT_M.0 + FOOTPRINT_M.1 * FOOTPRINT_M.1) / 12.0
@@ -112,6 +116,7 @@ impl BodyConfig {
 /// The plane, tilted by α from horizontal about its x axis; its y axis points uphill.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Incline {
+    /// α, from horizontal.
     pub tilt_rad: f64,
 }
 

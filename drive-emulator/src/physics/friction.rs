@@ -29,14 +29,19 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Surface {
+    /// Painted steel (μ 0.55).
     #[default]
     PaintedSteel,
+    /// Bare steel (μ 0.7).
     BareSteel,
+    /// Wet steel (μ 0.35).
     WetSteel,
+    /// Oily steel (μ 0.12).
     OilySteel,
 }
 
 impl Surface {
+    /// Its friction coefficient.
     pub fn mu(self) -> f64 {
         match self {
             Self::PaintedSteel => 0.55,
@@ -51,20 +56,27 @@ impl Surface {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct SurfacePatch {
+    /// Its surface; painted steel when neither this nor `mu` is given.
     pub surface: Option<Surface>,
     /// Friction coefficient; overrides `surface`.
     pub mu: Option<f64>,
+    /// The rectangle's lower x bound.
     pub x_min_m: f64,
+    /// The rectangle's upper x bound.
     pub x_max_m: f64,
+    /// The rectangle's lower y bound.
     pub y_min_m: f64,
+    /// The rectangle's upper y bound.
     pub y_max_m: f64,
 }
 
 impl SurfacePatch {
+    /// Its friction coefficient.
     pub fn mu(&self) -> f64 {
         self.mu.unwrap_or_else(|| self.surface.unwrap_or_default().mu())
     }
 
+    /// Whether the point lies on it.
     pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
         (self.x_min_m..=self.x_max_m).contains(&x_m) && (self.y_min_m..=self.y_max_m).contains(&y_m)
     }
@@ -74,17 +86,23 @@ impl SurfacePatch {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrictionChange {
+    /// From when.
     pub at_s: f64,
+    /// The wheels whose friction changes.
     #[serde(default)]
     pub wheels: super::schedule::WheelSet,
+    /// Factor on the surface's μ (0.2: a fifth of it).
     pub mu_factor: f64,
+    /// How long the change takes (0: a step).
     #[serde(default)]
     pub ramp_s: f64,
 }
 
+/// The tyres on the steel: the surface, the LuGre contact parameters, patches and changes.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FrictionConfig {
+    /// The plane's surface outside patches.
     pub surface: Surface,
     /// Friction coefficient of the plane outside patches; overrides `surface`.
     pub mu: Option<f64>,
@@ -100,7 +118,9 @@ pub struct FrictionConfig {
     pub rolling_relaxation_per_m: f64,
     /// Rolling-resistance force per newton of normal load, against the wheel's turning.
     pub rolling_resistance: f64,
+    /// Rectangles with surfaces of their own.
     pub patches: Vec<SurfacePatch>,
+    /// Friction changes over time.
     pub changes: Vec<FrictionChange>,
 }
 
@@ -122,6 +142,7 @@ impl Default for FrictionConfig {
 }
 
 impl FrictionConfig {
+    /// The plane's μ outside patches.
     pub fn base_mu(&self) -> f64 {
         self.mu.unwrap_or_else(|| self.surface.mu())
     }

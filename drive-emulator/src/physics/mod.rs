@@ -27,14 +27,19 @@ use friction::{Contact, FrictionConfig};
 use motor::{Motor, MotorConfig};
 use schedule::{Change, Schedule};
 
+/// `[plant] model = "physical"`: the plane, the body, the magnets, the tyres and the motors.
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhysicalPlantConfig {
     /// α: 0 horizontal plane (HP), 50 and 60 the paper's inclined planes, 90 vertical (VP).
     pub tilt_deg: f64,
+    /// The rigid body.
     pub body: BodyConfig,
+    /// The magnets.
     pub adhesion: AdhesionConfig,
+    /// The tyres on the steel.
     pub friction: FrictionConfig,
+    /// The geared motors and the drives' velocity loops.
     pub motor: MotorConfig,
     /// Longest integration step; the plant picks a shorter one when its stiffness needs it.
     pub max_step_s: f64,
@@ -46,8 +51,11 @@ pub struct PhysicalPlantConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct PayloadChange {
+    /// From when.
     pub at_s: f64,
+    /// The new payload.
     pub payload_kg: f64,
+    /// How long the change takes (0: a step).
     #[serde(default)]
     pub ramp_s: f64,
 }
@@ -86,6 +94,7 @@ const STANDING_M_S: f64 = 0.01;
 /// Wheel speed scale of the rolling-resistance sign regularisation.
 const ROLLING_SIGN_RAD_S: f64 = 0.05;
 
+/// The physical plant, integrated in steps the stiffest mode allows.
 #[derive(Debug, Clone)]
 pub struct PhysicalPlant {
     config: PhysicalPlantConfig,
@@ -124,6 +133,7 @@ pub struct PhysicalPlant {
 const MIN_STEP_S: f64 = 1e-6;
 
 impl PhysicalPlant {
+    /// The plant `config` describes, at rest at `start`; the error names the key.
     pub fn new(config: PhysicalPlantConfig, start: PlanePose) -> Result<Self, ConfigError> {
         if !((0.0..=180.0).contains(&config.tilt_deg)) {
             return Err(ConfigError::new("tilt_deg", format!("{} is outside 0..=180", config.tilt_deg)));
@@ -249,6 +259,7 @@ impl PhysicalPlant {
         (-(smallest - a.nominal_gap_m) / a.decay_length_m).exp()
     }
 
+    /// Its configuration.
     pub fn config(&self) -> &PhysicalPlantConfig {
         &self.config
     }
@@ -265,6 +276,7 @@ impl PhysicalPlant {
         PlanePose { x_m: self.com_m[0] - c * cos, y_m: self.com_m[1] - c * sin, heading_rad: self.heading_rad }
     }
 
+    /// One wheel's speed and angle.
     pub fn wheel(&self, wheel: Wheel) -> WheelState {
         self.wheels[wheel.index()]
     }
@@ -275,6 +287,7 @@ impl PhysicalPlant {
         (self.wheels[wheel.index()].angle_rad / step).floor() * step
     }
 
+    /// One wheel's torque actual, ‰ of rated (from the motor current).
     pub fn torque_permille(&self, wheel: Wheel) -> f64 {
         self.motors[wheel.index()].torque_permille(&self.config.motor)
     }
@@ -297,14 +310,17 @@ impl PhysicalPlant {
         [cos * vx + sin * vy, -sin * vx + cos * vy]
     }
 
+    /// One wheel's three magnet groups' pull now.
     pub fn magnet_forces_n(&self, wheel: Wheel) -> [f64; MAGNET_GROUPS] {
         self.magnet_forces_n[wheel.index()]
     }
 
+    /// One wheel's normal load now.
     pub fn normal_load_n(&self, wheel: Wheel) -> f64 {
         self.normal_n[wheel.index()]
     }
 
+    /// The friction coefficient under one wheel now.
     pub fn mu(&self, wheel: Wheel) -> f64 {
         self.mu[wheel.index()]
     }
@@ -321,6 +337,7 @@ impl PhysicalPlant {
         if surface.abs() < STANDING_M_S { 0.0 } else { ((surface - contact) / surface).clamp(-10.0, 1.0) }
     }
 
+    /// The truth about its hold on the plane.
     pub fn adhesion(&self) -> AdhesionTruth {
         let available: f64 = self.mu.iter().zip(&self.normal_n).map(|(mu, n)| mu * n).sum();
         let needed = self.mass_kg * self.incline.downhill_m_s2().abs();

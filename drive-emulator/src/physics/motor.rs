@@ -7,23 +7,29 @@
 use cmor_config_file::ConfigError;
 use serde::{Deserialize, Serialize};
 
+/// A geared DC motor with its drive's velocity loop and current limit.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotorConfig {
     /// Motor turns per wheel turn.
     pub gear_ratio: f64,
+    /// Rotor inertia, at the motor.
     pub rotor_inertia_kg_m2: f64,
     /// The wheel, hub and gearbox output, about the axle.
     pub wheel_inertia_kg_m2: f64,
     /// Also the back-EMF constant in V·s/rad.
     pub torque_constant_nm_a: f64,
+    /// Winding resistance.
     pub winding_resistance_ohm: f64,
+    /// Supply voltage.
     pub supply_v: f64,
+    /// The drive's current limit.
     pub current_limit_a: f64,
     /// 1000 ‰ of torque actual (CiA 402 object 0x6077 is in ‰ of rated torque).
     pub rated_current_a: f64,
     /// Velocity-loop gains, at the wheel.
     pub velocity_kp_nm_s_rad: f64,
+    /// (See `velocity_kp_nm_s_rad`.)
     pub velocity_ki_nm_rad: f64,
     /// Gearbox and bearing friction at the wheel.
     pub viscous_nm_s_rad: f64,
@@ -101,6 +107,7 @@ impl MotorConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Motor {
     integral_nm: f64,
+    /// The current the velocity loop last commanded.
     pub current_a: f64,
 }
 

@@ -9,15 +9,24 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum WheelSet {
+    /// Every wheel.
     #[default]
     All,
+    /// Both right wheels.
     Right,
+    /// Both left wheels.
     Left,
+    /// Both front wheels.
     Front,
+    /// Both rear wheels.
     Rear,
+    /// The front-left wheel.
     FrontLeft,
+    /// The front-right wheel.
     FrontRight,
+    /// The rear-right wheel.
     RearRight,
+    /// The rear-left wheel.
     RearLeft,
 }
 
@@ -32,6 +41,7 @@ impl WheelSet {
         }
     }
 
+    /// Whether `wheel` is one of them.
     pub fn includes(self, wheel: Wheel) -> bool {
         let front = matches!(wheel, Wheel::FrontLeft | Wheel::FrontRight);
         match self {
@@ -51,9 +61,13 @@ impl WheelSet {
 /// One change of a per-wheel parameter.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Change {
+    /// From when.
     pub at_s: f64,
+    /// The wheels it acts on.
     pub wheels: WheelSet,
+    /// The new value.
     pub value: f64,
+    /// How long the change takes (0: a step).
     pub ramp_s: f64,
 }
 
@@ -67,8 +81,11 @@ pub struct Schedule {
 /// What is wrong with a change: its index in the file's list and the field.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScheduleError {
+    /// The change's index.
     pub index: usize,
+    /// Its field at fault.
     pub field: &'static str,
+    /// What is wrong.
     pub reason: String,
 }
 
@@ -112,6 +129,7 @@ impl Schedule {
         Ok(Self { initial, changes: changes.into_iter().map(|(_, c)| c).collect() })
     }
 
+    /// A value that never changes.
     pub fn constant(initial: [f64; 4]) -> Self {
         Self { initial, changes: Vec::new() }
     }
