@@ -7,7 +7,8 @@
 //! controlword, [`State::on_fault`] and [`State::on_stop_complete`] cover the drive's
 //! internal events. Timing (the quick-stop ramp) belongs to whoever emulates the drive.
 
-/// Object indices of the profile used here.
+/// Object indices of the profile used here, named as CiA 402 names the objects.
+#[allow(missing_docs)]
 pub mod objects {
     pub const CONTROLWORD: u16 = 0x6040;
     pub const STATUSWORD: u16 = 0x6041;
@@ -28,16 +29,20 @@ pub mod objects {
 pub enum ModeOfOperation {
     /// Cyclic synchronous velocity.
     CyclicSynchronousVelocity,
+    /// Any other mode, by its code.
     Other(i8),
 }
 
 impl ModeOfOperation {
+    /// The code of cyclic synchronous velocity.
     pub const CSV_CODE: i8 = 9;
 
+    /// The mode of code `code`.
     pub fn from_code(code: i8) -> Self {
         if code == Self::CSV_CODE { Self::CyclicSynchronousVelocity } else { Self::Other(code) }
     }
 
+    /// The mode's code.
     pub fn code(self) -> i8 {
         match self {
             Self::CyclicSynchronousVelocity => Self::CSV_CODE,
@@ -46,8 +51,9 @@ impl ModeOfOperation {
     }
 }
 
-/// The eight states of the power drive system.
+/// The eight states of the power drive system, named as CiA 402 names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[allow(missing_docs)]
 pub enum State {
     NotReadyToSwitchOn,
     SwitchOnDisabled,
@@ -60,8 +66,9 @@ pub enum State {
 }
 
 /// Device control commands decoded from the controlword (bits 0–3 and 7, table "device
-/// control commands").
+/// control commands"), named as the standard names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum Command {
     Shutdown,
     SwitchOn,
@@ -85,6 +92,7 @@ impl Controlword {
     const ENABLE_OPERATION: u16 = 1 << 3;
     const FAULT_RESET: u16 = 1 << 7;
 
+    /// The controlword that commands `command`.
     pub fn for_command(command: Command) -> Self {
         Self(match command {
             Command::Shutdown => 0x0006,
@@ -96,6 +104,7 @@ impl Controlword {
         })
     }
 
+    /// Whether bit 7 (fault reset) is set.
     pub fn fault_reset(self) -> bool {
         self.0 & Self::FAULT_RESET != 0
     }
@@ -123,8 +132,11 @@ impl Controlword {
 pub struct Statusword(pub u16);
 
 impl Statusword {
+    /// Bit 4: voltage enabled.
     pub const VOLTAGE_ENABLED: u16 = 1 << 4;
+    /// Bit 9: remote (the drive follows the bus).
     pub const REMOTE: u16 = 1 << 9;
+    /// Bit 10: target reached.
     pub const TARGET_REACHED: u16 = 1 << 10;
 
     /// The state bits (0–3, 5, 6) for `state`, combined with the given extra flag bits.
@@ -159,8 +171,10 @@ impl Statusword {
     }
 }
 
-/// Quick-stop option code 0x605A: what a quick stop does, and where it ends.
+/// Quick-stop option code 0x605A: what a quick stop does, and where it ends; `quick_ramp`:
+/// on the quick-stop deceleration rather than the slow-down ramp.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum QuickStopOption {
     /// 0: disable the drive function at once (the motor coasts).
     DisableDrive,
@@ -187,6 +201,7 @@ pub enum AbortConnectionOption {
 }
 
 impl AbortConnectionOption {
+    /// The option of code `code` (0x6007); `None` for codes this drive does not offer.
     pub fn from_code(code: i16) -> Option<Self> {
         Some(match code {
             0 => Self::NoAction,
@@ -197,6 +212,7 @@ impl AbortConnectionOption {
         })
     }
 
+    /// The option's code.
     pub fn code(self) -> i16 {
         match self {
             Self::NoAction => 0,
@@ -208,6 +224,7 @@ impl AbortConnectionOption {
 }
 
 impl QuickStopOption {
+    /// The option of code `code` (0x605A); `None` for codes this drive does not offer.
     pub fn from_code(code: i16) -> Option<Self> {
         Some(match code {
             0 => Self::DisableDrive,
@@ -219,6 +236,7 @@ impl QuickStopOption {
         })
     }
 
+    /// The option's code.
     pub fn code(self) -> i16 {
         match self {
             Self::DisableDrive => 0,

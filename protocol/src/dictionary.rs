@@ -4,8 +4,9 @@
 
 use crate::cia301::pdo::{MappedObject, PdoLayout};
 
-/// CiA 301 §7.1 basic data types, with their EDS codes.
+/// CiA 301 §7.1 basic data types, with their EDS codes: signed and unsigned 8, 16, 32 bits.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum DataType {
     I8,
     I16,
@@ -16,6 +17,7 @@ pub enum DataType {
 }
 
 impl DataType {
+    /// The EDS `DataType` code.
     pub fn code(self) -> u16 {
         match self {
             Self::I8 => 0x0002,
@@ -39,6 +41,7 @@ impl DataType {
         }
     }
 
+    /// Width in bytes.
     pub fn bytes(self) -> u8 {
         match self {
             Self::I8 | Self::U8 => 1,
@@ -48,8 +51,9 @@ impl DataType {
     }
 }
 
-/// SDO access (CiA 306 `AccessType`).
+/// SDO access (CiA 306 `AccessType`): constant, read-only, read-write.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum Access {
     Const,
     Ro,
@@ -59,6 +63,7 @@ pub enum Access {
 }
 
 impl Access {
+    /// The EDS `AccessType` text.
     pub fn eds_name(self) -> &'static str {
         match self {
             Self::Const => "const",
@@ -72,13 +77,16 @@ impl Access {
 /// How a value depends on the node: COB-IDs are `base + node id`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum DefaultValue {
+    /// This value, whatever the node.
     Value(u32),
+    /// This base plus the node id (a COB-ID).
     NodeIdPlus(u32),
     /// Changes at run time (a measured value, a state).
     Live,
 }
 
 impl DefaultValue {
+    /// The value on node `node`; `None` for a live value.
     pub fn for_node(self, node: u8) -> Option<u32> {
         match self {
             Self::Value(v) => Some(v),
@@ -91,26 +99,37 @@ impl DefaultValue {
 /// One sub-index of the dictionary.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Entry {
+    /// The object's index.
     pub index: u16,
+    /// Its sub-index.
     pub sub: u8,
+    /// Its name in the EDS.
     pub name: &'static str,
     /// Physical unit of one count, e.g. "0.1 N"; "" for bit fields and plain numbers.
     pub unit: &'static str,
+    /// Its type.
     pub data_type: DataType,
+    /// Its access.
     pub access: Access,
+    /// Whether a PDO may map it.
     pub pdo_mappable: bool,
+    /// Its value at power-on.
     pub default: DefaultValue,
 }
 
 /// An object: one variable (sub 0 only) or a record/array with sub 0 = highest sub-index.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Object {
+    /// The object's index.
     pub index: u16,
+    /// Its name in the EDS.
     pub name: &'static str,
+    /// Its entries: one for a variable, sub-index 0 and the rest for a record or array.
     pub entries: Vec<Entry>,
 }
 
 impl Object {
+    /// Whether it is a single variable (no sub-indices).
     pub fn is_variable(&self) -> bool {
         self.entries.len() == 1 && self.entries[0].sub == 0
     }

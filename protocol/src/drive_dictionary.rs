@@ -12,7 +12,9 @@ use crate::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2};
 /// CiA 402 drive, no additional information (§6: device type = 0x0002_0192: profile 402,
 /// functionality bits for a servo drive).
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
+/// The drive's product code (0x1018:2).
 pub const PRODUCT_CODE: u32 = 0x0402_0001;
+/// Its revision number (0x1018:3).
 pub const REVISION: u32 = 0x0001_0000;
 
 /// Every object of a wheel drive, by index.

@@ -5,8 +5,10 @@ use thiserror::Error;
 use crate::frame::CanId;
 
 /// A frame that is not what its identifier promises. Decoders return this for every bad input;
-/// none of them panics on received data.
+/// none of them panics on received data. `id` is the frame's identifier, `what` the field or
+/// message at fault.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[allow(missing_docs)]
 pub enum DecodeError {
     #[error("frame {id}: expected {expected} data bytes for {what}, got {got}")]
     Length { id: CanId, what: &'static str, expected: usize, got: usize },

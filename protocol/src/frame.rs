@@ -14,7 +14,9 @@ pub const MAX_CLASSIC_DATA_LEN: usize = 8;
 /// A CAN identifier: standard (11 bit) or extended (29 bit).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum CanId {
+    /// An 11-bit identifier.
     Standard(u16),
+    /// A 29-bit identifier.
     Extended(u32),
 }
 
@@ -43,6 +45,7 @@ impl CanId {
         }
     }
 
+    /// Whether it is 29 bits.
     pub fn is_extended(self) -> bool {
         matches!(self, Self::Extended(_))
     }
@@ -92,10 +95,12 @@ impl Frame {
         }
     }
 
+    /// Its identifier.
     pub fn id(&self) -> CanId {
         self.id
     }
 
+    /// Its data bytes.
     pub fn data(&self) -> &[u8] {
         &self.data[..usize::from(self.len)]
     }
@@ -160,7 +165,10 @@ impl std::str::FromStr for Frame {
     }
 }
 
+/// A frame that cannot be built, or a frame's text (`ID#DATA`) that is not one; the fields are
+/// what the messages say.
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[allow(missing_docs)]
 pub enum FrameError {
     #[error("`{text}` is not a frame `ID#DATA`: {reason}")]
     Syntax { text: String, reason: String },

@@ -11,6 +11,8 @@
 //! It is the one source for the wire, and only that: how frames cross is `cmor-bus`'s, what a
 //! node does with them the cores'.
 
+#![warn(missing_docs)]
+
 pub mod cia301;
 pub mod cia402;
 pub mod counts;

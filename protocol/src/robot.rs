@@ -43,6 +43,7 @@ pub const POSE_AGE_COUNTS_PER_S: f64 = 1e4;
 
 /// Manufacturer-specific objects of the force-sensor nodes.
 pub const MAGNET_FORCE_INDEX: u16 = 0x2100;
+/// Manufacturer-specific object of the force-sensor nodes: their status.
 pub const FORCE_SENSOR_STATUS_INDEX: u16 = 0x2101;
 /// Manufacturer-specific object of the pose source.
 pub const POSE_INDEX: u16 = 0x2200;
@@ -50,8 +51,9 @@ pub const POSE_INDEX: u16 = 0x2200;
 /// Magnet groups per wheel module (paper §2.2).
 pub const MAGNET_GROUPS: usize = 3;
 
-/// One of the four wheels.
+/// One of the four wheels, in the paper's eq. 1 order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[allow(missing_docs)]
 pub enum Wheel {
     FrontLeft,
     FrontRight,
@@ -59,8 +61,9 @@ pub enum Wheel {
     RearLeft,
 }
 
-/// A side of the skid-steered robot: the wheel pairs of eq. 1.
+/// A side of the skid-steered robot: the wheel pairs of eq. 1, right and left.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[allow(missing_docs)]
 pub enum Side {
     Right,
     Left,
@@ -75,6 +78,7 @@ impl Wheel {
         self as usize
     }
 
+    /// Its side.
     pub fn side(self) -> Side {
         match self {
             Self::FrontLeft | Self::RearLeft => Side::Left,
@@ -82,14 +86,17 @@ impl Wheel {
         }
     }
 
+    /// Its drive's node id.
     pub fn drive_node(self) -> NodeId {
         NodeId::from_const(self as u8 + 1)
     }
 
+    /// Its force sensor's node id.
     pub fn force_sensor_node(self) -> NodeId {
         NodeId::from_const(self as u8 + 0x11)
     }
 
+    /// Its name (`front_left`).
     pub fn name(self) -> &'static str {
         match self {
             Self::FrontLeft => "front_left",
@@ -99,6 +106,7 @@ impl Wheel {
         }
     }
 
+    /// The wheel whose drive is `node`.
     pub fn of_drive(node: NodeId) -> Option<Self> {
         Self::ALL.into_iter().find(|w| w.drive_node() == node)
     }
@@ -173,7 +181,9 @@ fn to_counts(value: f64, counts_per_unit: f64) -> i64 {
 /// Controller → drive, every cycle (RPDO1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveCommand {
+    /// The wheel it is for.
     pub wheel: Wheel,
+    /// The controlword.
     pub controlword: Controlword,
     /// Target wheel speed; on the wire in 0.001 rad/s.
     pub target_velocity_rad_s: f64,
@@ -182,24 +192,31 @@ pub struct DriveCommand {
 /// Drive → controller on SYNC (TPDO1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DriveStatus {
+    /// The wheel it is from.
     pub wheel: Wheel,
+    /// The statusword.
     pub statusword: Statusword,
+    /// Velocity actual (0x606C).
     pub velocity_actual_rad_s: f64,
 }
 
 /// Drive → controller on SYNC (TPDO2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct DrivePosition {
+    /// The wheel it is from.
     pub wheel: Wheel,
     /// Wheel angle in µrad; wraps, so consumers take `wrapping_sub` differences.
     pub position_actual_urad: i32,
+    /// Torque actual (0x6077), ‰ of rated torque.
     pub torque_actual_permille: i16,
 }
 
 /// Force sensor → controller on SYNC (TPDO1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MagnetForces {
+    /// The wheel it is on.
     pub wheel: Wheel,
+    /// Each magnet group's pull.
     pub group_forces_n: [f64; MAGNET_GROUPS],
     /// 0 = ok; other values are sensor-specific fault codes.
     pub status: u8,
@@ -208,21 +225,27 @@ pub struct MagnetForces {
 /// Pose source → controller, position part of a fix (TPDO1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseXy {
+    /// Position along the plane's x.
     pub x_m: f64,
+    /// Position along the plane's y.
     pub y_m: f64,
 }
 
 /// Pose source → controller, heading part of a fix (TPDO2), sent after [`PoseXy`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PoseHeading {
+    /// Heading from the plane's x axis.
     pub heading_rad: f64,
     /// How old the fix is when sent: sensor latency, on the wire in 0.1 ms (max 6.5535 s).
     pub age_s: f64,
+    /// Which fix it is, modulo 256: pairs the heading with its position.
     pub sequence: u8,
 }
 
-/// Every message of the robot bus.
+/// Every message of the robot bus, by what its identifier names (`server`: the node an SDO
+/// goes to or comes from).
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(missing_docs)]
 pub enum RobotMessage {
     Nmt(NmtFrame),
     Sync(SyncFrame),
@@ -239,6 +262,7 @@ pub enum RobotMessage {
 }
 
 impl RobotMessage {
+    /// The frame that carries it.
     pub fn encode(&self) -> Frame {
         match *self {
             Self::Nmt(nmt) => nmt.encode(),

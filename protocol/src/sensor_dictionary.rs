@@ -9,10 +9,13 @@ use crate::robot::{FORCE_SENSOR_STATUS_INDEX, FORCE_TPDO1, MAGNET_FORCE_INDEX, P
 
 /// CiA 404 (measuring devices) in the low word: the profile closest to a force sensor.
 pub const FORCE_SENSOR_DEVICE_TYPE: u32 = 0x0000_0194;
+/// The force-sensor node's product code (0x1018:2).
 pub const FORCE_SENSOR_PRODUCT_CODE: u32 = 0x0404_0001;
 /// No CiA profile describes a localisation source: device type 0 ("no standard profile").
 pub const POSE_SOURCE_DEVICE_TYPE: u32 = 0x0000_0000;
+/// The pose source's product code (0x1018:2).
 pub const POSE_SOURCE_PRODUCT_CODE: u32 = 0x0000_0001;
+/// Their revision number (0x1018:3).
 pub const REVISION: u32 = 0x0001_0000;
 
 /// Transmission type 254: event-driven, manufacturer-specific (CiA 301 §7.5.2.35). The pose

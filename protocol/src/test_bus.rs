@@ -16,11 +16,17 @@ use crate::error::DecodeError;
 use crate::frame::{CanId, Frame};
 use crate::robot::Side;
 
+/// Identifier of [`TestMessage::TruePoseXy`].
 pub const TRUE_POSE_XY_ID: u16 = 0x100;
+/// Identifier of [`TestMessage::TrueHeadingSpeed`].
 pub const TRUE_HEADING_SPEED_ID: u16 = 0x101;
+/// Identifier of [`TestMessage::TrueSlip`].
 pub const TRUE_SLIP_ID: u16 = 0x102;
+/// Identifier of [`TestMessage::TrueAdhesion`].
 pub const TRUE_ADHESION_ID: u16 = 0x103;
+/// Identifier of [`TestMessage::TrueMotion`].
 pub const TRUE_MOTION_ID: u16 = 0x104;
+/// Identifier of [`TestMessage::SetSlip`].
 pub const SET_SLIP_ID: u16 = 0x110;
 
 /// Counts per unit of every test-bus value (1 µm, 1 µrad, 1 µm/s, 1e-6 of slip ratio).
@@ -29,11 +35,14 @@ const COUNTS_PER_UNIT: f64 = 1e6;
 /// Which side a slip command acts on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SlipTarget {
+    /// One side.
     Side(Side),
+    /// Both sides.
     Both,
 }
 
 impl SlipTarget {
+    /// Whether `side` is targeted.
     pub fn includes(self, side: Side) -> bool {
         match self {
             Self::Both => true,
@@ -42,7 +51,11 @@ impl SlipTarget {
     }
 }
 
+/// Every message of the test bus; the fields are the quantities their names and units say.
+/// The emulator sends the `True*` ground truth each cycle; `SetSlip` commands the kinematic
+/// plant's slip.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[allow(missing_docs)]
 pub enum TestMessage {
     TruePoseXy {
         x_m: f64,
@@ -100,6 +113,7 @@ fn word(data: &[u8], at: usize) -> [u8; 4] {
 }
 
 impl TestMessage {
+    /// The frame that carries it.
     pub fn encode(&self) -> Frame {
         match *self {
             Self::TruePoseXy { x_m, y_m } => Frame::standard(TRUE_POSE_XY_ID, &pair(micro_i32(x_m), micro_i32(y_m))),
@@ -127,6 +141,7 @@ impl TestMessage {
         }
     }
 
+    /// The message in `frame`.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let id = frame.id();
         let CanId::Standard(raw) = id else {

@@ -8,6 +8,7 @@ use crate::frame::Frame;
 pub mod codes {
     /// "Error reset or no error": sent when a fault clears.
     pub const NO_ERROR: u16 = 0x0000;
+    /// Generic error.
     pub const GENERIC: u16 = 0x1000;
     /// Continuous over-current on the motor side.
     pub const OVER_CURRENT: u16 = 0x2310;
@@ -20,14 +21,18 @@ pub mod codes {
 /// An EMCY frame: 8 bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct EmcyFrame {
+    /// The node that signals.
     pub node: NodeId,
+    /// The error code (CiA 301 table 21, profile codes above it; [`codes`]).
     pub error_code: u16,
     /// Object 0x1001.
     pub error_register: u8,
+    /// Manufacturer-specific bytes.
     pub manufacturer: [u8; 5],
 }
 
 impl EmcyFrame {
+    /// The frame on identifier 0x80 + node.
     pub fn encode(&self) -> Frame {
         let mut data = [0u8; 8];
         data[..2].copy_from_slice(&self.error_code.to_le_bytes());
@@ -36,6 +41,7 @@ impl EmcyFrame {
         Frame::standard(FunctionCode::Emcy(self.node).cob_id(), &data)
     }
 
+    /// The EMCY of `node` in `frame`.
     pub fn decode(node: NodeId, frame: &Frame) -> Result<Self, DecodeError> {
         DecodeError::check_len(frame.id(), "EMCY", frame.data(), 8)?;
         let data = frame.data();

@@ -17,11 +17,14 @@ pub const CONSUMER_TIME_INDEX: u16 = 0x1016;
 /// A heartbeat (or boot-up, state `Initialising`) message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct HeartbeatFrame {
+    /// The producer.
     pub node: NodeId,
+    /// The state it reports.
     pub state: NmtState,
 }
 
 impl HeartbeatFrame {
+    /// The frame on identifier 0x700 + node.
     pub fn encode(&self) -> Frame {
         Frame::standard(FunctionCode::Heartbeat(self.node).cob_id(), &[self.state.heartbeat_code()])
     }
@@ -36,7 +39,9 @@ impl HeartbeatFrame {
 /// One entry of object 0x1016: which producer to watch, and how long to wait (whole ms, 16 bit).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConsumerEntry {
+    /// The node whose heartbeat is watched.
     pub producer: NodeId,
+    /// Consumer time: how long without a heartbeat before it counts as lost.
     pub time_ms: u16,
 }
 
@@ -53,6 +58,7 @@ impl ConsumerEntry {
         (time_ms > 0).then_some(Self { producer, time_ms })
     }
 
+    /// The consumer time as a duration.
     pub fn timeout(self) -> Duration {
         Duration::from_millis(u64::from(self.time_ms))
     }
@@ -73,26 +79,32 @@ pub struct HeartbeatMonitor {
 pub enum HeartbeatStatus {
     /// No heartbeat seen yet; monitoring has not started.
     Waiting,
+    /// Heartbeats arrive; the last reported this state.
     Alive(NmtState),
     /// The consumer time passed without a heartbeat; `since` is when it expired.
     Expired {
+        /// When the consumer time ran out.
         since: Duration,
     },
 }
 
 impl HeartbeatMonitor {
+    /// A consumer for `entry`, before any heartbeat.
     pub fn new(entry: ConsumerEntry) -> Self {
         Self { entry, last: None, expired: false }
     }
 
+    /// The node watched.
     pub fn producer(&self) -> NodeId {
         self.entry.producer
     }
 
+    /// What is watched, and how long it may be silent.
     pub fn entry(&self) -> ConsumerEntry {
         self.entry
     }
 
+    /// A heartbeat of the producer at `now`; others' are ignored.
     pub fn record(&mut self, heartbeat: HeartbeatFrame, now: Duration) {
         if heartbeat.node == self.entry.producer {
             self.last = Some((heartbeat.state, now + self.entry.timeout()));
@@ -100,6 +112,7 @@ impl HeartbeatMonitor {
         }
     }
 
+    /// Alive, expired, or still waiting for the first heartbeat, at `now`.
     pub fn status(&self, now: Duration) -> HeartbeatStatus {
         match self.last {
             Some((_, deadline)) if now > deadline => HeartbeatStatus::Expired { since: deadline },

@@ -34,6 +34,7 @@ impl NodeId {
         }
     }
 
+    /// The id, 1–127.
     pub const fn get(self) -> u8 {
         self.0
     }
@@ -45,8 +46,10 @@ impl std::fmt::Display for NodeId {
     }
 }
 
-/// The communication object an identifier of the predefined connection set names.
+/// The communication object an identifier of the predefined connection set names, with the
+/// node it concerns.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum FunctionCode {
     Nmt,
     Sync,

@@ -5,8 +5,9 @@ use super::NodeId;
 use crate::error::DecodeError;
 use crate::frame::{CanId, Frame};
 
-/// NMT node-control command specifiers (CiA 301 §7.2.8.3.1.1).
+/// NMT node-control command specifiers (CiA 301 §7.2.8.3.1.1), named as the standard names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum NmtCommand {
     StartRemoteNode,
     StopRemoteNode,
@@ -43,11 +44,14 @@ impl NmtCommand {
 /// Which nodes an NMT command addresses: one, or all (node id 0).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NmtTarget {
+    /// Every node (node id 0 on the wire).
     All,
+    /// One node.
     Node(NodeId),
 }
 
 impl NmtTarget {
+    /// Whether `node` is addressed.
     pub fn includes(self, node: NodeId) -> bool {
         match self {
             Self::All => true,
@@ -59,11 +63,14 @@ impl NmtTarget {
 /// An NMT command frame (identifier 0x000, two bytes: specifier, node id).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct NmtFrame {
+    /// What to do.
     pub command: NmtCommand,
+    /// To whom.
     pub target: NmtTarget,
 }
 
 impl NmtFrame {
+    /// The frame on identifier 0x000.
     pub fn encode(&self) -> Frame {
         let node = match self.target {
             NmtTarget::All => 0,
@@ -72,6 +79,7 @@ impl NmtFrame {
         Frame::standard(0x000, &[self.command.specifier(), node])
     }
 
+    /// The command in `frame`.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let id = frame.id();
         DecodeError::check_len(id, "NMT command", frame.data(), 2)?;
@@ -89,8 +97,10 @@ impl NmtFrame {
     }
 }
 
-/// NMT states as reported in the heartbeat (CiA 301 §7.2.8.3.2.1, table 52).
+/// NMT states as reported in the heartbeat (CiA 301 §7.2.8.3.2.1, table 52), named as the
+/// standard names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum NmtState {
     /// Sent once as the boot-up message.
     Initialising,
@@ -100,6 +110,7 @@ pub enum NmtState {
 }
 
 impl NmtState {
+    /// The state's code in a heartbeat.
     pub fn heartbeat_code(self) -> u8 {
         match self {
             Self::Initialising => 0x00,

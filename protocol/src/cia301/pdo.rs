@@ -13,9 +13,13 @@ pub const MAX_MAPPED: usize = 8;
 /// A mapped object: where it lives in the dictionary, its width and signedness, its unit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MappedObject {
+    /// Index and sub-index.
     pub address: ObjectAddress,
+    /// Its name in the EDS.
     pub name: &'static str,
+    /// Width on the wire.
     pub bits: u8,
+    /// Two's complement.
     pub signed: bool,
     /// Physical unit of one count, e.g. "0.001 rad/s"; "" for bit fields.
     pub unit: &'static str,
@@ -35,7 +39,9 @@ impl MappedObject {
 /// One PDO's layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PdoLayout {
+    /// Its name, for messages and the DBC.
     pub name: &'static str,
+    /// The mapped objects, in wire order.
     pub objects: &'static [MappedObject],
 }
 
@@ -43,6 +49,7 @@ pub struct PdoLayout {
 pub type PdoValues = [i64; MAX_MAPPED];
 
 impl PdoLayout {
+    /// Bytes on the wire.
     pub const fn len_bytes(&self) -> usize {
         let mut total = 0;
         let mut i = 0;

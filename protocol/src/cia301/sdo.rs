@@ -9,7 +9,9 @@ use crate::frame::Frame;
 /// An object dictionary address.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ObjectAddress {
+    /// The object's index.
     pub index: u16,
+    /// Its sub-index.
     pub sub: u8,
 }
 
@@ -19,7 +21,8 @@ impl std::fmt::Display for ObjectAddress {
     }
 }
 
-/// SDO abort codes used here (CiA 301 table 22).
+/// SDO abort codes used here, named as CiA 301 table 22 describes them.
+#[allow(missing_docs)]
 pub mod abort {
     pub const COMMAND_SPECIFIER_INVALID: u32 = 0x0504_0001;
     pub const UNSUPPORTED_ACCESS: u32 = 0x0601_0000;
@@ -31,8 +34,10 @@ pub mod abort {
     pub const WRONG_DEVICE_STATE: u32 = 0x0800_0022;
 }
 
-/// Client → server (identifier 0x600 + node).
+/// Client → server (identifier 0x600 + node): `address` is the object (index, sub-index),
+/// `value` its 1–4 bytes little endian, `len` how many, `code` an abort code ([`abort`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum SdoRequest {
     /// Expedited download (write) of 1–4 bytes, little endian in `value`.
     Download {
@@ -50,8 +55,10 @@ pub enum SdoRequest {
     },
 }
 
-/// Server → client (identifier 0x580 + node).
+/// Server → client (identifier 0x580 + node); the fields as in [`SdoRequest`]. `DownloadDone`
+/// confirms a write, `Abort` refuses a request.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
 pub enum SdoResponse {
     DownloadDone {
         address: ObjectAddress,
@@ -132,6 +139,7 @@ pub trait SdoServer {
 }
 
 impl SdoRequest {
+    /// The frame to `server` (identifier 0x600 + node).
     pub fn encode(&self, server: NodeId) -> Frame {
         let cob_id = FunctionCode::SdoRequest(server).cob_id();
         match *self {
@@ -144,6 +152,7 @@ impl SdoRequest {
         }
     }
 
+    /// The request in `frame`.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let p = parse(frame, "SDO request")?;
         let invalid = |what| DecodeError::InvalidValue { id: frame.id(), what, value: u32::from(p.command) };
@@ -160,6 +169,7 @@ impl SdoRequest {
 }
 
 impl SdoResponse {
+    /// The frame from `server` (identifier 0x580 + node).
     pub fn encode(&self, server: NodeId) -> Frame {
         let cob_id = FunctionCode::SdoResponse(server).cob_id();
         match *self {
@@ -172,6 +182,7 @@ impl SdoResponse {
         }
     }
 
+    /// The response in `frame`.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let p = parse(frame, "SDO response")?;
         let invalid = |what| DecodeError::InvalidValue { id: frame.id(), what, value: u32::from(p.command) };
@@ -186,6 +197,7 @@ impl SdoResponse {
         }
     }
 
+    /// The object it concerns.
     pub fn address(&self) -> ObjectAddress {
         match *self {
             Self::DownloadDone { address } | Self::Uploaded { address, .. } | Self::Abort { address, .. } => address,

@@ -9,10 +9,12 @@ pub const SYNC_COB_ID: u16 = 0x080;
 /// A SYNC frame. With a counter (object 0x1019 > 1) it carries one byte that runs 1..=overflow.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct SyncFrame {
+    /// The SYNC counter, when the producer sends one (CiA 301 object 0x1019).
     pub counter: Option<u8>,
 }
 
 impl SyncFrame {
+    /// The frame on identifier 0x080.
     pub fn encode(&self) -> Frame {
         match self.counter {
             None => Frame::standard(SYNC_COB_ID, &[]),
@@ -20,6 +22,7 @@ impl SyncFrame {
         }
     }
 
+    /// The SYNC in `frame`.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         match frame.data() {
             [] => Ok(Self { counter: None }),
@@ -47,6 +50,7 @@ impl SyncCounter {
         (2..=240).contains(&overflow).then_some(Self { next: 1, overflow })
     }
 
+    /// The next counter value (1 up to the overflow value, then 1 again).
     pub fn advance(&mut self) -> u8 {
         let value = self.next;
         self.next = if value >= self.overflow { 1 } else { value + 1 };
