@@ -22,13 +22,17 @@ const MAX_SUMMARY_BYTES: u64 = 256 << 20;
 /// `K/N`: the K-th of N shares, from 1.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Partition {
+    /// K.
     pub index: usize,
+    /// N.
     pub count: usize,
 }
 
 impl Partition {
+    /// The whole campaign: 1/1.
     pub const WHOLE: Self = Self { index: 1, count: 1 };
 
+    /// Whether run number `run` (from 0) is in this share.
     pub fn includes(self, run: usize) -> bool {
         run % self.count == self.index - 1
     }
@@ -51,7 +55,9 @@ impl std::str::FromStr for Partition {
 /// One run of a campaign, before it runs.
 #[derive(Debug, Clone)]
 pub struct PlannedRun {
+    /// Its number in the campaign's plan, from 0.
     pub index: usize,
+    /// What it runs.
     pub variant: ScenarioVariant,
 }
 
@@ -121,27 +127,42 @@ pub fn plan_id(runs: &[PlannedRun]) -> String {
 /// What a campaign keeps of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
+    /// Its number in the plan.
     pub index: usize,
+    /// The run's name.
     pub scenario: String,
+    /// Its scenario file.
     pub source: String,
+    /// The law it ran with.
     pub law: String,
+    /// Its seed.
     pub seed: u64,
+    /// Every verdict passed.
     pub passed: bool,
+    /// It was stopped for diverging.
     pub diverged: bool,
+    /// RMSE of the true x (world frame).
     pub rmse_x_m: f64,
+    /// RMSE of the true y (world frame).
     pub rmse_y_m: f64,
+    /// Largest position error.
     pub max_position_error_m: f64,
+    /// Least holding margin (physical plant).
     pub min_holding_margin: Option<f64>,
     /// The kinds of the scenario's fault events, and the supervisor's reaction to them.
     pub faults: Vec<String>,
+    /// The supervisor's first reaction after the first fault (`degraded`, `safe_stop`).
     pub reaction: Option<String>,
+    /// From the first fault to that reaction.
     pub detection_s: Option<f64>,
+    /// Path travelled after the safe stop.
     pub stop_distance_m: Option<f64>,
     /// `name: value (limit) FAIL` of each failed verdict.
     pub failures: Vec<String>,
 }
 
 impl RunSummary {
+    /// What the campaign keeps of `outcome`, run number `index` of `variant`.
     pub fn new(index: usize, variant: &ScenarioVariant, outcome: &RunOutcome) -> Self {
         let m = &outcome.metrics;
         let mut faults: Vec<String> = variant.scenario.faults.iter().map(|f| f.name().to_string()).collect();
@@ -170,13 +191,19 @@ impl RunSummary {
 /// A campaign's (or one share's) results.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CampaignSummary {
+    /// The plan's identity: its runs' hash and count (shares of one plan merge).
     pub plan_id: String,
+    /// Runs in the whole plan.
     pub total_runs: usize,
+    /// Which share this is.
     pub partition: Partition,
+    /// This share's runs, in plan order.
     pub runs: Vec<RunSummary>,
 }
 
+/// Why a campaign could not be planned, read or merged. (Each variant's fields are what its message says.)
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum CampaignError {
     #[error(transparent)]
     Scenario(#[from] ScenarioError),
@@ -199,6 +226,7 @@ pub enum CampaignError {
 }
 
 impl CampaignSummary {
+    /// Runs that did not pass.
     pub fn failed(&self) -> usize {
         self.runs.iter().filter(|r| !r.passed).count()
     }
@@ -250,6 +278,7 @@ impl CampaignSummary {
         })
     }
 
+    /// A share's `campaign.json`; the error names the file.
     pub fn read(path: &Path) -> Result<Self, CampaignError> {
         let text = cmor_config_file::text::read_bounded(path, MAX_SUMMARY_BYTES)
             .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })?;

@@ -4,6 +4,8 @@
 //! is `cmor-scenario`'s, the media `cmor-bus`'s, the cores the controller's and the emulator's;
 //! nothing below it imports it.
 
+#![warn(missing_docs)]
+
 pub mod campaign;
 pub mod files;
 pub mod interrupt;

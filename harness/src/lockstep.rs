@@ -29,14 +29,18 @@ const MAX_ARBITRATED_FRAMES_PER_CYCLE: usize = 1 << 20;
 /// mid-run (its frames stop; the other side's keep flowing).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Silence {
+    /// The controller's frames stop.
     Controller,
+    /// The emulator's frames stop.
     Emulator,
 }
 
 /// The two cores, their buses and the ground truth, stepped one control cycle at a time.
 #[derive(Debug)]
 pub struct Lockstep {
+    /// The controller core.
     pub controller: Controller,
+    /// The emulator core.
     pub emulator: Emulator,
     /// The robot bus: its medium, the timeline's bus events and the load accounting.
     robot_bus: CanBus,
@@ -53,6 +57,7 @@ pub struct Lockstep {
 }
 
 impl Lockstep {
+    /// The cores and buses `variant` describes, before the first cycle.
     pub fn new(variant: &ScenarioVariant) -> Result<Self, RunError> {
         let scenario = &variant.scenario;
         let (controller, emulator) = cores(variant)?;
@@ -80,6 +85,7 @@ impl Lockstep {
         })
     }
 
+    /// The ground truth as of the last cycle.
     pub fn truth(&self) -> Truth {
         self.truth
     }
@@ -89,10 +95,12 @@ impl Lockstep {
         self.silenced = Some(side);
     }
 
+    /// Frames the robot bus has carried.
     pub fn robot_bus_frames(&self) -> u64 {
         self.robot_bus.frames_carried()
     }
 
+    /// Frames the test bus has carried.
     pub fn test_bus_frames(&self) -> u64 {
         self.test_bus.frames_carried()
     }

@@ -23,10 +23,15 @@ use tracing_subscriber::layer::Context;
 /// One captured event.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct CapturedEvent {
+    /// Its level.
     pub level: LogLevel,
+    /// Its message and fields.
     pub message: String,
+    /// Its target (the module that logged it).
     pub target: String,
+    /// Its source file.
     pub file: String,
+    /// Its source line.
     pub line: u32,
 }
 

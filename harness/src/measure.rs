@@ -13,6 +13,8 @@ use crate::recording::RunRecorder;
 use crate::run::{RunOutcome, Sample, Truth};
 use cmor_scenario::ScenarioVariant;
 
+/// What every runner measures of a run, cycle by cycle: errors against the reference, the
+/// supervisor's reaction, the peaks; then the metrics.
 #[derive(Debug, Clone)]
 pub struct RunMeasure {
     settle_s: f64,
@@ -114,17 +116,26 @@ impl ReactionMeasure {
 /// the traffic.
 #[derive(Debug, Clone)]
 pub struct RunEnd {
+    /// The controller's counters.
     pub counters: ControllerCounters,
+    /// The controller's phase at the end.
     pub phase: Phase,
+    /// The slip estimate at the end.
     pub final_p_hat: f64,
+    /// The truth at the end.
     pub truth: Truth,
+    /// Frames the robot bus carried.
     pub robot_bus_frames: u64,
+    /// Frames the test bus carried.
     pub test_bus_frames: u64,
+    /// Frames the emulator could not decode.
     pub emulator_decode_errors: u64,
+    /// Ended by a signal.
     pub interrupted: bool,
 }
 
 impl RunMeasure {
+    /// Nothing measured yet, for `variant`.
     pub fn new(variant: &ScenarioVariant) -> Self {
         let metrics = variant.scenario.metrics;
         Self {
@@ -180,6 +191,7 @@ impl RunMeasure {
         Ok(())
     }
 
+    /// The last cycle's time.
     pub fn last_at(&self) -> Duration {
         self.last_at
     }

@@ -9,47 +9,66 @@ use serde::{Deserialize, Serialize};
 
 use cmor_bus::BusLoadMetrics;
 
+/// What a run measured (`result.json`'s `metrics`).
 #[derive(Debug, Clone, PartialEq, Serialize, Default)]
 pub struct Metrics {
     /// When the controller started tracking (after start-up), run time.
     pub tracking_started_s: Option<f64>,
     /// Tracking time covered by the error statistics (after `settle_s`).
     pub measured_s: f64,
+    /// Cycles measured.
     pub samples: u64,
+    /// RMSE of the longitudinal error (eq. 11, robot frame).
     pub rmse_xe_m: f64,
+    /// RMSE of the lateral error (eq. 11, robot frame).
     pub rmse_ye_m: f64,
+    /// RMSE of the heading error.
     pub rmse_heading_rad: f64,
+    /// RMSE of the true x against the reference's (world frame).
     pub rmse_x_m: f64,
+    /// RMSE of the true y against the reference's (world frame).
     pub rmse_y_m: f64,
+    /// Largest distance of the true position from the reference's.
     pub max_position_error_m: f64,
+    /// That distance at the end.
     pub final_position_error_m: f64,
+    /// The heading error at the end.
     pub final_heading_error_rad: f64,
+    /// The slip estimate at the end.
     pub final_p_hat: f64,
     /// The true slip parameter p = 1/(1 − s) at the end, mean of the two sides.
     pub final_true_p: f64,
     /// |p̂ − p| / p at the end.
     pub final_slip_error: f64,
+    /// Tracking cycles the paper law's singular-set guard acted.
     pub guard_cycles: u64,
     /// Guarded cycles / tracking cycles.
     pub guard_fraction: f64,
+    /// Tracking cycles a wheel limit cut the set-points.
     pub saturated_cycles: u64,
     /// Largest |wheel set-point| sent to a drive.
     pub peak_wheel_command_rad_s: f64,
     /// Largest |ω| a law asked for, before the wheel limits.
     pub peak_yaw_rate_command_rad_s: f64,
+    /// Stopped for diverging (`[metrics] divergence_m`).
     pub diverged: bool,
     /// Physical plant: the least holding margin (`1 − needed/available` friction) and the
     /// least wheel normal load seen in the run (0 = a wheel lifted off).
     pub min_holding_margin: Option<f64>,
+    /// (See `min_holding_margin`.)
     pub min_normal_load_n: Option<f64>,
     /// The fault timeline's first event, and the supervisor's first reaction after it: how
     /// long it took (detection latency), which state it went to, and, after a safe stop, the
     /// path the robot travelled until at rest (true speed < 1 mm/s) and the most it slid
     /// downhill from there.
     pub fault_start_s: Option<f64>,
+    /// (See `fault_start_s`.)
     pub detection_s: Option<f64>,
+    /// (See `fault_start_s`.)
     pub reaction: Option<SupervisorState>,
+    /// (See `fault_start_s`.)
     pub stop_distance_m: Option<f64>,
+    /// (See `fault_start_s`.)
     pub slide_after_stop_m: Option<f64>,
     /// From the first fault until the robot was at rest for good (true speed < 1 mm/s to the
     /// end of the run), whoever stopped it; none when it still moves at the end.
@@ -66,8 +85,11 @@ pub struct Metrics {
     /// Written as the sentence a person reads (`heartbeat of node 0x01 lost`).
     #[serde(serialize_with = "as_sentence")]
     pub stop_reason: Option<StopReason>,
+    /// Frames the robot bus carried.
     pub robot_bus_frames: u64,
+    /// Frames the test bus carried.
     pub test_bus_frames: u64,
+    /// Frames the two cores could not decode.
     pub decode_errors: u64,
     /// What the robot bus's traffic would cost a real bus at the scenario's bitrate.
     pub bus: BusLoadMetrics,
@@ -76,8 +98,11 @@ pub struct Metrics {
 /// One change of the supervisor's state.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct SupervisorEvent {
+    /// When.
     pub at_s: f64,
+    /// The state it went to.
     pub state: SupervisorState,
+    /// Why, as a sentence.
     pub cause: String,
 }
 
@@ -96,6 +121,7 @@ pub struct MetricsAccumulator {
 }
 
 impl MetricsAccumulator {
+    /// Nothing measured yet.
     pub fn new() -> Self {
         Self::default()
     }
@@ -117,10 +143,12 @@ impl MetricsAccumulator {
         m.final_heading_error_rad = error.heading_rad;
     }
 
+    /// The metrics the accumulator does not compute, to fill in.
     pub fn metrics_mut(&mut self) -> &mut Metrics {
         &mut self.metrics
     }
 
+    /// The metrics, with the RMSEs of what was added.
     pub fn finish(mut self) -> Metrics {
         let n = self.metrics.samples.max(1) as f64;
         let [xe, ye, heading, x, y] = self.sum_sq.map(|s| (s / n).sqrt());

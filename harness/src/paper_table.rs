@@ -24,14 +24,20 @@ pub const PAPER_TABLE_6: [(f64, f64, f64, f64, f64); 4] = [
 /// One run's place in the table.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TableRun {
+    /// The plane's tilt.
     pub tilt_deg: f64,
+    /// The law.
     pub law: String,
+    /// RMSE of x.
     pub rmse_x_m: f64,
+    /// RMSE of y.
     pub rmse_y_m: f64,
+    /// Every verdict passed.
     pub passed: bool,
 }
 
 impl TableRun {
+    /// The place of `outcome`, run on a plane of `tilt_deg`.
     pub fn new(tilt_deg: f64, outcome: &RunOutcome) -> Self {
         Self {
             tilt_deg,
@@ -46,14 +52,18 @@ impl TableRun {
 /// A law's RMSE on one plane.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PlaneCell {
+    /// Mean RMSE of x over the runs.
     pub rmse_x_m: f64,
+    /// Mean RMSE of y over the runs.
     pub rmse_y_m: f64,
+    /// Runs in the cell.
     pub runs: usize,
 }
 
 /// The table: per law, per plane (tilt in tenths of a degree as the key, for ordering).
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct Table6 {
+    /// Law → plane → cell.
     pub cells: BTreeMap<String, BTreeMap<i64, PlaneCell>>,
 }
 
@@ -71,6 +81,7 @@ fn plane_name(key: i64) -> String {
 }
 
 impl Table6 {
+    /// The table of `runs`.
     pub fn from_runs(runs: &[TableRun]) -> Self {
         let mut sums: BTreeMap<String, BTreeMap<i64, (f64, f64, usize)>> = BTreeMap::new();
         for run in runs {

@@ -42,14 +42,18 @@ use cmor_scenario::ScenarioVariant;
 /// The buses of a bench.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Buses {
+    /// The robot bus (e.g. vcan0).
     pub robot: String,
+    /// The test bus (e.g. vcan1).
     pub test: String,
     /// The drive emulator's side of the `fault-gateway`, for scenarios with robot-bus faults;
     /// the controller stays on `robot`.
     pub emulator_side: Option<String>,
 }
 
+/// Why a run over SocketCAN could not be done. (Each variant's fields are what its message says.)
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum ProcessRunError {
     #[error(transparent)]
     Bus(#[from] SocketCanError),

@@ -22,7 +22,9 @@ use crate::recording::RunRecorder;
 use crate::run::{RealTimeFigures, RunError, RunOptions, RunOutcome, cores};
 use cmor_scenario::ScenarioVariant;
 
+/// Why a real-time run could not be done. (Each variant's fields are what its message says.)
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum RealTimeError {
     #[error(transparent)]
     Setup(#[from] RunError),

@@ -33,10 +33,13 @@ use cmor_scenario::ScenarioVariant;
 
 /// File names inside a run's folder.
 pub const MCAP_FILE: &str = "recording.mcap";
+/// The robot bus's candump log.
 pub const ROBOT_CANDUMP_FILE: &str = "robot.candump.log";
+/// The test bus's candump log.
 pub const TEST_CANDUMP_FILE: &str = "test.candump.log";
 /// The interface names the candump logs carry: where the buses are on a vcan bench.
 pub const ROBOT_INTERFACE: &str = "vcan0";
+/// (See `ROBOT_INTERFACE`.)
 pub const TEST_INTERFACE: &str = "vcan1";
 
 /// Cycles per batch handed to the writer thread.
@@ -133,15 +136,20 @@ impl Batch {
 /// One cycle's signals.
 #[derive(Debug, Clone)]
 pub struct CycleRecord {
+    /// The cycle's telemetry and truth.
     pub sample: Sample,
+    /// Its wall-clock compute time.
     pub compute: Duration,
+    /// Robot-bus frames in it.
     pub robot_frames: u32,
+    /// Test-bus frames in it.
     pub test_frames: u32,
 }
 
 /// Options of a recording.
 #[derive(Debug, Clone)]
 pub struct RecordingOptions {
+    /// Bytes of messages per MCAP chunk.
     pub chunk_bytes: usize,
     /// Close the open chunk when it has been open this long (wall time), full or not: what
     /// a killed run can lose. Real-time and process runs set it; a lockstep run's chunks close
@@ -245,6 +253,7 @@ impl RunRecorder {
         })
     }
 
+    /// Frames, in bus order.
     pub fn frames(&mut self, frames: impl IntoIterator<Item = TappedFrame>) {
         self.batch.frames.extend(frames);
     }
@@ -254,6 +263,7 @@ impl RunRecorder {
         self.batch.frames.append(frames);
     }
 
+    /// One cycle's signals.
     pub fn cycle(&mut self, sample: Sample, compute: Duration, robot_frames: u32, test_frames: u32) {
         let captured = take_captured(self.capture);
         if !captured.is_empty() {
@@ -270,6 +280,7 @@ impl RunRecorder {
         }
     }
 
+    /// A log line at run time `at`.
     pub fn log(&mut self, at: Duration, level: LogLevel, message: impl Into<String>) {
         self.batch.notes.push(Note::Log { at, level, message: message.into() });
         self.batch.mark(Mark::Note);

@@ -18,7 +18,9 @@ use crate::recording::ROBOT_INTERFACE;
 use cmor_bus::FrameSource;
 use cmor_scenario as scenario;
 
+/// Why a recording could not be replayed. (Each variant's fields are what its message says.)
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum ReplayError {
     #[error(transparent)]
     Recording(#[from] cmor_recorder::RecordError),
@@ -35,24 +37,32 @@ pub enum ReplayError {
 /// The first place where replayed and recorded outputs part.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Divergence {
+    /// Run time of the output.
     pub at: Duration,
     /// Index among the controller's output frames.
     pub output_index: u64,
     /// candump lines; `None` where one side sent nothing.
     pub recorded: Option<String>,
+    /// (See `recorded`.)
     pub replayed: Option<String>,
 }
 
+/// What a replay found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReplayResult {
+    /// The law the recording ran.
     pub recorded_law: String,
+    /// The law replayed.
     pub replayed_law: String,
     /// Frames of the other nodes fed into the controller.
     pub frames_fed: u64,
+    /// The controller's frames in the recording.
     pub recorded_outputs: u64,
+    /// The replayed controller's frames.
     pub replayed_outputs: u64,
     /// Output positions where both sides sent a frame and the frames differ.
     pub mismatched: u64,
+    /// Where they first part.
     pub first_divergence: Option<Divergence>,
     /// Why the recording ends early, if it does.
     pub truncated: Option<String>,
@@ -61,6 +71,7 @@ pub struct ReplayResult {
     /// Run time compared, and the run's length: outputs are compared only as far as the
     /// recording holds every frame.
     pub compared_s: f64,
+    /// (See `compared_s`.)
     pub duration_s: f64,
     /// Whether the recording holds every frame of the run.
     pub whole: bool,
@@ -72,12 +83,19 @@ pub enum ReplayVerdict {
     /// Every output frame matches a whole recording.
     Identical,
     /// The outputs part at this output frame.
-    Diverged { output_index: u64 },
+    Diverged {
+        /// Index among the controller's output frames.
+        output_index: u64,
+    },
     /// The recording is cut short or damaged; as far as it goes the outputs match.
-    Incomplete { compared_percent: f64 },
+    Incomplete {
+        /// How much of the run was compared.
+        compared_percent: f64,
+    },
 }
 
 impl ReplayResult {
+    /// What it concludes.
     pub fn verdict(&self) -> ReplayVerdict {
         match (&self.first_divergence, self.whole) {
             (Some(d), _) => ReplayVerdict::Diverged { output_index: d.output_index },
@@ -88,6 +106,7 @@ impl ReplayResult {
         }
     }
 
+    /// Whether every output matches a whole recording.
     pub fn identical(&self) -> bool {
         self.verdict() == ReplayVerdict::Identical
     }

@@ -17,6 +17,7 @@ use plotters::prelude::*;
 use crate::recording::MCAP_FILE;
 use cmor_bus::BusLoadMetrics;
 
+/// The report's file name in a run's folder.
 pub const REPORT_FILE: &str = "report.html";
 /// Points per plotted series: enough for the eye, small enough for a quick page.
 const MAX_POINTS: usize = 2000;
@@ -30,7 +31,9 @@ const PALETTE: [RGBColor; 6] = [
     RGBColor(23, 190, 207),
 ];
 
+/// Why a report could not be written. (Each variant's fields are what its message says.)
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum ReportError {
     #[error(transparent)]
     Recording(#[from] cmor_recorder::RecordError),

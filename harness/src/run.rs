@@ -20,6 +20,7 @@ use crate::verdict::Verdict;
 /// The lockstep runner's bound on delivery rounds in one cycle (see `RunError::CycleDidNotSettle`).
 pub(crate) const MAX_ROUNDS_PER_CYCLE: usize = 64;
 
+/// How a run is asked for, in every runner.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RunOptions {
     /// Keep one [`Sample`] per cycle in the outcome (for tests and plots).
@@ -31,14 +32,21 @@ pub struct RunOptions {
 /// The ground truth as decoded from the test bus.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
 pub struct Truth {
+    /// The true pose.
     pub pose: Pose,
+    /// The true forward speed.
     pub speed_m_s: f64,
+    /// The right side's true slip ratio.
     pub slip_ratio_right: f64,
+    /// The left side's true slip ratio.
     pub slip_ratio_left: f64,
     /// The physical plant's: see [`TestMessage::TrueAdhesion`] and [`TestMessage::TrueMotion`].
     pub holding_margin: Option<f64>,
+    /// (See `holding_margin`.)
     pub min_normal_load_n: Option<f64>,
+    /// (See `holding_margin`.)
     pub lateral_speed_m_s: Option<f64>,
+    /// (See `holding_margin`.)
     pub yaw_rate_rad_s: Option<f64>,
 }
 
@@ -71,14 +79,18 @@ impl Truth {
 /// One cycle of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Sample {
+    /// The controller's state after the cycle.
     pub controller: Telemetry,
+    /// The truth at the cycle.
     pub truth: Truth,
 }
 
 /// Timing of a real-time run's two cores.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct RealTimeFigures {
+    /// The controller core's.
     pub controller: cmor_realtime::TimingFigures,
+    /// The emulator core's.
     pub emulator: cmor_realtime::TimingFigures,
     /// From each SYNC on the bus to the last drive TPDO answering it, as the harness saw them.
     pub sync_to_last_tpdo: cmor_realtime::Percentiles,
@@ -89,27 +101,39 @@ pub struct RealTimeFigures {
 /// A finished run.
 #[derive(Debug, Clone, Serialize)]
 pub struct RunOutcome {
+    /// The run's name (the scenario's, with its sweep values).
     pub scenario: String,
+    /// The scenario file.
     pub source: String,
+    /// The law it ran with.
     pub law: String,
+    /// Its seed.
     pub seed: u64,
+    /// The control period.
     pub control_period_s: f64,
+    /// The scenario's run time.
     pub duration_s: f64,
     /// Simulated time actually run (shorter when the run diverged).
     pub simulated_s: f64,
+    /// What it measured.
     pub metrics: Metrics,
+    /// The assertions' verdicts.
     pub verdicts: Vec<Verdict>,
+    /// Every verdict passed.
     pub passed: bool,
     /// Stopped early by a signal: neither passed nor failed on its merits.
     pub interrupted: bool,
     /// Real-time runs: each core's timing figures.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub timing: Option<RealTimeFigures>,
+    /// One sample per cycle, when asked for ([`RunOptions::keep_samples`]).
     #[serde(skip)]
     pub samples: Vec<Sample>,
 }
 
+/// Why a run could not start or go on. (Each variant's fields are what its message says.)
 #[derive(Debug, thiserror::Error)]
+#[allow(missing_docs)]
 pub enum RunError {
     #[error("{scenario}: controller configuration")]
     Controller { scenario: String, source: cmor_config_file::ConfigError },

@@ -11,11 +11,13 @@ use crate::metrics::Metrics;
 /// One assertion's outcome.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Verdict {
+    /// The assertion's name (`max_rmse_y_m`, `tracked_without_safe_stop`).
     pub name: String,
     /// The limit, as written; `None` for the built-in checks.
     pub limit: Option<f64>,
     /// The measured value; `None` where the run never produced it.
     pub value: Option<f64>,
+    /// Whether it held.
     pub passed: bool,
 }
 
