@@ -219,11 +219,19 @@ fn test_dir(name: &str) -> PathBuf {
     dir
 }
 
+/// The mission of every guest run. The guest (one UML CPU at a 100 Hz tick, running the two
+/// programs, the harness and the fault gateway) delays a drive's TPDO1 by up to ~65 ms (one run
+/// through the gateway: SYNC → last drive TPDO p99 43 ms, max 65 ms), beyond the supervisor's
+/// default 50 ms rule, which is a real bus's: once it stopped a healthy run before its fault.
+/// Here the rule waits 200 ms; a silent drive is still caught (its heartbeat by 150 ms).
 const MISSION: &str = r#"
 [trajectory]
 kind = "circle"
 radius_m = 1.5
 speed_m_s = 1.0
+
+[supervisor]
+drive_pdo_timeout_s = 0.2
 "#;
 
 /// The emulator and then the controller, started on vcan0/vcan1 from files in `dir`: each
@@ -476,8 +484,9 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     std::fs::write(
         &scenario,
         format!(
-            "name = \"bus-off-over-vcan\"\nduration_s = 4.0\ncontrol_period_s = {PERIOD_S}\nseed = 3\n\
+            "name = \"bus-off-over-vcan\"\nduration_s = 4.0\ncontrol_period_s = 0.02\nseed = 3\n\
              [slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n{MISSION}\n\
+             [network]\nheartbeat_timeout_ms = 400\n\
              [[faults]]\nkind = \"bus_off\"\nstart_s = 2.0\nnode = 2\n\n\
              [assert]\nreaction = \"safe_stop\"\nmax_detection_s = 0.5\n"
         ),
@@ -488,6 +497,11 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     let refused = harness_over_vcan(&scenario, &out, &["--no-record"]);
     assert_eq!(refused.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("--emulator-bus"));
+    // Four programs on the guest's one CPU (the gateway's two threads forwarding every frame)
+    // stall a node's frames for ~150 ms at times: three runs in a row stopped before the fault
+    // (a lost heartbeat, a late TPDO1, a drive "not following"). So this run carries half the
+    // frames (a 20 ms period) and the consumer time waits 400 ms; the bus-off is still caught
+    // by its drive's missing TPDO1 (200 ms, see `MISSION`), within the 0.5 s asserted.
     let output = harness_over_vcan(&scenario, &out, &["--no-record", "--emulator-bus", "vcan2"]);
     let result = run_result(&output, &out.join("bus-off-over-vcan.shifted"));
     let metrics = &result["metrics"];
