@@ -3,10 +3,10 @@
 //! what it should and nothing else.
 
 use cmor_controller::StopReason;
-use cmor_controller::supervisor::SupervisorState;
+use cmor_controller::SupervisorState;
 use std::path::{Path, PathBuf};
 
-use cmor_controller::supervisor::ForeignFramePolicy;
+use cmor_controller::ForeignFramePolicy;
 use cmor_harness::lockstep;
 use cmor_harness::run::{RunOptions, RunOutcome};
 use cmor_scenario::Fault;

@@ -38,7 +38,7 @@ fn the_default_law_meets_the_10_mm_linear_target_on_every_plane_of_table_6() {
     }
     println!("single runs over their 10 mm assertion:\n{}", over_per_run.join("\n"));
     let table = Table6::from_runs(&runs);
-    let cells = &table.cells[cmor_controller::config::LawConfig::default().law.name()];
+    let cells = &table.cells[cmor_controller::LawConfig::default().law.name()];
     assert_eq!(cells.keys().copied().collect::<Vec<_>>(), [0, 500, 600, 900]);
     for (plane, cell) in cells {
         assert_eq!(cell.runs, 4);

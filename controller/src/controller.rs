@@ -230,7 +230,7 @@ impl Controller {
         if !matches!(self.phase, Phase::SafeStop { .. }) {
             tracing::warn!(%reason, "safe stop");
             self.phase = Phase::SafeStop { reason };
-            self.supervisor.stopped(self.now, &reason);
+            self.supervisor.stopped(&reason);
         }
     }
 
@@ -421,7 +421,7 @@ impl Controller {
             ForeignFramePolicy::Warn => {}
             ForeignFramePolicy::Degrade => self
                 .supervisor
-                .degrade_for_good(self.now, format!("another master on the bus: {} (0x{cob_id:03X})", service.name())),
+                .degrade_for_good(format!("another master on the bus: {} (0x{cob_id:03X})", service.name())),
             ForeignFramePolicy::SafeStop => self.safe_stop(StopReason::ForeignMaster { service, cob_id }),
         }
     }

@@ -30,9 +30,6 @@ pub struct PoseEstimator {
     /// flight are not counted twice when the latency exceeds the fix period.
     odometry: Pose,
     history: VecDeque<(Duration, Pose)>,
-    fixes_applied: u64,
-    fixes_too_old: u64,
-    fixes_rejected: u64,
     innovation_gate_m: Option<f64>,
     /// The last fix, and the dead reckoning when it first came: a live localisation never
     /// sends the same pose twice while the wheels move.
@@ -68,9 +65,6 @@ impl PoseEstimator {
             last_positions_urad: None,
             odometry: Pose::new(0.0, 0.0, 0.0),
             history: VecDeque::new(),
-            fixes_applied: 0,
-            fixes_too_old: 0,
-            fixes_rejected: 0,
             innovation_gate_m: None,
             last_fix: None,
         }
@@ -82,24 +76,9 @@ impl PoseEstimator {
         self
     }
 
-    /// Fixes beyond the innovation gate so far.
-    pub fn fixes_rejected(&self) -> u64 {
-        self.fixes_rejected
-    }
-
     /// The estimate, once a first fix has arrived.
     pub fn pose(&self) -> Option<Pose> {
         self.pose
-    }
-
-    /// Fixes taken so far.
-    pub fn fixes_applied(&self) -> u64 {
-        self.fixes_applied
-    }
-
-    /// Fixes older than the odometry history so far.
-    pub fn fixes_too_old(&self) -> u64 {
-        self.fixes_too_old
     }
 
     /// Wheel positions sampled at `sampled_at` (the SYNC that produced them), in the order of
@@ -131,7 +110,6 @@ impl PoseEstimator {
             Some((last, odometry_then)) if last == fix => {
                 let moved_m = (self.odometry.x_m - odometry_then.x_m).hypot(self.odometry.y_m - odometry_then.y_m);
                 if moved_m > FROZEN_AFTER_M {
-                    self.fixes_rejected += 1;
                     return FixOutcome::Frozen;
                 }
             }
@@ -139,14 +117,12 @@ impl PoseEstimator {
         }
         let Some(current) = self.pose else {
             self.set(fix, measured_at.max(self.at));
-            self.fixes_applied += 1;
             return FixOutcome::Applied;
         };
         let pose = if measured_at >= self.at {
             Pose { heading_rad: continuous(fix.heading_rad, current.heading_rad), ..fix }
         } else {
             let Some(&(_, then)) = self.history.iter().rev().find(|(t, _)| *t <= measured_at) else {
-                self.fixes_too_old += 1;
                 return FixOutcome::TooOld;
             };
             let motion_since = then.isometry().inverse() * self.odometry.isometry();
@@ -157,11 +133,9 @@ impl PoseEstimator {
         // sqrt, not hypot: once per fix, and hypot's care for overflow costs here.
         let innovation_m = (dx * dx + dy * dy).sqrt();
         if self.innovation_gate_m.is_some_and(|gate| !(innovation_m <= gate)) {
-            self.fixes_rejected += 1;
             return FixOutcome::Rejected { innovation_m };
         }
         self.set(pose, self.at);
-        self.fixes_applied += 1;
         FixOutcome::Applied
     }
 

@@ -8,18 +8,26 @@
 
 #![warn(missing_docs)]
 
-pub mod config;
-pub mod config_file;
+mod config;
+mod config_file;
 mod controller;
-pub mod estimator;
-pub mod laws;
-pub mod master;
-pub mod pose;
+mod estimator;
+mod laws;
+mod master;
+mod pose;
 mod stop_reason;
-pub mod supervisor;
-pub mod trajectory;
-pub mod wheel_command;
+mod supervisor;
+mod trajectory;
+mod wheel_command;
 
-pub use config::{ControllerConfig, LawConfig, LawKind};
+pub use config::{
+    ControllerConfig, LawConfig, LawKind, NetworkConfig, PaperGains, PidGains, RobotLimits, RobotModel, ShiftedGains,
+};
+pub use config_file::ControllerFile;
 pub use controller::{Controller, ControllerCounters, Phase, Telemetry, monitored_nodes};
+pub use master::ConfigurationFailure;
+pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};
 pub use stop_reason::{ReportedState, StopReason};
+pub use supervisor::{ForeignFramePolicy, ForeignMasterPolicy, ForeignService, SupervisorConfig, SupervisorState};
+pub use trajectory::{ReferenceState, TrajectoryConfig, TrajectoryShape};
+pub use wheel_command::{Saturation, WheelSetpoints};

@@ -292,19 +292,6 @@ impl SupervisorState {
     }
 }
 
-/// One change of state, with what caused it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Transition {
-    /// When.
-    pub at_s: f64,
-    /// The state before.
-    pub from: SupervisorState,
-    /// The state after.
-    pub to: SupervisorState,
-    /// Why, as a sentence.
-    pub cause: String,
-}
-
 /// What the supervisor wants of the controller this cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Decision {
@@ -343,7 +330,6 @@ pub struct Supervisor {
     fresh_forces: bool,
     /// Why the run is degraded for good (a foreign master under the `degrade` policy).
     degraded_for_good: Option<String>,
-    transitions: Vec<Transition>,
 }
 
 impl Supervisor {
@@ -359,18 +345,12 @@ impl Supervisor {
             identical_readings: [0; 4],
             fresh_forces: false,
             degraded_for_good: None,
-            transitions: Vec::new(),
         }
     }
 
     /// Where it is.
     pub fn state(&self) -> SupervisorState {
         self.state
-    }
-
-    /// Every change of state so far.
-    pub fn transitions(&self) -> &[Transition] {
-        &self.transitions
     }
 
     /// A pose fix arrived at `now`.
@@ -389,14 +369,13 @@ impl Supervisor {
         self.fresh_forces = true;
     }
 
-    fn enter(&mut self, to: SupervisorState, now: Duration, cause: String) {
+    fn enter(&mut self, to: SupervisorState, cause: String) {
         if self.state != to {
             if to == SupervisorState::Tracking {
                 tracing::info!(from = self.state.name(), to = to.name(), %cause, "supervisor");
             } else {
                 tracing::warn!(from = self.state.name(), to = to.name(), %cause, "supervisor");
             }
-            self.transitions.push(Transition { at_s: now.as_secs_f64(), from: self.state, to, cause });
             self.state = to;
         }
     }
@@ -411,24 +390,24 @@ impl Supervisor {
         // Staleness counts from the start of tracking, not from boot.
         self.force_seen_at = self.force_seen_at.map(|seen| seen.or(Some(now)));
         self.last_fix_at = self.last_fix_at.or(Some(now));
-        self.enter(SupervisorState::Tracking, now, "tracking started".into());
+        self.enter(SupervisorState::Tracking, "tracking started".into());
     }
 
     /// Degraded from now to the end of the run, whatever the pose does.
-    pub fn degrade_for_good(&mut self, now: Duration, cause: String) {
+    pub fn degrade_for_good(&mut self, cause: String) {
         if matches!(self.state, SupervisorState::Tracking | SupervisorState::Degraded) {
             self.degraded_for_good.get_or_insert_with(|| cause.clone());
             if self.state == SupervisorState::Degraded {
                 // Already degraded (a stale pose): the cause is kept in the log.
                 tracing::warn!(%cause, "supervisor: degraded for the rest of the run");
             }
-            self.enter(SupervisorState::Degraded, now, cause);
+            self.enter(SupervisorState::Degraded, cause);
         }
     }
 
     /// The controller stopped (by a rule here or by the CANopen master's).
-    pub fn stopped(&mut self, now: Duration, reason: &StopReason) {
-        self.enter(SupervisorState::SafeStop, now, reason.to_string());
+    pub fn stopped(&mut self, reason: &StopReason) {
+        self.enter(SupervisorState::SafeStop, reason.to_string());
     }
 
     /// Check every rule; called once per cycle while tracking.
@@ -444,9 +423,9 @@ impl Supervisor {
             return Decision::Stop(StopReason::PoseLost { age_ms: (pose_age_s * 1e3) as u32 });
         }
         if pose_age_s > c.pose_degrade_after_s {
-            self.enter(SupervisorState::Degraded, now, format!("no pose fix for {:.0} ms", pose_age_s * 1e3));
+            self.enter(SupervisorState::Degraded, format!("no pose fix for {:.0} ms", pose_age_s * 1e3));
         } else if self.state == SupervisorState::Degraded && self.degraded_for_good.is_none() {
-            self.enter(SupervisorState::Tracking, now, "pose fixes again".into());
+            self.enter(SupervisorState::Tracking, "pose fixes again".into());
         }
         if let Some(wheel) = Wheel::ALL.into_iter().find(|w| since(self.force_seen_at[w.index()]) > c.force_timeout_s) {
             return Decision::Stop(StopReason::ForceSensorSilent { node: wheel.force_sensor_node().get() });
@@ -523,9 +502,17 @@ mod tests {
     #[test]
     fn a_stale_pose_degrades_then_recovers_then_stops_when_it_stays_away() {
         let mut supervisor = started(SupervisorConfig::default());
+        // Each change of state, as the controller's telemetry shows it.
+        let mut states = vec![(supervisor.state(), 0)];
+        let mut note = |supervisor: &Supervisor, ms: u64| {
+            if states.last().map(|(state, _)| *state) != Some(supervisor.state()) {
+                states.push((supervisor.state(), ms));
+            }
+        };
         for ms in (0..=400).step_by(10) {
             feed(&mut supervisor, ms);
             assert_eq!(observe(&mut supervisor, ms, 400.0), Decision::Continue);
+            note(&supervisor, ms);
         }
         // Forces keep coming, fixes stop after 400 ms.
         let mut stop = None;
@@ -537,12 +524,13 @@ mod tests {
                 assert_eq!(supervisor.state(), SupervisorState::Degraded);
                 supervisor.on_pose_fix(MS(ms));
             }
-            if let Decision::Stop(reason) = observe(&mut supervisor, ms, 400.0) {
+            let decision = observe(&mut supervisor, ms, 400.0);
+            note(&supervisor, ms);
+            if let Decision::Stop(reason) = decision {
                 stop = Some((ms, reason));
                 break;
             }
         }
-        let states: Vec<_> = supervisor.transitions().iter().map(|t| (t.to, (t.at_s * 1e3).round() as u64)).collect();
         assert_eq!(
             states,
             [

@@ -4,8 +4,8 @@
 
 use std::time::Instant;
 
-use cmor_drive_emulator::physics::{PhysicalPlant, PhysicalPlantConfig};
-use cmor_drive_emulator::plant::PlanePose;
+use cmor_drive_emulator::PlanePose;
+use cmor_drive_emulator::{PhysicalPlant, PhysicalPlantConfig};
 
 const RUNS: usize = 7;
 const SIMULATED_S: f64 = 60.0;

@@ -9,21 +9,34 @@
 
 #![warn(missing_docs)]
 
-pub mod drive;
+mod drive;
 mod emulator;
 mod emulator_file;
-pub mod force_sensor;
-pub mod injection;
-pub mod physics;
-pub mod plant;
-pub mod plant_model;
-pub mod pose_sensor;
+mod force_sensor;
+mod injection;
+mod physics;
+mod plant;
+mod plant_model;
+mod pose_sensor;
 #[cfg(feature = "realtime")]
 mod realtime_core;
 mod sensor_node;
-pub mod slip;
+mod slip;
 
+pub use drive::{DriveSettings, EmulatedDrive};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};
 pub use emulator_file::EmulatorFile;
+pub use force_sensor::ForceSensorConfig;
+pub use injection::{NodeFault, NodeFaultKind};
+pub use physics::adhesion::{AdhesionChange, AdhesionConfig};
+pub use physics::body::{BodyConfig, GRAVITY_M_S2};
+pub use physics::friction::{FrictionChange, FrictionConfig, Surface, SurfacePatch};
+pub use physics::motor::MotorConfig;
+pub use physics::schedule::WheelSet;
+pub use physics::{AdhesionTruth, PayloadChange, PhysicalPlant, PhysicalPlantConfig};
+pub use plant::{BodyVelocity, KinematicPlant, PlanePose, PlantGeometry, WheelDynamics, WheelState};
+pub use plant_model::{Plant, PlantModel, WheelReading};
+pub use pose_sensor::PoseSensorConfig;
 #[cfg(feature = "realtime")]
 pub use realtime_core::EmulatorCore;
+pub use slip::{MAX_SLIP_RATIO, SlipChange, SlipSchedule, SlipScheduleError, SlipSide, slip_parameter};

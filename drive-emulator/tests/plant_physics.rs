@@ -2,10 +2,10 @@
 //! the analytic rate, slips more with tilt and with turning, and rolls like the kinematic
 //! model when friction and adhesion are plentiful.
 
-use cmor_drive_emulator::physics::body::GRAVITY_M_S2;
-use cmor_drive_emulator::physics::friction::FrictionConfig;
-use cmor_drive_emulator::physics::{PhysicalPlant, PhysicalPlantConfig};
-use cmor_drive_emulator::plant::{KinematicPlant, PlanePose, PlantGeometry, WheelDynamics};
+use cmor_drive_emulator::FrictionConfig;
+use cmor_drive_emulator::GRAVITY_M_S2;
+use cmor_drive_emulator::{KinematicPlant, PlanePose, PlantGeometry, WheelDynamics};
+use cmor_drive_emulator::{PhysicalPlant, PhysicalPlantConfig};
 use cmor_protocol::robot::{Side, Wheel};
 
 const DT_S: f64 = 0.001;
@@ -196,7 +196,7 @@ fn state_stays_finite_under_violent_and_non_finite_commands() {
 
 #[test]
 fn a_payload_picked_up_on_the_wall_takes_holding_margin_as_the_weight_grows() {
-    use cmor_drive_emulator::physics::PayloadChange;
+    use cmor_drive_emulator::PayloadChange;
     let mut config = tilted(90.0);
     config.payload_changes = vec![PayloadChange { at_s: 1.0, payload_kg: 70.0, ramp_s: 0.5 }];
     let mu = config.friction.base_mu();

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use cmor_controller::config_file::ControllerFile;
+use cmor_controller::ControllerFile;
 
 libfuzzer_sys::fuzz_target!(|data: &[u8]| {
     let Ok(text) = std::str::from_utf8(data) else { return };

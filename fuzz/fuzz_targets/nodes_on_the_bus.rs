@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use cmor_bus::BusKind;
 use cmor_controller::Controller;
-use cmor_controller::config_file::ControllerFile;
+use cmor_controller::ControllerFile;
 use cmor_drive_emulator::{Emulator, EmulatorConfig};
 use cmor_protocol::{CanId, Frame};
 

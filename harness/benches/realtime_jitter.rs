@@ -10,10 +10,10 @@ use std::time::{Duration, Instant};
 
 use cmor_bus::{FrameTransport, ThreadBus};
 use cmor_bus::{Received, SocketCanPort};
-use cmor_controller::config_file::ControllerFile;
+use cmor_controller::ControllerFile;
 use cmor_controller::{Controller, Phase};
 use cmor_drive_emulator::EmulatorCore;
-use cmor_drive_emulator::plant::PlanePose;
+use cmor_drive_emulator::PlanePose;
 use cmor_drive_emulator::{Emulator, EmulatorConfig};
 use cmor_protocol::{CanId, Frame};
 use cmor_realtime::{BusPort, PeriodicCore, TimingFigures};

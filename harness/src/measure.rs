@@ -3,8 +3,8 @@
 
 use std::time::Duration;
 
-use cmor_controller::pose::Pose;
-use cmor_controller::supervisor::SupervisorState;
+use cmor_controller::Pose;
+use cmor_controller::SupervisorState;
 use cmor_controller::{ControllerCounters, Phase, Telemetry};
 use cmor_recorder::topics::LogLevel;
 

@@ -3,8 +3,8 @@
 //! saturation counts, the command peaks, and bus traffic.
 
 use cmor_controller::StopReason;
-use cmor_controller::pose::{Pose, TrackingError};
-use cmor_controller::supervisor::SupervisorState;
+use cmor_controller::SupervisorState;
+use cmor_controller::{Pose, TrackingError};
 use serde::{Deserialize, Serialize};
 
 use cmor_bus::BusLoadMetrics;

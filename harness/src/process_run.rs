@@ -24,8 +24,8 @@ use std::time::{Duration, SystemTime};
 
 use cmor_bus::BusKind;
 use cmor_bus::{Received, SocketCanError, SocketCanPort};
+use cmor_controller::ControllerFile;
 use cmor_controller::Telemetry;
-use cmor_controller::config_file::ControllerFile;
 use cmor_protocol::Frame;
 use cmor_protocol::cia301::FunctionCode;
 use cmor_protocol::robot::CONTROLLER_NODE;

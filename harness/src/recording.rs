@@ -14,7 +14,7 @@ use std::time::Duration;
 
 use cmor_bus::BusKind;
 use cmor_controller::Phase;
-use cmor_controller::pose::wrap_angle;
+use cmor_controller::wrap_angle;
 use cmor_protocol::Frame;
 use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;

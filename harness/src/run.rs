@@ -6,10 +6,10 @@
 use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
-use cmor_controller::pose::Pose;
+use cmor_controller::Pose;
 use cmor_controller::{Controller, Telemetry};
 use cmor_drive_emulator::Emulator;
-use cmor_drive_emulator::slip::slip_parameter;
+use cmor_drive_emulator::slip_parameter;
 use cmor_protocol::test_bus::TestMessage;
 use cmor_scenario::ScenarioVariant;
 use serde::Serialize;

@@ -2,7 +2,7 @@
 //! the run reached tracking without a safe stop (unless the scenario expects one: a fault the
 //! supervisor is to stop for), and it did not diverge.
 
-use cmor_controller::supervisor::SupervisorState;
+use cmor_controller::SupervisorState;
 use cmor_scenario::assertions::{Assertions, ExpectedReaction};
 use serde::Serialize;
 

@@ -34,9 +34,9 @@
 //! [`NodeFault`]s; bus events the bus's [`BusFault`]s; process crashes the runner's.
 
 use cmor_bus::{BusFault, BusFaultKind};
-use cmor_drive_emulator::injection::{NodeFault, NodeFaultKind};
-use cmor_drive_emulator::physics::schedule::WheelSet;
-use cmor_drive_emulator::slip::SlipSide;
+use cmor_drive_emulator::SlipSide;
+use cmor_drive_emulator::WheelSet;
+use cmor_drive_emulator::{NodeFault, NodeFaultKind};
 use cmor_protocol::robot::Wheel;
 use serde::{Deserialize, Serialize};
 
@@ -400,7 +400,7 @@ impl Fault {
             Self::SlipSurge { ratio, .. } => values.push((
                 "ratio",
                 ratio,
-                |v| (0.0..=cmor_drive_emulator::slip::MAX_SLIP_RATIO).contains(&v),
+                |v| (0.0..=cmor_drive_emulator::MAX_SLIP_RATIO).contains(&v),
                 "a slip ratio in 0..=0.95",
             )),
             Self::PoseJump { distance_m, direction_deg, .. } => {

@@ -1,12 +1,12 @@
 //! The timeline's plant events as the plant's own timelines: friction and adhesion changes and
 //! payload changes of the physical plant, slip changes of the kinematic one.
 
-use cmor_drive_emulator::physics::PayloadChange;
-use cmor_drive_emulator::physics::adhesion::AdhesionChange;
-use cmor_drive_emulator::physics::friction::FrictionChange;
-use cmor_drive_emulator::physics::schedule::WheelSet;
-use cmor_drive_emulator::plant_model::PlantModel;
-use cmor_drive_emulator::slip::{SlipChange, SlipSchedule, SlipSide};
+use cmor_drive_emulator::AdhesionChange;
+use cmor_drive_emulator::FrictionChange;
+use cmor_drive_emulator::PayloadChange;
+use cmor_drive_emulator::PlantModel;
+use cmor_drive_emulator::WheelSet;
+use cmor_drive_emulator::{SlipChange, SlipSchedule, SlipSide};
 use cmor_protocol::robot::{Side, Wheel};
 
 use crate::fault::{Fault, validate};

@@ -6,16 +6,16 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
-use cmor_controller::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
-use cmor_controller::supervisor::SupervisorConfig;
-use cmor_controller::trajectory::TrajectoryConfig;
+use cmor_controller::SupervisorConfig;
+use cmor_controller::TrajectoryConfig;
 use cmor_controller::{ControllerConfig, LawKind};
+use cmor_controller::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
 use cmor_drive_emulator::EmulatorConfig;
-use cmor_drive_emulator::force_sensor::ForceSensorConfig;
-use cmor_drive_emulator::plant::{PlanePose, PlantGeometry};
-use cmor_drive_emulator::plant_model::PlantModel;
-use cmor_drive_emulator::pose_sensor::PoseSensorConfig;
-use cmor_drive_emulator::slip::SlipSchedule;
+use cmor_drive_emulator::ForceSensorConfig;
+use cmor_drive_emulator::PlantModel;
+use cmor_drive_emulator::PoseSensorConfig;
+use cmor_drive_emulator::SlipSchedule;
+use cmor_drive_emulator::{PlanePose, PlantGeometry};
 use serde::{Deserialize, Serialize};
 
 use cmor_bus::{BusConfig, BusFault};

@@ -271,8 +271,8 @@ fn set_dotted(table: &mut toml::Table, dotted: &str, value: toml::Value) -> Resu
 mod tests {
     use super::*;
     use cmor_controller::LawKind;
-    use cmor_controller::config::RobotModel;
-    use cmor_drive_emulator::plant_model::PlantModel;
+    use cmor_controller::RobotModel;
+    use cmor_drive_emulator::PlantModel;
 
     const PHYSICAL: &str = r#"
 name = "wall"

@@ -16,7 +16,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use cmor_bus::SocketCanPort;
-use cmor_controller::config_file::ControllerFile;
+use cmor_controller::ControllerFile;
 use cmor_controller::{Controller, Phase};
 use cmor_protocol::Frame;
 use cmor_realtime::{BusPort, PeriodicCore, RealTimeOptions};

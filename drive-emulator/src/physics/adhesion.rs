@@ -142,11 +142,6 @@ impl Magnets {
             std::array::from_fn(|group| at_gap * strengths[group][wheel])
         })
     }
-
-    /// A bound on one wheel's pull: all groups at full strength on a zero gap.
-    pub fn max_wheel_force_n(&self) -> f64 {
-        MAGNET_GROUPS as f64 * self.group_force_n * (self.nominal_gap_m / self.decay_length_m).exp()
-    }
 }
 
 #[cfg(test)]

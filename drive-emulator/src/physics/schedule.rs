@@ -129,11 +129,6 @@ impl Schedule {
         Ok(Self { initial, changes: changes.into_iter().map(|(_, c)| c).collect() })
     }
 
-    /// A value that never changes.
-    pub fn constant(initial: [f64; 4]) -> Self {
-        Self { initial, changes: Vec::new() }
-    }
-
     /// Every wheel's value at `t_s`.
     pub fn values(&self, t_s: f64) -> [f64; 4] {
         let mut values = self.initial;
