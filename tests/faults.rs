@@ -210,7 +210,8 @@ fn the_innovation_gate_is_what_keeps_a_pose_jump_out() {
 fn a_stuck_force_sensor_is_caught_by_its_repeated_readings_when_the_rule_is_on() {
     let outcome = run(&load("force-stuck-detected.toml"));
     let m = &outcome.metrics;
-    let rear_right = cmor_protocol::robot::Wheel::RearRight.force_sensor_node().get();
+    let rear_right =
+        cmor_protocol::network::RobotNetwork::default().force_sensor(cmor_protocol::robot::Wheel::RearRight).get();
     assert!(
         matches!(m.stop_reason, Some(StopReason::ForceSensorStuck { node, .. }) if node == rear_right),
         "{:?}",
@@ -297,7 +298,8 @@ fn a_drive_that_does_not_follow_its_set_point_is_stopped_before_the_tracking_err
     // A stuck encoder: the drive reports standing still while it is told to turn.
     let outcome = run(&load("encoder-stuck.toml"));
     let reason = outcome.metrics.stop_reason;
-    let front_left = cmor_protocol::robot::Wheel::FrontLeft.drive_node().get();
+    let front_left =
+        cmor_protocol::network::RobotNetwork::default().drive(cmor_protocol::robot::Wheel::FrontLeft).get();
     assert!(matches!(reason, Some(StopReason::DriveNotFollowing { node, .. }) if node == front_left), "{reason:?}");
     let detection_s = outcome.metrics.detection_s.unwrap();
     // 0.3 s of deviation (the set-point is 5 rad/s, beyond the 3 rad/s bound at once).

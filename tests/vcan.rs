@@ -144,13 +144,16 @@ fn cansend_frames_are_decoded_or_rejected_with_the_reason() {
         receive_data(&receiver)
     };
     // Drive 1's TPDO1: statusword 0x0637 (operation enabled), velocity 10.000 rad/s.
-    match RobotMessage::decode(&cansend("181#3706102700 00".replace(' ', "").as_str())) {
+    match cmor_protocol::network::RobotNetwork::default()
+        .decode(&cansend("181#3706102700 00".replace(' ', "").as_str()))
+    {
         Ok(RobotMessage::DriveStatus(status)) => assert!((status.velocity_actual_rad_s - 10.0).abs() < 1e-9),
         other => panic!("{other:?}"),
     }
-    let too_short = RobotMessage::decode(&cansend("181#37")).unwrap_err().to_string();
+    let too_short = cmor_protocol::network::RobotNetwork::default().decode(&cansend("181#37")).unwrap_err().to_string();
     assert!(too_short.contains("expected 6 data bytes"), "{too_short}");
-    let extended = RobotMessage::decode(&cansend("12345678#00")).unwrap_err().to_string();
+    let extended =
+        cmor_protocol::network::RobotNetwork::default().decode(&cansend("12345678#00")).unwrap_err().to_string();
     assert!(extended.contains("extended"), "{extended}");
 }
 
@@ -282,7 +285,7 @@ fn wait_until_tracking(robot: &SocketCanPort) {
     let mut moving = false;
     // Generous: the first programs a fresh guest starts are read in through its host file system.
     let tracking = watch(robot, Duration::from_secs(30), |frame| {
-        match RobotMessage::decode(frame) {
+        match cmor_protocol::network::RobotNetwork::default().decode(frame) {
             Ok(RobotMessage::DriveStatus(status)) => {
                 enabled[status.wheel.index()] = status.statusword.state() == Some(State::OperationEnabled)
             }
@@ -330,7 +333,7 @@ fn controller_and_emulator_close_the_loop_as_two_processes() {
     let quick_stop = watch(
         &robot,
         Duration::from_secs(2),
-        |frame| matches!(RobotMessage::decode(frame), Ok(RobotMessage::DriveCommand(c)) if c.controlword.command() == DriveCommandKind::QuickStop),
+        |frame| matches!(cmor_protocol::network::RobotNetwork::default().decode(frame), Ok(RobotMessage::DriveCommand(c)) if c.controlword.command() == DriveCommandKind::QuickStop),
     );
     assert!(quick_stop.is_some(), "no quick stop after SIGTERM");
     let output = controller.wait_with_output().unwrap();
@@ -355,7 +358,7 @@ fn killed_emulator_makes_the_controller_stop_within_its_heartbeat_timeout() {
     wait_until_tracking(&robot);
     let killed_at = kill_9(&mut emulator);
     let stopped_at = watch(&robot, Duration::from_secs(2), |frame| {
-        matches!(RobotMessage::decode(frame), Ok(RobotMessage::DriveCommand(c)) if c.controlword.command() == DriveCommandKind::QuickStop)
+        matches!(cmor_protocol::network::RobotNetwork::default().decode(frame), Ok(RobotMessage::DriveCommand(c)) if c.controlword.command() == DriveCommandKind::QuickStop)
     })
     .expect("the controller did not command a quick stop");
     let reaction = stopped_at - killed_at;
@@ -376,7 +379,7 @@ fn killed_controller_makes_the_drives_fault_within_their_heartbeat_timeout() {
     let mut faulted = [false; 4];
     let all_faulted_at = watch(&robot, Duration::from_secs(2), |frame| {
         if let (Ok(FunctionCode::Emcy(node)), Ok(RobotMessage::Emcy(emcy))) =
-            (FunctionCode::of(frame.id()), RobotMessage::decode(frame))
+            (FunctionCode::of(frame.id()), cmor_protocol::network::RobotNetwork::default().decode(frame))
             && (1..=4).contains(&node.get())
             && emcy.error_code == 0x8130
         {
@@ -698,4 +701,109 @@ fn sdo_garbage_and_a_write_to_the_heartbeat_consumer_stop_the_robot_and_are_name
     let stderr = outcome.1.clone();
     assert!(stderr.contains("frame of another master") && stderr.contains("SDO request"), "{stderr}");
     assert_stopped_for("SDO write 0x1016:1", outcome, "SDO write to a configured object (0x601)");
+}
+
+/// The emulator program alone on vcan0/vcan1, its drives of `profile`.
+fn start_emulator(dir: &Path, profile: &str) -> Child {
+    let config = dir.join("emulator.toml");
+    std::fs::write(&config, format!("sync_period_s = 0.01\n[network]\ndrive_profile = \"{profile}\"\n")).unwrap();
+    let emulator = Command::new(workspace_binary("drive-emulator"))
+        .args(["--bus", "vcan0", "--test-bus", "vcan1", "--config", config.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    emulator
+}
+
+/// python-canopen, a third-party master, configures and drives one emulated vendor drive as an
+/// integrator would: scan, every EDS entry by SDO (texts segmented), a refused mode, PDO remap
+/// by `save()` taking effect, BaseNode402 to OPERATION ENABLED, velocity by RPDO and back by
+/// TPDO, EMCY 0x8130 and quick stop when its heartbeat stops.
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn python_canopen_masters_each_vendor_drive_through_scan_sdo_remap_cia402_and_emcy() {
+    use cmor_protocol::drive_profile::DriveProfile;
+    for profile in [DriveProfile::VendorRpm, DriveProfile::VendorIncrements] {
+        let facts = profile.facts();
+        let dir = test_dir(&format!("python-master-{}", facts.name));
+        let mut emulator = start_emulator(&dir, facts.name);
+        let eds = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs").join(facts.eds_file);
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/canopen_master.py");
+        // 2 rad/s at the wheel in the drive's own counts.
+        let counts = facts.units.drive_units().unwrap().velocity_counts(2.0);
+        let output = Command::new("python3")
+            .arg(&script)
+            .args(["vcan0", eds.to_str().unwrap(), "2", facts.device_name, &counts.to_string()])
+            .output()
+            .unwrap();
+        kill_9(&mut emulator);
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        println!("python-canopen master of a {} drive: {stdout}", facts.name);
+        assert!(output.status.success(), "{}: {stdout}\n{}", facts.name, String::from_utf8_lossy(&output.stderr));
+        let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+        assert!(seen["entries_read"].as_u64().unwrap() > 40, "{seen}");
+        assert_eq!(seen["mode_3_abort"], "0x6090030", "{seen}");
+    }
+}
+
+/// The project's controller against python-canopen LocalNode slaves built from the vendor-rpm
+/// drive's EDS (event-driven PDOs, TPDO1 the statusword alone at power-on) and the sensors'
+/// EDS files, with a kinematic robot behind them: a third-party CANopen stack on the device
+/// side. The controller resets them, checks identity and factor group, remaps the PDOs, enables
+/// the drives and tracks the circle in the drives' rpm.
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn the_controller_configures_and_drives_python_canopen_slaves_built_from_the_vendor_eds() {
+    let dir = test_dir("localnode-robot");
+    let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/localnode_robot.py");
+    let mut robot = Command::new("python3")
+        .arg(&script)
+        .arg("vcan0")
+        .args(["vendor-rpm-drive.eds", "cmor-force-sensor.eds", "cmor-pose-source.eds"].map(|f| docs.join(f)))
+        .arg("16")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Python builds nine nodes from their EDS files first (seconds in the guest).
+    let mut robot_out = std::io::BufReader::new(robot.stdout.take().unwrap());
+    let mut ready = String::new();
+    std::io::BufRead::read_line(&mut robot_out, &mut ready).unwrap();
+    assert_eq!(ready.trim(), "ready");
+    let config = dir.join("controller.toml");
+    let description =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/drives/vendor-rpm.toml"))
+            .unwrap();
+    let drives = &description[description.find("\n[network.drives]").unwrap()..description.find("\n[plant]").unwrap()];
+    // 20 ms, and 0.5 s for a drive's TPDO1: the nine Python slaves share the guest's one CPU
+    // with the controller (a bench setting, as MISSION's own).
+    let mission = MISSION.replace("drive_pdo_timeout_s = 0.2", "drive_pdo_timeout_s = 0.5");
+    std::fs::write(&config, format!("control_period_s = 0.02\n{mission}\n{drives}")).unwrap();
+    let controller = Command::new(workspace_binary("controller"))
+        .args(["--bus", "vcan0", "--config", config.to_str().unwrap(), "--duration-s", "10"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let controller = controller.wait_with_output().unwrap();
+    let robot = robot.wait_with_output().unwrap();
+    let controller_log = String::from_utf8_lossy(&controller.stderr);
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(&mut robot_out, &mut stdout).unwrap();
+    println!("python-canopen slaves under the controller: {stdout}");
+    eprintln!("{}", String::from_utf8_lossy(&robot.stderr));
+    assert!(robot.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&robot.stderr));
+    assert!(controller.status.success(), "{controller_log}");
+    assert!(!controller_log.contains("configuration failed"), "{controller_log}");
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(seen["tpdo1_configured"], serde_json::json!(["0x6041", "0x606c"]), "{seen}");
+    // Tracked for seconds, a good part of the way round, on the circle.
+    assert!(seen["tracked_s"].as_f64().unwrap() > 4.0, "{seen}\n{controller_log}");
+    assert!(seen["travelled_rad"].as_f64().unwrap() > 2.0, "{seen}\n{controller_log}");
+    assert!(seen["max_radial_error_m"].as_f64().unwrap() < 0.1, "{seen}");
+    // `--duration-s` ended it with a quick stop.
+    assert!(seen["states"].as_array().unwrap().iter().all(|s| s == "QUICK STOP ACTIVE"), "{seen}");
 }

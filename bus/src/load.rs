@@ -132,6 +132,8 @@ pub struct BusLoad {
     max_backlog_ns: u64,
     max_sync_to_last_tpdo_ns: u64,
     overrun_cycles: u64,
+    /// Whether the last cycle was a tracking one.
+    was_tracking: bool,
     bitrate_bps: u32,
 }
 
@@ -182,6 +184,7 @@ impl BusLoad {
             max_backlog_ns: 0,
             max_sync_to_last_tpdo_ns: 0,
             overrun_cycles: 0,
+            was_tracking: false,
             bitrate_bps: config.bitrate_bps,
         }
     }
@@ -237,6 +240,14 @@ impl BusLoad {
     /// Close the cycle; `tracking` cycles count for the rate that fits.
     pub fn end_cycle(&mut self, tracking: bool) {
         self.end_round();
+        if tracking && !self.was_tracking {
+            // The start-up's SDO burst crossed the medium in no time on the instant bus, so the
+            // controller got to tracking before a real bus would have carried it: a real bus
+            // delays the start of tracking (the arbitrated model shows by how much), it does
+            // not overrun the first tracking cycles. The backlog stays in `max_backlog_ms`.
+            self.cycle_used_ns = self.cycle_busy_ns;
+        }
+        self.was_tracking = tracking;
         self.cycles += 1;
         self.busy_total_ns += self.cycle_busy_ns;
         self.peak_cycle_busy_ns = self.peak_cycle_busy_ns.max(self.cycle_busy_ns);
@@ -412,5 +423,22 @@ mod tests {
         assert_eq!(metrics.max_backlog_ms, 0.0);
         // SYNC ends at 55 µs; the last of the eight TPDOs at 1435 µs.
         assert!((metrics.max_sync_to_last_tpdo_us - 1380.0).abs() < 1e-6, "{metrics:?}");
+    }
+
+    #[test]
+    fn a_start_up_burst_shows_as_backlog_not_as_tracking_overruns() {
+        let mut load = BusLoad::new(BusConfig::default(), Duration::from_millis(2));
+        // 100 SDO pairs (8-byte frames, 135 µs each) in one start-up cycle: 27 ms of bus time.
+        for node in 0..100 {
+            load.frame(frame(0x601 + node % 4, 8));
+            load.frame(frame(0x581 + node % 4, 8));
+        }
+        load.end_cycle(false);
+        for _ in 0..10 {
+            cycle(&mut load);
+        }
+        let metrics = load.metrics();
+        assert_eq!(metrics.overrun_cycles, 0, "{metrics:?}");
+        assert!(metrics.max_backlog_ms > 20.0, "{metrics:?}");
     }
 }

@@ -210,18 +210,26 @@ impl Default for LawConfig {
     }
 }
 
-/// CANopen settings of the network the controller masters.
+/// The network the controller masters: its nodes, its drives, its timing.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {
+    /// `[network.nodes]`: the node id of every role.
+    pub nodes: cmor_protocol::network::NodeIds,
+    /// `[network.drives]`: who the drives are and what they count in.
+    pub drives: crate::drive_description::DriveDescription,
     /// Heartbeat producer time configured into every node, and the controller's own.
     pub heartbeat_period_ms: u16,
     /// Consumer time: a node is lost after this long without a heartbeat.
     pub heartbeat_timeout_ms: u16,
     /// Quick-stop deceleration configured into the drives (0x6085).
     pub quick_stop_decel_rad_s2: f64,
-    /// How long an SDO may go unanswered during configuration.
+    /// How long an SDO may go unanswered during configuration before it is sent again.
     pub sdo_timeout_ms: u16,
+    /// How often an unanswered SDO is sent again before start-up gives up.
+    pub sdo_retries: u8,
+    /// How long start-up waits for every node's boot-up after resetting their communication.
+    pub boot_timeout_ms: u16,
     /// Whether SYNC carries a counter (overflow value 0x1019); 0 = no counter.
     pub sync_counter_overflow: u8,
 }
@@ -229,10 +237,14 @@ pub struct NetworkConfig {
 impl Default for NetworkConfig {
     fn default() -> Self {
         Self {
+            nodes: cmor_protocol::network::NodeIds::CMOR,
+            drives: crate::drive_description::DriveDescription::default(),
             heartbeat_period_ms: 50,
             heartbeat_timeout_ms: 150,
             quick_stop_decel_rad_s2: 100.0,
             sdo_timeout_ms: 100,
+            sdo_retries: 2,
+            boot_timeout_ms: 1000,
             sync_counter_overflow: 0,
         }
     }
@@ -258,6 +270,18 @@ pub struct ControllerConfig {
 }
 
 impl ControllerConfig {
+    /// The wire of the network: its node ids and its drives' units.
+    pub fn robot_network(&self) -> Result<cmor_protocol::network::RobotNetwork, ConfigError> {
+        let units = self
+            .network
+            .drives
+            .units
+            .drive_units()
+            .map_err(|reason| ConfigError::new("network.drives.units", reason))?;
+        cmor_protocol::network::RobotNetwork::new(self.network.nodes, units)
+            .map_err(|e| ConfigError::new("network.nodes", e.to_string()))
+    }
+
     /// Every value within what the robot and the law can do; the error names the key.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let err = |key: &str, reason: String| ConfigError { key: key.to_string(), reason };
@@ -281,6 +305,11 @@ impl ControllerConfig {
         if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
             return Err(err("network.heartbeat_timeout_ms", "must exceed a non-zero heartbeat_period_ms".into()));
         }
+        if n.sdo_timeout_ms == 0 {
+            return Err(err("network.sdo_timeout_ms", "must be > 0".into()));
+        }
+        n.drives.validate()?;
+        self.robot_network()?;
         self.trajectory.validate(&self.limits, &self.model).map_err(|e| err(&format!("trajectory.{}", e.key), e.reason))
     }
 }

@@ -16,9 +16,8 @@ use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest};
 use cmor_protocol::cia301::sync::{SyncCounter, SyncFrame};
 use cmor_protocol::cia301::{FunctionCode, NodeId};
 use cmor_protocol::cia402::{Command, Controlword, State, objects};
-use cmor_protocol::robot::{
-    CONTROLLER_NODE, DriveCommand, MAGNET_GROUPS, POSE_SOURCE_NODE, PoseXy, RobotMessage, Side, Wheel,
-};
+use cmor_protocol::network::{RobotNetwork, Role};
+use cmor_protocol::robot::{DriveCommand, MAGNET_GROUPS, PoseXy, RobotMessage, Side, Wheel};
 use cmor_protocol::{DecodeError, Frame};
 use serde::Serialize;
 
@@ -110,6 +109,8 @@ pub struct ControllerCounters {
 #[derive(Debug)]
 pub struct Controller {
     config: ControllerConfig,
+    /// The wire: node ids by role, the drives' units.
+    network: RobotNetwork,
     phase: Phase,
     out: VecDeque<Frame>,
     configuration: ConfigurationClient,
@@ -149,8 +150,9 @@ impl Controller {
     /// A controller for `config`, before start-up; the error names the key that cannot be used.
     pub fn new(config: ControllerConfig) -> Result<Self, ConfigError> {
         config.validate()?;
+        let network = config.robot_network()?;
         let timeout_ms = config.network.heartbeat_timeout_ms;
-        let monitors = monitored_nodes()
+        let monitors = monitored_nodes(&network)
             .into_iter()
             .map(|producer| HeartbeatMonitor::new(ConsumerEntry { producer, time_ms: timeout_ms }))
             .collect();
@@ -159,7 +161,8 @@ impl Controller {
         Ok(Self {
             phase: Phase::Configuring,
             out: VecDeque::new(),
-            configuration: ConfigurationClient::new(&config.network),
+            configuration: ConfigurationClient::new(&config.network, &network),
+            network,
             drives: [DriveView::default(); 4],
             monitors,
             next_heartbeat_at: Duration::ZERO,
@@ -253,10 +256,8 @@ impl Controller {
             Phase::Configuring => match self.configuration.poll(now, &mut self.out) {
                 Err(failure) => self.safe_stop(StopReason::ConfigurationFailed(failure)),
                 Ok(()) if self.configuration.is_done() => {
-                    self.out.push_back(
-                        RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::All })
-                            .encode(),
-                    );
+                    self.out
+                        .push_back(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::All }.encode());
                     self.phase = Phase::Enabling;
                     self.enabling_since = Some(now);
                 }
@@ -267,11 +268,11 @@ impl Controller {
                 let not_enabled =
                     Wheel::ALL.into_iter().find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled));
                 if let Some(wheel) = Wheel::ALL.into_iter().find(|w| self.drive_gave_up(*w)) {
-                    self.safe_stop(StopReason::EnableFailed { node: wheel.drive_node().get() });
+                    self.safe_stop(StopReason::EnableFailed { node: self.network.drive(wheel).get() });
                 } else if let (true, Some(wheel)) =
                     (enabling_s > self.supervisor.config().enable_timeout_s, not_enabled)
                 {
-                    self.safe_stop(StopReason::EnableTimedOut { node: wheel.drive_node().get() });
+                    self.safe_stop(StopReason::EnableTimedOut { node: self.network.drive(wheel).get() });
                 } else if self.ready_to_track() {
                     self.phase = Phase::Tracking;
                     self.tracking_started_at = Some(now);
@@ -290,7 +291,7 @@ impl Controller {
             && let Some(wheel) =
                 Wheel::ALL.into_iter().find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled))
         {
-            self.safe_stop(StopReason::DriveLeftOperation { node: wheel.drive_node().get() });
+            self.safe_stop(StopReason::DriveLeftOperation { node: self.network.drive(wheel).get() });
         }
         if self.phase == Phase::Tracking {
             self.check_drive_feedback(now);
@@ -306,7 +307,13 @@ impl Controller {
                 let (dx, dy) = (reference.x_m - estimate.x_m, reference.y_m - estimate.y_m);
                 (dx * dx + dy * dy).sqrt()
             });
-            let seen = Observation { now, magnet_forces_n: &self.magnet_forces_n, position_error_m, p_hat: self.p_hat };
+            let seen = Observation {
+                now,
+                magnet_forces_n: &self.magnet_forces_n,
+                position_error_m,
+                p_hat: self.p_hat,
+                force_sensor_nodes: self.network.ids().force_sensors,
+            };
             if let Decision::Stop(reason) = self.supervisor.check(&seen) {
                 self.safe_stop(reason);
             }
@@ -324,12 +331,12 @@ impl Controller {
             && !matches!(self.phase, Phase::SafeStop { reason: StopReason::ConfigurationFailed(_) })
         {
             let counter = self.sync_counter.as_mut().map(SyncCounter::advance);
-            self.out.push_back(RobotMessage::Sync(SyncFrame { counter }).encode());
+            self.out.push_back(SyncFrame { counter }.encode());
             self.last_sync_at = Some(now);
         }
         if now >= self.next_heartbeat_at {
             let state = if self.phase == Phase::Configuring { NmtState::PreOperational } else { NmtState::Operational };
-            self.out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: CONTROLLER_NODE, state }).encode());
+            self.out.push_back(HeartbeatFrame { node: self.network.controller(), state }.encode());
             self.next_heartbeat_at = now + Duration::from_millis(u64::from(self.config.network.heartbeat_period_ms));
         }
         self.telemetry = Telemetry {
@@ -354,7 +361,7 @@ impl Controller {
         let start = self.tracking_started_at.unwrap_or(now);
         for wheel in Wheel::ALL {
             let i = wheel.index();
-            let node = wheel.drive_node().get();
+            let node = self.network.drive(wheel).get();
             let missing = now.saturating_sub(self.status_seen_at[i].unwrap_or(start).max(start));
             if missing.as_secs_f64() > config.drive_pdo_timeout_s {
                 let missing_ms = u32::try_from(missing.as_millis()).unwrap_or(u32::MAX);
@@ -390,19 +397,17 @@ impl Controller {
                 continue;
             }
             self.next_recovery_at[i] = now + period;
-            let node = wheel.drive_node();
+            let node = self.network.drive(wheel);
             tracing::warn!(node = node.get(), state = state.name(), "safe stop: restarting the drive to stop it");
-            self.out.push_back(
-                RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::Node(node) })
-                    .encode(),
-            );
+            self.out
+                .push_back(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::Node(node) }.encode());
             if state == ReportedState::PreOperational {
                 let request = SdoRequest::Download {
                     address: ObjectAddress { index: objects::CONTROLWORD, sub: 0 },
                     value: u32::from(Controlword::for_command(Command::QuickStop).0),
                     len: 2,
                 };
-                self.out.push_back(RobotMessage::SdoRequest { server: node, request }.encode());
+                self.out.push_back(request.encode(node));
             }
         }
     }
@@ -433,7 +438,7 @@ impl Controller {
 
     fn ready_to_track(&self) -> bool {
         self.estimator.pose().is_some()
-            && self.drives.iter().all(|d| d.state() == Some(State::OperationEnabled) && d.position_urad.is_some())
+            && self.drives.iter().all(|d| d.state() == Some(State::OperationEnabled) && d.position_counts.is_some())
     }
 
     /// The tracking step: reference, estimate, law, slip estimate, wheel set-points.
@@ -479,8 +484,9 @@ impl Controller {
 
     fn update_estimate(&mut self) {
         if let (Some(sampled_at), true) = (self.last_sync_at, self.drives.iter().all(|d| d.position_fresh)) {
-            let positions = std::array::from_fn(|i| self.drives[i].position_urad.unwrap_or_default());
-            self.estimator.on_wheel_positions(positions, sampled_at, self.p_hat);
+            let positions = std::array::from_fn(|i| self.drives[i].position_counts.unwrap_or_default());
+            let counts_per_rad = self.network.drive_units().position_counts_per_rad;
+            self.estimator.on_wheel_positions(positions, counts_per_rad, sampled_at, self.p_hat);
             for drive in &mut self.drives {
                 drive.position_fresh = false;
             }
@@ -495,20 +501,20 @@ impl Controller {
     }
 
     fn send_drive_command(&mut self, wheel: Wheel, controlword: Controlword, target_velocity_rad_s: f64) {
-        self.out
-            .push_back(RobotMessage::DriveCommand(DriveCommand { wheel, controlword, target_velocity_rad_s }).encode());
+        let command = RobotMessage::DriveCommand(DriveCommand { wheel, controlword, target_velocity_rad_s });
+        self.out.push_back(self.network.encode(&command));
     }
 
     /// Take one received frame. Undecodable frames are counted and returned as errors;
     /// frames the controller has no use for are ignored.
     pub fn handle(&mut self, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
         self.now = now;
-        let message = match RobotMessage::decode(frame) {
+        let message = match self.network.decode(frame) {
             Ok(message) => message,
             Err(error) => {
                 self.counters.decode_errors += 1;
                 // A malformed frame of a master's service is still another master's.
-                if let Some(service) = master_service(frame) {
+                if let Some(service) = master_service(&self.network, frame) {
                     self.on_foreign_frame(service, frame.id().raw() as u16);
                 }
                 return Err(error);
@@ -521,8 +527,10 @@ impl Controller {
                     for monitor in &mut self.monitors {
                         monitor.record(heartbeat, now);
                     }
+                } else if self.phase == Phase::Configuring {
+                    self.configuration.on_boot_up(heartbeat.node);
                 }
-                if let Some(wheel) = Wheel::ALL.into_iter().find(|w| w.drive_node() == heartbeat.node) {
+                if let Some(wheel) = self.network.wheel_of_drive(heartbeat.node) {
                     self.reported_states[wheel.index()] = Some(heartbeat.state);
                 }
                 let monitored = self.monitors.iter().any(|m| m.producer() == heartbeat.node);
@@ -547,7 +555,7 @@ impl Controller {
             }
             RobotMessage::DrivePosition(position) => {
                 let view = &mut self.drives[position.wheel.index()];
-                view.position_urad = Some(position.position_actual_urad);
+                view.position_counts = Some(position.position_counts);
                 view.position_fresh = true;
             }
             RobotMessage::MagnetForces(forces) => {
@@ -565,9 +573,22 @@ impl Controller {
             },
             RobotMessage::Emcy(emcy) => {
                 self.counters.emergencies += 1;
-                let from_drive = Wheel::ALL.iter().any(|w| w.drive_node() == emcy.node);
-                if from_drive && emcy.error_code != 0 && self.phase == Phase::Tracking {
-                    self.safe_stop(StopReason::DriveEmergency { node: emcy.node.get(), error_code: emcy.error_code });
+                let from_drive = self.network.wheel_of_drive(emcy.node).is_some();
+                if from_drive && emcy.error_code != 0 {
+                    match self.phase {
+                        Phase::Tracking => self.safe_stop(StopReason::DriveEmergency {
+                            node: emcy.node.get(),
+                            error_code: emcy.error_code,
+                        }),
+                        // While enabling the drive's fault shows in its statusword, and the
+                        // enable sequence resets it (a bounded number of times).
+                        Phase::Configuring | Phase::Enabling => tracing::warn!(
+                            node = emcy.node.get(),
+                            error_code = format_args!("0x{:04X}", emcy.error_code),
+                            "emergency during start-up"
+                        ),
+                        Phase::SafeStop { .. } => {}
+                    }
                 }
             }
             // The controller is the only master on its bus, and a CAN socket does not hear its
@@ -591,8 +612,8 @@ impl Controller {
 
 /// The service of a frame only a master sends to this robot's nodes (NMT, SYNC, an RPDO or an
 /// SDO request to one of them), by its identifier alone.
-fn master_service(frame: &Frame) -> Option<ForeignService> {
-    let ours = |node: NodeId| monitored_nodes().contains(&node);
+fn master_service(network: &RobotNetwork, frame: &Frame) -> Option<ForeignService> {
+    let ours = |node: NodeId| network.role(node).is_some_and(|role| role != Role::Controller);
     match FunctionCode::of(frame.id()).ok()? {
         FunctionCode::Nmt => Some(ForeignService::Nmt),
         FunctionCode::Sync => Some(ForeignService::Sync),
@@ -602,9 +623,9 @@ fn master_service(frame: &Frame) -> Option<ForeignService> {
     }
 }
 
-/// The node ids the controller monitors by heartbeat.
-pub fn monitored_nodes() -> Vec<NodeId> {
-    Wheel::ALL.iter().flat_map(|w| [w.drive_node(), w.force_sensor_node()]).chain([POSE_SOURCE_NODE]).collect()
+/// The node ids the controller monitors by heartbeat: every node but itself.
+pub fn monitored_nodes(network: &RobotNetwork) -> Vec<NodeId> {
+    network.ids().all().filter(|(_, role)| *role != Role::Controller).map(|(node, _)| node).collect()
 }
 
 #[cfg(test)]
@@ -623,10 +644,13 @@ mod tests {
 
     struct Network {
         controller: Controller,
+        wire: RobotNetwork,
         now: Duration,
         /// Every frame the controller sent, with when.
         sent: Vec<(Duration, RobotMessage)>,
         drive_nmt: NmtState,
+        /// What the controller wrote, by node and object, for its read-backs.
+        written: std::collections::HashMap<(NodeId, ObjectAddress), u32>,
     }
 
     impl Network {
@@ -637,12 +661,38 @@ mod tests {
                 file.supervisor.foreign_masters.nmt = ForeignFramePolicy::Warn;
             }
             let controller = Controller::new(file.config().unwrap()).unwrap();
-            Self { controller, now: Duration::ZERO, sent: Vec::new(), drive_nmt: NmtState::PreOperational }
+            Self {
+                controller,
+                wire: RobotNetwork::default(),
+                now: Duration::ZERO,
+                sent: Vec::new(),
+                drive_nmt: NmtState::PreOperational,
+                written: Default::default(),
+            }
         }
 
         fn deliver(&mut self, message: RobotMessage) {
             let now = self.now;
-            self.controller.handle(&message.encode(), now).unwrap();
+            let frame = self.wire.encode(&message);
+            self.controller.handle(&frame, now).unwrap();
+        }
+
+        /// What a CMo-R node holds at `address`: what was written, else its dictionary's value.
+        fn read(&self, node: NodeId, address: ObjectAddress) -> u32 {
+            if let Some(value) = self.written.get(&(node, address)) {
+                return *value;
+            }
+            if address.index == objects::MODES_OF_OPERATION_DISPLAY {
+                return u32::from(cmor_protocol::cia402::ModeOfOperation::CSV_CODE as u8);
+            }
+            let objects = match self.wire.role(node) {
+                Some(Role::Drive(_)) => cmor_protocol::drive_dictionary::drive_objects(Default::default()),
+                Some(Role::ForceSensor(_)) => cmor_protocol::sensor_dictionary::force_sensor_objects(1),
+                _ => cmor_protocol::sensor_dictionary::pose_source_objects(),
+            };
+            cmor_protocol::dictionary::find(&objects, address.index, address.sub)
+                .and_then(|entry| entry.default.for_node(node.get()))
+                .unwrap_or(0)
         }
 
         /// One cycle: the controller ticks, every node answers what it was sent, then reports.
@@ -651,12 +701,30 @@ mod tests {
             self.controller.tick(self.now);
             let mut replies = Vec::new();
             while let Some(frame) = self.controller.poll_transmit() {
-                let message = RobotMessage::decode(&frame).unwrap();
-                if let RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, .. } } = message {
-                    replies.push(RobotMessage::SdoResponse { server, response: SdoResponse::DownloadDone { address } });
-                }
-                if let RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, .. }) = message {
-                    self.drive_nmt = NmtState::Operational;
+                let message = self.wire.decode(&frame).unwrap();
+                match message {
+                    RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, value, .. } } => {
+                        self.written.insert((server, address), value);
+                        replies.push(RobotMessage::SdoResponse {
+                            server,
+                            response: SdoResponse::DownloadDone { address },
+                        });
+                    }
+                    RobotMessage::SdoRequest { server, request: SdoRequest::Upload { address } } => {
+                        let value = self.read(server, address);
+                        let response = SdoResponse::Uploaded { address, value, len: 4 };
+                        replies.push(RobotMessage::SdoResponse { server, response });
+                    }
+                    RobotMessage::Nmt(NmtFrame { command: NmtCommand::ResetCommunication, .. }) => {
+                        for node in monitored_nodes(&self.wire) {
+                            replies
+                                .push(RobotMessage::Heartbeat(HeartbeatFrame { node, state: NmtState::Initialising }));
+                        }
+                    }
+                    RobotMessage::Nmt(NmtFrame { command: NmtCommand::StartRemoteNode, .. }) => {
+                        self.drive_nmt = NmtState::Operational;
+                    }
+                    _ => {}
                 }
                 self.sent.push((self.now, message));
             }
@@ -666,18 +734,15 @@ mod tests {
             if self.drive_nmt != NmtState::Operational {
                 return;
             }
-            for node in monitored_nodes() {
-                let state = if Wheel::ALL.iter().any(|w| w.drive_node() == node) {
-                    self.drive_nmt
-                } else {
-                    NmtState::Operational
-                };
+            for node in monitored_nodes(&self.wire) {
+                let state =
+                    if self.wire.wheel_of_drive(node).is_some() { self.drive_nmt } else { NmtState::Operational };
                 self.deliver(RobotMessage::Heartbeat(HeartbeatFrame { node, state }));
             }
             for wheel in Wheel::ALL {
                 let statusword = Statusword::new(State::OperationEnabled, 0);
                 self.deliver(RobotMessage::DriveStatus(DriveStatus { wheel, statusword, velocity_actual_rad_s: 0.0 }));
-                let position = DrivePosition { wheel, position_actual_urad: 0, torque_actual_permille: 0 };
+                let position = DrivePosition { wheel, position_counts: 0, torque_actual_permille: 0 };
                 self.deliver(RobotMessage::DrivePosition(position));
                 let forces = MagnetForces { wheel, group_forces_n: [400.0, 400.1, 400.2], status: 0 };
                 self.deliver(RobotMessage::MagnetForces(forces));
@@ -709,7 +774,7 @@ mod tests {
         for wheel in Wheel::ALL {
             let configured = network.sent.iter().any(|(_, m)| {
                 matches!(m, RobotMessage::SdoRequest { server, request: SdoRequest::Download { address, value: 3, len: 2 } }
-                    if *server == wheel.drive_node() && address.index == objects::ABORT_CONNECTION_OPTION_CODE)
+                    if *server == network.wire.drive(wheel) && address.index == objects::ABORT_CONNECTION_OPTION_CODE)
             });
             assert!(configured, "{wheel:?}");
         }
@@ -725,7 +790,7 @@ mod tests {
         assert_eq!(network.controller.phase(), Phase::Tracking, "tolerated");
         network.drive_nmt = NmtState::PreOperational;
         let attacked_at = network.now;
-        for node in Wheel::ALL.map(Wheel::drive_node) {
+        for node in network.wire.ids().drives {
             network.deliver(RobotMessage::Heartbeat(HeartbeatFrame { node, state: NmtState::PreOperational }));
         }
         let Phase::SafeStop { reason } = network.controller.phase() else { panic!("{:?}", network.controller.phase()) };
@@ -733,7 +798,7 @@ mod tests {
         network.cycle();
         let after: Vec<&RobotMessage> = network.sent_since(attacked_at).collect();
         for wheel in Wheel::ALL {
-            let node = wheel.drive_node();
+            let node = network.wire.drive(wheel);
             let start = NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::Node(node) };
             assert!(after.contains(&&RobotMessage::Nmt(start)), "{wheel:?}: {after:?}");
             let quick_stop = u32::from(Controlword::for_command(Command::QuickStop).0);
@@ -777,7 +842,7 @@ mod tests {
             network.now += PERIOD;
             network.controller.tick(network.now);
             while network.controller.poll_transmit().is_some() {}
-            for node in monitored_nodes() {
+            for node in monitored_nodes(&network.wire) {
                 network.deliver(RobotMessage::Heartbeat(HeartbeatFrame { node, state: NmtState::Operational }));
             }
             if let Phase::SafeStop { reason } = network.controller.phase() {

@@ -24,7 +24,7 @@ pub struct PoseEstimator {
     pose: Option<Pose>,
     /// Time the estimate refers to: the sample time of the last wheel positions.
     at: Duration,
-    last_positions_urad: Option<[i32; 4]>,
+    last_positions: Option<[i32; 4]>,
     /// Dead reckoning alone (never corrected by fixes) and its poses of the last second: the
     /// motion since a fix was measured is taken from it, so corrections made by fixes still in
     /// flight are not counted twice when the latency exceeds the fix period.
@@ -62,7 +62,7 @@ impl PoseEstimator {
             model,
             pose: None,
             at: Duration::ZERO,
-            last_positions_urad: None,
+            last_positions: None,
             odometry: Pose::new(0.0, 0.0, 0.0),
             history: VecDeque::new(),
             innovation_gate_m: None,
@@ -83,14 +83,15 @@ impl PoseEstimator {
 
     /// Wheel positions sampled at `sampled_at` (the SYNC that produced them), in the order of
     /// [`cmor_protocol::robot::Wheel::ALL`]. Differences wrap like the encoder counters.
-    pub fn on_wheel_positions(&mut self, positions_urad: [i32; 4], sampled_at: Duration, p_hat: f64) {
-        let previous = self.last_positions_urad.replace(positions_urad);
+    pub fn on_wheel_positions(&mut self, positions: [i32; 4], counts_per_rad: f64, sampled_at: Duration, p_hat: f64) {
+        let previous = self.last_positions.replace(positions);
         let (Some(previous), Some(pose)) = (previous, self.pose) else {
             self.at = sampled_at;
             return;
         };
+        let rad_per_count = 1.0 / counts_per_rad;
         let delta_rad: [f64; 4] =
-            std::array::from_fn(|i| f64::from(positions_urad[i].wrapping_sub(previous[i])) * 1e-6);
+            std::array::from_fn(|i| f64::from(positions[i].wrapping_sub(previous[i])) * rad_per_count);
         // Wheel::ALL order: front-left, front-right, rear-right, rear-left.
         let right_rad = 0.5 * (delta_rad[1] + delta_rad[2]) / p_hat;
         let left_rad = 0.5 * (delta_rad[0] + delta_rad[3]) / p_hat;
@@ -175,7 +176,7 @@ mod tests {
     fn straight(estimator: &mut PoseEstimator, steps: u64, per_step_urad: i32) {
         let mut positions = [0i32; 4];
         for k in 0..=steps {
-            estimator.on_wheel_positions(positions, MS(k), 1.0);
+            estimator.on_wheel_positions(positions, 1e6, MS(k), 1.0);
             for p in &mut positions {
                 *p = p.wrapping_add(per_step_urad);
             }
@@ -187,11 +188,11 @@ mod tests {
         let mut estimator = PoseEstimator::new(RobotModel::default());
         estimator.on_fix(Pose::default(), MS(0));
         let mut positions = [i32::MAX - 5_000; 4];
-        estimator.on_wheel_positions(positions, MS(0), 1.0);
+        estimator.on_wheel_positions(positions, 1e6, MS(0), 1.0);
         for p in &mut positions {
             *p = p.wrapping_add(10_000); // 0.01 rad across the wrap
         }
-        estimator.on_wheel_positions(positions, MS(1), 1.0);
+        estimator.on_wheel_positions(positions, 1e6, MS(1), 1.0);
         let pose = estimator.pose().unwrap();
         assert!((pose.x_m - 0.001).abs() < 1e-12, "{pose:?}");
     }
@@ -200,8 +201,8 @@ mod tests {
     fn slip_estimate_shortens_the_odometry_distance() {
         let mut estimator = PoseEstimator::new(RobotModel::default());
         estimator.on_fix(Pose::default(), MS(0));
-        estimator.on_wheel_positions([0; 4], MS(0), 2.0);
-        estimator.on_wheel_positions([1_000_000; 4], MS(1), 2.0);
+        estimator.on_wheel_positions([0; 4], 1e6, MS(0), 2.0);
+        estimator.on_wheel_positions([1_000_000; 4], 1e6, MS(1), 2.0);
         assert!((estimator.pose().unwrap().x_m - 0.05).abs() < 1e-12);
     }
 
@@ -255,7 +256,7 @@ mod tests {
         let mut positions = [50_000i32; 4];
         for k in 6..=30 {
             positions = positions.map(|p| p + 10_000);
-            estimator.on_wheel_positions(positions, MS(k), 1.0);
+            estimator.on_wheel_positions(positions, 1e6, MS(k), 1.0);
         }
         assert_eq!(estimator.on_fix(fix, MS(30)), FixOutcome::Frozen);
     }

@@ -11,6 +11,7 @@
 mod config;
 mod config_file;
 mod controller;
+mod drive_description;
 mod estimator;
 mod laws;
 mod master;
@@ -25,7 +26,8 @@ pub use config::{
 };
 pub use config_file::ControllerFile;
 pub use controller::{Controller, ControllerCounters, Phase, Telemetry, monitored_nodes};
-pub use master::ConfigurationFailure;
+pub use drive_description::{DriveDescription, ExpectedIdentity};
+pub use master::{CheckKind, ConfigurationFailure};
 pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};
 pub use stop_reason::{ReportedState, StopReason};
 pub use supervisor::{ForeignFramePolicy, ForeignMasterPolicy, ForeignService, SupervisorConfig, SupervisorState};

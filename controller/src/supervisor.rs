@@ -48,6 +48,7 @@
 use cmor_config_file::ConfigError;
 use std::time::Duration;
 
+use cmor_protocol::cia301::NodeId;
 use cmor_protocol::robot::{MAGNET_GROUPS, Wheel};
 use serde::{Deserialize, Serialize};
 
@@ -312,6 +313,8 @@ pub struct Observation<'a> {
     pub position_error_m: Option<f64>,
     /// The slip estimate.
     pub p_hat: f64,
+    /// The force sensors' node ids, in wheel order, to name one in a stop.
+    pub force_sensor_nodes: [NodeId; 4],
 }
 
 /// The safety supervisor: what the cycle shows, against its rules, decides tracking on,
@@ -428,19 +431,21 @@ impl Supervisor {
             self.enter(SupervisorState::Tracking, "pose fixes again".into());
         }
         if let Some(wheel) = Wheel::ALL.into_iter().find(|w| since(self.force_seen_at[w.index()]) > c.force_timeout_s) {
-            return Decision::Stop(StopReason::ForceSensorSilent { node: wheel.force_sensor_node().get() });
+            return Decision::Stop(StopReason::ForceSensorSilent {
+                node: seen.force_sensor_nodes[wheel.index()].get(),
+            });
         }
         let implausible = seen
             .magnet_forces_n
             .iter()
             .position(|groups| groups.iter().any(|f| !(*f <= c.max_plausible_group_force_n)));
         if let Some(i) = implausible {
-            return Decision::Stop(StopReason::ForceImplausible { node: Wheel::ALL[i].force_sensor_node().get() });
+            return Decision::Stop(StopReason::ForceImplausible { node: seen.force_sensor_nodes[i].get() });
         }
         if let Some(limit) = c.max_identical_force_readings
             && let Some(i) = self.identical_readings.iter().position(|n| *n >= limit)
         {
-            let node = Wheel::ALL[i].force_sensor_node().get();
+            let node = seen.force_sensor_nodes[i].get();
             return Decision::Stop(StopReason::ForceSensorStuck { node, readings: self.identical_readings[i] });
         }
         if std::mem::take(&mut self.fresh_forces)
@@ -469,6 +474,8 @@ impl Supervisor {
 mod tests {
     use super::*;
 
+    const SENSORS: [NodeId; 4] = cmor_protocol::network::NodeIds::CMOR.force_sensors;
+
     const MS: fn(u64) -> Duration = Duration::from_millis;
 
     fn started(config: SupervisorConfig) -> Supervisor {
@@ -484,6 +491,7 @@ mod tests {
             magnet_forces_n: &forces,
             position_error_m: Some(0.0),
             p_hat: 1.0,
+            force_sensor_nodes: SENSORS,
         })
     }
 
@@ -587,7 +595,7 @@ mod tests {
                 break;
             }
         }
-        let rear_left = Wheel::RearLeft.force_sensor_node().get();
+        let rear_left = SENSORS[Wheel::RearLeft.index()].get();
         assert_eq!(stop, Some((310, StopReason::ForceSensorSilent { node: rear_left })));
     }
 
@@ -597,8 +605,13 @@ mod tests {
         let mut supervisor = started(config);
         feed(&mut supervisor, 10);
         let forces = [[400.0; MAGNET_GROUPS]; 4];
-        let seen =
-            |error, p_hat| Observation { now: MS(10), magnet_forces_n: &forces, position_error_m: Some(error), p_hat };
+        let seen = |error, p_hat| Observation {
+            now: MS(10),
+            magnet_forces_n: &forces,
+            position_error_m: Some(error),
+            p_hat,
+            force_sensor_nodes: SENSORS,
+        };
         assert_eq!(supervisor.check(&seen(0.05, 1.5)), Decision::Continue);
         assert!(matches!(
             supervisor.check(&seen(0.15, 1.5)),
@@ -611,10 +624,16 @@ mod tests {
     fn an_out_of_range_force_reading_is_a_sensor_fault() {
         let mut supervisor = started(SupervisorConfig::default());
         feed(&mut supervisor, 10);
-        let rear_right = Wheel::RearRight.force_sensor_node().get();
+        let rear_right = SENSORS[Wheel::RearRight.index()].get();
         let mut forces = [[400.0; MAGNET_GROUPS]; 4];
         forces[Wheel::RearRight.index()][1] = 6553.5;
-        let seen = Observation { now: MS(10), magnet_forces_n: &forces, position_error_m: None, p_hat: 1.0 };
+        let seen = Observation {
+            now: MS(10),
+            magnet_forces_n: &forces,
+            position_error_m: None,
+            p_hat: 1.0,
+            force_sensor_nodes: SENSORS,
+        };
         assert_eq!(supervisor.check(&seen), Decision::Stop(StopReason::ForceImplausible { node: rear_right }));
     }
 
@@ -635,7 +654,7 @@ mod tests {
                 break;
             }
         }
-        let node = Wheel::RearLeft.force_sensor_node().get();
+        let node = SENSORS[Wheel::RearLeft.index()].get();
         // Readings at 60…100 ms repeat the one at 50 ms: the fifth repeat stops the robot.
         assert_eq!(stop, Some((100, StopReason::ForceSensorStuck { node, readings: 5 })));
     }

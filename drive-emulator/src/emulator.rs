@@ -8,7 +8,9 @@ use std::time::Duration;
 use cmor_bus::BusKind;
 use cmor_config_file::ConfigError;
 use cmor_protocol::cia301::sdo::SdoResponse;
-use cmor_protocol::robot::{MagnetForces, POSE_SOURCE_NODE, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
+use cmor_protocol::drive_profile::DriveProfile;
+use cmor_protocol::network::{NodeIds, RobotNetwork};
+use cmor_protocol::robot::{MagnetForces, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
 use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{DecodeError, Frame};
 
@@ -49,6 +51,11 @@ pub struct EmulatorConfig {
     pub initial_pose: PlanePose,
     /// The drives' own settings.
     pub drive: DriveSettings,
+    /// What kind of drive each wheel has.
+    pub drive_profile: DriveProfile,
+    /// The node id of every emulated node (the controller's too, whose heartbeat the drives
+    /// consume).
+    pub nodes: NodeIds,
     /// The SYNC period the network runs at, for SYNC-counted transmission types.
     pub sync_period: Duration,
     /// Seeds every noise stream.
@@ -69,6 +76,8 @@ impl Default for EmulatorConfig {
             force_sensor: ForceSensorConfig::default(),
             initial_pose: PlanePose::default(),
             drive: DriveSettings::default(),
+            drive_profile: DriveProfile::Cmor,
+            nodes: NodeIds::CMOR,
             sync_period: Duration::from_millis(1),
             seed: 0,
             max_substep: Duration::from_millis(1),
@@ -98,6 +107,9 @@ pub enum EmulatorConfigError {
     /// A slip schedule given to a physical plant, whose slip emerges.
     #[error("slip: {0}")]
     SlipWithPhysicalPlant(&'static str),
+    /// Node ids that cannot make one network.
+    #[error("network: {0}")]
+    Network(#[from] cmor_protocol::NetworkError),
 }
 
 /// Counters of what the emulator received that it could not use.
@@ -158,6 +170,7 @@ const FORCE_NOISE_STREAM: u64 = 0x10;
 #[derive(Debug)]
 pub struct Emulator {
     config: EmulatorConfig,
+    network: RobotNetwork,
     plant: Plant,
     drives: [EmulatedDrive; 4],
     force_nodes: [SensorNode; 4],
@@ -212,20 +225,24 @@ impl Emulator {
         }
         let plant =
             Plant::new(&config.plant, config.geometry, config.initial_pose).map_err(EmulatorConfigError::Plant)?;
+        let units = config.drive_profile.facts().units.drive_units().expect("every profile's units are valid");
+        let network = RobotNetwork::new(config.nodes, units)?;
         let force_sensors = std::array::from_fn(|i| {
             ForceSensor::new(config.force_sensor, NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64))
         });
         Ok(Self {
             plant,
-            drives: Wheel::ALL.map(|wheel| EmulatedDrive::new(wheel, config.drive)),
+            drives: Wheel::ALL
+                .map(|wheel| EmulatedDrive::new(network.drive(wheel), config.drive_profile, config.drive)),
             force_nodes: Wheel::ALL.map(|wheel| {
                 SensorNode::force_sensor(
-                    wheel.force_sensor_node(),
+                    network.force_sensor(wheel),
                     config.force_sensor.syncs_per_sample(config.sync_period.as_secs_f64()),
                 )
             }),
             force_sensors,
-            pose_node: SensorNode::pose_source(POSE_SOURCE_NODE),
+            pose_node: SensorNode::pose_source(network.pose_source()),
+            network,
             pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
             pose_sequence: 0,
             syncs_per_force_sample: config.force_sensor.syncs_per_sample(config.sync_period.as_secs_f64()),
@@ -325,14 +342,13 @@ impl Emulator {
             if !self.pose_node.is_operational() {
                 continue;
             }
-            let xy = RobotMessage::PoseXy(PoseXy { x_m: fix.pose.x_m, y_m: fix.pose.y_m }).encode();
+            let xy = self.network.encode(&RobotMessage::PoseXy(PoseXy { x_m: fix.pose.x_m, y_m: fix.pose.y_m }));
             self.pose_node.send_tpdo(1, xy, &mut self.robot_out);
-            let heading = RobotMessage::PoseHeading(PoseHeading {
+            let heading = self.network.encode(&RobotMessage::PoseHeading(PoseHeading {
                 heading_rad: fix.pose.heading_rad,
                 age_s: now.saturating_sub(fix.measured_at).as_secs_f64(),
                 sequence: self.pose_sequence,
-            })
-            .encode();
+            }));
             self.pose_node.send_tpdo(2, heading, &mut self.robot_out);
             self.pose_sequence = self.pose_sequence.wrapping_add(1);
         }
@@ -360,7 +376,16 @@ impl Emulator {
     pub fn handle(&mut self, bus: BusKind, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
         self.stats.frames_received += 1;
         let result = match bus {
-            BusKind::Robot => RobotMessage::decode(frame).map(|message| self.handle_robot(message, now)),
+            BusKind::Robot => match self.drives.iter().position(|drive| drive.is_rpdo(frame)) {
+                // A drive's RPDO, as that drive has it mapped.
+                Some(i) => {
+                    // The latest command is the one SYNC applies.
+                    self.command_arrived_at[i] = Some(now);
+                    let actual = self.plant.wheel(Wheel::ALL[i]).speed_rad_s;
+                    self.drives[i].on_rpdo(frame, actual, &mut self.robot_out)
+                }
+                None => self.network.decode(frame).map(|message| self.handle_robot(message, now)),
+            },
             BusKind::Test => TestMessage::decode(frame).map(|message| self.handle_test(message)),
         };
         if result.is_err() {
@@ -401,29 +426,29 @@ impl Emulator {
             }
             RobotMessage::SdoRequest { server, request } => {
                 let response: Option<SdoResponse> =
-                    if let Some(i) = Wheel::ALL.iter().position(|w| w.drive_node() == server) {
+                    if let Some(i) = self.drives.iter().position(|drive| drive.node() == server) {
                         let actual = self.plant.wheel(Wheel::ALL[i]).speed_rad_s;
                         let drive = &mut self.drives[i];
-                        drive.nmt_state().sdo_allowed().then(|| drive.on_sdo(request, actual, &mut self.robot_out))
+                        if drive.nmt_state().sdo_allowed() {
+                            drive.on_sdo(request, actual, &mut self.robot_out)
+                        } else {
+                            None
+                        }
                     } else {
                         self.force_nodes
                             .iter_mut()
                             .chain(std::iter::once(&mut self.pose_node))
                             .find(|node| node.node() == server)
-                            .map(|node| node.on_sdo(request))
+                            .and_then(|node| node.on_sdo(request))
                     };
                 if let Some(response) = response {
-                    self.robot_out.push_back(RobotMessage::SdoResponse { server, response }.encode());
+                    self.robot_out.push_back(response.encode(server));
                 }
             }
-            RobotMessage::DriveCommand(command) => {
-                // The latest command is the one SYNC applies.
-                self.command_arrived_at[command.wheel.index()] = Some(now);
-                let actual = self.plant.wheel(command.wheel).speed_rad_s;
-                self.drives[command.wheel.index()].on_command(command, actual, &mut self.robot_out);
-            }
-            // Other nodes' transmissions: nothing an emulated node consumes.
-            RobotMessage::Emcy(_)
+            // Other nodes' transmissions (and an RPDO a drive has no longer mapped there):
+            // nothing an emulated node consumes.
+            RobotMessage::DriveCommand(_)
+            | RobotMessage::Emcy(_)
             | RobotMessage::SdoResponse { .. }
             | RobotMessage::DriveStatus(_)
             | RobotMessage::DrivePosition(_)
@@ -444,7 +469,8 @@ impl Emulator {
             let faults = &self.active_faults.wheels[wheel.index()];
             if force_due && node.is_operational() && !faults.force_node_silent {
                 let group_forces_n = sensor.measure(self.plant.magnet_forces_n(wheel), faults);
-                let frame = RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }).encode();
+                let frame =
+                    self.network.encode(&RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }));
                 node.send_tpdo(1, frame, &mut self.robot_out);
             }
         }

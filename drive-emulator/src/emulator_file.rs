@@ -64,9 +64,30 @@ pub struct EmulatorFile {
     /// The drives' own settings.
     #[serde(default)]
     pub drive: DriveSettings,
+    /// `[network]`: the node ids and the kind of drive.
+    #[serde(default)]
+    pub network: EmulatedNetwork,
     /// The sensor and device faults to inject.
     #[serde(default)]
     pub faults: Vec<NodeFault>,
+}
+
+/// `[network]`: which node id each emulated node answers on, and what kind of drive the
+/// wheels have.
+///
+/// ```toml
+/// [network]
+/// drive_profile = "vendor-rpm"
+/// [network.nodes]
+/// drives = [5, 6, 7, 8]
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EmulatedNetwork {
+    /// The drive model of every wheel.
+    pub drive_profile: cmor_protocol::drive_profile::DriveProfile,
+    /// The node ids.
+    pub nodes: cmor_protocol::network::NodeIds,
 }
 
 impl EmulatorFile {
@@ -110,6 +131,8 @@ impl EmulatorFile {
             force_sensor: self.force_sensor,
             initial_pose: self.initial_pose,
             drive: self.drive,
+            drive_profile: self.network.drive_profile,
+            nodes: self.network.nodes,
             sync_period: period("sync_period_s", self.sync_period_s)?,
             seed: self.seed,
             max_substep: period("max_substep_s", self.max_substep_s)?,
@@ -130,6 +153,7 @@ impl EmulatorFile {
             force_sensor: config.force_sensor,
             initial_pose: config.initial_pose,
             drive: config.drive,
+            network: EmulatedNetwork { drive_profile: config.drive_profile, nodes: config.nodes },
             faults: config.faults.clone(),
         }
     }

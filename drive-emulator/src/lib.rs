@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 mod drive;
+mod drive_pdos;
 mod emulator;
 mod emulator_file;
 mod force_sensor;
@@ -25,7 +26,7 @@ mod slip;
 
 pub use drive::{DriveSettings, EmulatedDrive};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};
-pub use emulator_file::EmulatorFile;
+pub use emulator_file::{EmulatedNetwork, EmulatorFile};
 pub use force_sensor::ForceSensorConfig;
 pub use injection::{NodeFault, NodeFaultKind};
 pub use physics::adhesion::{AdhesionChange, AdhesionConfig};

@@ -11,9 +11,9 @@ use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::heartbeat::{HeartbeatFrame, PRODUCER_TIME_INDEX};
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::pdo::PdoLayout;
-use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, abort};
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, SegmentedUpload, abort};
 use cmor_protocol::dictionary::{Access, DefaultValue, Entry, Object};
-use cmor_protocol::robot::{FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, RobotMessage};
+use cmor_protocol::robot::{FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2};
 use cmor_protocol::sensor_dictionary::{force_sensor_objects, pose_source_objects};
 
 /// The most TPDOs a sensor node sends.
@@ -30,6 +30,8 @@ pub struct SensorNode {
     tpdo_layouts: &'static [PdoLayout],
     /// Each TPDO as last sent: where SDO reads of the mapped process values come from.
     last_tpdos: [Option<Frame>; MAX_TPDOS],
+    /// A sensor node has no long values, but its server keeps the slot all servers have.
+    upload: Option<SegmentedUpload>,
 }
 
 static FORCE_TPDOS: [PdoLayout; 1] = [FORCE_TPDO1];
@@ -55,6 +57,7 @@ impl SensorNode {
             entries: objects.into_iter().flat_map(|o| o.entries).collect(),
             tpdo_layouts,
             last_tpdos: [None; MAX_TPDOS],
+            upload: None,
         }
     }
 
@@ -77,14 +80,12 @@ impl SensorNode {
     /// `muted`: the node has gone silent (a fault): no heartbeat, and the emulator sends no PDO.
     pub fn tick(&mut self, now: Duration, muted: bool, out: &mut VecDeque<Frame>) {
         if !self.boot_sent {
-            out.push_back(
-                RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: NmtState::Initialising }).encode(),
-            );
+            out.push_back(HeartbeatFrame { node: self.node, state: NmtState::Initialising }.encode());
             self.boot_sent = true;
             self.nmt = NmtState::PreOperational;
         }
         if self.producer_time_ms > 0 && now >= self.next_heartbeat && !muted {
-            out.push_back(RobotMessage::Heartbeat(HeartbeatFrame { node: self.node, state: self.nmt }).encode());
+            out.push_back(HeartbeatFrame { node: self.node, state: self.nmt }.encode());
             self.next_heartbeat = now + Duration::from_millis(u64::from(self.producer_time_ms));
         }
     }
@@ -97,7 +98,7 @@ impl SensorNode {
         }
     }
 
-    pub fn on_sdo(&mut self, request: SdoRequest) -> SdoResponse {
+    pub fn on_sdo(&mut self, request: SdoRequest) -> Option<SdoResponse> {
         self.serve(request)
     }
 
@@ -148,25 +149,28 @@ impl SdoServer for SensorNode {
         let mask = if len >= 4 { u32::MAX } else { (1u32 << (8 * u32::from(len))) - 1 };
         Ok((value & mask, len))
     }
+
+    fn upload_in_progress(&mut self) -> &mut Option<SegmentedUpload> {
+        &mut self.upload
+    }
 }
 
 #[cfg(test)]
 mod tests {
-    use cmor_protocol::robot::{MagnetForces, Wheel};
+    use cmor_protocol::robot::{MagnetForces, RobotMessage, Wheel};
     use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_DEVICE_TYPE, force_sensor_objects};
 
     use super::*;
 
     fn upload(node: &mut SensorNode, index: u16, sub: u8) -> SdoResponse {
-        node.on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } })
+        node.on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } }).unwrap()
     }
 
     #[test]
     fn every_object_of_the_dictionary_is_served_with_its_width_and_constant_value() {
-        let wheel = Wheel::RearLeft;
         let mut nodes = [
-            (SensorNode::force_sensor(wheel.force_sensor_node(), 7), force_sensor_objects(7)),
-            (SensorNode::pose_source(cmor_protocol::robot::POSE_SOURCE_NODE), pose_source_objects()),
+            (SensorNode::force_sensor(NodeId::from_const(0x14), 7), force_sensor_objects(7)),
+            (SensorNode::pose_source(NodeId::from_const(0x21)), pose_source_objects()),
         ];
         for (node, objects) in &mut nodes {
             let id = node.node().get();
@@ -182,7 +186,8 @@ mod tests {
                     other => panic!("{what}: {other:?}"),
                 }
                 let address = ObjectAddress { index: entry.index, sub: entry.sub };
-                let written = node.on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() });
+                let written =
+                    node.on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() }).unwrap();
                 if matches!(entry.access, Access::Const | Access::Ro) {
                     assert!(
                         matches!(written, SdoResponse::Abort { code: abort::READ_ONLY, .. }),
@@ -203,10 +208,14 @@ mod tests {
     #[test]
     fn mapped_process_values_read_as_last_sent() {
         let wheel = Wheel::FrontRight;
-        let mut node = SensorNode::force_sensor(wheel.force_sensor_node(), 10);
+        let network = cmor_protocol::network::RobotNetwork::default();
+        let mut node = SensorNode::force_sensor(network.force_sensor(wheel), 10);
         assert!(matches!(upload(&mut node, 0x2100, 2), SdoResponse::Uploaded { value: 0, len: 2, .. }));
-        let frame =
-            RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n: [400.0, 401.5, 0.0], status: 3 }).encode();
+        let frame = network.encode(&RobotMessage::MagnetForces(MagnetForces {
+            wheel,
+            group_forces_n: [400.0, 401.5, 0.0],
+            status: 3,
+        }));
         let mut out = VecDeque::new();
         node.send_tpdo(1, frame, &mut out);
         assert_eq!(out.pop_front(), Some(frame));
@@ -217,8 +226,9 @@ mod tests {
 
     #[test]
     fn a_negative_pose_reads_as_its_twos_complement() {
-        let mut node = SensorNode::pose_source(cmor_protocol::robot::POSE_SOURCE_NODE);
-        let xy = RobotMessage::PoseXy(cmor_protocol::robot::PoseXy { x_m: -0.000_002, y_m: 1.0 }).encode();
+        let network = cmor_protocol::network::RobotNetwork::default();
+        let mut node = SensorNode::pose_source(network.pose_source());
+        let xy = network.encode(&RobotMessage::PoseXy(cmor_protocol::robot::PoseXy { x_m: -0.000_002, y_m: 1.0 }));
         node.send_tpdo(1, xy, &mut VecDeque::new());
         assert!(matches!(upload(&mut node, 0x2200, 1), SdoResponse::Uploaded { value: 0xFFFF_FFFE, len: 4, .. }));
         assert!(matches!(upload(&mut node, 0x2200, 2), SdoResponse::Uploaded { value: 1_000_000, len: 4, .. }));

@@ -499,10 +499,11 @@ fn run_variant(
             Mode::RealTime => "realtime",
             Mode::Programs(_) => "programs over SocketCAN",
         };
-        let options = match mode {
+        let mut options = match mode {
             Mode::Lockstep => RecordingOptions::default(),
             Mode::RealTime | Mode::Programs(_) => RecordingOptions::real_time(),
         };
+        options.network = variant.scenario.controller_config().robot_network()?;
         Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &options)?)
     } else {
         None

@@ -13,7 +13,6 @@ use std::time::Duration;
 use cmor_bus::BusKind;
 use cmor_controller::{Controller, ControllerCounters, Phase, Telemetry};
 use cmor_protocol::cia301::FunctionCode;
-use cmor_protocol::robot::Wheel;
 use cmor_protocol::test_bus::TestMessage;
 use cmor_realtime::Histogram;
 use cmor_recorder::topics::LogLevel;
@@ -56,6 +55,8 @@ pub struct Observer {
     sync_at: Option<Duration>,
     last_tpdo_at: Option<Duration>,
     sync_to_last_tpdo: Histogram,
+    /// The drives' node ids, whose TPDOs answer SYNC.
+    drive_nodes: [cmor_protocol::cia301::NodeId; 4],
 }
 
 impl Observer {
@@ -77,6 +78,7 @@ impl Observer {
             sync_at: None,
             last_tpdo_at: None,
             sync_to_last_tpdo: Histogram::new(),
+            drive_nodes: variant.scenario.network.nodes.drives,
         }
     }
 
@@ -91,7 +93,7 @@ impl Observer {
                 (self.sync_at, self.last_tpdo_at) = (Some(tapped.at), None);
             }
             // The drives' TPDOs answer SYNC; the sensors' go at their own rates.
-            Ok(FunctionCode::Tpdo(_, node)) if self.sync_at.is_some() && Wheel::of_drive(node).is_some() => {
+            Ok(FunctionCode::Tpdo(_, node)) if self.sync_at.is_some() && self.drive_nodes.contains(&node) => {
                 self.last_tpdo_at = Some(tapped.at)
             }
             _ => {}

@@ -28,7 +28,7 @@ use cmor_controller::ControllerFile;
 use cmor_controller::Telemetry;
 use cmor_protocol::Frame;
 use cmor_protocol::cia301::FunctionCode;
-use cmor_protocol::robot::CONTROLLER_NODE;
+use cmor_protocol::cia301::NodeId;
 use cmor_realtime::{TimingFigures, monotonic_now};
 use cmor_recorder::topics::LogLevel;
 
@@ -86,13 +86,13 @@ fn sibling(program: &'static str) -> Result<PathBuf, ProcessRunError> {
     if path.is_file() { Ok(path) } else { Err(ProcessRunError::MissingProgram { program, path }) }
 }
 
-/// Who sent a robot-bus frame, by its identifier.
-fn robot_source(frame: &Frame) -> FrameSource {
+/// Who sent a robot-bus frame, by its identifier (`controller`: the controller's node id).
+fn robot_source(frame: &Frame, controller: NodeId) -> FrameSource {
     match FunctionCode::of(frame.id()) {
         Ok(FunctionCode::Nmt | FunctionCode::Sync | FunctionCode::Rpdo(..) | FunctionCode::SdoRequest(_)) => {
             FrameSource::Controller
         }
-        Ok(FunctionCode::Heartbeat(node)) if node == CONTROLLER_NODE => FrameSource::Controller,
+        Ok(FunctionCode::Heartbeat(node)) if node == controller => FrameSource::Controller,
         _ => FrameSource::Emulator,
     }
 }
@@ -106,6 +106,7 @@ fn run_time(kernel: Option<SystemTime>, start: Duration, wall_start: SystemTime)
 fn tap(
     port: SocketCanPort,
     bus: BusKind,
+    controller: NodeId,
     start: (Duration, SystemTime),
     stop: Arc<AtomicBool>,
     events: mpsc::Sender<Observed>,
@@ -126,7 +127,8 @@ fn tap(
             };
             match received {
                 Ok(Some((Received::Data(frame), kernel_at))) => {
-                    let source = if bus == BusKind::Robot { robot_source(&frame) } else { FrameSource::Emulator };
+                    let source =
+                        if bus == BusKind::Robot { robot_source(&frame, controller) } else { FrameSource::Emulator };
                     let at = run_time(kernel_at, start.0, start.1);
                     if events.send(Observed::Frame(TappedFrame { bus, source, at, frame })).is_err() {
                         return;
@@ -366,8 +368,11 @@ pub fn run_on_buses(
     let _taps_stop = StopOnDrop(Arc::clone(&stop_taps));
     let (events, incoming) = mpsc::channel::<Observed>();
     let starts = (start, wall_start);
-    tap(SocketCanPort::open(&buses.robot)?, BusKind::Robot, starts, Arc::clone(&stop_taps), events.clone());
-    tap(SocketCanPort::open(&buses.test)?, BusKind::Test, starts, Arc::clone(&stop_taps), events.clone());
+    let controller = scenario.network.nodes.controller;
+    let robot = SocketCanPort::open(&buses.robot)?;
+    tap(robot, BusKind::Robot, controller, starts, Arc::clone(&stop_taps), events.clone());
+    let test = SocketCanPort::open(&buses.test)?;
+    tap(test, BusKind::Test, controller, starts, Arc::clone(&stop_taps), events.clone());
 
     let scenario_arg = scenario_toml.as_os_str();
     // The gateway first, so that its clock (the faults' time) starts with the emulator's.

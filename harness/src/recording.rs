@@ -16,6 +16,7 @@ use cmor_bus::BusKind;
 use cmor_controller::Phase;
 use cmor_controller::wrap_angle;
 use cmor_protocol::Frame;
+use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;
 use cmor_recorder::mcap_file::{DEFAULT_CHUNK_BYTES, RecordingSummary};
@@ -155,11 +156,13 @@ pub struct RecordingOptions {
     /// a killed run can lose. Real-time and process runs set it; a lockstep run's chunks close
     /// by size alone, so its file does not depend on the machine's speed.
     pub max_chunk_age: Option<Duration>,
+    /// The robot bus's node ids and drive units, to decode its frames into topics.
+    pub network: RobotNetwork,
 }
 
 impl Default for RecordingOptions {
     fn default() -> Self {
-        Self { chunk_bytes: DEFAULT_CHUNK_BYTES, max_chunk_age: None }
+        Self { chunk_bytes: DEFAULT_CHUNK_BYTES, max_chunk_age: None, network: RobotNetwork::default() }
     }
 }
 
@@ -224,10 +227,11 @@ impl RunRecorder {
         let (sender, receiver) = mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
         let (recycle, recycled) = mpsc::channel::<Batch>();
         let max_chunk_age = options.max_chunk_age;
+        let network = options.network.clone();
         let writer = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                let mut writer = Writer::new(mcap, robot_log, test_log);
+                let mut writer = Writer::new(mcap, robot_log, test_log, network);
                 let mut chunk_opened = std::time::Instant::now();
                 for mut batch in receiver {
                     batch.drain_into(&mut writer)?;
@@ -331,6 +335,7 @@ impl Drop for RunRecorder {
 
 /// The writer thread's state.
 struct Writer {
+    network: RobotNetwork,
     mcap: McapRecording,
     robot_log: CandumpLog,
     test_log: CandumpLog,
@@ -342,8 +347,9 @@ struct Writer {
 }
 
 impl Writer {
-    fn new(mcap: McapRecording, robot_log: CandumpLog, test_log: CandumpLog) -> Self {
+    fn new(mcap: McapRecording, robot_log: CandumpLog, test_log: CandumpLog, network: RobotNetwork) -> Self {
         Self {
+            network,
             mcap,
             robot_log,
             test_log,
@@ -405,7 +411,7 @@ impl Writer {
 
     /// What the controller's side of the bus says about the drives and the magnets.
     fn decode_robot_frame(&mut self, at: Duration, frame: &Frame) -> Result<(), RecordError> {
-        match RobotMessage::decode(frame) {
+        match self.network.decode(frame) {
             Ok(RobotMessage::DriveStatus(status)) => {
                 self.statuswords[status.wheel.index()] = status.statusword.0;
                 self.actual_rad_s[status.wheel.index()] = status.velocity_actual_rad_s;

@@ -18,7 +18,9 @@ use crate::metrics::Metrics;
 use crate::verdict::Verdict;
 
 /// The lockstep runner's bound on delivery rounds in one cycle (see `RunError::CycleDidNotSettle`).
-pub(crate) const MAX_ROUNDS_PER_CYCLE: usize = 64;
+/// Start-up chains about 60 SDO round trips per drive (identity, modes, options, three PDOs
+/// remapped and read back), each a round on the instant bus; a protocol loop runs past any bound.
+pub(crate) const MAX_ROUNDS_PER_CYCLE: usize = 512;
 
 /// How a run is asked for, in every runner.
 #[derive(Debug, Clone, Copy, Default)]

@@ -19,7 +19,15 @@ pub mod objects {
     pub const POSITION_ACTUAL: u16 = 0x6064;
     pub const VELOCITY_ACTUAL: u16 = 0x606C;
     pub const TORQUE_ACTUAL: u16 = 0x6077;
+    pub const SHUTDOWN_OPTION_CODE: u16 = 0x605B;
+    pub const DISABLE_OPERATION_OPTION_CODE: u16 = 0x605C;
+    pub const HALT_OPTION_CODE: u16 = 0x605D;
+    pub const FAULT_REACTION_OPTION_CODE: u16 = 0x605E;
+    pub const PROFILE_DECELERATION: u16 = 0x6084;
+    pub const POSITION_ENCODER_RESOLUTION: u16 = 0x608F;
+    pub const GEAR_RATIO: u16 = 0x6091;
     pub const QUICK_STOP_DECELERATION: u16 = 0x6085;
+    pub const SUPPORTED_DRIVE_MODES: u16 = 0x6502;
     pub const TARGET_VELOCITY: u16 = 0x60FF;
     pub const ERROR_CODE: u16 = 0x603F;
 }

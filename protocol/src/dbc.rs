@@ -11,10 +11,10 @@ use std::fmt::Write as _;
 
 use crate::cia301::pdo::{MappedObject, PdoLayout};
 use crate::cia301::{FunctionCode, NodeId};
-use crate::robot::{
-    CONTROLLER_NODE, DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_SOURCE_NODE, POSE_TPDO1, POSE_TPDO2,
-    Wheel,
-};
+use crate::cia402::objects;
+use crate::network::RobotNetwork;
+use crate::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
+use crate::units::DriveUnits;
 
 const CONTROLLER: &str = "CONTROLLER";
 const POSE: &str = "POSE_SOURCE";
@@ -50,8 +50,20 @@ fn number(value: f64) -> String {
     if text == "-0" { "0".to_string() } else { text.to_string() }
 }
 
-fn signal(out: &mut String, object: &MappedObject, start_bit: u32, receiver: &str) {
-    let (factor, unit) = factor_and_unit(object.unit);
+/// The factor and unit of a mapped object: a drive's velocity and position objects count in
+/// the drive's units, the rest as their layout says.
+fn object_factor(object: &MappedObject, drive_units: Option<&DriveUnits>) -> (f64, String) {
+    match (drive_units, object.address.index) {
+        (Some(units), objects::TARGET_VELOCITY | objects::VELOCITY_ACTUAL) => {
+            (1.0 / units.velocity_counts_per_rad_s, "rad/s".into())
+        }
+        (Some(units), objects::POSITION_ACTUAL) => (1.0 / units.position_counts_per_rad, "rad".into()),
+        _ => factor_and_unit(object.unit),
+    }
+}
+
+fn signal(out: &mut String, object: &MappedObject, start_bit: u32, receiver: &str, drive_units: Option<&DriveUnits>) {
+    let (factor, unit) = object_factor(object, drive_units);
     let bits = u32::from(object.bits);
     let (min_raw, max_raw) = if object.signed {
         (-(1i64 << (bits - 1)) as f64, ((1i64 << (bits - 1)) - 1) as f64)
@@ -69,11 +81,21 @@ fn signal(out: &mut String, object: &MappedObject, start_bit: u32, receiver: &st
     );
 }
 
-fn pdo_message(out: &mut String, code: FunctionCode, name: &str, layout: &PdoLayout, sender: &str, receiver: &str) {
+struct Pdo<'a> {
+    code: FunctionCode,
+    name: &'a str,
+    layout: &'a PdoLayout,
+    sender: &'a str,
+    receiver: &'a str,
+    drive_units: Option<&'a DriveUnits>,
+}
+
+fn pdo_message(out: &mut String, pdo: Pdo<'_>) {
+    let Pdo { code, name, layout, sender, receiver, drive_units } = pdo;
     let _ = writeln!(out, "BO_ {} {name}: {} {sender}", code.cob_id(), layout.len_bytes());
     let mut start_bit = 0;
     for object in layout.objects {
-        signal(out, object, start_bit, receiver);
+        signal(out, object, start_bit, receiver, drive_units);
         start_bit += u32::from(object.bits);
     }
     out.push('\n');
@@ -91,8 +113,8 @@ fn emcy(out: &mut String, node: NodeId, sender: &str) {
     let _ = writeln!(out, " SG_ manufacturer_error : 24|40@1+ (1,0) [0|1099511627775] \"\" {CONTROLLER}\n");
 }
 
-/// The robot bus's DBC text.
-pub fn robot_dbc() -> String {
+/// The DBC text of `network`'s bus: its node ids, its drives' units.
+pub fn robot_dbc(network: &RobotNetwork) -> String {
     let mut out = String::new();
     out.push_str("VERSION \"cmor-hil robot bus (generated from protocol/src/robot.rs)\"\n\nNS_ :\n\nBS_:\n\n");
     let mut nodes = vec![CONTROLLER.to_string()];
@@ -101,23 +123,38 @@ pub fn robot_dbc() -> String {
     nodes.push(POSE.to_string());
     let _ = writeln!(out, "BU_: {}\n", nodes.join(" "));
     let _ = writeln!(out, "BO_ {} SYNC: 0 {CONTROLLER}\n", FunctionCode::Sync.cob_id());
+    let units = Some(network.drive_units());
     for wheel in Wheel::ALL {
-        let (drive, node) = (drive_name(wheel), wheel.drive_node());
-        pdo_message(&mut out, FunctionCode::Rpdo(1, node), &format!("{drive}_RPDO1"), &DRIVE_RPDO1, CONTROLLER, &drive);
-        pdo_message(&mut out, FunctionCode::Tpdo(1, node), &format!("{drive}_TPDO1"), &DRIVE_TPDO1, &drive, CONTROLLER);
-        pdo_message(&mut out, FunctionCode::Tpdo(2, node), &format!("{drive}_TPDO2"), &DRIVE_TPDO2, &drive, CONTROLLER);
+        let (drive, node) = (drive_name(wheel), network.drive(wheel));
+        for (code, pdo, layout, sender, receiver) in [
+            (FunctionCode::Rpdo(1, node), "RPDO1", &DRIVE_RPDO1, CONTROLLER, drive.as_str()),
+            (FunctionCode::Tpdo(1, node), "TPDO1", &DRIVE_TPDO1, drive.as_str(), CONTROLLER),
+            (FunctionCode::Tpdo(2, node), "TPDO2", &DRIVE_TPDO2, drive.as_str(), CONTROLLER),
+        ] {
+            let name = format!("{drive}_{pdo}");
+            pdo_message(&mut out, Pdo { code, name: &name, layout, sender, receiver, drive_units: units });
+        }
         emcy(&mut out, node, &drive);
         heartbeat(&mut out, node, &drive);
     }
     for wheel in Wheel::ALL {
-        let (force, node) = (force_name(wheel), wheel.force_sensor_node());
-        pdo_message(&mut out, FunctionCode::Tpdo(1, node), &format!("{force}_TPDO1"), &FORCE_TPDO1, &force, CONTROLLER);
+        let (force, node) = (force_name(wheel), network.force_sensor(wheel));
+        let name = format!("{force}_TPDO1");
+        let code = FunctionCode::Tpdo(1, node);
+        pdo_message(
+            &mut out,
+            Pdo { code, name: &name, layout: &FORCE_TPDO1, sender: &force, receiver: CONTROLLER, drive_units: None },
+        );
         heartbeat(&mut out, node, &force);
     }
-    pdo_message(&mut out, FunctionCode::Tpdo(1, POSE_SOURCE_NODE), "POSE_TPDO1", &POSE_TPDO1, POSE, CONTROLLER);
-    pdo_message(&mut out, FunctionCode::Tpdo(2, POSE_SOURCE_NODE), "POSE_TPDO2", &POSE_TPDO2, POSE, CONTROLLER);
-    heartbeat(&mut out, POSE_SOURCE_NODE, POSE);
-    heartbeat(&mut out, CONTROLLER_NODE, CONTROLLER);
+    let pose = network.pose_source();
+    for (number, layout) in [(1, &POSE_TPDO1), (2, &POSE_TPDO2)] {
+        let name = format!("POSE_TPDO{number}");
+        let code = FunctionCode::Tpdo(number, pose);
+        pdo_message(&mut out, Pdo { code, name: &name, layout, sender: POSE, receiver: CONTROLLER, drive_units: None });
+    }
+    heartbeat(&mut out, pose, POSE);
+    heartbeat(&mut out, network.controller(), CONTROLLER);
     out
 }
 
@@ -131,7 +168,7 @@ mod tests {
 
     #[test]
     fn checked_in_dbc_is_what_the_pdo_map_generates() {
-        let generated = robot_dbc();
+        let generated = robot_dbc(&RobotNetwork::default());
         if std::env::var_os("CMOR_BLESS").is_some() {
             std::fs::write(CHECKED_IN, &generated).unwrap();
         }
@@ -149,12 +186,14 @@ mod tests {
 
     #[test]
     fn every_pdo_of_every_node_is_a_message() {
-        let dbc = robot_dbc();
+        let network = RobotNetwork::default();
+        let dbc = robot_dbc(&network);
         for wheel in Wheel::ALL {
+            let node = network.drive(wheel);
             for (code, what) in [
-                (FunctionCode::Rpdo(1, wheel.drive_node()), "RPDO1"),
-                (FunctionCode::Tpdo(1, wheel.drive_node()), "TPDO1"),
-                (FunctionCode::Tpdo(2, wheel.drive_node()), "TPDO2"),
+                (FunctionCode::Rpdo(1, node), "RPDO1"),
+                (FunctionCode::Tpdo(1, node), "TPDO1"),
+                (FunctionCode::Tpdo(2, node), "TPDO2"),
             ] {
                 assert!(dbc.contains(&format!("BO_ {} {}_{what}:", code.cob_id(), drive_name(wheel))), "{what}");
             }

@@ -14,6 +14,8 @@ pub enum DataType {
     U8,
     U16,
     U32,
+    /// A text (CiA 301 VISIBLE_STRING), read by segmented upload.
+    VisibleString,
 }
 
 impl DataType {
@@ -26,6 +28,7 @@ impl DataType {
             Self::U8 => 0x0005,
             Self::U16 => 0x0006,
             Self::U32 => 0x0007,
+            Self::VisibleString => 0x0009,
         }
     }
 
@@ -41,12 +44,13 @@ impl DataType {
         }
     }
 
-    /// Width in bytes.
+    /// Width in bytes; 0 for a text, whose length is its own.
     pub fn bytes(self) -> u8 {
         match self {
             Self::I8 | Self::U8 => 1,
             Self::I16 | Self::U16 => 2,
             Self::I32 | Self::U32 => 4,
+            Self::VisibleString => 0,
         }
     }
 }
@@ -83,6 +87,8 @@ pub enum DefaultValue {
     NodeIdPlus(u32),
     /// Changes at run time (a measured value, a state).
     Live,
+    /// A text (device name, versions).
+    Text(&'static str),
 }
 
 impl DefaultValue {
@@ -91,7 +97,7 @@ impl DefaultValue {
         match self {
             Self::Value(v) => Some(v),
             Self::NodeIdPlus(base) => Some(base + u32::from(node)),
-            Self::Live => None,
+            Self::Live | Self::Text(_) => None,
         }
     }
 }
@@ -159,50 +165,75 @@ pub(crate) fn record(
     subs: Vec<(&'static str, DataType, Access, DefaultValue)>,
 ) -> Object {
     let mut entries = vec![highest_sub_index(index, subs.len() as u32)];
-    entries.extend(subs.into_iter().enumerate().map(|(i, (name, data_type, access, default))| Entry {
-        index,
-        sub: i as u8 + 1,
-        name,
-        unit: "",
-        data_type,
-        access,
-        pdo_mappable: false,
-        default,
+    entries.extend(subs.into_iter().enumerate().map(|(i, (name, data_type, access, default))| {
+        parameter(index, i as u8 + 1, name, data_type, access, default)
     }));
     Object { index, name, entries }
 }
 
-/// Communication (`cob_base` + node id, the transmission type: 1..=240 every n-th SYNC, 254
-/// event-driven, §7.2.2.1) and mapping parameters of one PDO.
-pub(crate) fn pdo_objects(comm_index: u16, cob_base: u32, transmission: u32, layout: &PdoLayout) -> [Object; 2] {
-    use Access::Const;
-    let tpdo = comm_index >= 0x1800;
-    let number = usize::from(comm_index - if tpdo { 0x1800 } else { 0x1400 });
-    let names = |tpdo_names: [&'static str; 4], rpdo_names: [&'static str; 4]| {
-        if tpdo { tpdo_names[number.min(3)] } else { rpdo_names[number.min(3)] }
-    };
-    let comm = record(
+/// A sub-index that configures the device: no unit, not mappable.
+fn parameter(
+    index: u16,
+    sub: u8,
+    name: &'static str,
+    data_type: DataType,
+    access: Access,
+    default: DefaultValue,
+) -> Entry {
+    Entry { index, sub, name, unit: "", data_type, access, pdo_mappable: false, default }
+}
+
+/// A PDO as a device starts: whether it exists, its transmission type (1..=240 every n-th
+/// SYNC, 254/255 event-driven, CiA 301 §7.2.2.1), its mapping (§7.5.2.36 entries) and whether
+/// a master may change them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PdoDefault<'a> {
+    /// COB-ID bit 31 clear at power-on.
+    pub valid: bool,
+    /// Transmission type at power-on.
+    pub transmission: u8,
+    /// Mapping entries at power-on.
+    pub mapping: &'a [u32],
+    /// Whether SDO may write them (a configurable PDO) or not (a fixed one).
+    pub configurable: bool,
+}
+
+/// Communication and mapping parameters of a fixed PDO that maps `layout`.
+pub(crate) fn fixed_pdo_objects(comm_index: u16, cob_base: u32, transmission: u32, layout: &PdoLayout) -> [Object; 2] {
+    let mapping: Vec<u32> = layout.objects.iter().map(MappedObject::mapping_entry).collect();
+    pdo_objects(
         comm_index,
-        names(
-            [
-                "TPDO1 communication parameter",
-                "TPDO2 communication parameter",
-                "TPDO3 communication parameter",
-                "TPDO4 communication parameter",
-            ],
-            [
-                "RPDO1 communication parameter",
-                "RPDO2 communication parameter",
-                "RPDO3 communication parameter",
-                "RPDO4 communication parameter",
-            ],
-        ),
-        vec![
-            ("COB-ID", DataType::U32, Const, DefaultValue::NodeIdPlus(cob_base)),
-            ("Transmission type", DataType::U8, Const, DefaultValue::Value(transmission)),
-        ],
-    );
-    let mapping_names: [&'static str; 8] = [
+        cob_base,
+        PdoDefault { valid: true, transmission: transmission as u8, mapping: &mapping, configurable: false },
+    )
+}
+
+/// Communication (COB-ID `cob_base` + node id, transmission type; a TPDO's inhibit time and
+/// event timer) and mapping parameters (count and eight entries, or the fixed mapping) of one
+/// PDO.
+pub(crate) fn pdo_objects(comm_index: u16, cob_base: u32, default: PdoDefault<'_>) -> [Object; 2] {
+    use DefaultValue::Value;
+    let access = if default.configurable { Access::Rw } else { Access::Const };
+    let tpdo = comm_index >= 0x1800;
+    let number = usize::from(comm_index - if tpdo { 0x1800 } else { 0x1400 }).min(3);
+    let entry = parameter;
+    let cob_id = cob_base | if default.valid { 0 } else { crate::cia301::pdo_parameters::COB_ID_INVALID };
+    let mut comm_entries = vec![
+        entry(comm_index, 1, "COB-ID", DataType::U32, access, DefaultValue::NodeIdPlus(cob_id)),
+        entry(comm_index, 2, "Transmission type", DataType::U8, access, Value(u32::from(default.transmission))),
+    ];
+    if tpdo && default.configurable {
+        comm_entries.push(entry(comm_index, 3, "Inhibit time", DataType::U16, access, Value(0)));
+        comm_entries.push(entry(comm_index, 5, "Event timer", DataType::U16, access, Value(0)));
+    }
+    let highest = comm_entries.last().map_or(0, |e| e.sub);
+    comm_entries.insert(0, highest_sub_index(comm_index, u32::from(highest)));
+    let comm = Object {
+        index: comm_index,
+        name: if tpdo { TPDO_COMMUNICATION[number] } else { RPDO_COMMUNICATION[number] },
+        entries: comm_entries,
+    };
+    const MAPPED: [&str; 8] = [
         "Mapped object 1",
         "Mapped object 2",
         "Mapped object 3",
@@ -212,31 +243,38 @@ pub(crate) fn pdo_objects(comm_index: u16, cob_base: u32, transmission: u32, lay
         "Mapped object 7",
         "Mapped object 8",
     ];
-    let mapping = record(
-        comm_index + 0x200,
-        names(
-            [
-                "TPDO1 mapping parameter",
-                "TPDO2 mapping parameter",
-                "TPDO3 mapping parameter",
-                "TPDO4 mapping parameter",
-            ],
-            [
-                "RPDO1 mapping parameter",
-                "RPDO2 mapping parameter",
-                "RPDO3 mapping parameter",
-                "RPDO4 mapping parameter",
-            ],
-        ),
-        layout
-            .objects
-            .iter()
-            .zip(mapping_names)
-            .map(|(object, name)| (name, DataType::U32, Const, DefaultValue::Value(object.mapping_entry())))
-            .collect(),
-    );
-    [comm, mapping]
+    let subs = if default.configurable { MAPPED.len() } else { default.mapping.len() };
+    let mapping_index = comm_index + 0x200;
+    let mut mapping_entries = vec![Entry {
+        name: "Number of mapped objects",
+        access,
+        default: Value(default.mapping.len() as u32),
+        ..highest_sub_index(mapping_index, 0)
+    }];
+    mapping_entries.extend((0..subs).map(|i| {
+        let value = default.mapping.get(i).copied().unwrap_or(0);
+        entry(mapping_index, i as u8 + 1, MAPPED[i], DataType::U32, access, Value(value))
+    }));
+    let name = if tpdo { TPDO_MAPPING[number] } else { RPDO_MAPPING[number] };
+    [comm, Object { index: mapping_index, name, entries: mapping_entries }]
 }
+
+const TPDO_COMMUNICATION: [&str; 4] = [
+    "TPDO1 communication parameter",
+    "TPDO2 communication parameter",
+    "TPDO3 communication parameter",
+    "TPDO4 communication parameter",
+];
+const RPDO_COMMUNICATION: [&str; 4] = [
+    "RPDO1 communication parameter",
+    "RPDO2 communication parameter",
+    "RPDO3 communication parameter",
+    "RPDO4 communication parameter",
+];
+const TPDO_MAPPING: [&str; 4] =
+    ["TPDO1 mapping parameter", "TPDO2 mapping parameter", "TPDO3 mapping parameter", "TPDO4 mapping parameter"];
+const RPDO_MAPPING: [&str; 4] =
+    ["RPDO1 mapping parameter", "RPDO2 mapping parameter", "RPDO3 mapping parameter", "RPDO4 mapping parameter"];
 
 /// Sub 0 of a record: the highest sub-index it has (CiA 301 §7.4.3).
 fn highest_sub_index(index: u16, highest: u32) -> Entry {

@@ -8,7 +8,8 @@
 use std::fmt::Write as _;
 
 use crate::dictionary::{DefaultValue, Entry, Object};
-use crate::drive_dictionary::{PRODUCT_CODE as DRIVE_PRODUCT_CODE, REVISION as DRIVE_REVISION, drive_objects};
+use crate::drive_dictionary::drive_objects;
+use crate::drive_profile::DriveProfile;
 use crate::sensor_dictionary::{
     DEFAULT_FORCE_SYNCS_PER_SAMPLE, FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE, REVISION as SENSOR_REVISION,
     force_sensor_objects, pose_source_objects,
@@ -28,6 +29,7 @@ fn default_value(default: DefaultValue) -> String {
         DefaultValue::NodeIdPlus(0) => "$NODEID+0x0".into(),
         DefaultValue::NodeIdPlus(base) => format!("$NODEID+0x{base:X}"),
         DefaultValue::Live => "0".into(),
+        DefaultValue::Text(text) => text.into(),
     }
 }
 
@@ -71,9 +73,9 @@ fn object_list(text: &mut String, section: &str, indices: &[u16]) {
 }
 
 /// What an EDS says about a device besides its objects.
-struct Device {
-    file_name: &'static str,
-    description: &'static str,
+struct Device<'a> {
+    file_name: &'a str,
+    description: &'a str,
     product_name: &'static str,
     product_number: u32,
     revision: u32,
@@ -82,17 +84,22 @@ struct Device {
     objects: Vec<Object>,
 }
 
-/// The EDS of a wheel drive (any node id: node-dependent values use `$NODEID`).
-pub fn drive_eds() -> String {
+/// The EDS of a wheel drive of `profile` (any node id: node-dependent values use `$NODEID`).
+pub fn drive_eds(profile: DriveProfile) -> String {
+    let facts = profile.facts();
+    let description = format!(
+        "{} (CiA 402, cyclic synchronous velocity; drive profile `{}`), as emulated by cmor-hil",
+        facts.device_name, facts.name
+    );
     eds(&Device {
-        file_name: "cmor-drive.eds",
-        description: "CMo-R wheel drive (CiA 402, cyclic synchronous velocity), as emulated by cmor-hil",
-        product_name: "CMo-R wheel drive",
-        product_number: DRIVE_PRODUCT_CODE,
-        revision: DRIVE_REVISION,
+        file_name: facts.eds_file,
+        description: &description,
+        product_name: facts.device_name,
+        product_number: facts.product_code,
+        revision: facts.revision,
         rx_pdos: 1,
         tx_pdos: 2,
-        objects: drive_objects(),
+        objects: drive_objects(profile),
     })
 }
 
@@ -124,7 +131,7 @@ pub fn pose_source_eds() -> String {
     })
 }
 
-fn eds(device: &Device) -> String {
+fn eds(device: &Device<'_>) -> String {
     let objects = &device.objects;
     let mut text = String::new();
     let _ = write!(
@@ -179,12 +186,16 @@ mod tests {
     use super::*;
 
     /// Each checked-in EDS with its generator and its objects.
-    fn devices() -> [(&'static str, String, Vec<Object>); 3] {
-        [
-            ("cmor-drive.eds", drive_eds(), drive_objects()),
+    fn devices() -> Vec<(&'static str, String, Vec<Object>)> {
+        let mut devices: Vec<_> = DriveProfile::ALL
+            .into_iter()
+            .map(|profile| (profile.facts().eds_file, drive_eds(profile), drive_objects(profile)))
+            .collect();
+        devices.extend([
             ("cmor-force-sensor.eds", force_sensor_eds(), force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE)),
             ("cmor-pose-source.eds", pose_source_eds(), pose_source_objects()),
-        ]
+        ]);
+        devices
     }
 
     #[test]
@@ -205,14 +216,20 @@ mod tests {
             for object in objects {
                 let header = format!("[{:04X}]", object.index);
                 assert_eq!(text.matches(&header).count(), 1, "{file} {header}");
-                assert_eq!(
-                    text.matches(&format!("=0x{:04X}\n", object.index)).count(),
-                    1,
-                    "{file} {header} listed once"
-                );
+                // Object lists read `<n>=0x<index>`; a default value of the same number does not count.
+                let listed = text
+                    .lines()
+                    .filter(|line| {
+                        line.split_once('=').is_some_and(|(key, value)| {
+                            key.bytes().all(|b| b.is_ascii_digit()) && value == format!("0x{:04X}", object.index)
+                        })
+                    })
+                    .count();
+                assert_eq!(listed, 1, "{file} {header} listed once");
             }
         }
-        assert!(drive_eds().contains("[1800sub1]\nParameterName=COB-ID\nObjectType=0x7\nDataType=0x0007\nAccessType=const\nDefaultValue=$NODEID+0x180\n"));
+        assert!(drive_eds(DriveProfile::Cmor).contains("[1800sub1]\nParameterName=COB-ID\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=$NODEID+0x180\n"));
+        assert!(drive_eds(DriveProfile::VendorRpm).contains("[1801sub1]\nParameterName=COB-ID\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=$NODEID+0x80000280\n"));
         assert!(force_sensor_eds().contains("[2100sub1]\nParameterName=magnet_group_1_force [0.1 N]\n"));
         assert!(pose_source_eds().contains("[1801sub2]\nParameterName=Transmission type\nObjectType=0x7\nDataType=0x0005\nAccessType=const\nDefaultValue=0xFE\n"));
     }

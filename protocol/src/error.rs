@@ -25,3 +25,11 @@ impl DecodeError {
         if data.len() == expected { Ok(()) } else { Err(Self::Length { id, what, expected, got: data.len() }) }
     }
 }
+
+/// A network description that cannot be a CANopen network.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[allow(missing_docs)]
+pub enum NetworkError {
+    #[error("node 0x{node:02X} is given two roles: {first:?} and {second:?}")]
+    SharedNodeId { node: u8, first: crate::network::Role, second: crate::network::Role },
+}

@@ -5,7 +5,8 @@
 //! - [`frame`]: the CAN frame.
 //! - [`cia301`]: NMT, SYNC, heartbeat, EMCY, SDO (expedited), PDO layouts.
 //! - [`cia402`]: the drive state machine, controlword and statusword.
-//! - [`robot`]: this robot's nodes, object dictionary and PDO map.
+//! - [`robot`]: this robot's messages, object dictionary and PDO map.
+//! - [`network`]: node ids by role and the drives' [`units`]: the codec of the messages.
 //! - [`test_bus`]: the harness ↔ emulator bus (ground truth, plant commands).
 //!
 //! It is the one source for the wire, and only that: how frames cross is `cmor-bus`'s, what a
@@ -19,14 +20,17 @@ pub mod counts;
 pub mod dbc;
 pub mod dictionary;
 pub mod drive_dictionary;
+pub mod drive_profile;
 pub mod eds;
 pub mod error;
 pub mod frame;
+pub mod network;
 pub mod robot;
 pub mod sensor_dictionary;
 pub mod test_bus;
+pub mod units;
 
-pub use error::DecodeError;
+pub use error::{DecodeError, NetworkError};
 pub use frame::{CanId, Frame, FrameError};
 
 #[cfg(test)]
@@ -44,12 +48,13 @@ mod tests {
             state ^= state << 17;
             state
         };
+        let network = network::RobotNetwork::default();
         let mut decoded = 0;
         for id in 0..=0x7FFu16 {
             for len in 0..=8usize {
                 let bytes = next().to_le_bytes();
                 let frame = Frame::new(CanId::Standard(id), &bytes[..len]).unwrap();
-                decoded += usize::from(robot::RobotMessage::decode(&frame).is_ok());
+                decoded += usize::from(network.decode(&frame).is_ok());
                 let _ = test_bus::TestMessage::decode(&frame);
             }
         }

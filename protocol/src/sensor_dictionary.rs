@@ -4,7 +4,7 @@
 //! manufacturer objects and the PDO parameters come from the PDO layouts the codecs use.
 
 use crate::cia301::heartbeat::PRODUCER_TIME_INDEX;
-use crate::dictionary::{Access, DataType, DefaultValue, Object, identity, mapped_objects, pdo_objects, var};
+use crate::dictionary::{Access, DataType, DefaultValue, Object, fixed_pdo_objects, identity, mapped_objects, var};
 use crate::robot::{FORCE_SENSOR_STATUS_INDEX, FORCE_TPDO1, MAGNET_FORCE_INDEX, POSE_INDEX, POSE_TPDO1, POSE_TPDO2};
 
 /// CiA 404 (measuring devices) in the low word: the profile closest to a force sensor.
@@ -40,7 +40,7 @@ fn communication(device_type: u32, product_code: u32) -> Vec<Object> {
 /// A wheel's force-sensor node; TPDO1 goes every `syncs_per_sample`-th SYNC (1..=240).
 pub fn force_sensor_objects(syncs_per_sample: u32) -> Vec<Object> {
     let mut objects = communication(FORCE_SENSOR_DEVICE_TYPE, FORCE_SENSOR_PRODUCT_CODE);
-    objects.extend(pdo_objects(0x1800, 0x180, syncs_per_sample.clamp(1, 240), &FORCE_TPDO1));
+    objects.extend(fixed_pdo_objects(0x1800, 0x180, syncs_per_sample.clamp(1, 240), &FORCE_TPDO1));
     objects.extend(mapped_objects(
         &[FORCE_TPDO1],
         &[(MAGNET_FORCE_INDEX, "Magnet group forces"), (FORCE_SENSOR_STATUS_INDEX, "Force sensor status")],
@@ -52,8 +52,8 @@ pub fn force_sensor_objects(syncs_per_sample: u32) -> Vec<Object> {
 /// The pose source: TPDO1 (x, y) and TPDO2 (heading, age, sequence), sent per fix.
 pub fn pose_source_objects() -> Vec<Object> {
     let mut objects = communication(POSE_SOURCE_DEVICE_TYPE, POSE_SOURCE_PRODUCT_CODE);
-    objects.extend(pdo_objects(0x1800, 0x180, EVENT_DRIVEN, &POSE_TPDO1));
-    objects.extend(pdo_objects(0x1801, 0x280, EVENT_DRIVEN, &POSE_TPDO2));
+    objects.extend(fixed_pdo_objects(0x1800, 0x180, EVENT_DRIVEN, &POSE_TPDO1));
+    objects.extend(fixed_pdo_objects(0x1801, 0x280, EVENT_DRIVEN, &POSE_TPDO2));
     objects.extend(mapped_objects(&[POSE_TPDO1, POSE_TPDO2], &[(POSE_INDEX, "Pose fix")]));
     objects.sort_by_key(|o| o.index);
     objects

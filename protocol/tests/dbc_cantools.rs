@@ -28,6 +28,7 @@ fn cantools_decodes_our_frames_as_we_do() {
         eprintln!("skipped: python3 -m pip install cantools (.ci/run installs it)");
         return;
     }
+    let network = cmor_protocol::network::RobotNetwork::default();
     let messages = [
         (
             RobotMessage::DriveCommand(DriveCommand {
@@ -48,7 +49,7 @@ fn cantools_decodes_our_frames_as_we_do() {
         (
             RobotMessage::DrivePosition(DrivePosition {
                 wheel: Wheel::FrontRight,
-                position_actual_urad: -1_234_567,
+                position_counts: -1_234_567,
                 torque_actual_permille: -250,
             }),
             vec![("position_actual", -1.234567), ("torque_actual", -25.0)],
@@ -75,7 +76,7 @@ fn cantools_decodes_our_frames_as_we_do() {
     let input: String = messages
         .iter()
         .map(|(message, _)| {
-            let frame = message.encode();
+            let frame = network.encode(message);
             let hex: String = frame.data().iter().map(|b| format!("{b:02x}")).collect();
             format!("{:x} {hex}\n", frame.id().raw())
         })

@@ -6,15 +6,20 @@ use std::process::Command;
 
 use cmor_protocol::dictionary::Object;
 use cmor_protocol::drive_dictionary::drive_objects;
+use cmor_protocol::drive_profile::DriveProfile;
 use cmor_protocol::sensor_dictionary::{DEFAULT_FORCE_SYNCS_PER_SAMPLE, force_sensor_objects, pose_source_objects};
 
-fn eds_files() -> [(String, Vec<Object>); 3] {
+fn eds_files() -> Vec<(String, Vec<Object>)> {
     let docs = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/");
-    [
-        (format!("{docs}cmor-drive.eds"), drive_objects()),
+    let mut files: Vec<_> = DriveProfile::ALL
+        .into_iter()
+        .map(|profile| (format!("{docs}{}", profile.facts().eds_file), drive_objects(profile)))
+        .collect();
+    files.extend([
         (format!("{docs}cmor-force-sensor.eds"), force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE)),
         (format!("{docs}cmor-pose-source.eds"), pose_source_objects()),
-    ]
+    ]);
+    files
 }
 
 const DUMP: &str = r#"
@@ -55,6 +60,9 @@ fn canopen_loads_every_eds_as_our_dictionary() {
             if let Some(value) = entry.default.for_node(3) {
                 // canopen reads signed types as signed; every constant here is non-negative.
                 assert_eq!(found["default"], value, "{what}");
+            }
+            if let cmor_protocol::dictionary::DefaultValue::Text(text) = entry.default {
+                assert_eq!(found["default"], text, "{what}");
             }
         }
     }

@@ -17,7 +17,7 @@ mod variant;
 pub use assertions::{Assertions, ExpectedReaction};
 pub use cmor_config_file::ConfigError;
 pub use fault::{Fault, FrameText, LoopProgram};
-pub use scenario::{MetricsConfig, MonteCarlo, Scenario, StartOffset};
+pub use scenario::{Hardware, MetricsConfig, MonteCarlo, Scenario, StartOffset};
 pub use variant::{
     MAX_NAME_CHARS, MAX_VARIANTS, ScenarioError, ScenarioVariant, load, load_until, load_variant, parse, parse_until,
 };

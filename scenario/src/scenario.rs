@@ -77,6 +77,9 @@ pub struct Scenario {
     /// The robot bus a real bench would have: its bitrate, for the bus-load figures.
     #[serde(default)]
     pub bus: BusConfig,
+    /// `[hardware]`: what the bench emulates, where it is not the CMo-R's own.
+    #[serde(default)]
+    pub hardware: Hardware,
     /// The fault timeline (`[[faults]]`; see [`crate::fault`]).
     #[serde(default)]
     pub faults: Vec<Fault>,
@@ -106,6 +109,16 @@ pub struct MonteCarlo {
     /// Dotted key → the range its value is drawn from.
     #[serde(default)]
     pub ranges: BTreeMap<String, [f64; 2]>,
+}
+
+/// `[hardware]`: the kind of hardware the emulator stands in for.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Hardware {
+    /// The drive model every wheel has (`cmor`, `vendor-rpm`, `vendor-increments`); the
+    /// controller is told about its drives in `[network.drives]`, and a mismatch is what a
+    /// bench is for.
+    pub drive_profile: cmor_protocol::drive_profile::DriveProfile,
 }
 
 /// Where the robot really starts against the reference's start.
@@ -185,6 +198,9 @@ impl Scenario {
             },
             sync_period: self.control_period(),
             seed: self.seed,
+            drive_profile: self.hardware.drive_profile,
+            // The emulated nodes answer on the ids the robot's network has.
+            nodes: self.network.nodes,
             ..EmulatorConfig::default()
         })
     }

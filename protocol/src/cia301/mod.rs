@@ -7,15 +7,31 @@ pub mod emcy;
 pub mod heartbeat;
 pub mod nmt;
 pub mod pdo;
+pub mod pdo_parameters;
 pub mod sdo;
 pub mod sync;
 
 use crate::error::DecodeError;
 use crate::frame::CanId;
 
-/// A CANopen node id: 1–127 (CiA 301 §7.3.3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// A CANopen node id: 1–127 (CiA 301 §7.3.3). In files, a number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "u8", into = "u8")]
 pub struct NodeId(u8);
+
+impl TryFrom<u8> for NodeId {
+    type Error = String;
+
+    fn try_from(id: u8) -> Result<Self, Self::Error> {
+        Self::new(id).ok_or_else(|| format!("node id {id} is outside 1..=127"))
+    }
+}
+
+impl From<NodeId> for u8 {
+    fn from(node: NodeId) -> Self {
+        node.0
+    }
+}
 
 impl NodeId {
     /// A node id; `None` outside 1–127.

@@ -1,0 +1,161 @@
+//! The controller against drives that are not the emulator's own: each drive profile, told to
+//! the controller in `[network.drives]`, is identified, configured (PDOs remapped by CiA 301's
+//! sequence, units converted) and tracked; a controller told the wrong thing is refused at
+//! start-up where the drive can say so, and where it cannot, the run shows what that costs.
+
+use std::path::Path;
+
+use cmor_closed_loop_tests::run;
+use cmor_controller::{CheckKind, ConfigurationFailure, StopReason};
+
+/// The circle on `profile`'s drives, with `drives` as the controller's `[network.drives]`.
+fn circle_on(profile: &str, drives: &str) -> String {
+    format!(
+        r#"
+name = "circle-on-{profile}"
+duration_s = 8.0
+control_period_s = 0.01
+seed = 3
+[hardware]
+drive_profile = "{profile}"
+[plant]
+model = "lagged"
+time_constant_s = 0.02
+accel_limit_rad_s2 = 50.0
+[trajectory]
+kind = "circle"
+radius_m = 1.5
+speed_m_s = 1.0
+{drives}
+"#
+    )
+}
+
+const VENDOR_RPM: &str = r#"
+[network.drives.identity]
+vendor_id = 0
+product_code = 0x04020030
+revision = 0x00040002
+[network.drives.units]
+gear_ratio = 30.0
+encoder_counts_per_rev = 4096
+velocity = "motor_rpm"
+position = "motor_increments"
+acceleration = "motor_rpm_per_s"
+"#;
+
+const VENDOR_INCREMENTS: &str = r#"
+[network.drives.identity]
+product_code = 0x04020020
+[network.drives.units]
+gear_ratio = 20.0
+encoder_counts_per_rev = 4096
+velocity = "motor_increments_per_s"
+position = "motor_increments"
+acceleration = "motor_increments_per_s2"
+"#;
+
+#[test]
+fn every_drive_profile_described_as_it_is_is_configured_and_tracked() {
+    for (profile, drives) in [("cmor", ""), ("vendor-rpm", VENDOR_RPM), ("vendor-increments", VENDOR_INCREMENTS)] {
+        let outcome = run(&circle_on(profile, drives));
+        let m = &outcome.metrics;
+        assert_eq!(m.stop_reason, None, "{profile}");
+        let started = m.tracking_started_s.unwrap_or_else(|| panic!("{profile}: never tracked"));
+        assert!(started < 0.5, "{profile}: tracking from {started} s");
+        assert!(m.max_position_error_m < 0.02, "{profile}: {} m", m.max_position_error_m);
+    }
+}
+
+#[test]
+fn a_vendor_drive_described_as_the_cmor_drive_is_refused_by_its_identity() {
+    let outcome = run(&circle_on("vendor-rpm", ""));
+    let reason = outcome.metrics.stop_reason.expect("start-up is refused");
+    assert!(
+        matches!(
+            reason,
+            StopReason::ConfigurationFailed(ConfigurationFailure::Mismatch {
+                node: 1,
+                index: 0x1018,
+                sub: 2,
+                check: CheckKind::Identity,
+                expected: 0x0402_0001,
+                found: 0x0402_0030,
+            })
+        ),
+        "{reason:?}"
+    );
+    assert!(reason.to_string().contains("product code"), "{reason}");
+    assert_eq!(outcome.metrics.tracking_started_s, None);
+}
+
+#[test]
+fn a_wrong_gear_is_caught_by_the_drives_factor_group() {
+    let outcome = run(&circle_on("vendor-rpm", &VENDOR_RPM.replace("gear_ratio = 30.0", "gear_ratio = 20.0")));
+    let reason = outcome.metrics.stop_reason.expect("start-up is refused");
+    assert!(
+        matches!(
+            reason,
+            StopReason::ConfigurationFailed(ConfigurationFailure::Mismatch {
+                index: 0x6091,
+                check: CheckKind::Units,
+                expected: 20,
+                found: 30,
+                ..
+            })
+        ),
+        "{reason:?}"
+    );
+}
+
+/// A drive without CiA 402's factor group cannot say what it counts in, and its velocity
+/// feedback comes back in the same wrong units the command went out in: the controller's
+/// own checks see nothing. What is left is the pose source disagreeing with the odometry, which
+/// here costs five times the error of the correctly described run (and slip would mask it).
+#[test]
+fn a_wrong_gear_on_a_drive_without_a_factor_group_shows_only_as_tracking_error() {
+    let right = run(&circle_on("vendor-increments", VENDOR_INCREMENTS));
+    let wrong =
+        run(&circle_on("vendor-increments", &VENDOR_INCREMENTS.replace("gear_ratio = 20.0", "gear_ratio = 30.0")));
+    assert_eq!(wrong.metrics.stop_reason, None);
+    let (good, bad) = (right.metrics.max_position_error_m, wrong.metrics.max_position_error_m);
+    assert!(bad > 5.0 * good && bad > 0.05, "described right {good} m, wrong {bad} m");
+}
+
+#[test]
+fn drives_and_sensors_on_other_node_ids_are_configured_and_tracked() {
+    let nodes =
+        "[network.nodes]\ndrives = [5, 6, 7, 8]\nforce_sensors = [0x31, 0x32, 0x33, 0x34]\npose_source = 0x40\n";
+    let outcome = run(&circle_on("cmor", nodes));
+    assert_eq!(outcome.metrics.stop_reason, None);
+    assert!(outcome.metrics.tracking_started_s.is_some());
+    assert!(outcome.metrics.max_position_error_m < 0.02, "{}", outcome.metrics.max_position_error_m);
+}
+
+#[test]
+fn a_node_id_given_two_roles_is_refused_with_its_key() {
+    let toml = circle_on("cmor", "[network.nodes]\npose_source = 2\n");
+    let error = cmor_scenario::parse(&toml, Path::new("two-roles.toml"))
+        .map(|variants| cmor_harness::lockstep::run(&variants[0], Default::default()).map(|_| ()));
+    let message = match error {
+        Err(error) => error.to_string(),
+        Ok(Err(error)) => format!("{error:#}"),
+        Ok(Ok(())) => panic!("a node id with two roles ran"),
+    };
+    assert!(message.contains("network.nodes") && message.contains("node 0x02"), "{message}");
+}
+
+#[test]
+fn every_drive_scenario_passes_its_assertions() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/drives");
+    let mut ran = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        for variant in cmor_scenario::load(&path).unwrap() {
+            let outcome = cmor_harness::lockstep::run(&variant, Default::default()).unwrap();
+            assert!(outcome.passed, "{}: {:?}", variant.name, outcome.verdicts);
+            ran += 1;
+        }
+    }
+    assert!(ran >= 2, "{ran} drive scenarios");
+}
