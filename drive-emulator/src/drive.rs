@@ -196,6 +196,9 @@ impl EmulatedDrive {
         self.live_speed_rad_s = actual_rad_s;
         if self.nmt.pdo_allowed() {
             for i in 0..2 {
+                if !self.pdos.is_event_driven(i) {
+                    continue;
+                }
                 let frame = self.tpdo_frame(i);
                 if self.pdos.due_on_event(i, now, &frame) {
                     out.push_back(frame);
@@ -223,7 +226,27 @@ impl EmulatedDrive {
 
     /// TPDO `i` with the drive's values now.
     fn tpdo_frame(&self, i: usize) -> Frame {
-        self.pdos.tpdo(i).pack(|address| self.read(address).map_or(0, |(value, _)| value))
+        self.pdos.tpdo(i).pack(|address| self.mapped_value(address))
+    }
+
+    /// The raw value of a mappable object, as a TPDO carries it. The process values a TPDO
+    /// maps every cycle are read here directly (a benchmark: through the SDO server's `read` the
+    /// lockstep cycle cost ~500 instructions more); the rest as SDO reads them.
+    #[inline]
+    fn mapped_value(&self, address: ObjectAddress) -> u32 {
+        let reading =
+            self.last_reading.unwrap_or(WheelReading { speed_rad_s: 0.0, angle_rad: 0.0, torque_permille: 0.0 });
+        match (address.index, address.sub) {
+            (objects::STATUSWORD, 0) => u32::from(self.statusword().0),
+            (objects::VELOCITY_ACTUAL, 0) => self.units.velocity_counts(reading.speed_rad_s) as u32,
+            (objects::POSITION_ACTUAL, 0) => self.units.position_counts(reading.angle_rad) as u32,
+            (objects::TORQUE_ACTUAL, 0) => {
+                u32::from(
+                    to_counts(reading.torque_permille, 1.0, i64::from(i16::MIN), i64::from(i16::MAX)) as i16 as u16
+                )
+            }
+            _ => self.read(address).map_or(0, |(value, _)| value),
+        }
     }
 
     /// The injected faults now active on this drive; `angle_rad` is the encoder's reading now.

@@ -102,6 +102,13 @@ impl DrivePdos {
         }
     }
 
+    /// Whether TPDO `i` exists and goes on events (types 254/255) rather than on SYNC.
+    #[inline]
+    pub(crate) fn is_event_driven(&self, i: usize) -> bool {
+        let tpdo = &self.parameters[1 + i];
+        tpdo.is_active() && tpdo.transmission() >= EVENT_DRIVEN_MANUFACTURER
+    }
+
     /// Whether event-driven TPDO `i` goes now with `frame`: its data changed or its event timer
     /// ran out, and its inhibit time has passed. Records it as sent when it goes.
     pub(crate) fn due_on_event(&mut self, i: usize, now: Duration, frame: &Frame) -> bool {

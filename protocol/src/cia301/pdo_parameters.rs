@@ -213,13 +213,22 @@ impl PdoParameters {
     }
 
     /// The PDO of `value`s (each object's raw value, by address), as its mapping lays them out.
+    #[inline]
     pub fn pack(&self, value: impl Fn(ObjectAddress) -> u32) -> Frame {
         let mut data = [0u8; MAX_CLASSIC_DATA_LEN];
         let mut at = 0;
-        for entry in self.mapping() {
-            let n = usize::from(entry.bits() / 8);
-            data[at..at + n].copy_from_slice(&value(entry.address()).to_le_bytes()[..n]);
-            at += n;
+        for &raw in &self.entries[..usize::from(self.count).min(MAX_ENTRIES)] {
+            let entry = MappingEntry(raw);
+            let bytes = value(entry.address()).to_le_bytes();
+            // Widths are 1, 2 or 4 bytes (`write_mapping` checks): each copied as a constant
+            // width, since a copy of a run-time length is a `memcpy` call per object, on every
+            // TPDO of every cycle.
+            match entry.bits() {
+                8 => data[at] = bytes[0],
+                16 => data[at..at + 2].copy_from_slice(&bytes[..2]),
+                _ => data[at..at + 4].copy_from_slice(&bytes),
+            }
+            at += usize::from(entry.bits() / 8);
         }
         Frame::standard(self.can_id(), &data[..at])
     }
@@ -234,10 +243,13 @@ impl PdoParameters {
         let mut at = 0;
         Some(self.mapping().map(move |entry| {
             let n = usize::from(entry.bits() / 8);
-            let mut bytes = [0u8; 4];
-            bytes[..n].copy_from_slice(&data[at..at + n]);
+            let value = match n {
+                1 => u32::from(data[at]),
+                2 => u32::from(u16::from_le_bytes([data[at], data[at + 1]])),
+                _ => u32::from_le_bytes([data[at], data[at + 1], data[at + 2], data[at + 3]]),
+            };
             at += n;
-            (entry.address(), u32::from_le_bytes(bytes), n as u8)
+            (entry.address(), value, n as u8)
         }))
     }
 }
