@@ -159,3 +159,52 @@ fn every_drive_scenario_passes_its_assertions() {
     }
     assert!(ran >= 2, "{ran} drive scenarios");
 }
+
+/// The DCFs of a run on vendor drives, loaded by python-canopen: the node id commissioned, and
+/// every value start-up wrote as the entry's `ParameterValue`.
+#[test]
+fn the_dcf_of_every_configured_node_loads_in_python_canopen_with_what_start_up_wrote() {
+    let has_canopen =
+        std::process::Command::new("python3").args(["-c", "import canopen"]).status().is_ok_and(|s| s.success());
+    if !has_canopen {
+        assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with canopen is required but missing");
+        eprintln!("skipped: python3 -m pip install canopen (.ci/run installs it)");
+        return;
+    }
+    let variant = cmor_closed_loop_tests::variant(&circle_on("vendor-rpm", VENDOR_RPM));
+    let outcome = cmor_harness::lockstep::run(&variant, Default::default()).unwrap();
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("dcf-vendor-rpm");
+    let _ = std::fs::remove_dir_all(&dir);
+    assert_eq!(cmor_harness::dcf_record::write_dcfs(&dir, &variant, &outcome.configured).unwrap(), 9);
+    // The last value written to each object of drive 1 is what its DCF must say.
+    let mut expected = std::collections::BTreeMap::new();
+    for (node, address, value) in &outcome.configured {
+        if node.get() == 1 {
+            expected.insert((address.index, address.sub), *value);
+        }
+    }
+    assert!(expected.len() > 20, "{expected:?}");
+    let script = r#"
+import json, sys, canopen
+od = canopen.import_od(sys.argv[1])
+out = {"node_id": od.node_id, "values": []}
+for obj in od.values():
+    entries = [obj] if isinstance(obj, canopen.objectdictionary.ODVariable) else list(obj.values())
+    for v in entries:
+        if v.value is not None:
+            out["values"].append([v.index, v.subindex, v.value])
+print(json.dumps(out))
+"#;
+    let dcf = dir.join("dcf/node-0x01.dcf");
+    let output = std::process::Command::new("python3").args(["-c", script, dcf.to_str().unwrap()]).output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let loaded: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(loaded["node_id"], 1);
+    let values: std::collections::BTreeMap<(u16, u8), u32> = loaded["values"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| ((v[0].as_u64().unwrap() as u16, v[1].as_u64().unwrap() as u8), v[2].as_i64().unwrap() as u32))
+        .collect();
+    assert_eq!(values, expected);
+}

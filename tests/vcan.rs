@@ -781,9 +781,17 @@ fn the_controller_configures_and_drives_python_canopen_slaves_built_from_the_ven
     // 20 ms, and 0.5 s for a drive's TPDO1: the nine Python slaves share the guest's one CPU
     // with the controller (a bench setting, as MISSION's own).
     let mission = MISSION.replace("drive_pdo_timeout_s = 0.2", "drive_pdo_timeout_s = 0.5");
-    std::fs::write(&config, format!("control_period_s = 0.02\n{mission}\n{drives}")).unwrap();
+    let eds = format!(
+        "[eds]\ndrives = {:?}\nforce_sensors = {:?}\npose_source = {:?}\n",
+        docs.join("vendor-rpm-drive.eds"),
+        docs.join("cmor-force-sensor.eds"),
+        docs.join("cmor-pose-source.eds")
+    );
+    std::fs::write(&config, format!("control_period_s = 0.02\n{eds}{mission}\n{drives}")).unwrap();
+    let dcf_dir = dir.join("dcf");
     let controller = Command::new(workspace_binary("controller"))
         .args(["--bus", "vcan0", "--config", config.to_str().unwrap(), "--duration-s", "10"])
+        .args(["--dcf-dir", dcf_dir.to_str().unwrap()])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -806,4 +814,9 @@ fn the_controller_configures_and_drives_python_canopen_slaves_built_from_the_ven
     assert!(seen["max_radial_error_m"].as_f64().unwrap() < 0.1, "{seen}");
     // `--duration-s` ended it with a quick stop.
     assert!(seen["states"].as_array().unwrap().iter().all(|s| s == "QUICK STOP ACTIVE"), "{seen}");
+    // The record of what each node was told: its EDS with the values written.
+    let drive_dcf = std::fs::read_to_string(dcf_dir.join("node-0x01.dcf")).unwrap();
+    assert!(drive_dcf.contains("[DeviceComissioning]\nNodeID=0x01\nNodeName=drive_front_left"), "{drive_dcf}");
+    assert!(drive_dcf.contains("ParameterValue=0x606C0020"), "TPDO1's new second entry");
+    assert_eq!(std::fs::read_dir(&dcf_dir).unwrap().count(), 9);
 }

@@ -22,7 +22,7 @@ use crate::trajectory::TrajectoryConfig;
 use cmor_config_file::{ConfigError, FileError};
 
 /// The file's contents, key for key (the same sections, with the same defaults, as a scenario).
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerFile {
     /// Control period = SYNC period.
@@ -44,6 +44,48 @@ pub struct ControllerFile {
     /// `[supervisor]`.
     #[serde(default)]
     pub supervisor: SupervisorConfig,
+    /// `[eds]`: each role's EDS file, for the DCF files the program writes after start-up.
+    #[serde(default, skip_serializing_if = "EdsFiles::is_empty")]
+    pub eds: EdsFiles,
+}
+
+/// `[eds]`: the EDS file of each kind of node, relative to the configuration file's folder:
+/// what a DCF (`controller --dcf-dir`) is made from.
+///
+/// ```toml
+/// [eds]
+/// drives = "vendor-rpm-drive.eds"
+/// force_sensors = "cmor-force-sensor.eds"
+/// pose_source = "cmor-pose-source.eds"
+/// ```
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EdsFiles {
+    /// The four drives'.
+    pub drives: Option<std::path::PathBuf>,
+    /// The force sensors'.
+    pub force_sensors: Option<std::path::PathBuf>,
+    /// The pose source's.
+    pub pose_source: Option<std::path::PathBuf>,
+}
+
+impl EdsFiles {
+    /// None given.
+    pub fn is_empty(&self) -> bool {
+        self.drives.is_none() && self.force_sensors.is_none() && self.pose_source.is_none()
+    }
+
+    /// The EDS file of a node of `role`, resolved against the folder of `config_file`.
+    pub fn of(&self, role: cmor_protocol::network::Role, config_file: &std::path::Path) -> Option<std::path::PathBuf> {
+        use cmor_protocol::network::Role;
+        let path = match role {
+            Role::Drive(_) => self.drives.as_ref(),
+            Role::ForceSensor(_) => self.force_sensors.as_ref(),
+            Role::PoseSource => self.pose_source.as_ref(),
+            Role::Controller => None,
+        }?;
+        Some(config_file.parent().map_or_else(|| path.clone(), |folder| folder.join(path)))
+    }
 }
 
 impl ControllerFile {
@@ -51,6 +93,13 @@ impl ControllerFile {
     /// range (see `cmor_config_file::numeric_ranges`), then the configuration's own rules.
     pub fn load(path: &std::path::Path) -> Result<ControllerConfig, FileError> {
         Self::from_text(&cmor_config_file::text::read(path)?, path)
+    }
+
+    /// The file's `[eds]` table (after [`load`](Self::load) has checked the rest).
+    pub fn load_eds_files(path: &std::path::Path) -> Result<EdsFiles, FileError> {
+        let text = cmor_config_file::text::read(path)?;
+        let file: Self = cmor_config_file::parse(&text, path)?;
+        Ok(file.eds)
     }
 
     /// [`load`](Self::load) of text already read; `path` names it in errors.
@@ -90,6 +139,7 @@ impl ControllerFile {
             network: config.network,
             trajectory: config.trajectory,
             supervisor: config.supervisor,
+            eds: EdsFiles::default(),
         }
     }
 }

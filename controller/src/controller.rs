@@ -219,6 +219,16 @@ impl Controller {
         self.counters
     }
 
+    /// What start-up wrote to each node and the node confirmed, in order: node, object, value.
+    pub fn configuration_written(&self) -> &[(NodeId, ObjectAddress, u32)] {
+        self.configuration.written()
+    }
+
+    /// The wire: node ids by role, the drives' units.
+    pub fn network(&self) -> &RobotNetwork {
+        &self.network
+    }
+
     /// The next frame to send.
     pub fn poll_transmit(&mut self) -> Option<Frame> {
         self.out.pop_front()

@@ -24,7 +24,7 @@ mod wheel_command;
 pub use config::{
     ControllerConfig, LawConfig, LawKind, NetworkConfig, PaperGains, PidGains, RobotLimits, RobotModel, ShiftedGains,
 };
-pub use config_file::ControllerFile;
+pub use config_file::{ControllerFile, EdsFiles};
 pub use controller::{Controller, ControllerCounters, Phase, Telemetry, monitored_nodes};
 pub use drive_description::{DriveDescription, ExpectedIdentity};
 pub use master::{CheckKind, ConfigurationFailure};

@@ -309,6 +309,8 @@ pub struct ConfigurationClient {
     retries: u8,
     boot_timeout: Duration,
     start_up: StartUp,
+    /// Every value written and confirmed, in order: node, object, value.
+    written: Vec<(NodeId, ObjectAddress, u32)>,
 }
 
 impl ConfigurationClient {
@@ -404,6 +406,7 @@ impl ConfigurationClient {
             retries: config.sdo_retries,
             boot_timeout: Duration::from_millis(u64::from(config.boot_timeout_ms)),
             start_up: StartUp::Reset,
+            written: Vec::new(),
         }
     }
 
@@ -412,6 +415,12 @@ impl ConfigurationClient {
         self.plans.iter().any(|plan| {
             plan.node == node && plan.steps.iter().any(|s| matches!(s, Step::Write { .. }) && s.address() == address)
         })
+    }
+
+    /// Every value written and confirmed so far, in order (a later write of an object replaces
+    /// an earlier one): the record a DCF is made from.
+    pub fn written(&self) -> &[(NodeId, ObjectAddress, u32)] {
+        &self.written
     }
 
     /// Whether every node is configured.
@@ -501,7 +510,10 @@ impl ConfigurationClient {
         let node = server.get();
         let absent = |code| code == abort::OBJECT_DOES_NOT_EXIST || code == abort::SUB_INDEX_DOES_NOT_EXIST;
         match (step, response) {
-            (Step::Write { .. }, SdoResponse::DownloadDone { .. }) => plan.advance(),
+            (Step::Write { value, .. }, SdoResponse::DownloadDone { .. }) => {
+                self.written.push((server, address, value));
+                plan.advance();
+            }
             (Step::Check { expect, check, .. }, SdoResponse::Uploaded { value, .. }) => {
                 if expect.holds(value, plan.last_read) {
                     plan.last_read = value;

@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod campaign;
+pub mod dcf_record;
 pub mod files;
 pub mod interrupt;
 pub mod lockstep;

@@ -318,5 +318,7 @@ pub fn run_recorded(
     let mut metrics = measure.metrics(scenario.control_period_s, &end);
     metrics.bus = lockstep.bus_load();
     metrics.bus_faults = lockstep.bus_fault_counts();
-    Ok(outcome(variant, metrics, simulated, interrupted, samples, recorder))
+    let mut outcome = outcome(variant, metrics, simulated, interrupted, samples, recorder);
+    outcome.configured = lockstep.controller.configuration_written().to_vec();
+    Ok(outcome)
 }

@@ -520,6 +520,11 @@ fn run_variant(
     let summary = summary?;
     write_json(&dir.join("result.json"), &outcome)?;
     let mut notes = format!("results: {}\n", dir.display());
+    let dcfs = cmor_harness::dcf_record::write_dcfs(&dir, variant, &outcome.configured)?;
+    if dcfs > 0 {
+        notes +=
+            &format!("configured: {dcfs} DCF files in {}\n", dir.join(cmor_harness::dcf_record::DCF_DIR).display());
+    }
     if let Some(timing) = &outcome.timing {
         notes += &report::timing_lines(timing);
     }

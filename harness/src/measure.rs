@@ -260,5 +260,6 @@ pub fn outcome(
         verdicts,
         samples,
         timing: None,
+        configured: Vec::new(),
     }
 }

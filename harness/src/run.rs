@@ -16,6 +16,8 @@ use serde::Serialize;
 
 use crate::metrics::Metrics;
 use crate::verdict::Verdict;
+use cmor_protocol::cia301::NodeId;
+use cmor_protocol::cia301::sdo::ObjectAddress;
 
 /// The lockstep runner's bound on delivery rounds in one cycle (see `RunError::CycleDidNotSettle`).
 /// Start-up chains about 60 SDO round trips per drive (identity, modes, options, three PDOs
@@ -131,6 +133,10 @@ pub struct RunOutcome {
     /// One sample per cycle, when asked for ([`RunOptions::keep_samples`]).
     #[serde(skip)]
     pub samples: Vec<Sample>,
+    /// What the controller's start-up wrote to each node and the node confirmed (node id,
+    /// object, value), where the run had the controller in process: the DCFs' values.
+    #[serde(skip)]
+    pub configured: Vec<(NodeId, ObjectAddress, u32)>,
 }
 
 /// Why a run could not start or go on. (Each variant's fields are what its message says.)

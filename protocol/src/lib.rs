@@ -18,6 +18,7 @@ pub mod cia301;
 pub mod cia402;
 pub mod counts;
 pub mod dbc;
+pub mod dcf;
 pub mod dictionary;
 pub mod drive_dictionary;
 pub mod drive_profile;

@@ -38,6 +38,68 @@ struct Cli {
     /// Print each cycle's telemetry as a JSON line on stdout.
     #[arg(long)]
     telemetry: bool,
+    /// After start-up, write each node's DCF (its EDS from the file's `[eds]`, with the values
+    /// start-up wrote) into this folder as `node-0xNN.dcf`.
+    #[arg(long)]
+    dcf_dir: Option<PathBuf>,
+    /// The bus bitrate the DCFs state (kbit/s).
+    #[arg(long, default_value_t = 1000)]
+    dcf_bitrate_kbps: u32,
+}
+
+/// Where the DCFs go, and what they are made from.
+struct DcfOutput {
+    dir: PathBuf,
+    eds: cmor_controller::EdsFiles,
+    config_file: PathBuf,
+    bitrate_kbps: u32,
+}
+
+impl DcfOutput {
+    /// Each node's DCF, on a thread of its own (file I/O stays out of the control loop). A
+    /// node without an EDS, or one the EDS does not fit, is warned about; the robot runs on.
+    fn write(&self, controller: &Controller) {
+        let mut per_node: std::collections::BTreeMap<u8, Vec<_>> = Default::default();
+        for &(node, address, value) in controller.configuration_written() {
+            per_node.entry(node.get()).or_default().push((address, value));
+        }
+        let network = controller.network().clone();
+        let (dir, eds, config_file, bitrate_kbps) =
+            (self.dir.clone(), self.eds.clone(), self.config_file.clone(), self.bitrate_kbps);
+        std::thread::spawn(move || {
+            if let Err(error) = std::fs::create_dir_all(&dir) {
+                tracing::warn!(dir = %dir.display(), %error, "DCF folder not created");
+                return;
+            }
+            for (node, values) in per_node {
+                let Some(node) = cmor_protocol::cia301::NodeId::new(node) else { continue };
+                let Some(role) = network.role(node) else { continue };
+                let name = match role {
+                    cmor_protocol::network::Role::Drive(wheel) => format!("drive_{}", wheel.name()),
+                    cmor_protocol::network::Role::ForceSensor(wheel) => format!("force_sensor_{}", wheel.name()),
+                    cmor_protocol::network::Role::PoseSource => "pose_source".into(),
+                    cmor_protocol::network::Role::Controller => continue,
+                };
+                let Some(eds_path) = eds.of(role, &config_file) else {
+                    tracing::warn!(node = node.get(), "no [eds] file for this node: no DCF written");
+                    continue;
+                };
+                let written = std::fs::read_to_string(&eds_path)
+                    .map_err(|e| format!("{}: {e}", eds_path.display()))
+                    .and_then(|text| {
+                        cmor_protocol::dcf::dcf(&text, node, &name, bitrate_kbps, &values)
+                            .map_err(|e| format!("{}: {e}", eds_path.display()))
+                    })
+                    .and_then(|text| {
+                        let path = dir.join(format!("node-0x{:02X}.dcf", node.get()));
+                        std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))
+                    });
+                if let Err(error) = written {
+                    tracing::warn!(node = node.get(), %error, "DCF not written");
+                }
+            }
+        });
+    }
 }
 
 static SIGNALLED: AtomicBool = AtomicBool::new(false);
@@ -50,6 +112,8 @@ struct ControllerNode {
     rejections: cmor_realtime::RejectionLog,
     /// When `--duration-s` ends the run.
     until: Option<Duration>,
+    /// `--dcf-dir`, until the DCFs are written.
+    dcf: Option<DcfOutput>,
 }
 
 impl PeriodicCore for ControllerNode {
@@ -61,6 +125,15 @@ impl PeriodicCore for ControllerNode {
             self.stopping_for = Some(0);
         }
         self.controller.tick(now);
+        if self.controller.phase() != Phase::Configuring
+            && !matches!(
+                self.controller.phase(),
+                Phase::SafeStop { reason: cmor_controller::StopReason::ConfigurationFailed(_) }
+            )
+            && let Some(dcf) = self.dcf.take()
+        {
+            dcf.write(&self.controller);
+        }
         if let Some(out) = &self.telemetry {
             let line = serde_json::json!({
                 "at_monotonic_ns": cmor_realtime::monotonic_now().as_nanos() as u64,
@@ -105,6 +178,15 @@ fn main() -> anyhow::Result<()> {
         telemetry,
         rejections: cmor_realtime::RejectionLog::default(),
         until: cli.realtime.until(),
+        dcf: match cli.dcf_dir {
+            Some(dir) => Some(DcfOutput {
+                dir,
+                eds: ControllerFile::load_eds_files(&cli.config)?,
+                config_file: cli.config.clone(),
+                bitrate_kbps: cli.dcf_bitrate_kbps,
+            }),
+            None => None,
+        },
     };
     // The loop itself runs until the stop cycles are sent (`stop`), however the stop came.
     let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, None)?;
