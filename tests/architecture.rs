@@ -27,7 +27,7 @@ fn set(names: &[&str]) -> BTreeSet<String> {
 
 #[test]
 fn each_crate_depends_only_on_the_crates_below_it() {
-    let allowed: [(&str, &[&str]); 11] = [
+    let allowed: [(&str, &[&str]); 12] = [
         ("protocol", &[]),
         ("noise", &[]),
         ("config-file", &[]),
@@ -42,6 +42,7 @@ fn each_crate_depends_only_on_the_crates_below_it() {
         ),
         ("controller/cli", &["cmor-protocol", "cmor-bus", "cmor-realtime", "cmor-controller"]),
         ("drive-emulator/cli", &["cmor-bus", "cmor-realtime", "cmor-drive-emulator"]),
+        ("can-hub", &["cmor-protocol", "cmor-bus", "cmor-realtime"]),
     ];
     for (dir, may) in allowed {
         let uses = workspace_crates(dir);

@@ -820,3 +820,47 @@ fn the_controller_configures_and_drives_python_canopen_slaves_built_from_the_ven
     assert!(drive_dcf.contains("ParameterValue=0x606C0020"), "TPDO1's new second entry");
     assert_eq!(std::fs::read_dir(&dcf_dir).unwrap().count(), 9);
 }
+
+/// python-can's socketcand client joins vcan0 through `can-hub` over TCP: its frame reaches a
+/// SocketCAN socket on the bus, and a frame sent on the bus reaches it.
+#[test]
+#[ignore = "needs vcan0"]
+fn python_cans_socketcand_client_joins_the_bus_through_can_hub() {
+    let mut hub = Command::new(workspace_binary("can-hub"))
+        .args(["--bus", "vcan0", "--listen", "127.0.0.1:29536", "--duration-s", "30"])
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    let port = SocketCanPort::open("vcan0").unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/socketcand_client.py");
+    let client = Command::new("python3")
+        .arg(&script)
+        .args(["127.0.0.1", "29536", "vcan0"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let heard = watch(&port, Duration::from_secs(10), |frame| {
+        frame.id() == CanId::Standard(0x123) && frame.data() == [1, 2, 3]
+    });
+    if heard.is_none() {
+        kill_9(&mut hub);
+        let client = client.wait_with_output().unwrap();
+        let hub = hub.wait_with_output().unwrap();
+        panic!(
+            "the client's frame did not reach vcan0\nclient: {}{}\nhub: {}",
+            String::from_utf8_lossy(&client.stdout),
+            String::from_utf8_lossy(&client.stderr),
+            String::from_utf8_lossy(&hub.stderr)
+        );
+    }
+    port.send(&frame(0x321, &[0xCA, 0xFE])).unwrap();
+    let output = client.wait_with_output().unwrap();
+    kill_9(&mut hub);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    println!("python-can socketcand client through can-hub: {stdout}");
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(seen, serde_json::json!({"id": 0x321, "data": [0xCA, 0xFE], "extended": false}));
+}

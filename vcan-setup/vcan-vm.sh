@@ -88,7 +88,7 @@ done
 
 cat > "$run_dir/init.sh" <<INIT
 #!/bin/sh
-# PID 1 of the guest: mounts, CAN modules, vcan0/vcan1/vcan2, the command, power off.
+# PID 1 of the guest: mounts, CAN modules, vcan0/vcan1/vcan2, loopback, the command, power off.
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 mount -t tmpfs tmpfs /dev/shm 2>/dev/null
@@ -100,6 +100,8 @@ done
 for name in vcan0 vcan1 vcan2; do
     ip link add dev "\$name" type vcan && ip link set up "\$name" || status=\$?
 done
+# Loopback, for what joins the buses over TCP on 127.0.0.1 (can-hub's socketcand clients).
+ip link set up lo || status=\$?
 if [ "\$status" -eq 0 ]; then
     sh "$run_dir/command.sh" > "$run_dir/stdout" 2> "$run_dir/stderr"
     status=\$?

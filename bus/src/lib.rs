@@ -23,6 +23,7 @@ mod instant;
 mod load;
 mod medium;
 mod socketcan;
+pub mod socketcand;
 mod tapped_frame;
 mod thread_bus;
 mod transport;

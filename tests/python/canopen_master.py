@@ -12,6 +12,7 @@ usage: canopen_master.py BUS EDS NODE_ID DEVICE_NAME VELOCITY_COUNTS
 
 import json
 import sys
+import threading
 import time
 
 import canopen
@@ -38,8 +39,12 @@ try:
 
     node = canopen.BaseNode402(node_id, eds)
     network.add_node(node)
+    # Listen for the boot-up before asking for it: the node may answer before
+    # `wait_for_bootup` would start listening.
+    booted = threading.Event()
+    node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == 0 else None)
     node.nmt.state = "RESET COMMUNICATION"
-    node.nmt.wait_for_bootup(5)
+    check(booted.wait(5), "a boot-up after reset communication")
     node.nmt.state = "PRE-OPERATIONAL"
 
     # Every entry of the EDS by SDO: values, texts by segmented upload.
@@ -122,7 +127,8 @@ try:
 
     # The master goes silent: the drive reports the lost heartbeat and quick-stops.
     master_heartbeat.stop()
-    emcy = node.emcy.wait(0x8130, timeout=2)
+    # `wait` sees only EMCYs after it is called; the log has any that came before.
+    emcy = node.emcy.wait(0x8130, timeout=2) or next((e for e in node.emcy.log if e.code == 0x8130), None)
     check(emcy is not None, "EMCY 0x8130 on the lost master heartbeat")
     seen["emcy"] = hex(emcy.code)
     time.sleep(0.3)
