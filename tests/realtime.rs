@@ -25,3 +25,42 @@ fn real_time_run_tracks_as_the_lockstep_run_does() {
     assert!((timing.controller.cycles as f64 - expected_cycles).abs() <= 0.05 * expected_cycles, "{timing:?}");
     assert!(timing.controller.frames_sent_per_s > 0.0 && timing.emulator.frames_sent_per_s > 0.0);
 }
+
+/// python-can's socketcand client joins a real-time run's in-process robot bus through the
+/// run's socketcand endpoint (no SocketCAN needed): it hears SYNC and the drive commands at the
+/// run's rate, and the frame it sends does not disturb the run.
+#[test]
+fn a_socketcand_client_watches_and_joins_the_in_process_bus_of_a_real_time_run() {
+    let has_python_can = std::process::Command::new("python3")
+        .args(["-c", "import can.interfaces.socketcand"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !has_python_can {
+        assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with python-can is required but missing");
+        eprintln!("skipped: python3 -m pip install python-can (canopen brings it; .ci/run installs it)");
+        return;
+    }
+    let address = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap();
+    let scenario = variant(&circle("shifted", LAGGED, 0.01, "").replace("duration_s = 20.0", "duration_s = 4.0"));
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("python/socketcand_watch.py");
+    // python-can retries its connection until the endpoint is up.
+    let client = std::process::Command::new("python3")
+        .arg(&script)
+        .args(["127.0.0.1", &address.port().to_string(), "robot"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let outcome =
+        cmor_harness::realtime_run::run_realtime_with(&scenario, RunOptions::default(), None, Some(address)).unwrap();
+    let output = client.wait_with_output().unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    println!("socketcand client on the in-process bus: {seen}");
+    // One second at 100 Hz: about 100 SYNCs and 400 drive commands (a loaded machine drops
+    // some of the python side's reads; the endpoint tells it if it falls behind).
+    assert!(seen["sync"].as_u64().unwrap() >= 50, "{seen}");
+    assert!(seen["rpdo"].as_u64().unwrap() >= 200, "{seen}");
+    assert!(outcome.metrics.stop_reason.is_none(), "{:?}", outcome.metrics.stop_reason);
+}

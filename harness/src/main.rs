@@ -49,6 +49,11 @@ enum Commands {
         /// absolute deadlines, over in-process buses, instead of lockstep.
         #[arg(long, conflicts_with = "bus")]
         realtime: bool,
+        /// With --realtime: a socketcand endpoint on the in-process robot bus at this address
+        /// (e.g. 127.0.0.1:29536), so that CAN tools (python-can's `socketcand` interface,
+        /// SavvyCAN) watch the run and put frames on its bus, on machines without SocketCAN.
+        #[arg(long, requires = "realtime")]
+        socketcand: Option<std::net::SocketAddr>,
         /// Run over this SocketCAN robot bus with the `controller` and `drive-emulator`
         /// programs as child processes, in real time (e.g. vcan0; see vcan-setup/).
         #[arg(long)]
@@ -214,10 +219,10 @@ fn error_chain(error: &anyhow::Error) -> String {
 /// How it ended; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<Verdict> {
     match cli.command {
-        Commands::Run { files, law, out, no_record, realtime, bus, test_bus, emulator_bus } => {
+        Commands::Run { files, law, out, no_record, realtime, socketcand, bus, test_bus, emulator_bus } => {
             let mode = match (realtime, bus) {
                 (_, Some(robot)) => Mode::Programs(Buses { robot, test: test_bus, emulator_side: emulator_bus }),
-                (true, None) => Mode::RealTime,
+                (true, None) => Mode::RealTime(socketcand),
                 (false, None) => Mode::Lockstep,
             };
             let mut variants = Vec::new();
@@ -477,7 +482,8 @@ fn progress_bar(total: usize) -> ProgressBar {
 #[derive(Debug, Clone, PartialEq, Eq)]
 enum Mode {
     Lockstep,
-    RealTime,
+    /// In process, in real time; with a socketcand endpoint on the robot bus where asked.
+    RealTime(Option<std::net::SocketAddr>),
     /// The two programs over SocketCAN.
     Programs(Buses),
 }
@@ -496,12 +502,12 @@ fn run_variant(
     let mut recorder = if record {
         let mode_name = match mode {
             Mode::Lockstep => "lockstep",
-            Mode::RealTime => "realtime",
+            Mode::RealTime(_) => "realtime",
             Mode::Programs(_) => "programs over SocketCAN",
         };
         let mut options = match mode {
             Mode::Lockstep => RecordingOptions::default(),
-            Mode::RealTime | Mode::Programs(_) => RecordingOptions::real_time(),
+            Mode::RealTime(_) | Mode::Programs(_) => RecordingOptions::real_time(),
         };
         options.network = variant.scenario.controller_config().robot_network()?;
         Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &options)?)
@@ -510,7 +516,9 @@ fn run_variant(
     };
     let outcome: anyhow::Result<RunOutcome> = match mode {
         Mode::Lockstep => lockstep::run_recorded(variant, options, recorder.as_mut()).map_err(Into::into),
-        Mode::RealTime => realtime_run::run_realtime(variant, options, recorder.as_mut()).map_err(Into::into),
+        Mode::RealTime(socketcand) => {
+            realtime_run::run_realtime_with(variant, options, recorder.as_mut(), *socketcand).map_err(Into::into)
+        }
         Mode::Programs(buses) => process_run::run_on_buses(variant, options, buses, &dir, recorder.as_mut())
             .with_context(|| format!("{} over {}", variant.name, buses.robot)),
     };

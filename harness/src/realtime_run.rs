@@ -32,6 +32,8 @@ pub enum RealTimeError {
     Bus { scenario: String, core: &'static str, source: TransportError },
     #[error("{scenario}: the {core} thread panicked")]
     Panicked { scenario: String, core: &'static str },
+    #[error("{scenario}: {source}")]
+    Socketcand { scenario: String, source: cmor_can_hub::HubError },
 }
 
 /// A port that reports every frame it sends, with its source and the run's time.
@@ -100,7 +102,18 @@ fn tapped(
 pub fn run_realtime(
     variant: &ScenarioVariant,
     options: RunOptions,
+    recorder: Option<&mut RunRecorder>,
+) -> Result<RunOutcome, RealTimeError> {
+    run_realtime_with(variant, options, recorder, None)
+}
+
+/// [`run_realtime`], with a socketcand endpoint on the robot bus at `socketcand` where given:
+/// what its clients send is tapped as injected frames.
+pub fn run_realtime_with(
+    variant: &ScenarioVariant,
+    options: RunOptions,
     mut recorder: Option<&mut RunRecorder>,
+    socketcand: Option<std::net::SocketAddr>,
 ) -> Result<RunOutcome, RealTimeError> {
     let scenario = &variant.scenario;
     let name = variant.name.clone();
@@ -121,6 +134,18 @@ pub fn run_realtime(
         tapped(Arc::new(robot.attach()), BusKind::Robot, FrameSource::Emulator, clock, &events),
         tapped(Arc::new(test.attach()), BusKind::Test, FrameSource::Emulator, clock, &events),
     ];
+    // Dropped when both cores have ended (its port's sender with it), which disconnects its
+    // clients and lets the event loop end.
+    let mut hub = match socketcand {
+        Some(address) => {
+            let port = tapped(Arc::new(robot.attach()), BusKind::Robot, FrameSource::Injected, clock, &events);
+            let hub = cmor_can_hub::Hub::start(port.port, "robot", address)
+                .map_err(|source| RealTimeError::Socketcand { scenario: name.clone(), source })?;
+            tracing::warn!(address = %hub.address(), "socketcand endpoint on the robot bus: `< open robot >`");
+            Some(hub)
+        }
+        None => None,
+    };
     let stop = Arc::new(AtomicBool::new(false));
     let emulator_stop = Arc::clone(&stop);
     // The cores' events go into this run's recording.
@@ -157,8 +182,19 @@ pub fn run_realtime(
     }
     let mut observer = Observer::new(variant, options.keep_samples);
     let mut interrupted = false;
-    // Ends when both cores' threads have ended and dropped their senders.
-    for event in incoming {
+    // Ends when both cores' threads have ended and dropped their senders (and the socketcand
+    // endpoint, which outlives neither, its own).
+    loop {
+        let event = match incoming.recv_timeout(Duration::from_millis(100)) {
+            Ok(event) => event,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if emulator_thread.is_finished() && controller_thread.is_finished() {
+                    drop(hub.take());
+                }
+                continue;
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => break,
+        };
         if options.stop.is_some_and(|s| s.load(Ordering::Relaxed)) && !interrupted {
             interrupted = true;
             stop.store(true, Ordering::Relaxed);

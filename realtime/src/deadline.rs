@@ -58,6 +58,23 @@ pub fn set_fifo_priority(priority: u8) -> Result<(), String> {
     .map_err(|e| format!("SCHED_FIFO at priority {priority}: {e:?} (needs CAP_SYS_NICE or an rtprio limit)"))
 }
 
+/// Run the calling thread as background work (`SCHED_IDLE`: a CPU only when nothing else wants
+/// one), so that files written beside a control loop never delay it. Needs no privilege.
+pub fn run_in_background() -> Result<(), String> {
+    use thread_priority::{
+        NormalThreadSchedulePolicy, ThreadPriority, ThreadPriorityValue, ThreadSchedulePolicy,
+        set_thread_priority_and_policy, thread_native_id,
+    };
+    // SCHED_IDLE runs at static priority 0 only.
+    let zero = ThreadPriorityValue::try_from(0u8).map_err(|e| format!("priority 0: {e}"))?;
+    set_thread_priority_and_policy(
+        thread_native_id(),
+        ThreadPriority::Crossplatform(zero),
+        ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
+    )
+    .map_err(|e| format!("SCHED_IDLE: {e:?}"))
+}
+
 /// Pin the calling thread to one CPU. Returns why not where that is not allowed.
 pub fn pin_to_cpu(cpu: usize) -> Result<(), String> {
     let mut set = nix::sched::CpuSet::new();

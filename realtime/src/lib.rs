@@ -15,7 +15,9 @@ mod options;
 pub mod rejections;
 pub mod timing;
 
-pub use deadline::{AbsoluteClock, apply_thread_options, monotonic_now, pin_to_cpu, set_fifo_priority};
+pub use deadline::{
+    AbsoluteClock, apply_thread_options, monotonic_now, pin_to_cpu, run_in_background, set_fifo_priority,
+};
 pub use driver::{BusPort, Incoming, PeriodicCore, run};
 #[cfg(feature = "cli")]
 pub use options::RealTimeOptions;

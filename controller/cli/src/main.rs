@@ -67,6 +67,11 @@ impl DcfOutput {
         let (dir, eds, config_file, bitrate_kbps) =
             (self.dir.clone(), self.eds.clone(), self.config_file.clone(), self.bitrate_kbps);
         std::thread::spawn(move || {
+            // Behind the control loop, whatever its scheduling (a SCHED_FIFO loop's threads
+            // would inherit it).
+            if let Err(error) = cmor_realtime::run_in_background() {
+                tracing::warn!(%error, "the DCF writer runs at normal priority");
+            }
             if let Err(error) = std::fs::create_dir_all(&dir) {
                 tracing::warn!(dir = %dir.display(), %error, "DCF folder not created");
                 return;
