@@ -208,3 +208,26 @@ print(json.dumps(out))
         .collect();
     assert_eq!(values, expected);
 }
+
+/// Start-up reads each drive's name (0x1008) by segmented upload from the emulated drive, as
+/// it would from a real one; a name longer than one segment arrives whole.
+#[test]
+fn start_up_reads_each_drives_name_by_segmented_upload() {
+    use cmor_controller::Phase;
+    use std::time::Duration;
+    let variant = cmor_closed_loop_tests::variant(&circle_on("vendor-rpm", VENDOR_RPM));
+    let mut lockstep = cmor_harness::lockstep::Lockstep::new(&variant).unwrap();
+    let period = Duration::from_millis(10);
+    for k in 0..100 {
+        lockstep.step(period * k).unwrap();
+        if lockstep.controller.phase() == Phase::Tracking {
+            break;
+        }
+    }
+    assert_eq!(lockstep.controller.phase(), Phase::Tracking);
+    let mut names: Vec<(u8, &str)> =
+        lockstep.controller.device_names().iter().map(|(node, name)| (node.get(), name.as_str())).collect();
+    names.sort();
+    let expected = cmor_protocol::drive_profile::DriveProfile::VendorRpm.facts().device_name;
+    assert_eq!(names, [(1, expected), (2, expected), (3, expected), (4, expected)]);
+}

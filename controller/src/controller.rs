@@ -224,6 +224,11 @@ impl Controller {
         self.configuration.written()
     }
 
+    /// Each drive's name as it gave it at start-up (0x1008), where it has one.
+    pub fn device_names(&self) -> &[(NodeId, String)] {
+        self.configuration.device_names()
+    }
+
     /// The wire: node ids by role, the drives' units.
     pub fn network(&self) -> &RobotNetwork {
         &self.network

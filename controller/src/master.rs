@@ -183,21 +183,35 @@ enum IfAbsent {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Step {
-    Write { address: ObjectAddress, value: u32, len: u8, if_absent: IfAbsent },
-    Check { address: ObjectAddress, expect: Expect, check: CheckKind, if_absent: IfAbsent },
+    Write {
+        address: ObjectAddress,
+        value: u32,
+        len: u8,
+        if_absent: IfAbsent,
+    },
+    Check {
+        address: ObjectAddress,
+        expect: Expect,
+        check: CheckKind,
+        if_absent: IfAbsent,
+    },
+    /// Read a text (0x1008, the device name) by segmented upload, for the log; optional.
+    ReadText {
+        address: ObjectAddress,
+    },
 }
 
 impl Step {
     fn address(&self) -> ObjectAddress {
         match *self {
-            Self::Write { address, .. } | Self::Check { address, .. } => address,
+            Self::Write { address, .. } | Self::Check { address, .. } | Self::ReadText { address } => address,
         }
     }
 
     fn request(&self) -> SdoRequest {
         match *self {
             Self::Write { address, value, len, .. } => SdoRequest::Download { address, value, len },
-            Self::Check { address, .. } => SdoRequest::Upload { address },
+            Self::Check { address, .. } | Self::ReadText { address } => SdoRequest::Upload { address },
         }
     }
 }
@@ -209,6 +223,9 @@ fn write(index: u16, sub: u8, value: u32, len: u8) -> Step {
 fn check(index: u16, sub: u8, expect: Expect, check: CheckKind) -> Step {
     Step::Check { address: ObjectAddress { index, sub }, expect, check, if_absent: IfAbsent::Fail }
 }
+
+/// The longest text read at start-up (a device name); a longer one is not read.
+const MAX_TEXT_BYTES: u32 = 256;
 
 /// How often 0x6061 is read again while the drive switches mode.
 const MODE_DISPLAY_READS: u32 = 10;
@@ -224,17 +241,20 @@ struct NodePlan {
     booted: bool,
     /// The last value read (for a ratio's second half).
     last_read: u32,
+    /// A segmented upload under way: the bytes so far and the next segment's toggle.
+    text: Option<(Vec<u8>, bool)>,
 }
 
 impl NodePlan {
     fn new(node: NodeId, steps: Vec<Step>) -> Self {
-        Self { node, steps, next: 0, sent_at: None, attempts: 0, booted: false, last_read: 1 }
+        Self { node, steps, next: 0, sent_at: None, attempts: 0, booted: false, last_read: 1, text: None }
     }
 
     fn advance(&mut self) {
         self.next += 1;
         self.sent_at = None;
         self.attempts = 0;
+        self.text = None;
     }
 }
 
@@ -311,6 +331,8 @@ pub struct ConfigurationClient {
     start_up: StartUp,
     /// Every value written and confirmed, in order: node, object, value.
     written: Vec<(NodeId, ObjectAddress, u32)>,
+    /// Each drive's name (0x1008), where it has one.
+    device_names: Vec<(NodeId, String)>,
 }
 
 impl ConfigurationClient {
@@ -333,6 +355,7 @@ impl ConfigurationClient {
                         steps.push(check(0x1018, sub, Expect::Equals(expected), CheckKind::Identity));
                     }
                 }
+                steps.push(Step::ReadText { address: ObjectAddress { index: 0x1008, sub: 0 } });
                 // Where the drive states its gear and encoder (CiA 402 factor group), they must
                 // be what the description's units assume.
                 let optional = |index, sub, expect| Step::Check {
@@ -407,6 +430,7 @@ impl ConfigurationClient {
             boot_timeout: Duration::from_millis(u64::from(config.boot_timeout_ms)),
             start_up: StartUp::Reset,
             written: Vec::new(),
+            device_names: Vec::new(),
         }
     }
 
@@ -421,6 +445,11 @@ impl ConfigurationClient {
     /// an earlier one): the record a DCF is made from.
     pub fn written(&self) -> &[(NodeId, ObjectAddress, u32)] {
         &self.written
+    }
+
+    /// Each drive's name as it gave it (0x1008, by segmented upload), where it has one.
+    pub fn device_names(&self) -> &[(NodeId, String)] {
+        &self.device_names
     }
 
     /// Whether every node is configured.
@@ -481,6 +510,8 @@ impl ConfigurationClient {
                 Some(_) => false,
             };
             if due {
+                // A text's transfer starts again from its initiate.
+                plan.text = None;
                 out.push_back(step.request().encode(plan.node));
                 plan.sent_at = Some(now);
                 plan.attempts += 1;
@@ -504,12 +535,53 @@ impl ConfigurationClient {
             return Ok(());
         };
         let address = step.address();
+        if let (Step::ReadText { .. }, SdoResponse::UploadSegment { toggle, data, len, last }) = (step, response) {
+            let Some((bytes, expected)) = plan.text.as_mut() else { return Ok(()) };
+            if toggle != *expected {
+                return Ok(());
+            }
+            bytes.extend_from_slice(&data[..usize::from(len.min(7))]);
+            *expected = !*expected;
+            if last {
+                let name = String::from_utf8_lossy(bytes).trim_end_matches('\0').to_string();
+                tracing::info!(node = server.get(), name, "device name (0x1008)");
+                self.device_names.push((server, name));
+                plan.advance();
+            } else {
+                out.push_back(SdoRequest::UploadSegment { toggle: *expected }.encode(server));
+                plan.sent_at = Some(now);
+                return Ok(());
+            }
+            return self.poll(now, out);
+        }
         if response.address() != address || plan.sent_at.is_none() {
             return Ok(());
         }
         let node = server.get();
         let absent = |code| code == abort::OBJECT_DOES_NOT_EXIST || code == abort::SUB_INDEX_DOES_NOT_EXIST;
         match (step, response) {
+            (Step::ReadText { .. }, SdoResponse::UploadInitiated { size, .. }) if size <= MAX_TEXT_BYTES => {
+                plan.text = Some((Vec::with_capacity(size as usize), false));
+                out.push_back(SdoRequest::UploadSegment { toggle: false }.encode(server));
+                plan.sent_at = Some(now);
+                return Ok(());
+            }
+            (Step::ReadText { .. }, SdoResponse::UploadInitiated { .. }) => {
+                // Too long to be a name: ended, and start-up goes on without it.
+                out.push_back(SdoRequest::Abort { address, code: abort::UNSUPPORTED_ACCESS }.encode(server));
+                plan.advance();
+            }
+            (Step::ReadText { .. }, SdoResponse::Uploaded { value, len, .. }) => {
+                let bytes = value.to_le_bytes();
+                let name = String::from_utf8_lossy(&bytes[..usize::from(len.min(4))]).to_string();
+                self.device_names.push((server, name));
+                plan.advance();
+            }
+            (Step::ReadText { .. }, SdoResponse::Abort { code, .. }) => {
+                // The name is for the log: a drive without one (or refusing it) starts anyway.
+                tracing::info!(node, abort_code = format_args!("0x{code:08X}"), "no device name (0x1008)");
+                plan.advance();
+            }
             (Step::Write { value, .. }, SdoResponse::DownloadDone { .. }) => {
                 self.written.push((server, address, value));
                 plan.advance();
@@ -639,6 +711,9 @@ mod tests {
         client.poll(Duration::ZERO, out).unwrap();
     }
 
+    /// The drives' name in the scripted answers: longer than one segment.
+    const NAME: &str = "VR-30 servo drive";
+
     /// Answers every request as the CMo-R's nodes would (a read gives what start-up expects).
     fn answer(client: &mut ConfigurationClient, out: &mut VecDeque<Frame>) -> usize {
         let mut rounds = 0;
@@ -652,9 +727,24 @@ mod tests {
                     SdoRequest::Download { address, .. } => SdoResponse::DownloadDone { address },
                     SdoRequest::Upload { address } => {
                         let plan = client.plans.iter().find(|p| p.node == server).unwrap();
-                        let Step::Check { expect, .. } = plan.steps[plan.next] else { panic!() };
-                        let value = if expect == Expect::Any { 1 } else { expect.expected(plan.last_read) };
-                        SdoResponse::Uploaded { address, value, len: 4 }
+                        match plan.steps[plan.next] {
+                            Step::Check { expect, .. } => {
+                                let value = if expect == Expect::Any { 1 } else { expect.expected(plan.last_read) };
+                                SdoResponse::Uploaded { address, value, len: 4 }
+                            }
+                            Step::ReadText { .. } => SdoResponse::UploadInitiated { address, size: NAME.len() as u32 },
+                            Step::Write { .. } => panic!("an upload for a write"),
+                        }
+                    }
+                    // The name in segments of seven bytes.
+                    SdoRequest::UploadSegment { toggle } => {
+                        let plan = client.plans.iter().find(|p| p.node == server).unwrap();
+                        let sent = plan.text.as_ref().map_or(0, |(bytes, _)| bytes.len());
+                        let rest = &NAME.as_bytes()[sent..];
+                        let n = rest.len().min(7);
+                        let mut data = [0u8; 7];
+                        data[..n].copy_from_slice(&rest[..n]);
+                        SdoResponse::UploadSegment { toggle, data, len: n as u8, last: n == rest.len() }
                     }
                     other => panic!("{other:?}"),
                 };
@@ -680,6 +770,9 @@ mod tests {
         // One outstanding request for each of the 9 nodes.
         assert_eq!(out.len(), 9);
         assert!(answer(&mut client, &mut out) > 30, "the PDO sequences are in it");
+        // Each drive's name, read in three segments.
+        let names: Vec<&str> = client.device_names().iter().map(|(_, name)| name.as_str()).collect();
+        assert_eq!(names, [NAME; 4]);
     }
 
     #[test]
