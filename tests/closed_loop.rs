@@ -1,10 +1,12 @@
-//! Every law in closed loop through the real CANopen traffic of the lockstep runner.
+//! Every law in closed loop through the real CANopen traffic of the lockstep runner. The laws
+//! are studied at the paper's 1 ms on the instant bus (a CAN bus cannot carry 1 ms: see
+//! tests/network.rs), the 10 ms runs on the default, arbitrated one.
 
-use cmor_closed_loop_tests::{IDEAL, LAGGED, circle, run};
+use cmor_closed_loop_tests::{IDEAL, INSTANT, LAGGED, circle, run};
 
 #[test]
 fn shifted_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
-    let outcome = run(&circle("shifted", IDEAL, 0.001, ""));
+    let outcome = run(&circle("shifted", IDEAL, 0.001, INSTANT));
     let m = &outcome.metrics;
     assert!((m.final_true_p - 1.25).abs() < 1e-6, "true p {}", m.final_true_p);
     assert!(m.final_slip_error < 1e-3, "p̂ {} vs p {}", m.final_p_hat, m.final_true_p);
@@ -13,7 +15,7 @@ fn shifted_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
 
 #[test]
 fn paper_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
-    let outcome = run(&circle("paper", IDEAL, 0.001, ""));
+    let outcome = run(&circle("paper", IDEAL, 0.001, INSTANT));
     let m = &outcome.metrics;
     assert!(!m.diverged, "{m:?}");
     assert!(m.final_slip_error < 0.01, "p̂ {} vs p {}", m.final_p_hat, m.final_true_p);
@@ -21,7 +23,7 @@ fn paper_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
 
 #[test]
 fn paper_law_with_a_wide_guard_band_settles_with_its_heading_flipped() {
-    let outcome = run(&circle("paper", IDEAL, 0.001, "[controller.paper]\nguard_eps = 0.02\n")
+    let outcome = run(&circle("paper", IDEAL, 0.001, &format!("[controller.paper]\nguard_eps = 0.02\n{INSTANT}"))
         .replace("duration_s = 20.0", "duration_s = 40.0"));
     let m = &outcome.metrics;
     // Driving the circle backwards, close to it: position error alone would hide this.
@@ -30,7 +32,7 @@ fn paper_law_with_a_wide_guard_band_settles_with_its_heading_flipped() {
 
 #[test]
 fn paper_law_without_slip_estimate_keeps_p_hat_at_one() {
-    let outcome = run(&circle("paper-fixed-slip", IDEAL, 0.001, ""));
+    let outcome = run(&circle("paper-fixed-slip", IDEAL, 0.001, INSTANT));
     assert_eq!(outcome.metrics.final_p_hat, 1.0);
 }
 
@@ -46,7 +48,7 @@ fn shifted_law_stays_clear_of_every_limit_on_the_lagged_plant_at_10_ms() {
 
 #[test]
 fn paper_gains_on_the_paper_law_fail_on_the_lagged_plant_and_the_metrics_show_how() {
-    let outcome = run(&circle("paper", LAGGED, 0.001, ""));
+    let outcome = run(&circle("paper", LAGGED, 0.001, INSTANT));
     let m = &outcome.metrics;
     // Near the singular set the guard takes over, the command saturates the wheels, and the
     // heading error grows: the run is not a tracking run any more.
@@ -63,6 +65,9 @@ name = "line"
 duration_s = 24.0
 control_period_s = 0.001
 seed = 2
+[bus]
+bitrate_bps = 1000000
+model = "instant"
 [plant]
 model = "lagged"
 time_constant_s = 0.02
@@ -117,7 +122,9 @@ fn same_scenario_and_seed_give_identical_result_bytes() {
         "shifted",
         LAGGED,
         0.001,
-        "[pose_sensor]\nrate_hz = 15.0\nlatency_s = 0.05\nposition_noise_m = 0.005\nheading_noise_rad = 0.005\n",
+        &format!(
+            "[pose_sensor]\nrate_hz = 15.0\nlatency_s = 0.05\nposition_noise_m = 0.005\nheading_noise_rad = 0.005\n{INSTANT}"
+        ),
     );
     let first = serde_json::to_vec_pretty(&run(&scenario)).unwrap();
     let second = serde_json::to_vec_pretty(&run(&scenario)).unwrap();
@@ -127,12 +134,22 @@ fn same_scenario_and_seed_give_identical_result_bytes() {
 }
 
 #[test]
+fn the_arbitrated_bus_gives_identical_result_bytes_for_the_same_scenario_and_seed() {
+    let scenario = circle("shifted", LAGGED, 0.005, "");
+    let first = serde_json::to_vec_pretty(&run(&scenario)).unwrap();
+    let second = serde_json::to_vec_pretty(&run(&scenario)).unwrap();
+    assert_eq!(first, second);
+}
+
+#[test]
 fn tracking_survives_a_slow_noisy_late_pose_source() {
     let scenario = circle(
         "shifted",
         LAGGED,
         0.001,
-        "[pose_sensor]\nrate_hz = 15.0\nlatency_s = 0.05\nposition_noise_m = 0.005\nheading_noise_rad = 0.005\n",
+        &format!(
+            "[pose_sensor]\nrate_hz = 15.0\nlatency_s = 0.05\nposition_noise_m = 0.005\nheading_noise_rad = 0.005\n{INSTANT}"
+        ),
     );
     let m = run(&scenario).metrics;
     assert!(!m.diverged && m.rmse_heading_rad < 0.05, "{m:?}");

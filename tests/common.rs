@@ -41,4 +41,8 @@ law = "{law}"
 }
 
 pub const IDEAL: &str = "";
+/// The robot bus set aside: every frame within its cycle, as vcan carries it. For studies of
+/// the laws and of the controller's logic at periods a CAN bus cannot carry (1 ms), which belong
+/// on EtherCAT; the runs are flagged and fail their `bus_fits` verdict where the bus overruns.
+pub const INSTANT: &str = "[bus]\nbitrate_bps = 1000000\nmodel = \"instant\"\n";
 pub const LAGGED: &str = "[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n";

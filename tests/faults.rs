@@ -122,9 +122,12 @@ fn every_fault_changes_nothing_before_it_starts_and_something_after() {
 
 #[test]
 fn the_drive_fault_is_detected_the_cycle_its_emcy_arrives_and_every_drive_stops() {
-    let outcome = run(&load("drive-fault.toml"));
+    let variant = load("drive-fault.toml");
+    let period_s = variant.scenario.control_period_s;
+    let outcome = run(&variant);
     let m = &outcome.metrics;
-    assert!(m.detection_s.is_some_and(|d| d <= 0.002), "{m:?}");
+    // The EMCY crosses the bus within the cycle of the fault; the next cycle stops.
+    assert!(m.detection_s.is_some_and(|d| d <= period_s + 1e-9), "{m:?}");
     assert!(
         matches!(m.stop_reason, Some(StopReason::DriveEmergency { error_code: 0x2310, .. })),
         "{:?}",
@@ -255,11 +258,13 @@ fn with_foreign_masters_tolerated(variant: &ScenarioVariant) -> ScenarioVariant 
 
 #[test]
 fn a_rogue_pre_operational_brings_the_true_speed_to_zero_and_names_the_other_master() {
-    let outcome = run(&load("rogue-nmt-pre-operational.toml"));
+    let variant = load("rogue-nmt-pre-operational.toml");
+    let period_s = variant.scenario.control_period_s;
+    let outcome = run(&variant);
     let (rest_s, reason) = time_to_rest(&outcome);
     assert!(rest_s < 0.5, "at rest {rest_s} s after the attack");
     assert!(reason.contains("another master on the bus: NMT command (0x000)"), "{reason}");
-    assert!(outcome.metrics.detection_s.is_some_and(|d| d <= 0.002), "{:?}", outcome.metrics.detection_s);
+    assert!(outcome.metrics.detection_s.is_some_and(|d| d <= period_s + 1e-9), "{:?}", outcome.metrics.detection_s);
 }
 
 #[test]
@@ -288,20 +293,33 @@ fn a_foreign_write_to_a_configured_object_stops_the_robot_and_other_sdo_is_only_
     let (rest_s, reason) = time_to_rest(&run(&load("sdo-heartbeat-consumer-write.toml")));
     assert!(reason.contains("SDO write to a configured object (0x601)"), "{reason}");
     assert!(rest_s < 0.5);
-    let garbage = run(&load("sdo-garbage.toml"));
+    let garbage = load("sdo-garbage.toml");
+    let cycles_in_a_second = (1.0 / garbage.scenario.control_period_s).round() as u64;
+    let garbage = run(&garbage);
     assert_eq!(garbage.metrics.stop_reason, None);
-    assert_eq!(garbage.metrics.foreign_frames, 1000, "one a cycle for 1 s");
+    assert_eq!(garbage.metrics.foreign_frames, cycles_in_a_second, "one a cycle for 1 s");
 }
 
 #[test]
 fn a_drive_that_does_not_follow_its_set_point_is_stopped_before_the_tracking_error_grows() {
     // A stuck encoder: the drive reports standing still while it is told to turn.
-    let outcome = run(&load("encoder-stuck.toml"));
+    let outcome =
+        lockstep::run(&load("encoder-stuck.toml"), RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
     let reason = outcome.metrics.stop_reason;
     let front_left =
         cmor_protocol::network::RobotNetwork::default().drive(cmor_protocol::robot::Wheel::FrontLeft).get();
     assert!(matches!(reason, Some(StopReason::DriveNotFollowing { node, .. }) if node == front_left), "{reason:?}");
     let detection_s = outcome.metrics.detection_s.unwrap();
-    // 0.3 s of deviation (the set-point is 5 rad/s, beyond the 3 rad/s bound at once).
-    assert!((0.29..0.35).contains(&detection_s), "{detection_s}");
+    // The drive reports 0, so the deviation is the left set-point: the rule stops the robot 0.3 s
+    // after it first passes the 3 rad/s bound (the wheel may turn slower when the encoder sticks).
+    let fault_s = outcome.metrics.fault_start_s.unwrap();
+    let beyond_s = outcome
+        .samples
+        .iter()
+        .find(|s| s.controller.at_s >= fault_s && s.controller.setpoints.left_rad_s.abs() > 3.0)
+        .expect("the set-point passes the bound")
+        .controller
+        .at_s;
+    let after_bound_s = fault_s + detection_s - beyond_s;
+    assert!((0.29..0.32).contains(&after_bound_s), "{after_bound_s} s after the bound (detection {detection_s} s)");
 }

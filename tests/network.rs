@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use cmor_closed_loop_tests::{LAGGED, circle, run, variant};
+use cmor_closed_loop_tests::{INSTANT, LAGGED, circle, run, variant};
 use cmor_controller::{Phase, StopReason};
 use cmor_harness::lockstep::{Lockstep, Silence};
 use cmor_protocol::cia301::nmt::NmtState;
@@ -12,8 +12,10 @@ use cmor_protocol::{CanId, Frame};
 
 const PERIOD: Duration = Duration::from_millis(1);
 
+/// The controller's network logic cycle by cycle at 1 ms, on the instant bus (a CAN bus cannot
+/// carry 1 ms: see the bus tests below).
 fn lockstep() -> Lockstep {
-    Lockstep::new(&variant(&circle("shifted", LAGGED, 0.001, ""))).unwrap()
+    Lockstep::new(&variant(&circle("shifted", LAGGED, 0.001, INSTANT))).unwrap()
 }
 
 /// Steps until `done` or `limit` cycles; returns the cycle it became true at.
@@ -111,22 +113,28 @@ fn malformed_and_unknown_frames_are_rejected_and_counted_without_harm() {
     assert_eq!(lockstep.controller.phase(), Phase::Tracking);
 }
 
-/// vcan and lockstep carry any load; the bus-load model says what a real 1 Mbit/s bus would
-/// do with this PDO map: at 1 kHz the cycle's frames do not fit, at 200 Hz they do.
+/// vcan and the instant bus carry any load; the bus-load model says what a real 1 Mbit/s bus
+/// would do with this PDO map: at 1 kHz the cycle's frames do not fit, at 200 Hz they do.
 #[test]
 fn one_khz_on_a_1_mbit_bus_shows_the_overload_and_the_rate_that_fits() {
-    let fast = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.001, "[bus]\nbitrate_bps = 1000000"));
+    let fast = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.001, INSTANT));
     let bus = fast.metrics.bus;
+    // The loop tracks on the instant bus, but the run fails: its bus would not have carried it.
+    assert!(fast.metrics.stop_reason.is_none(), "{:?}", fast.metrics.stop_reason);
+    // It is told it does not fit, but not judged on it: the scenario set the bus aside.
+    let fits = fast.verdicts.iter().find(|v| v.name == "bus_fits").expect("a bus_fits verdict");
+    assert!(!fits.passed && !fits.judged && fits.value == Some(bus.overrun_cycles as f64), "{fits:?}");
+    assert!(fast.passed);
     assert!(bus.load_percent > 100.0, "{bus:?}");
     assert!(bus.overrun_cycles > 19_000, "{bus:?}");
     assert!(bus.max_backlog_ms > 1000.0, "the backlog grows without bound: {bus:?}");
     // SYNC + 4 RPDOs + 8 TPDOs alone are 1435 µs: no rate above ~700 Hz can fit.
     assert!(bus.max_control_rate_hz < 700.0 && bus.max_control_rate_hz > 200.0, "{bus:?}");
-    let slow = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.005, "[bus]\nbitrate_bps = 1000000"));
+    let slow = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.005, INSTANT));
     assert_eq!(slow.metrics.bus.overrun_cycles, 0, "{:?}", slow.metrics.bus);
     assert!(slow.metrics.bus.load_percent < 100.0);
     // Half the bitrate, twice the bus time per cycle.
-    let half = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.005, "[bus]\nbitrate_bps = 500000"));
+    let half = cmor_closed_loop_tests::run(&circle("shifted", LAGGED, 0.005, &INSTANT.replace("1000000", "500000")));
     let ratio = half.metrics.bus.cycle_bus_time_p50_us / slow.metrics.bus.cycle_bus_time_p50_us;
     assert!((ratio - 2.0).abs() < 0.02, "{ratio}");
 }
@@ -138,11 +146,12 @@ fn a_bitrate_outside_canopen_range_is_rejected_with_its_key() {
     assert!(error.contains("fast.toml:") && error.contains("bus.bitrate_bps"), "{error}");
 }
 
-const ARBITRATED: &str = "[bus]\nbitrate_bps = 1000000\narbitration = true\n";
+/// The default bus.
+const ARBITRATED: &str = "";
 
 #[test]
 fn an_arbitrated_bus_that_has_room_tracks_like_the_instant_one_only_later() {
-    let instant = run(&circle("shifted", LAGGED, 0.005, ""));
+    let instant = run(&circle("shifted", LAGGED, 0.005, INSTANT));
     let arbitrated = run(&circle("shifted", LAGGED, 0.005, ARBITRATED));
     let (a, b) = (&instant.metrics, &arbitrated.metrics);
     assert!(instant.passed && arbitrated.passed, "{a:?}\n{b:?}");
@@ -157,23 +166,52 @@ fn an_arbitrated_bus_that_has_room_tracks_like_the_instant_one_only_later() {
 }
 
 #[test]
-fn this_pdo_map_at_1_khz_starves_an_arbitrated_1_mbit_bus_and_the_loop_never_starts() {
+fn this_pdo_map_at_1_khz_starves_an_arbitrated_1_mbit_bus_and_the_controller_stops() {
     let outcome = run(&circle("shifted", LAGGED, 0.001, ARBITRATED));
     let m = &outcome.metrics;
     let bus = m.bus.arbitration.expect("arbitration figures");
-    // 176 % of the bus asked for: heartbeats, the lowest priority, wait until their consumer
-    // times out, and transmit queues overflow.
+    // Over 150 % of the bus asked for: the lowest-priority frames (a drive's TPDOs behind the
+    // others', heartbeats) wait until their consumer gives up, and transmit queues overflow.
     assert!(bus.frames_dropped > 1000, "{bus:?}");
-    assert!(matches!(m.stop_reason, Some(cmor_controller::StopReason::HeartbeatLost { .. })), "{:?}", m.stop_reason);
-    assert_eq!(m.tracking_started_s, None);
+    assert!(
+        matches!(
+            m.stop_reason,
+            Some(
+                cmor_controller::StopReason::HeartbeatLost { .. } | cmor_controller::StopReason::DrivePdoMissing { .. }
+            )
+        ),
+        "{:?}",
+        m.stop_reason
+    );
+    let fits = outcome.verdicts.iter().find(|v| v.name == "bus_fits").expect("a bus_fits verdict");
+    assert!(fits.judged && !fits.passed, "{fits:?}");
     assert!(!outcome.passed);
 }
 
 #[test]
-fn a_real_time_run_refuses_the_lockstep_runners_arbitrated_bus() {
-    let mut variant = variant(&circle("shifted", LAGGED, 0.005, ARBITRATED));
-    variant.scenario.duration_s = 0.5;
-    let options = cmor_harness::run::RunOptions::default();
-    let error = cmor_harness::realtime_run::run_realtime(&variant, options, None).unwrap_err();
-    assert!(error.to_string().contains("bus.arbitration is the lockstep runner's model"), "{error}");
+fn the_default_bus_is_arbitrated_and_its_run_says_so_and_that_it_fits() {
+    let outcome = run(&circle("shifted", LAGGED, 0.005, ""));
+    assert_eq!(outcome.metrics.bus.model, cmor_bus::BusModel::Arbitrated);
+    assert!(outcome.metrics.bus.arbitration.is_some());
+    let fits = outcome.verdicts.iter().find(|v| v.name == "bus_fits").expect("a bus_fits verdict");
+    assert!(fits.passed && fits.value == Some(0.0), "{fits:?}");
+    let line = cmor_harness::report::bus_line(&outcome.metrics.bus, outcome.control_period_s);
+    assert!(line.contains("(arbitrated)") && line.contains("every cycle fits"), "{line}");
+}
+
+#[test]
+fn an_instant_run_is_flagged_in_its_bus_line() {
+    let outcome = run(&circle("shifted", LAGGED, 0.005, INSTANT));
+    let line = cmor_harness::report::bus_line(&outcome.metrics.bus, outcome.control_period_s);
+    assert!(line.contains("INSTANT model"), "{line}");
+}
+
+#[test]
+fn a_run_that_floods_its_bus_on_purpose_passes_only_if_the_bus_overflowed() {
+    let flooded = run(&circle("shifted", LAGGED, 0.001, "[assert]\nbus_fits = false\nends_in_safe_stop = true\n"));
+    let verdict = flooded.verdicts.iter().find(|v| v.name == "bus_overloaded").expect("a bus_overloaded verdict");
+    assert!(verdict.passed, "{verdict:?}");
+    let quiet = run(&circle("shifted", LAGGED, 0.01, "[assert]\nbus_fits = false\n"));
+    let verdict = quiet.verdicts.iter().find(|v| v.name == "bus_overloaded").expect("a bus_overloaded verdict");
+    assert!(!verdict.passed && !quiet.passed, "{verdict:?}");
 }

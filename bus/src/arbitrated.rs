@@ -1,11 +1,11 @@
-//! The robot bus as a real CAN bus carries it, for lockstep runs with `[bus] arbitration = true`:
+//! The robot bus as a real CAN bus carries it, lockstep's default (`[bus] model = "arbitrated"`):
 //! one frame at a time at the scenario's bitrate, the highest-priority queued frame next
 //! whenever the bus falls idle (ISO 11898-1 §10.4 arbitration; a frame on the wire is not
 //! preempted), each node's transmit queue bounded, a frame delivered when its last bit has
 //! crossed. Frames that do not fit in a cycle wait for the next one; a node whose queue is full
 //! loses the frame (as a SocketCAN `write` fails with ENOBUFS and a CANopen stack drops it).
 //!
-//! Without it (the default) lockstep delivers every frame within its cycle, as vcan does
+//! With `model = "instant"` lockstep delivers every frame within its cycle, as vcan does
 //! ([`crate::InstantBus`]), and [`crate::load`] only reports what a real bus would have delayed.
 
 use std::time::Duration;
@@ -43,8 +43,11 @@ pub struct ArbitrationMetrics {
     pub max_queued: u64,
 }
 
-/// Transmit queues are kept per sending node: the sender and the node id in the identifier's
-/// low 7 bits (0 for the master's NMT and SYNC).
+/// Transmit queues are kept per sending node: the controller is one node with one queue for
+/// everything it sends; the emulator's and injected frames belong to the node id in the
+/// identifier's low 7 bits. A queue is a FIFO, as a SocketCAN interface's is: only its oldest
+/// frame takes part in arbitration, so a node's heartbeat or SDO request queued first delays its
+/// own higher-priority frames queued after it.
 #[derive(Debug, Clone)]
 pub struct ArbitratedBus {
     timing: BitTiming,
@@ -60,6 +63,8 @@ pub struct ArbitratedBus {
     max_latency: Duration,
     /// A frame was delivered in this batch: the next `deliver` ends it.
     batch_delivered: bool,
+    /// Scratch: the sequence number of each queue's oldest frame.
+    heads: Vec<u64>,
 }
 
 impl ArbitratedBus {
@@ -76,13 +81,15 @@ impl ArbitratedBus {
             metrics: ArbitrationMetrics::default(),
             max_latency: Duration::ZERO,
             batch_delivered: false,
+            heads: Vec::new(),
         }
     }
 
     fn queue_of(&mut self, sender: FrameSource, frame: &Frame) -> usize {
-        let node = match frame.id() {
-            CanId::Standard(id) => (id & 0x7F) as u8,
-            CanId::Extended(id) => (id & 0x7F) as u8,
+        let node = match (sender, frame.id()) {
+            (FrameSource::Controller, _) => 0,
+            (_, CanId::Standard(id)) => (id & 0x7F) as u8,
+            (_, CanId::Extended(id)) => (id & 0x7F) as u8,
         };
         match self.queues.iter().position(|(owner, _)| *owner == (sender, node)) {
             Some(index) => index,
@@ -127,11 +134,17 @@ impl ArbitratedBus {
                 if start >= end {
                     return None;
                 }
+                self.heads.clear();
+                self.heads.resize(self.queues.len(), u64::MAX);
+                for queued in &self.queued {
+                    self.heads[queued.queue] = self.heads[queued.queue].min(queued.sequence);
+                }
+                let heads = &self.heads;
                 let (index, _) = self
                     .queued
                     .iter()
                     .enumerate()
-                    .filter(|(_, q)| q.queued_at <= start)
+                    .filter(|(_, q)| q.queued_at <= start && heads[q.queue] == q.sequence)
                     .min_by_key(|(_, q)| (q.key, q.sequence))?;
                 let chosen = self.queued.swap_remove(index);
                 self.queues[chosen.queue].1 -= 1;
@@ -252,6 +265,25 @@ mod tests {
         assert_eq!(bus.deliver(US(1000)), None);
         assert_eq!(bus.deliver(US(1000)), None);
         assert_eq!(bus.frames_carried(), 2);
+    }
+
+    #[test]
+    fn a_nodes_own_frames_leave_in_the_order_it_queued_them() {
+        let mut bus = ArbitratedBus::new(1_000_000, 8);
+        // The controller's heartbeat, queued before its SYNC, goes first: one FIFO per node.
+        bus.enqueue(frame(0x77F, 1), FrameSource::Controller, Duration::ZERO);
+        bus.enqueue(frame(0x080, 0), FrameSource::Controller, Duration::ZERO);
+        // Another node's frame still wins against the controller's queue head by priority.
+        bus.enqueue(frame(0x181, 6), FrameSource::Emulator, Duration::ZERO);
+        assert_eq!(carry_all(&mut bus, US(1000)), [(0x181, US(115)), (0x77F, US(180)), (0x080, US(235))]);
+    }
+
+    #[test]
+    fn the_controller_has_one_transmit_queue_whatever_node_it_addresses() {
+        let mut bus = ArbitratedBus::new(1_000_000, 2);
+        let sent: Vec<bool> =
+            [0x601, 0x602, 0x603].map(|id| bus.enqueue(frame(id, 8), FrameSource::Controller, Duration::ZERO)).into();
+        assert_eq!(sent, [true, true, false]);
     }
 
     #[test]

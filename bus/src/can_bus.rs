@@ -8,9 +8,10 @@ use cmor_protocol::Frame;
 
 use crate::FrameSource;
 use crate::arbitrated::ArbitratedBus;
+use crate::bus_config::{BusConfig, BusModel};
 use crate::faults::{BusFault, BusFaultCounts, Faulted};
 use crate::instant::InstantBus;
-use crate::load::{Accounted, BusConfig, BusLoadMetrics};
+use crate::load::{Accounted, BusLoadMetrics};
 use crate::medium::{Carried, Medium};
 
 /// How the frames cross.
@@ -18,7 +19,7 @@ use crate::medium::{Carried, Medium};
 pub enum CanMedium {
     /// Every frame within its cycle, as vcan carries it.
     Instant(InstantBus),
-    /// A frame at a time, by priority, at the bitrate (`[bus] arbitration = true`).
+    /// A frame at a time, by priority, at the bitrate (`[bus] model = "arbitrated"`, the default).
     Arbitrated(ArbitratedBus),
 }
 
@@ -60,10 +61,11 @@ impl CanBus {
     /// The bus `config` describes at a control period of `period`, with the timeline's bus
     /// events (seeded by `seed`).
     pub fn new(config: BusConfig, period: Duration, faults: &[BusFault], seed: u64) -> Self {
-        let medium = if config.arbitration {
-            CanMedium::Arbitrated(ArbitratedBus::new(config.bitrate_bps, config.tx_queue_frames))
-        } else {
-            CanMedium::Instant(InstantBus::new())
+        let medium = match config.model {
+            BusModel::Arbitrated => {
+                CanMedium::Arbitrated(ArbitratedBus::new(config.bitrate_bps, config.tx_queue_frames))
+            }
+            BusModel::Instant => CanMedium::Instant(InstantBus::new()),
         };
         Self(Accounted::new(Faulted::new(medium, faults, seed), config, period))
     }

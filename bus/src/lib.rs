@@ -15,6 +15,7 @@
 
 mod arbitrated;
 pub mod bit_timing;
+mod bus_config;
 mod bus_kind;
 mod can_bus;
 mod faults;
@@ -29,12 +30,13 @@ mod thread_bus;
 mod transport;
 
 pub use arbitrated::{ArbitratedBus, ArbitrationMetrics};
+pub use bus_config::{BusConfig, BusModel};
 pub use bus_kind::BusKind;
 pub use can_bus::{CanBus, CanMedium};
 pub use faults::{BusFault, BusFaultCounts, BusFaultKind, BusFaults, Faulted};
 pub use frame_source::FrameSource;
 pub use instant::InstantBus;
-pub use load::{Accounted, BusConfig, BusLoad, BusLoadMetrics};
+pub use load::{Accounted, BusLoad, BusLoadMetrics};
 pub use medium::{Carried, Medium};
 pub use socketcan::{Received, SocketCanError, SocketCanPort};
 pub use tapped_frame::TappedFrame;

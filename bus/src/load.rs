@@ -9,7 +9,6 @@
 //! rate this PDO map fits at this bitrate. The cores still see every frame in its cycle: the
 //! figures say what a real bus would have delayed.
 
-use cmor_config_file::ConfigError;
 use std::time::Duration;
 
 use cmor_protocol::{CanId, Frame};
@@ -18,54 +17,16 @@ use serde::{Deserialize, Serialize};
 use crate::FrameSource;
 use crate::arbitrated::ArbitrationMetrics;
 use crate::bit_timing::{BitTiming, arbitration_key};
+use crate::bus_config::{BusConfig, BusModel};
 use crate::medium::{Carried, Medium};
-
-/// The robot bus a scenario assumes.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct BusConfig {
-    /// CANopen's bitrates run from 10 kbit/s to 1 Mbit/s.
-    pub bitrate_bps: u32,
-    /// Lockstep carries the robot bus as a real bus would ([`crate::ArbitratedBus`]): a frame
-    /// at a time at this bitrate, by priority, late when the cycle is full. Off: every frame
-    /// arrives within its cycle, as on vcan, and these figures say what a real bus would do.
-    #[serde(default)]
-    pub arbitration: bool,
-    /// Frames each node's transmit queue holds under arbitration before it loses new ones
-    /// (SocketCAN's default `txqueuelen` for CAN interfaces is 10).
-    #[serde(default = "BusConfig::default_tx_queue_frames")]
-    pub tx_queue_frames: u32,
-}
-
-impl Default for BusConfig {
-    fn default() -> Self {
-        Self { bitrate_bps: 1_000_000, arbitration: false, tx_queue_frames: Self::default_tx_queue_frames() }
-    }
-}
-
-impl BusConfig {
-    fn default_tx_queue_frames() -> u32 {
-        10
-    }
-
-    /// Whether a real bus could run this: a CANopen bitrate, a transmit queue of at least one frame.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        if self.tx_queue_frames == 0 {
-            return Err(ConfigError::new("bus.tx_queue_frames", "must be ≥ 1"));
-        }
-        if !(10_000..=1_000_000).contains(&self.bitrate_bps) {
-            return Err(ConfigError::new(
-                "bus.bitrate_bps",
-                format!("{} is outside 10 000 – 1 000 000 bit/s", self.bitrate_bps),
-            ));
-        }
-        Ok(())
-    }
-}
 
 /// The run's bus figures.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct BusLoadMetrics {
+    /// How lockstep carried the frames: as a real bus would, or in no time (these figures
+    /// then say what a real bus would have done).
+    #[serde(default)]
+    pub model: BusModel,
     /// The bitrate the figures are for.
     pub bitrate_bps: u32,
     /// Bus time the robot bus's frames need, over the time simulated.
@@ -87,9 +48,17 @@ pub struct BusLoadMetrics {
     pub cycle_bus_time_p50_us: f64,
     /// (See `cycle_bus_time_p50_us`.)
     pub cycle_bus_time_p99_us: f64,
-    /// What the bus did to the frames when lockstep ran it arbitrated (`[bus] arbitration`).
+    /// What the bus did to the frames when lockstep ran it arbitrated (`[bus] model`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub arbitration: Option<ArbitrationMetrics>,
+}
+
+impl BusLoadMetrics {
+    /// Tracking cycles whose traffic overran the period plus frames lost to full transmit
+    /// queues: zero when the bus carried the run as a real one could.
+    pub fn misfits(&self) -> u64 {
+        self.overrun_cycles + self.arbitration.map_or(0, |a| a.frames_dropped)
+    }
 }
 
 /// Bins of the cycle bus-time histogram. Hand-written rather than `hdrhistogram` (which the
@@ -135,6 +104,7 @@ pub struct BusLoad {
     /// Whether the last cycle was a tracking one.
     was_tracking: bool,
     bitrate_bps: u32,
+    model: BusModel,
 }
 
 /// Whether an identifier is a SYNC or a TPDO of the predefined connection set (CiA 301 §7.3.5).
@@ -186,6 +156,7 @@ impl BusLoad {
             overrun_cycles: 0,
             was_tracking: false,
             bitrate_bps: config.bitrate_bps,
+            model: config.model,
         }
     }
 
@@ -279,6 +250,7 @@ impl BusLoad {
         let p50 = self.tracking_percentile(0.50);
         let p99 = self.tracking_percentile(0.99);
         BusLoadMetrics {
+            model: self.model,
             bitrate_bps: self.bitrate_bps,
             load_percent: if simulated_s > 0.0 { 100.0 * seconds(self.busy_total_ns) / simulated_s } else { 0.0 },
             peak_cycle_load_percent: 100.0 * seconds(self.peak_cycle_busy_ns) / period_s,

@@ -608,7 +608,7 @@ impl ConfigurationClient {
             (Step::Write { if_absent, .. } | Step::Check { if_absent, .. }, SdoResponse::Abort { code, .. })
                 if absent(code) && if_absent != IfAbsent::Fail =>
             {
-                tracing::warn!(node, object = %address, name = object_name(address.index, address.sub), "optional object absent");
+                tracing::info!(node, object = %address, name = object_name(address.index, address.sub), "optional object absent");
                 if if_absent == IfAbsent::UseProfileDeceleration
                     && let Step::Write { value, .. } = step
                 {

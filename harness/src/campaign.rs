@@ -183,7 +183,7 @@ impl RunSummary {
             reaction: m.reaction.map(|r| r.name().to_string()),
             detection_s: m.detection_s,
             stop_distance_m: m.stop_distance_m,
-            failures: outcome.verdicts.iter().filter(|v| !v.passed).map(|v| v.describe()).collect(),
+            failures: outcome.verdicts.iter().filter(|v| v.failed()).map(|v| v.describe()).collect(),
         }
     }
 }

@@ -11,6 +11,7 @@ use cmor_recorder::topics::LogLevel;
 use crate::metrics::{Metrics, MetricsAccumulator, SupervisorEvent};
 use crate::recording::RunRecorder;
 use crate::run::{RunOutcome, Sample, Truth};
+use crate::verdict::Verdict;
 use cmor_scenario::ScenarioVariant;
 
 /// What every runner measures of a run, cycle by cycle: errors against the reference, the
@@ -242,7 +243,11 @@ pub fn outcome(
             recorder.log(simulated, LogLevel::Warning, "interrupted by a signal");
         }
         for verdict in &verdicts {
-            let level = if verdict.passed { LogLevel::Info } else { LogLevel::Error };
+            let level = match (verdict.passed, verdict.judged) {
+                (true, _) => LogLevel::Info,
+                (false, true) => LogLevel::Error,
+                (false, false) => LogLevel::Warning,
+            };
             recorder.log(simulated, level, format!("assertion {}", verdict.describe()));
         }
     }
@@ -254,7 +259,7 @@ pub fn outcome(
         control_period_s: scenario.control_period_s,
         duration_s: scenario.duration_s,
         simulated_s: simulated.as_secs_f64(),
-        passed: !interrupted && verdicts.iter().all(|v| v.passed),
+        passed: !interrupted && !verdicts.iter().any(Verdict::failed),
         interrupted,
         metrics,
         verdicts,

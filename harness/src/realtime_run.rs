@@ -119,7 +119,6 @@ pub fn run_realtime_with(
     let name = variant.name.clone();
     crate::run::refuse_bus_faults(variant)?;
     crate::run::refuse_process_crashes(variant)?;
-    crate::run::refuse_arbitration(variant)?;
     let (controller, emulator) = cores(variant)?;
     let period = scenario.control_period();
     let duration = Duration::from_secs_f64(scenario.duration_s);

@@ -4,6 +4,7 @@
 //! A lockstep run is deterministic, so the replay of an unchanged controller is identical; a
 //! change to the controller (or `--law`) shows as the first frame where the outputs part.
 
+use std::collections::VecDeque;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -154,32 +155,90 @@ fn to_frame(message: &CanFrameMessage) -> Result<Frame, String> {
     Frame::new(id, &message.data).map_err(|e| e.to_string())
 }
 
-/// Compares outputs as they come, keeping the first divergence.
+/// Compares the two output streams frame by frame in order, keeping the first divergence.
+/// Streams, not cycles: on the arbitrated bus a frame is recorded when its last bit crosses,
+/// after the cycle that sent it, and may fall into the next cycle's window.
 #[derive(Default)]
 struct Comparison {
+    recorded: VecDeque<(Duration, Frame)>,
+    replayed: VecDeque<(Duration, Frame)>,
     compared: u64,
     mismatched: u64,
     first: Option<Divergence>,
 }
 
 impl Comparison {
-    fn compare(&mut self, at: Duration, recorded: &[Frame], replayed: &[Frame]) {
-        let line = |frame: &Frame| format_line(at, ROBOT_INTERFACE, frame);
-        for i in 0..recorded.len().max(replayed.len()) {
-            let (r, p) = (recorded.get(i), replayed.get(i));
-            if r != p {
+    /// Compare what both streams hold; with `finish`, also what one side has and the other lacks.
+    fn compare(&mut self, finish: bool) {
+        let line = |(at, frame): &(Duration, Frame)| format_line(*at, ROBOT_INTERFACE, frame);
+        loop {
+            let (r, p) = match (self.recorded.front(), self.replayed.front()) {
+                (Some(_), Some(_)) => (self.recorded.pop_front(), self.replayed.pop_front()),
+                (None, None) => return,
+                _ if !finish => return,
+                _ => (self.recorded.pop_front(), self.replayed.pop_front()),
+            };
+            if r.as_ref().map(|(_, f)| f) != p.as_ref().map(|(_, f)| f) {
                 if r.is_some() && p.is_some() {
                     self.mismatched += 1;
                 }
+                let at = r.as_ref().or(p.as_ref()).map_or(Duration::ZERO, |(at, _)| *at);
                 self.first.get_or_insert_with(|| Divergence {
                     at,
-                    output_index: self.compared + i as u64,
-                    recorded: r.map(line),
-                    replayed: p.map(line),
+                    output_index: self.compared,
+                    recorded: r.as_ref().map(line),
+                    replayed: p.as_ref().map(line),
                 });
             }
+            self.compared += 1;
         }
-        self.compared += recorded.len().max(replayed.len()) as u64;
+    }
+}
+
+/// The recorded frames fed so far, and the outputs counted.
+#[derive(Default)]
+struct Feed {
+    next: usize,
+    frames_fed: u64,
+    recorded_outputs: u64,
+    replayed_outputs: u64,
+}
+
+impl Feed {
+    /// Feed the controller (where given) the other nodes' frames recorded up to `limit`, and
+    /// queue its recorded and replayed outputs for comparison.
+    fn until(
+        &mut self,
+        limit: Duration,
+        messages: &[(Duration, CanFrameMessage)],
+        mut controller: Option<&mut Controller>,
+        comparison: &mut Comparison,
+        path: &Path,
+    ) -> Result<(), ReplayError> {
+        while let Some((at, message)) = messages.get(self.next) {
+            if *at > limit {
+                break;
+            }
+            let frame = to_frame(message).map_err(|reason| ReplayError::Frame {
+                path: path.to_path_buf(),
+                index: self.next,
+                reason,
+            })?;
+            self.next += 1;
+            if message.source.parse::<FrameSource>() == Ok(FrameSource::Controller) {
+                comparison.recorded.push_back((*at, frame));
+                self.recorded_outputs += 1;
+            } else if let Some(controller) = controller.as_deref_mut() {
+                self.frames_fed += 1;
+                // The recorded controller counted what it could not decode; so does this one.
+                let _ = controller.handle(&frame, *at);
+                while let Some(frame) = controller.poll_transmit() {
+                    comparison.replayed.push_back((*at, frame));
+                    self.replayed_outputs += 1;
+                }
+            }
+        }
+        Ok(())
     }
 }
 
@@ -204,9 +263,8 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
     let messages = recording.decode::<CanFrameMessage>(Topic::RobotBus)?;
     let period = scenario.control_period();
     let mut comparison = Comparison::default();
-    let mut frames_fed = 0;
-    let (mut recorded_outputs, mut replayed_outputs) = (0, 0);
-    let mut next = 0;
+    let arbitrated = scenario.bus.model == cmor_bus::BusModel::Arbitrated;
+    let mut feed = Feed::default();
     let last_at = messages.last().map_or(Duration::ZERO, |(at, _)| *at);
     // Only cycles the recording holds whole: all of them, or those before the first damage
     // or the cut (the cycle a cut falls in is partial).
@@ -227,34 +285,34 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
         }
         compared_until = Some(now);
         k += 1;
-        let mut recorded = Vec::new();
-        let mut replayed = Vec::new();
+        // Lockstep's order within a cycle: on the instant bus the tick, then the frames of its
+        // cycle (they cross at its start); on the arbitrated bus the frames that crossed up to
+        // the tick first (one ending on the tick belongs to the cycle before), then the tick.
+        if arbitrated {
+            feed.until(now, &messages, Some(&mut controller), &mut comparison, &path)?;
+        }
         controller.tick(now);
         while let Some(frame) = controller.poll_transmit() {
-            replayed.push(frame);
+            comparison.replayed.push_back((now, frame));
+            feed.replayed_outputs += 1;
         }
-        while let Some((at, message)) = messages.get(next) {
-            if *at > now {
-                break;
-            }
-            let frame =
-                to_frame(message).map_err(|reason| ReplayError::Frame { path: path.clone(), index: next, reason })?;
-            next += 1;
-            if message.source.parse::<FrameSource>() == Ok(FrameSource::Controller) {
-                recorded.push(frame);
-            } else {
-                frames_fed += 1;
-                // The recorded controller counted what it could not decode; so does this one.
-                let _ = controller.handle(&frame, *at);
-                while let Some(frame) = controller.poll_transmit() {
-                    replayed.push(frame);
-                }
-            }
+        if !arbitrated {
+            feed.until(now, &messages, Some(&mut controller), &mut comparison, &path)?;
         }
-        recorded_outputs += recorded.len() as u64;
-        replayed_outputs += replayed.len() as u64;
-        comparison.compare(now, &recorded, &replayed);
+        comparison.compare(false);
     }
+    // On the arbitrated bus the last tick's frames cross after it: what the controller put on
+    // the bus within the next period is compared with them, and what is left on either side
+    // after the last tick (frames still queued when the recording ends, answers to frames not
+    // fed) is not a divergence.
+    if arbitrated && let Some(until) = compared_until {
+        feed.until(until + period, &messages, None, &mut comparison, &path)?;
+        comparison.compare(false);
+        comparison.recorded.retain(|(at, _)| *at <= until);
+        comparison.replayed.retain(|(at, _)| *at < until);
+    }
+    let Feed { frames_fed, recorded_outputs, replayed_outputs, .. } = feed;
+    comparison.compare(true);
     Ok(ReplayResult {
         recorded_law: recorded_law.name().to_string(),
         replayed_law: scenario.controller.law.name().to_string(),

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use crate::run::RunOutcome;
-use cmor_bus::BusLoadMetrics;
+use cmor_bus::{BusLoadMetrics, BusModel};
 
 type Row = (&'static str, fn(&RunOutcome) -> String);
 
@@ -53,7 +53,7 @@ const ROWS: &[Row] = &[
         if o.passed {
             "PASS".into()
         } else {
-            let failed: Vec<&str> = o.verdicts.iter().filter(|v| !v.passed).map(|v| v.name.as_str()).collect();
+            let failed: Vec<&str> = o.verdicts.iter().filter(|v| v.failed()).map(|v| v.name.as_str()).collect();
             format!("FAIL: {}", failed.join(", "))
         }
     }),
@@ -79,10 +79,11 @@ pub fn run_table(outcome: &RunOutcome) -> String {
         let _ = writeln!(text, "  {}", bus_line(&outcome.metrics.bus, outcome.control_period_s));
     }
     for verdict in &outcome.verdicts {
-        let status = if verdict.passed { "pass" } else { "FAIL" };
+        let status = verdict.status();
         let detail = match (verdict.value, verdict.limit) {
             (Some(value), Some(limit)) => format!("{value:.6} ≤ {limit}"),
             (None, Some(limit)) => format!("not measured ≤ {limit}"),
+            (Some(value), None) => format!("{value:.6}"),
             _ => String::new(),
         };
         let _ = writeln!(text, "  [{status}] {} {detail}", verdict.name);
@@ -112,8 +113,12 @@ pub fn bus_line(bus: &BusLoadMetrics, control_period_s: f64) -> String {
             a.frames_carried, a.max_latency_us
         )
     });
+    let model = match bus.model {
+        BusModel::Arbitrated => "arbitrated",
+        BusModel::Instant => "INSTANT model, frames crossed in no time",
+    };
     format!(
-        "robot bus at {} kbit/s: load {:.0} %, busiest cycle {:.0} %, cycle bus time p50 {:.0} µs / p99 {:.0} µs, SYNC → last TPDO ≤ {:.0} µs; {verdict}; 99 % of cycles would fit their period up to {:.0} Hz{arbitrated}",
+        "robot bus ({model}) at {} kbit/s: load {:.0} %, busiest cycle {:.0} %, cycle bus time p50 {:.0} µs / p99 {:.0} µs, SYNC → last TPDO ≤ {:.0} µs; {verdict}; 99 % of cycles would fit their period up to {:.0} Hz{arbitrated}",
         bus.bitrate_bps / 1000,
         bus.load_percent,
         bus.peak_cycle_load_percent,
@@ -126,7 +131,7 @@ pub fn bus_line(bus: &BusLoadMetrics, control_period_s: f64) -> String {
 
 /// A short verdict for a table cell.
 fn verdict_cell(outcome: &RunOutcome) -> String {
-    let failed = outcome.verdicts.iter().filter(|v| !v.passed).count();
+    let failed = outcome.verdicts.iter().filter(|v| v.failed()).count();
     match (failed, outcome.metrics.diverged) {
         (0, _) => "PASS".into(),
         (_, true) => format!("FAIL {failed}/{} (diverged)", outcome.verdicts.len()),

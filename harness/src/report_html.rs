@@ -299,11 +299,17 @@ fn result_tables(result: &serde_json::Value) -> Markup {
             tr { th { "assertion" } th { "measured" } th { "limit" } th { "verdict" } }
             @for v in verdicts {
                 @let passed = v["passed"].as_bool().unwrap_or(false);
+                // A verdict told but not judged (the bus on the instant model) carries `judged: false`.
+                @let judged = v["judged"].as_bool().unwrap_or(true);
                 tr {
                     td { (v["name"].as_str().unwrap_or("?")) }
                     td { (v["value"].as_f64().map_or_else(|| "–".into(), |x| format!("{x:.6}"))) }
                     td { (v["limit"].as_f64().map_or_else(|| "–".into(), |x| format!("{x}"))) }
-                    td class=(verdict_cell(passed).0) { (if passed { "pass" } else { "FAIL" }) }
+                    @if judged {
+                        td class=(verdict_cell(passed).0) { (if passed { "pass" } else { "FAIL" }) }
+                    } @else {
+                        td { (if passed { "not judged: holds" } else { "not judged: fails" }) }
+                    }
                 }
             }
         }

@@ -161,20 +161,6 @@ pub enum RunError {
          emulator's crash runs (the harness measures by the controller's telemetry), not in --realtime"
     )]
     ProcessCrashNeedsLockstep { scenario: String, index: usize },
-    #[error(
-        "{scenario}: bus.arbitration is the lockstep runner's model of a real bus; a real-time run's \
-         bus (in-process, vcan, or a real CAN interface, which arbitrates by itself) carries frames as it does"
-    )]
-    ArbitrationNeedsLockstep { scenario: String },
-}
-
-/// Refuse a scenario asking for the lockstep runner's arbitrated bus in a runner with a bus of
-/// its own.
-pub fn refuse_arbitration(variant: &ScenarioVariant) -> Result<(), RunError> {
-    if variant.scenario.bus.arbitration {
-        return Err(RunError::ArbitrationNeedsLockstep { scenario: variant.name.clone() });
-    }
-    Ok(())
 }
 
 /// Refuse a scenario with `process_crash` events in a runner that does not apply them.

@@ -17,7 +17,7 @@ fn campaign_dir(test: &str) -> PathBuf {
     std::fs::create_dir_all(dir.join("scenarios/wall")).unwrap();
     let line = |name: &str, plant: &str, sweep: &str| {
         format!(
-            "name = \"{name}\"\nduration_s = 1.5\ncontrol_period_s = 0.001\n{plant}\n[trajectory]\nkind = \"line\"\n\
+            "name = \"{name}\"\nduration_s = 1.5\ncontrol_period_s = 0.005\n{plant}\n[trajectory]\nkind = \"line\"\n\
              heading_deg = 30.0\nspeed_m_s = 0.5\nlength_m = 2.0\n[sweep]\n{sweep}\n"
         )
     };

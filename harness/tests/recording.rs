@@ -17,7 +17,7 @@ fn scenario_text(name: &str, duration_s: f64, extra_assert: &str) -> String {
         r#"
 name = "{name}"
 duration_s = {duration_s}
-control_period_s = 0.001
+control_period_s = 0.005
 seed = 7
 
 [plant]

@@ -15,7 +15,7 @@ fn workspace(test: &str, plant: &str) -> (PathBuf, PathBuf) {
         r#"
 name = "{test}"
 duration_s = 2.0
-control_period_s = 0.001
+control_period_s = 0.005
 {plant}
 [trajectory]
 kind = "line"

@@ -50,6 +50,10 @@ pub struct Assertions {
     pub max_rest_s: Option<f64>,
     /// After degrading, the supervisor is back to tracking at the end.
     pub recovers: Option<bool>,
+    /// Whether the robot bus carries the run as a real one could (no tracking cycle overran its
+    /// period, no frame lost to a full transmit queue). Every lockstep run is judged on it, true
+    /// unless a scenario floods its bus on purpose and says so with `false`.
+    pub bus_fits: Option<bool>,
 }
 
 /// What the supervisor is to do about a scenario's faults.
