@@ -27,21 +27,25 @@ fn set(names: &[&str]) -> BTreeSet<String> {
 
 #[test]
 fn each_crate_depends_only_on_the_crates_below_it() {
-    let allowed: [(&str, &[&str]); 12] = [
+    let allowed: [(&str, &[&str]); 13] = [
         ("protocol", &[]),
         ("noise", &[]),
         ("config-file", &[]),
         ("bus", &["cmor-protocol", "cmor-noise", "cmor-config-file"]),
+        ("ethercat", &["cmor-protocol"]),
         ("realtime", &["cmor-protocol", "cmor-bus"]),
         ("controller", &["cmor-protocol", "cmor-config-file"]),
-        ("drive-emulator", &["cmor-protocol", "cmor-bus", "cmor-noise", "cmor-config-file", "cmor-realtime"]),
+        (
+            "drive-emulator",
+            &["cmor-protocol", "cmor-bus", "cmor-ethercat", "cmor-noise", "cmor-config-file", "cmor-realtime"],
+        ),
         ("recorder", &["cmor-protocol"]),
         (
             "scenario",
             &["cmor-protocol", "cmor-bus", "cmor-noise", "cmor-config-file", "cmor-controller", "cmor-drive-emulator"],
         ),
         ("controller/cli", &["cmor-protocol", "cmor-bus", "cmor-realtime", "cmor-controller"]),
-        ("drive-emulator/cli", &["cmor-bus", "cmor-realtime", "cmor-drive-emulator"]),
+        ("drive-emulator/cli", &["cmor-bus", "cmor-ethercat", "cmor-realtime", "cmor-drive-emulator"]),
         ("can-hub", &["cmor-protocol", "cmor-bus", "cmor-realtime"]),
     ];
     for (dir, may) in allowed {
@@ -53,7 +57,7 @@ fn each_crate_depends_only_on_the_crates_below_it() {
 
 #[test]
 fn the_libraries_carry_no_program_dependencies() {
-    for dir in ["controller", "drive-emulator", "bus", "scenario", "protocol"] {
+    for dir in ["controller", "drive-emulator", "bus", "ethercat", "scenario", "protocol"] {
         let uses = dependencies(dir);
         let program_only: Vec<String> =
             uses.intersection(&set(&["clap", "anyhow", "ctrlc", "tracing-subscriber"])).cloned().collect();

@@ -1,6 +1,6 @@
 //! Helpers shared by the closed-loop tests: scenarios written inline, run in lockstep.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use cmor_harness::lockstep;
 use cmor_harness::run::{RunOptions, RunOutcome};
@@ -46,3 +46,12 @@ pub const IDEAL: &str = "";
 /// on EtherCAT; the runs are flagged and fail their `bus_fits` verdict where the bus overruns.
 pub const INSTANT: &str = "[bus]\nbitrate_bps = 1000000\nmodel = \"instant\"\n";
 pub const LAGGED: &str = "[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n";
+
+/// A workspace binary next to this test binary's folder (`target/<profile>/`).
+pub fn workspace_binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().and_then(Path::parent).unwrap();
+    let binary = profile_dir.join(name);
+    assert!(binary.is_file(), "{} is not built", binary.display());
+    binary
+}

@@ -14,6 +14,7 @@ use std::process::Child;
 use std::time::Instant;
 
 use cmor_bus::{Received, SocketCanPort};
+use cmor_closed_loop_tests::workspace_binary;
 use cmor_protocol::cia301::FunctionCode;
 use cmor_protocol::cia402::{Command as DriveCommandKind, State};
 use cmor_protocol::robot::RobotMessage;
@@ -187,15 +188,6 @@ fn receive_gives_up_after_its_timeout() {
 /// The controller's heartbeat consumer time and its control period in these tests.
 const HEARTBEAT_TIMEOUT: Duration = Duration::from_millis(150);
 const PERIOD_S: f64 = 0.01;
-
-/// A workspace binary next to this test binary's folder (`target/<profile>/`).
-fn workspace_binary(name: &str) -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let profile_dir = exe.parent().and_then(Path::parent).unwrap();
-    let binary = profile_dir.join(name);
-    assert!(binary.is_file(), "{} is not built", binary.display());
-    binary
-}
 
 /// `harness run SCENARIO --bus vcan0 --test-bus vcan1 --out OUT EXTRA…`, its stdout printed.
 fn harness_over_vcan(scenario: &Path, out: &Path, extra: &[&str]) -> std::process::Output {

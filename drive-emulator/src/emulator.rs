@@ -163,8 +163,8 @@ impl LatencyStats {
 }
 
 /// Noise stream ids, one per sensor, so each sensor's noise is independent of the others.
-const POSE_NOISE_STREAM: u64 = 1;
-const FORCE_NOISE_STREAM: u64 = 0x10;
+pub(crate) const POSE_NOISE_STREAM: u64 = 1;
+pub(crate) const FORCE_NOISE_STREAM: u64 = 0x10;
 
 /// The emulator core: every node of the robot bus and the plant behind them.
 #[derive(Debug)]
@@ -303,10 +303,7 @@ impl Emulator {
                 let is_kinematic = matches!(self.plant, Plant::Kinematic(_));
                 let p_right = if is_kinematic { slip_parameter(self.slip_ratio(Side::Right, mid_s)) } else { 1.0 };
                 let p_left = if is_kinematic { slip_parameter(self.slip_ratio(Side::Left, mid_s)) } else { 1.0 };
-                match &mut self.plant {
-                    Plant::Kinematic(plant) => plant.step(demand, p_right, p_left, h_s),
-                    Plant::Physical(plant) => plant.step(demand, mid_s - 0.5 * h_s, h_s),
-                }
+                self.plant.step(demand, p_right, p_left, mid_s - 0.5 * h_s, h_s);
                 for (drive, wheel) in self.drives.iter_mut().zip(Wheel::ALL) {
                     // Stop ramps advance at plant resolution so their deceleration is exact.
                     if drive.state().is_stopping() {

@@ -82,6 +82,15 @@ impl Plant {
         })
     }
 
+    /// One step of `h_s` from `t_s` with the drives demanding `demand_rad_s`; `p_right` and
+    /// `p_left` are the kinematic plant's slip parameters (the physical plant's slip emerges).
+    pub fn step(&mut self, demand_rad_s: [f64; 4], p_right: f64, p_left: f64, t_s: f64, h_s: f64) {
+        match self {
+            Self::Kinematic(plant) => plant.step(demand_rad_s, p_right, p_left, h_s),
+            Self::Physical(plant) => plant.step(demand_rad_s, t_s, h_s),
+        }
+    }
+
     /// Where the robot is.
     pub fn pose(&self) -> PlanePose {
         match self {

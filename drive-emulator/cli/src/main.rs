@@ -5,7 +5,12 @@
 //!
 //! ```sh
 //! drive-emulator --bus vcan0 --test-bus vcan1 --config emulator.toml
+//! drive-emulator --ethercat veth1 --config emulator.toml    # the EtherCAT segment instead
 //! ```
+//!
+//! With `--ethercat IFACE` the hardware is the robot's EtherCAT segment on raw Ethernet (four
+//! CiA 402 drives with CoE, four force sensors, the pose source; see `cmor_ethercat::robot`),
+//! answering every frame a MainDevice sends on that interface; it needs CAP_NET_RAW.
 //!
 //! SIGINT/SIGTERM ends it cleanly and prints its timing figures on stdout as one JSON line
 //! `{"timing": …}`. Killed
@@ -14,11 +19,13 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
 use cmor_bus::SocketCanPort;
-use cmor_drive_emulator::{Emulator, EmulatorCore, EmulatorFile};
+use cmor_drive_emulator::{Emulator, EmulatorCore, EmulatorFile, EthercatHardware};
+use cmor_ethercat::raw_socket::RawSocket;
 use cmor_realtime::{BusPort, RealTimeOptions};
 
 #[derive(Debug, Parser)]
@@ -34,6 +41,10 @@ struct Cli {
     /// `[force_sensor]`, `[initial_pose]`, `[drive]`, `[[faults]]`.
     #[arg(long)]
     config: PathBuf,
+    /// Be the robot's EtherCAT segment on this Ethernet interface instead of CANopen nodes on
+    /// `--bus` (e.g. one end of a veth pair in a network namespace).
+    #[arg(long, conflicts_with_all = ["bus", "test_bus"])]
+    ethercat: Option<String>,
     #[command(flatten)]
     realtime: RealTimeOptions,
 }
@@ -43,6 +54,10 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let config = EmulatorFile::load(&cli.config)?;
     let period = config.sync_period;
+    if let Some(iface) = &cli.ethercat {
+        let hardware = EthercatHardware::new(config).with_context(|| cli.config.display().to_string())?;
+        return serve_ethercat(hardware, iface, &cli.realtime);
+    }
     let emulator = Emulator::new(config).with_context(|| cli.config.display().to_string())?;
     let ports = [
         BusPort { port: Arc::new(SocketCanPort::open(&cli.bus)?) },
@@ -58,5 +73,42 @@ fn main() -> anyhow::Result<()> {
     let figures = cmor_realtime::run(&mut node, &ports, period, &stop, until)?;
     let rpdo_to_applied = node.0.stats().rpdo_to_applied.percentiles();
     println!("{}", serde_json::json!({ "timing": figures, "rpdo_to_applied": rpdo_to_applied }));
+    Ok(())
+}
+
+/// Answers every EtherCAT frame on `iface` until SIGINT/SIGTERM or `--duration-s`; prints the
+/// frames answered and the time each took, as one JSON line.
+fn serve_ethercat(mut hardware: EthercatHardware, iface: &str, realtime: &RealTimeOptions) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let on_signal = Arc::clone(&stop);
+    ctrlc::set_handler(move || on_signal.store(true, Ordering::SeqCst))
+        .context("installing the SIGINT/SIGTERM handler")?;
+    realtime.apply_to_this_thread();
+    let mut socket = RawSocket::open(iface, Duration::from_millis(20))?;
+    let start = Instant::now();
+    let until = realtime.until();
+    let mut buffer = vec![0u8; 2048];
+    let (mut frames, mut refused) = (0u64, 0u64);
+    let mut processing = hdrhistogram::Histogram::<u64>::new(3).context("histogram")?;
+    while !stop.load(Ordering::SeqCst) && until.is_none_or(|until| start.elapsed() < until) {
+        let Some(len) = socket.receive(&mut buffer)? else { continue };
+        let arrived = Instant::now();
+        match hardware.process(&mut buffer[..len], arrived - start) {
+            Ok(()) => {
+                socket.send(&buffer[..len])?;
+                frames += 1;
+                let _ = processing.record(arrived.elapsed().as_nanos() as u64);
+            }
+            Err(error) => {
+                refused += 1;
+                tracing::warn!(%error, "frame refused");
+            }
+        }
+    }
+    let us = |q: f64| processing.value_at_quantile(q) as f64 / 1e3;
+    println!(
+        "{}",
+        serde_json::json!({ "ethercat": { "frames": frames, "refused": refused, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 } } })
+    );
     Ok(())
 }

@@ -1,0 +1,156 @@
+//! The robot's hardware on EtherCAT: the segment of SubDevices (`cmor_ethercat::robot`) over
+//! the same plant, force sensors and pose source as on CAN. Each frame that passes advances
+//! the plant to its time with the set-points the drives hold, then brings every SubDevice's
+//! inputs up to date, then passes round the segment.
+//!
+//! What CAN's emulated drive adds and this one does not yet: quick-stop and fault ramps (a
+//! drive out of *operation enabled* demands zero at once), faults from the timeline.
+
+use std::time::Duration;
+
+use cmor_ethercat::robot::{self, Cia402Drive, SensorInputs, application_as};
+use cmor_ethercat::{EthercatError, Segment};
+use cmor_noise::NoiseSource;
+use cmor_protocol::robot::{Side, Wheel};
+use cmor_protocol::units::DriveUnits;
+
+use crate::emulator::{EmulatorConfig, EmulatorConfigError, FORCE_NOISE_STREAM, POSE_NOISE_STREAM};
+use crate::force_sensor::ForceSensor;
+use crate::injection::{PoseFaults, WheelFaults};
+use crate::plant_model::Plant;
+use crate::pose_sensor::PoseSensor;
+use crate::slip::slip_parameter;
+
+/// Chain positions of the segment (`cmor_ethercat::robot::robot_sub_devices`).
+const FIRST_FORCE_SENSOR: usize = 4;
+const POSE_SOURCE: usize = 8;
+
+/// The segment and the plant behind it.
+pub struct EthercatHardware {
+    segment: Segment,
+    plant: Plant,
+    units: DriveUnits,
+    force_sensors: [ForceSensor; 4],
+    pose_sensor: PoseSensor,
+    pose_sequence: u16,
+    config: EmulatorConfig,
+    last: Option<Duration>,
+}
+
+impl std::fmt::Debug for EthercatHardware {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("EthercatHardware").field("segment", &self.segment).finish()
+    }
+}
+
+fn saturate_i16(value: f64) -> i16 {
+    value.round().clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+}
+
+fn saturate_i32(value: f64) -> i32 {
+    value.round().clamp(f64::from(i32::MIN), f64::from(i32::MAX)) as i32
+}
+
+impl EthercatHardware {
+    /// The hardware `config` describes, its drives in CMo-R units.
+    pub fn new(config: EmulatorConfig) -> Result<Self, EmulatorConfigError> {
+        let plant =
+            Plant::new(&config.plant, config.geometry, config.initial_pose).map_err(EmulatorConfigError::Plant)?;
+        let units = cmor_protocol::drive_profile::DriveProfile::Cmor
+            .facts()
+            .units
+            .drive_units()
+            .expect("the CMo-R profile's units are valid");
+        Ok(Self {
+            segment: Segment::new(robot::robot_sub_devices()),
+            plant,
+            units,
+            force_sensors: std::array::from_fn(|i| {
+                ForceSensor::new(config.force_sensor, NoiseSource::new(config.seed, FORCE_NOISE_STREAM + i as u64))
+            }),
+            pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
+            pose_sequence: 0,
+            config,
+            last: None,
+        })
+    }
+
+    /// The segment.
+    pub fn segment(&self) -> &Segment {
+        &self.segment
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    fn demands_rad_s(&mut self) -> [f64; 4] {
+        let units = self.units;
+        std::array::from_fn(|i| {
+            let sub_device = &mut self.segment.sub_devices_mut()[i];
+            let state = application_as::<Cia402Drive>(sub_device.application_mut()).map(|d| d.state());
+            let counts = state.map_or(0, |state| Cia402Drive::demand(sub_device.dictionary(), state));
+            units.velocity_rad_s(i64::from(counts))
+        })
+    }
+
+    /// Advances the plant to `now` on the drives' set-points.
+    pub fn advance(&mut self, now: Duration) {
+        let last = self.last.unwrap_or(now);
+        self.last = Some(now);
+        let dt = now.saturating_sub(last);
+        if dt.is_zero() {
+            return;
+        }
+        let demand = self.demands_rad_s();
+        let substeps = dt.as_nanos().div_ceil(self.config.max_substep.as_nanos().max(1)).max(1) as u32;
+        let h_s = dt.as_secs_f64() / f64::from(substeps);
+        for k in 0..substeps {
+            let t_s = last.as_secs_f64() + f64::from(k) * h_s;
+            let p = |side| slip_parameter(self.config.slip.ratio(side, t_s + 0.5 * h_s));
+            let (p_right, p_left) = (p(Side::Right), p(Side::Left));
+            self.plant.step(demand, p_right, p_left, t_s, h_s);
+        }
+    }
+
+    fn update_inputs(&mut self, now: Duration) {
+        let rated_accel = self.config.drive.rated_accel_rad_s2;
+        for (i, wheel) in Wheel::ALL.into_iter().enumerate() {
+            let reading = self.plant.reading(wheel, rated_accel);
+            let velocity = self.units.velocity_counts(reading.speed_rad_s);
+            let position = self.units.position_counts(reading.angle_rad);
+            let torque = saturate_i16(reading.torque_permille);
+            if let Some(drive) = application_as::<Cia402Drive>(self.segment.sub_devices_mut()[i].application_mut()) {
+                drive.set_actual(velocity, position, torque);
+            }
+            let forces = self.force_sensors[i].measure(self.plant.magnet_forces_n(wheel), &WheelFaults::default());
+            let sensor = &mut self.segment.sub_devices_mut()[FIRST_FORCE_SENSOR + i];
+            if let Some(inputs) = application_as::<SensorInputs>(sensor.application_mut()) {
+                for (group, force_n) in forces.iter().enumerate() {
+                    inputs.bytes[2 * group..2 * group + 2].copy_from_slice(&saturate_i16(force_n * 10.0).to_le_bytes());
+                }
+            }
+        }
+        self.pose_sensor.sample(now, self.plant.pose(), &PoseFaults::default());
+        while let Some(fix) = self.pose_sensor.deliver(now) {
+            let age_s = now.saturating_sub(fix.measured_at).as_secs_f64();
+            let sensor = &mut self.segment.sub_devices_mut()[POSE_SOURCE];
+            if let Some(inputs) = application_as::<SensorInputs>(sensor.application_mut()) {
+                inputs.bytes[0..4].copy_from_slice(&saturate_i32(fix.pose.x_m * 1e6).to_le_bytes());
+                inputs.bytes[4..8].copy_from_slice(&saturate_i32(fix.pose.y_m * 1e6).to_le_bytes());
+                inputs.bytes[8..12].copy_from_slice(&saturate_i32(fix.pose.heading_rad * 1e6).to_le_bytes());
+                inputs.bytes[12..14].copy_from_slice(&((age_s * 1e4).round().clamp(0.0, 65535.0) as u16).to_le_bytes());
+                inputs.bytes[14..16].copy_from_slice(&self.pose_sequence.to_le_bytes());
+            }
+            self.pose_sequence = self.pose_sequence.wrapping_add(1);
+        }
+    }
+
+    /// Passes one frame that arrived at `now` round the segment, in place.
+    pub fn process(&mut self, frame: &mut [u8], now: Duration) -> Result<(), EthercatError> {
+        self.advance(now);
+        self.update_inputs(now);
+        self.segment.process(frame, u64::try_from(now.as_nanos()).unwrap_or(u64::MAX))
+    }
+}

@@ -1,0 +1,110 @@
+"""SOEM (through pysoem) as the EtherCAT MainDevice of the emulated segment.
+
+Run inside the network namespace, on the MainDevice's end of the veth pair:
+
+    python3 soem_master.py IFACE CYCLES
+
+Brings the segment up as SOEM's own examples do (config_init, config_map, SAFEOP, OP), runs
+CYCLES process-data cycles at 1 ms checking the working counter on each, reads identities and
+drive objects by CoE SDO, enables one drive through its controlword and commands a velocity,
+and prints one JSON object with what it saw. Exit code 0 when every check passed.
+"""
+
+import json
+import struct
+import sys
+import time
+
+import pysoem
+
+iface = sys.argv[1]
+cycles = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
+report = {"checks": {}}
+
+
+def check(name, ok, detail=None):
+    report["checks"][name] = {"ok": bool(ok), "detail": detail}
+
+
+master = pysoem.Master()
+master.open(iface)
+try:
+    found = master.config_init()
+    report["found"] = found
+    report["sub_devices"] = [
+        {"name": s.name, "vendor": s.man, "product": s.id, "revision": s.rev} for s in master.slaves
+    ]
+    check("nine_sub_devices_found", found == 9, found)
+    names = [s.name for s in master.slaves]
+    check(
+        "names_from_the_sii",
+        names[:4] == ["CMo-R wheel drive"] * 4
+        and names[4:8] == ["CMo-R magnet force sensor"] * 4
+        and names[8] == "CMo-R pose source",
+        names,
+    )
+    drive = master.slaves[0]
+    # CoE SDO reads: identity and drive objects.
+    device_type = struct.unpack("<I", drive.sdo_read(0x1000, 0))[0]
+    product = struct.unpack("<I", drive.sdo_read(0x1018, 2))[0]
+    name = drive.sdo_read(0x1008, 0).decode()
+    check("sdo_identity", device_type == 0x00020192 and product == drive.id, [hex(device_type), hex(product), name])
+    check("sdo_device_name", name == "CMo-R wheel drive", name)
+    modes = struct.unpack("<I", drive.sdo_read(0x6502, 0))[0]
+    check("sdo_supported_modes_csv", modes & (1 << 8) != 0, hex(modes))
+    try:
+        drive.sdo_read(0x2FFF, 0)
+        check("sdo_abort_on_missing_object", False)
+    except pysoem.SdoError as error:
+        check("sdo_abort_on_missing_object", error.abort_code == 0x06020000, hex(error.abort_code))
+
+    io_map_size = master.config_map()
+    report["io_map_bytes"] = io_map_size
+    check("io_map_size", io_map_size == 4 * (6 + 12) + 4 * 6 + 16, io_map_size)
+    master.state_check(pysoem.SAFEOP_STATE, 50000)
+    check("safeop", master.state == pysoem.SAFEOP_STATE, master.state)
+
+    expected_wkc = master.expected_wkc
+    report["expected_wkc"] = expected_wkc
+    master.send_processdata()
+    master.receive_processdata(2000)
+    master.state = pysoem.OP_STATE
+    master.write_state()
+    for _ in range(200):
+        master.send_processdata()
+        master.receive_processdata(2000)
+        if master.state_check(pysoem.OP_STATE, 5000) == pysoem.OP_STATE:
+            break
+    check("op", master.state == pysoem.OP_STATE, master.state)
+
+    # Enable drive 0 by its controlword and command 5 rad/s (5000 in 0.001 rad/s).
+    controlwords = [0x0006, 0x0007, 0x000F]
+    wkc_ok = 0
+    velocities = []
+    statuswords = []
+    for k in range(cycles):
+        step = min(k // 20, len(controlwords) - 1)
+        target = 5000 if step == len(controlwords) - 1 else 0
+        drive.output = struct.pack("<Hi", controlwords[step], target)
+        master.send_processdata()
+        wkc = master.receive_processdata(2000)
+        wkc_ok += wkc == expected_wkc
+        statusword, velocity, _position, _torque = struct.unpack("<HiiH", drive.input)
+        statuswords.append(statusword)
+        velocities.append(velocity)
+        time.sleep(0.001)
+    report["wkc_ok_cycles"] = wkc_ok
+    check("every_cycle_has_the_expected_wkc", wkc_ok == cycles, [wkc_ok, cycles, expected_wkc])
+    check("drive_operation_enabled", statuswords[-1] & 0x6F == 0x27, hex(statuswords[-1]))
+    report["last_velocity"] = velocities[-1]
+    check("velocity_comes_back_from_the_plant", abs(velocities[-1] - 5000) < 250, velocities[-1])
+    forces = struct.unpack("<hhh", master.slaves[4].input)
+    check("force_sensor_reads_a_holding_force", all(f > 0 for f in forces), forces)
+    master.state = pysoem.INIT_STATE
+    master.write_state()
+finally:
+    master.close()
+
+report["passed"] = all(c["ok"] for c in report["checks"].values())
+print(json.dumps(report))
+sys.exit(0 if report["passed"] else 1)
