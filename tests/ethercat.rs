@@ -123,3 +123,112 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
     assert_eq!(report["expected_wkc"], 17);
     assert_eq!(report["wkc_ok_cycles"], 1000);
 }
+
+// --- ethercrab, in process ------------------------------------------------------------------
+
+use std::future::Future;
+use std::pin::Pin;
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
+use std::time::Instant;
+
+use cmor_drive_emulator::{EmulatorFile, EthercatHardware};
+use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, Timeouts, std::ethercat_now};
+
+static PDU_STORAGE: PduStorage<16, { PduStorage::element_size(1100) }> = PduStorage::new();
+
+/// ethercrab's frames handed to the segment as bytes and its answers handed back: the
+/// in-process transport, ethercrab's own PDU loop unchanged on the MainDevice side.
+struct InProcessLink {
+    tx: PduTx<'static>,
+    rx: PduRx<'static>,
+    hardware: Arc<Mutex<EthercatHardware>>,
+    start: Instant,
+    frames: Arc<Mutex<u64>>,
+}
+
+impl Future for InProcessLink {
+    type Output = ();
+
+    fn poll(mut self: Pin<&mut Self>, context: &mut Context<'_>) -> Poll<()> {
+        self.tx.replace_waker(context.waker());
+        while let Some(frame) = self.tx.next_sendable_frame() {
+            let mut answer = None;
+            let (hardware, now) = (Arc::clone(&self.hardware), self.start.elapsed());
+            frame
+                .send_blocking(|bytes| {
+                    let mut buffer = bytes.to_vec();
+                    hardware.lock().unwrap().process(&mut buffer, now).expect("a well-formed frame");
+                    answer = Some(buffer);
+                    Ok(bytes.len())
+                })
+                .expect("send");
+            if let Some(answer) = answer {
+                self.rx.receive_frame(&answer).expect("ethercrab takes the answer");
+                *self.frames.lock().unwrap() += 1;
+            }
+        }
+        Poll::Pending
+    }
+}
+
+#[test]
+fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_reads_coe() {
+    let config = EmulatorFile::from_text(ON_THE_WALL, Path::new("ethercrab.toml")).unwrap();
+    let hardware = Arc::new(Mutex::new(EthercatHardware::new(config).unwrap()));
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap();
+    runtime.block_on(async {
+        let (tx, rx, pdu_loop) = PDU_STORAGE.try_split().expect("split once");
+        let frames = Arc::new(Mutex::new(0));
+        tokio::spawn(InProcessLink {
+            tx,
+            rx,
+            hardware: Arc::clone(&hardware),
+            start: Instant::now(),
+            frames: Arc::clone(&frames),
+        });
+        let main_device = MainDevice::new(pdu_loop, Timeouts::default(), MainDeviceConfig::default());
+        let group = main_device.init_single_group::<16, 256>(ethercat_now).await.expect("init_single_group");
+        assert_eq!(group.len(), 9);
+        let names: Vec<String> = group.iter(&main_device).map(|s| s.name().to_string()).collect();
+        assert_eq!(&names[..4], ["CMo-R wheel drive"; 4]);
+        assert_eq!(&names[4..8], ["CMo-R magnet force sensor"; 4]);
+        assert_eq!(names[8], "CMo-R pose source");
+        let drive_product = cmor_protocol::drive_profile::DriveProfile::Cmor.facts().product_code;
+        let identities: Vec<_> = group.iter(&main_device).map(|s| s.identity()).collect();
+        assert!(identities[..4].iter().all(|i| i.product_id == drive_product), "{identities:?}");
+        assert_eq!(identities.iter().map(|i| i.serial).collect::<Vec<_>>(), [1, 2, 3, 4, 1, 2, 3, 4, 1]);
+        let drive = group.subdevice(&main_device, 0).unwrap();
+        assert_eq!(drive.sdo_read::<u32>(0x1000, 0).await.unwrap(), cmor_protocol::drive_dictionary::DEVICE_TYPE);
+        assert_eq!(drive.sdo_read::<u32>(0x1018, 2).await.unwrap(), drive_product);
+        assert_eq!(drive.sdo_read::<u8>(0x1C12, 0).await.unwrap(), 1);
+
+        let group = group.into_op(&main_device).await.expect("PREOP → OP");
+        let mut wkcs = std::collections::BTreeMap::new();
+        let mut velocity = 0;
+        for k in 0..600 {
+            let response = group.tx_rx(&main_device).await.expect("tx_rx");
+            *wkcs.entry(response.working_counter).or_insert(0) += 1;
+            let drive = group.subdevice(&main_device, 0).unwrap();
+            let controlword: u16 = match k / 20 {
+                0 => 0x0006,
+                1 => 0x0007,
+                _ => 0x000F,
+            };
+            let mut outputs = drive.outputs_raw_mut();
+            outputs[0..2].copy_from_slice(&controlword.to_le_bytes());
+            outputs[2..6].copy_from_slice(&3000i32.to_le_bytes());
+            drop(outputs);
+            let inputs = drive.inputs_raw();
+            velocity = i32::from_le_bytes([inputs[2], inputs[3], inputs[4], inputs[5]]);
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        // Every cycle the same working counter: the process image's LRW, 2 per drive with
+        // outputs and 1 per SubDevice with inputs.
+        assert_eq!(wkcs.len(), 1, "{wkcs:?}");
+        let (wkc, _) = wkcs.into_iter().next().unwrap();
+        assert_eq!(wkc, 2 * 4 + 9);
+        assert!((velocity - 3000).abs() < 150, "the wheel reached {velocity} of 3000 (0.001 rad/s)");
+        assert!(*frames.lock().unwrap() > 600);
+    });
+}
