@@ -102,9 +102,10 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
     let namespace = Namespace::create("soem");
     let _segment = start_segment(&namespace, ON_THE_WALL);
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/soem_master.py");
+    let esi = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cmor-ethercat.xml");
     let output = namespace
         .command(Path::new("python3"))
-        .args([script.to_str().unwrap(), "ec0", "1000"])
+        .args([script.to_str().unwrap(), "ec0", "1000", esi.to_str().unwrap()])
         .output()
         .expect("python3");
     let stdout = String::from_utf8_lossy(&output.stdout);
@@ -119,6 +120,7 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
         .map(|(name, check)| format!("{name}: {}", check["detail"]))
         .collect();
     assert!(failed.is_empty(), "SOEM's checks failed: {failed:?}\n{stderr}");
+    assert!(report["checks"]["esi_matches_what_soem_read_and_mapped"]["ok"] == true, "the ESI was checked");
     // Nine SubDevices: four drives with outputs (2 each in an LRW) and inputs, five input-only.
     assert_eq!(report["expected_wkc"], 17);
     assert_eq!(report["wkc_ok_cycles"], 1000);

@@ -15,6 +15,7 @@ pub mod al;
 mod command;
 pub mod dictionary;
 mod esc;
+pub mod esi;
 pub mod fmmu;
 pub mod frame;
 pub mod mailbox;

@@ -330,3 +330,148 @@ impl SubDevice {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{build, datagrams, working_counter};
+    use crate::robot::{Cia402Drive, drive_dictionary, drive_sii};
+
+    fn drive() -> SubDevice {
+        SubDevice::new(drive_sii(1), drive_dictionary(1), Box::new(Cia402Drive::default()), ChainPosition::Last)
+    }
+
+    /// Sends one datagram at `now_ns`; returns its data and working counter.
+    fn send(sub_device: &mut SubDevice, now_ns: u64, datagram: (u8, u32, &[u8])) -> (Vec<u8>, u16) {
+        let (command, address, data) = datagram;
+        let mut frame = build([0x10; 6], &[(command, 0, address, data)]);
+        let spans = datagrams(&frame).unwrap();
+        sub_device.process(&mut frame, &spans, now_ns);
+        let span = datagrams(&frame).unwrap()[0];
+        (frame[span.data()].to_vec(), working_counter(&frame, &span))
+    }
+
+    fn bwr(register: u16, data: &[u8]) -> (u8, u32, &[u8]) {
+        (0x08, u32::from(register) << 16, data)
+    }
+
+    fn request(sub_device: &mut SubDevice, now_ns: u64, state: u16) -> (u16, u16) {
+        send(sub_device, now_ns, bwr(reg::AL_CONTROL, &state.to_le_bytes()));
+        (sub_device.esc.register16(reg::AL_STATUS), sub_device.esc.register16(reg::AL_STATUS_CODE))
+    }
+
+    fn sm(start: u16, len: u16, control: u8) -> [u8; 8] {
+        let [s0, s1] = start.to_le_bytes();
+        let [l0, l1] = len.to_le_bytes();
+        [s0, s1, l0, l1, control, 0, 1, 0]
+    }
+
+    fn configure_mailbox(sub_device: &mut SubDevice) {
+        send(sub_device, 0, bwr(reg::SM_BASE, &sm(0x1000, 128, 0x26)));
+        send(sub_device, 0, bwr(reg::SM_BASE + 8, &sm(0x1080, 128, 0x22)));
+    }
+
+    fn configure_process_data(sub_device: &mut SubDevice, outputs_len: u16) {
+        send(sub_device, 0, bwr(reg::SM_BASE + 16, &sm(0x1100, outputs_len, 0x64)));
+        send(sub_device, 0, bwr(reg::SM_BASE + 24, &sm(0x1180, 12, 0x20)));
+    }
+
+    #[test]
+    fn preop_needs_the_mailbox_the_sii_describes() {
+        let mut drive = drive();
+        assert_eq!(request(&mut drive, 0, 0x02), (0x11, AlStatusCode::InvalidMailboxConfiguration.code()));
+        // The error stays until acknowledged: a plain request is ignored.
+        configure_mailbox(&mut drive);
+        assert_eq!(request(&mut drive, 0, 0x02), (0x11, 0x16));
+        assert_eq!(request(&mut drive, 0, 0x12), (0x02, 0));
+    }
+
+    #[test]
+    fn a_state_cannot_be_skipped_and_bootstrap_is_refused() {
+        let mut drive = drive();
+        assert_eq!(request(&mut drive, 0, 0x08), (0x11, AlStatusCode::InvalidStateChange.code()));
+        assert_eq!(request(&mut drive, 0, 0x13), (0x11, AlStatusCode::BootstrapNotSupported.code()));
+        assert_eq!(request(&mut drive, 0, 0x15), (0x11, AlStatusCode::UnknownState.code()));
+    }
+
+    #[test]
+    fn safeop_needs_sync_managers_as_long_as_the_pdo_mapping() {
+        let mut drive = drive();
+        configure_mailbox(&mut drive);
+        request(&mut drive, 0, 0x02);
+        configure_process_data(&mut drive, 4);
+        assert_eq!(request(&mut drive, 0, 0x04), (0x12, AlStatusCode::InvalidOutputConfiguration.code()));
+        configure_process_data(&mut drive, 6);
+        assert_eq!(request(&mut drive, 0, 0x14), (0x04, 0));
+    }
+
+    /// A CoE SDO download of `data` to `index:sub` through the mailbox; the answer's command.
+    fn sdo_download(drive: &mut SubDevice, index: u16, sub: u8, data: &[u8]) -> u8 {
+        let [lo, hi] = index.to_le_bytes();
+        let command = 0x23 | ((4 - data.len() as u8) << 2);
+        let mut sdo = vec![command, lo, hi, sub, 0, 0, 0, 0];
+        sdo[4..4 + data.len()].copy_from_slice(data);
+        let mut request = mailbox::sdo_request(1, &sdo);
+        request.resize(128, 0);
+        send(drive, 0, (0x08, 0x1000 << 16, &request));
+        send(drive, 0, (0x07, 0x1080 << 16, &[0; 128])).0[8]
+    }
+
+    #[test]
+    fn a_remapped_pdo_changes_the_sync_manager_length_safeop_expects() {
+        let mut drive = drive();
+        configure_mailbox(&mut drive);
+        request(&mut drive, 0, 0x02);
+        // RxPDO 0x1600 down to the controlword alone: 2 bytes of outputs.
+        assert_eq!(sdo_download(&mut drive, 0x1600, 0, &[1]), 0x60);
+        configure_process_data(&mut drive, 6);
+        assert_eq!(request(&mut drive, 0, 0x04).1, AlStatusCode::InvalidOutputConfiguration.code());
+        request(&mut drive, 0, 0x12);
+        configure_process_data(&mut drive, 2);
+        assert_eq!(request(&mut drive, 0, 0x04), (0x04, 0));
+        // In SAFEOP the mapping is fixed.
+        assert_eq!(sdo_download(&mut drive, 0x1600, 0, &[2]), 0x80);
+    }
+
+    fn to_op(drive: &mut SubDevice) {
+        configure_mailbox(drive);
+        request(drive, 0, 0x02);
+        configure_process_data(drive, 6);
+        request(drive, 0, 0x04);
+        request(drive, 0, 0x08);
+        assert_eq!(drive.state(), AlState::Op);
+    }
+
+    #[test]
+    fn outputs_not_refreshed_within_the_watchdog_time_drop_the_sub_device_to_safeop() {
+        let mut drive = drive();
+        to_op(&mut drive);
+        // 100 ms (2498 + 2) · 40 ns · 1000 by default: refreshed at 50 ms, still OP at 140 ms.
+        send(&mut drive, 50_000_000, (0x08, 0x1100 << 16, &[0x0F, 0, 0, 0, 0, 0]));
+        send(&mut drive, 140_000_000, (0x07, u32::from(reg::AL_STATUS) << 16, &[0, 0]));
+        assert_eq!(drive.state(), AlState::Op);
+        drive.tick(151_000_000);
+        assert_eq!(drive.state(), AlState::SafeOp);
+        assert_eq!(drive.esc.register16(reg::AL_STATUS), 0x14);
+        assert_eq!(drive.esc.register16(reg::AL_STATUS_CODE), AlStatusCode::SyncManagerWatchdog.code());
+        assert!(
+            drive
+                .take_events()
+                .contains(&SubDeviceEvent::Error { state: AlState::SafeOp, code: AlStatusCode::SyncManagerWatchdog })
+        );
+    }
+
+    #[test]
+    fn the_drive_follows_its_controlword_in_op_and_reports_it_in_its_inputs() {
+        let mut drive = drive();
+        to_op(&mut drive);
+        for controlword in [0x0006u16, 0x0007, 0x000F] {
+            let [lo, hi] = controlword.to_le_bytes();
+            send(&mut drive, 0, (0x08, 0x1100 << 16, &[lo, hi, 0xE8, 0x03, 0, 0]));
+        }
+        let (inputs, wkc) = send(&mut drive, 0, (0x07, 0x1180 << 16, &[0; 12]));
+        assert_eq!(wkc, 1);
+        assert_eq!(u16::from_le_bytes([inputs[0], inputs[1]]) & 0x6F, 0x27, "operation enabled");
+        assert_eq!(Cia402Drive::demand(drive.dictionary(), cmor_protocol::cia402::State::OperationEnabled), 1000);
+    }
+}

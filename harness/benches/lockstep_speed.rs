@@ -25,6 +25,12 @@ duration_s = {SIMULATED_S}
 control_period_s = {CONTROL_PERIOD_S}
 seed = 1
 {plant}
+# The lockstep core's speed at the paper's 1 ms, which a CAN bus cannot carry: on the
+# arbitrated default the loop would stop on starved frames and the figures measure a stopped
+# robot.
+[bus]
+bitrate_bps = 1000000
+model = "instant"
 [trajectory]
 kind = "circle"
 radius_m = 1.5

@@ -2,23 +2,27 @@
 
 Run inside the network namespace, on the MainDevice's end of the veth pair:
 
-    python3 soem_master.py IFACE CYCLES
+    python3 soem_master.py IFACE CYCLES [ESI]
 
 Brings the segment up as SOEM's own examples do (config_init, config_map, SAFEOP, OP), runs
 CYCLES process-data cycles at 1 ms checking the working counter on each, reads identities and
 drive objects by CoE SDO, enables one drive through its controlword and commands a velocity,
-and prints one JSON object with what it saw. Exit code 0 when every check passed.
+and prints one JSON object with what it saw. With an ESI file, also checks that what SOEM read
+from each SubDevice's SII (identity, name) and mapped (process data sizes) is what the ESI says.
+Exit code 0 when every check passed.
 """
 
 import json
 import struct
 import sys
 import time
+import xml.etree.ElementTree as ElementTree
 
 import pysoem
 
 iface = sys.argv[1]
 cycles = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
+esi_path = sys.argv[3] if len(sys.argv) > 3 else None
 report = {"checks": {}}
 
 
@@ -61,6 +65,24 @@ try:
     io_map_size = master.config_map()
     report["io_map_bytes"] = io_map_size
     check("io_map_size", io_map_size == 4 * (6 + 12) + 4 * 6 + 16, io_map_size)
+    if esi_path:
+        esi = {}
+        for device in ElementTree.parse(esi_path).iter("Device"):
+            kind = device.find("Type")
+            bits = lambda tag: sum(int(e.find("BitLen").text) for p in device.findall(tag) for e in p.findall("Entry"))
+            esi[int(kind.get("ProductCode")[2:], 16)] = {
+                "revision": int(kind.get("RevisionNo")[2:], 16),
+                "name": device.find("Name").text,
+                "output_bytes": bits("RxPdo") // 8,
+                "input_bytes": bits("TxPdo") // 8,
+            }
+        mismatches = []
+        for position, s in enumerate(master.slaves):
+            described = esi.get(s.id)
+            seen = {"revision": s.rev, "name": s.name, "output_bytes": len(s.output), "input_bytes": len(s.input)}
+            if described != seen:
+                mismatches.append({"position": position, "esi": described, "soem": seen})
+        check("esi_matches_what_soem_read_and_mapped", not mismatches, mismatches)
     master.state_check(pysoem.SAFEOP_STATE, 50000)
     check("safeop", master.state == pysoem.SAFEOP_STATE, master.state)
 
@@ -82,18 +104,26 @@ try:
     wkc_ok = 0
     velocities = []
     statuswords = []
+    round_trips = []
     for k in range(cycles):
         step = min(k // 20, len(controlwords) - 1)
         target = 5000 if step == len(controlwords) - 1 else 0
         drive.output = struct.pack("<Hi", controlwords[step], target)
+        sent = time.perf_counter()
         master.send_processdata()
         wkc = master.receive_processdata(2000)
+        round_trips.append(time.perf_counter() - sent)
         wkc_ok += wkc == expected_wkc
         statusword, velocity, _position, _torque = struct.unpack("<HiiH", drive.input)
         statuswords.append(statusword)
         velocities.append(velocity)
         time.sleep(0.001)
     report["wkc_ok_cycles"] = wkc_ok
+    round_trips.sort()
+    report["round_trip_us"] = {
+        "p50": round(1e6 * round_trips[len(round_trips) // 2], 1),
+        "p99": round(1e6 * round_trips[int(len(round_trips) * 0.99)], 1),
+    }
     check("every_cycle_has_the_expected_wkc", wkc_ok == cycles, [wkc_ok, cycles, expected_wkc])
     check("drive_operation_enabled", statuswords[-1] & 0x6F == 0x27, hex(statuswords[-1]))
     report["last_velocity"] = velocities[-1]
