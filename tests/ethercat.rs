@@ -135,6 +135,7 @@ use std::task::{Context, Poll};
 use std::time::Instant;
 
 use cmor_drive_emulator::{EmulatorFile, EthercatHardware};
+use cmor_ethercat::al::AlState;
 use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, Timeouts, std::ethercat_now};
 
 static PDU_STORAGE: PduStorage<16, { PduStorage::element_size(1100) }> = PduStorage::new();
@@ -233,4 +234,38 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
         assert!((velocity - 3000).abs() < 150, "the wheel reached {velocity} of 3000 (0.001 rad/s)");
         assert!(*frames.lock().unwrap() > 600);
     });
+}
+
+// --- a captured bring-up, replayed -------------------------------------------------------------
+
+/// `tests/captures/soem-bring-up.pcapng`: what SOEM (pysoem 1.1.13, `soem_master.py ec0 80`)
+/// sent the segment and what came back, captured once by `drive-emulator --ethercat ec1
+/// --config tests/captures/soem-bring-up.emulator.toml --capture …`. Fed to a fresh segment at
+/// the captured times, every request gets the answer it got then, byte for byte: the model's
+/// behaviour on SOEM's real bring-up sequence (scan, SII, mailbox, CoE, mapping, state changes,
+/// cyclic data) is pinned, without SOEM.
+#[test]
+fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("captures");
+    let capture = std::fs::read(dir.join("soem-bring-up.pcapng")).unwrap();
+    let frames = cmor_ethercat::pcapng::read(&capture).unwrap();
+    let config_path = dir.join("soem-bring-up.emulator.toml");
+    let config = EmulatorFile::load(&config_path).unwrap();
+    let mut hardware = EthercatHardware::new(config).unwrap();
+    let mut replayed = 0;
+    let mut reached_op = false;
+    let mut pairs = frames.iter().peekable();
+    while let Some((time_us, request)) = pairs.next() {
+        assert_eq!(request[6] & 0x02, 0, "a request from the MainDevice");
+        let (_, answer) = pairs.next().expect("every request was answered");
+        let mut frame = request.clone();
+        hardware.process(&mut frame, Duration::from_micros(*time_us)).unwrap();
+        assert_eq!(&frame, answer, "answer {replayed} (request at {time_us} µs) differs");
+        replayed += 1;
+        reached_op |= hardware.segment().sub_devices().iter().all(|s| s.state() == AlState::Op);
+    }
+    assert!(replayed > 400, "{replayed} requests");
+    // The bring-up got the whole segment to OP, and the script's last request took it to INIT.
+    assert!(reached_op, "never all in OP");
+    assert!(hardware.segment().sub_devices().iter().all(|s| s.state() == AlState::Init));
 }

@@ -24,6 +24,10 @@ iface = sys.argv[1]
 cycles = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
 esi_path = sys.argv[3] if len(sys.argv) > 3 else None
 report = {"checks": {}}
+# How long a cycle waits for its frame to come back. The checks are about what comes back (the
+# working counter, the data), not how fast: the emulator is a debug build in `cargo test` on a
+# loaded 2-core CI machine. The round trips are reported, and benchmarked separately.
+RECEIVE_TIMEOUT_US = 50_000
 
 
 def check(name, ok, detail=None):
@@ -89,12 +93,12 @@ try:
     expected_wkc = master.expected_wkc
     report["expected_wkc"] = expected_wkc
     master.send_processdata()
-    master.receive_processdata(2000)
+    master.receive_processdata(RECEIVE_TIMEOUT_US)
     master.state = pysoem.OP_STATE
     master.write_state()
     for _ in range(200):
         master.send_processdata()
-        master.receive_processdata(2000)
+        master.receive_processdata(RECEIVE_TIMEOUT_US)
         if master.state_check(pysoem.OP_STATE, 5000) == pysoem.OP_STATE:
             break
     check("op", master.state == pysoem.OP_STATE, master.state)
@@ -111,7 +115,7 @@ try:
         drive.output = struct.pack("<Hi", controlwords[step], target)
         sent = time.perf_counter()
         master.send_processdata()
-        wkc = master.receive_processdata(2000)
+        wkc = master.receive_processdata(RECEIVE_TIMEOUT_US)
         round_trips.append(time.perf_counter() - sent)
         wkc_ok += wkc == expected_wkc
         statusword, velocity, _position, _torque = struct.unpack("<HiiH", drive.input)

@@ -25,6 +25,7 @@ use anyhow::Context;
 use clap::Parser;
 use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::{Emulator, EmulatorCore, EmulatorFile, EthercatHardware};
+use cmor_ethercat::pcapng::PcapngWriter;
 use cmor_ethercat::raw_socket::RawSocket;
 use cmor_realtime::{BusPort, RealTimeOptions};
 
@@ -45,6 +46,10 @@ struct Cli {
     /// `--bus` (e.g. one end of a veth pair in a network namespace).
     #[arg(long, conflicts_with_all = ["bus", "test_bus"])]
     ethercat: Option<String>,
+    /// With `--ethercat`: write every frame received and answered to this pcapng file (for
+    /// Wireshark/tshark, and the replay tests).
+    #[arg(long, requires = "ethercat")]
+    capture: Option<PathBuf>,
     #[command(flatten)]
     realtime: RealTimeOptions,
 }
@@ -56,7 +61,7 @@ fn main() -> anyhow::Result<()> {
     let period = config.sync_period;
     if let Some(iface) = &cli.ethercat {
         let hardware = EthercatHardware::new(config).with_context(|| cli.config.display().to_string())?;
-        return serve_ethercat(hardware, iface, &cli.realtime);
+        return serve_ethercat(hardware, iface, cli.capture.as_deref(), &cli.realtime);
     }
     let emulator = Emulator::new(config).with_context(|| cli.config.display().to_string())?;
     let ports = [
@@ -78,13 +83,25 @@ fn main() -> anyhow::Result<()> {
 
 /// Answers every EtherCAT frame on `iface` until SIGINT/SIGTERM or `--duration-s`; prints the
 /// frames answered and the time each took, as one JSON line.
-fn serve_ethercat(mut hardware: EthercatHardware, iface: &str, realtime: &RealTimeOptions) -> anyhow::Result<()> {
+fn serve_ethercat(
+    mut hardware: EthercatHardware,
+    iface: &str,
+    capture: Option<&std::path::Path>,
+    realtime: &RealTimeOptions,
+) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let on_signal = Arc::clone(&stop);
     ctrlc::set_handler(move || on_signal.store(true, Ordering::SeqCst))
         .context("installing the SIGINT/SIGTERM handler")?;
     realtime.apply_to_this_thread();
     let mut socket = RawSocket::open(iface, Duration::from_millis(20))?;
+    let mut capture = match capture {
+        Some(path) => {
+            let file = std::fs::File::create(path).with_context(|| path.display().to_string())?;
+            Some(PcapngWriter::new(std::io::BufWriter::new(file)).with_context(|| path.display().to_string())?)
+        }
+        None => None,
+    };
     let start = Instant::now();
     let until = realtime.until();
     let mut buffer = vec![0u8; 2048];
@@ -93,9 +110,18 @@ fn serve_ethercat(mut hardware: EthercatHardware, iface: &str, realtime: &RealTi
     while !stop.load(Ordering::SeqCst) && until.is_none_or(|until| start.elapsed() < until) {
         let Some(len) = socket.receive(&mut buffer)? else { continue };
         let arrived = Instant::now();
-        match hardware.process(&mut buffer[..len], arrived - start) {
+        // Whole microseconds, the capture's resolution: a replay of the capture then runs the
+        // plant at exactly the times this run did.
+        let now = Duration::from_micros((arrived - start).as_micros() as u64);
+        if let Some(capture) = &mut capture {
+            capture.frame(now.as_micros() as u64, &buffer[..len])?;
+        }
+        match hardware.process(&mut buffer[..len], now) {
             Ok(()) => {
                 socket.send(&buffer[..len])?;
+                if let Some(capture) = &mut capture {
+                    capture.frame((start.elapsed().as_micros() as u64).max(now.as_micros() as u64), &buffer[..len])?;
+                }
                 frames += 1;
                 let _ = processing.record(arrived.elapsed().as_nanos() as u64);
             }
@@ -104,6 +130,9 @@ fn serve_ethercat(mut hardware: EthercatHardware, iface: &str, realtime: &RealTi
                 tracing::warn!(%error, "frame refused");
             }
         }
+    }
+    if let Some(capture) = capture {
+        capture.finish()?;
     }
     let us = |q: f64| processing.value_at_quantile(q) as f64 / 1e3;
     println!(
