@@ -234,16 +234,35 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
         assert!((velocity - 3000).abs() < 150, "the wheel reached {velocity} of 3000 (0.001 rad/s)");
         assert!(*frames.lock().unwrap() > 600);
     });
+    // ethercrab set the distributed clocks up by itself (every ESC says it has DC): a receive
+    // time latch, each SubDevice's offset and propagation delay, 10 000 FRMW of static drift
+    // compensation. Its system times now agree: SubDevice k's clock plus its delay reads what
+    // the reference (the first) reads, to within what the 1 µs hops allow.
+    let hardware = hardware.lock().unwrap();
+    let sub_devices = hardware.segment().sub_devices();
+    let delay_ns = |sub_device: &cmor_ethercat::SubDevice| {
+        let memory = sub_device.esc().memory();
+        u32::from_le_bytes(memory[0x0928..0x092C].try_into().unwrap()) as i64
+    };
+    assert!(hardware.segment().frames() > 10_000, "{} frames: no drift compensation", hardware.segment().frames());
+    let t = 5_000_000_000;
+    let reference = sub_devices[0].esc().system_time_ns(t) as i64;
+    for (k, sub_device) in sub_devices.iter().enumerate().skip(1) {
+        let delay = delay_ns(sub_device);
+        assert!((delay - 1_000 * k as i64).abs() <= 10, "SubDevice {k}: propagation delay {delay} ns");
+        let system = sub_device.esc().system_time_ns(t) as i64;
+        assert!((system + delay - reference).abs() < 1_000, "SubDevice {k}: {system} + {delay} vs {reference}");
+    }
 }
 
 // --- a captured bring-up, replayed -------------------------------------------------------------
 
-/// `tests/captures/soem-bring-up.pcapng`: what SOEM (pysoem 1.1.13, `soem_master.py ec0 80`)
+/// `tests/captures/soem-bring-up.pcapng`: what SOEM (pysoem 1.1.13, `soem_master.py ec0 300`)
 /// sent the segment and what came back, captured once by `drive-emulator --ethercat ec1
 /// --config tests/captures/soem-bring-up.emulator.toml --capture …`. Fed to a fresh segment at
 /// the captured times, every request gets the answer it got then, byte for byte: the model's
-/// behaviour on SOEM's real bring-up sequence (scan, SII, mailbox, CoE, mapping, state changes,
-/// cyclic data) is pinned, without SOEM.
+/// behaviour on SOEM's real bring-up sequence (scan, SII, mailbox, CoE, mapping, distributed
+/// clocks and SYNC0, state changes, cyclic data) is pinned, without SOEM.
 #[test]
 fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("captures");
@@ -254,6 +273,7 @@ fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
     let mut hardware = EthercatHardware::new(config).unwrap();
     let mut replayed = 0;
     let mut reached_op = false;
+    let mut most_sync0_events = 0;
     let mut pairs = frames.iter().peekable();
     while let Some((time_us, request)) = pairs.next() {
         assert_eq!(request[6] & 0x02, 0, "a request from the MainDevice");
@@ -263,9 +283,12 @@ fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
         assert_eq!(&frame, answer, "answer {replayed} (request at {time_us} µs) differs");
         replayed += 1;
         reached_op |= hardware.segment().sub_devices().iter().all(|s| s.state() == AlState::Op);
+        most_sync0_events = most_sync0_events.max(hardware.segment().sub_devices()[0].sync0_events());
     }
     assert!(replayed > 400, "{replayed} requests");
     // The bring-up got the whole segment to OP, and the script's last request took it to INIT.
     assert!(reached_op, "never all in OP");
+    // SOEM's dc_sync started SYNC0 on the drives: at 1 ms, one event per millisecond of OP.
+    assert!(most_sync0_events > 100, "{most_sync0_events} SYNC0 events on drive FL");
     assert!(hardware.segment().sub_devices().iter().all(|s| s.state() == AlState::Init));
 }

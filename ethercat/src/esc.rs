@@ -46,6 +46,13 @@ pub struct Esc {
     eeprom: Vec<u8>,
     /// Mailbox answers not yet in SyncManager 1's buffer (it held an unread one).
     answers: VecDeque<Vec<u8>>,
+    /// The answer last put in SyncManager 1's buffer, for the MainDevice's repeat request.
+    last_answer: Option<Vec<u8>>,
+    /// The local clock at segment time 0: every ESC powers up at its own moment.
+    clock_at_zero_ns: u64,
+    /// When the frame being processed reached port 0, and when it comes back to port 1 from
+    /// the SubDevices after this one (segment time).
+    port_times_ns: [u64; 2],
 }
 
 fn put16(memory: &mut [u8], at: u16, value: u16) {
@@ -93,8 +100,8 @@ impl Esc {
         memory[usize::from(reg::RAM_SIZE)] = RAM_KIB;
         // Ports 0 and 1 MII.
         memory[usize::from(reg::PORT_DESCRIPTOR)] = 0x0F;
-        // No distributed clocks (features b2 clear): both MainDevices then skip DC set-up.
-        put16(&mut memory, reg::FEATURES, 0x0000);
+        // Distributed clocks with 64-bit system time (features b2, b3).
+        put16(&mut memory, reg::FEATURES, 0x000C);
         // Port 0 link and communication; port 1 the same in the middle of a chain, its loop
         // closed at the end; ports 2 and 3 closed.
         let dl_status = match position {
@@ -111,7 +118,50 @@ impl Esc {
         if eeprom.len() >= 10 {
             put16(&mut memory, reg::STATION_ALIAS, u16::from_le_bytes([eeprom[8], eeprom[9]]));
         }
-        Self { memory, eeprom, answers: VecDeque::new() }
+        Self { memory, eeprom, answers: VecDeque::new(), last_answer: None, clock_at_zero_ns: 0, port_times_ns: [0; 2] }
+    }
+
+    /// Sets the local clock's reading at segment time 0.
+    pub fn set_clock_at_zero(&mut self, ns: u64) {
+        self.clock_at_zero_ns = ns;
+    }
+
+    /// The local clock at segment time `ns`.
+    pub fn local_time_ns(&self, ns: u64) -> u64 {
+        self.clock_at_zero_ns.wrapping_add(ns)
+    }
+
+    fn register64(&self, address: u16) -> u64 {
+        let at = usize::from(address);
+        u64::from_le_bytes(self.memory[at..at + 8].try_into().expect("8 bytes"))
+    }
+
+    fn set_register64(&mut self, address: u16, value: u64) {
+        let at = usize::from(address);
+        self.memory[at..at + 8].copy_from_slice(&value.to_le_bytes());
+    }
+
+    /// The system time at segment time `ns`: the local clock plus the offset the MainDevice set.
+    pub fn system_time_ns(&self, ns: u64) -> u64 {
+        self.local_time_ns(ns).wrapping_add(self.register64(reg::DC_SYSTEM_TIME_OFFSET))
+    }
+
+    /// SYNC0 as the MainDevice configured it: (start in system time, cycle), when active.
+    pub fn sync0(&self) -> Option<(u64, u64)> {
+        let activation = self.memory[usize::from(reg::DC_ACTIVATION)];
+        let cycle = u64::from(u32::from_le_bytes(
+            self.memory[usize::from(reg::DC_SYNC0_CYCLE)..usize::from(reg::DC_SYNC0_CYCLE) + 4].try_into().expect("4"),
+        ));
+        (activation & 0x03 == 0x03 && cycle > 0).then(|| (self.register64(reg::DC_START_TIME), cycle))
+    }
+
+    /// The frame about to be processed reaches port 0 at `arrival_ns` and comes back to port 1
+    /// at `return_ns` (segment time): the system time register shows that moment's time, and a
+    /// receive-time latch (a write to 0x0900) records them.
+    pub fn frame_arrives(&mut self, arrival_ns: u64, return_ns: u64) {
+        self.port_times_ns = [arrival_ns, return_ns];
+        let system = self.system_time_ns(arrival_ns);
+        self.set_register64(reg::DC_SYSTEM_TIME, system);
     }
 
     /// Bytes of memory (registers and process RAM).
@@ -174,6 +224,13 @@ impl Esc {
             return;
         }
         let Some(answer) = self.answers.pop_front() else { return };
+        self.put_in_mailbox_in(&answer);
+        self.last_answer = Some(answer);
+    }
+
+    /// Writes `answer` into SyncManager 1's buffer (zero-padded to its length) and marks it full.
+    fn put_in_mailbox_in(&mut self, answer: &[u8]) {
+        let sm = self.sync_manager(1);
         let start = usize::from(sm.start);
         let len = usize::from(sm.len);
         self.memory[start..start + len].fill(0);
@@ -182,9 +239,25 @@ impl Esc {
         self.set_mailbox_full(1, true);
     }
 
+    /// The MainDevice toggled SyncManager 1's repeat request (0x080E bit 1): it lost the last
+    /// answer (a frame that did not come back). The answer goes into the buffer again and the
+    /// acknowledge (0x080F bit 1) follows the request (ETG.1000.4 §6.7.3, ETG.1000.6 §5.6.1).
+    fn repeat_mailbox(&mut self) {
+        let request = self.memory[0x080E] & 0x02;
+        if self.memory[0x080F] & 0x02 == request {
+            return;
+        }
+        if let Some(answer) = self.last_answer.take() {
+            self.put_in_mailbox_in(&answer);
+            self.last_answer = Some(answer);
+        }
+        self.memory[0x080F] = (self.memory[0x080F] & !0x02) | request;
+    }
+
     /// Clears mailbox state (both buffers empty, no answers waiting): on INIT.
     pub fn reset_mailbox(&mut self) {
         self.answers.clear();
+        self.last_answer = None;
         self.set_mailbox_full(0, false);
         self.set_mailbox_full(1, false);
     }
@@ -299,17 +372,53 @@ impl Esc {
                 blocked_ram.push(usize::from(sm.start)..usize::from(sm.start) + usize::from(sm.len));
             }
         }
+        let system_time = usize::from(reg::DC_SYSTEM_TIME)..usize::from(reg::DC_SYSTEM_TIME) + 8;
         for (i, byte) in bytes.iter().enumerate() {
             let at = from + i;
-            if master_writable(at) && !blocked_ram.iter().any(|r| r.contains(&at)) {
+            // A write to the system time is the reference clock's time for drift compensation,
+            // not a new value (ETG.1000.4 §9.2.3); the difference goes to 0x092C.
+            if master_writable(at) && !blocked_ram.iter().any(|r| r.contains(&at)) && !system_time.contains(&at) {
                 self.memory[at] = *byte;
             }
+        }
+        if touched(reg::DC_SYSTEM_TIME, reg::DC_SYSTEM_TIME + 8) {
+            let mut received = self.register64(reg::DC_SYSTEM_TIME).to_le_bytes();
+            for (i, byte) in bytes.iter().enumerate() {
+                if let Some(offset) = (from + i).checked_sub(system_time.start).filter(|o| *o < 8) {
+                    received[offset] = *byte;
+                }
+            }
+            let delay = u64::from(u32::from_le_bytes(
+                self.memory[usize::from(reg::DC_SYSTEM_TIME_DELAY)..usize::from(reg::DC_SYSTEM_TIME_DELAY) + 4]
+                    .try_into()
+                    .expect("4"),
+            ));
+            let reference = u64::from_le_bytes(received).wrapping_add(delay) as i64;
+            let own = self.register64(reg::DC_SYSTEM_TIME) as i64;
+            let difference = reference.wrapping_sub(own);
+            // Bit 31: the local copy is ahead; bits 0–30: |difference|, saturated.
+            let magnitude = difference.unsigned_abs().min(0x7FFF_FFFF) as u32;
+            let word = magnitude | if difference < 0 { 1 << 31 } else { 0 };
+            self.memory[0x092C..0x0930].copy_from_slice(&word.to_le_bytes());
+        }
+        if touched(reg::DC_RECEIVE_TIME_PORT0, reg::DC_RECEIVE_TIME_PORT0 + 4) {
+            // Latch: each open port's local receive time; the ECAT unit's at port 0 in 64 bits.
+            let [arrival, back] = self.port_times_ns;
+            let p0 = self.local_time_ns(arrival);
+            let p1 = self.local_time_ns(back);
+            let at = usize::from(reg::DC_RECEIVE_TIME_PORT0);
+            self.memory[at..at + 4].copy_from_slice(&(p0 as u32).to_le_bytes());
+            self.memory[at + 4..at + 8].copy_from_slice(&(p1 as u32).to_le_bytes());
+            self.set_register64(reg::DC_RECEIVE_TIME_ECAT, p0);
         }
         if touched(reg::AL_CONTROL, reg::AL_CONTROL + 2) {
             events.al_control = Some(self.register16(reg::AL_CONTROL));
         }
         if touched(reg::SII_CONTROL, reg::SII_CONTROL + 2) {
             self.sii_command();
+        }
+        if touched(0x080E, 0x080F) {
+            self.repeat_mailbox();
         }
         let (from16, to16) = (from as u16, to.min(0xFFFF) as u16);
         self.after_write(from16, to16, events);
@@ -529,6 +638,22 @@ mod tests {
         assert_eq!(&data[..3], &[4, 5, 6]);
         let (_, wkc, _) = run(&mut esc, (0x07, 0, 0x1080_0000, &[0; 128]));
         assert_eq!(wkc, 0);
+    }
+
+    #[test]
+    fn a_repeat_request_puts_the_lost_answer_back_and_is_acknowledged() {
+        let mut esc = esc();
+        configure_mailbox(&mut esc);
+        esc.answer_mailbox(vec![1, 2, 3]);
+        // Read (the frame "lost" on its way back), then ask for it again.
+        run(&mut esc, (0x07, 0, 0x1080_0000, &[0; 128]));
+        let (_, wkc, _) = run(&mut esc, (0x07, 0, 0x1080_0000, &[0; 128]));
+        assert_eq!(wkc, 0, "empty");
+        run(&mut esc, (0x08, 0, 0x080E_0000, &[0x03]));
+        let (ack, _, _) = run(&mut esc, (0x07, 0, 0x080F_0000, &[0]));
+        assert_eq!(ack[0] & 0x02, 0x02);
+        let (data, wkc, _) = run(&mut esc, (0x07, 0, 0x1080_0000, &[0; 128]));
+        assert_eq!((&data[..3], wkc), (&[1, 2, 3][..], 1));
     }
 
     #[test]

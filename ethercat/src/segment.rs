@@ -23,8 +23,13 @@ pub struct Segment {
 }
 
 impl Segment {
-    /// A segment of `sub_devices`, in chain order.
-    pub fn new(sub_devices: Vec<SubDevice>) -> Self {
+    /// A segment of `sub_devices`, in chain order. Each one's local clock started at its own
+    /// moment (a few milliseconds apart), as powered-up hardware's do, so that a MainDevice's
+    /// distributed-clock offsets are not all zero.
+    pub fn new(mut sub_devices: Vec<SubDevice>) -> Self {
+        for (k, sub_device) in sub_devices.iter_mut().enumerate() {
+            sub_device.set_clock_at_zero(1_000_000_000 + k as u64 * 3_217_003);
+        }
         Self { sub_devices, frames: 0 }
     }
 
@@ -48,8 +53,15 @@ impl Segment {
     pub fn process(&mut self, frame: &mut [u8], now_ns: u64) -> Result<(), EthercatError> {
         let spans = frame::datagrams(frame)?;
         frame[6] |= 0x02;
-        for sub_device in &mut self.sub_devices {
-            sub_device.process(frame, &spans, now_ns);
+        // The frame reaches SubDevice k after k forwarding delays, and comes back to its port 1
+        // after passing the rest twice (out and back).
+        let n = self.sub_devices.len() as u64;
+        for (k, sub_device) in self.sub_devices.iter_mut().enumerate() {
+            let k = k as u64;
+            let arrival = now_ns + k * FORWARDING_DELAY_NS;
+            let back = arrival + 2 * (n - 1 - k) * FORWARDING_DELAY_NS;
+            sub_device.esc_mut().frame_arrives(arrival, back);
+            sub_device.process(frame, &spans, arrival);
         }
         debug_assert!(frame.len() > ETHERNET_HEADER_LEN);
         self.frames += 1;
@@ -90,6 +102,54 @@ mod tests {
         // The position word comes back counted up by every SubDevice.
         assert_eq!(spans[0].header.adp(), 0xFFFEu16.wrapping_add(9));
         assert_eq!(frame[6], 0x12, "source marked locally administered");
+    }
+
+    fn read(segment: &mut Segment, now_ns: u64, station: u16, register: u16, len: usize) -> Vec<u8> {
+        let mut frame = build([0x10; 6], &[(0x04, 0, u32::from(station) | u32::from(register) << 16, &vec![0; len])]);
+        segment.process(&mut frame, now_ns).unwrap();
+        let span = datagrams(&frame).unwrap()[0];
+        frame[span.data()].to_vec()
+    }
+
+    fn u32_at(bytes: &[u8], at: usize) -> u32 {
+        u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap())
+    }
+
+    #[test]
+    fn a_receive_time_latch_records_when_the_frame_passed_each_port() {
+        let mut segment = Segment::new(robot_sub_devices());
+        for position in 0..9u16 {
+            let adp = 0u16.wrapping_sub(position);
+            let mut frame =
+                build([0x10; 6], &[(0x02, 0, u32::from(adp) | 0x0010 << 16, &(0x1001 + position).to_le_bytes())]);
+            segment.process(&mut frame, 0).unwrap();
+        }
+        let mut latch = build([0x10; 6], &[(0x08, 0, 0x0900 << 16, &[0; 4])]);
+        segment.process(&mut latch, 5_000_000).unwrap();
+        let first = read(&mut segment, 6_000_000, 0x1001, 0x0900, 16);
+        let last = read(&mut segment, 6_000_000, 0x1009, 0x0900, 16);
+        // Port 1 of the first SubDevice sees the frame back after it crossed the eight others
+        // twice; each local clock runs from its own power-up.
+        assert_eq!(u32_at(&first, 4) - u32_at(&first, 0), 2 * 8 * FORWARDING_DELAY_NS as u32);
+        let first_local = segment.sub_devices()[0].esc().local_time_ns(5_000_000);
+        assert_eq!(u64::from(u32_at(&first, 0)), first_local & 0xFFFF_FFFF);
+        let ecat = read(&mut segment, 6_000_000, 0x1009, 0x0918, 8);
+        let last_local = segment.sub_devices()[8].esc().local_time_ns(5_000_000 + 8 * FORWARDING_DELAY_NS);
+        assert_eq!(u64::from_le_bytes(ecat.try_into().unwrap()), last_local);
+        assert_eq!(u32_at(&last, 0), last_local as u32);
+    }
+
+    #[test]
+    fn the_system_time_is_the_local_clock_plus_the_offset_written() {
+        let mut segment = Segment::new(robot_sub_devices());
+        let mut frame = build([0x10; 6], &[(0x02, 0, 0x0010 << 16, &0x1001u16.to_le_bytes())]);
+        segment.process(&mut frame, 0).unwrap();
+        let local = segment.sub_devices()[0].esc().local_time_ns(7_000);
+        let offset = 1_000_000u64.wrapping_sub(local);
+        let mut frame = build([0x10; 6], &[(0x05, 0, 0x1001 | 0x0920 << 16, &offset.to_le_bytes())]);
+        segment.process(&mut frame, 0).unwrap();
+        let time = read(&mut segment, 7_000, 0x1001, 0x0910, 8);
+        assert_eq!(u64::from_le_bytes(time.try_into().unwrap()), 1_000_000);
     }
 
     #[test]

@@ -49,6 +49,11 @@ pub struct SubDevice {
     state: AlState,
     last_outputs_ns: Option<u64>,
     events: Vec<SubDeviceEvent>,
+    /// Outputs written since the last SYNC0, applied at the next one (DC synchronous mode).
+    outputs_pending: bool,
+    /// The next SYNC0 (system time), once SYNC0 runs.
+    next_sync0_ns: Option<u64>,
+    sync0_events: u64,
 }
 
 impl std::fmt::Debug for SubDevice {
@@ -71,7 +76,18 @@ impl SubDevice {
         position: ChainPosition,
     ) -> Self {
         let esc = Esc::new(sii.image(), position);
-        Self { esc, sii, dictionary, application, state: AlState::Init, last_outputs_ns: None, events: Vec::new() }
+        Self {
+            esc,
+            sii,
+            dictionary,
+            application,
+            state: AlState::Init,
+            last_outputs_ns: None,
+            events: Vec::new(),
+            outputs_pending: false,
+            next_sync0_ns: None,
+            sync0_events: 0,
+        }
     }
 
     /// Its AL state.
@@ -92,6 +108,21 @@ impl SubDevice {
     /// Its ESC.
     pub fn esc(&self) -> &Esc {
         &self.esc
+    }
+
+    /// Its ESC, for the segment (frame timing).
+    pub(crate) fn esc_mut(&mut self) -> &mut Esc {
+        &mut self.esc
+    }
+
+    /// Sets its local clock's reading at segment time 0.
+    pub fn set_clock_at_zero(&mut self, ns: u64) {
+        self.esc.set_clock_at_zero(ns);
+    }
+
+    /// SYNC0 events so far (with DC synchronisation active).
+    pub fn sync0_events(&self) -> u64 {
+        self.sync0_events
     }
 
     /// Its application.
@@ -162,15 +193,50 @@ impl SubDevice {
         if events.outputs_written {
             self.last_outputs_ns = Some(now_ns);
             if self.state == AlState::Op {
-                self.unpack_outputs();
-                self.application.outputs(&mut self.dictionary, now_ns);
+                if self.esc.sync0().is_some() {
+                    // DC synchronous: the outputs take effect at the next SYNC0.
+                    self.outputs_pending = true;
+                } else {
+                    self.apply_outputs(now_ns);
+                }
             }
+        }
+        self.run_sync0(now_ns);
+    }
+
+    fn apply_outputs(&mut self, now_ns: u64) {
+        self.unpack_outputs();
+        self.application.outputs(&mut self.dictionary, now_ns);
+    }
+
+    /// SYNC0 events up to `now_ns`: each applies the outputs written since the one before.
+    fn run_sync0(&mut self, now_ns: u64) {
+        let Some((start, cycle)) = self.esc.sync0() else {
+            self.next_sync0_ns = None;
+            return;
+        };
+        let system = self.esc.system_time_ns(now_ns);
+        let mut next = self.next_sync0_ns.unwrap_or(start);
+        if next < start {
+            next = start;
+        }
+        let mut fired = false;
+        while next <= system {
+            next += cycle;
+            self.sync0_events += 1;
+            fired = true;
+        }
+        self.next_sync0_ns = Some(next);
+        if fired && self.outputs_pending && self.state == AlState::Op {
+            self.outputs_pending = false;
+            self.apply_outputs(now_ns);
         }
     }
 
-    /// Advances time without a frame (the watchdog runs on its own).
+    /// Advances time without a frame (the watchdog and SYNC0 run on their own).
     pub fn tick(&mut self, now_ns: u64) {
         self.check_watchdog(now_ns);
+        self.run_sync0(now_ns);
     }
 
     /// Where each mapped entry of the SyncManager for `usage` lies in memory: (index, sub,
@@ -459,6 +525,25 @@ mod tests {
                 .take_events()
                 .contains(&SubDeviceEvent::Error { state: AlState::SafeOp, code: AlStatusCode::SyncManagerWatchdog })
         );
+    }
+
+    #[test]
+    fn with_sync0_running_outputs_take_effect_at_the_next_sync0_only() {
+        let mut drive = drive();
+        to_op(&mut drive);
+        // SYNC0 every 1 ms from system time 10 ms (the local clock starts at 0 here).
+        send(&mut drive, 0, bwr(reg::DC_START_TIME, &10_000_000u64.to_le_bytes()));
+        send(&mut drive, 0, bwr(reg::DC_SYNC0_CYCLE, &1_000_000u32.to_le_bytes()));
+        send(&mut drive, 0, bwr(reg::DC_ACTIVATION, &[0x03]));
+        send(&mut drive, 9_000_000, (0x08, 0x1100 << 16, &[0x06, 0, 0, 0, 0, 0]));
+        let state =
+            |d: &mut SubDevice| crate::robot::application_as::<Cia402Drive>(d.application_mut()).unwrap().state();
+        assert_eq!(state(&mut drive), cmor_protocol::cia402::State::SwitchOnDisabled, "held until SYNC0");
+        drive.tick(10_000_000);
+        assert_eq!(state(&mut drive), cmor_protocol::cia402::State::ReadyToSwitchOn);
+        assert_eq!(drive.sync0_events(), 1);
+        drive.tick(12_500_000);
+        assert_eq!(drive.sync0_events(), 3);
     }
 
     #[test]

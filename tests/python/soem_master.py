@@ -67,6 +67,11 @@ try:
         check("sdo_abort_on_missing_object", error.abort_code == 0x06020000, hex(error.abort_code))
 
     io_map_size = master.config_map()
+    # Distributed clocks: SOEM measures the propagation delays and sets the offsets, then each
+    # drive runs SYNC0 every 1 ms and applies its outputs there.
+    check("config_dc_finds_distributed_clocks", master.config_dc(), None)
+    for d in master.slaves[:4]:
+        d.dc_sync(1, 1_000_000)
     report["io_map_bytes"] = io_map_size
     check("io_map_size", io_map_size == 4 * (6 + 12) + 4 * 6 + 16, io_map_size)
     if esi_path:
@@ -103,16 +108,26 @@ try:
             break
     check("op", master.state == pysoem.OP_STATE, master.state)
 
-    # Enable drive 0 by its controlword and command 5 rad/s (5000 in 0.001 rad/s).
-    controlwords = [0x0006, 0x0007, 0x000F]
+    # Enable drive 0 by its controlword as a master does, from what its statusword says, and
+    # command 5 rad/s (5000 in 0.001 rad/s) once operation is enabled. With SYNC0 running the
+    # drive applies its outputs at SYNC0 only, which starts 100 ms after dc_sync.
+    def controlword_for(statusword):
+        state = statusword & 0x6F
+        if state == 0x27:
+            return 0x000F, 5000  # operation enabled: keep it, move
+        if state == 0x23:
+            return 0x000F, 0  # switched on: enable operation
+        if state == 0x21:
+            return 0x0007, 0  # ready to switch on: switch on
+        return 0x0006, 0  # switch on disabled (or anything else): shutdown
+    statusword = 0
     wkc_ok = 0
     velocities = []
     statuswords = []
     round_trips = []
     for k in range(cycles):
-        step = min(k // 20, len(controlwords) - 1)
-        target = 5000 if step == len(controlwords) - 1 else 0
-        drive.output = struct.pack("<Hi", controlwords[step], target)
+        controlword, target = controlword_for(statusword)
+        drive.output = struct.pack("<Hi", controlword, target)
         sent = time.perf_counter()
         master.send_processdata()
         wkc = master.receive_processdata(RECEIVE_TIMEOUT_US)
