@@ -37,6 +37,18 @@ impl Namespace {
         command.args(["netns", "exec", &self.name]).arg(program);
         command
     }
+
+    /// Runs `tests/python/SCRIPT ARGS` in the namespace; the JSON report it prints, and its
+    /// standard error.
+    fn python(&self, script: &str, args: &[&str]) -> (serde_json::Value, String) {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python").join(script);
+        let output = self.command(Path::new("python3")).arg(script).args(args).output().expect("python3");
+        let stdout = String::from_utf8_lossy(&output.stdout);
+        let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+        let report =
+            serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: stdout {stdout} stderr {stderr}"));
+        (report, stderr)
+    }
 }
 
 impl Drop for Namespace {
@@ -101,17 +113,8 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
     }
     let namespace = Namespace::create("soem");
     let _segment = start_segment(&namespace, ON_THE_WALL);
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/soem_master.py");
     let esi = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cmor-ethercat.xml");
-    let output = namespace
-        .command(Path::new("python3"))
-        .args([script.to_str().unwrap(), "ec0", "1000", esi.to_str().unwrap()])
-        .output()
-        .expect("python3");
-    let stdout = String::from_utf8_lossy(&output.stdout);
-    let stderr = String::from_utf8_lossy(&output.stderr);
-    let report: serde_json::Value =
-        serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("{e}: stdout {stdout} stderr {stderr}"));
+    let (report, stderr) = namespace.python("soem_master.py", &["ec0", "1000", esi.to_str().unwrap()]);
     let failed: Vec<_> = report["checks"]
         .as_object()
         .unwrap()
@@ -124,6 +127,42 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
     // Nine SubDevices: four drives with outputs (2 each in an LRW) and inputs, five input-only.
     assert_eq!(report["expected_wkc"], 17);
     assert_eq!(report["wkc_ok_cycles"], 1000);
+}
+
+/// A cable break behind the last drive from 3 s to 4 s of the segment's time (`segment_faults`
+/// in its configuration), a second into SOEM's cycles.
+const CABLE_BREAK_BEHIND_THE_DRIVES: &str = "sync_period_s = 0.001
+[[segment_faults]]
+start_s = 3.0
+end_s = 4.0
+[segment_faults.what]
+kind = \"cable_break\"
+after = 3
+";
+
+#[test]
+fn soem_sees_a_cable_break_as_the_working_counter_of_the_sub_devices_before_it() {
+    if !can_run("pysoem") {
+        return;
+    }
+    let namespace = Namespace::create("soem-break");
+    let _segment = start_segment(&namespace, CABLE_BREAK_BEHIND_THE_DRIVES);
+    let (report, _) = namespace.python("soem_cable_break.py", &["ec0", "5"]);
+    assert_eq!((report["found"].as_u64(), report["op"].as_bool()), (Some(9), Some(true)), "{report}");
+    assert_eq!(report["expected_wkc"], 17);
+    // Every frame came back; while the cable was cut, with what the four drives count (3 each
+    // in the LRW: their outputs written, their inputs read), and the whole segment's again once
+    // it was mended (the sensors behind have no outputs, so no watchdog took them out of OP).
+    let runs: Vec<(i64, u64)> = report["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|run| (run[0].as_i64().unwrap(), run[1].as_u64().unwrap()))
+        .collect();
+    eprintln!("SOEM's working counters, in runs of cycles: {runs:?}");
+    let values: Vec<i64> = runs.iter().map(|run| run.0).collect();
+    assert_eq!(values, [17, 12, 17], "working counters SOEM saw, in runs: {runs:?}");
+    assert!(runs[1].1 > 100, "the break lasted a second: {runs:?}");
 }
 
 // --- ethercrab, in process ------------------------------------------------------------------
@@ -161,8 +200,9 @@ impl Future for InProcessLink {
             frame
                 .send_blocking(|bytes| {
                     let mut buffer = bytes.to_vec();
-                    hardware.lock().unwrap().process(&mut buffer, now).expect("a well-formed frame");
-                    answer = Some(buffer);
+                    let passage = hardware.lock().unwrap().process(&mut buffer, now).expect("a well-formed frame");
+                    // A lost frame gets no answer; ethercrab times it out.
+                    answer = (passage == cmor_ethercat::Passage::Returned).then_some(buffer);
                     Ok(bytes.len())
                 })
                 .expect("send");
@@ -279,7 +319,10 @@ fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
         assert_eq!(request[6] & 0x02, 0, "a request from the MainDevice");
         let (_, answer) = pairs.next().expect("every request was answered");
         let mut frame = request.clone();
-        hardware.process(&mut frame, Duration::from_micros(*time_us)).unwrap();
+        assert_eq!(
+            hardware.process(&mut frame, Duration::from_micros(*time_us)).unwrap(),
+            cmor_ethercat::Passage::Returned
+        );
         assert_eq!(&frame, answer, "answer {replayed} (request at {time_us} µs) differs");
         replayed += 1;
         reached_op |= hardware.segment().sub_devices().iter().all(|s| s.state() == AlState::Op);

@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use cmor_bus::BusKind;
 use cmor_config_file::ConfigError;
+use cmor_ethercat::segment_fault::{SegmentFault, SegmentFaults};
 use cmor_protocol::cia301::sdo::SdoResponse;
 use cmor_protocol::drive_profile::DriveProfile;
 use cmor_protocol::network::{NodeIds, RobotNetwork};
@@ -64,6 +65,8 @@ pub struct EmulatorConfig {
     pub max_substep: Duration,
     /// The sensor and device faults to inject (the plant's are in its own configuration).
     pub faults: Vec<NodeFault>,
+    /// The faults on the EtherCAT segment (with `--ethercat`; CANopen ignores them).
+    pub segment_faults: Vec<SegmentFault>,
 }
 
 impl Default for EmulatorConfig {
@@ -82,6 +85,7 @@ impl Default for EmulatorConfig {
             seed: 0,
             max_substep: Duration::from_millis(1),
             faults: Vec::new(),
+            segment_faults: Vec::new(),
         }
     }
 }
@@ -110,6 +114,9 @@ pub enum EmulatorConfigError {
     /// Node ids that cannot make one network.
     #[error("network: {0}")]
     Network(#[from] cmor_protocol::NetworkError),
+    /// A fault that cannot apply to the EtherCAT segment.
+    #[error("{0}")]
+    SegmentFault(#[from] cmor_ethercat::segment_fault::SegmentFaultError),
 }
 
 /// Counters of what the emulator received that it could not use.
@@ -201,6 +208,8 @@ impl Emulator {
         use crate::slip::SlipSchedule;
         config.slip.validate()?;
         config.pose_sensor.validate().map_err(EmulatorConfigError::PoseSensor)?;
+        // Checked here too, so that a file's loader names a bad one even for a CANopen run.
+        SegmentFaults::new(config.segment_faults.clone(), cmor_ethercat::robot::ROBOT_SUB_DEVICES, config.seed)?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {
             if !(value > 0.0 && value.is_finite()) {

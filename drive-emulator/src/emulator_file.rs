@@ -70,6 +70,9 @@ pub struct EmulatorFile {
     /// The sensor and device faults to inject.
     #[serde(default)]
     pub faults: Vec<NodeFault>,
+    /// The faults on the EtherCAT segment (`drive-emulator --ethercat`).
+    #[serde(default)]
+    pub segment_faults: Vec<cmor_ethercat::segment_fault::SegmentFault>,
 }
 
 /// `[network]`: which node id each emulated node answers on, and what kind of drive the
@@ -137,6 +140,7 @@ impl EmulatorFile {
             seed: self.seed,
             max_substep: period("max_substep_s", self.max_substep_s)?,
             faults: self.faults.clone(),
+            segment_faults: self.segment_faults.clone(),
         })
     }
 
@@ -155,6 +159,7 @@ impl EmulatorFile {
             drive: config.drive,
             network: EmulatedNetwork { drive_profile: config.drive_profile, nodes: config.nodes },
             faults: config.faults.clone(),
+            segment_faults: config.segment_faults.clone(),
         }
     }
 }
@@ -205,6 +210,23 @@ mod tests {
         let fault = format!("{base}[[faults]]\nstart_s = 1.0\n[faults.what]\nkind = \"pose_freeze\"\nsigma_m = 0.1\n");
         let error = EmulatorFile::from_text(&fault, Path::new("e.toml")).unwrap_err().to_string();
         assert!(error.contains("sigma_m"), "{error}");
+    }
+
+    #[test]
+    fn a_segment_fault_is_read_by_kind_and_one_outside_the_segment_is_refused_with_its_index() {
+        let fault = |after: u32| {
+            format!(
+                "sync_period_s = 0.001\n[[segment_faults]]\nstart_s = 1.0\n[segment_faults.what]\n\
+                 kind = \"cable_break\"\nafter = {after}\n"
+            )
+        };
+        let config = EmulatorFile::from_text(&fault(3), Path::new("e.toml")).unwrap();
+        assert_eq!(
+            config.segment_faults[0].kind,
+            cmor_ethercat::segment_fault::SegmentFaultKind::CableBreak { after: 3 }
+        );
+        let error = EmulatorFile::from_text(&fault(8), Path::new("e.toml")).unwrap_err().to_string();
+        assert!(error.contains("segment_faults[0]") && error.contains("after = 8"), "{error}");
     }
 
     #[test]

@@ -3,13 +3,16 @@
 //! the plant to its time with the set-points the drives hold, then brings every SubDevice's
 //! inputs up to date, then passes round the segment.
 //!
-//! What CAN's emulated drive adds and this one does not yet: quick-stop and fault ramps (a
-//! drive out of *operation enabled* demands zero at once), faults from the timeline.
+//! The configuration's `segment_faults` act on the segment (cable breaks, lost and corrupted
+//! frames, SubDevices leaving OP or refusing it, watchdog expiry, a silent mailbox); its node
+//! faults are CANopen's and do not apply here. What CAN's emulated drive adds and this one does
+//! not yet: quick-stop and fault ramps (a drive out of *operation enabled* demands zero at
+//! once).
 
 use std::time::Duration;
 
 use cmor_ethercat::robot::{self, Cia402Drive, SensorInputs, application_as};
-use cmor_ethercat::{EthercatError, Segment};
+use cmor_ethercat::{EthercatError, Passage, Segment};
 use cmor_noise::NoiseSource;
 use cmor_protocol::robot::{Side, Wheel};
 use cmor_protocol::units::DriveUnits;
@@ -62,7 +65,8 @@ impl EthercatHardware {
             .drive_units()
             .expect("the CMo-R profile's units are valid");
         Ok(Self {
-            segment: Segment::new(robot::robot_sub_devices()),
+            segment: Segment::new(robot::robot_sub_devices())
+                .with_faults(config.segment_faults.clone(), config.seed)?,
             plant,
             units,
             force_sensors: std::array::from_fn(|i| {
@@ -147,8 +151,9 @@ impl EthercatHardware {
         }
     }
 
-    /// Passes one frame that arrived at `now` round the segment, in place.
-    pub fn process(&mut self, frame: &mut [u8], now: Duration) -> Result<(), EthercatError> {
+    /// Passes one frame that arrived at `now` round the segment, in place; whether it comes
+    /// back.
+    pub fn process(&mut self, frame: &mut [u8], now: Duration) -> Result<Passage, EthercatError> {
         self.advance(now);
         self.update_inputs(now);
         self.segment.process(frame, u64::try_from(now.as_nanos()).unwrap_or(u64::MAX))

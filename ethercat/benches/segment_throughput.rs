@@ -14,7 +14,7 @@ const RUNS: usize = 7;
 
 fn send(segment: &mut Segment, datagrams_: &[(u8, u8, u32, &[u8])]) -> Vec<u16> {
     let mut frame = build([0x10; 6], datagrams_);
-    segment.process(&mut frame, 0).expect("well-formed");
+    assert_eq!(segment.process(&mut frame, 0).expect("well-formed"), cmor_ethercat::Passage::Returned);
     datagrams(&frame).unwrap().iter().map(|span| working_counter(&frame, span)).collect()
 }
 
@@ -100,7 +100,7 @@ fn main() {
     let template = build([0x10; 6], &[(0x0C, 1, 0, &image), (0x07, 2, u32::from(reg::AL_STATUS) << 16, &[0, 0])]);
     let wkc = {
         let mut frame = template.clone();
-        segment.process(&mut frame, 0).unwrap();
+        assert_eq!(segment.process(&mut frame, 0).unwrap(), cmor_ethercat::Passage::Returned);
         datagrams(&frame).unwrap().iter().map(|s| working_counter(&frame, s)).collect::<Vec<_>>()
     };
     assert_eq!(wkc, [17, 9], "the cyclic frame's working counters");
@@ -110,7 +110,7 @@ fn main() {
         let mut frame = template.clone();
         for k in 0..FRAMES {
             frame.copy_from_slice(&template);
-            segment.process(&mut frame, k * 1_000_000).unwrap();
+            assert_eq!(segment.process(&mut frame, k * 1_000_000).unwrap(), cmor_ethercat::Passage::Returned);
         }
         rates.push(FRAMES as f64 / start.elapsed().as_secs_f64());
     }

@@ -46,11 +46,15 @@ impl AlState {
     }
 }
 
-/// Why a SubDevice refused a transition or left a state (AL status code, 0x0134).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Why a SubDevice refused a transition or left a state (AL status code, 0x0134; ETG.1000.6
+/// table 11). In a file, by its name in snake case (`code = "synchronization_error"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum AlStatusCode {
     /// 0x0000.
     NoError = 0x0000,
+    /// An error the SubDevice does not specify.
+    UnspecifiedError = 0x0001,
     /// The requested state change is not allowed from this state.
     InvalidStateChange = 0x0011,
     /// The requested state is unknown.
@@ -61,12 +65,18 @@ pub enum AlStatusCode {
     InvalidMailboxConfiguration = 0x0016,
     /// A process-data SyncManager is not configured as the PDO assignment needs.
     InvalidSyncManagerConfiguration = 0x0017,
+    /// The application lost synchronisation with the cycle.
+    SynchronizationError = 0x001A,
     /// The SyncManager watchdog expired: outputs not refreshed in time.
     SyncManagerWatchdog = 0x001B,
     /// The output SyncManager does not match the output mapping.
     InvalidOutputConfiguration = 0x001D,
     /// The input SyncManager does not match the input mapping.
     InvalidInputConfiguration = 0x001E,
+    /// SYNC0 stopped or its events were missed: the application cannot run.
+    FatalSyncError = 0x002C,
+    /// The distributed-clock synchronisation is not configured as the application needs.
+    InvalidDcSyncConfiguration = 0x0030,
 }
 
 impl AlStatusCode {

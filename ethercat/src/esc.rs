@@ -39,6 +39,17 @@ pub enum ChainPosition {
     Last,
 }
 
+impl ChainPosition {
+    /// DL status (0x0110): PDI operational, port 0 link and communication; port 1 the same in
+    /// the middle of a chain, its loop closed at the end; ports 2 and 3 closed.
+    fn dl_status(self) -> u16 {
+        match self {
+            ChainPosition::Middle => 0x5A33,
+            ChainPosition::Last => 0x5613,
+        }
+    }
+}
+
 /// An ESC's memory and its hardware state.
 #[derive(Debug, Clone)]
 pub struct Esc {
@@ -104,11 +115,7 @@ impl Esc {
         put16(&mut memory, reg::FEATURES, 0x000C);
         // Port 0 link and communication; port 1 the same in the middle of a chain, its loop
         // closed at the end; ports 2 and 3 closed.
-        let dl_status = match position {
-            ChainPosition::Middle => 0x5A33,
-            ChainPosition::Last => 0x5613,
-        };
-        put16(&mut memory, reg::DL_STATUS, dl_status);
+        put16(&mut memory, reg::DL_STATUS, position.dl_status());
         put16(&mut memory, reg::AL_STATUS, crate::al::AlState::Init.code().into());
         put16(&mut memory, reg::WATCHDOG_DIVIDER, 2498);
         put16(&mut memory, reg::SM_WATCHDOG_TIME, 1000);
@@ -119,6 +126,20 @@ impl Esc {
             put16(&mut memory, reg::STATION_ALIAS, u16::from_le_bytes([eeprom[8], eeprom[9]]));
         }
         Self { memory, eeprom, answers: VecDeque::new(), last_answer: None, clock_at_zero_ns: 0, port_times_ns: [0; 2] }
+    }
+
+    /// Port 1's link goes down (a cut cable behind it: the ESC closes its loop there and the
+    /// frame turns back) or comes back as wired.
+    pub(crate) fn set_port1_link(&mut self, up: bool, wired: ChainPosition) {
+        let status = if up { wired } else { ChainPosition::Last }.dl_status();
+        put16(&mut self.memory, reg::DL_STATUS, status);
+    }
+
+    /// Counts one in the error counter at `register` (0x0300–0x030B), saturating at 0xFF as
+    /// an ESC's do.
+    pub(crate) fn count_error(&mut self, register: u16) {
+        let at = usize::from(register);
+        self.memory[at] = self.memory[at].saturating_add(1);
     }
 
     /// Sets the local clock's reading at segment time 0.

@@ -6,7 +6,8 @@
 //! station address, broadcast or logical address and counts in the working counter. The
 //! [`Esc`] holds the registers and process RAM, its SII EEPROM ([`sii`]), FMMUs ([`fmmu`]) and
 //! SyncManagers ([`sync_manager`]); a [`SubDevice`] adds the AL state machine ([`al`]), the
-//! CoE mailbox ([`mailbox`], [`dictionary`]) and its application; a [`Segment`] chains them.
+//! CoE mailbox ([`mailbox`], [`dictionary`]) and its application; a [`Segment`] chains them,
+//! with the faults of its timeline ([`segment_fault`]).
 //! No I/O here: transports hand frames in and take them back.
 
 #![warn(missing_docs)]
@@ -25,13 +26,14 @@ pub mod raw_socket;
 pub mod registers;
 pub mod robot;
 mod segment;
+pub mod segment_fault;
 pub mod sii;
 mod sub_device;
 pub mod sync_manager;
 
 pub use command::{Access, Addressing, Command, working_counter_increment};
 pub use esc::{ChainPosition, Esc, EscEvents};
-pub use segment::{FORWARDING_DELAY_NS, Segment, wire_time_ns};
+pub use segment::{FORWARDING_DELAY_NS, Passage, Segment, wire_time_ns};
 pub use sub_device::{Application, SubDevice, SubDeviceEvent};
 
 /// What went wrong, and where.

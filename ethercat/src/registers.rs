@@ -29,8 +29,10 @@ pub const AL_STATUS: u16 = 0x0130;
 pub const AL_STATUS_CODE: u16 = 0x0134;
 /// PDI control (u8).
 pub const PDI_CONTROL: u16 = 0x0140;
-/// RX error counters (8 bytes, 2 per port).
+/// RX error counters (8 bytes, 2 per port): invalid frames (u8), then RX errors (u8).
 pub const RX_ERROR_COUNTERS: u16 = 0x0300;
+/// Forwarded RX error counters (u8 per port): frames that came in already marked bad.
+pub const FORWARDED_RX_ERROR_COUNTERS: u16 = 0x0308;
 /// Watchdog divider (u16), in 40 ns units: 2498 → 100 µs.
 pub const WATCHDOG_DIVIDER: u16 = 0x0400;
 /// SyncManager watchdog time (u16), in watchdog-divider units.

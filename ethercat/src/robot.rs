@@ -377,8 +377,11 @@ pub fn pose_source(serial: u32) -> (SiiSpec, CoeDictionary, SensorInputs) {
     )
 }
 
+/// SubDevices on the robot's segment.
+pub const ROBOT_SUB_DEVICES: usize = 9;
+
 /// The robot's segment in chain order: the four drives (FL, FR, RR, RL), the four force
-/// sensors, the pose source.
+/// sensors, the pose source ([`ROBOT_SUB_DEVICES`] of them).
 pub fn robot_sub_devices() -> Vec<SubDevice> {
     let mut devices = Vec::new();
     for i in 0..4u32 {

@@ -8,6 +8,7 @@ use crate::esc::{ChainPosition, Esc, EscEvents};
 use crate::frame::DatagramSpan;
 use crate::mailbox;
 use crate::registers as reg;
+use crate::segment_fault::Misbehaviour;
 use crate::sii::{SiiSpec, SyncManagerUse};
 use crate::sync_manager::{SyncManager, SyncManagerDirection, SyncManagerMode};
 
@@ -54,6 +55,10 @@ pub struct SubDevice {
     /// The next SYNC0 (system time), once SYNC0 runs.
     next_sync0_ns: Option<u64>,
     sync0_events: u64,
+    /// Where it was wired in the chain (port 1's link when no cable is cut).
+    wired: ChainPosition,
+    /// What a fault on the segment makes it do wrong.
+    misbehaviour: Misbehaviour,
 }
 
 impl std::fmt::Debug for SubDevice {
@@ -87,6 +92,8 @@ impl SubDevice {
             outputs_pending: false,
             next_sync0_ns: None,
             sync0_events: 0,
+            wired: position,
+            misbehaviour: Misbehaviour::default(),
         }
     }
 
@@ -118,6 +125,16 @@ impl SubDevice {
     /// Sets its local clock's reading at segment time 0.
     pub fn set_clock_at_zero(&mut self, ns: u64) {
         self.esc.set_clock_at_zero(ns);
+    }
+
+    /// What a fault on the segment makes it do wrong, from now on.
+    pub(crate) fn set_misbehaviour(&mut self, misbehaviour: Misbehaviour) {
+        self.misbehaviour = misbehaviour;
+    }
+
+    /// Port 1's link down (a cut cable behind it) or back as wired.
+    pub(crate) fn set_port1_link(&mut self, up: bool) {
+        self.esc.set_port1_link(up, self.wired);
     }
 
     /// SYNC0 events so far (with DC synchronisation active).
@@ -184,13 +201,15 @@ impl SubDevice {
         if let Some(request) = events.mailbox_request {
             self.esc.mailbox_request_taken();
             let capacity = usize::from(self.esc.sync_manager(1).len);
-            if let Ok(answer) = mailbox::serve(&request, &mut self.dictionary, self.state, capacity)
+            // A silent mailbox takes the request and never answers.
+            if !self.misbehaviour.mailbox_silent
+                && let Ok(answer) = mailbox::serve(&request, &mut self.dictionary, self.state, capacity)
                 && !answer.is_empty()
             {
                 self.esc.answer_mailbox(answer);
             }
         }
-        if events.outputs_written {
+        if events.outputs_written && !self.misbehaviour.outputs_ignored {
             self.last_outputs_ns = Some(now_ns);
             if self.state == AlState::Op {
                 if self.esc.sync0().is_some() {
@@ -288,7 +307,8 @@ impl SubDevice {
         if self.state != AlState::Op || !watched || self.watchdog_ns() == 0 {
             return;
         }
-        let since = self.last_outputs_ns.unwrap_or(now_ns);
+        // Counting from OP's first moment: outputs never written expire it too.
+        let since = *self.last_outputs_ns.get_or_insert(now_ns);
         if now_ns.saturating_sub(since) > self.watchdog_ns() {
             self.fail(AlState::SafeOp, AlStatusCode::SyncManagerWatchdog);
         }
@@ -320,8 +340,8 @@ impl SubDevice {
         self.events.push(SubDeviceEvent::Error { state, code });
     }
 
-    /// A SubDevice that refuses OP (a fault on the segment): from now on a request for OP is
-    /// answered with SAFEOP and `code`.
+    /// Leaves its state for `state` (if lower) with `code` and the error flag, as an
+    /// application that detects a fault does (a fault on the segment).
     pub fn force_error(&mut self, state: AlState, code: AlStatusCode) {
         self.fail(state.min(self.state), code);
     }
@@ -352,7 +372,7 @@ impl SubDevice {
             (from, to) if to <= from => Ok(()),
             (Init, PreOp) => self.check_mailbox(),
             (PreOp, SafeOp) => self.check_process_data(),
-            (SafeOp, Op) => Ok(()),
+            (SafeOp, Op) => self.misbehaviour.refuse_op.map_or(Ok(()), Err),
             _ => Err(AlStatusCode::InvalidStateChange),
         }
     }
@@ -525,6 +545,56 @@ mod tests {
                 .take_events()
                 .contains(&SubDeviceEvent::Error { state: AlState::SafeOp, code: AlStatusCode::SyncManagerWatchdog })
         );
+    }
+
+    #[test]
+    fn a_sub_device_told_to_refuse_op_stays_in_safeop_with_the_code() {
+        let mut drive = drive();
+        configure_mailbox(&mut drive);
+        request(&mut drive, 0, 0x02);
+        configure_process_data(&mut drive, 6);
+        request(&mut drive, 0, 0x04);
+        drive.set_misbehaviour(Misbehaviour {
+            refuse_op: Some(AlStatusCode::InvalidDcSyncConfiguration),
+            ..Misbehaviour::default()
+        });
+        assert_eq!(request(&mut drive, 0, 0x08), (0x14, AlStatusCode::InvalidDcSyncConfiguration.code()));
+        // Once the fault is over, an acknowledged request gets OP.
+        drive.set_misbehaviour(Misbehaviour::default());
+        assert_eq!(request(&mut drive, 0, 0x18), (0x08, 0));
+    }
+
+    #[test]
+    fn outputs_the_application_does_not_take_let_the_watchdog_expire() {
+        let mut drive = drive();
+        to_op(&mut drive);
+        drive.set_misbehaviour(Misbehaviour { outputs_ignored: true, ..Misbehaviour::default() });
+        // Written every 10 ms, as a MainDevice does, and not taken: SAFEOP with 0x001B once
+        // 100 ms have passed since the first frame in OP.
+        for k in 1..=12 {
+            send(&mut drive, k * 10_000_000, (0x08, 0x1100 << 16, &[0x0F, 0, 0, 0, 0, 0]));
+        }
+        assert_eq!(drive.state(), AlState::SafeOp);
+        assert_eq!(drive.esc.register16(reg::AL_STATUS_CODE), AlStatusCode::SyncManagerWatchdog.code());
+    }
+
+    #[test]
+    fn a_silent_mailbox_takes_the_request_and_never_answers() {
+        let mut drive = drive();
+        configure_mailbox(&mut drive);
+        request(&mut drive, 0, 0x02);
+        drive.set_misbehaviour(Misbehaviour { mailbox_silent: true, ..Misbehaviour::default() });
+        // SDO upload of 0x1000:0.
+        let mut upload = mailbox::sdo_request(1, &[0x40, 0x00, 0x10, 0, 0, 0, 0, 0]);
+        upload.resize(128, 0);
+        send(&mut drive, 0, (0x08, 0x1000 << 16, &upload));
+        let (status, _) = send(&mut drive, 0, (0x07, u32::from(reg::SM_BASE + 5) << 16, &[0]));
+        assert_eq!(status[0] & 0x08, 0, "the request was taken");
+        // SyncManager 1's status: nothing to read.
+        let (status, _) = send(&mut drive, 0, (0x07, u32::from(reg::SM_BASE + 8 + 5) << 16, &[0]));
+        assert_eq!(status[0] & 0x08, 0, "no answer");
+        drive.set_misbehaviour(Misbehaviour::default());
+        assert_eq!(sdo_download(&mut drive, 0x6060, 0, &[9]), 0x60, "answers again once it is over");
     }
 
     #[test]

@@ -20,6 +20,8 @@ import xml.etree.ElementTree as ElementTree
 
 import pysoem
 
+import soem_bring_up
+
 iface = sys.argv[1]
 cycles = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
 esi_path = sys.argv[3] if len(sys.argv) > 3 else None
@@ -92,21 +94,9 @@ try:
             if described != seen:
                 mismatches.append({"position": position, "esi": described, "soem": seen})
         check("esi_matches_what_soem_read_and_mapped", not mismatches, mismatches)
-    master.state_check(pysoem.SAFEOP_STATE, 50000)
-    check("safeop", master.state == pysoem.SAFEOP_STATE, master.state)
-
     expected_wkc = master.expected_wkc
     report["expected_wkc"] = expected_wkc
-    master.send_processdata()
-    master.receive_processdata(RECEIVE_TIMEOUT_US)
-    master.state = pysoem.OP_STATE
-    master.write_state()
-    for _ in range(200):
-        master.send_processdata()
-        master.receive_processdata(RECEIVE_TIMEOUT_US)
-        if master.state_check(pysoem.OP_STATE, 5000) == pysoem.OP_STATE:
-            break
-    check("op", master.state == pysoem.OP_STATE, master.state)
+    check("op", soem_bring_up.to_op(master, RECEIVE_TIMEOUT_US) == pysoem.OP_STATE, master.state)
 
     # Enable drive 0 by its controlword as a master does, from what its statusword says, and
     # command 5 rad/s (5000 in 0.001 rad/s) once operation is enabled. With SYNC0 running the

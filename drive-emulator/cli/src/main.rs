@@ -25,6 +25,7 @@ use anyhow::Context;
 use clap::Parser;
 use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::{Emulator, EmulatorCore, EmulatorFile, EthercatHardware};
+use cmor_ethercat::Passage;
 use cmor_ethercat::pcapng::PcapngWriter;
 use cmor_ethercat::raw_socket::RawSocket;
 use cmor_realtime::{BusPort, RealTimeOptions};
@@ -105,7 +106,7 @@ fn serve_ethercat(
     let start = Instant::now();
     let until = realtime.until();
     let mut buffer = vec![0u8; 2048];
-    let (mut frames, mut refused) = (0u64, 0u64);
+    let (mut frames, mut refused, mut lost) = (0u64, 0u64, 0u64);
     let mut processing = hdrhistogram::Histogram::<u64>::new(3).context("histogram")?;
     while !stop.load(Ordering::SeqCst) && until.is_none_or(|until| start.elapsed() < until) {
         let Some(len) = socket.receive(&mut buffer)? else { continue };
@@ -117,7 +118,9 @@ fn serve_ethercat(
             capture.frame(now.as_micros() as u64, &buffer[..len])?;
         }
         match hardware.process(&mut buffer[..len], now) {
-            Ok(()) => {
+            // A fault on the segment ate it: nothing goes back.
+            Ok(Passage::Lost(_)) => lost += 1,
+            Ok(Passage::Returned) => {
                 socket.send(&buffer[..len])?;
                 if let Some(capture) = &mut capture {
                     capture.frame((start.elapsed().as_micros() as u64).max(now.as_micros() as u64), &buffer[..len])?;
@@ -137,7 +140,7 @@ fn serve_ethercat(
     let us = |q: f64| processing.value_at_quantile(q) as f64 / 1e3;
     println!(
         "{}",
-        serde_json::json!({ "ethercat": { "frames": frames, "refused": refused, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 } } })
+        serde_json::json!({ "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 } } })
     );
     Ok(())
 }
