@@ -11,7 +11,7 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 
-targets=(frame_decode frame_text candump_line nodes_on_the_bus scenario_text controller_config mcap_reader)
+targets=(frame_decode frame_text candump_line nodes_on_the_bus scenario_text controller_config mcap_reader ethercat_frames)
 mode=${1:-smoke}
 case "$mode" in
     smoke) limit=(-max_total_time=20) ;;
@@ -51,6 +51,23 @@ if running mcap_reader; then
     [ -x "$harness" ] || (cd .. && env -u RUSTFLAGS cargo build --locked -q -p cmor-harness --bin harness)
     "$harness" run "$seed_run/seed.toml" --out "$seed_run/runs" >/dev/null || true
     find "$seed_run/runs" -name recording.mcap -exec cp {} "$corpus/mcap_reader/" \; 2>/dev/null || true
+fi
+
+if running ethercat_frames; then
+    # SOEM's captured bring-up, its requests as the target reads frames (u16 length, bytes).
+    python3 - ../tests/captures/soem-bring-up.pcapng "$corpus/ethercat_frames/soem-bring-up" <<'PY'
+import struct, sys
+data, out, at = open(sys.argv[1], "rb").read(), bytearray(), 0
+while at + 12 <= len(data):
+    kind, length = struct.unpack_from("<II", data, at)
+    if kind == 6:
+        captured = struct.unpack_from("<I", data, at + 20)[0]
+        frame = data[at + 28:at + 28 + captured]
+        if frame[6] & 0x02 == 0 and len(out) + 2 + len(frame) <= 65536:
+            out += struct.pack("<H", len(frame)) + frame
+    at += length
+open(sys.argv[2], "wb").write(out)
+PY
 fi
 
 status=0

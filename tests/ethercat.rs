@@ -301,8 +301,8 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
 /// sent the segment and what came back, captured once by `drive-emulator --ethercat ec1
 /// --config tests/captures/soem-bring-up.emulator.toml --capture …`. Fed to a fresh segment at
 /// the captured times, every request gets the answer it got then, byte for byte: the model's
-/// behaviour on SOEM's real bring-up sequence (scan, SII, mailbox, CoE, mapping, distributed
-/// clocks and SYNC0, state changes, cyclic data) is pinned, without SOEM.
+/// behaviour on SOEM's real bring-up sequence (scan, SII, mailbox, CoE SDO and SDO information,
+/// mapping, distributed clocks and SYNC0, state changes, cyclic data) is pinned, without SOEM.
 #[test]
 fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("captures");

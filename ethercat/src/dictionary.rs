@@ -1,5 +1,7 @@
 //! A SubDevice's CoE object dictionary: entries with their bytes, who may write them and when.
 
+use std::collections::BTreeMap;
+
 use crate::al::AlState;
 
 /// SDO abort codes (CiA 301 §7.2.4.3.17, used by CoE unchanged).
@@ -120,6 +122,18 @@ impl CoeDictionary {
             word[..n].copy_from_slice(&bytes[..n]);
             u32::from_le_bytes(word)
         })
+    }
+
+    /// The dictionary's objects, by index, each with its entries by sub-index.
+    pub fn objects(&self) -> BTreeMap<u16, Vec<&CoeEntry>> {
+        let mut objects: BTreeMap<u16, Vec<&CoeEntry>> = BTreeMap::new();
+        for entry in &self.entries {
+            objects.entry(entry.index).or_default().push(entry);
+        }
+        for entries in objects.values_mut() {
+            entries.sort_by_key(|e| e.sub);
+        }
+        objects
     }
 
     /// Sets an entry's bytes from the application side (a measured value), whoever may write it.

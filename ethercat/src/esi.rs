@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use crate::dictionary::{CoeDictionary, CoeEntry, Writable};
+use crate::dictionary::{CoeDictionary, Writable};
 use crate::sii::{PdoSpec, SiiSpec, SyncManagerUse};
 
 /// An ESI base type's name and size in bits for a CoE data type code and a value's length.
@@ -62,20 +62,8 @@ fn pdo(out: &mut String, tag: &str, pdo: &PdoSpec) {
     let _ = writeln!(out, "        </{tag}>");
 }
 
-/// The dictionary's objects, by index, each with its entries by sub-index.
-fn objects(dictionary: &CoeDictionary) -> BTreeMap<u16, Vec<&CoeEntry>> {
-    let mut objects: BTreeMap<u16, Vec<&CoeEntry>> = BTreeMap::new();
-    for entry in dictionary.entries() {
-        objects.entry(entry.index).or_default().push(entry);
-    }
-    for entries in objects.values_mut() {
-        entries.sort_by_key(|e| e.sub);
-    }
-    objects
-}
-
 fn dictionary_xml(out: &mut String, dictionary: &CoeDictionary) {
-    let objects = objects(dictionary);
+    let objects = dictionary.objects();
     let mut types: BTreeMap<String, usize> = BTreeMap::new();
     let mut records = String::new();
     for (index, entries) in &objects {

@@ -203,10 +203,11 @@ impl SubDevice {
             let capacity = usize::from(self.esc.sync_manager(1).len);
             // A silent mailbox takes the request and never answers.
             if !self.misbehaviour.mailbox_silent
-                && let Ok(answer) = mailbox::serve(&request, &mut self.dictionary, self.state, capacity)
-                && !answer.is_empty()
+                && let Ok(answers) = mailbox::serve(&request, &mut self.dictionary, self.state, capacity)
             {
-                self.esc.answer_mailbox(answer);
+                for answer in answers {
+                    self.esc.answer_mailbox(answer);
+                }
             }
         }
         if events.outputs_written && !self.misbehaviour.outputs_ignored {

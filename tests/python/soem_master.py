@@ -62,11 +62,29 @@ try:
     check("sdo_device_name", name == "CMo-R wheel drive", name)
     modes = struct.unpack("<I", drive.sdo_read(0x6502, 0))[0]
     check("sdo_supported_modes_csv", modes & (1 << 8) != 0, hex(modes))
+    statusword, velocity = struct.unpack("<H", drive.sdo_read(0x6041, 0))[0], struct.unpack("<i", drive.sdo_read(0x606C, 0))[0]
+    check("sdo_statusword_and_velocity", statusword & 0x4F == 0x40 and velocity == 0, [hex(statusword), velocity])
     try:
         drive.sdo_read(0x2FFF, 0)
         check("sdo_abort_on_missing_object", False)
     except pysoem.SdoError as error:
         check("sdo_abort_on_missing_object", error.abort_code == 0x06020000, hex(error.abort_code))
+    # SDO information: the dictionary as SOEM reads it from the drive (object list, object and
+    # entry descriptions), without the ESI.
+    dictionary = {}
+    for o in drive.od:
+        entries = [(e.name.decode(), e.bit_length, e.obj_access) for e in o.entries]
+        dictionary[o.index] = {"name": o.name.decode(), "code": o.object_code, "bits": o.bit_length, "entries": entries}
+    report["sdo_information_objects"] = len(dictionary)
+    check(
+        "sdo_information_lists_the_drive_objects",
+        dictionary.get(0x60FF, {}).get("bits") == 32
+        and dictionary.get(0x60FF, {}).get("code") == 7
+        and dictionary.get(0x1018, {}).get("code") == 9
+        and len(dictionary.get(0x1018, {}).get("entries", [])) == 5
+        and dictionary.get(0x1008, {}).get("name") == "Manufacturer device name",
+        {hex(i): d for i, d in dictionary.items() if i in (0x60FF, 0x1018, 0x1008)},
+    )
 
     io_map_size = master.config_map()
     # Distributed clocks: SOEM measures the propagation delays and sets the offsets, then each
@@ -87,6 +105,24 @@ try:
                 "output_bytes": bits("RxPdo") // 8,
                 "input_bytes": bits("TxPdo") // 8,
             }
+        # The objects SOEM read by SDO information are the ESI's, by index, name and size.
+        drive_device = next(
+            d for d in ElementTree.parse(esi_path).iter("Device") if int(d.find("Type").get("ProductCode")[2:], 16) == drive.id
+        )
+        esi_objects = {
+            int(o.find("Index").text[2:], 16): (o.find("Name").text, int(o.find("BitSize").text))
+            for o in drive_device.iter("Object")
+        }
+        # An array's or record's size in the ESI has sub-index 0 padded to 16 bits, as
+        # configuration tools lay them out; SDO information gives its 8.
+        padding = lambda d: 0 if d["code"] == 7 else 8
+        seen_objects = {index: (d["name"], d["bits"] + padding(d)) for index, d in dictionary.items()}
+        differences = {
+            hex(i): {"esi": esi_objects.get(i), "soem": seen_objects.get(i)}
+            for i in set(esi_objects) | set(seen_objects)
+            if esi_objects.get(i) != seen_objects.get(i)
+        }
+        check("sdo_information_matches_the_esi", not differences, differences)
         mismatches = []
         for position, s in enumerate(master.slaves):
             described = esi.get(s.id)
