@@ -103,6 +103,18 @@ fn start_segment(namespace: &Namespace, config: &str) -> Segment {
     Segment(child)
 }
 
+/// Every check of a script's report passed; says which did not.
+fn assert_checks_passed(report: &serde_json::Value, stderr: &str) {
+    let failed: Vec<_> = report["checks"]
+        .as_object()
+        .unwrap()
+        .iter()
+        .filter(|(_, check)| check["ok"] != true)
+        .map(|(name, check)| format!("{name}: {}", check["detail"]))
+        .collect();
+    assert!(failed.is_empty(), "SOEM's checks failed: {failed:?}\n{stderr}");
+}
+
 /// The wall: magnets pull, so the force sensors read a holding force.
 const ON_THE_WALL: &str = "sync_period_s = 0.001\n[plant]\nmodel = \"physical\"\ntilt_deg = 90.0\n";
 
@@ -115,14 +127,7 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
     let _segment = start_segment(&namespace, ON_THE_WALL);
     let esi = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cmor-ethercat.xml");
     let (report, stderr) = namespace.python("soem_master.py", &["ec0", "1000", esi.to_str().unwrap()]);
-    let failed: Vec<_> = report["checks"]
-        .as_object()
-        .unwrap()
-        .iter()
-        .filter(|(_, check)| check["ok"] != true)
-        .map(|(name, check)| format!("{name}: {}", check["detail"]))
-        .collect();
-    assert!(failed.is_empty(), "SOEM's checks failed: {failed:?}\n{stderr}");
+    assert_checks_passed(&report, &stderr);
     assert!(report["checks"]["esi_matches_what_soem_read_and_mapped"]["ok"] == true, "the ESI was checked");
     // Nine SubDevices: four drives with outputs (2 each in an LRW) and inputs, five input-only.
     assert_eq!(report["expected_wkc"], 17);
@@ -163,6 +168,25 @@ fn soem_sees_a_cable_break_as_the_working_counter_of_the_sub_devices_before_it()
     let values: Vec<i64> = runs.iter().map(|run| run.0).collect();
     assert_eq!(values, [17, 12, 17], "working counters SOEM saw, in runs: {runs:?}");
     assert!(runs[1].1 > 100, "the break lasted a second: {runs:?}");
+}
+
+/// The wall, with 32-byte drive mailboxes: the drive's name (17 bytes) no longer fits a normal
+/// SDO upload, and its object list (17 objects) no longer fits one SDO information answer.
+const SMALL_MAILBOXES: &str =
+    "sync_period_s = 0.001\n[plant]\nmodel = \"physical\"\ntilt_deg = 90.0\n[ethercat]\ndrive_mailbox_bytes = 32\n";
+
+#[test]
+fn soem_reads_small_mailbox_drives_by_segmented_sdo_and_fragmented_sdo_information() {
+    if !can_run("pysoem") {
+        return;
+    }
+    let namespace = Namespace::create("soem-small");
+    let _segment = start_segment(&namespace, SMALL_MAILBOXES);
+    let (report, stderr) = namespace.python("soem_master.py", &["ec0", "300"]);
+    assert_checks_passed(&report, &stderr);
+    // Read whole: the name by a segmented upload, the list from its fragments.
+    assert_eq!(report["checks"]["sdo_device_name"]["detail"], "CMo-R wheel drive");
+    assert_eq!(report["sdo_information_objects"], 17);
 }
 
 // --- ethercrab, in process ------------------------------------------------------------------
@@ -245,6 +269,13 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
         assert_eq!(drive.sdo_read::<u32>(0x1000, 0).await.unwrap(), cmor_protocol::drive_dictionary::DEVICE_TYPE);
         assert_eq!(drive.sdo_read::<u32>(0x1018, 2).await.unwrap(), drive_product);
         assert_eq!(drive.sdo_read::<u8>(0x1C12, 0).await.unwrap(), 1);
+        // SDO information: the object list and its count, as the drive's dictionary has them.
+        let objects: Vec<u16> =
+            hardware.lock().unwrap().segment().sub_devices()[0].dictionary().objects().keys().copied().collect();
+        let listed = drive.sdo_info_object_description_list(ethercrab::ObjectDescriptionListQuery::All).await;
+        assert_eq!(listed.expect("OD list").expect("a drive has CoE").to_vec(), objects);
+        let counts = drive.sdo_info_object_quantities().await.expect("OD list counts").expect("CoE");
+        assert_eq!(usize::from(counts.all), objects.len());
 
         let group = group.into_op(&main_device).await.expect("PREOP → OP");
         let mut wkcs = std::collections::BTreeMap::new();

@@ -16,6 +16,7 @@ use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{DecodeError, Frame};
 
 use crate::drive::{DriveSettings, EmulatedDrive};
+use crate::ethercat_hardware::EthercatSettings;
 use crate::force_sensor::{ForceSensor, ForceSensorConfig};
 use crate::injection::{ActiveFaults, NodeFault};
 use crate::plant::{PlanePose, PlantGeometry};
@@ -67,6 +68,8 @@ pub struct EmulatorConfig {
     pub faults: Vec<NodeFault>,
     /// The faults on the EtherCAT segment (with `--ethercat`; CANopen ignores them).
     pub segment_faults: Vec<SegmentFault>,
+    /// How the EtherCAT segment is built (with `--ethercat`).
+    pub ethercat: EthercatSettings,
 }
 
 impl Default for EmulatorConfig {
@@ -86,6 +89,7 @@ impl Default for EmulatorConfig {
             max_substep: Duration::from_millis(1),
             faults: Vec::new(),
             segment_faults: Vec::new(),
+            ethercat: EthercatSettings::default(),
         }
     }
 }
@@ -114,6 +118,9 @@ pub enum EmulatorConfigError {
     /// Node ids that cannot make one network.
     #[error("network: {0}")]
     Network(#[from] cmor_protocol::NetworkError),
+    /// The EtherCAT segment's settings.
+    #[error("ethercat.{}: {}", .0.key, .0.reason)]
+    Ethercat(cmor_config_file::ConfigError),
     /// A fault that cannot apply to the EtherCAT segment.
     #[error("{0}")]
     SegmentFault(#[from] cmor_ethercat::segment_fault::SegmentFaultError),
@@ -210,6 +217,7 @@ impl Emulator {
         config.pose_sensor.validate().map_err(EmulatorConfigError::PoseSensor)?;
         // Checked here too, so that a file's loader names a bad one even for a CANopen run.
         SegmentFaults::new(config.segment_faults.clone(), cmor_ethercat::robot::ROBOT_SUB_DEVICES, config.seed)?;
+        config.ethercat.validate().map_err(EmulatorConfigError::Ethercat)?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {
             if !(value > 0.0 && value.is_finite()) {

@@ -73,6 +73,9 @@ pub struct EmulatorFile {
     /// The faults on the EtherCAT segment (`drive-emulator --ethercat`).
     #[serde(default)]
     pub segment_faults: Vec<cmor_ethercat::segment_fault::SegmentFault>,
+    /// `[ethercat]`: how the segment is built.
+    #[serde(default)]
+    pub ethercat: crate::ethercat_hardware::EthercatSettings,
 }
 
 /// `[network]`: which node id each emulated node answers on, and what kind of drive the
@@ -141,6 +144,7 @@ impl EmulatorFile {
             max_substep: period("max_substep_s", self.max_substep_s)?,
             faults: self.faults.clone(),
             segment_faults: self.segment_faults.clone(),
+            ethercat: self.ethercat,
         })
     }
 
@@ -160,6 +164,7 @@ impl EmulatorFile {
             network: EmulatedNetwork { drive_profile: config.drive_profile, nodes: config.nodes },
             faults: config.faults.clone(),
             segment_faults: config.segment_faults.clone(),
+            ethercat: config.ethercat,
         }
     }
 }

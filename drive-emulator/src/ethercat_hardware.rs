@@ -28,6 +28,39 @@ use crate::slip::slip_parameter;
 const FIRST_FORCE_SENSOR: usize = 4;
 const POSE_SOURCE: usize = 8;
 
+/// `[ethercat]`: how the segment's SubDevices are built.
+///
+/// ```toml
+/// [ethercat]
+/// drive_mailbox_bytes = 32
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EthercatSettings {
+    /// Each drive's mailbox, each way (32–128 bytes): small ones make values longer than a
+    /// mailbox go by segmented SDO transfer, as on drives with small mailboxes.
+    pub drive_mailbox_bytes: u16,
+}
+
+impl Default for EthercatSettings {
+    fn default() -> Self {
+        Self { drive_mailbox_bytes: robot::DRIVE_MAILBOX_BYTES }
+    }
+}
+
+impl EthercatSettings {
+    /// Checks the settings, naming the key.
+    pub fn validate(&self) -> Result<(), cmor_config_file::ConfigError> {
+        let range = robot::MIN_DRIVE_MAILBOX_BYTES..=robot::DRIVE_MAILBOX_BYTES;
+        if range.contains(&self.drive_mailbox_bytes) {
+            Ok(())
+        } else {
+            let reason = format!("{} bytes is outside {}..={}", self.drive_mailbox_bytes, range.start(), range.end());
+            Err(cmor_config_file::ConfigError::new("drive_mailbox_bytes", reason))
+        }
+    }
+}
+
 /// The segment and the plant behind it.
 pub struct EthercatHardware {
     segment: Segment,
@@ -65,7 +98,7 @@ impl EthercatHardware {
             .drive_units()
             .expect("the CMo-R profile's units are valid");
         Ok(Self {
-            segment: Segment::new(robot::robot_sub_devices())
+            segment: Segment::new(robot::robot_sub_devices_with(config.ethercat.drive_mailbox_bytes))
                 .with_faults(config.segment_faults.clone(), config.seed)?,
             plant,
             units,

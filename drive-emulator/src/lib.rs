@@ -28,7 +28,7 @@ mod slip;
 pub use drive::{DriveSettings, EmulatedDrive};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};
 pub use emulator_file::{EmulatedNetwork, EmulatorFile};
-pub use ethercat_hardware::EthercatHardware;
+pub use ethercat_hardware::{EthercatHardware, EthercatSettings};
 pub use force_sensor::ForceSensorConfig;
 pub use injection::{NodeFault, NodeFaultKind};
 pub use physics::adhesion::{AdhesionChange, AdhesionConfig};

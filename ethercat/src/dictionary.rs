@@ -6,6 +6,8 @@ use crate::al::AlState;
 
 /// SDO abort codes (CiA 301 §7.2.4.3.17, used by CoE unchanged).
 pub mod abort {
+    /// Toggle bit not alternated.
+    pub const TOGGLE_BIT: u32 = 0x0503_0000;
     /// Command specifier not valid or unknown.
     pub const COMMAND_SPECIFIER_INVALID: u32 = 0x0504_0001;
     /// Out of memory (the value does not fit one mailbox).

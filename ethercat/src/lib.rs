@@ -25,6 +25,7 @@ pub mod pcapng;
 pub mod raw_socket;
 pub mod registers;
 pub mod robot;
+mod sdo;
 mod sdo_information;
 mod segment;
 pub mod segment_fault;

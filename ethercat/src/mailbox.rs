@@ -9,7 +9,8 @@
 //! ```
 
 use crate::al::AlState;
-use crate::dictionary::{CoeDictionary, abort};
+use crate::dictionary::CoeDictionary;
+use crate::sdo::SdoServer;
 use crate::sdo_information;
 
 /// Bytes of the mailbox header.
@@ -56,111 +57,57 @@ fn coe(counter: u8, service: u8, data: &[u8]) -> Vec<u8> {
     out
 }
 
-fn sdo_abort(index: u16, sub: u8, code: u32) -> Vec<u8> {
-    let mut sdo = vec![0x80];
-    sdo.extend_from_slice(&index.to_le_bytes());
-    sdo.push(sub);
-    sdo.extend_from_slice(&code.to_le_bytes());
-    sdo
+/// A SubDevice's mailbox server: CoE's SDO (with a segmented transfer under way, if any) and
+/// SDO information.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CoeMailbox {
+    sdo: SdoServer,
 }
 
-/// Serves one mailbox request written by the MainDevice and returns the mailbox answers
-/// (headers included; none, one, or an SDO information answer's fragments), each at most
-/// `capacity` bytes (the SubDevice→MainDevice mailbox's size).
-pub fn serve(
-    request: &[u8],
-    dictionary: &mut CoeDictionary,
-    state: AlState,
-    capacity: usize,
-) -> Result<Vec<Vec<u8>>, MailboxError> {
-    if request.len() < HEADER_LEN + 2 {
-        return Err(MailboxError::TooShort(request.len()));
+impl CoeMailbox {
+    /// Forgets a transfer under way (the mailbox was reset, on INIT).
+    pub fn reset(&mut self) {
+        self.sdo.reset();
     }
-    let length = usize::from(u16::from_le_bytes([request[0], request[1]])).min(request.len() - HEADER_LEN);
-    let kind = request[5] & 0x0F;
-    let counter = (request[5] >> 4) & 0x07;
-    if kind != TYPE_COE {
-        return Err(MailboxError::UnsupportedType(kind));
-    }
-    let body = &request[HEADER_LEN..HEADER_LEN + length];
-    if body.len() < 2 {
-        return Err(MailboxError::TooShort(request.len()));
-    }
-    let service = (u16::from_le_bytes([body[0], body[1]]) >> 12) as u8;
-    match service {
-        SERVICE_SDO_REQUEST if body.len() >= 2 + 8 => Ok(serve_sdo(&body[2..], counter, dictionary, state, capacity)),
-        SERVICE_SDO_REQUEST => Err(MailboxError::TooShort(request.len())),
-        SERVICE_SDO_INFORMATION => {
-            let room = capacity.saturating_sub(HEADER_LEN + 2);
-            let answers = sdo_information::serve(&body[2..], dictionary, room);
-            Ok(answers.iter().map(|answer| coe(counter, SERVICE_SDO_INFORMATION, answer)).collect())
-        }
-        _ => Err(MailboxError::UnsupportedService(service)),
-    }
-}
 
-/// An SDO request's answer (none to a client's abort).
-fn serve_sdo(sdo: &[u8], counter: u8, dictionary: &mut CoeDictionary, state: AlState, capacity: usize) -> Vec<Vec<u8>> {
-    let command = sdo[0];
-    let index = u16::from_le_bytes([sdo[1], sdo[2]]);
-    let sub = sdo[3];
-    let complete_access = command & 0x10 != 0;
-    let answer = match command >> 5 {
-        // Download (initiate): expedited or normal, the data inline.
-        1 if complete_access => sdo_abort(index, sub, abort::COMMAND_SPECIFIER_INVALID),
-        1 => {
-            let expedited = command & 0x02 != 0;
-            let size_indicated = command & 0x01 != 0;
-            let data = if expedited {
-                let n = if size_indicated { 4 - usize::from((command >> 2) & 0x03) } else { 4 };
-                let n = if size_indicated { n } else { dictionary.upload(index, sub).map_or(4, |v| v.len().min(4)) };
-                &sdo[4..4 + n]
-            } else {
-                let size = u32::from_le_bytes([sdo[4], sdo[5], sdo[6], sdo[7]]) as usize;
-                match sdo.get(8..8 + size) {
-                    Some(data) => data,
-                    None => return vec![response(counter, &sdo_abort(index, sub, abort::LENGTH_MISMATCH))],
-                }
-            };
-            match dictionary.download(index, sub, data, state) {
-                Ok(()) => {
-                    let mut ok = vec![0x60];
-                    ok.extend_from_slice(&index.to_le_bytes());
-                    ok.push(sub);
-                    ok.extend_from_slice(&[0; 4]);
-                    ok
-                }
-                Err(code) => sdo_abort(index, sub, code),
-            }
+    /// Serves one mailbox request written by the MainDevice and returns the mailbox answers
+    /// (headers included; none, one, or an SDO information answer's fragments), each at most
+    /// `capacity` bytes (the SubDevice→MainDevice mailbox's size).
+    pub fn serve(
+        &mut self,
+        request: &[u8],
+        dictionary: &mut CoeDictionary,
+        state: AlState,
+        capacity: usize,
+    ) -> Result<Vec<Vec<u8>>, MailboxError> {
+        if request.len() < HEADER_LEN + 2 {
+            return Err(MailboxError::TooShort(request.len()));
         }
-        // Upload (initiate): expedited up to 4 bytes, else normal with the data inline.
-        2 if complete_access => sdo_abort(index, sub, abort::COMMAND_SPECIFIER_INVALID),
-        2 => match dictionary.upload(index, sub) {
-            Ok(value) if value.len() <= 4 => {
-                let mut ok = vec![0x43 | ((4 - value.len() as u8) << 2)];
-                ok.extend_from_slice(&index.to_le_bytes());
-                ok.push(sub);
-                let mut data = [0u8; 4];
-                data[..value.len()].copy_from_slice(value);
-                ok.extend_from_slice(&data);
-                ok
+        let length = usize::from(u16::from_le_bytes([request[0], request[1]])).min(request.len() - HEADER_LEN);
+        let kind = request[5] & 0x0F;
+        let counter = (request[5] >> 4) & 0x07;
+        if kind != TYPE_COE {
+            return Err(MailboxError::UnsupportedType(kind));
+        }
+        let body = &request[HEADER_LEN..HEADER_LEN + length];
+        if body.len() < 2 {
+            return Err(MailboxError::TooShort(request.len()));
+        }
+        let service = (u16::from_le_bytes([body[0], body[1]]) >> 12) as u8;
+        match service {
+            SERVICE_SDO_REQUEST if body.len() >= 2 + 8 => {
+                let answer = self.sdo.serve(&body[2..], dictionary, state, capacity);
+                Ok(answer.map(|sdo| response(counter, &sdo)).into_iter().collect())
             }
-            Ok(value) if HEADER_LEN + 2 + 8 + value.len() <= capacity => {
-                let mut ok = vec![0x41];
-                ok.extend_from_slice(&index.to_le_bytes());
-                ok.push(sub);
-                ok.extend_from_slice(&(value.len() as u32).to_le_bytes());
-                ok.extend_from_slice(value);
-                ok
+            SERVICE_SDO_REQUEST => Err(MailboxError::TooShort(request.len())),
+            SERVICE_SDO_INFORMATION => {
+                let room = capacity.saturating_sub(HEADER_LEN + 2);
+                let answers = sdo_information::serve(&body[2..], dictionary, room);
+                Ok(answers.iter().map(|answer| coe(counter, SERVICE_SDO_INFORMATION, answer)).collect())
             }
-            Ok(_) => sdo_abort(index, sub, abort::OUT_OF_MEMORY),
-            Err(code) => sdo_abort(index, sub, code),
-        },
-        // A client's abort is not answered.
-        4 => return Vec::new(),
-        _ => sdo_abort(index, sub, abort::COMMAND_SPECIFIER_INVALID),
-    };
-    vec![response(counter, &answer)]
+            _ => Err(MailboxError::UnsupportedService(service)),
+        }
+    }
 }
 
 /// Builds a CoE SDO request (for tests and tools).
@@ -171,72 +118,58 @@ pub fn sdo_request(counter: u8, sdo: &[u8]) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dictionary::{CoeEntry, Writable};
+    use crate::dictionary::abort;
 
     fn dictionary() -> CoeDictionary {
-        let mut d = CoeDictionary::default();
-        d.insert(CoeEntry::new(0x1000, 0, "Device type", 7, Writable::Never, &0x0002_0192u32.to_le_bytes()));
-        d.insert(CoeEntry::new(0x1008, 0, "Device name", 9, Writable::Never, b"CMo-R wheel drive"));
-        d.insert(CoeEntry::new(0x6060, 0, "Modes", 2, Writable::Always, &[0]));
-        d
+        crate::robot::drive_dictionary(1)
     }
 
-    fn upload(index: u16, sub: u8) -> [u8; 8] {
-        let [lo, hi] = index.to_le_bytes();
-        [0x40, lo, hi, sub, 0, 0, 0, 0]
+    fn serve(request: &[u8]) -> Vec<Vec<u8>> {
+        CoeMailbox::default().serve(request, &mut dictionary(), AlState::PreOp, 128).unwrap()
     }
 
     #[test]
-    fn an_expedited_upload_answers_with_the_exact_size() {
-        let answer =
-            serve(&sdo_request(1, &upload(0x1000, 0)), &mut dictionary(), AlState::PreOp, 128).unwrap().remove(0);
+    fn an_sdo_answer_is_an_sdo_response_with_the_request_s_counter_and_its_length() {
+        let answer = &serve(&sdo_request(1, &[0x40, 0x08, 0x10, 0, 0, 0, 0, 0]))[0];
         assert_eq!(answer[5], TYPE_COE | (1 << 4), "counter echoed");
-        assert_eq!(u16::from_le_bytes([answer[6], answer[7]]) >> 12, 3);
-        assert_eq!(&answer[8..16], &[0x43, 0x00, 0x10, 0, 0x92, 0x01, 0x02, 0x00]);
-    }
-
-    #[test]
-    fn a_long_value_comes_back_in_one_normal_upload() {
-        let answer =
-            serve(&sdo_request(2, &upload(0x1008, 0)), &mut dictionary(), AlState::PreOp, 128).unwrap().remove(0);
-        assert_eq!(answer[8], 0x41);
-        assert_eq!(u32::from_le_bytes([answer[12], answer[13], answer[14], answer[15]]), 17);
+        assert_eq!(u16::from_le_bytes([answer[6], answer[7]]) >> 12, u16::from(SERVICE_SDO_RESPONSE));
         assert_eq!(&answer[16..], b"CMo-R wheel drive");
         assert_eq!(usize::from(u16::from_le_bytes([answer[0], answer[1]])), answer.len() - HEADER_LEN);
     }
 
     #[test]
-    fn an_expedited_download_writes_and_a_bad_one_aborts_with_its_code() {
-        let mut d = dictionary();
-        let answer =
-            serve(&sdo_request(3, &[0x2F, 0x60, 0x60, 0, 9, 0, 0, 0]), &mut d, AlState::PreOp, 128).unwrap().remove(0);
-        assert_eq!(answer[8], 0x60);
-        assert_eq!(d.value_u32(0x6060, 0), 9);
-        let answer =
-            serve(&sdo_request(4, &[0x23, 0x00, 0x10, 0, 0, 0, 0, 0]), &mut d, AlState::PreOp, 128).unwrap().remove(0);
+    fn an_abort_travels_as_an_sdo_request() {
+        let answer = &serve(&sdo_request(4, &[0x23, 0x00, 0x10, 0, 0, 0, 0, 0]))[0];
         assert_eq!(answer[8], 0x80);
-        assert_eq!(u16::from_le_bytes([answer[6], answer[7]]) >> 12, 2, "an abort is an SDO request");
+        assert_eq!(u16::from_le_bytes([answer[6], answer[7]]) >> 12, u16::from(SERVICE_SDO_REQUEST));
         assert_eq!(u32::from_le_bytes([answer[12], answer[13], answer[14], answer[15]]), abort::READ_ONLY);
+        assert!(serve(&sdo_request(5, &[0x80, 0, 0, 0, 0, 0, 0, 0])).is_empty(), "a client's abort: no answer");
     }
 
     #[test]
     fn an_sdo_information_request_is_answered_in_the_same_service_with_the_counter() {
         let mut request = coe(5, SERVICE_SDO_INFORMATION, &[0x01, 0, 0, 0, 1, 0]);
         request.resize(128, 0);
-        let answers = serve(&request, &mut dictionary(), AlState::PreOp, 128).unwrap();
+        let answers = serve(&request);
         assert_eq!(answers.len(), 1);
         let answer = &answers[0];
         assert_eq!(answer[5], TYPE_COE | (5 << 4));
         assert_eq!(u16::from_le_bytes([answer[6], answer[7]]) >> 12, u16::from(SERVICE_SDO_INFORMATION));
-        // OD list response, complete, list type 1: the three objects.
-        assert_eq!(&answer[8..], &[0x02, 0, 0, 0, 1, 0, 0x00, 0x10, 0x08, 0x10, 0x60, 0x60]);
+        // OD list response, complete, list type 1: the drive's objects from 0x1000, 0x1008.
+        assert_eq!(&answer[8..18], &[0x02, 0, 0, 0, 1, 0, 0x00, 0x10, 0x08, 0x10]);
+        assert_eq!(answer.len(), 14 + 2 * dictionary().objects().len());
         assert_eq!(usize::from(u16::from_le_bytes([answer[0], answer[1]])), answer.len() - HEADER_LEN);
     }
 
     #[test]
-    fn other_protocols_are_refused_by_name() {
-        let mut request = sdo_request(1, &upload(0x1000, 0));
+    fn other_protocols_and_services_are_refused_by_name() {
+        let mut request = sdo_request(1, &[0x40, 0x00, 0x10, 0, 0, 0, 0, 0]);
         request[5] = 0x04; // FoE
-        assert_eq!(serve(&request, &mut dictionary(), AlState::PreOp, 128), Err(MailboxError::UnsupportedType(4)));
+        let mut mailbox = CoeMailbox::default();
+        let refused = mailbox.serve(&request, &mut dictionary(), AlState::PreOp, 128);
+        assert_eq!(refused, Err(MailboxError::UnsupportedType(4)));
+        let emergency = coe(1, 1, &[0; 8]);
+        let refused = mailbox.serve(&emergency, &mut dictionary(), AlState::PreOp, 128);
+        assert_eq!(refused, Err(MailboxError::UnsupportedService(1)));
     }
 }

@@ -37,8 +37,13 @@ pub mod data_type {
     pub const STRING: u8 = 0x09;
 }
 
-/// The mailbox of every drive: 128 bytes each way at 0x1000 and 0x1080.
-pub const DRIVE_MAILBOX: [u16; 4] = [0x1000, 128, 0x1080, 128];
+/// Where a drive's mailboxes lie: MainDevice → drive at 0x1000, drive → MainDevice at 0x1080.
+const DRIVE_MAILBOX_OUT: u16 = 0x1000;
+const DRIVE_MAILBOX_IN: u16 = 0x1080;
+/// A drive's mailbox size each way by default (the most it can have at these addresses).
+pub const DRIVE_MAILBOX_BYTES: u16 = 128;
+/// The smallest mailbox a drive may be given: an SDO's headers and a segment fit.
+pub const MIN_DRIVE_MAILBOX_BYTES: u16 = 32;
 /// Outputs (SM2) and inputs (SM3) of a drive.
 pub const DRIVE_OUTPUTS: u16 = 0x1100;
 /// (See [`DRIVE_OUTPUTS`].)
@@ -171,8 +176,16 @@ pub fn drive_dictionary(serial: u32) -> CoeDictionary {
 
 /// A wheel drive's SII.
 pub fn drive_sii(serial: u32) -> SiiSpec {
+    drive_sii_with_mailbox(serial, DRIVE_MAILBOX_BYTES)
+}
+
+/// A wheel drive's SII with mailboxes of `mailbox_bytes` each way (clamped to what fits,
+/// [`MIN_DRIVE_MAILBOX_BYTES`]..=[`DRIVE_MAILBOX_BYTES`]), as drives with small mailboxes have.
+pub fn drive_sii_with_mailbox(serial: u32, mailbox_bytes: u16) -> SiiSpec {
     let facts = DriveProfile::Cmor.facts();
-    let [out_start, out_len, in_start, in_len] = DRIVE_MAILBOX;
+    let bytes = mailbox_bytes.clamp(MIN_DRIVE_MAILBOX_BYTES, DRIVE_MAILBOX_BYTES);
+    let mailbox = [DRIVE_MAILBOX_OUT, bytes, DRIVE_MAILBOX_IN, bytes];
+    let [out_start, out_len, in_start, in_len] = mailbox;
     let rx = drive_rx_pdo();
     let tx = drive_tx_pdo();
     SiiSpec {
@@ -181,7 +194,7 @@ pub fn drive_sii(serial: u32) -> SiiSpec {
         revision: facts.revision,
         serial,
         name: "CMo-R wheel drive",
-        mailbox: Some(DRIVE_MAILBOX),
+        mailbox: Some(mailbox),
         fmmus: vec![1, 2],
         sync_managers: vec![
             SyncManagerSpec {
@@ -383,10 +396,15 @@ pub const ROBOT_SUB_DEVICES: usize = 9;
 /// The robot's segment in chain order: the four drives (FL, FR, RR, RL), the four force
 /// sensors, the pose source ([`ROBOT_SUB_DEVICES`] of them).
 pub fn robot_sub_devices() -> Vec<SubDevice> {
+    robot_sub_devices_with(DRIVE_MAILBOX_BYTES)
+}
+
+/// [`robot_sub_devices`] with the drives' mailboxes `drive_mailbox_bytes` each way.
+pub fn robot_sub_devices_with(drive_mailbox_bytes: u16) -> Vec<SubDevice> {
     let mut devices = Vec::new();
     for i in 0..4u32 {
         devices.push((
-            drive_sii(i + 1),
+            drive_sii_with_mailbox(i + 1, drive_mailbox_bytes),
             drive_dictionary(i + 1),
             Box::new(Cia402Drive::default()) as Box<dyn Application>,
         ));

@@ -117,7 +117,7 @@ pub fn serve(request: &[u8], dictionary: &CoeDictionary, capacity: usize) -> Vec
             body.extend_from_slice(&index.to_le_bytes());
             body.extend_from_slice(&data_type.to_le_bytes());
             body.extend_from_slice(&[max_sub, code as u8]);
-            body.extend_from_slice(name.as_bytes());
+            push_name(&mut body, name, capacity);
             vec![info(opcode::OBJECT_DESCRIPTION_RESPONSE, 0, &body)]
         }
         opcode::ENTRY_DESCRIPTION_REQUEST => {
@@ -136,11 +136,22 @@ pub fn serve(request: &[u8], dictionary: &CoeDictionary, capacity: usize) -> Vec
             body.extend_from_slice(&entry.data_type.to_le_bytes());
             body.extend_from_slice(&((entry.value.len() * 8) as u16).to_le_bytes());
             body.extend_from_slice(&object_access(entry.writable).to_le_bytes());
-            body.extend_from_slice(entry.name.as_bytes());
+            push_name(&mut body, entry.name, capacity);
             vec![info(opcode::ENTRY_DESCRIPTION_RESPONSE, 0, &body)]
         }
         _ => error(abort::COMMAND_SPECIFIER_INVALID),
     }
+}
+
+/// Appends as much of `name` as fits an answer of `capacity` bytes after its 4-byte info header:
+/// MainDevices read a description from one mailbox, so a small one shortens the name.
+fn push_name(body: &mut Vec<u8>, name: &str, capacity: usize) {
+    let room = capacity.saturating_sub(4 + body.len());
+    let mut end = name.len().min(room);
+    while !name.is_char_boundary(end) {
+        end -= 1;
+    }
+    body.extend_from_slice(&name.as_bytes()[..end]);
 }
 
 fn words(values: &[u16]) -> Vec<u8> {
@@ -230,6 +241,17 @@ mod tests {
         assert_eq!(&entry[14..], b"Target velocity");
         let assign = &serve(&request(opcode::ENTRY_DESCRIPTION_REQUEST, &[0x12, 0x1C, 1, 0]), &dictionary, 114)[0];
         assert_eq!(&assign[12..14], &[0x0F, 0], "written in PREOP only");
+    }
+
+    #[test]
+    fn a_name_longer_than_the_mailbox_allows_is_shortened_to_fit() {
+        let dictionary = drive_dictionary(1);
+        // 24 bytes of service data: 4 of header, 6 of description, 14 of the name.
+        let object = &serve(&request(opcode::OBJECT_DESCRIPTION_REQUEST, &[0x08, 0x10]), &dictionary, 24)[0];
+        assert_eq!(object.len(), 24);
+        assert_eq!(&object[10..], b"Manufacturer d");
+        let entry = &serve(&request(opcode::ENTRY_DESCRIPTION_REQUEST, &[0x08, 0x10, 0, 0]), &dictionary, 24)[0];
+        assert_eq!(&entry[14..], b"Manufactur");
     }
 
     #[test]

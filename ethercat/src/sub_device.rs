@@ -6,7 +6,7 @@ use crate::al::{AlState, AlStatusCode};
 use crate::dictionary::CoeDictionary;
 use crate::esc::{ChainPosition, Esc, EscEvents};
 use crate::frame::DatagramSpan;
-use crate::mailbox;
+use crate::mailbox::CoeMailbox;
 use crate::registers as reg;
 use crate::segment_fault::Misbehaviour;
 use crate::sii::{SiiSpec, SyncManagerUse};
@@ -59,6 +59,8 @@ pub struct SubDevice {
     wired: ChainPosition,
     /// What a fault on the segment makes it do wrong.
     misbehaviour: Misbehaviour,
+    /// Its mailbox's CoE server.
+    coe: CoeMailbox,
 }
 
 impl std::fmt::Debug for SubDevice {
@@ -94,6 +96,7 @@ impl SubDevice {
             sync0_events: 0,
             wired: position,
             misbehaviour: Misbehaviour::default(),
+            coe: CoeMailbox::default(),
         }
     }
 
@@ -203,7 +206,7 @@ impl SubDevice {
             let capacity = usize::from(self.esc.sync_manager(1).len);
             // A silent mailbox takes the request and never answers.
             if !self.misbehaviour.mailbox_silent
-                && let Ok(answers) = mailbox::serve(&request, &mut self.dictionary, self.state, capacity)
+                && let Ok(answers) = self.coe.serve(&request, &mut self.dictionary, self.state, capacity)
             {
                 for answer in answers {
                     self.esc.answer_mailbox(answer);
@@ -323,6 +326,7 @@ impl SubDevice {
         self.state = to;
         if to == AlState::Init {
             self.esc.reset_mailbox();
+            self.coe.reset();
         }
         if to == AlState::Op {
             self.last_outputs_ns = None;
@@ -422,6 +426,7 @@ impl SubDevice {
 mod tests {
     use super::*;
     use crate::frame::{build, datagrams, working_counter};
+    use crate::mailbox;
     use crate::robot::{Cia402Drive, drive_dictionary, drive_sii};
 
     fn drive() -> SubDevice {

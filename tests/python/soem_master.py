@@ -82,7 +82,10 @@ try:
         and dictionary.get(0x60FF, {}).get("code") == 7
         and dictionary.get(0x1018, {}).get("code") == 9
         and len(dictionary.get(0x1018, {}).get("entries", [])) == 5
-        and dictionary.get(0x1008, {}).get("name") == "Manufacturer device name",
+        # A small mailbox shortens a description's name to what fits (the ESI check, where
+        # asked, wants them whole).
+        and "Manufacturer device name".startswith(dictionary.get(0x1008, {}).get("name") or "-")
+        and len(dictionary.get(0x1008, {}).get("name", "")) >= 8,
         {hex(i): d for i, d in dictionary.items() if i in (0x60FF, 0x1018, 0x1008)},
     )
 
