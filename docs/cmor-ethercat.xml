@@ -25,6 +25,8 @@
               <DataType><Name>INT</Name><BitSize>16</BitSize></DataType>
               <DataType><Name>SINT</Name><BitSize>8</BitSize></DataType>
               <DataType><Name>STRING(17)</Name><BitSize>136</BitSize></DataType>
+              <DataType><Name>STRING(5)</Name><BitSize>40</BitSize></DataType>
+              <DataType><Name>STRING(8)</Name><BitSize>64</BitSize></DataType>
               <DataType><Name>UDINT</Name><BitSize>32</BitSize></DataType>
               <DataType><Name>UINT</Name><BitSize>16</BitSize></DataType>
               <DataType><Name>USINT</Name><BitSize>8</BitSize></DataType>
@@ -33,7 +35,7 @@
                 <BitSize>144</BitSize>
                 <SubItem>
                   <SubIdx>0</SubIdx>
-                  <Name>Identity object</Name>
+                  <Name>Highest sub-index supported</Name>
                   <Type>USINT</Type>
                   <BitSize>8</BitSize>
                   <BitOffs>0</BitOffs>
@@ -41,7 +43,7 @@
                 </SubItem>
                 <SubItem>
                   <SubIdx>1</SubIdx>
-                  <Name>Identity</Name>
+                  <Name>Vendor-ID</Name>
                   <Type>UDINT</Type>
                   <BitSize>32</BitSize>
                   <BitOffs>16</BitOffs>
@@ -49,7 +51,7 @@
                 </SubItem>
                 <SubItem>
                   <SubIdx>2</SubIdx>
-                  <Name>Identity</Name>
+                  <Name>Product code</Name>
                   <Type>UDINT</Type>
                   <BitSize>32</BitSize>
                   <BitOffs>48</BitOffs>
@@ -57,7 +59,7 @@
                 </SubItem>
                 <SubItem>
                   <SubIdx>3</SubIdx>
-                  <Name>Identity</Name>
+                  <Name>Revision number</Name>
                   <Type>UDINT</Type>
                   <BitSize>32</BitSize>
                   <BitOffs>80</BitOffs>
@@ -65,7 +67,7 @@
                 </SubItem>
                 <SubItem>
                   <SubIdx>4</SubIdx>
-                  <Name>Identity</Name>
+                  <Name>Serial number</Name>
                   <Type>UDINT</Type>
                   <BitSize>32</BitSize>
                   <BitOffs>112</BitOffs>
@@ -239,6 +241,14 @@
                 <Flags><Access>ro</Access></Flags>
               </Object>
               <Object>
+                <Index>#x1001</Index>
+                <Name>Error register</Name>
+                <Type>USINT</Type>
+                <BitSize>8</BitSize>
+                <Info><DefaultData>00</DefaultData></Info>
+                <Flags><Access>ro</Access></Flags>
+              </Object>
+              <Object>
                 <Index>#x1008</Index>
                 <Name>Manufacturer device name</Name>
                 <Type>STRING(17)</Type>
@@ -247,16 +257,32 @@
                 <Flags><Access>ro</Access></Flags>
               </Object>
               <Object>
+                <Index>#x1009</Index>
+                <Name>Manufacturer hardware version</Name>
+                <Type>STRING(8)</Type>
+                <BitSize>64</BitSize>
+                <Info><DefaultData>656D756C61746564</DefaultData></Info>
+                <Flags><Access>ro</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x100A</Index>
+                <Name>Manufacturer software version</Name>
+                <Type>STRING(5)</Type>
+                <BitSize>40</BitSize>
+                <Info><DefaultData>302E312E30</DefaultData></Info>
+                <Flags><Access>ro</Access></Flags>
+              </Object>
+              <Object>
                 <Index>#x1018</Index>
                 <Name>Identity object</Name>
                 <Type>DT1018</Type>
                 <BitSize>144</BitSize>
                 <Info>
-                  <SubItem><Name>Identity object</Name><Info><DefaultData>04</DefaultData></Info></SubItem>
-                  <SubItem><Name>Identity</Name><Info><DefaultData>00000000</DefaultData></Info></SubItem>
-                  <SubItem><Name>Identity</Name><Info><DefaultData>01000204</DefaultData></Info></SubItem>
-                  <SubItem><Name>Identity</Name><Info><DefaultData>00000100</DefaultData></Info></SubItem>
-                  <SubItem><Name>Identity</Name><Info><DefaultData>00000000</DefaultData></Info></SubItem>
+                  <SubItem><Name>Highest sub-index supported</Name><Info><DefaultData>04</DefaultData></Info></SubItem>
+                  <SubItem><Name>Vendor-ID</Name><Info><DefaultData>00000000</DefaultData></Info></SubItem>
+                  <SubItem><Name>Product code</Name><Info><DefaultData>01000204</DefaultData></Info></SubItem>
+                  <SubItem><Name>Revision number</Name><Info><DefaultData>00000100</DefaultData></Info></SubItem>
+                  <SubItem><Name>Serial number</Name><Info><DefaultData>00000000</DefaultData></Info></SubItem>
                 </Info>
               </Object>
               <Object>
@@ -317,12 +343,28 @@
                 </Info>
               </Object>
               <Object>
+                <Index>#x6007</Index>
+                <Name>Abort connection option code</Name>
+                <Type>INT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0300</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x603F</Index>
+                <Name>Error code</Name>
+                <Type>UINT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0000</DefaultData></Info>
+                <Flags><Access>ro</Access><PdoMapping>T</PdoMapping></Flags>
+              </Object>
+              <Object>
                 <Index>#x6040</Index>
                 <Name>Controlword</Name>
                 <Type>UINT</Type>
                 <BitSize>16</BitSize>
                 <Info><DefaultData>0000</DefaultData></Info>
-                <Flags><Access>rw</Access></Flags>
+                <Flags><Access>rw</Access><PdoMapping>R</PdoMapping></Flags>
               </Object>
               <Object>
                 <Index>#x6041</Index>
@@ -330,7 +372,47 @@
                 <Type>UINT</Type>
                 <BitSize>16</BitSize>
                 <Info><DefaultData>0000</DefaultData></Info>
-                <Flags><Access>ro</Access></Flags>
+                <Flags><Access>ro</Access><PdoMapping>T</PdoMapping></Flags>
+              </Object>
+              <Object>
+                <Index>#x605A</Index>
+                <Name>Quick stop option code</Name>
+                <Type>INT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0200</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x605B</Index>
+                <Name>Shutdown option code</Name>
+                <Type>INT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0000</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x605C</Index>
+                <Name>Disable operation option code</Name>
+                <Type>INT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0100</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x605D</Index>
+                <Name>Halt option code</Name>
+                <Type>INT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0100</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x605E</Index>
+                <Name>Fault reaction option code</Name>
+                <Type>INT</Type>
+                <BitSize>16</BitSize>
+                <Info><DefaultData>0200</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
               </Object>
               <Object>
                 <Index>#x6060</Index>
@@ -346,7 +428,7 @@
                 <Type>SINT</Type>
                 <BitSize>8</BitSize>
                 <Info><DefaultData>09</DefaultData></Info>
-                <Flags><Access>ro</Access></Flags>
+                <Flags><Access>ro</Access><PdoMapping>T</PdoMapping></Flags>
               </Object>
               <Object>
                 <Index>#x6064</Index>
@@ -354,7 +436,7 @@
                 <Type>DINT</Type>
                 <BitSize>32</BitSize>
                 <Info><DefaultData>00000000</DefaultData></Info>
-                <Flags><Access>ro</Access></Flags>
+                <Flags><Access>ro</Access><PdoMapping>T</PdoMapping></Flags>
               </Object>
               <Object>
                 <Index>#x606C</Index>
@@ -362,7 +444,7 @@
                 <Type>DINT</Type>
                 <BitSize>32</BitSize>
                 <Info><DefaultData>00000000</DefaultData></Info>
-                <Flags><Access>ro</Access></Flags>
+                <Flags><Access>ro</Access><PdoMapping>T</PdoMapping></Flags>
               </Object>
               <Object>
                 <Index>#x6077</Index>
@@ -370,7 +452,23 @@
                 <Type>INT</Type>
                 <BitSize>16</BitSize>
                 <Info><DefaultData>0000</DefaultData></Info>
-                <Flags><Access>ro</Access></Flags>
+                <Flags><Access>ro</Access><PdoMapping>T</PdoMapping></Flags>
+              </Object>
+              <Object>
+                <Index>#x6084</Index>
+                <Name>Profile deceleration</Name>
+                <Type>UDINT</Type>
+                <BitSize>32</BitSize>
+                <Info><DefaultData>A0860100</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
+              </Object>
+              <Object>
+                <Index>#x6085</Index>
+                <Name>Quick stop deceleration</Name>
+                <Type>UDINT</Type>
+                <BitSize>32</BitSize>
+                <Info><DefaultData>A0860100</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
               </Object>
               <Object>
                 <Index>#x60FF</Index>
@@ -378,7 +476,7 @@
                 <Type>DINT</Type>
                 <BitSize>32</BitSize>
                 <Info><DefaultData>00000000</DefaultData></Info>
-                <Flags><Access>rw</Access></Flags>
+                <Flags><Access>rw</Access><PdoMapping>R</PdoMapping></Flags>
               </Object>
               <Object>
                 <Index>#x6502</Index>

@@ -186,7 +186,7 @@ fn soem_reads_small_mailbox_drives_by_segmented_sdo_and_fragmented_sdo_informati
     assert_checks_passed(&report, &stderr);
     // Read whole: the name by a segmented upload, the list from its fragments.
     assert_eq!(report["checks"]["sdo_device_name"]["detail"], "CMo-R wheel drive");
-    assert_eq!(report["sdo_information_objects"], 17);
+    assert_eq!(report["sdo_information_objects"], cmor_ethercat::robot::drive_dictionary(1).objects().len());
 }
 
 // --- ethercrab, in process ------------------------------------------------------------------
@@ -199,6 +199,7 @@ use std::time::Instant;
 
 use cmor_drive_emulator::{EmulatorFile, EthercatHardware};
 use cmor_ethercat::al::AlState;
+use cmor_ethercat::robot::Cia402Drive;
 use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, Timeouts, std::ethercat_now};
 
 static PDU_STORAGE: PduStorage<16, { PduStorage::element_size(1100) }> = PduStorage::new();
@@ -247,13 +248,8 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
     runtime.block_on(async {
         let (tx, rx, pdu_loop) = PDU_STORAGE.try_split().expect("split once");
         let frames = Arc::new(Mutex::new(0));
-        tokio::spawn(InProcessLink {
-            tx,
-            rx,
-            hardware: Arc::clone(&hardware),
-            start: Instant::now(),
-            frames: Arc::clone(&frames),
-        });
+        let start = Instant::now();
+        tokio::spawn(InProcessLink { tx, rx, hardware: Arc::clone(&hardware), start, frames: Arc::clone(&frames) });
         let main_device = MainDevice::new(pdu_loop, Timeouts::default(), MainDeviceConfig::default());
         let group = main_device.init_single_group::<16, 256>(ethercat_now).await.expect("init_single_group");
         assert_eq!(group.len(), 9);
@@ -283,16 +279,19 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
         for k in 0..600 {
             let response = group.tx_rx(&main_device).await.expect("tx_rx");
             *wkcs.entry(response.working_counter).or_insert(0) += 1;
-            let drive = group.subdevice(&main_device, 0).unwrap();
             let controlword: u16 = match k / 20 {
                 0 => 0x0006,
                 1 => 0x0007,
                 _ => 0x000F,
             };
-            let mut outputs = drive.outputs_raw_mut();
-            outputs[0..2].copy_from_slice(&controlword.to_le_bytes());
-            outputs[2..6].copy_from_slice(&3000i32.to_le_bytes());
-            drop(outputs);
+            // All four wheels at 3 rad/s: the robot drives straight on.
+            for position in 0..4 {
+                let drive = group.subdevice(&main_device, position).unwrap();
+                let mut outputs = drive.outputs_raw_mut();
+                outputs[0..2].copy_from_slice(&controlword.to_le_bytes());
+                outputs[2..6].copy_from_slice(&3000i32.to_le_bytes());
+            }
+            let drive = group.subdevice(&main_device, 0).unwrap();
             let inputs = drive.inputs_raw();
             velocity = i32::from_le_bytes([inputs[2], inputs[3], inputs[4], inputs[5]]);
             tokio::time::sleep(Duration::from_millis(1)).await;
@@ -304,6 +303,35 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
         assert_eq!(wkc, 2 * 4 + 9);
         assert!((velocity - 3000).abs() < 150, "the wheel reached {velocity} of 3000 (0.001 rad/s)");
         assert!(*frames.lock().unwrap() > 600);
+
+        // The MainDevice goes quiet (its program hangs, its cable is pulled): no more frames.
+        // The drives' SyncManager watchdogs take them out of OP, their abort connection option
+        // is a quick stop, and the robot itself — the plant's truth, not what a drive reports —
+        // comes to rest.
+        let mut hardware = hardware.lock().unwrap();
+        let quiet_from = start.elapsed();
+        let speed = |hardware: &EthercatHardware| hardware.plant().body_velocity().speed_m_s.abs();
+        assert!(speed(&hardware) > 0.05, "moving before: {} m/s", speed(&hardware));
+        let mut at_rest = None;
+        for ms in 1..=1_000 {
+            hardware.advance(quiet_from + Duration::from_millis(ms));
+            if at_rest.is_none() && speed(&hardware) < 0.001 {
+                at_rest = Some(ms);
+            }
+        }
+        let at_rest = at_rest.expect("the robot never came to rest");
+        eprintln!("MainDevice quiet: the robot's true speed below 1 mm/s after {at_rest} ms");
+        // The 100 ms watchdog, the 30 ms quick-stop ramp from 3 rad/s at 100 rad/s² (0.3 → 0.03
+        // m/s), then the body settling on its tyres with the wheels held (about 220 ms to 1 mm/s
+        // on the wall); the same bound as the CAN safe stops'.
+        assert!(at_rest <= 500, "at rest only after {at_rest} ms");
+        assert!(speed(&hardware) < 0.001, "and stays there");
+        for drive in &mut hardware.segment_mut().sub_devices_mut()[..4] {
+            assert_eq!(drive.state(), AlState::SafeOp);
+            assert_eq!(drive.esc().register16(cmor_ethercat::registers::AL_STATUS_CODE), 0x001B);
+            let application = cmor_ethercat::robot::application_as::<Cia402Drive>(drive.application_mut()).unwrap();
+            assert_eq!(application.state(), cmor_protocol::cia402::State::SwitchOnDisabled);
+        }
     });
     // ethercrab set the distributed clocks up by itself (every ESC says it has DC): a receive
     // time latch, each SubDevice's offset and propagation delay, 10 000 FRMW of static drift

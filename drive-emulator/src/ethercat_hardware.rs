@@ -14,6 +14,7 @@ use std::time::Duration;
 use cmor_ethercat::robot::{self, Cia402Drive, SensorInputs, application_as};
 use cmor_ethercat::{EthercatError, Passage, Segment};
 use cmor_noise::NoiseSource;
+use cmor_protocol::cia402::objects;
 use cmor_protocol::robot::{Side, Wheel};
 use cmor_protocol::units::DriveUnits;
 
@@ -70,7 +71,8 @@ pub struct EthercatHardware {
     pose_sensor: PoseSensor,
     pose_sequence: u16,
     config: EmulatorConfig,
-    last: Option<Duration>,
+    /// Where the plant has been integrated to (a whole number of `max_substep`s).
+    plant_time: Duration,
 }
 
 impl std::fmt::Debug for EthercatHardware {
@@ -97,9 +99,17 @@ impl EthercatHardware {
             .units
             .drive_units()
             .expect("the CMo-R profile's units are valid");
+        let mut segment = Segment::new(robot::robot_sub_devices_with(config.ethercat.drive_mailbox_bytes))
+            .with_faults(config.segment_faults.clone(), config.seed)?;
+        // The drives' decelerations at power-on are the configured ones, as on CAN.
+        let decel = units.acceleration_counts(config.drive.quick_stop_decel_rad_s2);
+        for drive in &mut segment.sub_devices_mut()[..FIRST_FORCE_SENSOR] {
+            for index in [objects::QUICK_STOP_DECELERATION, objects::PROFILE_DECELERATION] {
+                drive.dictionary_mut().set(index, 0, &decel.to_le_bytes());
+            }
+        }
         Ok(Self {
-            segment: Segment::new(robot::robot_sub_devices_with(config.ethercat.drive_mailbox_bytes))
-                .with_faults(config.segment_faults.clone(), config.seed)?,
+            segment,
             plant,
             units,
             force_sensors: std::array::from_fn(|i| {
@@ -108,13 +118,18 @@ impl EthercatHardware {
             pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
             pose_sequence: 0,
             config,
-            last: None,
+            plant_time: Duration::ZERO,
         })
     }
 
     /// The segment.
     pub fn segment(&self) -> &Segment {
         &self.segment
+    }
+
+    /// (See [`Self::segment`].)
+    pub fn segment_mut(&mut self) -> &mut Segment {
+        &mut self.segment
     }
 
     /// The plant.
@@ -125,33 +140,36 @@ impl EthercatHardware {
     fn demands_rad_s(&mut self) -> [f64; 4] {
         let units = self.units;
         std::array::from_fn(|i| {
-            let sub_device = &mut self.segment.sub_devices_mut()[i];
-            let state = application_as::<Cia402Drive>(sub_device.application_mut()).map(|d| d.state());
-            let counts = state.map_or(0, |state| Cia402Drive::demand(sub_device.dictionary(), state));
+            let application = self.segment.sub_devices_mut()[i].application_mut();
+            let counts = application_as::<Cia402Drive>(application).map_or(0, |drive| drive.demand());
             units.velocity_rad_s(i64::from(counts))
         })
     }
 
-    /// Advances the plant to `now` on the drives' set-points.
+    /// Advances the plant to `now` on the drives' set-points, in whole steps of
+    /// `max_substep` on a grid from time 0, and the segment's own time with it (its watchdogs,
+    /// SYNC0, the drives' stop ramps), so that time without frames — a MainDevice gone
+    /// quiet, a cable cut before the drives — passes as it does on the robot. The grid makes
+    /// the result independent of how often this is called: a capture replays to the same
+    /// bytes whether or not the live run was advanced between frames.
     pub fn advance(&mut self, now: Duration) {
-        let last = self.last.unwrap_or(now);
-        self.last = Some(now);
-        let dt = now.saturating_sub(last);
-        if dt.is_zero() {
-            return;
-        }
-        let demand = self.demands_rad_s();
-        let substeps = dt.as_nanos().div_ceil(self.config.max_substep.as_nanos().max(1)).max(1) as u32;
-        let h_s = dt.as_secs_f64() / f64::from(substeps);
-        for k in 0..substeps {
-            let t_s = last.as_secs_f64() + f64::from(k) * h_s;
+        let step = self.config.max_substep;
+        let h_s = step.as_secs_f64();
+        while self.plant_time + step <= now {
+            let t = self.plant_time;
+            self.segment.tick(u64::try_from(t.as_nanos()).unwrap_or(u64::MAX));
+            let demand = self.demands_rad_s();
+            let t_s = t.as_secs_f64();
             let p = |side| slip_parameter(self.config.slip.ratio(side, t_s + 0.5 * h_s));
             let (p_right, p_left) = (p(Side::Right), p(Side::Left));
             self.plant.step(demand, p_right, p_left, t_s, h_s);
+            self.plant_time = t + step;
+            self.update_drive_actuals();
         }
     }
 
-    fn update_inputs(&mut self, now: Duration) {
+    /// The drives' measured values, from the plant.
+    fn update_drive_actuals(&mut self) {
         let rated_accel = self.config.drive.rated_accel_rad_s2;
         for (i, wheel) in Wheel::ALL.into_iter().enumerate() {
             let reading = self.plant.reading(wheel, rated_accel);
@@ -161,6 +179,11 @@ impl EthercatHardware {
             if let Some(drive) = application_as::<Cia402Drive>(self.segment.sub_devices_mut()[i].application_mut()) {
                 drive.set_actual(velocity, position, torque);
             }
+        }
+    }
+
+    fn update_inputs(&mut self, now: Duration) {
+        for (i, wheel) in Wheel::ALL.into_iter().enumerate() {
             let forces = self.force_sensors[i].measure(self.plant.magnet_forces_n(wheel), &WheelFaults::default());
             let sensor = &mut self.segment.sub_devices_mut()[FIRST_FORCE_SENSOR + i];
             if let Some(inputs) = application_as::<SensorInputs>(sensor.application_mut()) {

@@ -50,6 +50,8 @@ pub struct CoeEntry {
     pub data_type: u16,
     /// Who may write it.
     pub writable: Writable,
+    /// Whether a PDO may map it (into an RxPDO if the MainDevice writes it, else a TxPDO).
+    pub pdo_mappable: bool,
     /// Its bytes, little-endian.
     pub value: Vec<u8>,
 }
@@ -57,7 +59,7 @@ pub struct CoeEntry {
 impl CoeEntry {
     /// An entry holding `value`.
     pub fn new(index: u16, sub: u8, name: &'static str, data_type: u8, writable: Writable, value: &[u8]) -> Self {
-        Self { index, sub, name, data_type: u16::from(data_type), writable, value: value.to_vec() }
+        Self { index, sub, name, data_type: u16::from(data_type), writable, pdo_mappable: false, value: value.to_vec() }
     }
 }
 
@@ -65,6 +67,8 @@ impl CoeEntry {
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct CoeDictionary {
     entries: Vec<CoeEntry>,
+    /// Names of records and arrays (a variable's is its entry's).
+    object_names: BTreeMap<u16, &'static str>,
 }
 
 impl CoeDictionary {
@@ -126,6 +130,16 @@ impl CoeDictionary {
         })
     }
 
+    /// Names the object at `index` (a record or an array; a variable is named by its entry).
+    pub fn name_object(&mut self, index: u16, name: &'static str) {
+        self.object_names.insert(index, name);
+    }
+
+    /// The object's name: the one given, else its sub-index 0's.
+    pub fn object_name(&self, index: u16) -> &'static str {
+        self.object_names.get(&index).copied().or_else(|| self.entry(index, 0).ok().map(|e| e.name)).unwrap_or("")
+    }
+
     /// The dictionary's objects, by index, each with its entries by sub-index.
     pub fn objects(&self) -> BTreeMap<u16, Vec<&CoeEntry>> {
         let mut objects: BTreeMap<u16, Vec<&CoeEntry>> = BTreeMap::new();
@@ -136,6 +150,16 @@ impl CoeDictionary {
             entries.sort_by_key(|e| e.sub);
         }
         objects
+    }
+
+    /// An entry's value as a signed number of its width (1, 2 or 4 bytes), 0 where it is missing.
+    pub fn value_i32(&self, index: u16, sub: u8) -> i32 {
+        let raw = self.value_u32(index, sub);
+        match self.upload(index, sub).map_or(4, <[u8]>::len) {
+            1 => raw as u8 as i8 as i32,
+            2 => raw as u16 as i16 as i32,
+            _ => raw as i32,
+        }
     }
 
     /// Sets an entry's bytes from the application side (a measured value), whoever may write it.

@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
-use crate::dictionary::{CoeDictionary, Writable};
+use crate::dictionary::{CoeDictionary, CoeEntry, Writable};
 use crate::sii::{PdoSpec, SiiSpec, SyncManagerUse};
 
 /// An ESI base type's name and size in bits for a CoE data type code and a value's length.
@@ -38,11 +38,19 @@ fn hex_bytes(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02X}")).collect()
 }
 
-fn access(writable: Writable) -> &'static str {
-    match writable {
+/// An entry's `<Flags>`: its access, and whether a PDO may map it (R: into an RxPDO, the
+/// MainDevice's outputs; T: into a TxPDO).
+fn flags(entry: &CoeEntry) -> String {
+    let access = match entry.writable {
         Writable::Never => "ro",
         Writable::InPreOp | Writable::Always => "rw",
-    }
+    };
+    let mapping = match (entry.pdo_mappable, entry.writable) {
+        (false, _) => "",
+        (true, Writable::Never) => "<PdoMapping>T</PdoMapping>",
+        (true, _) => "<PdoMapping>R</PdoMapping>",
+    };
+    format!("<Flags><Access>{access}</Access>{mapping}</Flags>")
 }
 
 fn pdo(out: &mut String, tag: &str, pdo: &PdoSpec) {
@@ -82,7 +90,7 @@ fn dictionary_xml(out: &mut String, dictionary: &CoeDictionary) {
                 let _ = writeln!(items, "              <Type>{name}</Type>");
                 let _ = writeln!(items, "              <BitSize>{bits}</BitSize>");
                 let _ = writeln!(items, "              <BitOffs>{offset}</BitOffs>");
-                let _ = writeln!(items, "              <Flags><Access>{}</Access></Flags>", access(entry.writable));
+                let _ = writeln!(items, "              {}", flags(entry));
                 let _ = writeln!(items, "            </SubItem>");
                 // Sub-index 0 is padded to 16 bits, as configuration tools lay records out.
                 offset += if entry.sub == 0 { 16 } else { bits };
@@ -108,7 +116,7 @@ fn dictionary_xml(out: &mut String, dictionary: &CoeDictionary) {
     let _ = writeln!(out, "          <Objects>");
     for (index, entries) in &objects {
         let record = entries.len() > 1 || entries[0].sub != 0;
-        let name = if record { entries.iter().find(|e| e.sub == 0).map_or("", |e| e.name) } else { entries[0].name };
+        let name = dictionary.object_name(*index);
         let _ = writeln!(out, "            <Object>");
         let _ = writeln!(out, "              <Index>{}</Index>", hex(u32::from(*index), 4));
         let _ = writeln!(out, "              <Name>{}</Name>", escape(name));
@@ -133,7 +141,7 @@ fn dictionary_xml(out: &mut String, dictionary: &CoeDictionary) {
             let _ = writeln!(out, "              <Type>{type_name}</Type>");
             let _ = writeln!(out, "              <BitSize>{bits}</BitSize>");
             let _ = writeln!(out, "              <Info><DefaultData>{}</DefaultData></Info>", hex_bytes(&entry.value));
-            let _ = writeln!(out, "              <Flags><Access>{}</Access></Flags>", access(entry.writable));
+            let _ = writeln!(out, "              {}", flags(entry));
         }
         let _ = writeln!(out, "            </Object>");
     }

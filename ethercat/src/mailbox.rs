@@ -155,8 +155,8 @@ mod tests {
         let answer = &answers[0];
         assert_eq!(answer[5], TYPE_COE | (5 << 4));
         assert_eq!(u16::from_le_bytes([answer[6], answer[7]]) >> 12, u16::from(SERVICE_SDO_INFORMATION));
-        // OD list response, complete, list type 1: the drive's objects from 0x1000, 0x1008.
-        assert_eq!(&answer[8..18], &[0x02, 0, 0, 0, 1, 0, 0x00, 0x10, 0x08, 0x10]);
+        // OD list response, complete, list type 1: the drive's objects from 0x1000, 0x1001.
+        assert_eq!(&answer[8..18], &[0x02, 0, 0, 0, 1, 0, 0x00, 0x10, 0x01, 0x10]);
         assert_eq!(answer.len(), 14 + 2 * dictionary().objects().len());
         assert_eq!(usize::from(u16::from_le_bytes([answer[0], answer[1]])), answer.len() - HEADER_LEN);
     }

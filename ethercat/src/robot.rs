@@ -7,9 +7,9 @@
 
 use std::any::Any;
 
-use cmor_protocol::cia402::{Controlword, QuickStopOption, State, Statusword};
-use cmor_protocol::dictionary::VENDOR_ID;
-use cmor_protocol::drive_dictionary::DEVICE_TYPE;
+use cmor_protocol::cia402::{AbortConnectionOption, Controlword, QuickStopOption, State, Statusword};
+use cmor_protocol::dictionary::{Access, DefaultValue, Entry, VENDOR_ID};
+use cmor_protocol::drive_dictionary::drive_objects;
 use cmor_protocol::drive_profile::DriveProfile;
 use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE, REVISION};
 
@@ -99,49 +99,57 @@ fn mapping_objects(dictionary: &mut CoeDictionary, pdo: &PdoSpec) {
     }
 }
 
-fn identity(
-    dictionary: &mut CoeDictionary,
-    device_type: u32,
-    name: &'static str,
-    product: u32,
-    revision: u32,
-    serial: u32,
-) {
-    dictionary.insert(CoeEntry::new(
-        0x1000,
-        0,
-        "Device type",
-        data_type::U32,
-        Writable::Never,
-        &device_type.to_le_bytes(),
-    ));
-    dictionary.insert(CoeEntry::new(
-        0x1008,
-        0,
-        "Manufacturer device name",
-        data_type::STRING,
-        Writable::Never,
-        name.as_bytes(),
-    ));
-    dictionary.insert(CoeEntry::new(0x1018, 0, "Identity object", data_type::U8, Writable::Never, &[4]));
-    for (sub, value) in [(1, VENDOR_ID), (2, product), (3, revision), (4, serial)] {
-        dictionary.insert(CoeEntry::new(
-            0x1018,
-            sub,
-            "Identity",
-            data_type::U32,
-            Writable::Never,
-            &value.to_le_bytes(),
-        ));
-    }
+/// Objects of the CANopen drive that are CANopen's own and have no meaning on EtherCAT: the
+/// heartbeat (the SyncManager watchdog stands in for it) and the PDO communication and mapping
+/// parameters (0x1400–0x1BFF; EtherCAT maps by 0x1600/0x1A00 and assigns by 0x1C12/0x1C13).
+fn canopen_only(index: u16) -> bool {
+    matches!(index, 0x1016 | 0x1017 | 0x1400..=0x1BFF)
 }
 
-/// A wheel drive's dictionary: identity, SM communication types, PDO assignment and mapping
-/// (writable in PREOP), the CiA 402 objects.
+/// Power-on deceleration of the quick stop (0x6085) and the profile (0x6084), in 0.001 rad/s²:
+/// 100 rad/s², the CANopen drive's; its owner may set the configured one.
+pub const POWER_ON_DECELERATION_COUNTS: u32 = 100_000;
+
+/// The bytes an entry of the CANopen dictionary starts with on the EtherCAT drive.
+fn power_on_bytes(entry: &Entry, serial: u32) -> Vec<u8> {
+    use cmor_protocol::cia402::objects;
+    let width = usize::from(entry.data_type.bytes());
+    let value = match (entry.index, entry.default) {
+        (_, DefaultValue::Text(text)) => return text.as_bytes().to_vec(),
+        (0x1018, _) if entry.sub == 4 => serial,
+        // The drive runs cyclic synchronous velocity out of the box, as EtherCAT drives set
+        // for cyclic operation do; and loses its master safely: leaving OP is a quick stop.
+        (objects::MODES_OF_OPERATION, _) => MODE_CSV as u8 as u32,
+        (objects::MODES_OF_OPERATION_DISPLAY, _) => MODE_CSV as u8 as u32,
+        (objects::ABORT_CONNECTION_OPTION_CODE, _) => AbortConnectionOption::QuickStop.code() as u16 as u32,
+        (objects::QUICK_STOP_DECELERATION | objects::PROFILE_DECELERATION, _) => POWER_ON_DECELERATION_COUNTS,
+        (_, default) => default.for_node(0).unwrap_or(0),
+    };
+    value.to_le_bytes()[..width].to_vec()
+}
+
+/// A wheel drive's dictionary: the CANopen drive's (`cmor_protocol::drive_dictionary`, one table
+/// for both buses) without its CANopen-only objects, with EtherCAT's SyncManager communication
+/// types and PDO assignment and mapping (writable in PREOP).
 pub fn drive_dictionary(serial: u32) -> CoeDictionary {
-    let facts = DriveProfile::Cmor.facts();
     let mut d = CoeDictionary::default();
-    identity(&mut d, DEVICE_TYPE, "CMo-R wheel drive", facts.product_code, facts.revision, serial);
+    for object in drive_objects(DriveProfile::Cmor) {
+        if canopen_only(object.index) {
+            continue;
+        }
+        d.name_object(object.index, object.name);
+        for entry in &object.entries {
+            let writable = match entry.access {
+                Access::Const | Access::Ro => Writable::Never,
+                Access::Rw | Access::Rww => Writable::Always,
+            };
+            let data_type = entry.data_type.code() as u8;
+            let mut coe =
+                CoeEntry::new(entry.index, entry.sub, entry.name, data_type, writable, &power_on_bytes(entry, serial));
+            coe.pdo_mappable = entry.pdo_mappable;
+            d.insert(coe);
+        }
+    }
     d.insert(CoeEntry::new(0x1C00, 0, "Sync manager communication type", data_type::U8, Writable::Never, &[4]));
     for (sub, kind) in [(1, 1u8), (2, 2), (3, 3), (4, 4)] {
         d.insert(CoeEntry::new(0x1C00, sub, "Communication type", data_type::U8, Writable::Never, &[kind]));
@@ -154,23 +162,6 @@ pub fn drive_dictionary(serial: u32) -> CoeDictionary {
     d.insert(CoeEntry::new(0x1C12, 1, "RxPDO assign", data_type::U16, Writable::InPreOp, &rx.index.to_le_bytes()));
     d.insert(CoeEntry::new(0x1C13, 0, "TxPDO assign", data_type::U8, Writable::InPreOp, &[1]));
     d.insert(CoeEntry::new(0x1C13, 1, "TxPDO assign", data_type::U16, Writable::InPreOp, &tx.index.to_le_bytes()));
-    d.insert(CoeEntry::new(0x6040, 0, "Controlword", data_type::U16, Writable::Always, &[0, 0]));
-    d.insert(CoeEntry::new(0x6041, 0, "Statusword", data_type::U16, Writable::Never, &[0, 0]));
-    d.insert(CoeEntry::new(0x6060, 0, "Modes of operation", data_type::I8, Writable::Always, &[MODE_CSV as u8]));
-    d.insert(CoeEntry::new(0x6061, 0, "Modes of operation display", data_type::I8, Writable::Never, &[MODE_CSV as u8]));
-    d.insert(CoeEntry::new(0x6064, 0, "Position actual value", data_type::I32, Writable::Never, &[0; 4]));
-    d.insert(CoeEntry::new(0x606C, 0, "Velocity actual value", data_type::I32, Writable::Never, &[0; 4]));
-    d.insert(CoeEntry::new(0x6077, 0, "Torque actual value", data_type::I16, Writable::Never, &[0; 2]));
-    d.insert(CoeEntry::new(0x60FF, 0, "Target velocity", data_type::I32, Writable::Always, &[0; 4]));
-    // Supported drive modes: bit 8 = cyclic synchronous velocity.
-    d.insert(CoeEntry::new(
-        0x6502,
-        0,
-        "Supported drive modes",
-        data_type::U32,
-        Writable::Never,
-        &(1u32 << 8).to_le_bytes(),
-    ));
     d
 }
 
@@ -231,8 +222,11 @@ pub fn drive_sii_with_mailbox(serial: u32, mailbox_bytes: u16) -> SiiSpec {
     }
 }
 
-/// A CiA 402 drive behind the PDI: the state machine follows the controlword in OP; the
-/// actual values are the ones its owner (a plant) sets.
+/// A CiA 402 drive behind the PDI: the state machine follows the controlword in OP, with the
+/// quick stop (0x605A, ramp on 0x6085 or 0x6084) and the reaction to losing its MainDevice
+/// (leaving OP while operation is enabled: 0x6007, as the CANopen drive's to a lost
+/// heartbeat); it applies the target velocity in cyclic synchronous velocity only. The actual
+/// values are the ones its owner (a plant) sets.
 #[derive(Debug, Clone)]
 pub struct Cia402Drive {
     state: State,
@@ -240,7 +234,17 @@ pub struct Cia402Drive {
     velocity_actual: i32,
     position_actual: i32,
     torque_actual: i16,
+    /// The set-point the velocity loop follows (counts, 0.001 rad/s).
+    demand: i32,
+    /// The set-point while ramping to standstill (quick stop, fault reaction).
+    stop_demand: f64,
+    /// When the ramp last advanced.
+    last_ns: Option<u64>,
 }
+
+/// Below this |velocity| (counts, 0.001 rad/s) a stopping drive has come to rest: 0.01 rad/s, as
+/// the CANopen drive's.
+const STANDSTILL_COUNTS: i32 = 10;
 
 impl Default for Cia402Drive {
     fn default() -> Self {
@@ -250,6 +254,9 @@ impl Default for Cia402Drive {
             velocity_actual: 0,
             position_actual: 0,
             torque_actual: 0,
+            demand: 0,
+            stop_demand: 0.0,
+            last_ns: None,
         }
     }
 }
@@ -260,16 +267,67 @@ impl Cia402Drive {
         self.state
     }
 
+    /// The set-point its velocity loop follows now (counts): the target velocity while
+    /// operation is enabled in cyclic synchronous velocity, the ramp while stopping, else 0.
+    pub fn demand(&self) -> i32 {
+        self.demand
+    }
+
     /// Sets what the drive measures (in its counts).
     pub fn set_actual(&mut self, velocity: i32, position: i32, torque: i16) {
         self.velocity_actual = velocity;
         self.position_actual = position;
         self.torque_actual = torque;
     }
+
+    fn quick_stop_option(dictionary: &CoeDictionary) -> QuickStopOption {
+        let code = dictionary.value_i32(cmor_protocol::cia402::objects::QUICK_STOP_OPTION_CODE, 0);
+        QuickStopOption::from_code(code as i16).unwrap_or(QuickStopOption::RampThenDisable { quick_ramp: true })
+    }
+
+    /// Goes to `to`; a stop that starts ramps from the speed the wheel has.
+    fn enter(&mut self, to: State) {
+        if to.is_stopping() && !self.state.is_stopping() {
+            self.stop_demand = f64::from(self.velocity_actual);
+            self.last_ns = None;
+        }
+        self.state = to;
+    }
+
+    /// Advances a stop's ramp to `now_ns` (0x6085 for a quick stop on the quick ramp and for a
+    /// fault reaction, 0x6084 otherwise) and finishes it at standstill; then the demand.
+    fn run(&mut self, dictionary: &CoeDictionary, now_ns: u64) {
+        use cmor_protocol::cia402::objects;
+        let dt_s = self.last_ns.map_or(0.0, |last| now_ns.saturating_sub(last) as f64 * 1e-9);
+        self.last_ns = Some(now_ns);
+        let option = Self::quick_stop_option(dictionary);
+        if self.state.is_stopping() {
+            let quick = match (self.state, option) {
+                (State::FaultReactionActive, _) => true,
+                (_, QuickStopOption::RampThenDisable { quick_ramp } | QuickStopOption::RampThenStay { quick_ramp }) => {
+                    quick_ramp
+                }
+                _ => true,
+            };
+            let index = if quick { objects::QUICK_STOP_DECELERATION } else { objects::PROFILE_DECELERATION };
+            let step = f64::from(dictionary.value_u32(index, 0)) * dt_s;
+            self.stop_demand -= self.stop_demand.clamp(-step, step);
+            if self.stop_demand == 0.0 && self.velocity_actual.abs() < STANDSTILL_COUNTS {
+                self.state = self.state.on_stop_complete(option);
+            }
+        }
+        let csv = dictionary.value_i32(objects::MODES_OF_OPERATION, 0) == i32::from(MODE_CSV);
+        self.demand = match self.state {
+            State::OperationEnabled if csv => dictionary.value_i32(objects::TARGET_VELOCITY, 0),
+            State::QuickStopActive | State::FaultReactionActive => self.stop_demand.round() as i32,
+            _ => 0,
+        };
+    }
 }
 
 impl Application for Cia402Drive {
-    fn update(&mut self, dictionary: &mut CoeDictionary, _state: AlState, _now_ns: u64) {
+    fn update(&mut self, dictionary: &mut CoeDictionary, _state: AlState, now_ns: u64) {
+        self.run(dictionary, now_ns);
         dictionary.set(0x6041, 0, &Statusword::new(self.state, 0).0.to_le_bytes());
         dictionary.set(0x606C, 0, &self.velocity_actual.to_le_bytes());
         dictionary.set(0x6064, 0, &self.position_actual.to_le_bytes());
@@ -278,29 +336,42 @@ impl Application for Cia402Drive {
         dictionary.set(0x6061, 0, &[mode]);
     }
 
-    fn outputs(&mut self, dictionary: &mut CoeDictionary, _now_ns: u64) {
+    fn tick(&mut self, dictionary: &mut CoeDictionary, _state: AlState, now_ns: u64) {
+        self.run(dictionary, now_ns);
+    }
+
+    fn outputs(&mut self, dictionary: &mut CoeDictionary, now_ns: u64) {
         let controlword = Controlword(dictionary.value_u32(0x6040, 0) as u16);
-        if controlword.fault_reset() && !self.last_controlword.fault_reset() {
-            self.state =
-                self.state.on_command(cmor_protocol::cia402::Command::FaultReset, QuickStopOption::DisableDrive);
+        let option = Self::quick_stop_option(dictionary);
+        let to = if controlword.fault_reset() && !self.last_controlword.fault_reset() {
+            self.state.on_command(cmor_protocol::cia402::Command::FaultReset, option)
         } else {
-            self.state = self.state.on_command(controlword.command(), QuickStopOption::DisableDrive);
-        }
+            self.state.on_command(controlword.command(), option)
+        };
+        self.enter(to);
         self.last_controlword = controlword;
+        self.run(dictionary, now_ns);
     }
 
-    fn state_changed(&mut self, _dictionary: &mut CoeDictionary, from: AlState, to: AlState) {
-        // Outputs are no longer valid below OP: the drive function is disabled.
-        if from == AlState::Op && to < AlState::Op {
-            self.state = State::SwitchOnDisabled;
+    fn state_changed(&mut self, dictionary: &mut CoeDictionary, from: AlState, to: AlState) {
+        // Below OP its outputs no longer come: the MainDevice is lost, and the abort connection
+        // option says what a drive with operation enabled does.
+        if from != AlState::Op || to >= AlState::Op || self.state != State::OperationEnabled {
+            return;
         }
-    }
-}
-
-impl Cia402Drive {
-    /// The set-point the drive applies: the target velocity while operation is enabled.
-    pub fn demand(dictionary: &CoeDictionary, state: State) -> i32 {
-        if state == State::OperationEnabled { dictionary.value_u32(0x60FF, 0) as i32 } else { 0 }
+        let code = dictionary.value_i32(cmor_protocol::cia402::objects::ABORT_CONNECTION_OPTION_CODE, 0);
+        let option = Self::quick_stop_option(dictionary);
+        let next = match AbortConnectionOption::from_code(code as i16).unwrap_or(AbortConnectionOption::QuickStop) {
+            AbortConnectionOption::NoAction => self.state,
+            AbortConnectionOption::Fault => self.state.on_fault(),
+            AbortConnectionOption::DisableVoltage => {
+                self.state.on_command(cmor_protocol::cia402::Command::DisableVoltage, option)
+            }
+            AbortConnectionOption::QuickStop => {
+                self.state.on_command(cmor_protocol::cia402::Command::QuickStop, option)
+            }
+        };
+        self.enter(next);
     }
 }
 
@@ -429,4 +500,92 @@ pub fn robot_sub_devices_with(drive_mailbox_bytes: u16) -> Vec<SubDevice> {
 /// Downcasts an application to what it is.
 pub fn application_as<T: 'static>(application: &mut dyn Application) -> Option<&mut T> {
     (application as &mut dyn Any).downcast_mut::<T>()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cmor_protocol::cia402::objects;
+
+    /// A drive enabled in OP at `speed` counts, its wheel turning at that speed.
+    fn enabled_at(speed: i32) -> (Cia402Drive, CoeDictionary) {
+        let mut dictionary = drive_dictionary(1);
+        let mut drive = Cia402Drive::default();
+        dictionary.set(objects::TARGET_VELOCITY, 0, &speed.to_le_bytes());
+        for (k, controlword) in [0x0006u16, 0x0007, 0x000F].into_iter().enumerate() {
+            dictionary.set(objects::CONTROLWORD, 0, &controlword.to_le_bytes());
+            drive.outputs(&mut dictionary, k as u64 * 1_000_000);
+        }
+        drive.set_actual(speed, 0, 0);
+        assert_eq!((drive.state(), drive.demand()), (State::OperationEnabled, speed));
+        (drive, dictionary)
+    }
+
+    /// Runs the drive for `ms` milliseconds from `from_ms`, its wheel following its demand.
+    fn run(drive: &mut Cia402Drive, dictionary: &mut CoeDictionary, from_ms: u64, ms: u64) {
+        for t in from_ms..from_ms + ms {
+            drive.tick(dictionary, AlState::Op, t * 1_000_000);
+            drive.set_actual(drive.demand(), 0, 0);
+        }
+    }
+
+    #[test]
+    fn a_quick_stop_ramps_on_the_quick_stop_deceleration_then_disables() {
+        let (mut drive, mut dictionary) = enabled_at(5_000);
+        // 100 rad/s² (100 000 counts/s²): 5 rad/s takes 50 ms.
+        dictionary.set(objects::CONTROLWORD, 0, &0x0002u16.to_le_bytes());
+        drive.outputs(&mut dictionary, 10_000_000);
+        assert_eq!(drive.state(), State::QuickStopActive);
+        run(&mut drive, &mut dictionary, 10, 25);
+        assert!((2_400..=2_600).contains(&drive.demand()), "half-way: {}", drive.demand());
+        run(&mut drive, &mut dictionary, 35, 30);
+        assert_eq!((drive.demand(), drive.state()), (0, State::SwitchOnDisabled));
+    }
+
+    #[test]
+    fn losing_the_main_device_with_operation_enabled_is_a_quick_stop_unless_told_otherwise() {
+        let (mut drive, mut dictionary) = enabled_at(5_000);
+        drive.state_changed(&mut dictionary, AlState::Op, AlState::SafeOp);
+        assert_eq!(drive.state(), State::QuickStopActive);
+        run(&mut drive, &mut dictionary, 10, 100);
+        assert_eq!((drive.demand(), drive.state()), (0, State::SwitchOnDisabled));
+        // 0x6007 = 1: the fault reaction, then fault.
+        let (mut drive, mut dictionary) = enabled_at(5_000);
+        dictionary.set(objects::ABORT_CONNECTION_OPTION_CODE, 0, &1i16.to_le_bytes());
+        drive.state_changed(&mut dictionary, AlState::Op, AlState::SafeOp);
+        run(&mut drive, &mut dictionary, 10, 100);
+        assert_eq!((drive.demand(), drive.state()), (0, State::Fault));
+        // 0x6007 = 0: no action, the last set-point holds.
+        let (mut drive, mut dictionary) = enabled_at(5_000);
+        dictionary.set(objects::ABORT_CONNECTION_OPTION_CODE, 0, &0i16.to_le_bytes());
+        drive.state_changed(&mut dictionary, AlState::Op, AlState::SafeOp);
+        run(&mut drive, &mut dictionary, 10, 100);
+        assert_eq!((drive.demand(), drive.state()), (5_000, State::OperationEnabled));
+    }
+
+    #[test]
+    fn the_target_velocity_applies_in_cyclic_synchronous_velocity_only() {
+        let (mut drive, mut dictionary) = enabled_at(5_000);
+        dictionary.set(objects::MODES_OF_OPERATION, 0, &[3]);
+        run(&mut drive, &mut dictionary, 10, 1);
+        assert_eq!(drive.demand(), 0);
+    }
+
+    #[test]
+    fn the_drive_dictionary_is_the_canopen_drive_s_without_canopen_s_own_objects() {
+        let dictionary = drive_dictionary(7);
+        let canopen: Vec<u16> = drive_objects(DriveProfile::Cmor).iter().map(|o| o.index).collect();
+        for index in dictionary.objects().keys() {
+            assert!(
+                canopen.contains(index) || matches!(index, 0x1600 | 0x1A00 | 0x1C00 | 0x1C12 | 0x1C13),
+                "{index:#x}"
+            );
+        }
+        for index in canopen.iter().filter(|i| !canopen_only(**i)) {
+            assert!(dictionary.objects().contains_key(index), "{index:#x} missing");
+        }
+        assert_eq!(dictionary.value_u32(0x1018, 4), 7, "serial number");
+        assert_eq!(dictionary.object_name(0x1018), "Identity object");
+        assert!(dictionary.entry(0x1800, 1).is_err() && dictionary.entry(0x1017, 0).is_err());
+    }
 }

@@ -14,6 +14,8 @@
 //! info error        abort code u32
 //! ```
 
+use std::collections::BTreeMap;
+
 use crate::dictionary::{CoeDictionary, CoeEntry, Writable, abort};
 
 /// Opcodes of the service (ETG.1000.6 table 43).
@@ -61,14 +63,34 @@ fn object_kind(index: u16, entries: &[&CoeEntry]) -> (ObjectCode, u16) {
 }
 
 /// Object access (ETG.1000.6 table 47): readable in PREOP, SAFEOP and OP (b0-2), writable in
-/// those the entry allows (b3-5).
-fn object_access(writable: Writable) -> u16 {
-    0x0007
-        | match writable {
-            Writable::Never => 0,
-            Writable::InPreOp => 0x0008,
-            Writable::Always => 0x0038,
-        }
+/// those the entry allows (b3-5), mappable into an RxPDO (b6, what the MainDevice writes) or a
+/// TxPDO (b7, what it reads).
+fn object_access(entry: &CoeEntry) -> u16 {
+    let write = match entry.writable {
+        Writable::Never => 0,
+        Writable::InPreOp => 0x0008,
+        Writable::Always => 0x0038,
+    };
+    let mapping = match (entry.pdo_mappable, entry.writable) {
+        (false, _) => 0,
+        (true, Writable::Never) => 0x0080,
+        (true, _) => 0x0040,
+    };
+    0x0007 | write | mapping
+}
+
+/// The objects of OD list `list_type` (ETG.1000.6 table 44): 1 all, 2 with an entry mappable
+/// into an RxPDO, 3 into a TxPDO; 4 (kept for a device replacement) and 5 (start-up
+/// parameters) are not marked here and are empty.
+fn od_list_indices(objects: &BTreeMap<u16, Vec<&CoeEntry>>, list_type: u16) -> Vec<u16> {
+    let has =
+        |bit: u16| move |(_, entries): &(&u16, &Vec<&CoeEntry>)| entries.iter().any(|e| object_access(e) & bit != 0);
+    match list_type {
+        1 => objects.keys().copied().collect(),
+        2 => objects.iter().filter(has(0x0040)).map(|(index, _)| *index).collect(),
+        3 => objects.iter().filter(has(0x0080)).map(|(index, _)| *index).collect(),
+        _ => Vec::new(),
+    }
 }
 
 fn info(opcode: u8, fragments_left: u16, body: &[u8]) -> Vec<u8> {
@@ -93,26 +115,22 @@ pub fn serve(request: &[u8], dictionary: &CoeDictionary, capacity: usize) -> Vec
     match op & 0x7F {
         opcode::OD_LIST_REQUEST => {
             let Some(list_type) = u16_at(0) else { return error(abort::LENGTH_MISMATCH) };
-            let indices: Vec<u16> = match list_type {
+            match list_type {
                 // The lengths of the five lists.
                 0 => {
-                    let counts = [objects.len() as u16, 0, 0, 0, 0];
-                    return vec![info(opcode::OD_LIST_RESPONSE, 0, &[&[0, 0][..], &words(&counts)].concat())];
+                    let counts: Vec<u16> = (1..=5).map(|t| od_list_indices(&objects, t).len() as u16).collect();
+                    vec![info(opcode::OD_LIST_RESPONSE, 0, &[&[0, 0][..], &words(&counts)].concat())]
                 }
-                1 => objects.keys().copied().collect(),
-                // RxPDO- and TxPDO-mappable, backup and settings objects: none are marked so.
-                2..=5 => Vec::new(),
-                _ => return error(abort::VALUE_RANGE),
-            };
-            od_list(list_type, &indices, capacity)
+                1..=5 => od_list(list_type, &od_list_indices(&objects, list_type), capacity),
+                _ => error(abort::VALUE_RANGE),
+            }
         }
         opcode::OBJECT_DESCRIPTION_REQUEST => {
             let Some(index) = u16_at(0) else { return error(abort::LENGTH_MISMATCH) };
             let Some(entries) = objects.get(&index) else { return error(abort::NO_OBJECT) };
             let (code, data_type) = object_kind(index, entries);
             let max_sub = entries.iter().map(|e| e.sub).max().unwrap_or(0);
-            // A record's name is its sub-index 0's (the count's), as the ESI gives it.
-            let name = entries[0].name;
+            let name = dictionary.object_name(index);
             let mut body = Vec::new();
             body.extend_from_slice(&index.to_le_bytes());
             body.extend_from_slice(&data_type.to_le_bytes());
@@ -135,7 +153,7 @@ pub fn serve(request: &[u8], dictionary: &CoeDictionary, capacity: usize) -> Vec
             body.extend_from_slice(&[sub, value_info]);
             body.extend_from_slice(&entry.data_type.to_le_bytes());
             body.extend_from_slice(&((entry.value.len() * 8) as u16).to_le_bytes());
-            body.extend_from_slice(&object_access(entry.writable).to_le_bytes());
+            body.extend_from_slice(&object_access(entry).to_le_bytes());
             push_name(&mut body, entry.name, capacity);
             vec![info(opcode::ENTRY_DESCRIPTION_RESPONSE, 0, &body)]
         }
@@ -208,6 +226,21 @@ mod tests {
     }
 
     #[test]
+    fn the_mappable_lists_hold_what_the_pdos_may_map_each_way() {
+        let dictionary = drive_dictionary(1);
+        let list = |list_type: u8| {
+            let answer = &serve(&request(opcode::OD_LIST_REQUEST, &[list_type, 0]), &dictionary, 114)[0];
+            answer[6..].chunks(2).map(|w| u16::from_le_bytes([w[0], w[1]])).collect::<Vec<u16>>()
+        };
+        let (rx, tx) = (list(2), list(3));
+        assert!(rx.contains(&0x6040) && rx.contains(&0x60FF) && !rx.contains(&0x6041), "{rx:x?}");
+        assert!(tx.contains(&0x6041) && tx.contains(&0x606C) && !tx.contains(&0x60FF), "{tx:x?}");
+        let counts = &serve(&request(opcode::OD_LIST_REQUEST, &[0, 0]), &dictionary, 114)[0];
+        let counts: Vec<u16> = counts[6..].chunks(2).map(|w| u16::from_le_bytes([w[0], w[1]])).collect();
+        assert_eq!(counts, [dictionary.objects().len() as u16, rx.len() as u16, tx.len() as u16, 0, 0]);
+    }
+
+    #[test]
     fn a_list_longer_than_the_mailbox_comes_in_fragments_counting_down() {
         let dictionary = drive_dictionary(1);
         let n = dictionary.objects().len();
@@ -236,8 +269,9 @@ mod tests {
         assert_eq!(&variable[6..10], &[0x04, 0x00, 0, ObjectCode::Var as u8], "INTEGER32, VAR");
         let entry = &serve(&request(opcode::ENTRY_DESCRIPTION_REQUEST, &[0xFF, 0x60, 0, 7]), &dictionary, 114)[0];
         assert_eq!(entry[0], opcode::ENTRY_DESCRIPTION_RESPONSE);
-        // Index, sub, value info, INTEGER32, 32 bits, read always and written in every state.
-        assert_eq!(&entry[4..14], &[0xFF, 0x60, 0, 7, 0x04, 0, 32, 0, 0x3F, 0]);
+        // Index, sub, value info, INTEGER32, 32 bits, read always, written in every state,
+        // RxPDO-mappable.
+        assert_eq!(&entry[4..14], &[0xFF, 0x60, 0, 7, 0x04, 0, 32, 0, 0x7F, 0]);
         assert_eq!(&entry[14..], b"Target velocity");
         let assign = &serve(&request(opcode::ENTRY_DESCRIPTION_REQUEST, &[0x12, 0x1C, 1, 0]), &dictionary, 114)[0];
         assert_eq!(&assign[12..14], &[0x0F, 0], "written in PREOP only");

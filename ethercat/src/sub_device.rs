@@ -16,6 +16,8 @@ use crate::sync_manager::{SyncManager, SyncManagerDirection, SyncManagerMode};
 pub trait Application: std::any::Any + Send {
     /// Before each frame: bring the inputs in the dictionary up to date.
     fn update(&mut self, dictionary: &mut CoeDictionary, state: AlState, now_ns: u64);
+    /// Time passes without a frame (ramps, timers).
+    fn tick(&mut self, _dictionary: &mut CoeDictionary, _state: AlState, _now_ns: u64) {}
     /// The MainDevice's outputs are in the dictionary (in OP).
     fn outputs(&mut self, _dictionary: &mut CoeDictionary, _now_ns: u64) {}
     /// The AL state changed (outputs are to be held safe below OP).
@@ -113,6 +115,11 @@ impl SubDevice {
     /// Its dictionary.
     pub fn dictionary(&self) -> &CoeDictionary {
         &self.dictionary
+    }
+
+    /// Its dictionary, for its owner (settings at power-on).
+    pub fn dictionary_mut(&mut self) -> &mut CoeDictionary {
+        &mut self.dictionary
     }
 
     /// Its ESC.
@@ -260,6 +267,7 @@ impl SubDevice {
     pub fn tick(&mut self, now_ns: u64) {
         self.check_watchdog(now_ns);
         self.run_sync0(now_ns);
+        self.application.tick(&mut self.dictionary, self.state, now_ns);
     }
 
     /// Where each mapped entry of the SyncManager for `usage` lies in memory: (index, sub,
@@ -633,6 +641,7 @@ mod tests {
         let (inputs, wkc) = send(&mut drive, 0, (0x07, 0x1180 << 16, &[0; 12]));
         assert_eq!(wkc, 1);
         assert_eq!(u16::from_le_bytes([inputs[0], inputs[1]]) & 0x6F, 0x27, "operation enabled");
-        assert_eq!(Cia402Drive::demand(drive.dictionary(), cmor_protocol::cia402::State::OperationEnabled), 1000);
+        let application = crate::robot::application_as::<Cia402Drive>(drive.application_mut()).unwrap();
+        assert_eq!(application.demand(), 1000);
     }
 }

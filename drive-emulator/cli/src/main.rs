@@ -109,7 +109,11 @@ fn serve_ethercat(
     let (mut frames, mut refused, mut lost) = (0u64, 0u64, 0u64);
     let mut processing = hdrhistogram::Histogram::<u64>::new(3).context("histogram")?;
     while !stop.load(Ordering::SeqCst) && until.is_none_or(|until| start.elapsed() < until) {
-        let Some(len) = socket.receive(&mut buffer)? else { continue };
+        let Some(len) = socket.receive(&mut buffer)? else {
+            // No frame for a while: the robot's time passes all the same (watchdogs, ramps).
+            hardware.advance(Duration::from_micros(start.elapsed().as_micros() as u64));
+            continue;
+        };
         let arrived = Instant::now();
         // Whole microseconds, the capture's resolution: a replay of the capture then runs the
         // plant at exactly the times this run did.
