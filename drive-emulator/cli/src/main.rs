@@ -83,7 +83,8 @@ fn main() -> anyhow::Result<()> {
 }
 
 /// Answers every EtherCAT frame on `iface` until SIGINT/SIGTERM or `--duration-s`; prints the
-/// frames answered and the time each took, as one JSON line.
+/// frames answered, the time each took and the time it would take on the robot's wire (the
+/// timing model), as one JSON line.
 fn serve_ethercat(
     mut hardware: EthercatHardware,
     iface: &str,
@@ -108,6 +109,9 @@ fn serve_ethercat(
     let mut buffer = vec![0u8; 2048];
     let (mut frames, mut refused, mut lost) = (0u64, 0u64, 0u64);
     let mut processing = hdrhistogram::Histogram::<u64>::new(3).context("histogram")?;
+    // What each frame would take on the robot's wire: 100 Mbit/s there and back and 1 µs
+    // through each SubDevice each way (the timing model), beside what the emulator took.
+    let mut on_the_wire = hdrhistogram::Histogram::<u64>::new(3).context("histogram")?;
     while !stop.load(Ordering::SeqCst) && until.is_none_or(|until| start.elapsed() < until) {
         let Some(len) = socket.receive(&mut buffer)? else {
             // No frame for a while: the robot's time passes all the same (watchdogs, ramps).
@@ -131,6 +135,7 @@ fn serve_ethercat(
                 }
                 frames += 1;
                 let _ = processing.record(arrived.elapsed().as_nanos() as u64);
+                let _ = on_the_wire.record(hardware.segment().round_trip_ns(len));
             }
             Err(error) => {
                 refused += 1;
@@ -142,9 +147,10 @@ fn serve_ethercat(
         capture.finish()?;
     }
     let us = |q: f64| processing.value_at_quantile(q) as f64 / 1e3;
+    let wire_us = |q: f64| on_the_wire.value_at_quantile(q) as f64 / 1e3;
     println!(
         "{}",
-        serde_json::json!({ "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 } } })
+        serde_json::json!({ "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 }, "frame_time_on_the_wire_us": { "p50": wire_us(0.5), "max": on_the_wire.max() as f64 / 1e3 } } })
     );
     Ok(())
 }
