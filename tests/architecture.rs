@@ -32,7 +32,7 @@ fn each_crate_depends_only_on_the_crates_below_it() {
         ("noise", &[]),
         ("config-file", &[]),
         ("bus", &["cmor-protocol", "cmor-noise", "cmor-config-file"]),
-        ("ethercat", &["cmor-protocol"]),
+        ("ethercat", &["cmor-protocol", "cmor-noise"]),
         ("realtime", &["cmor-protocol", "cmor-bus"]),
         ("controller", &["cmor-protocol", "cmor-config-file"]),
         (
