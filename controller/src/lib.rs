@@ -2,7 +2,10 @@
 //! magnet force sensors and the pose source, a pose estimator, and the paper's tracking laws
 //! with the slip estimate (plus a singularity-free default and a PID baseline).
 //!
-//! [`Controller`] is a sans-IO core: `tick(now)`, `handle(frame, now)`, `poll_transmit()`.
+//! [`Controller`] is a sans-IO state machine: `tick(now)`, `handle(frame, now)`,
+//! `poll_transmit()`. Beneath it, `core.rs` holds what is the same on every fieldbus (the
+//! estimator, the law, the reference, the supervisor, the CiA 402 enable sequence) behind one
+//! cyclic interface; `controller.rs` and `master.rs` are the CANopen adapter over it.
 //! It reads no clock and opens no socket (the `controller` program in `controller/cli` does),
 //! and knows nothing of scenarios, the emulator or the harness: it is what goes on the robot.
 
@@ -11,6 +14,7 @@
 mod config;
 mod config_file;
 mod controller;
+mod core;
 mod drive_description;
 mod estimator;
 mod laws;
@@ -25,7 +29,8 @@ pub use config::{
     ControllerConfig, LawConfig, LawKind, NetworkConfig, PaperGains, PidGains, RobotLimits, RobotModel, ShiftedGains,
 };
 pub use config_file::{ControllerFile, EdsFiles};
-pub use controller::{Controller, ControllerCounters, Phase, Telemetry, monitored_nodes};
+pub use controller::{Controller, monitored_nodes};
+pub use core::{ControllerCounters, Phase, Telemetry};
 pub use drive_description::{DriveDescription, ExpectedIdentity};
 pub use master::{CheckKind, ConfigurationFailure};
 pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};

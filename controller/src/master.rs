@@ -18,9 +18,7 @@ use cmor_protocol::cia301::nmt::{NmtCommand, NmtFrame, NmtTarget};
 use cmor_protocol::cia301::pdo::PdoLayout;
 use cmor_protocol::cia301::pdo_parameters::COB_ID_INVALID;
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
-use cmor_protocol::cia402::{
-    AbortConnectionOption, Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
-};
+use cmor_protocol::cia402::{AbortConnectionOption, ModeOfOperation, QuickStopOption, objects};
 use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
 
@@ -639,54 +637,6 @@ impl ConfigurationClient {
     }
 }
 
-/// How often a faulted drive is reset during enabling before start-up gives up.
-pub const MAX_FAULT_RESETS: u32 = 3;
-
-/// What the master knows of one drive, from its TPDOs.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct DriveView {
-    /// The last statusword.
-    pub statusword: Option<Statusword>,
-    /// The last velocity actual.
-    pub velocity_rad_s: f64,
-    /// The last position actual (the drive's counts, wraps).
-    pub position_counts: Option<i32>,
-    /// Set when a new position arrived since the odometry last used one.
-    pub position_fresh: bool,
-    /// Fault resets tried during enabling.
-    pub fault_resets: u32,
-    last_controlword: Controlword,
-}
-
-impl DriveView {
-    /// The CiA 402 state its statusword says; `None` before one arrived.
-    pub fn state(&self) -> Option<State> {
-        self.statusword.and_then(Statusword::state)
-    }
-
-    /// The controlword that moves the drive one step towards operation enabled (CiA 402
-    /// transitions 2, 3, 4; 15 for a fault, as a rising edge of bit 7 after a low word).
-    pub fn enabling_controlword(&mut self) -> Controlword {
-        let word = match self.state() {
-            Some(State::SwitchOnDisabled) | None => Controlword::for_command(Command::Shutdown),
-            Some(State::ReadyToSwitchOn) => Controlword::for_command(Command::SwitchOn),
-            Some(State::SwitchedOn | State::OperationEnabled) => Controlword::for_command(Command::EnableOperation),
-            Some(State::Fault) if self.last_controlword.fault_reset() => {
-                Controlword::for_command(Command::DisableVoltage)
-            }
-            Some(State::Fault) if self.fault_resets < MAX_FAULT_RESETS => {
-                self.fault_resets += 1;
-                Controlword::for_command(Command::FaultReset)
-            }
-            Some(State::Fault | State::FaultReactionActive | State::QuickStopActive | State::NotReadyToSwitchOn) => {
-                Controlword::for_command(Command::DisableVoltage)
-            }
-        };
-        self.last_controlword = word;
-        word
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -879,20 +829,5 @@ mod tests {
             client.poll(Duration::from_millis(303), &mut out),
             Err(ConfigurationFailure::Timeout { node: 1, index: 0x1000, .. })
         ));
-    }
-
-    #[test]
-    fn enabling_walks_the_state_machine_and_resets_faults_with_an_edge() {
-        let mut view = DriveView::default();
-        let mut state = State::SwitchOnDisabled;
-        for _ in 0..3 {
-            view.statusword = Some(Statusword::new(state, 0));
-            let word = view.enabling_controlword();
-            state = state.on_command(word.command(), QUICK_STOP_OPTION);
-        }
-        assert_eq!(state, State::OperationEnabled);
-        view.statusword = Some(Statusword::new(State::Fault, 0));
-        let words: Vec<u16> = (0..4).map(|_| view.enabling_controlword().0).collect();
-        assert_eq!(words, [0x0080, 0x0000, 0x0080, 0x0000]);
     }
 }

@@ -41,7 +41,7 @@
 //! the gate: after a real slide beyond it the fixes are rejected too, and the robot stops.
 //!
 //! SafeStop is final: a robot stopped on a wall is recovered by its operator, not by itself.
-//! (Fault resets are bounded separately, during enabling: see `master::MAX_FAULT_RESETS`.)
+//! (Fault resets are bounded separately, during enabling: see `core::MAX_FAULT_RESETS`.)
 //! The rules that need mission knowledge (the plane's tilt, the error and slip limits) are off
 //! unless configured. Every transition is kept with its time and cause.
 

@@ -1,0 +1,536 @@
+//! The fieldbus-independent controller: the pose estimator, the law, the reference and the
+//! safety supervisor behind one cyclic interface. The fieldbus adapter beneath it (the CANopen
+//! master, `controller.rs`) hands it what the drives, the force sensors and the pose source
+//! reported — each drive's statusword, velocity and position, the magnets' forces, pose fixes
+//! — and takes each drive's controlword and target velocity once per cycle. The start-up of the
+//! bus (configuration, bring-up) and the bus's own faults (a lost heartbeat, an emergency,
+//! another master) stay in the adapter, which tells the core when the bus is up and when it
+//! must stop; everything here is the same code whichever bus carries it.
+//!
+//! A cycle: [`ControlCore::begin_cycle`] (the estimate takes the wheel positions sampled at
+//! the bus's last sampling instant and the pose fixes received), the adapter's own checks,
+//! then [`ControlCore::run_cycle`] (enabling, tracking or stopping: the drive commands, in the
+//! order to send them, and the cycle's telemetry).
+
+use std::time::Duration;
+
+use cmor_protocol::cia301::NodeId;
+use cmor_protocol::cia402::{Command, Controlword, State, Statusword};
+use cmor_protocol::robot::{MAGNET_GROUPS, Side, Wheel};
+use serde::Serialize;
+
+use crate::config::ControllerConfig;
+use crate::estimator::{FixOutcome, PoseEstimator};
+use crate::laws::{Law, LawInput};
+use crate::pose::{BodyTwist, Pose, TrackingError};
+use crate::stop_reason::StopReason;
+use crate::supervisor::{Decision, Observation, Supervisor, SupervisorState};
+use crate::trajectory::{ReferenceGenerator, ReferenceState};
+use crate::wheel_command::{Saturation, WheelSetpoints};
+
+/// Where the controller is in its life.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+#[serde(tag = "phase", rename_all = "snake_case")]
+pub enum Phase {
+    /// Writing each node's configuration by SDO (nodes pre-operational).
+    Configuring,
+    /// NMT started; enabling the drives and waiting for the first pose fix.
+    Enabling,
+    /// Following the reference.
+    Tracking,
+    /// Quick stop commanded to every drive.
+    SafeStop {
+        /// Why.
+        reason: StopReason,
+    },
+}
+
+/// The controller's internal state after a cycle, for recording and metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, serde::Deserialize)]
+pub struct Telemetry {
+    /// Run time of the cycle.
+    pub at_s: f64,
+    /// Where start-up and tracking are.
+    pub phase: Phase,
+    /// Trajectory time; `None` before tracking starts.
+    pub trajectory_time_s: Option<f64>,
+    /// The reference at this cycle.
+    pub reference: ReferenceState,
+    /// The estimated pose; `None` before the first fix.
+    pub estimate: Option<Pose>,
+    /// The error the law acted on.
+    pub law_error: TrackingError,
+    /// The slip estimate p̂.
+    pub p_hat: f64,
+    /// The body velocity the law asked for.
+    pub command: BodyTwist,
+    /// What the drives were sent.
+    pub setpoints: WheelSetpoints,
+    /// Which limit cut the set-points.
+    pub saturation: Saturation,
+    /// The paper law's singular-set guard acted.
+    pub guarded: bool,
+    /// The safety supervisor's state.
+    pub supervisor: SupervisorState,
+}
+
+/// Counters over the whole run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
+pub struct ControllerCounters {
+    /// Cycles run.
+    pub cycles: u64,
+    /// Of which tracking.
+    pub tracking_cycles: u64,
+    /// Tracking cycles the singular-set guard acted.
+    pub guard_cycles: u64,
+    /// Tracking cycles a wheel limit cut the set-points.
+    pub saturated_cycles: u64,
+    /// Frames that did not decode.
+    pub decode_errors: u64,
+    /// Pose fixes received.
+    pub pose_fixes: u64,
+    /// Pose halves (xy or heading) that never found their other half.
+    pub pose_fixes_unpaired: u64,
+    /// Fixes beyond the estimator's innovation gate.
+    pub pose_fixes_rejected: u64,
+    /// EMCY frames received.
+    pub emergencies: u64,
+    /// NMT, SYNC, RPDO and SDO requests of another master.
+    pub foreign_frames: u64,
+}
+
+/// How often a faulted drive is reset during enabling before start-up gives up.
+pub const MAX_FAULT_RESETS: u32 = 3;
+
+/// What the controller knows of one drive, from its feedback.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct DriveView {
+    /// The last statusword.
+    pub statusword: Option<Statusword>,
+    /// The last velocity actual.
+    pub velocity_rad_s: f64,
+    /// The last position actual (the drive's counts, wraps).
+    pub position_counts: Option<i32>,
+    /// Set when a new position arrived since the odometry last used one.
+    pub position_fresh: bool,
+    /// Fault resets tried during enabling.
+    pub fault_resets: u32,
+    last_controlword: Controlword,
+}
+
+impl DriveView {
+    /// The CiA 402 state its statusword says; `None` before one arrived.
+    pub fn state(&self) -> Option<State> {
+        self.statusword.and_then(Statusword::state)
+    }
+
+    /// The controlword that moves the drive one step towards operation enabled (CiA 402
+    /// transitions 2, 3, 4; 15 for a fault, as a rising edge of bit 7 after a low word).
+    pub fn enabling_controlword(&mut self) -> Controlword {
+        let word = match self.state() {
+            Some(State::SwitchOnDisabled) | None => Controlword::for_command(Command::Shutdown),
+            Some(State::ReadyToSwitchOn) => Controlword::for_command(Command::SwitchOn),
+            Some(State::SwitchedOn | State::OperationEnabled) => Controlword::for_command(Command::EnableOperation),
+            Some(State::Fault) if self.last_controlword.fault_reset() => {
+                Controlword::for_command(Command::DisableVoltage)
+            }
+            Some(State::Fault) if self.fault_resets < MAX_FAULT_RESETS => {
+                self.fault_resets += 1;
+                Controlword::for_command(Command::FaultReset)
+            }
+            Some(State::Fault | State::FaultReactionActive | State::QuickStopActive | State::NotReadyToSwitchOn) => {
+                Controlword::for_command(Command::DisableVoltage)
+            }
+        };
+        self.last_controlword = word;
+        word
+    }
+}
+
+/// One drive's command of a cycle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveOutput {
+    /// Which drive.
+    pub wheel: Wheel,
+    /// Its controlword.
+    pub controlword: Controlword,
+    /// Its target velocity at the wheel.
+    pub target_velocity_rad_s: f64,
+}
+
+/// Who is who on the bus, for the stop reasons that name a node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DeviceIds {
+    /// Each drive's node id, in wheel order.
+    pub drives: [NodeId; 4],
+    /// Each force sensor's node id, in wheel order.
+    pub force_sensors: [NodeId; 4],
+}
+
+/// The fieldbus-independent controller (see the module's documentation).
+#[derive(Debug)]
+pub struct ControlCore {
+    config: ControllerConfig,
+    ids: DeviceIds,
+    /// The drives' position counts per radian at the wheel.
+    counts_per_rad: f64,
+    phase: Phase,
+    drives: [DriveView; 4],
+    estimator: PoseEstimator,
+    pending_fixes: Vec<(Pose, Duration)>,
+    law: Law,
+    reference: ReferenceGenerator,
+    tracking_started_at: Option<Duration>,
+    p_hat: f64,
+    setpoints: WheelSetpoints,
+    magnet_forces_n: [[f64; MAGNET_GROUPS]; 4],
+    counters: ControllerCounters,
+    telemetry: Telemetry,
+    supervisor: Supervisor,
+    /// The time of the latest cycle or input, for the supervisor's log.
+    now: Duration,
+    enabling_since: Option<Duration>,
+    /// Per drive: when its last status arrived.
+    status_seen_at: [Option<Duration>; 4],
+    /// Per drive: since when its velocity actual is away from its set-point.
+    deviating_since: [Option<Duration>; 4],
+    /// The bus came up during this cycle: enabling starts with the next.
+    bus_up_this_cycle: bool,
+}
+
+impl ControlCore {
+    /// A core for `config` (already validated), with the bus's `ids` and the drives' position
+    /// counts per radian, before the bus is up.
+    pub fn new(config: ControllerConfig, ids: DeviceIds, counts_per_rad: f64) -> Self {
+        let reference = ReferenceGenerator::new(config.trajectory, config.model.icr_offset_m);
+        let p_hat = if config.law.law.estimates_slip() { config.law.p_initial } else { 1.0 };
+        Self {
+            ids,
+            counts_per_rad,
+            phase: Phase::Configuring,
+            drives: [DriveView::default(); 4],
+            estimator: PoseEstimator::new(config.model).with_innovation_gate(config.supervisor.max_pose_innovation_m),
+            pending_fixes: Vec::new(),
+            law: Law::new(&config.law, &config.model),
+            telemetry: Telemetry {
+                at_s: 0.0,
+                phase: Phase::Configuring,
+                trajectory_time_s: None,
+                reference: reference.state(),
+                estimate: None,
+                law_error: TrackingError::default(),
+                p_hat,
+                command: BodyTwist::default(),
+                setpoints: WheelSetpoints::default(),
+                saturation: Saturation::default(),
+                guarded: false,
+                supervisor: SupervisorState::Boot,
+            },
+            supervisor: Supervisor::new(config.supervisor),
+            now: Duration::ZERO,
+            enabling_since: None,
+            status_seen_at: [None; 4],
+            deviating_since: [None; 4],
+            bus_up_this_cycle: false,
+            reference,
+            tracking_started_at: None,
+            p_hat,
+            setpoints: WheelSetpoints::default(),
+            magnet_forces_n: [[0.0; MAGNET_GROUPS]; 4],
+            counters: ControllerCounters::default(),
+            config,
+        }
+    }
+
+    /// Where start-up and tracking are.
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+
+    /// The last cycle's state.
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+
+    /// The run's counters so far.
+    pub fn counters(&self) -> ControllerCounters {
+        self.counters
+    }
+
+    /// The counters, for the adapter's own (frames, fixes, emergencies).
+    pub fn counters_mut(&mut self) -> &mut ControllerCounters {
+        &mut self.counters
+    }
+
+    /// The supervisor's rules.
+    pub fn supervisor_config(&self) -> &crate::supervisor::SupervisorConfig {
+        self.supervisor.config()
+    }
+
+    /// Stops: a quick stop commanded to every drive from now on, for `reason`.
+    pub fn safe_stop(&mut self, reason: StopReason) {
+        if !matches!(self.phase, Phase::SafeStop { .. }) {
+            tracing::warn!(%reason, "safe stop");
+            self.phase = Phase::SafeStop { reason };
+            self.supervisor.stopped(&reason);
+        }
+    }
+
+    /// The bus is up as of `now`: enabling the drives starts with the next cycle (the nodes
+    /// are only now told to start).
+    pub fn start_enabling(&mut self, now: Duration) {
+        self.phase = Phase::Enabling;
+        self.enabling_since = Some(now);
+        self.bus_up_this_cycle = true;
+    }
+
+    /// Tracking goes on degraded for the rest of the run, for `cause`.
+    pub fn degrade_for_good(&mut self, cause: String) {
+        self.supervisor.degrade_for_good(cause);
+    }
+
+    /// A drive's status: its statusword and velocity actual, received at `now`.
+    pub fn on_drive_status(&mut self, wheel: Wheel, statusword: Statusword, velocity_rad_s: f64, now: Duration) {
+        self.now = now;
+        self.status_seen_at[wheel.index()] = Some(now);
+        let view = &mut self.drives[wheel.index()];
+        view.statusword = Some(statusword);
+        view.velocity_rad_s = velocity_rad_s;
+    }
+
+    /// A drive's position actual, as sampled at the bus's sampling instant.
+    pub fn on_drive_position(&mut self, wheel: Wheel, position_counts: i32) {
+        let view = &mut self.drives[wheel.index()];
+        view.position_counts = Some(position_counts);
+        view.position_fresh = true;
+    }
+
+    /// A wheel's magnet-group forces, received at `now`.
+    pub fn on_forces(&mut self, wheel: Wheel, group_forces_n: [f64; MAGNET_GROUPS], now: Duration) {
+        self.now = now;
+        self.magnet_forces_n[wheel.index()] = group_forces_n;
+        self.supervisor.on_forces(wheel, group_forces_n, now);
+    }
+
+    /// A pose fix, measured at `measured_at`; the estimate takes it at the next cycle.
+    pub fn on_pose_fix(&mut self, fix: Pose, measured_at: Duration) {
+        self.pending_fixes.push((fix, measured_at));
+        self.counters.pose_fixes += 1;
+    }
+
+    /// The cycle's start at `now`: the estimate takes the wheel positions sampled at
+    /// `positions_sampled_at` (when every drive's is new) and the fixes received.
+    pub fn begin_cycle(&mut self, now: Duration, positions_sampled_at: Option<Duration>) {
+        self.now = now;
+        self.counters.cycles += 1;
+        if let (Some(sampled_at), true) = (positions_sampled_at, self.drives.iter().all(|d| d.position_fresh)) {
+            let positions = std::array::from_fn(|i| self.drives[i].position_counts.unwrap_or_default());
+            self.estimator.on_wheel_positions(positions, self.counts_per_rad, sampled_at, self.p_hat);
+            for drive in &mut self.drives {
+                drive.position_fresh = false;
+            }
+        }
+        for (fix, measured_at) in self.pending_fixes.drain(..) {
+            match self.estimator.on_fix(fix, measured_at) {
+                FixOutcome::Applied => self.supervisor.on_pose_fix(self.now),
+                FixOutcome::Rejected { .. } | FixOutcome::Frozen => self.counters.pose_fixes_rejected += 1,
+                FixOutcome::TooOld => {}
+            }
+        }
+    }
+
+    /// The cycle's work at `now`: enabling, tracking or stopping. The drive commands to send,
+    /// in order; a stop's quick-stop commands only where the bus can carry them yet
+    /// (`stop_commands_reach`). Sets the cycle's telemetry.
+    pub fn run_cycle(&mut self, now: Duration, stop_commands_reach: bool) -> Vec<DriveOutput> {
+        let mut outputs = Vec::new();
+        let mut command = BodyTwist::default();
+        let mut saturation = Saturation::default();
+        let mut guarded = false;
+        let mut law_error = TrackingError::default();
+        if self.phase == Phase::Enabling && !std::mem::take(&mut self.bus_up_this_cycle) {
+            self.enable(now, &mut outputs);
+        }
+        if self.phase == Phase::Tracking
+            && let Some(wheel) =
+                Wheel::ALL.into_iter().find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled))
+        {
+            self.safe_stop(StopReason::DriveLeftOperation { node: self.ids.drives[wheel.index()].get() });
+        }
+        if self.phase == Phase::Tracking {
+            self.check_drive_feedback(now);
+        }
+        if self.phase == Phase::Tracking {
+            let output = self.track(now, &mut outputs);
+            command = output.0;
+            saturation = output.1;
+            guarded = output.2;
+            law_error = output.3;
+            let position_error_m = self.estimator.pose().map(|estimate| {
+                let reference = self.reference.state().pose;
+                let (dx, dy) = (reference.x_m - estimate.x_m, reference.y_m - estimate.y_m);
+                (dx * dx + dy * dy).sqrt()
+            });
+            let seen = Observation {
+                now,
+                magnet_forces_n: &self.magnet_forces_n,
+                position_error_m,
+                p_hat: self.p_hat,
+                force_sensor_nodes: self.ids.force_sensors,
+            };
+            if let Decision::Stop(reason) = self.supervisor.check(&seen) {
+                self.safe_stop(reason);
+            }
+        }
+        if let Phase::SafeStop { .. } = self.phase {
+            self.setpoints = WheelSetpoints::default();
+            if stop_commands_reach {
+                for wheel in Wheel::ALL {
+                    let controlword = Controlword::for_command(Command::QuickStop);
+                    outputs.push(DriveOutput { wheel, controlword, target_velocity_rad_s: 0.0 });
+                }
+            }
+        }
+        self.telemetry = Telemetry {
+            at_s: now.as_secs_f64(),
+            phase: self.phase,
+            trajectory_time_s: self.tracking_started_at.map(|start| now.saturating_sub(start).as_secs_f64()),
+            reference: self.reference.state(),
+            estimate: self.estimator.pose(),
+            law_error,
+            p_hat: self.p_hat,
+            command,
+            setpoints: self.setpoints,
+            saturation,
+            guarded,
+            supervisor: self.supervisor.state(),
+        };
+        outputs
+    }
+
+    /// Enabling: each drive one step towards operation enabled, until all are and a pose fix
+    /// came; a drive that faults too often or takes too long stops the run.
+    fn enable(&mut self, now: Duration, outputs: &mut Vec<DriveOutput>) {
+        let enabling_s = now.saturating_sub(self.enabling_since.unwrap_or(now)).as_secs_f64();
+        let not_enabled =
+            Wheel::ALL.into_iter().find(|w| self.drives[w.index()].state() != Some(State::OperationEnabled));
+        if let Some(wheel) = Wheel::ALL.into_iter().find(|w| self.drive_gave_up(*w)) {
+            self.safe_stop(StopReason::EnableFailed { node: self.ids.drives[wheel.index()].get() });
+        } else if let (true, Some(wheel)) = (enabling_s > self.supervisor.config().enable_timeout_s, not_enabled) {
+            self.safe_stop(StopReason::EnableTimedOut { node: self.ids.drives[wheel.index()].get() });
+        } else if self.ready_to_track() {
+            self.phase = Phase::Tracking;
+            self.tracking_started_at = Some(now);
+            self.supervisor.tracking_started(now);
+            tracing::info!(at = ?now, "tracking started");
+        } else {
+            for wheel in Wheel::ALL {
+                let controlword = self.drives[wheel.index()].enabling_controlword();
+                outputs.push(DriveOutput { wheel, controlword, target_velocity_rad_s: 0.0 });
+            }
+        }
+    }
+
+    /// The drives' status is fresh and their speeds follow the set-points they were sent.
+    fn check_drive_feedback(&mut self, now: Duration) {
+        let config = *self.supervisor.config();
+        let start = self.tracking_started_at.unwrap_or(now);
+        for wheel in Wheel::ALL {
+            let i = wheel.index();
+            let node = self.ids.drives[i].get();
+            let missing = now.saturating_sub(self.status_seen_at[i].unwrap_or(start).max(start));
+            if missing.as_secs_f64() > config.drive_pdo_timeout_s {
+                let missing_ms = u32::try_from(missing.as_millis()).unwrap_or(u32::MAX);
+                return self.safe_stop(StopReason::DrivePdoMissing { node, missing_ms });
+            }
+            // The set-point sent last cycle is the one the drive applied at the last SYNC.
+            let commanded = match wheel.side() {
+                Side::Right => self.setpoints.right_rad_s,
+                Side::Left => self.setpoints.left_rad_s,
+            };
+            let deviation = self.drives[i].velocity_rad_s - commanded;
+            if !(deviation.abs() <= config.max_setpoint_deviation_rad_s) {
+                let since = *self.deviating_since[i].get_or_insert(now);
+                if now.saturating_sub(since).as_secs_f64() > config.setpoint_deviation_time_s {
+                    let deviation_milli_rad_s = (deviation * 1e3).clamp(-1e9, 1e9) as i32;
+                    return self.safe_stop(StopReason::DriveNotFollowing { node, deviation_milli_rad_s });
+                }
+            } else {
+                self.deviating_since[i] = None;
+            }
+        }
+    }
+
+    fn drive_gave_up(&self, wheel: Wheel) -> bool {
+        let view = &self.drives[wheel.index()];
+        view.state() == Some(State::Fault) && view.fault_resets >= MAX_FAULT_RESETS
+    }
+
+    fn ready_to_track(&self) -> bool {
+        self.estimator.pose().is_some()
+            && self.drives.iter().all(|d| d.state() == Some(State::OperationEnabled) && d.position_counts.is_some())
+    }
+
+    /// The tracking step: reference, estimate, law, slip estimate, wheel set-points.
+    fn track(&mut self, now: Duration, outputs: &mut Vec<DriveOutput>) -> (BodyTwist, Saturation, bool, TrackingError) {
+        let dt_s = self.config.period.as_secs_f64();
+        let start = self.tracking_started_at.unwrap_or(now);
+        let reference = self.reference.advance_to(now.saturating_sub(start).as_secs_f64());
+        let measured = self.measured_twist();
+        let Some(estimate) = self.estimator.predicted(measured, now) else {
+            return (BodyTwist::default(), Saturation::default(), false, TrackingError::default());
+        };
+        let output = self.law.compute(&LawInput { estimate, reference, dt_s });
+        let wanted = WheelSetpoints::from_body(output.command, self.p_hat, &self.config.model);
+        let (setpoints, saturation) = wanted.limited(self.setpoints, &self.config.limits, dt_s);
+        self.setpoints = setpoints;
+        // Freeze adaptation while a limit shapes the command: the error then says nothing
+        // about slip, and integrating it would wind p̂ up to its bound.
+        if self.config.law.law.estimates_slip() && !saturation.any() && output.p_hat_rate_per_s.is_finite() {
+            self.p_hat = (self.p_hat + output.p_hat_rate_per_s * dt_s).clamp(1.0, self.config.law.p_max);
+        }
+        self.counters.tracking_cycles += 1;
+        self.counters.guard_cycles += u64::from(output.guarded);
+        self.counters.saturated_cycles += u64::from(saturation.any());
+        for wheel in Wheel::ALL {
+            let target = match wheel.side() {
+                Side::Right => setpoints.right_rad_s,
+                Side::Left => setpoints.left_rad_s,
+            };
+            let controlword = Controlword::for_command(Command::EnableOperation);
+            outputs.push(DriveOutput { wheel, controlword, target_velocity_rad_s: target });
+        }
+        (output.command, saturation, output.guarded, output.error)
+    }
+
+    /// Body twist from the drives' velocity actual (eq. 9 with p̂).
+    fn measured_twist(&self) -> BodyTwist {
+        let speed = |wheel: Wheel| self.drives[wheel.index()].velocity_rad_s;
+        let measured = WheelSetpoints {
+            right_rad_s: 0.5 * (speed(Wheel::FrontRight) + speed(Wheel::RearRight)),
+            left_rad_s: 0.5 * (speed(Wheel::FrontLeft) + speed(Wheel::RearLeft)),
+        };
+        measured.body_twist(self.p_hat, &self.config.model)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::master::QUICK_STOP_OPTION;
+
+    #[test]
+    fn enabling_walks_the_state_machine_and_resets_faults_with_an_edge() {
+        let mut view = DriveView::default();
+        let mut state = State::SwitchOnDisabled;
+        for _ in 0..3 {
+            view.statusword = Some(Statusword::new(state, 0));
+            let word = view.enabling_controlword();
+            state = state.on_command(word.command(), QUICK_STOP_OPTION);
+        }
+        assert_eq!(state, State::OperationEnabled);
+        view.statusword = Some(Statusword::new(State::Fault, 0));
+        let words: Vec<u16> = (0..4).map(|_| view.enabling_controlword().0).collect();
+        assert_eq!(words, [0x0080, 0x0000, 0x0080, 0x0000]);
+    }
+}
