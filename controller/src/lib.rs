@@ -17,6 +17,8 @@ mod controller;
 mod core;
 mod drive_description;
 mod estimator;
+#[cfg(feature = "ethercat")]
+mod ethercat;
 mod laws;
 mod master;
 mod pose;
@@ -32,6 +34,8 @@ pub use config_file::{ControllerFile, EdsFiles};
 pub use controller::{Controller, monitored_nodes};
 pub use core::{ControllerCounters, Phase, Telemetry};
 pub use drive_description::{DriveDescription, ExpectedIdentity};
+#[cfg(feature = "ethercat")]
+pub use ethercat::{EthercatController, EthercatCounters, EthercatError, MAX_SHORT_CYCLES, OpGroup, PreOpGroup};
 pub use master::{CheckKind, ConfigurationFailure};
 pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};
 pub use stop_reason::{ReportedState, StopReason};

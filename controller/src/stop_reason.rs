@@ -49,6 +49,14 @@ pub enum StopReason {
     DriveNotFollowing { node: u8, deviation_milli_rad_s: i32 },
     /// Another master used a service only the controller may use.
     ForeignMaster { service: ForeignService, cob_id: u16 },
+    /// EtherCAT: the process image's LRW short of its working counter (or lost) on `cycles`
+    /// cycles in a row; `received` is the last one's (0 when lost).
+    WorkingCounterShort { expected: u16, received: u16, cycles: u32 },
+    /// EtherCAT: SubDevice `node` (chain position + 1) did not reach OP in time; its AL state
+    /// and AL status code.
+    SubDeviceRefusedOp { node: u8, state: u8, al_status_code: u16 },
+    /// EtherCAT: SubDevice `node` (chain position + 1) left OP.
+    SubDeviceLeftOp { node: u8, state: u8, al_status_code: u16 },
 }
 
 /// A node's NMT state as its heartbeat reported it, where that is not operational.
@@ -117,6 +125,19 @@ impl std::fmt::Display for StopReason {
             Self::ForeignMaster { service, cob_id } => {
                 write!(f, "another master on the bus: {} (0x{cob_id:03X})", service.name())
             }
+            Self::WorkingCounterShort { expected, received, cycles } => {
+                write!(f, "EtherCAT working counter {received} of {expected} on {cycles} cycles in a row")
+            }
+            Self::SubDeviceRefusedOp { node, state, al_status_code } => write!(
+                f,
+                "EtherCAT SubDevice {} did not reach OP (AL state 0x{state:02X}, AL status code 0x{al_status_code:04X})",
+                node - 1
+            ),
+            Self::SubDeviceLeftOp { node, state, al_status_code } => write!(
+                f,
+                "EtherCAT SubDevice {} left OP (AL state 0x{state:02X}, AL status code 0x{al_status_code:04X})",
+                node - 1
+            ),
             Self::TrackingErrorTooLarge { error_mm } => write!(f, "tracking error {error_mm} mm beyond the limit"),
             Self::SlipTooLarge { p_hat_permille } => {
                 write!(f, "slip estimate p̂ = {:.3} beyond the limit", f64::from(*p_hat_permille) / 1e3)

@@ -495,37 +495,9 @@ impl Emulator {
     /// SYNC period once SYNC has stopped (the controller gone), so that a run still sees the plant.
     fn send_truth(&mut self) {
         self.last_truth_at = self.last_tick;
-        let pose = self.plant.pose();
         let t_s = self.last_tick.unwrap_or_default().as_secs_f64();
-        for truth in [
-            TestMessage::TruePoseXy { x_m: pose.x_m, y_m: pose.y_m },
-            TestMessage::TrueHeadingSpeed {
-                heading_rad: pose.heading_rad,
-                speed_m_s: self.plant.body_velocity().speed_m_s,
-            },
-            TestMessage::TrueSlip {
-                right_ratio: self.slip_ratio(Side::Right, t_s),
-                left_ratio: self.slip_ratio(Side::Left, t_s),
-            },
-        ] {
+        for truth in self.plant.truth_messages(|side| self.slip_ratio(side, t_s)) {
             self.test_out.push_back(truth.encode());
-        }
-        if let Some(physical) = self.plant.physical() {
-            let adhesion = physical.adhesion();
-            self.test_out.push_back(
-                TestMessage::TrueAdhesion {
-                    holding_margin: adhesion.holding_margin,
-                    min_normal_load_n: adhesion.min_normal_load_n,
-                }
-                .encode(),
-            );
-            self.test_out.push_back(
-                TestMessage::TrueMotion {
-                    lateral_speed_m_s: physical.lateral_speed_m_s(),
-                    yaw_rate_rad_s: physical.body_velocity().yaw_rate_rad_s,
-                }
-                .encode(),
-            );
         }
     }
 

@@ -168,6 +168,14 @@ impl EthercatHardware {
         }
     }
 
+    /// The ground truth as of the plant's time, as the test bus carries it on CAN.
+    pub fn truth_messages(&self) -> Vec<cmor_protocol::test_bus::TestMessage> {
+        let t_s = self.plant_time.as_secs_f64();
+        self.plant.truth_messages(|side| {
+            self.plant.emergent_slip_ratio(side).unwrap_or_else(|| self.config.slip.ratio(side, t_s))
+        })
+    }
+
     /// The drives' measured values, from the plant.
     fn update_drive_actuals(&mut self) {
         let rated_accel = self.config.drive.rated_accel_rad_s2;

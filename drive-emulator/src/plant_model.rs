@@ -3,6 +3,7 @@
 
 use cmor_config_file::ConfigError;
 use cmor_protocol::robot::{MAGNET_GROUPS, Side, Wheel};
+use cmor_protocol::test_bus::TestMessage;
 use serde::{Deserialize, Serialize};
 
 use crate::physics::{AdhesionTruth, PhysicalPlant, PhysicalPlantConfig};
@@ -62,6 +63,29 @@ pub enum Plant {
 }
 
 impl Plant {
+    /// The ground truth as the test bus carries it: pose, speed, the slip ratios the plant
+    /// runs on (`slip_ratio` per side) and, on the physical plant, adhesion and motion.
+    pub fn truth_messages(&self, slip_ratio: impl Fn(Side) -> f64) -> Vec<TestMessage> {
+        let pose = self.pose();
+        let mut messages = vec![
+            TestMessage::TruePoseXy { x_m: pose.x_m, y_m: pose.y_m },
+            TestMessage::TrueHeadingSpeed { heading_rad: pose.heading_rad, speed_m_s: self.body_velocity().speed_m_s },
+            TestMessage::TrueSlip { right_ratio: slip_ratio(Side::Right), left_ratio: slip_ratio(Side::Left) },
+        ];
+        if let Some(physical) = self.physical() {
+            let adhesion = physical.adhesion();
+            messages.push(TestMessage::TrueAdhesion {
+                holding_margin: adhesion.holding_margin,
+                min_normal_load_n: adhesion.min_normal_load_n,
+            });
+            messages.push(TestMessage::TrueMotion {
+                lateral_speed_m_s: physical.lateral_speed_m_s(),
+                yaw_rate_rad_s: physical.body_velocity().yaw_rate_rad_s,
+            });
+        }
+        messages
+    }
+
     /// The plant `model` describes, at rest at `start`; the error names the key.
     pub fn new(model: &PlantModel, geometry: PlantGeometry, start: PlanePose) -> Result<Self, ConfigError> {
         Ok(match model {

@@ -149,6 +149,8 @@ pub enum RunError {
     Emulator { scenario: String, source: cmor_drive_emulator::EmulatorConfigError },
     #[error("{scenario}: {source}")]
     Scenario { scenario: String, source: cmor_scenario::ConfigError },
+    #[error("{scenario}: {source}")]
+    Ethercat { scenario: String, source: cmor_controller::EthercatError },
     #[error("{scenario}: cycle at {at:?} did not settle within {MAX_ROUNDS_PER_CYCLE} delivery rounds")]
     CycleDidNotSettle { scenario: String, at: Duration },
     #[error(

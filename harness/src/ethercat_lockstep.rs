@@ -1,0 +1,154 @@
+//! The lockstep runner over EtherCAT: the controller as ethercrab's MainDevice
+//! ([`cmor_controller::EthercatController`]) and the robot's segment in process
+//! ([`cmor_drive_emulator::EthercatHardware`]), on virtual time. ethercrab's own PDU loop
+//! runs unchanged; its frames are handed to the segment as bytes at the cycle's virtual time
+//! and the answers handed back, so the result depends on the scenario and its seed only.
+//! Each cycle: the plant advances to the cycle's time, then the controller's cycle (one LRW).
+//! The ground truth comes from the plant, as the test bus carries it on CAN, and the run is
+//! measured and judged by the same code as the CAN runners'.
+
+use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::task::{Context, Poll};
+use std::time::Duration;
+
+use cmor_controller::{EthercatController, EthercatCounters};
+use cmor_drive_emulator::{EmulatorConfig, EthercatHardware};
+use cmor_scenario::ScenarioVariant;
+use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, Timeouts};
+
+use crate::measure::{RunEnd, RunMeasure, outcome};
+use crate::run::{RunError, RunOptions, RunOutcome, Sample, Truth};
+
+/// Frames in flight at once, and the largest (a full Ethernet frame's payload and more).
+type Storage = PduStorage<16, { PduStorage::element_size(1100) }>;
+
+/// A run over EtherCAT: the outcome, and the link's own figures.
+#[derive(Debug)]
+pub struct EthercatRun {
+    /// As every runner's.
+    pub outcome: RunOutcome,
+    /// Cycles with a complete, short or no working counter.
+    pub link: EthercatCounters,
+    /// Frames the segment passed (bring-up and cycles).
+    pub frames: u64,
+}
+
+/// Runs `variant` over EtherCAT in lockstep, the emulated hardware as the scenario describes it.
+pub fn run(variant: &ScenarioVariant, options: RunOptions) -> Result<EthercatRun, RunError> {
+    let emulator = variant
+        .scenario
+        .emulator_config()
+        .map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
+    run_on(variant, emulator, options)
+}
+
+/// Runs `variant` over EtherCAT in lockstep on the emulated hardware `emulator` (for its
+/// segment faults, which scenarios do not yet carry).
+pub fn run_on(
+    variant: &ScenarioVariant,
+    emulator: EmulatorConfig,
+    options: RunOptions,
+) -> Result<EthercatRun, RunError> {
+    let scenario = &variant.scenario;
+    let name = || variant.name.clone();
+    let mut controller = EthercatController::new(scenario.controller_config())
+        .map_err(|source| RunError::Controller { scenario: name(), source })?;
+    let hardware = EthercatHardware::new(emulator).map_err(|source| RunError::Emulator { scenario: name(), source })?;
+    let hardware = Arc::new(Mutex::new(hardware));
+    let clock_ns = Arc::new(AtomicU64::new(0));
+    let storage = Box::new(Storage::new());
+    let (tx, rx, pdu_loop) = storage.try_split().expect("a new storage splits");
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("a tokio runtime");
+    let period = scenario.control_period();
+    let duration = Duration::from_secs_f64(scenario.duration_s);
+    let link = InProcessLink { tx, rx, hardware: Arc::clone(&hardware), clock_ns: Arc::clone(&clock_ns) };
+    let run = async {
+        let main_device = MainDevice::new(pdu_loop, Timeouts::default(), MainDeviceConfig::default());
+        let clock = &*clock_ns;
+        let group = controller
+            .bring_up(&main_device, || clock.load(Ordering::Relaxed))
+            .await
+            .map_err(|source| RunError::Ethercat { scenario: name(), source })?;
+        let mut measure = RunMeasure::new(variant);
+        let mut samples = Vec::new();
+        let mut truth = Truth::default();
+        let mut now = Duration::ZERO;
+        while now + period <= duration {
+            now += period;
+            clock_ns.store(u64::try_from(now.as_nanos()).unwrap_or(u64::MAX), Ordering::Relaxed);
+            hardware.lock().expect("the link does not panic").advance(now);
+            controller.cycle(&main_device, &group, now).await;
+            for message in hardware.lock().expect("the link does not panic").truth_messages() {
+                truth.apply(message);
+            }
+            let telemetry = *controller.telemetry();
+            if options.keep_samples {
+                samples.push(Sample { controller: telemetry, truth });
+            }
+            if measure.cycle(now, &telemetry, &truth).is_err() {
+                break;
+            }
+        }
+        let end = RunEnd {
+            counters: controller.counters(),
+            phase: controller.phase(),
+            final_p_hat: controller.telemetry().p_hat,
+            truth,
+            robot_bus_frames: 0,
+            test_bus_frames: 0,
+            emulator_decode_errors: 0,
+            interrupted: false,
+        };
+        let simulated = measure.last_at();
+        let metrics = measure.metrics(scenario.control_period_s, &end);
+        let frames = hardware.lock().expect("the link does not panic").segment().frames();
+        let outcome = outcome(variant, metrics, simulated, false, samples, None);
+        Ok(EthercatRun { outcome, link: controller.link_counters(), frames })
+    };
+    // The link and the run in one task: the run's frames wake it, the link answers them.
+    runtime.block_on(async {
+        tokio::pin!(run);
+        tokio::select! {
+            biased;
+            result = &mut run => result,
+            () = link => unreachable!("the link never ends"),
+        }
+    })
+}
+
+/// ethercrab's frames handed to the segment at the virtual time, and its answers handed back.
+struct InProcessLink<'storage> {
+    tx: PduTx<'storage>,
+    rx: PduRx<'storage>,
+    hardware: Arc<Mutex<EthercatHardware>>,
+    clock_ns: Arc<AtomicU64>,
+}
+
+impl Future for InProcessLink<'_> {
+    type Output = ();
+
+    fn poll(mut self: Pin<&mut Self>, context: &mut Context<'_>) -> Poll<()> {
+        self.tx.replace_waker(context.waker());
+        while let Some(frame) = self.tx.next_sendable_frame() {
+            let now = Duration::from_nanos(self.clock_ns.load(Ordering::Relaxed));
+            let mut answer = None;
+            let hardware = Arc::clone(&self.hardware);
+            // A frame the segment cannot parse is answered by nobody, as on the wire: ethercrab
+            // times it out.
+            let _ = frame.send_blocking(|bytes| {
+                let mut buffer = bytes.to_vec();
+                let passage = hardware.lock().expect("the runner does not panic").process(&mut buffer, now);
+                answer = matches!(passage, Ok(cmor_ethercat::Passage::Returned)).then_some(buffer);
+                Ok(bytes.len())
+            });
+            if let Some(answer) = answer {
+                // An answer ethercrab no longer waits for (timed out) is dropped, as a late one on
+                // the wire is.
+                let _ = self.rx.receive_frame(&answer);
+            }
+        }
+        Poll::Pending
+    }
+}

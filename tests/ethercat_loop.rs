@@ -1,0 +1,114 @@
+//! The loop closed over EtherCAT, in lockstep: the controller as ethercrab's MainDevice
+//! (bring-up, CoE configuration of the drives, the CiA 402 enable sequence through the process
+//! image) on the robot's emulated segment, against the plant's ground truth; the same
+//! scenarios on CAN for comparison; the segment's faults and the safe stop they cause.
+
+use cmor_closed_loop_tests::{IDEAL, circle, run, variant};
+use cmor_controller::{Phase, StopReason};
+use cmor_drive_emulator::EmulatorConfig;
+use cmor_ethercat::al::AlStatusCode;
+use cmor_ethercat::segment_fault::{SegmentFault, SegmentFaultKind};
+use cmor_harness::ethercat_lockstep::{self, EthercatRun};
+use cmor_harness::run::RunOptions;
+
+fn over_ethercat(toml: &str, faults: Vec<SegmentFault>) -> EthercatRun {
+    let variant = variant(toml);
+    let mut emulator: EmulatorConfig = variant.scenario.emulator_config().unwrap();
+    emulator.segment_faults = faults;
+    ethercat_lockstep::run_on(&variant, emulator, RunOptions { keep_samples: true, ..RunOptions::default() })
+        .expect("an EtherCAT run")
+}
+
+#[test]
+fn the_paper_circle_at_1_ms_is_tracked_over_ethercat_with_every_working_counter_complete() {
+    let run = over_ethercat(&circle("paper", IDEAL, 0.001, ""), Vec::new());
+    let metrics = &run.outcome.metrics;
+    eprintln!(
+        "EtherCAT 1 ms: tracking from {:?} s, RMS x/y {:.4}/{:.4} m, max {:.4} m, {:?}, {} frames",
+        metrics.tracking_started_s,
+        metrics.rmse_x_m,
+        metrics.rmse_y_m,
+        metrics.max_position_error_m,
+        run.link,
+        run.frames
+    );
+    assert_eq!(metrics.stop_reason, None);
+    assert!(metrics.tracking_started_s.is_some_and(|t| t < 0.5), "{:?}", metrics.tracking_started_s);
+    assert_eq!(run.link.short_wkc_cycles + run.link.lost_cycles, 0, "{:?}", run.link);
+    assert_eq!(run.link.good_cycles, 20_000, "one LRW a cycle for 20 s at 1 ms");
+    assert!(metrics.max_position_error_m < 0.05, "max error {} m", metrics.max_position_error_m);
+    assert!(run.outcome.passed, "{:?}", run.outcome.verdicts);
+}
+
+#[test]
+fn the_same_circle_on_can_and_on_ethercat_at_5_ms_tracks_within_one_percent() {
+    let scenario = circle("paper", IDEAL, 0.005, "");
+    let can = run(&scenario).metrics;
+    let ethercat = over_ethercat(&scenario, Vec::new()).outcome.metrics;
+    let ratio = |e: f64, c: f64| e / c;
+    eprintln!(
+        "5 ms, CAN (arbitrated) vs EtherCAT: RMS x {:.5} / {:.5} m ({:.3}), RMS y {:.5} / {:.5} m ({:.3}), max {:.5} / {:.5} m, tracking from {:?} / {:?} s",
+        can.rmse_x_m,
+        ethercat.rmse_x_m,
+        ratio(ethercat.rmse_x_m, can.rmse_x_m),
+        can.rmse_y_m,
+        ethercat.rmse_y_m,
+        ratio(ethercat.rmse_y_m, can.rmse_y_m),
+        can.max_position_error_m,
+        ethercat.max_position_error_m,
+        can.tracking_started_s,
+        ethercat.tracking_started_s,
+    );
+    assert_eq!((can.stop_reason, ethercat.stop_reason), (None, None));
+    let can_rms = can.rmse_x_m.hypot(can.rmse_y_m);
+    let ethercat_rms = ethercat.rmse_x_m.hypot(ethercat.rmse_y_m);
+    // Shared laws, estimator and supervisor, and the same timing (set-points computed on the
+    // feedback sampled at the last SYNC / LRW, applied at this one); the buses differ in when
+    // the feedback arrives within the cycle, in the start-up, and in the sensors' noise draws
+    // (the EtherCAT sensors measure at every frame).
+    assert!((ethercat_rms / can_rms - 1.0).abs() < 0.01, "RMS {ethercat_rms} m on EtherCAT, {can_rms} m on CAN");
+}
+
+#[test]
+fn a_cable_break_behind_the_second_drive_stops_the_robot_by_the_working_counter_and_the_watchdogs() {
+    let break_at_s = 5.0;
+    let fault = SegmentFault { start_s: break_at_s, end_s: None, kind: SegmentFaultKind::CableBreak { after: 1 } };
+    let run = over_ethercat(&circle("paper", IDEAL, 0.001, ""), vec![fault]);
+    let metrics = &run.outcome.metrics;
+    let Some(StopReason::WorkingCounterShort { expected: 17, received, cycles: 3 }) = metrics.stop_reason else {
+        panic!("{:?}", metrics.stop_reason)
+    };
+    // Before the break: drives 0 and 1 read and written (3 each), nothing behind.
+    assert_eq!(received, 6);
+    // The robot's true speed: drives 0 and 1 quick-stopped by the controller, 2 and 3 by their
+    // watchdogs (100 ms) and abort connection option.
+    let samples = &run.outcome.samples;
+    let stopped_at = samples.iter().find(|s| matches!(s.controller.phase, Phase::SafeStop { .. })).unwrap();
+    let at_rest = samples
+        .iter()
+        .filter(|s| s.controller.at_s >= break_at_s)
+        .find(|s| s.truth.speed_m_s.abs() < 0.001)
+        .expect("the robot comes to rest");
+    let detect_ms = (stopped_at.controller.at_s - break_at_s) * 1e3;
+    let rest_ms = (at_rest.controller.at_s - break_at_s) * 1e3;
+    eprintln!(
+        "cable break behind drive 1: safe stop after {detect_ms:.0} ms, true speed < 1 mm/s after {rest_ms:.0} ms"
+    );
+    assert!(detect_ms <= 4.0, "detected after {detect_ms} ms");
+    assert!(rest_ms <= 500.0, "at rest after {rest_ms} ms");
+    let last = samples.last().unwrap();
+    assert!(last.truth.speed_m_s.abs() < 0.001, "and stays there: {} m/s", last.truth.speed_m_s);
+}
+
+#[test]
+fn a_sub_device_refusing_op_stops_start_up_naming_it_and_its_al_status_code() {
+    let refuse = SegmentFaultKind::RefuseOp { position: 5, code: AlStatusCode::InvalidOutputConfiguration };
+    let run = over_ethercat(
+        &circle("paper", IDEAL, 0.001, ""),
+        vec![SegmentFault { start_s: 0.0, end_s: None, kind: refuse }],
+    );
+    let reason = run.outcome.metrics.stop_reason.expect("a stop");
+    assert_eq!(reason, StopReason::SubDeviceRefusedOp { node: 6, state: 0x04, al_status_code: 0x001D });
+    assert_eq!(reason.to_string(), "EtherCAT SubDevice 5 did not reach OP (AL state 0x04, AL status code 0x001D)");
+    assert!(run.outcome.metrics.tracking_started_s.is_none());
+}
