@@ -112,3 +112,79 @@ fn a_sub_device_refusing_op_stops_start_up_naming_it_and_its_al_status_code() {
     assert_eq!(reason.to_string(), "EtherCAT SubDevice 5 did not reach OP (AL state 0x04, AL status code 0x001D)");
     assert!(run.outcome.metrics.tracking_started_s.is_none());
 }
+
+#[test]
+fn a_run_over_ethercat_is_the_same_to_the_byte_for_the_same_scenario_and_seed() {
+    let loss = SegmentFault { start_s: 1.0, end_s: None, kind: SegmentFaultKind::FrameLoss { probability: 0.02 } };
+    let scenario = circle("paper", IDEAL, 0.001, "").replace("duration_s = 20.0", "duration_s = 4.0");
+    let run = || over_ethercat(&scenario, vec![loss]);
+    let (first, second) = (run(), run());
+    assert!(first.link.lost_cycles > 0, "frames were lost: {:?}", first.link);
+    let bytes = |run: &EthercatRun| serde_json::to_string(&run.outcome).unwrap();
+    assert_eq!(bytes(&first), bytes(&second));
+}
+
+#[test]
+fn every_shipped_ethercat_scenario_passes_its_assertions() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/ethercat");
+    let mut files = Vec::new();
+    for dir in [dir.clone(), dir.join("faults")] {
+        files.extend(
+            std::fs::read_dir(&dir)
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .filter(|p| p.extension().is_some_and(|e| e == "toml")),
+        );
+    }
+    files.sort();
+    let mut failures = Vec::new();
+    let mut runs = 0;
+    for file in &files {
+        for variant in cmor_scenario::load(file).unwrap() {
+            assert_eq!(variant.scenario.bus.kind, cmor_bus::Fieldbus::Ethercat, "{}", file.display());
+            // The lockstep runner takes the scenario's fieldbus.
+            let outcome = cmor_harness::lockstep::run(&variant, RunOptions::default()).unwrap();
+            let ethercat = outcome.metrics.ethercat.expect("an EtherCAT run says so");
+            eprintln!(
+                "{}: {} complete, {} short, {} lost; reaction {:?} after {:?} s; stop {:?}",
+                outcome.scenario,
+                ethercat.cycles_complete,
+                ethercat.cycles_short_wkc,
+                ethercat.cycles_lost,
+                outcome.metrics.reaction,
+                outcome.metrics.detection_s,
+                outcome.metrics.stop_reason.map(|r| r.to_string())
+            );
+            runs += 1;
+            for verdict in outcome.verdicts.iter().filter(|v| !v.passed) {
+                failures.push(format!(
+                    "{}: {} = {:?} (limit {:?})",
+                    outcome.scenario, verdict.name, verdict.value, verdict.limit
+                ));
+            }
+        }
+    }
+    assert!(runs >= 24, "{runs} runs");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+#[test]
+fn a_can_fault_in_a_run_over_ethercat_is_refused_naming_it() {
+    let scenario = circle(
+        "paper",
+        IDEAL,
+        0.001,
+        "[[faults]]\nkind = \"drive_heartbeat_stop\"\nstart_s = 5.0\nwheels = \"rear_right\"\n",
+    )
+    .replace("[slip]", "[bus]\nkind = \"ethercat\"\n\n[slip]");
+    let error = cmor_harness::lockstep::run(&variant(&scenario), RunOptions::default()).unwrap_err();
+    assert!(error.to_string().contains("faults[0] (drive_heartbeat_stop) is a CAN fault"), "{error}");
+}
+
+#[test]
+fn a_segment_fault_in_a_scenario_on_can_is_refused_naming_its_key() {
+    let scenario = circle("paper", IDEAL, 0.005, "")
+        + "[[segment_faults]]\nstart_s = 1.0\nwhat = { kind = \"cable_break\", after = 1 }\n";
+    let error = cmor_scenario::parse(&scenario, std::path::Path::new("inline.toml")).unwrap_err();
+    assert!(error.to_string().contains("segment_faults"), "{error}");
+}

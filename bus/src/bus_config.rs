@@ -1,8 +1,32 @@
-//! The robot bus a scenario assumes: its bitrate, its transmit queues, and how lockstep carries
-//! it ([`BusModel`]).
+//! The robot bus a scenario assumes: which fieldbus ([`Fieldbus`]), its bitrate, its transmit
+//! queues, and how lockstep carries it ([`BusModel`]).
 
 use cmor_config_file::ConfigError;
 use serde::{Deserialize, Serialize};
+
+/// The fieldbus between the controller and the robot's nodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fieldbus {
+    /// CANopen over CAN: the controller is the NMT master, SYNC producer and SDO client of
+    /// four CiA 402 drives, four force sensors and the pose source.
+    #[default]
+    Canopen,
+    /// EtherCAT: the controller is ethercrab's MainDevice, the robot's nodes SubDevices on
+    /// one segment with CoE (the paper's robot). The bitrate, the model and the transmit queues
+    /// are CAN's and do not apply.
+    Ethercat,
+}
+
+impl Fieldbus {
+    /// The fieldbus's name as a scenario writes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Canopen => "canopen",
+            Self::Ethercat => "ethercat",
+        }
+    }
+}
 
 /// How the lockstep runner carries the robot bus's frames. Real-time and process runs carry them
 /// on the bus they run on (in-process, vcan, a real interface) and ignore it.
@@ -34,7 +58,11 @@ impl BusModel {
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct BusConfig {
+    /// Which fieldbus.
+    #[serde(default)]
+    pub kind: Fieldbus,
     /// CANopen's bitrates run from 10 kbit/s to 1 Mbit/s.
+    #[serde(default = "BusConfig::default_bitrate_bps")]
     pub bitrate_bps: u32,
     /// How lockstep carries the frames.
     #[serde(default)]
@@ -47,11 +75,20 @@ pub struct BusConfig {
 
 impl Default for BusConfig {
     fn default() -> Self {
-        Self { bitrate_bps: 1_000_000, model: BusModel::default(), tx_queue_frames: Self::default_tx_queue_frames() }
+        Self {
+            kind: Fieldbus::default(),
+            bitrate_bps: Self::default_bitrate_bps(),
+            model: BusModel::default(),
+            tx_queue_frames: Self::default_tx_queue_frames(),
+        }
     }
 }
 
 impl BusConfig {
+    fn default_bitrate_bps() -> u32 {
+        1_000_000
+    }
+
     fn default_tx_queue_frames() -> u32 {
         10
     }

@@ -30,7 +30,7 @@ mod thread_bus;
 mod transport;
 
 pub use arbitrated::{ArbitratedBus, ArbitrationMetrics};
-pub use bus_config::{BusConfig, BusModel};
+pub use bus_config::{BusConfig, BusModel, Fieldbus};
 pub use bus_kind::BusKind;
 pub use can_bus::{CanBus, CanMedium};
 pub use faults::{BusFault, BusFaultCounts, BusFaultKind, BusFaults, Faulted};

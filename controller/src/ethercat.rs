@@ -328,6 +328,10 @@ impl EthercatController {
         group: &OpGroup,
         states: Option<&[SubDeviceState]>,
     ) {
+        // Once stopped, a SubDevice out of OP says nothing new.
+        if matches!(self.core.phase(), Phase::SafeStop { .. }) {
+            return;
+        }
         let Some(position) = states.and_then(|states| states.iter().position(|s| *s != SubDeviceState::Op)) else {
             return;
         };

@@ -25,6 +25,7 @@ mod realtime_core;
 mod sensor_node;
 mod slip;
 
+pub use cmor_ethercat::segment_fault::{SegmentFault, SegmentFaultKind};
 pub use drive::{DriveSettings, EmulatedDrive};
 pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats, LatencyStats, Outgoing};
 pub use emulator_file::{EmulatedNetwork, EmulatorFile};

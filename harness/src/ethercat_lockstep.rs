@@ -18,7 +18,13 @@ use cmor_drive_emulator::{EmulatorConfig, EthercatHardware};
 use cmor_scenario::ScenarioVariant;
 use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, Timeouts};
 
+use cmor_protocol::drive_profile::DriveProfile;
+use cmor_recorder::topics::LogLevel;
+use std::time::Instant;
+
 use crate::measure::{RunEnd, RunMeasure, outcome};
+use crate::metrics::EthercatMetrics;
+use crate::recording::RunRecorder;
 use crate::run::{RunError, RunOptions, RunOutcome, Sample, Truth};
 
 /// Frames in flight at once, and the largest (a full Ethernet frame's payload and more).
@@ -35,13 +41,24 @@ pub struct EthercatRun {
     pub frames: u64,
 }
 
-/// Runs `variant` over EtherCAT in lockstep, the emulated hardware as the scenario describes it.
-pub fn run(variant: &ScenarioVariant, options: RunOptions) -> Result<EthercatRun, RunError> {
-    let emulator = variant
-        .scenario
-        .emulator_config()
-        .map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
-    run_on(variant, emulator, options)
+/// Runs `variant` over EtherCAT in lockstep, the emulated hardware as the scenario describes
+/// it, handing every cycle to `recorder` when there is one (the caller finishes it).
+pub fn run_recorded(
+    variant: &ScenarioVariant,
+    options: RunOptions,
+    recorder: Option<&mut RunRecorder>,
+) -> Result<RunOutcome, RunError> {
+    let scenario = &variant.scenario;
+    if let Some((index, fault)) = scenario.faults.iter().enumerate().next() {
+        return Err(RunError::FaultNeedsCan { scenario: variant.name.clone(), index, kind: fault.name() });
+    }
+    if scenario.hardware.drive_profile != DriveProfile::Cmor {
+        let profile = scenario.hardware.drive_profile.to_string();
+        return Err(RunError::DriveProfileNeedsCan { scenario: variant.name.clone(), profile });
+    }
+    let emulator =
+        scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
+    Ok(run_inner(variant, emulator, options, recorder)?.outcome)
 }
 
 /// Runs `variant` over EtherCAT in lockstep on the emulated hardware `emulator` (for its
@@ -51,6 +68,15 @@ pub fn run_on(
     emulator: EmulatorConfig,
     options: RunOptions,
 ) -> Result<EthercatRun, RunError> {
+    run_inner(variant, emulator, options, None)
+}
+
+fn run_inner(
+    variant: &ScenarioVariant,
+    emulator: EmulatorConfig,
+    options: RunOptions,
+    mut recorder: Option<&mut RunRecorder>,
+) -> Result<EthercatRun, RunError> {
     let scenario = &variant.scenario;
     let name = || variant.name.clone();
     let mut controller = EthercatController::new(scenario.controller_config())
@@ -58,15 +84,30 @@ pub fn run_on(
     let hardware = EthercatHardware::new(emulator).map_err(|source| RunError::Emulator { scenario: name(), source })?;
     let hardware = Arc::new(Mutex::new(hardware));
     let clock_ns = Arc::new(AtomicU64::new(0));
+    let passed = Arc::new(Mutex::new(Passed::default()));
     let storage = Box::new(Storage::new());
     let (tx, rx, pdu_loop) = storage.try_split().expect("a new storage splits");
     let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("a tokio runtime");
     let period = scenario.control_period();
-    let duration = Duration::from_secs_f64(scenario.duration_s);
-    let link = InProcessLink { tx, rx, hardware: Arc::clone(&hardware), clock_ns: Arc::clone(&clock_ns) };
+    let cycles = (scenario.duration_s / scenario.control_period_s).round() as u64;
+    let link = InProcessLink {
+        tx,
+        rx,
+        hardware: Arc::clone(&hardware),
+        clock_ns: Arc::clone(&clock_ns),
+        passed: Arc::clone(&passed),
+    };
     let run = async {
-        let main_device = MainDevice::new(pdu_loop, Timeouts::default(), MainDeviceConfig::default());
+        // Every answer comes back within the poll that sent its frame: a frame not answered by
+        // then is lost, and waiting ethercrab's 30 ms of wall time for it would only slow a run
+        // down (the outcome is the same).
+        let timeouts = Timeouts { pdu: Duration::from_millis(2), ..Timeouts::default() };
+        let main_device = MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default());
         let clock = &*clock_ns;
+        if let Some(recorder) = recorder.as_deref_mut() {
+            let started = format!("run {} ({}) over EtherCAT started", variant.name, scenario.controller.law.name());
+            recorder.log(Duration::ZERO, LogLevel::Info, started);
+        }
         let group = controller
             .bring_up(&main_device, || clock.load(Ordering::Relaxed))
             .await
@@ -74,20 +115,36 @@ pub fn run_on(
         let mut measure = RunMeasure::new(variant);
         let mut samples = Vec::new();
         let mut truth = Truth::default();
-        let mut now = Duration::ZERO;
-        while now + period <= duration {
-            now += period;
+        let mut interrupted = false;
+        let mut cycle_frame_bytes = 0;
+        for k in 1..=cycles {
+            if options.stop.is_some_and(|stop| stop.load(Ordering::Relaxed)) {
+                interrupted = true;
+                break;
+            }
+            let now = period * k as u32;
+            let started = recorder.is_some().then(Instant::now);
             clock_ns.store(u64::try_from(now.as_nanos()).unwrap_or(u64::MAX), Ordering::Relaxed);
             hardware.lock().expect("the link does not panic").advance(now);
+            *passed.lock().expect("the link does not panic") = Passed::default();
             controller.cycle(&main_device, &group, now).await;
+            let this_cycle = *passed.lock().expect("the link does not panic");
+            cycle_frame_bytes = cycle_frame_bytes.max(this_cycle.longest_bytes);
             for message in hardware.lock().expect("the link does not panic").truth_messages() {
                 truth.apply(message);
             }
             let telemetry = *controller.telemetry();
+            if let Some(recorder) = recorder.as_deref_mut() {
+                let compute = started.map(|s| s.elapsed()).unwrap_or_default();
+                recorder.cycle(Sample { controller: telemetry, truth }, compute, this_cycle.frames, 0);
+            }
             if options.keep_samples {
                 samples.push(Sample { controller: telemetry, truth });
             }
-            if measure.cycle(now, &telemetry, &truth).is_err() {
+            if let Err(error_m) = measure.cycle(now, &telemetry, &truth) {
+                if let Some(recorder) = recorder.as_deref_mut() {
+                    recorder.log(now, LogLevel::Error, format!("diverged: {error_m:.3} m from the reference"));
+                }
                 break;
             }
         }
@@ -99,13 +156,24 @@ pub fn run_on(
             robot_bus_frames: 0,
             test_bus_frames: 0,
             emulator_decode_errors: 0,
-            interrupted: false,
+            interrupted,
         };
         let simulated = measure.last_at();
-        let metrics = measure.metrics(scenario.control_period_s, &end);
-        let frames = hardware.lock().expect("the link does not panic").segment().frames();
-        let outcome = outcome(variant, metrics, simulated, false, samples, None);
-        Ok(EthercatRun { outcome, link: controller.link_counters(), frames })
+        let mut metrics = measure.metrics(scenario.control_period_s, &end);
+        let hardware = hardware.lock().expect("the link does not panic");
+        let link = controller.link_counters();
+        let frames = hardware.segment().frames();
+        metrics.robot_bus_frames = frames;
+        metrics.ethercat = Some(EthercatMetrics {
+            cycles_complete: link.good_cycles,
+            cycles_short_wkc: link.short_wkc_cycles,
+            cycles_lost: link.lost_cycles,
+            frames,
+            cycle_frame_bytes,
+            cycle_frame_round_trip_us: hardware.segment().round_trip_ns(cycle_frame_bytes) as f64 / 1e3,
+        });
+        let outcome = outcome(variant, metrics, simulated, interrupted, samples, recorder);
+        Ok(EthercatRun { outcome, link, frames })
     };
     // The link and the run in one task: the run's frames wake it, the link answers them.
     runtime.block_on(async {
@@ -118,12 +186,20 @@ pub fn run_on(
     })
 }
 
+/// What passed the segment during a cycle.
+#[derive(Debug, Clone, Copy, Default)]
+struct Passed {
+    frames: u32,
+    longest_bytes: usize,
+}
+
 /// ethercrab's frames handed to the segment at the virtual time, and its answers handed back.
 struct InProcessLink<'storage> {
     tx: PduTx<'storage>,
     rx: PduRx<'storage>,
     hardware: Arc<Mutex<EthercatHardware>>,
     clock_ns: Arc<AtomicU64>,
+    passed: Arc<Mutex<Passed>>,
 }
 
 impl Future for InProcessLink<'_> {
@@ -135,10 +211,14 @@ impl Future for InProcessLink<'_> {
             let now = Duration::from_nanos(self.clock_ns.load(Ordering::Relaxed));
             let mut answer = None;
             let hardware = Arc::clone(&self.hardware);
+            let passed = Arc::clone(&self.passed);
             // A frame the segment cannot parse is answered by nobody, as on the wire: ethercrab
             // times it out.
             let _ = frame.send_blocking(|bytes| {
                 let mut buffer = bytes.to_vec();
+                let mut passed = passed.lock().expect("the runner does not panic");
+                passed.frames += 1;
+                passed.longest_bytes = passed.longest_bytes.max(bytes.len());
                 let passage = hardware.lock().expect("the runner does not panic").process(&mut buffer, now);
                 answer = matches!(passage, Ok(cmor_ethercat::Passage::Returned)).then_some(buffer);
                 Ok(bytes.len())

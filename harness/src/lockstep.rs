@@ -248,6 +248,9 @@ pub fn run_recorded(
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, RunError> {
     let scenario = &variant.scenario;
+    if scenario.bus.kind == cmor_bus::Fieldbus::Ethercat {
+        return crate::ethercat_lockstep::run_recorded(variant, options, recorder);
+    }
     let mut lockstep = Lockstep::new(variant)?;
     if recorder.is_some() {
         lockstep.tap();

@@ -149,10 +149,7 @@ impl RunMeasure {
             diverged: false,
             min_holding_margin: None,
             min_normal_load_n: None,
-            reaction: ReactionMeasure {
-                fault_start_s: cmor_scenario::fault::first_start_s(&variant.scenario.faults),
-                ..ReactionMeasure::default()
-            },
+            reaction: ReactionMeasure { fault_start_s: variant.scenario.first_fault_s(), ..ReactionMeasure::default() },
             last_at: Duration::ZERO,
         }
     }

@@ -93,6 +93,33 @@ pub struct Metrics {
     pub decode_errors: u64,
     /// What the robot bus's traffic would cost a real bus at the scenario's bitrate.
     pub bus: BusLoadMetrics,
+    /// The EtherCAT cycle, on a run over EtherCAT (`[bus] kind = "ethercat"`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ethercat: Option<EthercatMetrics>,
+}
+
+/// What the EtherCAT segment did, cycle by cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct EthercatMetrics {
+    /// Cycles whose LRW came back with every SubDevice's working counter.
+    pub cycles_complete: u64,
+    /// Cycles whose LRW came back short.
+    pub cycles_short_wkc: u64,
+    /// Cycles whose LRW did not come back.
+    pub cycles_lost: u64,
+    /// Frames the segment passed, bring-up included.
+    pub frames: u64,
+    /// The longest cyclic frame (the LRW of the process image and the state checks).
+    pub cycle_frame_bytes: usize,
+    /// Its round trip on the wire: 100 Mbit/s out, every SubDevice's forwarding out and back.
+    pub cycle_frame_round_trip_us: f64,
+}
+
+impl EthercatMetrics {
+    /// Cycles that did not bring every SubDevice's data.
+    pub fn misfits(&self) -> u64 {
+        self.cycles_short_wkc + self.cycles_lost
+    }
 }
 
 /// One change of the supervisor's state.

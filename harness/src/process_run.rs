@@ -332,6 +332,7 @@ pub fn run_on_buses(
     mut recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, ProcessRunError> {
     let scenario = &variant.scenario;
+    crate::run::refuse_ethercat(variant)?;
     // A crashed emulator is killed outright at its time; a crashed controller would take the
     // telemetry the harness measures by with it, so that case stays with the lockstep runner.
     let mut emulator_crash_at = None;

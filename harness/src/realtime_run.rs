@@ -117,6 +117,7 @@ pub fn run_realtime_with(
 ) -> Result<RunOutcome, RealTimeError> {
     let scenario = &variant.scenario;
     let name = variant.name.clone();
+    crate::run::refuse_ethercat(variant)?;
     crate::run::refuse_bus_faults(variant)?;
     crate::run::refuse_process_crashes(variant)?;
     let (controller, emulator) = cores(variant)?;

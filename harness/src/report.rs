@@ -3,6 +3,7 @@
 
 use std::fmt::Write as _;
 
+use crate::metrics::EthercatMetrics;
 use crate::run::RunOutcome;
 use cmor_bus::{BusLoadMetrics, BusModel};
 
@@ -75,7 +76,9 @@ pub fn run_table(outcome: &RunOutcome) -> String {
         let _ = writeln!(text, "  {label:<width$}  {}", value(outcome));
     }
     // Only lockstep runs replay their traffic through the bit-timing model.
-    if outcome.metrics.bus.bitrate_bps > 0 {
+    if let Some(ethercat) = &outcome.metrics.ethercat {
+        let _ = writeln!(text, "  {}", ethercat_line(ethercat, outcome.control_period_s));
+    } else if outcome.metrics.bus.bitrate_bps > 0 {
         let _ = writeln!(text, "  {}", bus_line(&outcome.metrics.bus, outcome.control_period_s));
     }
     for verdict in &outcome.verdicts {
@@ -126,6 +129,28 @@ pub fn bus_line(bus: &BusLoadMetrics, control_period_s: f64) -> String {
         bus.cycle_bus_time_p99_us,
         bus.max_sync_to_last_tpdo_us,
         bus.max_control_rate_hz
+    )
+}
+
+/// The EtherCAT cycle of a run, in one line: the cyclic frame, its time on the wire against
+/// the period, the working counters.
+pub fn ethercat_line(ethercat: &EthercatMetrics, control_period_s: f64) -> String {
+    let misfits = ethercat.misfits();
+    let verdict = if misfits == 0 {
+        "every cycle complete".to_string()
+    } else {
+        format!("WORKING COUNTER: {misfits} cycles short or lost")
+    };
+    format!(
+        "robot bus (EtherCAT, in process): cycle frame {} bytes, {:.1} µs round trip on the wire ({:.1} % of the {} ms period); {} cycles complete, {} short, {} lost, {} frames in all; {verdict}",
+        ethercat.cycle_frame_bytes,
+        ethercat.cycle_frame_round_trip_us,
+        ethercat.cycle_frame_round_trip_us / (control_period_s * 1e6) * 100.0,
+        control_period_s * 1e3,
+        ethercat.cycles_complete,
+        ethercat.cycles_short_wkc,
+        ethercat.cycles_lost,
+        ethercat.frames
     )
 }
 

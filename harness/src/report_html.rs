@@ -413,13 +413,16 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         },
     };
     let result = result.unwrap_or(serde_json::Value::Null);
-    let bus = serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone())
+    let period_s = result["control_period_s"].as_f64().unwrap_or(f64::NAN);
+    let ethercat = serde_json::from_value::<crate::metrics::EthercatMetrics>(result["metrics"]["ethercat"].clone())
         .ok()
-        .filter(|bus| bus.bitrate_bps > 0)
-        .map(|bus| {
-            let period_s = result["control_period_s"].as_f64().unwrap_or(f64::NAN);
-            (bus.overrun_cycles > 0, crate::report::bus_line(&bus, period_s))
-        });
+        .map(|ethercat| (ethercat.misfits() > 0, crate::report::ethercat_line(&ethercat, period_s)));
+    let bus = ethercat.or_else(|| {
+        serde_json::from_value::<BusLoadMetrics>(result["metrics"]["bus"].clone())
+            .ok()
+            .filter(|bus| bus.bitrate_bps > 0)
+            .map(|bus| (bus.overrun_cycles > 0, crate::report::bus_line(&bus, period_s)))
+    });
     let mut figures = vec![
         figure(
             &line_plot(

@@ -163,6 +163,21 @@ pub enum RunError {
          emulator's crash runs (the harness measures by the controller's telemetry), not in --realtime"
     )]
     ProcessCrashNeedsLockstep { scenario: String, index: usize },
+    #[error(
+        "{scenario}: faults[{index}] ({kind}) is a CAN fault; a run over EtherCAT ([bus] kind = \"ethercat\") \
+         takes the segment's faults (an EtherCAT cable break, frame loss, a SubDevice leaving OP) instead"
+    )]
+    FaultNeedsCan { scenario: String, index: usize, kind: &'static str },
+    #[error(
+        "{scenario}: [hardware] drive_profile = \"{profile}\" is a CANopen drive; the EtherCAT segment's drives \
+         are the CMo-R's (drive_profile = \"cmor\")"
+    )]
+    DriveProfileNeedsCan { scenario: String, profile: String },
+    #[error(
+        "{scenario}: [bus] kind = \"ethercat\" runs in lockstep so far; --realtime and the programs over a \
+         network run CANopen"
+    )]
+    EthercatNeedsLockstep { scenario: String },
 }
 
 /// Refuse a scenario with `process_crash` events in a runner that does not apply them.
@@ -170,6 +185,14 @@ pub fn refuse_process_crashes(variant: &ScenarioVariant) -> Result<(), RunError>
     match variant.scenario.faults.iter().enumerate().find(|(_, f)| f.crashed_program().is_some()) {
         Some((index, _)) => Err(RunError::ProcessCrashNeedsLockstep { scenario: variant.name.clone(), index }),
         None => Ok(()),
+    }
+}
+
+/// Refuse a scenario on EtherCAT in a runner that carries CANopen only.
+pub fn refuse_ethercat(variant: &ScenarioVariant) -> Result<(), RunError> {
+    match variant.scenario.bus.kind {
+        cmor_bus::Fieldbus::Ethercat => Err(RunError::EthercatNeedsLockstep { scenario: variant.name.clone() }),
+        cmor_bus::Fieldbus::Canopen => Ok(()),
     }
 }
 

@@ -131,6 +131,18 @@ pub fn verdicts(assertions: &Assertions, metrics: &Metrics) -> Vec<Verdict> {
             judged: assertions.bus_fits.is_some() || m.bus.model == BusModel::Arbitrated,
         });
     }
+    // Over EtherCAT the bus fits when every cycle's LRW came back complete.
+    if let Some(ethercat) = &m.ethercat {
+        let expected = assertions.bus_fits.unwrap_or(true);
+        let misfits = ethercat.misfits();
+        verdicts.push(Verdict {
+            name: if expected { "bus_fits" } else { "bus_overloaded" }.into(),
+            limit: expected.then_some(0.0),
+            value: Some(misfits as f64),
+            passed: (misfits == 0) == expected,
+            judged: true,
+        });
+    }
     if let Some(limit) = assertions.min_holding_margin {
         let value = m.min_holding_margin;
         let passed = value.is_some_and(|v| v >= limit);

@@ -117,7 +117,7 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
     assert!(
         logs.iter()
-            .any(|(_, log)| log.message.starts_with("tracking started") && log.name == "cmor_controller::controller"),
+            .any(|(_, log)| log.message.starts_with("tracking started") && log.name == "cmor_controller::core"),
         "{logs:?}"
     );
     let Some(found) = python_reads(&run.join("recording.mcap")) else { return };

@@ -83,6 +83,11 @@ pub struct Scenario {
     /// The fault timeline (`[[faults]]`; see [`crate::fault`]).
     #[serde(default)]
     pub faults: Vec<Fault>,
+    /// `[[segment_faults]]`: the EtherCAT segment's faults (a cable break, frame loss or
+    /// corruption, a SubDevice falling to SAFE-OP or refusing OP, a watchdog expiry, a silent
+    /// mailbox), for a run over EtherCAT (`[bus] kind = "ethercat"`).
+    #[serde(default)]
+    pub segment_faults: Vec<cmor_drive_emulator::SegmentFault>,
     /// How the run is measured.
     #[serde(default)]
     pub metrics: MetricsConfig,
@@ -201,8 +206,15 @@ impl Scenario {
             drive_profile: self.hardware.drive_profile,
             // The emulated nodes answer on the ids the robot's network has.
             nodes: self.network.nodes,
+            segment_faults: self.segment_faults.clone(),
             ..EmulatorConfig::default()
         })
+    }
+
+    /// When the first fault of the timeline starts, the segment's included.
+    pub fn first_fault_s(&self) -> Option<f64> {
+        let segment = self.segment_faults.iter().map(|f| f.start_s);
+        crate::fault::first_start_s(&self.faults).into_iter().chain(segment).reduce(f64::min)
     }
 
     /// The timeline's robot-bus events, in their order, for the bus's fault layer.
@@ -242,6 +254,12 @@ impl Scenario {
             }
         })?;
         self.bus.validate()?;
+        if !self.segment_faults.is_empty() && self.bus.kind != cmor_bus::Fieldbus::Ethercat {
+            return Err(ConfigError::new(
+                "segment_faults",
+                "faults of the EtherCAT segment need a run over EtherCAT ([bus] kind = \"ethercat\")",
+            ));
+        }
         self.assertions.validate().map_err(|e| ConfigError::new(format!("assert.{}", e.key), e.reason))?;
         Ok(())
     }
