@@ -143,6 +143,20 @@ pub struct EthercatCounters {
     pub lost_cycles: u64,
 }
 
+/// What the last complete LRW brought, decoded into the controller's units: the process
+/// data as signals, for a recording.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct EthercatInputs {
+    /// Each drive's statusword, in wheel order.
+    pub statuswords: [u16; 4],
+    /// Each drive's velocity actual at the wheel.
+    pub velocity_rad_s: [f64; 4],
+    /// Each drive's position actual, in its counts.
+    pub position_counts: [i32; 4],
+    /// Each wheel's magnet-group forces.
+    pub group_forces_n: [[f64; MAGNET_GROUPS]; 4],
+}
+
 /// The controller as an EtherCAT MainDevice (see the module's documentation).
 #[derive(Debug)]
 pub struct EthercatController {
@@ -158,6 +172,7 @@ pub struct EthercatController {
     /// The pose source's sequence at the last fix taken; a new fix is one that changes it.
     last_pose_sequence: Option<u16>,
     counters: EthercatCounters,
+    inputs: EthercatInputs,
 }
 
 impl EthercatController {
@@ -184,6 +199,7 @@ impl EthercatController {
             short_in_a_row: 0,
             last_pose_sequence: None,
             counters: EthercatCounters::default(),
+            inputs: EthercatInputs::default(),
         })
     }
 
@@ -205,6 +221,11 @@ impl EthercatController {
     /// The link's counters so far.
     pub fn link_counters(&self) -> EthercatCounters {
         self.counters
+    }
+
+    /// What the last complete LRW brought.
+    pub fn last_inputs(&self) -> &EthercatInputs {
+        &self.inputs
     }
 
     /// Stop as on any fault: quick stop commanded to every drive from the next cycle on.
@@ -355,8 +376,13 @@ impl EthercatController {
             let statusword = Statusword(u16::from_le_bytes([bytes[0], bytes[1]]));
             let velocity = i32::from_le_bytes(bytes[2..6].try_into().expect("4 bytes"));
             let position = i32::from_le_bytes(bytes[6..10].try_into().expect("4 bytes"));
-            self.core.on_drive_status(wheel, statusword, self.units.velocity_rad_s(i64::from(velocity)), now);
+            let velocity_rad_s = self.units.velocity_rad_s(i64::from(velocity));
+            self.core.on_drive_status(wheel, statusword, velocity_rad_s, now);
             self.core.on_drive_position(wheel, position);
+            let i = wheel.index();
+            self.inputs.statuswords[i] = statusword.0;
+            self.inputs.velocity_rad_s[i] = velocity_rad_s;
+            self.inputs.position_counts[i] = position;
         }
         for wheel in Wheel::ALL {
             let Some(bytes) = input(FIRST_FORCE_SENSOR + wheel.index()).filter(|b| b.len() >= 2 * MAGNET_GROUPS) else {
@@ -365,6 +391,7 @@ impl EthercatController {
             let forces_n =
                 std::array::from_fn(|g| f64::from(i16::from_le_bytes([bytes[2 * g], bytes[2 * g + 1]])) / 10.0);
             self.core.on_forces(wheel, forces_n, now);
+            self.inputs.group_forces_n[wheel.index()] = forces_n;
         }
         if let Some(bytes) = input(POSE_SOURCE).filter(|b| b.len() >= 16) {
             let sequence = u16::from_le_bytes([bytes[14], bytes[15]]);

@@ -35,7 +35,9 @@ pub use controller::{Controller, monitored_nodes};
 pub use core::{ControllerCounters, Phase, Telemetry};
 pub use drive_description::{DriveDescription, ExpectedIdentity};
 #[cfg(feature = "ethercat")]
-pub use ethercat::{EthercatController, EthercatCounters, EthercatError, MAX_SHORT_CYCLES, OpGroup, PreOpGroup};
+pub use ethercat::{
+    EthercatController, EthercatCounters, EthercatError, EthercatInputs, MAX_SHORT_CYCLES, OpGroup, PreOpGroup,
+};
 pub use master::{CheckKind, ConfigurationFailure};
 pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};
 pub use stop_reason::{ReportedState, StopReason};

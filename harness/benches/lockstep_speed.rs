@@ -2,8 +2,9 @@
 //! kinematic plant (ideal and lagged) and the physical plant on the vertical plane, no samples
 //! kept; then the lagged plant with full
 //! recording (MCAP, candump logs; the report is not part of the run) against the same without,
-//! and the recording's bytes per simulated second. Prints medians of several runs and the
-//! ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
+//! and the recording's bytes per simulated second; then the lagged plant over EtherCAT (the
+//! controller as ethercrab's MainDevice, the in-process segment) against the same on CAN's
+//! instant bus. Prints medians of several runs and the ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
 
 use std::path::Path;
 use std::time::Instant;
@@ -18,6 +19,10 @@ const SIMULATED_S: f64 = 60.0;
 const CONTROL_PERIOD_S: f64 = 0.001;
 
 fn scenario_text(plant: &str) -> String {
+    scenario_on(plant, "bitrate_bps = 1000000\nmodel = \"instant\"")
+}
+
+fn scenario_on(plant: &str, bus: &str) -> String {
     format!(
         r#"
 name = "bench"
@@ -29,8 +34,7 @@ seed = 1
 # arbitrated default the loop would stop on starved frames and the figures measure a stopped
 # robot.
 [bus]
-bitrate_bps = 1000000
-model = "instant"
+{bus}
 [trajectory]
 kind = "circle"
 radius_m = 1.5
@@ -123,4 +127,11 @@ fn main() {
         .sum();
     println!("  candump logs {:.0} kB per simulated second (uncompressed text)", logs as f64 / SIMULATED_S / 1e3);
     let _ = std::fs::remove_dir_all(&dir);
+    let lagged_text = format!("[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n{slip}");
+    let ethercat = scenario::parse(&scenario_on(&lagged_text, "kind = \"ethercat\""), Path::new("bench.toml"))
+        .expect("bench scenario parses")
+        .remove(0);
+    let over_ethercat = measure(&ethercat, None);
+    print("lagged, over EtherCAT", &over_ethercat);
+    println!("  EtherCAT / CAN (instant bus) lockstep speed ratio {:.2}", plain.median_s / over_ethercat.median_s);
 }

@@ -16,7 +16,7 @@ use std::time::Duration;
 use cmor_controller::{EthercatController, EthercatCounters};
 use cmor_drive_emulator::{EmulatorConfig, EthercatHardware};
 use cmor_scenario::ScenarioVariant;
-use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, Timeouts};
+use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, RetryBehaviour, Timeouts};
 
 use cmor_protocol::drive_profile::DriveProfile;
 use cmor_recorder::topics::LogLevel;
@@ -85,6 +85,8 @@ fn run_inner(
     let hardware = Arc::new(Mutex::new(hardware));
     let clock_ns = Arc::new(AtomicU64::new(0));
     let passed = Arc::new(Mutex::new(Passed::default()));
+    // The link's frames, for a recording: as sent and as they came back.
+    let captured: Option<Captured> = recorder.is_some().then(Default::default);
     let storage = Box::new(Storage::new());
     let (tx, rx, pdu_loop) = storage.try_split().expect("a new storage splits");
     let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("a tokio runtime");
@@ -96,13 +98,38 @@ fn run_inner(
         hardware: Arc::clone(&hardware),
         clock_ns: Arc::clone(&clock_ns),
         passed: Arc::clone(&passed),
+        captured: captured.clone(),
+        lost: None,
+    };
+    let hand_over = |recorder: &mut Option<&mut RunRecorder>, at: Duration| {
+        if let (Some(recorder), Some(captured)) = (recorder.as_deref_mut(), &captured) {
+            for (request, bytes) in captured.lock().expect("the link does not panic").drain(..) {
+                recorder.ethercat_frame(at, request, &bytes);
+            }
+        }
     };
     let run = async {
-        // Every answer comes back within the poll that sent its frame: a frame not answered by
-        // then is lost, and waiting ethercrab's 30 ms of wall time for it would only slow a run
-        // down (the outcome is the same).
-        let timeouts = Timeouts { pdu: Duration::from_millis(2), ..Timeouts::default() };
-        let main_device = MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default());
+        // ethercrab's PDU timeouts run on wall time, its frames on the virtual clock. Every
+        // answer is there by the run's next poll (see below), so a frame not answered then is
+        // lost, and waiting ethercrab's 30 ms of wall time for it would only slow a run down.
+        // But ethercrab starts a frame's timer when it queues the frame, and a thread that
+        // waits for a core between that and the link's next poll finds it expired before the
+        // frame was ever sent: a retry sends it then. A retry of a frame the segment lost is
+        // lost again without a pass (the link drops it), so retries change no outcome.
+        // Its other timeouts (EEPROM, mailbox, state changes) wrap loops of such frames and
+        // expire on wall time alone: long ones, so that a busy machine does not fail a
+        // bring-up whose every frame was answered at once.
+        let patient = Duration::from_secs(5);
+        let timeouts = Timeouts {
+            pdu: Duration::from_millis(2),
+            eeprom: patient,
+            mailbox_echo: patient,
+            mailbox_response: patient,
+            state_transition: patient,
+            ..Timeouts::default()
+        };
+        let config = MainDeviceConfig { retry_behaviour: RetryBehaviour::Count(2), ..MainDeviceConfig::default() };
+        let main_device = MainDevice::new(pdu_loop, timeouts, config);
         let clock = &*clock_ns;
         if let Some(recorder) = recorder.as_deref_mut() {
             let started = format!("run {} ({}) over EtherCAT started", variant.name, scenario.controller.law.name());
@@ -111,7 +138,9 @@ fn run_inner(
         let group = controller
             .bring_up(&main_device, || clock.load(Ordering::Relaxed))
             .await
-            .map_err(|source| RunError::Ethercat { scenario: name(), source })?;
+            .map_err(|source| RunError::Ethercat { scenario: name(), source });
+        hand_over(&mut recorder, Duration::ZERO);
+        let group = group?;
         let mut measure = RunMeasure::new(variant);
         let mut samples = Vec::new();
         let mut truth = Truth::default();
@@ -134,7 +163,9 @@ fn run_inner(
                 truth.apply(message);
             }
             let telemetry = *controller.telemetry();
+            hand_over(&mut recorder, now);
             if let Some(recorder) = recorder.as_deref_mut() {
+                recorder.ethercat_inputs(now, *controller.last_inputs());
                 let compute = started.map(|s| s.elapsed()).unwrap_or_default();
                 recorder.cycle(Sample { controller: telemetry, truth }, compute, this_cycle.frames, 0);
             }
@@ -175,16 +206,22 @@ fn run_inner(
         let outcome = outcome(variant, metrics, simulated, interrupted, samples, recorder);
         Ok(EthercatRun { outcome, link, frames })
     };
-    // The link and the run in one task: the run's frames wake it, the link answers them.
+    // The link and the run in one task: the run's frames wake it, the link answers them. The
+    // link is polled first, so a frame sent in one poll is answered before the run looks at it
+    // again: an answer is never late, however long the thread waits for a core, and a PDU
+    // timeout means a lost frame only.
     runtime.block_on(async {
         tokio::pin!(run);
         tokio::select! {
             biased;
-            result = &mut run => result,
             () = link => unreachable!("the link never ends"),
+            result = &mut run => result,
         }
     })
 }
+
+/// Frames the link passed, for a recording: `true` as sent, `false` as they came back.
+type Captured = Arc<Mutex<Vec<(bool, Vec<u8>)>>>;
 
 /// What passed the segment during a cycle.
 #[derive(Debug, Clone, Copy, Default)]
@@ -200,6 +237,9 @@ struct InProcessLink<'storage> {
     hardware: Arc<Mutex<EthercatHardware>>,
     clock_ns: Arc<AtomicU64>,
     passed: Arc<Mutex<Passed>>,
+    captured: Option<Captured>,
+    /// The last frame the segment lost, and when: its retries are lost with it.
+    lost: Option<(Duration, Vec<u8>)>,
 }
 
 impl Future for InProcessLink<'_> {
@@ -210,19 +250,37 @@ impl Future for InProcessLink<'_> {
         while let Some(frame) = self.tx.next_sendable_frame() {
             let now = Duration::from_nanos(self.clock_ns.load(Ordering::Relaxed));
             let mut answer = None;
+            let mut lost = None;
+            let last_lost = self.lost.take();
             let hardware = Arc::clone(&self.hardware);
             let passed = Arc::clone(&self.passed);
+            let captured = self.captured.clone();
             // A frame the segment cannot parse is answered by nobody, as on the wire: ethercrab
             // times it out.
             let _ = frame.send_blocking(|bytes| {
+                if last_lost.as_ref().is_some_and(|(at, frame)| *at == now && frame == bytes) {
+                    lost = last_lost.clone();
+                    return Ok(bytes.len());
+                }
                 let mut buffer = bytes.to_vec();
                 let mut passed = passed.lock().expect("the runner does not panic");
                 passed.frames += 1;
                 passed.longest_bytes = passed.longest_bytes.max(bytes.len());
                 let passage = hardware.lock().expect("the runner does not panic").process(&mut buffer, now);
                 answer = matches!(passage, Ok(cmor_ethercat::Passage::Returned)).then_some(buffer);
+                if answer.is_none() {
+                    lost = Some((now, bytes.to_vec()));
+                }
+                if let Some(captured) = &captured {
+                    let mut captured = captured.lock().expect("the runner does not panic");
+                    captured.push((true, bytes.to_vec()));
+                    if let Some(answer) = &answer {
+                        captured.push((false, answer.clone()));
+                    }
+                }
                 Ok(bytes.len())
             });
+            self.lost = lost;
             if let Some(answer) = answer {
                 // An answer ethercrab no longer waits for (timed out) is dropped, as a late one on
                 // the wire is.

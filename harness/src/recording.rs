@@ -4,7 +4,8 @@
 //!
 //! The loop hands over its frames, cycles and log lines in batches; the writer thread decodes
 //! the robot bus as the controller sees it (drive status, magnet forces) and writes the topics
-//! of [`cmor_recorder::topics`].
+//! of [`cmor_recorder::topics`]. A run over EtherCAT hands over its link's frames instead, kept
+//! on `/ethercat/frames` and in a pcapng file, and its decoded process data.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -15,15 +16,16 @@ use std::time::Duration;
 use cmor_bus::BusKind;
 use cmor_controller::Phase;
 use cmor_controller::wrap_angle;
+use cmor_ethercat::pcapng::PcapngWriter;
 use cmor_protocol::Frame;
 use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;
 use cmor_recorder::mcap_file::{DEFAULT_CHUNK_BYTES, RecordingSummary};
 use cmor_recorder::topics::{
-    AdhesionMarginMessage, ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, LogLevel, LogMessage,
-    MagnetForcesMessage, PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage, WheelsMessage,
-    encode_can_frame,
+    AdhesionMarginMessage, ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, EthercatFrameMessage,
+    LogLevel, LogMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage,
+    WheelsMessage, encode_can_frame,
 };
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
@@ -38,6 +40,8 @@ pub const MCAP_FILE: &str = "recording.mcap";
 pub const ROBOT_CANDUMP_FILE: &str = "robot.candump.log";
 /// The test bus's candump log.
 pub const TEST_CANDUMP_FILE: &str = "test.candump.log";
+/// The EtherCAT link's frames of a run over EtherCAT, for Wireshark (its EtherCAT dissector).
+pub const ETHERCAT_PCAPNG_FILE: &str = "ethercat.pcapng";
 /// The interface names the candump logs carry: where the buses are on a vcan bench.
 pub const ROBOT_INTERFACE: &str = "vcan0";
 /// (See `ROBOT_INTERFACE`.)
@@ -51,6 +55,17 @@ const BATCHES_IN_FLIGHT: usize = 64;
 /// What the loop hands to the recorder that is not a frame or a cycle.
 #[derive(Debug, Clone)]
 enum Note {
+    /// An EtherCAT frame, as sent (`request`) or as it came back.
+    EthercatFrame {
+        at: Duration,
+        request: bool,
+        bytes: Vec<u8>,
+    },
+    /// What a cycle's EtherCAT inputs said, decoded.
+    EthercatInputs {
+        at: Duration,
+        inputs: cmor_controller::EthercatInputs,
+    },
     Log {
         at: Duration,
         level: LogLevel,
@@ -228,10 +243,11 @@ impl RunRecorder {
         let (recycle, recycled) = mpsc::channel::<Batch>();
         let max_chunk_age = options.max_chunk_age;
         let network = options.network.clone();
+        let pcapng_path = dir.join(ETHERCAT_PCAPNG_FILE);
         let writer = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                let mut writer = Writer::new(mcap, robot_log, test_log, network);
+                let mut writer = Writer::new(mcap, robot_log, test_log, network, pcapng_path);
                 let mut chunk_opened = std::time::Instant::now();
                 for mut batch in receiver {
                     batch.drain_into(&mut writer)?;
@@ -282,6 +298,20 @@ impl RunRecorder {
         if self.batch.cycles.len() >= BATCH_CYCLES {
             self.send_batch();
         }
+    }
+
+    /// An EtherCAT frame at run time `at`: as the MainDevice sent it (`request`) or as it came
+    /// back. On `/ethercat/frames` and in `ethercat.pcapng`.
+    pub fn ethercat_frame(&mut self, at: Duration, request: bool, bytes: &[u8]) {
+        self.batch.notes.push(Note::EthercatFrame { at, request, bytes: bytes.to_vec() });
+        self.batch.mark(Mark::Note);
+    }
+
+    /// What a cycle's EtherCAT inputs brought the controller, decoded: the drive states, the
+    /// wheel speeds and the magnet forces, as a CAN run's are decoded from its frames.
+    pub fn ethercat_inputs(&mut self, at: Duration, inputs: cmor_controller::EthercatInputs) {
+        self.batch.notes.push(Note::EthercatInputs { at, inputs });
+        self.batch.mark(Mark::Note);
     }
 
     /// A log line at run time `at`.
@@ -344,10 +374,19 @@ struct Writer {
     actual_rad_s: [f64; 4],
     last_phase: Option<&'static str>,
     frame_json: Vec<u8>,
+    /// Opened with a run's first EtherCAT frame: a CAN run leaves none.
+    pcapng: Option<PcapngWriter<std::io::BufWriter<std::fs::File>>>,
+    pcapng_path: PathBuf,
 }
 
 impl Writer {
-    fn new(mcap: McapRecording, robot_log: CandumpLog, test_log: CandumpLog, network: RobotNetwork) -> Self {
+    fn new(
+        mcap: McapRecording,
+        robot_log: CandumpLog,
+        test_log: CandumpLog,
+        network: RobotNetwork,
+        pcapng_path: PathBuf,
+    ) -> Self {
         Self {
             network,
             mcap,
@@ -358,11 +397,15 @@ impl Writer {
             actual_rad_s: [0.0; 4],
             last_phase: None,
             frame_json: Vec::with_capacity(160),
+            pcapng: None,
+            pcapng_path,
         }
     }
 
     fn note(&mut self, note: &Note) -> Result<(), RecordError> {
         match note {
+            Note::EthercatFrame { at, request, bytes } => self.ethercat_frame(*at, *request, bytes),
+            Note::EthercatInputs { at, inputs } => self.ethercat_inputs(*at, inputs),
             Note::Log { at, level, message } => self.log(*at, *level, message.clone()),
             Note::Traced { at, event } => self.mcap.write(
                 Topic::Log,
@@ -377,6 +420,42 @@ impl Writer {
                 },
             ),
         }
+    }
+
+    fn ethercat_frame(&mut self, at: Duration, request: bool, bytes: &[u8]) -> Result<(), RecordError> {
+        let direction = if request { "request" } else { "answer" };
+        let message = EthercatFrameMessage { direction: direction.into(), data: bytes.to_vec() };
+        self.mcap.write(Topic::EthercatFrames, at, &message)?;
+        let io = |path: &Path| {
+            let path = path.to_path_buf();
+            move |source| RecordError::Io { path, source }
+        };
+        if self.pcapng.is_none() {
+            let file = std::fs::File::create(&self.pcapng_path).map_err(io(&self.pcapng_path))?;
+            let writer = PcapngWriter::new(std::io::BufWriter::new(file)).map_err(io(&self.pcapng_path))?;
+            self.pcapng = Some(writer);
+        }
+        let time_us = u64::try_from(at.as_micros()).unwrap_or(u64::MAX);
+        match &mut self.pcapng {
+            Some(pcapng) => pcapng.frame(time_us, bytes).map_err(io(&self.pcapng_path)),
+            None => Ok(()),
+        }
+    }
+
+    fn ethercat_inputs(&mut self, at: Duration, inputs: &cmor_controller::EthercatInputs) -> Result<(), RecordError> {
+        self.statuswords = inputs.statuswords;
+        self.actual_rad_s = inputs.velocity_rad_s;
+        for wheel in cmor_protocol::robot::Wheel::ALL {
+            let group_forces_n = inputs.group_forces_n[wheel.index()];
+            let message = MagnetForcesMessage {
+                timestamp: at.into(),
+                wheel: wheel.name().into(),
+                group_forces_n,
+                total_n: group_forces_n.iter().sum(),
+            };
+            self.mcap.write_message(Topic::Adhesion, at, &message)?;
+        }
+        Ok(())
     }
 
     fn log(&mut self, at: Duration, level: LogLevel, message: String) -> Result<(), RecordError> {
@@ -570,6 +649,11 @@ impl Writer {
 
     fn finish(mut self) -> Result<RecordingSummary, RecordError> {
         self.flush_logs()?;
+        if let Some(pcapng) = self.pcapng.take() {
+            use std::io::Write as _;
+            let path = self.pcapng_path.clone();
+            pcapng.finish().and_then(|mut out| out.flush()).map_err(|source| RecordError::Io { path, source })?;
+        }
         self.mcap.finish()
     }
 }

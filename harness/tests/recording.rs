@@ -107,28 +107,82 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     }
     let recording = read_recording(&run.join("recording.mcap")).unwrap();
     assert_eq!(recording.truncated, None);
-    for topic in Topic::ALL {
+    // A run over CAN has no EtherCAT link (the EtherCAT test below records that topic).
+    let topics = || Topic::ALL.into_iter().filter(|t| *t != Topic::EthercatFrames);
+    for topic in topics() {
         assert!(recording.count(topic) > 0, "{} is empty", topic.name());
     }
+    assert_eq!(recording.count(Topic::EthercatFrames), 0);
+    assert!(!run.join(cmor_harness::recording::ETHERCAT_PCAPNG_FILE).exists());
     assert_eq!(recording.metadata_entry("run", "seed").unwrap(), "7");
     assert_eq!(recording.metadata_entry("run", "law").unwrap(), "shifted");
     assert!(recording.metadata_entry("scenario", "text").unwrap().contains("name = \"every-topic\""));
     // The cores' own `tracing` events land on /log too, with their source.
     let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
     assert!(
-        logs.iter()
-            .any(|(_, log)| log.message.starts_with("tracking started") && log.name == "cmor_controller::core"),
+        logs.iter().any(|(_, log)| log.message.starts_with("tracking started") && log.name == "cmor_controller::core"),
         "{logs:?}"
     );
     let Some(found) = python_reads(&run.join("recording.mcap")) else { return };
     assert_eq!(found["complete"], true, "{found}");
-    for topic in Topic::ALL {
+    for topic in topics() {
         let entry = &found["topics"][topic.name()];
         assert_eq!(entry[0], topic.schema_name(), "{}", topic.name());
         assert_eq!(entry[1].as_u64().unwrap() as usize, recording.count(topic), "{}", topic.name());
     }
     assert_eq!(found["metadata"]["run"]["project"], "cmor-hil");
     assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("tilt_deg = 60.0"));
+}
+
+#[test]
+fn a_run_over_ethercat_records_its_frames_for_wireshark_and_its_process_data_as_signals() {
+    let (dir, file) = workspace("over-ethercat", 2.0, "");
+    let ethercat = std::fs::read_to_string(&file)
+        .unwrap()
+        .replace("control_period_s = 0.005", "control_period_s = 0.001")
+        .replace(
+            "model = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n\n[slip]\nright_ratio = 0.1\nleft_ratio = 0.1\n",
+            "model = \"physical\"\ntilt_deg = 60.0\n\n[bus]\nkind = \"ethercat\"\n",
+        )
+        .replace("kind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0", "kind = \"line\"\nheading_deg = 45.0\nspeed_m_s = 0.5\nlength_m = 2.0");
+    assert!(ethercat.contains("ethercat") && ethercat.contains("0.001"), "{ethercat}");
+    std::fs::write(&file, ethercat).unwrap();
+    let out = dir.join("runs");
+    let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("robot bus (EtherCAT, in process): cycle frame 266 bytes"), "{stdout}");
+    let run = run_dir(&out, "over-ethercat");
+    let recording = read_recording(&run.join("recording.mcap")).unwrap();
+    // Every signal a CAN run has, the drive states, wheel speeds and forces decoded from the
+    // process data; the frames on their own channel, none on the CAN topics.
+    for topic in Topic::ALL.into_iter().filter(|t| !matches!(t, Topic::RobotBus | Topic::TestBus)) {
+        assert!(recording.count(topic) > 0, "{} is empty", topic.name());
+    }
+    let frames = recording.decode::<cmor_recorder::topics::EthercatFrameMessage>(Topic::EthercatFrames).unwrap();
+    let answers = frames.iter().filter(|(_, f)| f.direction == "answer").count();
+    assert_eq!(frames.len(), 2 * answers, "every request came back");
+    if let Some(found) = python_reads(&run.join("recording.mcap")) {
+        let entry = &found["topics"]["/ethercat/frames"];
+        assert_eq!(entry[0], "cmor.EthercatFrame");
+        assert_eq!(entry[1].as_u64().unwrap() as usize, frames.len());
+    }
+    // Wireshark's EtherCAT dissector reads the link's capture: the cyclic LRW of the process
+    // image comes back from the SubDevices (source MAC locally administered) with a working
+    // counter of 17 (3 per drive, 1 per sensor) on each of the 2000 cycles.
+    let pcapng = run.join(cmor_harness::recording::ETHERCAT_PCAPNG_FILE);
+    if !have_tool("tshark", &["--version"]) {
+        return;
+    }
+    let output = Command::new("tshark")
+        .args(["-r", pcapng.to_str().unwrap(), "-Y", "ecat.sub1.cmd == 0x0c && eth.src == 12:10:10:10:10:10"])
+        .args(["-T", "fields", "-e", "ecat.sub1.cnt"])
+        .output()
+        .expect("tshark runs");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let lines: Vec<String> = String::from_utf8_lossy(&output.stdout).lines().map(str::to_string).collect();
+    assert_eq!(lines.len(), 2000, "LRW answers tshark decoded");
+    assert!(lines.iter().all(|line| line == "17"), "{:?}", lines.iter().find(|l| *l != "17"));
 }
 
 /// The run's recording while it is written, once it holds at least `bytes`.

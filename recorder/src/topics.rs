@@ -43,11 +43,14 @@ pub enum Topic {
     Timing,
     /// The run's log lines.
     Log,
+    /// Every EtherCAT frame of a run over EtherCAT, as sent and as it came back
+    /// (`/ethercat/frames`).
+    EthercatFrames,
 }
 
 impl Topic {
     /// Every topic, in the order of the recording's channels.
-    pub const ALL: [Topic; 14] = [
+    pub const ALL: [Topic; 15] = [
         Topic::RobotBus,
         Topic::TestBus,
         Topic::ReferencePose,
@@ -62,6 +65,7 @@ impl Topic {
         Topic::ControllerState,
         Topic::Timing,
         Topic::Log,
+        Topic::EthercatFrames,
     ];
 
     /// The topic's name in the file (`/can/robot`).
@@ -81,6 +85,7 @@ impl Topic {
             Topic::ControllerState => "/controller/state",
             Topic::Timing => "/timing",
             Topic::Log => "/log",
+            Topic::EthercatFrames => "/ethercat/frames",
         }
     }
 
@@ -98,6 +103,7 @@ impl Topic {
             Topic::ControllerState => "cmor.ControllerState",
             Topic::Timing => "cmor.CycleTiming",
             Topic::Log => "foxglove.Log",
+            Topic::EthercatFrames => "cmor.EthercatFrame",
         }
     }
 
@@ -117,6 +123,7 @@ impl Topic {
             Topic::ControllerState => include_str!("../schemas/cmor.ControllerState.json"),
             Topic::Timing => include_str!("../schemas/cmor.CycleTiming.json"),
             Topic::Log => include_str!("../schemas/foxglove.Log.json"),
+            Topic::EthercatFrames => include_str!("../schemas/cmor.EthercatFrame.json"),
         }
     }
 
@@ -146,6 +153,17 @@ impl Timestamp {
     pub fn as_duration(self) -> Duration {
         Duration::new(self.sec, self.nsec)
     }
+}
+
+/// One EtherCAT frame on the MainDevice's link (when: the message's log time): the whole
+/// Ethernet frame, EtherType 0x88A4, as the MainDevice sent it or as it came back round the
+/// segment.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EthercatFrameMessage {
+    /// `request` (the MainDevice sent it) or `answer` (it came back).
+    pub direction: String,
+    /// The frame's bytes, Ethernet header included, FCS not.
+    pub data: Vec<u8>,
 }
 
 /// One CAN frame as it crossed a bus (which bus: the topic; when: the message's log time).
