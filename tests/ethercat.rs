@@ -60,6 +60,19 @@ impl Drop for Namespace {
 /// The segment's program, killed on drop.
 struct Segment(Child);
 
+impl Segment {
+    /// Waits for the program to end by itself; its standard output.
+    fn wait_with_output_keeping(&mut self) -> String {
+        let mut out = String::new();
+        if let Some(mut stdout) = self.0.stdout.take() {
+            use std::io::Read as _;
+            let _ = stdout.read_to_string(&mut out);
+        }
+        let _ = self.0.wait();
+        out
+    }
+}
+
 impl Drop for Segment {
     fn drop(&mut self) {
         let _ = self.0.kill();
@@ -352,6 +365,66 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
         let system = sub_device.esc().system_time_ns(t) as i64;
         assert!((system + delay - reference).abs() < 1_000, "SubDevice {k}: {system} + {delay} vs {reference}");
     }
+}
+
+// --- the controller program as the MainDevice, over veth --------------------------------------
+
+#[test]
+fn the_controller_program_tracks_over_veth_as_the_segments_main_device_and_stops_the_robot() {
+    if !can_run("json") {
+        return;
+    }
+    let namespace = Namespace::create("two-process");
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ethercat-tests");
+    std::fs::create_dir_all(&dir).unwrap();
+    let emulator_file = dir.join(format!("{}.emulator.toml", namespace.name));
+    std::fs::write(&emulator_file, ON_THE_WALL).unwrap();
+    let controller_file = dir.join(format!("{}.controller.toml", namespace.name));
+    let mission = "control_period_s = 0.001\n[supervisor]\nplane_tilt_deg = 90.0\n[trajectory]\nkind = \"line\"\nheading_deg = 0.0\nspeed_m_s = 0.5\nlength_m = 2.0\n";
+    std::fs::write(&controller_file, mission).unwrap();
+    // The segment runs on for a while after the controller has gone, so that what it reports
+    // at its end is the robot left to itself.
+    let segment = namespace
+        .command(&workspace_binary("drive-emulator"))
+        .args(["--ethercat", "ec1", "--config", emulator_file.to_str().unwrap(), "--duration-s", "6", "--fifo", "70"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("drive-emulator");
+    let segment = Segment(segment);
+    std::thread::sleep(Duration::from_millis(300));
+    let controller = namespace
+        .command(&workspace_binary("controller"))
+        .args(["--ethercat", "ec0", "--config", controller_file.to_str().unwrap(), "--duration-s", "3", "--fifo", "80"])
+        .output()
+        .expect("controller");
+    let stderr = String::from_utf8_lossy(&controller.stderr);
+    assert!(controller.status.success(), "{stderr}");
+    let report: serde_json::Value =
+        serde_json::from_slice(&controller.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
+    let mut segment = segment;
+    let segment_out = segment.wait_with_output_keeping();
+    let truth: serde_json::Value =
+        serde_json::from_str(segment_out.trim()).unwrap_or_else(|e| panic!("{e}: {segment_out}"));
+    eprintln!(
+        "two processes over veth at 1 kHz: {} cycles, EtherCAT {}, cycle start jitter {}, cycle (LRW round trip and control) {}, {} deadlines missed; drives at rest {}s after the stop; the robot's true speed at the end {} m/s at x = {} m",
+        report["timing"]["cycles"],
+        report["ethercat"],
+        report["timing"]["start_jitter"],
+        report["timing"]["compute"],
+        report["timing"]["deadline_misses"],
+        report["drives_at_rest_after_s"],
+        truth["truth"]["speed_m_s"],
+        truth["truth"]["x_m"],
+    );
+    // The mission ran: tracking most of the 3 s, and the stop was the one asked for (a lost
+    // working counter would have stopped it for that).
+    assert_eq!(report["phase"], "safe stop: stop requested", "{report}");
+    assert!(report["tracking_cycles"].as_u64().unwrap() > 2_500, "{report}");
+    assert!(report["ethercat"]["good_cycles"].as_u64().unwrap() > 2_900, "{report}");
+    // The robot moved along its line, then stopped: its true speed, from the plant.
+    assert!(truth["truth"]["x_m"].as_f64().unwrap() > 0.5, "{truth}");
+    assert!(truth["truth"]["speed_m_s"].as_f64().unwrap().abs() < 0.001, "{truth}");
+    assert!(report["drives_at_rest_after_s"].as_f64().is_some_and(|s| s <= 0.5), "{report}");
 }
 
 // --- a captured bring-up, replayed -------------------------------------------------------------

@@ -1,5 +1,6 @@
 //! `controller`: the program that would run on the robot. CANopen master for the four drives,
-//! the force sensors and the pose source on a SocketCAN bus, tracking its mission in real time.
+//! the force sensors and the pose source on a SocketCAN bus, or (`--ethercat IFACE`) their
+//! EtherCAT MainDevice on a raw Ethernet interface, tracking its mission in real time.
 //!
 //! SIGINT/SIGTERM, or the end of `--duration-s`: every drive is commanded to quick stop for a
 //! few cycles, then the program exits 0 and prints its timing figures on stdout as one JSON line `{"timing": …}`. With
@@ -21,6 +22,8 @@ use cmor_controller::{Controller, Phase};
 use cmor_protocol::Frame;
 use cmor_realtime::{BusPort, PeriodicCore, RealTimeOptions};
 
+mod ethercat_link;
+
 /// Cycles of quick stop sent after a stop is requested, before the program exits.
 const STOPPING_CYCLES: u32 = 10;
 
@@ -30,6 +33,10 @@ struct Cli {
     /// The robot bus (SocketCAN interface).
     #[arg(long, default_value = "vcan0")]
     bus: String,
+    /// Run as the EtherCAT MainDevice of the robot's segment on this raw Ethernet interface
+    /// instead of CANopen on `--bus` (needs CAP_NET_RAW, as any EtherCAT master).
+    #[arg(long, conflicts_with_all = ["bus", "dcf_dir"])]
+    ethercat: Option<String>,
     /// Configuration file (TOML): `control_period_s`, `[robot]`, `[limits]`, `[controller]`, `[network]`, `[trajectory]`.
     #[arg(long)]
     config: PathBuf,
@@ -170,6 +177,14 @@ fn main() -> anyhow::Result<()> {
     cmor_realtime::init_logging();
     let cli = Cli::parse();
     let config = ControllerFile::load(&cli.config)?;
+    if let Some(interface) = &cli.ethercat {
+        ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst))
+            .context("installing the SIGINT/SIGTERM handler")?;
+        let summary = ethercat_link::run(config, interface, &cli.realtime, cli.telemetry)
+            .with_context(|| format!("{}", cli.config.display()))?;
+        println!("{summary}");
+        return Ok(());
+    }
     let controller = Controller::new(config).with_context(|| format!("{}", cli.config.display()))?;
     let port = SocketCanPort::open(&cli.bus)?;
     ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;

@@ -76,3 +76,25 @@ fn a_bus_that_cannot_be_opened_is_named_with_what_to_do() {
     assert!(stderr.contains("cmor-absent0:"), "{stderr}");
     assert!(stderr.contains("no CAN support") || stderr.contains("create-vcan.sh"), "{stderr}");
 }
+
+#[test]
+fn an_ethercat_interface_that_does_not_exist_is_refused_naming_it() {
+    let path = config(
+        "ethercat-no-interface.toml",
+        "control_period_s = 0.001\n[trajectory]\nkind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0\n",
+    );
+    let (code, stderr) = run(&["--ethercat", "nosuch0", "--config", path.to_str().unwrap()]);
+    assert_ne!(code, Some(0));
+    assert!(stderr.contains("opening a raw socket on nosuch0"), "{stderr}");
+}
+
+#[test]
+fn ethercat_and_a_can_bus_together_are_refused() {
+    let path = config(
+        "ethercat-and-bus.toml",
+        "control_period_s = 0.001\n[trajectory]\nkind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0\n",
+    );
+    let (code, stderr) = run(&["--ethercat", "ec0", "--bus", "vcan0", "--config", path.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{stderr}");
+    assert!(stderr.contains("--ethercat") && stderr.contains("--bus"), "{stderr}");
+}

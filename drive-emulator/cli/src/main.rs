@@ -84,7 +84,7 @@ fn main() -> anyhow::Result<()> {
 
 /// Answers every EtherCAT frame on `iface` until SIGINT/SIGTERM or `--duration-s`; prints the
 /// frames answered, the time each took and the time it would take on the robot's wire (the
-/// timing model), as one JSON line.
+/// timing model), and the plant's truth at the end, as one JSON line.
 fn serve_ethercat(
     mut hardware: EthercatHardware,
     iface: &str,
@@ -146,11 +146,16 @@ fn serve_ethercat(
     if let Some(capture) = capture {
         capture.finish()?;
     }
+    let pose = hardware.plant().pose();
     let us = |q: f64| processing.value_at_quantile(q) as f64 / 1e3;
     let wire_us = |q: f64| on_the_wire.value_at_quantile(q) as f64 / 1e3;
     println!(
         "{}",
-        serde_json::json!({ "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 }, "frame_time_on_the_wire_us": { "p50": wire_us(0.5), "max": on_the_wire.max() as f64 / 1e3 } } })
+        serde_json::json!({
+            "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 }, "frame_time_on_the_wire_us": { "p50": wire_us(0.5), "max": on_the_wire.max() as f64 / 1e3 } },
+            // The plant's truth at the end: where the robot is and how fast it really moves.
+            "truth": { "x_m": pose.x_m, "y_m": pose.y_m, "heading_rad": pose.heading_rad, "speed_m_s": hardware.plant().body_velocity().speed_m_s },
+        })
     );
     Ok(())
 }
