@@ -8,14 +8,14 @@ use cmor_controller::{Phase, StopReason};
 use cmor_drive_emulator::EmulatorConfig;
 use cmor_ethercat::al::AlStatusCode;
 use cmor_ethercat::segment_fault::{SegmentFault, SegmentFaultKind};
-use cmor_harness::ethercat_lockstep::{self, EthercatRun};
+use cmor_harness::ethercat_run::{self, EthercatRun};
 use cmor_harness::run::RunOptions;
 
 fn over_ethercat(toml: &str, faults: Vec<SegmentFault>) -> EthercatRun {
     let variant = variant(toml);
     let mut emulator: EmulatorConfig = variant.scenario.emulator_config().unwrap();
     emulator.segment_faults = faults;
-    ethercat_lockstep::run_on(&variant, emulator, RunOptions { keep_samples: true, ..RunOptions::default() })
+    ethercat_run::run_on(&variant, emulator, RunOptions { keep_samples: true, ..RunOptions::default() })
         .expect("an EtherCAT run")
 }
 

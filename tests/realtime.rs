@@ -1,13 +1,24 @@
 //! The same scenario in real time and in lockstep: the cores do not change, so what they do
 //! must agree, to within what real timing (deadline phase, thread wake-ups) moves.
 
+use std::sync::Mutex;
+
 use cmor_closed_loop_tests::{LAGGED, circle, variant};
 use cmor_harness::lockstep;
 use cmor_harness::realtime_run::run_realtime;
 use cmor_harness::run::RunOptions;
 
+/// One real-time run at a time: each measures its own timing, and two of them on a 2-core
+/// machine (with python beside one) starve each other's threads (a drive PDO 72 ms late).
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 #[test]
 fn real_time_run_tracks_as_the_lockstep_run_does() {
+    let _alone = one_at_a_time();
     let scenario = variant(&circle("shifted", LAGGED, 0.01, "").replace("duration_s = 20.0", "duration_s = 3.0"));
     let lockstep = lockstep::run(&scenario, RunOptions::default()).unwrap();
     let real_time = run_realtime(&scenario, RunOptions::default(), None).unwrap();
@@ -31,6 +42,7 @@ fn real_time_run_tracks_as_the_lockstep_run_does() {
 /// run's rate, and the frame it sends does not disturb the run.
 #[test]
 fn a_socketcand_client_watches_and_joins_the_in_process_bus_of_a_real_time_run() {
+    let _alone = one_at_a_time();
     let has_python_can = std::process::Command::new("python3")
         .args(["-c", "import can.interfaces.socketcand"])
         .status()
@@ -63,4 +75,30 @@ fn a_socketcand_client_watches_and_joins_the_in_process_bus_of_a_real_time_run()
     assert!(seen["sync"].as_u64().unwrap() >= 50, "{seen}");
     assert!(seen["rpdo"].as_u64().unwrap() >= 200, "{seen}");
     assert!(outcome.metrics.stop_reason.is_none(), "{:?}", outcome.metrics.stop_reason);
+}
+
+/// The same over EtherCAT: the segment on a thread of its own answering at wall-clock time,
+/// the controller's loop on absolute deadlines at the paper's 1 ms.
+#[test]
+fn real_time_run_over_ethercat_tracks_as_the_lockstep_run_does() {
+    let _alone = one_at_a_time();
+    let text = circle("shifted", LAGGED, 0.001, "")
+        .replace("duration_s = 20.0", "duration_s = 3.0")
+        .replace("[slip]", "[bus]\nkind = \"ethercat\"\n\n[slip]");
+    let scenario = variant(&text);
+    let lockstep = lockstep::run(&scenario, RunOptions::default()).unwrap();
+    let real_time = run_realtime(&scenario, RunOptions::default(), None).unwrap();
+    let ethercat = real_time.metrics.ethercat.expect("an EtherCAT run says so");
+    let timing = ethercat.real_time.expect("a real-time run reports its loop's timing");
+    println!("EtherCAT in real time at 1 kHz: {ethercat:?}");
+    assert!(real_time.metrics.stop_reason.is_none(), "{:?}", real_time.metrics.stop_reason);
+    for (name, rt, ls) in [
+        ("rmse_x_m", real_time.metrics.rmse_x_m, lockstep.metrics.rmse_x_m),
+        ("rmse_y_m", real_time.metrics.rmse_y_m, lockstep.metrics.rmse_y_m),
+        ("max_position_error_m", real_time.metrics.max_position_error_m, lockstep.metrics.max_position_error_m),
+    ] {
+        assert!((rt - ls).abs() <= (0.25 * ls).max(0.002), "{name}: real time {rt}, lockstep {ls}");
+    }
+    assert_eq!(timing.cycles, 3000, "{timing:?}");
+    assert!(real_time.metrics.tracking_started_s.is_some());
 }

@@ -8,7 +8,7 @@
 
 pub mod campaign;
 pub mod dcf_record;
-pub mod ethercat_lockstep;
+pub mod ethercat_run;
 pub mod files;
 pub mod interrupt;
 pub mod lockstep;

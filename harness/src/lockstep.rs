@@ -249,7 +249,7 @@ pub fn run_recorded(
 ) -> Result<RunOutcome, RunError> {
     let scenario = &variant.scenario;
     if scenario.bus.kind == cmor_bus::Fieldbus::Ethercat {
-        return crate::ethercat_lockstep::run_recorded(variant, options, recorder);
+        return crate::ethercat_run::run_recorded(variant, options, recorder);
     }
     let mut lockstep = Lockstep::new(variant)?;
     if recorder.is_some() {

@@ -113,6 +113,10 @@ pub struct EthercatMetrics {
     pub cycle_frame_bytes: usize,
     /// Its round trip on the wire: 100 Mbit/s out, every SubDevice's forwarding out and back.
     pub cycle_frame_round_trip_us: f64,
+    /// In real time: the control loop's timing (start jitter against its deadlines, the cycle
+    /// with its LRW round trip through the segment's thread).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub real_time: Option<cmor_realtime::TimingFigures>,
 }
 
 impl EthercatMetrics {

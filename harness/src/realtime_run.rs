@@ -117,6 +117,9 @@ pub fn run_realtime_with(
 ) -> Result<RunOutcome, RealTimeError> {
     let scenario = &variant.scenario;
     let name = variant.name.clone();
+    if scenario.bus.kind == cmor_bus::Fieldbus::Ethercat && socketcand.is_none() {
+        return Ok(crate::ethercat_run::run_realtime(variant, options, recorder)?);
+    }
     crate::run::refuse_ethercat(variant)?;
     crate::run::refuse_bus_faults(variant)?;
     crate::run::refuse_process_crashes(variant)?;

@@ -141,8 +141,14 @@ pub fn ethercat_line(ethercat: &EthercatMetrics, control_period_s: f64) -> Strin
     } else {
         format!("WORKING COUNTER: {misfits} cycles short or lost")
     };
+    let real_time = ethercat.real_time.map_or(String::new(), |t| {
+        format!(
+            "; real time: cycle start jitter p50 {:.0} µs, p99 {:.0} µs, max {:.0} µs, the cycle (LRW included) p50 {:.0} µs, p99 {:.0} µs, {} deadlines missed",
+            t.start_jitter.p50_us, t.start_jitter.p99_us, t.start_jitter.max_us, t.compute.p50_us, t.compute.p99_us, t.deadline_misses
+        )
+    });
     format!(
-        "robot bus (EtherCAT, in process): cycle frame {} bytes, {:.1} µs round trip on the wire ({:.1} % of the {} ms period); {} cycles complete, {} short, {} lost, {} frames in all; {verdict}",
+        "robot bus (EtherCAT, in process): cycle frame {} bytes, {:.1} µs round trip on the wire ({:.1} % of the {} ms period); {} cycles complete, {} short, {} lost, {} frames in all; {verdict}{real_time}",
         ethercat.cycle_frame_bytes,
         ethercat.cycle_frame_round_trip_us,
         ethercat.cycle_frame_round_trip_us / (control_period_s * 1e6) * 100.0,

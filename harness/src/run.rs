@@ -174,10 +174,13 @@ pub enum RunError {
     )]
     DriveProfileNeedsCan { scenario: String, profile: String },
     #[error(
-        "{scenario}: [bus] kind = \"ethercat\" runs in lockstep so far; --realtime and the programs over a \
-         network run CANopen"
+        "{scenario}: [bus] kind = \"ethercat\" runs in lockstep and with --realtime; the programs over \
+         SocketCAN (--bus) and socketcand carry CANopen (run `controller --ethercat` against \
+         `drive-emulator --ethercat` yourself for two processes over Ethernet)"
     )]
-    EthercatNeedsLockstep { scenario: String },
+    EthercatNeedsInProcess { scenario: String },
+    #[error("{scenario}: could not start the {what} thread")]
+    NoThread { scenario: String, what: &'static str },
 }
 
 /// Refuse a scenario with `process_crash` events in a runner that does not apply them.
@@ -191,7 +194,7 @@ pub fn refuse_process_crashes(variant: &ScenarioVariant) -> Result<(), RunError>
 /// Refuse a scenario on EtherCAT in a runner that carries CANopen only.
 pub fn refuse_ethercat(variant: &ScenarioVariant) -> Result<(), RunError> {
     match variant.scenario.bus.kind {
-        cmor_bus::Fieldbus::Ethercat => Err(RunError::EthercatNeedsLockstep { scenario: variant.name.clone() }),
+        cmor_bus::Fieldbus::Ethercat => Err(RunError::EthercatNeedsInProcess { scenario: variant.name.clone() }),
         cmor_bus::Fieldbus::Canopen => Ok(()),
     }
 }

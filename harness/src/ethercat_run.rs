@@ -1,20 +1,25 @@
-//! The lockstep runner over EtherCAT: the controller as ethercrab's MainDevice
+//! The runners over EtherCAT: the controller as ethercrab's MainDevice
 //! ([`cmor_controller::EthercatController`]) and the robot's segment in process
-//! ([`cmor_drive_emulator::EthercatHardware`]), on virtual time. ethercrab's own PDU loop
-//! runs unchanged; its frames are handed to the segment as bytes at the cycle's virtual time
-//! and the answers handed back, so the result depends on the scenario and its seed only.
-//! Each cycle: the plant advances to the cycle's time, then the controller's cycle (one LRW).
-//! The ground truth comes from the plant, as the test bus carries it on CAN, and the run is
-//! measured and judged by the same code as the CAN runners'.
+//! ([`cmor_drive_emulator::EthercatHardware`]). ethercrab's own PDU loop runs unchanged; its
+//! frames are handed to the segment as bytes and the answers handed back.
+//!
+//! In **lockstep** ([`run_recorded`]) the frames pass at the cycle's virtual time, so the result
+//! depends on the scenario and its seed only. In **real time** ([`run_realtime`]) the segment
+//! answers on a thread of its own at wall-clock time, as the hardware would, while the control
+//! loop runs on absolute deadlines and its timing is measured. Each cycle: the plant advances
+//! to the cycle's time, then the controller's cycle (one LRW). The ground truth comes from the
+//! plant, as the test bus carries it on CAN, and the run is measured and judged by the same code
+//! as the CAN runners'.
 
 use std::pin::Pin;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::Duration;
 
 use cmor_controller::{EthercatController, EthercatCounters};
 use cmor_drive_emulator::{EmulatorConfig, EthercatHardware};
+use cmor_realtime::{AbsoluteClock, TimingRecorder};
 use cmor_scenario::ScenarioVariant;
 use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, RetryBehaviour, Timeouts};
 
@@ -48,6 +53,32 @@ pub fn run_recorded(
     options: RunOptions,
     recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, RunError> {
+    refuse_what_ethercat_does_not_carry(variant)?;
+    let emulator = variant
+        .scenario
+        .emulator_config()
+        .map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
+    Ok(run_inner(variant, emulator, options, recorder, Pace::Lockstep)?.outcome)
+}
+
+/// Runs `variant` over EtherCAT in real time (its duration in wall-clock time): the segment on
+/// a thread of its own, the control loop on absolute deadlines; the loop's timing goes into the
+/// EtherCAT metrics.
+pub fn run_realtime(
+    variant: &ScenarioVariant,
+    options: RunOptions,
+    recorder: Option<&mut RunRecorder>,
+) -> Result<RunOutcome, RunError> {
+    refuse_what_ethercat_does_not_carry(variant)?;
+    let emulator = variant
+        .scenario
+        .emulator_config()
+        .map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
+    Ok(run_inner(variant, emulator, options, recorder, Pace::RealTime)?.outcome)
+}
+
+/// CAN's faults and the CAN-only drive profiles, refused by name.
+fn refuse_what_ethercat_does_not_carry(variant: &ScenarioVariant) -> Result<(), RunError> {
     let scenario = &variant.scenario;
     if let Some((index, fault)) = scenario.faults.iter().enumerate().next() {
         return Err(RunError::FaultNeedsCan { scenario: variant.name.clone(), index, kind: fault.name() });
@@ -56,9 +87,16 @@ pub fn run_recorded(
         let profile = scenario.hardware.drive_profile.to_string();
         return Err(RunError::DriveProfileNeedsCan { scenario: variant.name.clone(), profile });
     }
-    let emulator =
-        scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
-    Ok(run_inner(variant, emulator, options, recorder)?.outcome)
+    Ok(())
+}
+
+/// How a run's time passes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pace {
+    /// Virtual time, a cycle after the other as fast as they compute.
+    Lockstep,
+    /// Wall-clock time, on absolute deadlines.
+    RealTime,
 }
 
 /// Runs `variant` over EtherCAT in lockstep on the emulated hardware `emulator` (for its
@@ -68,7 +106,7 @@ pub fn run_on(
     emulator: EmulatorConfig,
     options: RunOptions,
 ) -> Result<EthercatRun, RunError> {
-    run_inner(variant, emulator, options, None)
+    run_inner(variant, emulator, options, None, Pace::Lockstep)
 }
 
 fn run_inner(
@@ -76,6 +114,7 @@ fn run_inner(
     emulator: EmulatorConfig,
     options: RunOptions,
     mut recorder: Option<&mut RunRecorder>,
+    pace: Pace,
 ) -> Result<EthercatRun, RunError> {
     let scenario = &variant.scenario;
     let name = || variant.name.clone();
@@ -92,11 +131,15 @@ fn run_inner(
     let runtime = tokio::runtime::Builder::new_current_thread().enable_time().build().expect("a tokio runtime");
     let period = scenario.control_period();
     let cycles = (scenario.duration_s / scenario.control_period_s).round() as u64;
+    let wall = AbsoluteClock::start();
     let link = InProcessLink {
         tx,
         rx,
         hardware: Arc::clone(&hardware),
-        clock_ns: Arc::clone(&clock_ns),
+        clock: match pace {
+            Pace::Lockstep => LinkClock::Virtual(Arc::clone(&clock_ns)),
+            Pace::RealTime => LinkClock::Wall(wall),
+        },
         passed: Arc::clone(&passed),
         captured: captured.clone(),
         lost: None,
@@ -129,6 +172,12 @@ fn run_inner(
             ..Timeouts::default()
         };
         let config = MainDeviceConfig { retry_behaviour: RetryBehaviour::Count(2), ..MainDeviceConfig::default() };
+        // In real time the frames pass at wall-clock time and ethercrab's own timeouts are the
+        // ones that hold, as on the robot.
+        let (timeouts, config) = match pace {
+            Pace::Lockstep => (timeouts, config),
+            Pace::RealTime => (Timeouts::default(), MainDeviceConfig::default()),
+        };
         let main_device = MainDevice::new(pdu_loop, timeouts, config);
         let clock = &*clock_ns;
         if let Some(recorder) = recorder.as_deref_mut() {
@@ -136,7 +185,10 @@ fn run_inner(
             recorder.log(Duration::ZERO, LogLevel::Info, started);
         }
         let group = controller
-            .bring_up(&main_device, || clock.load(Ordering::Relaxed))
+            .bring_up(&main_device, || match pace {
+                Pace::Lockstep => clock.load(Ordering::Relaxed),
+                Pace::RealTime => u64::try_from(wall.now().as_nanos()).unwrap_or(u64::MAX),
+            })
             .await
             .map_err(|source| RunError::Ethercat { scenario: name(), source });
         hand_over(&mut recorder, Duration::ZERO);
@@ -146,17 +198,31 @@ fn run_inner(
         let mut truth = Truth::default();
         let mut interrupted = false;
         let mut cycle_frame_bytes = 0;
+        // Real time: the cycles' deadlines start after the bring-up, on the wall clock.
+        let first = match pace {
+            Pace::Lockstep => Duration::ZERO,
+            Pace::RealTime => wall.now(),
+        };
+        let mut timing = TimingRecorder::new(period);
         for k in 1..=cycles {
             if options.stop.is_some_and(|stop| stop.load(Ordering::Relaxed)) {
                 interrupted = true;
                 break;
             }
-            let now = period * k as u32;
+            let now = first + period * k as u32;
+            if pace == Pace::RealTime {
+                wall.sleep_until(now);
+            }
+            let woke = wall.now();
             let started = recorder.is_some().then(Instant::now);
             clock_ns.store(u64::try_from(now.as_nanos()).unwrap_or(u64::MAX), Ordering::Relaxed);
             hardware.lock().expect("the link does not panic").advance(now);
             *passed.lock().expect("the link does not panic") = Passed::default();
             controller.cycle(&main_device, &group, now).await;
+            if pace == Pace::RealTime {
+                timing.sent();
+                timing.cycle(woke.saturating_sub(now), wall.now().saturating_sub(woke));
+            }
             let this_cycle = *passed.lock().expect("the link does not panic");
             cycle_frame_bytes = cycle_frame_bytes.max(this_cycle.longest_bytes);
             for message in hardware.lock().expect("the link does not panic").truth_messages() {
@@ -202,22 +268,55 @@ fn run_inner(
             frames,
             cycle_frame_bytes,
             cycle_frame_round_trip_us: hardware.segment().round_trip_ns(cycle_frame_bytes) as f64 / 1e3,
+            real_time: (pace == Pace::RealTime).then(|| timing.figures(wall.now().saturating_sub(first))),
         });
         let outcome = outcome(variant, metrics, simulated, interrupted, samples, recorder);
         Ok(EthercatRun { outcome, link, frames })
     };
-    // The link and the run in one task: the run's frames wake it, the link answers them. The
-    // link is polled first, so a frame sent in one poll is answered before the run looks at it
-    // again: an answer is never late, however long the thread waits for a core, and a PDU
-    // timeout means a lost frame only.
-    runtime.block_on(async {
-        tokio::pin!(run);
-        tokio::select! {
-            biased;
-            () = link => unreachable!("the link never ends"),
-            result = &mut run => result,
+    match pace {
+        // The link and the run in one task: the run's frames wake it, the link answers them.
+        // The link is polled first, so a frame sent in one poll is answered before the run
+        // looks at it again: an answer is never late, however long the thread waits for a
+        // core, and a PDU timeout means a lost frame only.
+        Pace::Lockstep => runtime.block_on(async {
+            tokio::pin!(run);
+            tokio::select! {
+                biased;
+                () = link => unreachable!("the link never ends"),
+                result = &mut run => result,
+            }
+        }),
+        // The segment on a thread of its own, answering as frames come, until the run is over.
+        Pace::RealTime => {
+            let over = AtomicBool::new(false);
+            std::thread::scope(|scope| {
+                let segment = std::thread::Builder::new()
+                    .name("ethercat-segment".into())
+                    .spawn_scoped(scope, || {
+                        let runtime = tokio::runtime::Builder::new_current_thread()
+                            .enable_time()
+                            .build()
+                            .expect("a tokio runtime");
+                        runtime.block_on(async {
+                            let ended = async {
+                                while !over.load(Ordering::Relaxed) {
+                                    tokio::time::sleep(Duration::from_millis(10)).await;
+                                }
+                            };
+                            tokio::select! {
+                                () = link => unreachable!("the link never ends"),
+                                () = ended => {}
+                            }
+                        });
+                    })
+                    .map_err(|_| RunError::NoThread { scenario: name(), what: "EtherCAT segment" })?;
+                let result = runtime.block_on(run);
+                over.store(true, Ordering::Relaxed);
+                let _ = segment.join();
+                result
+            })
         }
-    })
+    }
 }
 
 /// Frames the link passed, for a recording: `true` as sent, `false` as they came back.
@@ -230,12 +329,30 @@ struct Passed {
     longest_bytes: usize,
 }
 
-/// ethercrab's frames handed to the segment at the virtual time, and its answers handed back.
+/// When a frame passes the segment.
+#[derive(Debug, Clone)]
+enum LinkClock {
+    /// The cycle's virtual time (lockstep).
+    Virtual(Arc<AtomicU64>),
+    /// The wall clock, as it arrives (real time).
+    Wall(AbsoluteClock),
+}
+
+impl LinkClock {
+    fn now(&self) -> Duration {
+        match self {
+            Self::Virtual(ns) => Duration::from_nanos(ns.load(Ordering::Relaxed)),
+            Self::Wall(clock) => clock.now(),
+        }
+    }
+}
+
+/// ethercrab's frames handed to the segment at its clock's time, and its answers handed back.
 struct InProcessLink<'storage> {
     tx: PduTx<'storage>,
     rx: PduRx<'storage>,
     hardware: Arc<Mutex<EthercatHardware>>,
-    clock_ns: Arc<AtomicU64>,
+    clock: LinkClock,
     passed: Arc<Mutex<Passed>>,
     captured: Option<Captured>,
     /// The last frame the segment lost, and when: its retries are lost with it.
@@ -248,7 +365,7 @@ impl Future for InProcessLink<'_> {
     fn poll(mut self: Pin<&mut Self>, context: &mut Context<'_>) -> Poll<()> {
         self.tx.replace_waker(context.waker());
         while let Some(frame) = self.tx.next_sendable_frame() {
-            let now = Duration::from_nanos(self.clock_ns.load(Ordering::Relaxed));
+            let now = self.clock.now();
             let mut answer = None;
             let mut lost = None;
             let last_lost = self.lost.take();
