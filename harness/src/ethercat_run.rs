@@ -53,12 +53,7 @@ pub fn run_recorded(
     options: RunOptions,
     recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, RunError> {
-    refuse_what_ethercat_does_not_carry(variant)?;
-    let emulator = variant
-        .scenario
-        .emulator_config()
-        .map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
-    Ok(run_inner(variant, emulator, options, recorder, Pace::Lockstep)?.outcome)
+    Ok(run_inner(variant, emulator_of(variant)?, options, recorder, Pace::Lockstep)?.outcome)
 }
 
 /// Runs `variant` over EtherCAT in real time (its duration in wall-clock time): the segment on
@@ -69,12 +64,13 @@ pub fn run_realtime(
     options: RunOptions,
     recorder: Option<&mut RunRecorder>,
 ) -> Result<RunOutcome, RunError> {
+    Ok(run_inner(variant, emulator_of(variant)?, options, recorder, Pace::RealTime)?.outcome)
+}
+
+/// The emulated hardware of a scenario over EtherCAT.
+fn emulator_of(variant: &ScenarioVariant) -> Result<EmulatorConfig, RunError> {
     refuse_what_ethercat_does_not_carry(variant)?;
-    let emulator = variant
-        .scenario
-        .emulator_config()
-        .map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })?;
-    Ok(run_inner(variant, emulator, options, recorder, Pace::RealTime)?.outcome)
+    variant.scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })
 }
 
 /// CAN's faults and the CAN-only drive profiles, refused by name.
