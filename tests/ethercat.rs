@@ -183,6 +183,48 @@ fn soem_sees_a_cable_break_as_the_working_counter_of_the_sub_devices_before_it()
     assert!(runs[1].1 > 100, "the break lasted a second: {runs:?}");
 }
 
+/// Drive 0 faults with over-current 3 s into the segment's time (a second or so into SOEM's
+/// cycles), on a segment whose drives signal CoE emergencies.
+const DRIVE_FAULT_WITH_EMERGENCIES: &str = "sync_period_s = 0.001
+[ethercat]
+coe_emergencies = true
+[[segment_faults]]
+start_s = 3.0
+[segment_faults.what]
+kind = \"drive_fault\"
+position = 0
+error_code = 0x2310
+";
+
+#[test]
+fn soem_hands_a_drive_faults_coe_emergency_and_its_reset_to_the_emergency_callback() {
+    if !can_run("pysoem") {
+        return;
+    }
+    let namespace = Namespace::create("soem-emcy");
+    let _segment = start_segment(&namespace, DRIVE_FAULT_WITH_EMERGENCIES);
+    let (report, stderr) = namespace.python("soem_emergency.py", &["ec0", "4"]);
+    eprintln!("SOEM and the drive fault: {report}");
+    assert_eq!((report["found"].as_u64(), report["op"].as_bool()), (Some(9), Some(true)), "{report} {stderr}");
+    let states: Vec<&str> = report["states"].as_array().unwrap().iter().map(|run| run[0].as_str().unwrap()).collect();
+    let fault = states.iter().position(|s| *s == "fault").unwrap_or_else(|| panic!("never in fault: {states:?}"));
+    assert!(states[..fault].contains(&"operation_enabled"), "enabled before the fault: {states:?}");
+    assert_eq!(states.last(), Some(&"operation_enabled"), "enabled again after the reset: {states:?}");
+    // The emergency of the fault (error register: generic error), then the reset's, code 0.
+    let emergencies: Vec<(u64, u64)> = report["emergencies"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["error_code"].as_u64().unwrap(), e["error_reg"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(emergencies, [(0x2310, 0x01), (0x0000, 0x00)], "{report}");
+    assert_eq!(report["error_code_read"], 0x2310, "0x603F read by SDO in fault");
+    // In *fault* the reaction has stopped the wheel: below the drive's standstill, 0.01 rad/s
+    // (10 counts of 0.001 rad/s).
+    let at_rest = report["max_abs_velocity_in_fault"].as_u64().is_some_and(|v| v < 10);
+    assert!(at_rest, "the fault reaction had stopped the wheel: {report}");
+}
+
 /// The wall, with 32-byte drive mailboxes: the drive's name (17 bytes) no longer fits a normal
 /// SDO upload, and its object list (17 objects) no longer fits one SDO information answer.
 const SMALL_MAILBOXES: &str =

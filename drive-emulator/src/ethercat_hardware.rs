@@ -4,7 +4,8 @@
 //! inputs up to date, then passes round the segment.
 //!
 //! The configuration's `segment_faults` act on the segment (cable breaks, lost and corrupted
-//! frames, SubDevices leaving OP or refusing it, watchdog expiry, a silent mailbox); its node
+//! frames, SubDevices leaving OP or refusing it, watchdog expiry, a silent mailbox, a drive
+//! fault with its CoE emergency where `[ethercat] coe_emergencies` is on); its node
 //! faults are CANopen's and do not apply here. What CAN's emulated drive adds and this one does
 //! not yet: quick-stop and fault ramps (a drive out of *operation enabled* demands zero at
 //! once).
@@ -34,6 +35,7 @@ const POSE_SOURCE: usize = 8;
 /// ```toml
 /// [ethercat]
 /// drive_mailbox_bytes = 32
+/// coe_emergencies = true
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -41,11 +43,16 @@ pub struct EthercatSettings {
     /// Each drive's mailbox, each way (32–128 bytes): small ones make values longer than a
     /// mailbox go by segmented SDO transfer, as on drives with small mailboxes.
     pub drive_mailbox_bytes: u16,
+    /// Whether the drives signal CoE emergencies in their mailboxes (a fault, its reset), as
+    /// real drives do. Off by default: ethercrab 0.7.1 — the controller's MainDevice — panics
+    /// on one; SOEM files them as the SubDevice's emergency errors (pysoem's emergency
+    /// callbacks). The fault shows in the statusword and 0x603F either way.
+    pub coe_emergencies: bool,
 }
 
 impl Default for EthercatSettings {
     fn default() -> Self {
-        Self { drive_mailbox_bytes: robot::DRIVE_MAILBOX_BYTES }
+        Self { drive_mailbox_bytes: robot::DRIVE_MAILBOX_BYTES, coe_emergencies: false }
     }
 }
 
@@ -100,7 +107,8 @@ impl EthercatHardware {
             .drive_units()
             .expect("the CMo-R profile's units are valid");
         let mut segment = Segment::new(robot::robot_sub_devices_with(config.ethercat.drive_mailbox_bytes))
-            .with_faults(config.segment_faults.clone(), config.seed)?;
+            .with_faults(config.segment_faults.clone(), config.seed)?
+            .with_coe_emergencies(config.ethercat.coe_emergencies);
         // The drives' decelerations at power-on are the configured ones, as on CAN.
         let decel = units.acceleration_counts(config.drive.quick_stop_decel_rad_s2);
         for drive in &mut segment.sub_devices_mut()[..FIRST_FORCE_SENSOR] {

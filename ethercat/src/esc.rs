@@ -251,12 +251,10 @@ impl Esc {
 
     /// Writes `answer` into SyncManager 1's buffer (zero-padded to its length) and marks it full.
     fn put_in_mailbox_in(&mut self, answer: &[u8]) {
-        let sm = self.sync_manager(1);
-        let start = usize::from(sm.start);
-        let len = usize::from(sm.len);
-        self.memory[start..start + len].fill(0);
-        let n = answer.len().min(len);
-        self.memory[start..start + n].copy_from_slice(&answer[..n]);
+        let area = self.sync_manager(1).area(MEMORY_LEN);
+        self.memory[area.clone()].fill(0);
+        let n = answer.len().min(area.len());
+        self.memory[area.start..area.start + n].copy_from_slice(&answer[..n]);
         self.set_mailbox_full(1, true);
     }
 
@@ -454,8 +452,7 @@ impl Esc {
             match sm.mode() {
                 SyncManagerMode::Mailbox => {
                     self.set_mailbox_full(n, true);
-                    let start = usize::from(sm.start);
-                    events.mailbox_request = Some(self.memory[start..start + usize::from(sm.len)].to_vec());
+                    events.mailbox_request = Some(self.memory[sm.area(MEMORY_LEN)].to_vec());
                 }
                 SyncManagerMode::Buffered => events.outputs_written = true,
                 SyncManagerMode::Reserved => {}
@@ -533,7 +530,10 @@ impl Esc {
                 let bit = memory.get(byte).map_or(0, |b| b >> shift & 1);
                 let (at, at_shift) = ((offset / 8) as usize, offset % 8);
                 out[at] = (out[at] & !(1 << at_shift)) | (bit << at_shift);
-                read_range = (read_range.0.min(byte as u16), read_range.1.max(byte as u16 + 1));
+                // Bits past the end of memory read as 0 and touch no SyncManager.
+                if byte < MEMORY_LEN {
+                    read_range = (read_range.0.min(byte as u16), read_range.1.max((byte + 1).min(0xFFFF) as u16));
+                }
             });
         }
         if written.0 < written.1 {
@@ -630,6 +630,19 @@ mod tests {
     fn configure_mailbox(esc: &mut Esc) {
         run(esc, (0x08, 0, 0x0800_0000, &[0x00, 0x10, 0x80, 0x00, 0x26, 0x00, 0x01, 0x00]));
         run(esc, (0x08, 0, 0x0808_0000, &[0x80, 0x10, 0x80, 0x00, 0x22, 0x00, 0x01, 0x00]));
+    }
+
+    #[test]
+    fn mailboxes_configured_past_the_end_of_memory_hold_only_the_bytes_that_exist() {
+        let mut esc = esc();
+        // SM0 at 0xFFC0 and SM1 at 0xFFF0, 128 bytes each: most of both lie beyond 0xFFFF.
+        run(&mut esc, (0x08, 0, 0x0800_0000, &[0xC0, 0xFF, 0x80, 0x00, 0x26, 0x00, 0x01, 0x00]));
+        run(&mut esc, (0x08, 0, 0x0808_0000, &[0xF0, 0xFF, 0x80, 0x00, 0x22, 0x00, 0x01, 0x00]));
+        // A write up to the last byte of memory does not reach SM0's last byte: no request.
+        let (_, _, events) = run(&mut esc, (0x08, 0, 0xFFC0_0000, &[7; 64]));
+        assert_eq!(events.mailbox_request, None);
+        esc.answer_mailbox(vec![9; 128]);
+        assert_eq!(&esc.memory()[0xFFF0..], &[9; 16], "the answer, cut at the end of memory");
     }
 
     #[test]

@@ -6,7 +6,7 @@
 //! station address, broadcast or logical address and counts in the working counter. The
 //! [`Esc`] holds the registers and process RAM, its SII EEPROM ([`sii`]), FMMUs ([`fmmu`]) and
 //! SyncManagers ([`sync_manager`]); a [`SubDevice`] adds the AL state machine ([`al`]), the
-//! CoE mailbox ([`mailbox`] with SDO and SDO information, [`dictionary`]) and its application; a [`Segment`] chains them,
+//! CoE mailbox ([`mailbox`] with SDO, SDO information and [`emergency`] messages, [`dictionary`]) and its application; a [`Segment`] chains them,
 //! with the faults of its timeline ([`segment_fault`]).
 //! No I/O here: transports hand frames in and take them back.
 
@@ -15,6 +15,7 @@
 pub mod al;
 mod command;
 pub mod dictionary;
+pub mod emergency;
 mod esc;
 pub mod esi;
 pub mod fmmu;

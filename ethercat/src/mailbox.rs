@@ -17,6 +17,8 @@ use crate::sdo_information;
 pub const HEADER_LEN: usize = 6;
 /// Mailbox type of CoE.
 pub const TYPE_COE: u8 = 3;
+/// CoE service: emergency (see `emergency`).
+pub const SERVICE_EMERGENCY: u8 = 1;
 /// CoE service: SDO request.
 pub const SERVICE_SDO_REQUEST: u8 = 2;
 /// CoE service: SDO response.
@@ -46,7 +48,7 @@ fn response(counter: u8, sdo: &[u8]) -> Vec<u8> {
 }
 
 /// A CoE mailbox message of `service` carrying `data`.
-fn coe(counter: u8, service: u8, data: &[u8]) -> Vec<u8> {
+pub(crate) fn coe(counter: u8, service: u8, data: &[u8]) -> Vec<u8> {
     let length = (2 + data.len()) as u16;
     let mut out = Vec::with_capacity(HEADER_LEN + 2 + data.len());
     out.extend_from_slice(&length.to_le_bytes());

@@ -7,6 +7,7 @@
 
 use std::any::Any;
 
+use cmor_protocol::cia301::emcy::codes as emcy_codes;
 use cmor_protocol::cia402::{AbortConnectionOption, Controlword, QuickStopOption, State, Statusword};
 use cmor_protocol::dictionary::{Access, DefaultValue, Entry, VENDOR_ID};
 use cmor_protocol::drive_dictionary::drive_objects;
@@ -15,6 +16,7 @@ use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PR
 
 use crate::al::AlState;
 use crate::dictionary::{CoeDictionary, CoeEntry, Writable};
+use crate::emergency::Emergency;
 use crate::esc::ChainPosition;
 use crate::sii::{PdoEntry, PdoSpec, SiiSpec, SyncManagerSpec, SyncManagerUse};
 use crate::sub_device::{Application, SubDevice};
@@ -240,6 +242,8 @@ pub struct Cia402Drive {
     stop_demand: f64,
     /// When the ramp last advanced.
     last_ns: Option<u64>,
+    /// Emergencies not yet signalled, oldest first.
+    emergencies: Vec<Emergency>,
 }
 
 /// Below this |velocity| (counts, 0.001 rad/s) a stopping drive has come to rest: 0.01 rad/s, as
@@ -257,6 +261,7 @@ impl Default for Cia402Drive {
             demand: 0,
             stop_demand: 0.0,
             last_ns: None,
+            emergencies: Vec::new(),
         }
     }
 }
@@ -348,6 +353,12 @@ impl Application for Cia402Drive {
         } else {
             self.state.on_command(controlword.command(), option)
         };
+        if self.state == State::Fault && to != State::Fault {
+            // The fault is reset: the error clears, and an emergency with code 0 says so.
+            dictionary.set(cmor_protocol::cia402::objects::ERROR_CODE, 0, &0u16.to_le_bytes());
+            dictionary.set(ERROR_REGISTER, 0, &[0]);
+            self.emergencies.push(Emergency { error_code: emcy_codes::NO_ERROR, error_register: 0, data: [0; 5] });
+        }
         self.enter(to);
         self.last_controlword = controlword;
         self.run(dictionary, now_ns);
@@ -363,7 +374,11 @@ impl Application for Cia402Drive {
         let option = Self::quick_stop_option(dictionary);
         let next = match AbortConnectionOption::from_code(code as i16).unwrap_or(AbortConnectionOption::QuickStop) {
             AbortConnectionOption::NoAction => self.state,
-            AbortConnectionOption::Fault => self.state.on_fault(),
+            AbortConnectionOption::Fault => {
+                // The fault a lost connection is, as the CANopen drive signals a lost heartbeat.
+                self.raise_fault(dictionary, emcy_codes::HEARTBEAT_LOST);
+                return;
+            }
             AbortConnectionOption::DisableVoltage => {
                 self.state.on_command(cmor_protocol::cia402::Command::DisableVoltage, option)
             }
@@ -373,7 +388,29 @@ impl Application for Cia402Drive {
         };
         self.enter(next);
     }
+
+    fn can_raise_faults(&self) -> bool {
+        true
+    }
+
+    fn raise_fault(&mut self, dictionary: &mut CoeDictionary, error_code: u16) -> bool {
+        if !matches!(self.state, State::Fault | State::FaultReactionActive) {
+            self.enter(self.state.on_fault());
+            // Error register: generic error, as the CANopen drive's.
+            dictionary.set(cmor_protocol::cia402::objects::ERROR_CODE, 0, &error_code.to_le_bytes());
+            dictionary.set(ERROR_REGISTER, 0, &[0x01]);
+            self.emergencies.push(Emergency { error_code, error_register: 0x01, data: [0; 5] });
+        }
+        true
+    }
+
+    fn take_emergency(&mut self) -> Option<Emergency> {
+        (!self.emergencies.is_empty()).then(|| self.emergencies.remove(0))
+    }
 }
+
+/// The error register (CiA 301 0x1001).
+const ERROR_REGISTER: u16 = 0x1001;
 
 /// An input-only SubDevice (a sensor terminal): the inputs its owner sets.
 #[derive(Debug, Clone, Default)]

@@ -6,7 +6,7 @@ use crate::EthercatError;
 use crate::al::AlState;
 use crate::frame::{self, ETHERNET_HEADER_LEN};
 use crate::registers as reg;
-use crate::segment_fault::{FrameFate, FrameLossCause, SegmentFault, SegmentFaultError, SegmentFaults};
+use crate::segment_fault::{FrameFate, FrameLossCause, Onset, SegmentFault, SegmentFaultError, SegmentFaults};
 use crate::sub_device::SubDevice;
 
 /// Frame time on a 100 Mbit/s link: 80 ns per byte, plus preamble, FCS and gap (24 bytes).
@@ -50,7 +50,23 @@ impl Segment {
     /// The segment with `timeline` of faults on it, its probabilities drawn from `seed`.
     pub fn with_faults(mut self, timeline: Vec<SegmentFault>, seed: u64) -> Result<Self, SegmentFaultError> {
         self.faults = SegmentFaults::new(timeline, self.sub_devices.len(), seed)?;
+        if let Some((index, position)) =
+            self.faults.drive_fault_positions().find(|(_, k)| !self.sub_devices[*k].can_raise_faults())
+        {
+            let name = &self.sub_devices[position].sii().name;
+            let reason = format!("drive_fault at position {position}: {name} is not a drive, it cannot fault");
+            return Err(SegmentFaultError { index, reason });
+        }
         Ok(self)
+    }
+
+    /// The segment whose SubDevices signal CoE emergencies in their mailboxes (`on`), for a
+    /// MainDevice that takes them (SOEM does; ethercrab 0.7.1 panics on one), or drop them.
+    pub fn with_coe_emergencies(mut self, on: bool) -> Self {
+        for sub_device in &mut self.sub_devices {
+            sub_device.set_coe_emergencies(on);
+        }
+        self
     }
 
     /// The SubDevices.
@@ -112,11 +128,16 @@ impl Segment {
         for (k, sub_device) in self.sub_devices.iter_mut().enumerate() {
             sub_device.set_misbehaviour(self.faults.misbehaviour(k, t_s));
         }
-        for (position, code) in self.faults.take_falls(t_s) {
-            if let Some(sub_device) = self.sub_devices.get_mut(position)
-                && sub_device.state() == AlState::Op
-            {
-                sub_device.force_error(AlState::SafeOp, code);
+        for (position, onset) in self.faults.take_onsets(t_s) {
+            let Some(sub_device) = self.sub_devices.get_mut(position) else { continue };
+            match onset {
+                Onset::FallToSafeOp(code) if sub_device.state() == AlState::Op => {
+                    sub_device.force_error(AlState::SafeOp, code);
+                }
+                Onset::FallToSafeOp(_) => {}
+                Onset::DriveFault(error_code) => {
+                    sub_device.raise_fault(error_code);
+                }
             }
         }
     }

@@ -20,6 +20,9 @@
 //! - **Watchdog expiry**: the SubDevice's application stops taking its outputs (a hung PDI), so
 //!   its SyncManager watchdog runs out and it falls to SAFEOP with 0x001B.
 //! - **Mailbox silent**: the SubDevice takes mailbox requests and never answers.
+//! - **Drive fault**: an error inside a drive (over-current, say), once: the drive's fault
+//!   reaction, *fault* in its statusword, the code in 0x603F, and a CoE emergency where the
+//!   segment sends them.
 
 use cmor_noise::NoiseSource;
 use serde::{Deserialize, Serialize};
@@ -93,6 +96,24 @@ pub enum SegmentFaultKind {
         /// Which SubDevice.
         position: usize,
     },
+    /// The drive faults (an error inside it), once at `start_s`: its fault reaction ramps the
+    /// wheel down, its statusword says *fault*, 0x603F holds the code, and — on a segment with
+    /// CoE emergencies on — it signals a CoE emergency.
+    DriveFault {
+        /// Which SubDevice (a drive).
+        position: usize,
+        /// The CiA 301/402 error code, e.g. 0x2310 (continuous over-current).
+        error_code: u16,
+    },
+}
+
+/// A once-only fault whose start has come: what the segment does to one SubDevice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Onset {
+    /// It falls from OP to SAFEOP with this code.
+    FallToSafeOp(AlStatusCode),
+    /// Its application faults with this error code.
+    DriveFault(u16),
 }
 
 /// A fault that cannot apply to this segment.
@@ -140,7 +161,8 @@ impl SegmentFault {
             FallToSafeOp { position: k, .. }
             | RefuseOp { position: k, .. }
             | WatchdogExpiry { position: k }
-            | MailboxSilent { position: k } => position("position", k, last),
+            | MailboxSilent { position: k }
+            | DriveFault { position: k, .. } => position("position", k, last),
         }
     }
 }
@@ -230,19 +252,29 @@ impl SegmentFaults {
         m
     }
 
-    /// The falls to SAFEOP that start by `t_s` and have not been acted on: (position, code).
-    pub(crate) fn take_falls(&mut self, t_s: f64) -> Vec<(usize, AlStatusCode)> {
-        let mut falls = Vec::new();
+    /// The once-only faults that start by `t_s` and have not been acted on: (position, what).
+    pub(crate) fn take_onsets(&mut self, t_s: f64) -> Vec<(usize, Onset)> {
+        let mut onsets = Vec::new();
         for (fault, started) in self.timeline.iter().zip(&mut self.started) {
-            if let SegmentFaultKind::FallToSafeOp { position, code } = fault.kind
-                && !*started
-                && fault.active(t_s)
-            {
+            let onset = match fault.kind {
+                SegmentFaultKind::FallToSafeOp { position, code } => (position, Onset::FallToSafeOp(code)),
+                SegmentFaultKind::DriveFault { position, error_code } => (position, Onset::DriveFault(error_code)),
+                _ => continue,
+            };
+            if !*started && fault.active(t_s) {
                 *started = true;
-                falls.push((position, code));
+                onsets.push(onset);
             }
         }
-        falls
+        onsets
+    }
+
+    /// The positions the timeline makes fault as drives (`DriveFault`), with their index in it.
+    pub(crate) fn drive_fault_positions(&self) -> impl Iterator<Item = (usize, usize)> + '_ {
+        self.timeline.iter().enumerate().filter_map(|(index, fault)| match fault.kind {
+            SegmentFaultKind::DriveFault { position, .. } => Some((index, position)),
+            _ => None,
+        })
     }
 
     /// The fate of a frame sent round `sub_devices` at `t_s`.
@@ -354,9 +386,9 @@ mod tests {
             fault(SegmentFaultKind::MailboxSilent { position: 0 }),
         ];
         let mut faults = SegmentFaults::new(timeline, 9, 0).unwrap();
-        assert!(faults.take_falls(0.5).is_empty());
-        assert_eq!(faults.take_falls(1.2), vec![(2, AlStatusCode::SynchronizationError)]);
-        assert!(faults.take_falls(1.3).is_empty());
+        assert!(faults.take_onsets(0.5).is_empty());
+        assert_eq!(faults.take_onsets(1.2), vec![(2, Onset::FallToSafeOp(AlStatusCode::SynchronizationError))]);
+        assert!(faults.take_onsets(1.3).is_empty());
         assert_eq!(faults.misbehaviour(2, 1.5).refuse_op, Some(AlStatusCode::InvalidOutputConfiguration));
         assert!(faults.misbehaviour(0, 1.5).mailbox_silent);
         assert_eq!(faults.misbehaviour(2, 2.5), Misbehaviour::default());

@@ -1,9 +1,11 @@
 //! A SubDevice: an ESC, its SII, its CoE dictionary and its application, with the AL state
 //! machine, the process data packed from and unpacked into the dictionary by the PDO
-//! assignment and mapping, and the SyncManager watchdog.
+//! assignment and mapping, the SyncManager watchdog, and the application's emergencies in the
+//! mailbox.
 
 use crate::al::{AlState, AlStatusCode};
 use crate::dictionary::CoeDictionary;
+use crate::emergency::Emergency;
 use crate::esc::{ChainPosition, Esc, EscEvents};
 use crate::frame::DatagramSpan;
 use crate::mailbox::CoeMailbox;
@@ -22,6 +24,19 @@ pub trait Application: std::any::Any + Send {
     fn outputs(&mut self, _dictionary: &mut CoeDictionary, _now_ns: u64) {}
     /// The AL state changed (outputs are to be held safe below OP).
     fn state_changed(&mut self, _dictionary: &mut CoeDictionary, _from: AlState, _to: AlState) {}
+    /// Whether it can be made to fault ([`Self::raise_fault`]): a drive can, a sensor cannot.
+    fn can_raise_faults(&self) -> bool {
+        false
+    }
+    /// An error inside the device (over-current, say) with this error code: a drive goes to
+    /// its fault reaction. Returns whether it took it.
+    fn raise_fault(&mut self, _dictionary: &mut CoeDictionary, _error_code: u16) -> bool {
+        false
+    }
+    /// The next emergency it has to signal, oldest first.
+    fn take_emergency(&mut self) -> Option<Emergency> {
+        None
+    }
 }
 
 /// What a SubDevice did that its owner may want to know.
@@ -63,6 +78,12 @@ pub struct SubDevice {
     misbehaviour: Misbehaviour,
     /// Its mailbox's CoE server.
     coe: CoeMailbox,
+    /// Whether its emergencies go into the mailbox (the MainDevice copes with them).
+    coe_emergencies: bool,
+    /// Emergencies put into the mailbox.
+    emergencies_sent: u64,
+    /// The mailbox counter of the last message it sent unasked (1–7).
+    unsolicited_counter: u8,
 }
 
 impl std::fmt::Debug for SubDevice {
@@ -99,6 +120,52 @@ impl SubDevice {
             wired: position,
             misbehaviour: Misbehaviour::default(),
             coe: CoeMailbox::default(),
+            coe_emergencies: false,
+            emergencies_sent: 0,
+            unsolicited_counter: 0,
+        }
+    }
+
+    /// Whether its application's emergencies go into its mailbox as CoE emergencies (off:
+    /// they are dropped, for a MainDevice that cannot take them).
+    pub fn set_coe_emergencies(&mut self, on: bool) {
+        self.coe_emergencies = on;
+    }
+
+    /// CoE emergencies it put into its mailbox.
+    pub fn emergencies_sent(&self) -> u64 {
+        self.emergencies_sent
+    }
+
+    /// Whether its application can be made to fault (see [`Application::raise_fault`]).
+    pub fn can_raise_faults(&self) -> bool {
+        self.application.can_raise_faults()
+    }
+
+    /// An error inside the device (see [`Application::raise_fault`]); whether it took it.
+    pub fn raise_fault(&mut self, error_code: u16) -> bool {
+        let taken = self.application.raise_fault(&mut self.dictionary, error_code);
+        self.send_emergencies();
+        taken
+    }
+
+    /// Puts the application's emergencies into the mailbox: with emergencies on and a
+    /// mailbox that works (PREOP or above, SyncManager 1 enabled and large enough); else they
+    /// are lost, as a SubDevice's are with no mailbox to put them in.
+    fn send_emergencies(&mut self) {
+        while let Some(emergency) = self.application.take_emergency() {
+            let sm = self.esc.sync_manager(1);
+            let message = emergency.mailbox_message(self.unsolicited_counter % 7 + 1);
+            let mailbox_works = self.sii.mailbox.is_some()
+                && self.state >= AlState::PreOp
+                && sm.enabled
+                && usize::from(sm.len) >= message.len()
+                && !self.misbehaviour.mailbox_silent;
+            if self.coe_emergencies && mailbox_works {
+                self.unsolicited_counter = self.unsolicited_counter % 7 + 1;
+                self.esc.answer_mailbox(message);
+                self.emergencies_sent += 1;
+            }
         }
     }
 
@@ -232,6 +299,7 @@ impl SubDevice {
             }
         }
         self.run_sync0(now_ns);
+        self.send_emergencies();
     }
 
     fn apply_outputs(&mut self, now_ns: u64) {
@@ -268,15 +336,15 @@ impl SubDevice {
         self.check_watchdog(now_ns);
         self.run_sync0(now_ns);
         self.application.tick(&mut self.dictionary, self.state, now_ns);
+        self.send_emergencies();
     }
 
     /// Where each mapped entry of the SyncManager for `usage` lies in memory: (index, sub,
     /// byte range), as far as the SyncManager's buffer reaches.
     fn layout(&self, usage: SyncManagerUse) -> Vec<(u16, u8, std::ops::Range<usize>)> {
         let Some(n) = self.sync_manager_for(usage) else { return Vec::new() };
-        let sm = self.esc.sync_manager(n);
-        let mut at = usize::from(sm.start);
-        let end = at + usize::from(sm.len);
+        let area = self.esc.sync_manager(n).area(self.esc.memory().len());
+        let (mut at, end) = (area.start, area.end);
         let mut layout = Vec::new();
         for (index, sub, bits) in self.mapping(n as u8) {
             let len = usize::from(bits) / 8;
@@ -540,6 +608,50 @@ mod tests {
         request(drive, 0, 0x04);
         request(drive, 0, 0x08);
         assert_eq!(drive.state(), AlState::Op);
+    }
+
+    /// What SyncManager 1 holds for the MainDevice now: the message and the read's working
+    /// counter (0: the mailbox was empty).
+    fn read_mailbox(drive: &mut SubDevice, now_ns: u64) -> (Vec<u8>, u16) {
+        send(drive, now_ns, (0x07, 0x1080 << 16, &[0; 128]))
+    }
+
+    #[test]
+    fn a_drive_fault_puts_a_coe_emergency_in_the_mailbox_and_its_reset_another_with_code_zero() {
+        let mut drive = drive();
+        drive.set_coe_emergencies(true);
+        to_op(&mut drive);
+        // Operation enabled, then over-current.
+        for controlword in [0x06u16, 0x07, 0x0F] {
+            let [lo, hi] = controlword.to_le_bytes();
+            send(&mut drive, 1_000_000, (0x08, 0x1100 << 16, &[lo, hi, 0, 0, 0, 0]));
+        }
+        assert!(drive.raise_fault(0x2310));
+        let (message, wkc) = read_mailbox(&mut drive, 2_000_000);
+        let emergency = Emergency { error_code: 0x2310, error_register: 0x01, data: [0; 5] };
+        assert_eq!((Emergency::from_mailbox_message(&message), wkc), (Some(emergency), 1));
+        assert_eq!(drive.dictionary().value_u32(0x603F, 0), 0x2310);
+        // The fault reaction ramps to standstill, then *fault* (the outputs kept fresh, as a
+        // MainDevice's cycle does); a reset clears it.
+        for ms in (10..=500).step_by(10) {
+            send(&mut drive, ms * 1_000_000, (0x08, 0x1100 << 16, &[0x0F, 0, 0, 0, 0, 0]));
+        }
+        assert_eq!(drive.dictionary().value_u32(0x6041, 0) & 0x4F, 0x08, "statusword says fault");
+        send(&mut drive, 501_000_000, (0x08, 0x1100 << 16, &[0x80, 0, 0, 0, 0, 0]));
+        let (message, _) = read_mailbox(&mut drive, 502_000_000);
+        let cleared = Emergency { error_code: 0, error_register: 0, data: [0; 5] };
+        assert_eq!(Emergency::from_mailbox_message(&message), Some(cleared));
+        assert_eq!((drive.dictionary().value_u32(0x603F, 0), drive.emergencies_sent()), (0, 2));
+    }
+
+    #[test]
+    fn with_coe_emergencies_off_a_drive_fault_leaves_the_mailbox_empty() {
+        let mut drive = drive();
+        to_op(&mut drive);
+        assert!(drive.raise_fault(0x2310));
+        assert_eq!(read_mailbox(&mut drive, 2_000_000).1, 0, "nothing to read");
+        assert_eq!(drive.emergencies_sent(), 0);
+        assert_eq!(drive.dictionary().value_u32(0x603F, 0), 0x2310, "the code is in 0x603F all the same");
     }
 
     #[test]

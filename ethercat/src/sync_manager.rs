@@ -69,12 +69,21 @@ impl SyncManager {
         }
     }
 
+    /// The physical bytes it guards, as far as they lie within `memory_len` bytes of ESC memory
+    /// (a MainDevice may configure a SyncManager that runs past the end: its bytes beyond do
+    /// not exist).
+    pub fn area(&self, memory_len: usize) -> std::ops::Range<usize> {
+        let start = usize::from(self.start).min(memory_len);
+        start..(start + usize::from(self.len)).min(memory_len)
+    }
+
     /// Whether a physical range `[from, to)` touches its last byte: the access that completes a
     /// buffer (ETG.1000.4 §6.7.2).
     pub fn completes(&self, from: u16, to: u16) -> bool {
         self.enabled && self.len > 0 && {
-            let last = self.start.wrapping_add(self.len - 1);
-            from <= last && last < to
+            // In u32: a buffer configured past 0xFFFF has its last byte there, not wrapped round.
+            let last = u32::from(self.start) + u32::from(self.len) - 1;
+            u32::from(from) <= last && last < u32::from(to)
         }
     }
 
