@@ -4,7 +4,7 @@
 //! (`.ci/run` installs it); skipped with a note where they are missing, a failure under
 //! `CMOR_REQUIRE_TOOLS=1`.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
@@ -25,6 +25,12 @@ impl Namespace {
         };
         ip(&["netns", "add", &name]);
         let namespace = Self { name };
+        // No IP on the fieldbus (IPv6 autoconfiguration's frames on the link broke ethercrab's
+        // bring-ups that met them; see harness/src/ethercat_process_run.rs).
+        for family in ["all", "default"] {
+            let key = format!("net.ipv6.conf.{family}.disable_ipv6=1");
+            ip(&["netns", "exec", &namespace.name, "sysctl", "-q", "-w", &key]);
+        }
         ip(&["-n", &namespace.name, "link", "add", "ec0", "type", "veth", "peer", "name", "ec1"]);
         for link in ["lo", "ec0", "ec1"] {
             ip(&["-n", &namespace.name, "link", "set", link, "up"]);
@@ -80,9 +86,29 @@ impl Drop for Segment {
     }
 }
 
+/// The tests that run the controller and the segment as real-time programs take turns: two
+/// such pairs at once on a 2-core machine (debug builds, a control step near a millisecond)
+/// starved ethercrab's link thread and lost LRWs by the thousand. Each runs at normal priority
+/// for the same reason (a SCHED_FIFO loop that falls behind starves the link it waits on).
+static REAL_TIME_PROGRAMS: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn is_root() -> bool {
+    Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"))
+}
+
+/// Whether this host can create network namespaces (root); says why not.
+fn can_create_namespaces() -> bool {
+    if is_root() {
+        return true;
+    }
+    assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "missing root (network namespaces and raw sockets)");
+    eprintln!("skipped: needs root (network namespaces and raw sockets)");
+    false
+}
+
 /// Whether this host can run the namespace tests; says why not.
 fn can_run(python_module: &str) -> bool {
-    let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+    let root = is_root();
     let has_module =
         Command::new("python3").args(["-c", &format!("import {python_module}")]).status().is_ok_and(|s| s.success());
     let missing = match (root, has_module) {
@@ -413,9 +439,10 @@ fn ethercrab_brings_the_segment_to_op_names_and_identifies_its_sub_devices_and_r
 
 #[test]
 fn the_controller_program_tracks_over_veth_as_the_segments_main_device_and_stops_the_robot() {
-    if !can_run("json") {
+    if !can_create_namespaces() {
         return;
     }
+    let _one_at_a_time = REAL_TIME_PROGRAMS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let namespace = Namespace::create("two-process");
     let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ethercat-tests");
     std::fs::create_dir_all(&dir).unwrap();
@@ -424,11 +451,11 @@ fn the_controller_program_tracks_over_veth_as_the_segments_main_device_and_stops
     let controller_file = dir.join(format!("{}.controller.toml", namespace.name));
     let mission = "control_period_s = 0.001\n[supervisor]\nplane_tilt_deg = 90.0\n[trajectory]\nkind = \"line\"\nheading_deg = 0.0\nspeed_m_s = 0.5\nlength_m = 2.0\n";
     std::fs::write(&controller_file, mission).unwrap();
-    // The segment runs on for a while after the controller has gone, so that what it reports
-    // at its end is the robot left to itself.
+    // The segment runs until the test ends it, a second after the controller has gone (however
+    // long the bring-up took), so that what it reports at its end is the robot left to itself.
     let segment = namespace
         .command(&workspace_binary("drive-emulator"))
-        .args(["--ethercat", "ec1", "--config", emulator_file.to_str().unwrap(), "--duration-s", "6", "--fifo", "70"])
+        .args(["--ethercat", "ec1", "--config", emulator_file.to_str().unwrap(), "--fifo", "70"])
         .stdout(Stdio::piped())
         .spawn()
         .expect("drive-emulator");
@@ -443,7 +470,10 @@ fn the_controller_program_tracks_over_veth_as_the_segments_main_device_and_stops
     assert!(controller.status.success(), "{stderr}");
     let report: serde_json::Value =
         serde_json::from_slice(&controller.stdout).unwrap_or_else(|e| panic!("{e}: {stderr}"));
+    // The robot left to itself for a second, then the segment's end (SIGTERM: it reports).
     let mut segment = segment;
+    std::thread::sleep(Duration::from_secs(1));
+    let _ = Command::new("kill").args(["-TERM", &segment.0.id().to_string()]).status();
     let segment_out = segment.wait_with_output_keeping();
     let truth: serde_json::Value =
         serde_json::from_str(segment_out.trim()).unwrap_or_else(|e| panic!("{e}: {segment_out}"));
@@ -508,4 +538,107 @@ fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
     // SOEM's dc_sync started SYNC0 on the drives: at 1 ms, one event per millisecond of OP.
     assert!(most_sync0_events > 100, "{most_sync0_events} SYNC0 events on drive FL");
     assert!(hardware.segment().sub_devices().iter().all(|s| s.state() == AlState::Init));
+}
+
+// --- harness run --ethercat: the two programs over veth, by the harness ------------------------
+
+/// `harness run FILE --ethercat` into a fresh folder; its exit status, output and the run's
+/// result.
+fn harness_over_veth(scenario: &str, out: &str) -> (std::process::Output, Option<serde_json::Value>, PathBuf) {
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join(out);
+    let _ = std::fs::remove_dir_all(&out);
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(scenario); // (or absolute)
+    let output = Command::new(workspace_binary("harness"))
+        .args(["run", file.to_str().unwrap(), "--ethercat", "--out", out.to_str().unwrap()])
+        .output()
+        .expect("harness");
+    let result = std::fs::read_dir(&out).ok().and_then(|mut runs| {
+        let run = runs.next()?.ok()?.path();
+        serde_json::from_slice(&std::fs::read(run.join("result.json")).ok()?).ok()
+    });
+    (output, result, out)
+}
+
+#[test]
+fn harness_run_ethercat_stops_a_faulted_drive_over_veth_and_the_robot_truly_comes_to_rest() {
+    if !can_create_namespaces() {
+        return;
+    }
+    let _one_at_a_time = REAL_TIME_PROGRAMS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    // The shipped scenario with its fault at 12 s rather than 5 s: the bring-up of debug builds
+    // on a busy 2-core machine was seen to take 6.6 s, and the fault must come while tracking.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/ethercat/faults/drive-fault.toml");
+    let text = std::fs::read_to_string(shipped).unwrap();
+    let later = text.replace("duration_s = 8.0", "duration_s = 15.0").replace("start_s = 5.0", "start_s = 12.0");
+    assert_ne!(later, text);
+    let scenario = Path::new(env!("CARGO_TARGET_TMPDIR")).join("drive-fault-later.toml");
+    std::fs::write(&scenario, later).unwrap();
+    let (output, result, out) = harness_over_veth(scenario.to_str().unwrap(), "over-veth");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{stdout}\n{stderr}");
+    let metrics = &result.expect("a result.json")["metrics"];
+    eprintln!("over veth: {}", metrics["ethercat"]);
+    assert_eq!(metrics["ethercat"]["link"], "veth");
+    assert_eq!(metrics["ethercat"]["cycles_lost"], 0, "{}", metrics["ethercat"]);
+    assert!(metrics["ethercat"]["cycles_complete"].as_u64().unwrap() > 7_000, "{}", metrics["ethercat"]);
+    // The drive's fault at 5 s, seen on the next cycles, and the robot's true speed (the
+    // emulator's ground truth, not the controller's belief) at rest after it.
+    assert_eq!(metrics["reaction"], "safe_stop");
+    assert!(metrics["detection_s"].as_f64().unwrap() <= 0.01, "{metrics}");
+    let at_rest_s = metrics["at_rest_after_fault_s"].as_f64().expect("the robot came to rest");
+    eprintln!("true speed at rest {at_rest_s:.3} s after the drive fault");
+    assert!(at_rest_s < 1.0, "{metrics}");
+    // The link went into the recording, and tshark's EtherCAT dissector reads it.
+    let run = std::fs::read_dir(&out).unwrap().next().unwrap().unwrap().path();
+    assert!(!run.join("robot.candump.log").exists(), "no CAN log of an EtherCAT run");
+    let tshark = Command::new("tshark")
+        .args(["-r", run.join("ethercat.pcapng").to_str().unwrap()])
+        .args(["-Y", "ecat.sub1.cmd == 0x0c && eth.src == 12:10:10:10:10:10", "-T", "fields", "-e", "ecat.sub1.cnt"])
+        .output();
+    if let Ok(tshark) = tshark {
+        let counts = String::from_utf8_lossy(&tshark.stdout);
+        let lrw_answers_at_17 = counts.lines().filter(|l| l.trim() == "17").count();
+        assert!(lrw_answers_at_17 > 7_000, "LRW answers with WKC 17: {lrw_answers_at_17}");
+    } else {
+        assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "missing tshark");
+    }
+    // Its namespace is gone.
+    let namespaces = Command::new("ip").args(["netns", "list"]).output().unwrap();
+    assert!(!String::from_utf8_lossy(&namespaces.stdout).contains("cmor-hil-"), "a namespace left behind");
+}
+
+#[test]
+fn harness_run_ethercat_without_the_privileges_says_which_it_lacks() {
+    if !is_root() || Command::new("setpriv").arg("--version").output().is_err() {
+        eprintln!("skipped: needs root to drop its privileges with setpriv");
+        return;
+    }
+    let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("unprivileged");
+    let _ = std::fs::remove_dir_all(&out);
+    std::fs::create_dir_all(&out).unwrap();
+    let _ = Command::new("chmod").args(["777", out.to_str().unwrap()]).status();
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/ethercat/lines.toml");
+    // As nobody, with no capabilities at all.
+    let output = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all"])
+        .arg(workspace_binary("harness"))
+        .args(["run", file.to_str().unwrap(), "--ethercat", "--no-record", "--out", out.to_str().unwrap()])
+        .output()
+        .expect("setpriv");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(
+        stderr.contains("needs root, or the capabilities CAP_SYS_ADMIN, CAP_NET_ADMIN and CAP_NET_RAW")
+            && stderr.contains("lacks CAP_SYS_ADMIN, CAP_NET_ADMIN, CAP_NET_RAW"),
+        "{stderr}"
+    );
+}
+
+#[test]
+fn harness_run_ethercat_refuses_a_can_scenario_naming_its_bus() {
+    let (output, _, _) = harness_over_veth("scenarios/paper-circle.toml", "can-over-veth");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success());
+    assert!(stderr.contains("the scenario needs [bus] kind = \"ethercat\""), "{stderr}");
 }

@@ -311,7 +311,13 @@ impl EthercatController {
                 self.short_in_a_row = 0;
             }
             (Ok(_), false) => self.counters.short_wkc_cycles += 1,
-            (Err(_), _) => self.counters.lost_cycles += 1,
+            (Err(error), _) => {
+                self.counters.lost_cycles += 1;
+                // Why, once per run of lost cycles (a safe stop follows a third in a row).
+                if self.short_in_a_row == 0 {
+                    tracing::warn!(%error, lost = self.counters.lost_cycles, "the cycle's LRW did not come back");
+                }
+            }
         }
         if !complete {
             self.short_in_a_row += 1;

@@ -162,18 +162,34 @@ impl EthercatHardware {
     /// bytes whether or not the live run was advanced between frames.
     pub fn advance(&mut self, now: Duration) {
         let step = self.config.max_substep;
-        let h_s = step.as_secs_f64();
+        let ns = |t: Duration| u64::try_from(t.as_nanos()).unwrap_or(u64::MAX);
         while self.plant_time + step <= now {
             let t = self.plant_time;
-            self.segment.tick(u64::try_from(t.as_nanos()).unwrap_or(u64::MAX));
-            let demand = self.demands_rad_s();
-            let t_s = t.as_secs_f64();
-            let p = |side| slip_parameter(self.config.slip.ratio(side, t_s + 0.5 * h_s));
-            let (p_right, p_left) = (p(Side::Right), p(Side::Left));
-            self.plant.step(demand, p_right, p_left, t_s, h_s);
-            self.plant_time = t + step;
+            let end = t + step;
+            self.segment.tick(ns(t));
+            // A SYNC0 inside the step: the drives apply their new set-points there, so the
+            // plant runs to it on the old ones and from it on the new.
+            let mut from = t;
+            while let Some(sync0) =
+                self.segment.next_sync0_ns().map(Duration::from_nanos).filter(|s| *s > from && *s < end)
+            {
+                self.step_plant(from, sync0 - from);
+                self.segment.tick(ns(sync0));
+                from = sync0;
+            }
+            self.step_plant(from, end - from);
+            self.plant_time = end;
             self.update_drive_actuals();
         }
+    }
+
+    /// The plant from `t` for `h` on the drives' set-points now.
+    fn step_plant(&mut self, t: Duration, h: Duration) {
+        let demand = self.demands_rad_s();
+        let (t_s, h_s) = (t.as_secs_f64(), h.as_secs_f64());
+        let p = |side| slip_parameter(self.config.slip.ratio(side, t_s + 0.5 * h_s));
+        let (p_right, p_left) = (p(Side::Right), p(Side::Left));
+        self.plant.step(demand, p_right, p_left, t_s, h_s);
     }
 
     /// The ground truth as of the plant's time, as the test bus carries it on CAN.

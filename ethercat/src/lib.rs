@@ -32,6 +32,7 @@ mod segment;
 pub mod segment_fault;
 pub mod sii;
 mod sub_device;
+pub mod sync0_stats;
 pub mod sync_manager;
 
 pub use command::{Access, Addressing, Command, working_counter_increment};

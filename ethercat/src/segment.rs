@@ -79,6 +79,20 @@ impl Segment {
         &mut self.sub_devices
     }
 
+    /// The segment time of the next SYNC0 of any SubDevice.
+    pub fn next_sync0_ns(&self) -> Option<u64> {
+        self.sub_devices.iter().filter_map(SubDevice::next_sync0_ns).min()
+    }
+
+    /// How the SubDevices' outputs met their SYNC0 events, all of them together.
+    pub fn sync0_stats(&self) -> crate::sync0_stats::Sync0Stats {
+        let mut all = crate::sync0_stats::Sync0Stats::default();
+        for sub_device in &self.sub_devices {
+            all.merge(sub_device.sync0_stats());
+        }
+        all
+    }
+
     /// Frames processed.
     pub fn frames(&self) -> u64 {
         self.frames

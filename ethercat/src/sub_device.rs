@@ -13,6 +13,7 @@ use crate::registers as reg;
 use crate::segment_fault::Misbehaviour;
 use crate::sii::{SiiSpec, SyncManagerUse};
 use crate::sync_manager::{SyncManager, SyncManagerDirection, SyncManagerMode};
+use crate::sync0_stats::Sync0Stats;
 
 /// The SubDevice's own behaviour, behind its PDI.
 pub trait Application: std::any::Any + Send {
@@ -72,6 +73,9 @@ pub struct SubDevice {
     /// The next SYNC0 (system time), once SYNC0 runs.
     next_sync0_ns: Option<u64>,
     sync0_events: u64,
+    /// The system time the pending outputs arrived at.
+    outputs_arrived_system_ns: Option<u64>,
+    sync0_stats: Sync0Stats,
     /// Where it was wired in the chain (port 1's link when no cable is cut).
     wired: ChainPosition,
     /// What a fault on the segment makes it do wrong.
@@ -117,6 +121,8 @@ impl SubDevice {
             outputs_pending: false,
             next_sync0_ns: None,
             sync0_events: 0,
+            outputs_arrived_system_ns: None,
+            sync0_stats: Sync0Stats::default(),
             wired: position,
             misbehaviour: Misbehaviour::default(),
             coe: CoeMailbox::default(),
@@ -219,6 +225,11 @@ impl SubDevice {
         self.sync0_events
     }
 
+    /// How its outputs met its SYNC0 events in OP.
+    pub fn sync0_stats(&self) -> &Sync0Stats {
+        &self.sync0_stats
+    }
+
     /// Its application.
     pub fn application_mut(&mut self) -> &mut dyn Application {
         self.application.as_mut()
@@ -265,6 +276,8 @@ impl SubDevice {
     /// Passes one frame through: inputs refreshed first, the ESC's part, then what its
     /// application makes of it.
     pub fn process(&mut self, frame: &mut [u8], spans: &[DatagramSpan], now_ns: u64) {
+        // SYNC0 events before the frame's arrival apply what came before it.
+        self.run_sync0(now_ns);
         self.check_watchdog(now_ns);
         self.application.update(&mut self.dictionary, self.state, now_ns);
         if self.state >= AlState::SafeOp {
@@ -292,7 +305,12 @@ impl SubDevice {
             if self.state == AlState::Op {
                 if self.esc.sync0().is_some() {
                     // DC synchronous: the outputs take effect at the next SYNC0.
+                    // (Before the first SYNC0 — its start lies ahead — nothing is lost yet.)
+                    if self.outputs_pending && self.sync0_stats.applied > 0 {
+                        self.sync0_stats.overwritten += 1;
+                    }
                     self.outputs_pending = true;
+                    self.outputs_arrived_system_ns = Some(self.esc.system_time_ns(now_ns));
                 } else {
                     self.apply_outputs(now_ns);
                 }
@@ -318,17 +336,38 @@ impl SubDevice {
         if next < start {
             next = start;
         }
-        let mut fired = false;
+        let mut fired = None;
         while next <= system {
+            if self.state == AlState::Op {
+                // Every SYNC0 but the last that passed here found nothing new.
+                if fired.is_some() && self.sync0_stats.applied > 0 {
+                    self.sync0_stats.without_new_outputs += 1;
+                }
+                fired = Some(next);
+            }
             next += cycle;
             self.sync0_events += 1;
-            fired = true;
         }
         self.next_sync0_ns = Some(next);
-        if fired && self.outputs_pending && self.state == AlState::Op {
-            self.outputs_pending = false;
-            self.apply_outputs(now_ns);
+        if let Some(at) = fired {
+            if self.outputs_pending {
+                self.outputs_pending = false;
+                let arrived = self.outputs_arrived_system_ns.take().unwrap_or(at);
+                self.sync0_stats.applied(at.saturating_sub(arrived));
+                self.apply_outputs(now_ns);
+            } else if self.sync0_stats.applied > 0 {
+                self.sync0_stats.without_new_outputs += 1;
+            }
         }
+    }
+
+    /// The segment time of its next SYNC0, when SYNC0 runs and its time is known.
+    pub fn next_sync0_ns(&self) -> Option<u64> {
+        let (start, _) = self.esc.sync0()?;
+        let next = self.next_sync0_ns.unwrap_or(start).max(start);
+        // System time = the local clock + the offset; the local clock = its reading at 0 + ns.
+        let at_zero = self.esc.system_time_ns(0);
+        next.checked_sub(at_zero)
     }
 
     /// Advances time without a frame (the watchdog and SYNC0 run on their own).

@@ -28,7 +28,7 @@ use cmor_recorder::topics::LogLevel;
 use std::time::Instant;
 
 use crate::measure::{RunEnd, RunMeasure, outcome};
-use crate::metrics::EthercatMetrics;
+use crate::metrics::{EthercatLink, EthercatMetrics, Sync0Metrics};
 use crate::recording::RunRecorder;
 use crate::run::{RunError, RunOptions, RunOutcome, Sample, Truth};
 
@@ -68,7 +68,7 @@ pub fn run_realtime(
 }
 
 /// The emulated hardware of a scenario over EtherCAT.
-fn emulator_of(variant: &ScenarioVariant) -> Result<EmulatorConfig, RunError> {
+pub(crate) fn emulator_of(variant: &ScenarioVariant) -> Result<EmulatorConfig, RunError> {
     refuse_what_ethercat_does_not_carry(variant)?;
     variant.scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: variant.name.clone(), source })
 }
@@ -258,6 +258,7 @@ fn run_inner(
         let frames = hardware.segment().frames();
         metrics.robot_bus_frames = frames;
         metrics.ethercat = Some(EthercatMetrics {
+            link: EthercatLink::InProcess,
             cycles_complete: link.good_cycles,
             cycles_short_wkc: link.short_wkc_cycles,
             cycles_lost: link.lost_cycles,
@@ -265,6 +266,7 @@ fn run_inner(
             cycle_frame_bytes,
             cycle_frame_round_trip_us: hardware.segment().round_trip_ns(cycle_frame_bytes) as f64 / 1e3,
             real_time: (pace == Pace::RealTime).then(|| timing.figures(wall.now().saturating_sub(first))),
+            sync0: Sync0Metrics::of(&hardware.segment().sync0_stats()),
         });
         let outcome = outcome(variant, metrics, simulated, interrupted, samples, recorder);
         Ok(EthercatRun { outcome, link, frames })

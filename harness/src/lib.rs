@@ -1,5 +1,5 @@
 //! The CMo-R hardware-in-the-loop harness: the runners (lockstep, real time in one process,
-//! the two programs over SocketCAN), what they measure ([`metrics`]) and judge ([`verdict`]),
+//! the two programs over SocketCAN or over EtherCAT on veth), what they measure ([`metrics`]) and judge ([`verdict`]),
 //! recordings, reports, replays and campaigns. It is the top of the stack: the scenario format
 //! is `cmor-scenario`'s, the media `cmor-bus`'s, the cores the controller's and the emulator's;
 //! nothing below it imports it.
@@ -8,6 +8,7 @@
 
 pub mod campaign;
 pub mod dcf_record;
+pub mod ethercat_process_run;
 pub mod ethercat_run;
 pub mod files;
 pub mod interrupt;

@@ -65,6 +65,12 @@ enum Commands {
         /// `fault-gateway` program that applies them (e.g. vcan2).
         #[arg(long, requires = "bus")]
         emulator_bus: Option<String>,
+        /// Run an EtherCAT scenario with `controller --ethercat` and `drive-emulator
+        /// --ethercat` as child processes at the two ends of a veth pair, in a network
+        /// namespace the harness creates and deletes (needs root, or CAP_SYS_ADMIN,
+        /// CAP_NET_ADMIN and CAP_NET_RAW).
+        #[arg(long, conflicts_with_all = ["bus", "realtime"])]
+        ethercat: bool,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -219,11 +225,12 @@ fn error_chain(error: &anyhow::Error) -> String {
 /// How it ended; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<Verdict> {
     match cli.command {
-        Commands::Run { files, law, out, no_record, realtime, socketcand, bus, test_bus, emulator_bus } => {
-            let mode = match (realtime, bus) {
-                (_, Some(robot)) => Mode::Programs(Buses { robot, test: test_bus, emulator_side: emulator_bus }),
-                (true, None) => Mode::RealTime(socketcand),
-                (false, None) => Mode::Lockstep,
+        Commands::Run { files, law, out, no_record, realtime, socketcand, bus, test_bus, emulator_bus, ethercat } => {
+            let mode = match (realtime, bus, ethercat) {
+                (_, _, true) => Mode::ProgramsOverEthercat,
+                (_, Some(robot), false) => Mode::Programs(Buses { robot, test: test_bus, emulator_side: emulator_bus }),
+                (true, None, false) => Mode::RealTime(socketcand),
+                (false, None, false) => Mode::Lockstep,
             };
             let mut variants = Vec::new();
             for file in &files {
@@ -486,6 +493,8 @@ enum Mode {
     RealTime(Option<std::net::SocketAddr>),
     /// The two programs over SocketCAN.
     Programs(Buses),
+    /// The two programs over EtherCAT, on veth in a network namespace.
+    ProgramsOverEthercat,
 }
 
 /// Run one variant into its folder: result.json always; the recording and the report unless
@@ -504,10 +513,11 @@ fn run_variant(
             Mode::Lockstep => "lockstep",
             Mode::RealTime(_) => "realtime",
             Mode::Programs(_) => "programs over SocketCAN",
+            Mode::ProgramsOverEthercat => "programs over EtherCAT (veth)",
         };
         let mut options = match mode {
             Mode::Lockstep => RecordingOptions::default(),
-            Mode::RealTime(_) | Mode::Programs(_) => RecordingOptions::real_time(),
+            Mode::RealTime(_) | Mode::Programs(_) | Mode::ProgramsOverEthercat => RecordingOptions::real_time(),
         };
         options.network = variant.scenario.controller_config().robot_network()?;
         Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &options)?)
@@ -521,6 +531,10 @@ fn run_variant(
         }
         Mode::Programs(buses) => process_run::run_on_buses(variant, options, buses, &dir, recorder.as_mut())
             .with_context(|| format!("{} over {}", variant.name, buses.robot)),
+        Mode::ProgramsOverEthercat => {
+            cmor_harness::ethercat_process_run::run_over_veth(variant, options, &dir, recorder.as_mut())
+                .with_context(|| format!("{} over EtherCAT on veth", variant.name))
+        }
     };
     // The recording is finished whatever the outcome: it is valid up to the failure.
     let summary = recorder.map(RunRecorder::finish).transpose();

@@ -101,6 +101,9 @@ pub struct Metrics {
 /// What the EtherCAT segment did, cycle by cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct EthercatMetrics {
+    /// Where the segment was.
+    #[serde(default)]
+    pub link: EthercatLink,
     /// Cycles whose LRW came back with every SubDevice's working counter.
     pub cycles_complete: u64,
     /// Cycles whose LRW came back short.
@@ -117,6 +120,61 @@ pub struct EthercatMetrics {
     /// with its LRW round trip through the segment's thread).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub real_time: Option<cmor_realtime::TimingFigures>,
+    /// How the drives' outputs met their SYNC0 events (the drives apply them there).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sync0: Option<Sync0Metrics>,
+}
+
+/// The drives' SYNC0 events over a run, all drives together.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Sync0Metrics {
+    /// SYNC0 events in OP that applied new outputs.
+    pub applied: u64,
+    /// SYNC0 events in OP, after the first outputs, that found none new (a missed cycle: the
+    /// drive kept its old set-point).
+    pub without_new_outputs: u64,
+    /// Outputs replaced by the next LRW's before a SYNC0 applied them.
+    pub overwritten: u64,
+    /// From the outputs' arrival to the SYNC0 that applied them: median and longest (µs, to
+    /// 10 µs).
+    pub margin_p50_us: f64,
+    /// (See `margin_p50_us`.)
+    pub margin_max_us: f64,
+}
+
+impl Sync0Metrics {
+    /// From the segment's figures; `None` when no SYNC0 applied anything.
+    pub fn of(stats: &cmor_ethercat::sync0_stats::Sync0Stats) -> Option<Self> {
+        let p50 = stats.margin_quantile_ns(0.5)?;
+        Some(Self {
+            applied: stats.applied,
+            without_new_outputs: stats.without_new_outputs,
+            overwritten: stats.overwritten,
+            margin_p50_us: p50 as f64 / 1e3,
+            margin_max_us: stats.max_margin_ns as f64 / 1e3,
+        })
+    }
+}
+
+/// Where a run's EtherCAT segment was.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EthercatLink {
+    /// In the harness's process, frames handed over in memory.
+    #[default]
+    InProcess,
+    /// `drive-emulator --ethercat` at the far end of a veth pair, raw Ethernet.
+    Veth,
+}
+
+impl EthercatLink {
+    /// In a sentence.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Self::InProcess => "in process",
+            Self::Veth => "two programs over veth",
+        }
+    }
 }
 
 impl EthercatMetrics {

@@ -72,14 +72,21 @@ pub enum ProcessRunError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{program} exited with {status} before the run ended; its stderr:\n{stderr}")]
     ProgramFailed { program: &'static str, status: String, stderr: String },
+    #[error(
+        "harness run --ethercat creates a network namespace and a veth pair and opens raw sockets in it: it needs \
+         root, or the capabilities CAP_SYS_ADMIN, CAP_NET_ADMIN and CAP_NET_RAW (this process lacks {missing})"
+    )]
+    NeedsPrivileges { missing: String },
+    #[error("setting up the EtherCAT link: `{command}` failed: {stderr}")]
+    Namespace { command: String, stderr: String },
 }
 
 /// Time the emulator gets to open its sockets before the controller starts talking.
-const EMULATOR_HEAD_START: Duration = Duration::from_millis(200);
+pub(crate) const EMULATOR_HEAD_START: Duration = Duration::from_millis(200);
 /// How long a program may take to exit after SIGTERM.
 const EXIT_GRACE: Duration = Duration::from_secs(5);
 
-fn sibling(program: &'static str) -> Result<PathBuf, ProcessRunError> {
+pub(crate) fn sibling(program: &'static str) -> Result<PathBuf, ProcessRunError> {
     let harness =
         std::env::current_exe().map_err(|source| ProcessRunError::Io { path: PathBuf::from(program), source })?;
     let path = harness.with_file_name(program);
@@ -144,7 +151,7 @@ fn tap(
     });
 }
 
-fn write(path: &Path, text: &str) -> Result<(), ProcessRunError> {
+pub(crate) fn write(path: &Path, text: &str) -> Result<(), ProcessRunError> {
     crate::files::write_whole(path, text).map_err(|source| ProcessRunError::Io { path: path.to_path_buf(), source })
 }
 
@@ -157,7 +164,7 @@ const DROP_GRACE: Duration = Duration::from_secs(2);
 /// A child program, owned: its stderr is read as it is written (a full pipe would stall it)
 /// and its tail kept; whichever way the run ends, it is stopped (SIGTERM, then SIGKILL after a
 /// grace period) and reaped, and its readers joined.
-struct Program {
+pub(crate) struct Program {
     name: &'static str,
     child: Child,
     stderr: Arc<std::sync::Mutex<Vec<u8>>>,
@@ -211,7 +218,7 @@ impl Program {
     }
 
     /// It exited by itself: reaped, readers joined; `None` while it runs.
-    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+    pub(crate) fn exited(&mut self) -> Option<std::process::ExitStatus> {
         let status = self.child.try_wait().ok().flatten()?;
         self.reaped(status);
         Some(status)
@@ -229,15 +236,25 @@ impl Program {
         String::from_utf8_lossy(&kept).into_owned()
     }
 
-    fn failed(&self, status: String) -> ProcessRunError {
+    pub(crate) fn failed(&self, status: String) -> ProcessRunError {
         ProcessRunError::ProgramFailed { program: self.name, status, stderr: self.stderr_tail() }
     }
 }
 
 fn spawn(program: &'static str, args: &[&OsStr]) -> Result<Program, ProcessRunError> {
     let path = sibling(program)?;
-    let mut child = Command::new(&path)
-        .args(args)
+    let mut command = Command::new(&path);
+    command.args(args);
+    spawn_command(program, command, path)
+}
+
+/// Starts `command` (which runs `program`, at `path`) with its stdout piped and its stderr kept.
+pub(crate) fn spawn_command(
+    program: &'static str,
+    mut command: Command,
+    path: PathBuf,
+) -> Result<Program, ProcessRunError> {
+    let mut child = command
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -266,7 +283,7 @@ fn spawn(program: &'static str, args: &[&OsStr]) -> Result<Program, ProcessRunEr
 
 /// SIGTERM (SIGKILL if it does not exit in time), then the program's last stdout line that
 /// has `key` (its figures).
-fn terminate(
+pub(crate) fn terminate(
     mut program: Program,
     lines: mpsc::Receiver<String>,
     key: &str,
@@ -283,8 +300,9 @@ fn terminate(
     }
 }
 
-/// Lines of a child's stdout, on a channel; telemetry lines also become cycle events.
-fn read_stdout(
+/// Lines of a child's stdout, on a channel; telemetry lines become cycle events, and truth
+/// lines (`drive-emulator --ethercat --truth`: the test bus's frames as text) test-bus frames.
+pub(crate) fn read_stdout(
     program: &mut Program,
     start: Duration,
     events: Option<mpsc::Sender<Observed>>,
@@ -302,6 +320,17 @@ fn read_stdout(
                     let _ = events.send(Observed::Cycle(Box::new(telemetry), at));
                     continue;
                 }
+                if let Some(events) = &events
+                    && let Ok(value) = serde_json::from_str::<serde_json::Value>(&line)
+                    && let (Some(at), Some(truth)) = (value["at_monotonic_ns"].as_u64(), value["truth"].as_array())
+                {
+                    let at = Duration::from_nanos(at).saturating_sub(start);
+                    for frame in truth.iter().filter_map(|f| f.as_str()?.parse::<Frame>().ok()) {
+                        let tapped = TappedFrame { bus: BusKind::Test, source: FrameSource::Emulator, at, frame };
+                        let _ = events.send(Observed::Frame(tapped));
+                    }
+                    continue;
+                }
                 let _ = lines_out.send(line);
             }
         }));
@@ -310,7 +339,7 @@ fn read_stdout(
 }
 
 /// Stops the taps however the run ends.
-struct StopOnDrop(Arc<AtomicBool>);
+pub(crate) struct StopOnDrop(pub(crate) Arc<AtomicBool>);
 
 impl Drop for StopOnDrop {
     fn drop(&mut self) {
@@ -318,7 +347,7 @@ impl Drop for StopOnDrop {
     }
 }
 
-fn toml_text<T: serde::Serialize>(value: &T, path: &Path) -> Result<String, ProcessRunError> {
+pub(crate) fn toml_text<T: serde::Serialize>(value: &T, path: &Path) -> Result<String, ProcessRunError> {
     toml::to_string(value)
         .map_err(|e| ProcessRunError::Io { path: path.to_path_buf(), source: std::io::Error::other(e) })
 }

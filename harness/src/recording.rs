@@ -237,8 +237,8 @@ impl RunRecorder {
         std::fs::create_dir_all(dir).map_err(|source| RecordError::Io { path: dir.to_path_buf(), source })?;
         let mcap_path = dir.join(MCAP_FILE);
         let mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
-        let robot_log = CandumpLog::create(&dir.join(ROBOT_CANDUMP_FILE), ROBOT_INTERFACE)?;
-        let test_log = CandumpLog::create(&dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE)?;
+        let robot_log = BusLog::new(dir.join(ROBOT_CANDUMP_FILE), ROBOT_INTERFACE);
+        let test_log = BusLog::new(dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE);
         let (sender, receiver) = mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
         let (recycle, recycled) = mpsc::channel::<Batch>();
         let max_chunk_age = options.max_chunk_age;
@@ -363,12 +363,38 @@ impl Drop for RunRecorder {
     }
 }
 
+/// A bus's candump log, created with the bus's first frame: a run over EtherCAT, whose robot
+/// bus carries no CAN frames, leaves no empty log behind.
+struct BusLog {
+    path: PathBuf,
+    interface: &'static str,
+    log: Option<CandumpLog>,
+}
+
+impl BusLog {
+    fn new(path: PathBuf, interface: &'static str) -> Self {
+        Self { path, interface, log: None }
+    }
+
+    fn write(&mut self, at: Duration, frame: &Frame) -> Result<(), RecordError> {
+        let log = match &mut self.log {
+            Some(log) => log,
+            None => self.log.insert(CandumpLog::create(&self.path, self.interface)?),
+        };
+        log.write(at, frame)
+    }
+
+    fn flush(&mut self) -> Result<(), RecordError> {
+        self.log.as_mut().map_or(Ok(()), CandumpLog::flush)
+    }
+}
+
 /// The writer thread's state.
 struct Writer {
     network: RobotNetwork,
     mcap: McapRecording,
-    robot_log: CandumpLog,
-    test_log: CandumpLog,
+    robot_log: BusLog,
+    test_log: BusLog,
     statuswords: [u16; 4],
     states_recorded: Option<[u16; 4]>,
     actual_rad_s: [f64; 4],
@@ -382,8 +408,8 @@ struct Writer {
 impl Writer {
     fn new(
         mcap: McapRecording,
-        robot_log: CandumpLog,
-        test_log: CandumpLog,
+        robot_log: BusLog,
+        test_log: BusLog,
         network: RobotNetwork,
         pcapng_path: PathBuf,
     ) -> Self {

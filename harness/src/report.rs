@@ -147,8 +147,15 @@ pub fn ethercat_line(ethercat: &EthercatMetrics, control_period_s: f64) -> Strin
             t.start_jitter.p50_us, t.start_jitter.p99_us, t.start_jitter.max_us, t.compute.p50_us, t.compute.p99_us, t.deadline_misses
         )
     });
+    let sync0 = ethercat.sync0.map_or(String::new(), |s| {
+        format!(
+            "; SYNC0 → outputs applied {:.0} µs after their LRW (p50; max {:.0} µs), {} SYNC0s without new outputs, {} outputs overwritten",
+            s.margin_p50_us, s.margin_max_us, s.without_new_outputs, s.overwritten
+        )
+    });
     format!(
-        "robot bus (EtherCAT, in process): cycle frame {} bytes, {:.1} µs round trip on the wire ({:.1} % of the {} ms period); {} cycles complete, {} short, {} lost, {} frames in all; {verdict}{real_time}",
+        "robot bus (EtherCAT, {}): cycle frame {} bytes, {:.1} µs round trip on the wire ({:.1} % of the {} ms period); {} cycles complete, {} short, {} lost, {} frames in all; {verdict}{sync0}{real_time}",
+        ethercat.link.describe(),
         ethercat.cycle_frame_bytes,
         ethercat.cycle_frame_round_trip_us,
         ethercat.cycle_frame_round_trip_us / (control_period_s * 1e6) * 100.0,

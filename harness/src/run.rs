@@ -174,11 +174,15 @@ pub enum RunError {
     )]
     DriveProfileNeedsCan { scenario: String, profile: String },
     #[error(
-        "{scenario}: [bus] kind = \"ethercat\" runs in lockstep and with --realtime; the programs over \
-         SocketCAN (--bus) and socketcand carry CANopen (run `controller --ethercat` against \
-         `drive-emulator --ethercat` yourself for two processes over Ethernet)"
+        "{scenario}: [bus] kind = \"ethercat\" runs in lockstep, with --realtime and with --ethercat (the two \
+         programs over veth); the programs over SocketCAN (--bus) and socketcand carry CANopen"
     )]
     EthercatNeedsInProcess { scenario: String },
+    #[error(
+        "{scenario}: --ethercat runs the two programs over EtherCAT: the scenario needs [bus] kind = \"ethercat\" \
+         (its bus is CANopen: run it with --bus for the programs over SocketCAN)"
+    )]
+    NeedsEthercat { scenario: String },
     #[error("{scenario}: could not start the {what} thread")]
     NoThread { scenario: String, what: &'static str },
 }

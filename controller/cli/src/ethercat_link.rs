@@ -46,7 +46,10 @@ pub fn run(
             }
         })
         .context("starting the EtherCAT link thread")?;
-    let main_device = MainDevice::new(pdu_loop, Timeouts::default(), MainDeviceConfig::default());
+    // ethercrab's 10 ms for an EEPROM read is one stall of a loaded machine (a bench VM, the
+    // segment's process starting up): 100 ms, as SOEM allows its EEPROM reads more than 10.
+    let timeouts = Timeouts { eeprom: Duration::from_millis(100), ..Timeouts::default() };
+    let main_device = MainDevice::new(pdu_loop, timeouts, MainDeviceConfig::default());
     let runtime = tokio::runtime::Builder::new_current_thread().build().context("a tokio runtime")?;
     let group = runtime
         .block_on(controller.bring_up(&main_device, ethercat_now))

@@ -51,6 +51,17 @@ struct Cli {
     /// Wireshark/tshark, and the replay tests).
     #[arg(long, requires = "ethercat")]
     capture: Option<PathBuf>,
+    /// With `--ethercat`: print the plant's ground truth every `sync_period_s` on standard
+    /// output, one JSON line each — `{"at_monotonic_ns": …, "truth": ["201#…", …]}`, the test
+    /// bus's frames as candump text with the CLOCK_MONOTONIC time — for a harness to measure
+    /// by (EtherCAT has no test bus).
+    #[arg(long, requires = "ethercat")]
+    truth: bool,
+    /// With `--ethercat`: the segment's time 0 (its fault timeline's, the capture's) is this
+    /// CLOCK_MONOTONIC reading, not this program's start — a harness's run clock, so that its
+    /// faults and its measurements share one time base.
+    #[arg(long, requires = "ethercat")]
+    time_zero_monotonic_ns: Option<u64>,
     #[command(flatten)]
     realtime: RealTimeOptions,
 }
@@ -62,7 +73,9 @@ fn main() -> anyhow::Result<()> {
     let period = config.sync_period;
     if let Some(iface) = &cli.ethercat {
         let hardware = EthercatHardware::new(config).with_context(|| cli.config.display().to_string())?;
-        return serve_ethercat(hardware, iface, cli.capture.as_deref(), &cli.realtime);
+        let truth_every = cli.truth.then_some(period);
+        let zero = cli.time_zero_monotonic_ns.map(Duration::from_nanos);
+        return serve_ethercat(hardware, iface, cli.capture.as_deref(), truth_every, zero, &cli.realtime);
     }
     let emulator = Emulator::new(config).with_context(|| cli.config.display().to_string())?;
     let ports = [
@@ -84,11 +97,14 @@ fn main() -> anyhow::Result<()> {
 
 /// Answers every EtherCAT frame on `iface` until SIGINT/SIGTERM or `--duration-s`; prints the
 /// frames answered, the time each took and the time it would take on the robot's wire (the
-/// timing model), and the plant's truth at the end, as one JSON line.
+/// timing model), and the plant's truth at the end, as one JSON line; with `truth_every`, the
+/// truth at that period as it goes.
 fn serve_ethercat(
     mut hardware: EthercatHardware,
     iface: &str,
     capture: Option<&std::path::Path>,
+    truth_every: Option<Duration>,
+    time_zero: Option<Duration>,
     realtime: &RealTimeOptions,
 ) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
@@ -104,7 +120,9 @@ fn serve_ethercat(
         }
         None => None,
     };
-    let start = Instant::now();
+    // Instant is CLOCK_MONOTONIC here: time 0 that long before now.
+    let since_zero = time_zero.map_or(Duration::ZERO, |zero| cmor_realtime::monotonic_now().saturating_sub(zero));
+    let start = Instant::now().checked_sub(since_zero).unwrap_or_else(Instant::now);
     let until = realtime.until();
     let mut buffer = vec![0u8; 2048];
     let (mut frames, mut refused, mut lost) = (0u64, 0u64, 0u64);
@@ -112,7 +130,19 @@ fn serve_ethercat(
     // What each frame would take on the robot's wire: 100 Mbit/s there and back and 1 µs
     // through each SubDevice each way (the timing model), beside what the emulator took.
     let mut on_the_wire = hdrhistogram::Histogram::<u64>::new(3).context("histogram")?;
+    let mut largest_frame_bytes = 0;
+    let mut next_truth = Duration::ZERO;
+    let out = std::io::stdout();
     while !stop.load(Ordering::SeqCst) && until.is_none_or(|until| start.elapsed() < until) {
+        if let Some(every) = truth_every
+            && start.elapsed() >= next_truth
+        {
+            use std::io::Write as _;
+            next_truth = (next_truth + every).max(start.elapsed());
+            let frames: Vec<String> = hardware.truth_messages().iter().map(|m| m.encode().to_string()).collect();
+            let at_ns = cmor_realtime::monotonic_now().as_nanos() as u64;
+            writeln!(out.lock(), "{}", serde_json::json!({ "at_monotonic_ns": at_ns, "truth": frames }))?;
+        }
         let Some(len) = socket.receive(&mut buffer)? else {
             // No frame for a while: the robot's time passes all the same (watchdogs, ramps).
             hardware.advance(Duration::from_micros(start.elapsed().as_micros() as u64));
@@ -134,6 +164,7 @@ fn serve_ethercat(
                     capture.frame((start.elapsed().as_micros() as u64).max(now.as_micros() as u64), &buffer[..len])?;
                 }
                 frames += 1;
+                largest_frame_bytes = largest_frame_bytes.max(len);
                 let _ = processing.record(arrived.elapsed().as_nanos() as u64);
                 let _ = on_the_wire.record(hardware.segment().round_trip_ns(len));
             }
@@ -147,12 +178,19 @@ fn serve_ethercat(
         capture.finish()?;
     }
     let pose = hardware.plant().pose();
+    let sync0 = hardware.segment().sync0_stats();
     let us = |q: f64| processing.value_at_quantile(q) as f64 / 1e3;
     let wire_us = |q: f64| on_the_wire.value_at_quantile(q) as f64 / 1e3;
     println!(
         "{}",
         serde_json::json!({
-            "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 }, "frame_time_on_the_wire_us": { "p50": wire_us(0.5), "max": on_the_wire.max() as f64 / 1e3 } },
+            "ethercat": { "frames": frames, "refused": refused, "lost": lost, "processing_us": { "p50": us(0.5), "p99": us(0.99), "max": processing.max() as f64 / 1e3 }, "frame_time_on_the_wire_us": { "p50": wire_us(0.5), "max": on_the_wire.max() as f64 / 1e3 }, "largest_frame_bytes": largest_frame_bytes },
+            // How the drives' outputs met their SYNC0 events (margins to 10 µs).
+            "sync0": sync0.margin_quantile_ns(0.5).map(|p50| serde_json::json!({
+                "applied": sync0.applied, "without_new_outputs": sync0.without_new_outputs,
+                "overwritten": sync0.overwritten, "margin_p50_us": p50 as f64 / 1e3,
+                "margin_max_us": sync0.max_margin_ns as f64 / 1e3,
+            })),
             // The plant's truth at the end: where the robot is and how fast it really moves.
             "truth": { "x_m": pose.x_m, "y_m": pose.y_m, "heading_rad": pose.heading_rad, "speed_m_s": hardware.plant().body_velocity().speed_m_s },
         })
