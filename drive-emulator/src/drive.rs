@@ -39,6 +39,12 @@ const STANDSTILL_RAD_S: f64 = 0.01;
 /// |actual − target| within which statusword bit 10 (target reached) is set.
 const TARGET_WINDOW_RAD_S: f64 = 0.05;
 
+/// The motor's top speed at the wheel: no set-point drives the wheel faster (a real drive
+/// limits its target velocity to its motor's maximum speed, 0x6080). The CMo-R's wheels are
+/// commanded below 30 rad/s; a rogue RPDO asking 2·10⁶ rad/s made the physical plant
+/// non-finite, so that the robot's true speed read 2147 m/s for ever after.
+pub(crate) const MAX_WHEEL_SPEED_RAD_S: f64 = 100.0;
+
 /// Emulated drive settings that are not configured over the bus.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields, default)]
@@ -160,13 +166,14 @@ impl EmulatedDrive {
 
     /// The wheel speed the drive's velocity loop is asked for now.
     pub fn demand_rad_s(&self) -> f64 {
-        match self.state {
+        let demand = match self.state {
             State::OperationEnabled if self.mode == ModeOfOperation::CyclicSynchronousVelocity => {
                 self.applied_target_rad_s
             }
             State::QuickStopActive | State::FaultReactionActive => self.stop_demand_rad_s,
             _ => 0.0,
-        }
+        };
+        demand.clamp(-MAX_WHEEL_SPEED_RAD_S, MAX_WHEEL_SPEED_RAD_S)
     }
 
     /// Power-on and time-driven behaviour: boot-up, heartbeats, consumer expiry, stop ramps.
@@ -725,6 +732,19 @@ mod tests {
         assert_eq!(drive.demand_rad_s(), 0.0, "applied before SYNC");
         drive.on_sync(STILL, &mut out);
         assert_eq!(drive.demand_rad_s(), 5.0);
+    }
+
+    #[test]
+    fn a_target_beyond_the_motors_top_speed_drives_the_wheel_at_the_top_speed() {
+        let (mut drive, mut out) = operational_drive();
+        enable(&mut drive, &mut out);
+        // A rogue RPDO's target: 2·10⁶ rad/s (i32::MAX in 0.001 rad/s).
+        command(&mut drive, Command::EnableOperation, 2.1e6, &mut out);
+        drive.on_sync(STILL, &mut out);
+        assert_eq!(drive.demand_rad_s(), MAX_WHEEL_SPEED_RAD_S);
+        command(&mut drive, Command::EnableOperation, -2.1e6, &mut out);
+        drive.on_sync(STILL, &mut out);
+        assert_eq!(drive.demand_rad_s(), -MAX_WHEEL_SPEED_RAD_S);
     }
 
     #[test]

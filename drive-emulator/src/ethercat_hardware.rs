@@ -19,6 +19,7 @@ use cmor_protocol::cia402::objects;
 use cmor_protocol::robot::{Side, Wheel};
 use cmor_protocol::units::DriveUnits;
 
+use crate::drive::MAX_WHEEL_SPEED_RAD_S;
 use crate::emulator::{EmulatorConfig, EmulatorConfigError, FORCE_NOISE_STREAM, POSE_NOISE_STREAM};
 use crate::force_sensor::ForceSensor;
 use crate::injection::{PoseFaults, WheelFaults};
@@ -150,7 +151,7 @@ impl EthercatHardware {
         std::array::from_fn(|i| {
             let application = self.segment.sub_devices_mut()[i].application_mut();
             let counts = application_as::<Cia402Drive>(application).map_or(0, |drive| drive.demand());
-            units.velocity_rad_s(i64::from(counts))
+            units.velocity_rad_s(i64::from(counts)).clamp(-MAX_WHEEL_SPEED_RAD_S, MAX_WHEEL_SPEED_RAD_S)
         })
     }
 
