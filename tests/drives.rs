@@ -42,6 +42,9 @@ encoder_counts_per_rev = 4096
 velocity = "motor_rpm"
 position = "motor_increments"
 acceleration = "motor_rpm_per_s"
+[[network.drives.parameters]]
+index = 0x2010
+text = "CMo-R wheel axis"
 "#;
 
 const VENDOR_INCREMENTS: &str = r#"
@@ -180,7 +183,11 @@ fn the_dcf_of_every_configured_node_loads_in_python_canopen_with_what_start_up_w
     let mut expected = std::collections::BTreeMap::new();
     for (node, address, value) in &outcome.configured {
         if node.get() == 1 {
-            expected.insert((address.index, address.sub), *value);
+            let value = match value {
+                cmor_protocol::dcf::ParameterValue::Number(n) => serde_json::json!(n),
+                cmor_protocol::dcf::ParameterValue::Text(text) => serde_json::json!(text),
+            };
+            expected.insert((address.index, address.sub), value);
         }
     }
     assert!(expected.len() > 20, "{expected:?}");
@@ -200,34 +207,67 @@ print(json.dumps(out))
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let loaded: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(loaded["node_id"], 1);
-    let values: std::collections::BTreeMap<(u16, u8), u32> = loaded["values"]
+    let values: std::collections::BTreeMap<(u16, u8), serde_json::Value> = loaded["values"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|v| ((v[0].as_u64().unwrap() as u16, v[1].as_u64().unwrap() as u8), v[2].as_i64().unwrap() as u32))
+        .map(|v| {
+            let value = v[2].as_i64().map_or_else(|| v[2].clone(), |n| serde_json::json!(n as u32));
+            ((v[0].as_u64().unwrap() as u16, v[1].as_u64().unwrap() as u8), value)
+        })
         .collect();
     assert_eq!(values, expected);
 }
 
-/// Start-up reads each drive's name (0x1008) by segmented upload from the emulated drive, as
-/// it would from a real one; a name longer than one segment arrives whole.
+/// Start-up reads each drive's name (0x1008) and writes its label (0x2010, a
+/// `[[network.drives.parameters]]` text) by segmented transfer, and by block transfer when
+/// `long_sdo_transfer = "block"`, from and to the emulated drive as it would a real one
+/// (the emulator's server is checked against python-canopen's block client in tests/vcan.rs).
 #[test]
-fn start_up_reads_each_drives_name_by_segmented_upload() {
+fn start_up_moves_long_values_by_segmented_and_by_block_transfer() {
     use cmor_controller::Phase;
+    use cmor_protocol::cia301::sdo::ObjectAddress;
+    use cmor_protocol::cia301::sdo_server::SdoServer;
+    use cmor_protocol::dcf::ParameterValue;
+    use cmor_protocol::robot::Wheel;
     use std::time::Duration;
-    let variant = cmor_closed_loop_tests::variant(&circle_on("vendor-rpm", VENDOR_RPM));
-    let mut lockstep = cmor_harness::lockstep::Lockstep::new(&variant).unwrap();
-    let period = Duration::from_millis(10);
-    for k in 0..100 {
-        lockstep.step(period * k).unwrap();
-        if lockstep.controller.phase() == Phase::Tracking {
-            break;
+    let label = ObjectAddress { index: 0x2010, sub: 0 };
+    for protocol in ["segmented", "block"] {
+        let drives = format!("[network]\nlong_sdo_transfer = \"{protocol}\"\n{VENDOR_RPM}");
+        let variant = cmor_closed_loop_tests::variant(&circle_on("vendor-rpm", &drives));
+        let mut lockstep = cmor_harness::lockstep::Lockstep::new(&variant).unwrap();
+        lockstep.tap();
+        let period = Duration::from_millis(10);
+        for k in 0..100 {
+            lockstep.step(period * k).unwrap();
+            if lockstep.controller.phase() == Phase::Tracking {
+                break;
+            }
         }
+        assert_eq!(lockstep.controller.phase(), Phase::Tracking, "{protocol}");
+        // On the wire, drive 1's SDO: block upload initiates (0xA4, CRC) and block download
+        // ends (0xC1 | unused << 2) only in the block run; segmented downloads' initiates (0x21)
+        // only in the other.
+        let requests: Vec<u8> =
+            lockstep.tapped_mut().iter().filter(|t| t.frame.id().raw() == 0x601).map(|t| t.frame.data()[0]).collect();
+        let block = requests.contains(&0xA4) && requests.iter().any(|&c| c & 0xE3 == 0xC1);
+        assert_eq!(block, protocol == "block", "{protocol}: {requests:02X?}");
+        assert_eq!(requests.contains(&0x21), protocol == "segmented", "{protocol}");
+        let mut names: Vec<(u8, &str)> =
+            lockstep.controller.device_names().iter().map(|(node, name)| (node.get(), name.as_str())).collect();
+        names.sort();
+        let expected = cmor_protocol::drive_profile::DriveProfile::VendorRpm.facts().device_name;
+        assert!(expected.len() > 7, "longer than one segment");
+        assert_eq!(names, [(1, expected), (2, expected), (3, expected), (4, expected)], "{protocol}");
+        for wheel in Wheel::ALL {
+            assert_eq!(
+                lockstep.emulator.drive(wheel).read_long(label).as_deref(),
+                Some(&b"CMo-R wheel axis"[..]),
+                "{protocol}: the drive holds the label"
+            );
+        }
+        let text = ParameterValue::Text("CMo-R wheel axis".into());
+        let labelled = lockstep.controller.configuration_written().iter().filter(|(_, a, v)| *a == label && *v == text);
+        assert_eq!(labelled.count(), 4, "{protocol}: in the record the DCF is made from");
     }
-    assert_eq!(lockstep.controller.phase(), Phase::Tracking);
-    let mut names: Vec<(u8, &str)> =
-        lockstep.controller.device_names().iter().map(|(node, name)| (node.get(), name.as_str())).collect();
-    names.sort();
-    let expected = cmor_protocol::drive_profile::DriveProfile::VendorRpm.facts().device_name;
-    assert_eq!(names, [(1, expected), (2, expected), (3, expected), (4, expected)]);
 }

@@ -737,6 +737,8 @@ fn python_canopen_masters_each_vendor_drive_through_scan_sdo_remap_cia402_and_em
         let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
         assert!(seen["entries_read"].as_u64().unwrap() > 40, "{seen}");
         assert_eq!(seen["mode_3_abort"], "0x6090030", "{seen}");
+        assert_eq!(seen["device_name_by_block"], facts.device_name, "{seen}");
+        assert_eq!(seen["name_write_abort"], "0x6010002", "read only: {seen}");
     }
 }
 
@@ -779,7 +781,11 @@ fn the_controller_configures_and_drives_python_canopen_slaves_built_from_the_ven
         docs.join("cmor-force-sensor.eds"),
         docs.join("cmor-pose-source.eds")
     );
-    std::fs::write(&config, format!("control_period_s = 0.02\n{eds}{mission}\n{drives}")).unwrap();
+    // Long values by block transfer, which python-canopen's server does not have: its block
+    // upload switches to a segmented one, its block download is refused and the controller
+    // writes the label (0x2010, in vendor-rpm.toml's parameters) by segments instead.
+    let network = "[network]\nlong_sdo_transfer = \"block\"\n";
+    std::fs::write(&config, format!("control_period_s = 0.02\n{eds}{mission}\n{network}{drives}")).unwrap();
     let dcf_dir = dir.join("dcf");
     let controller = Command::new(workspace_binary("controller"))
         .args(["--bus", "vcan0", "--config", config.to_str().unwrap(), "--duration-s", "10"])
@@ -810,6 +816,8 @@ fn the_controller_configures_and_drives_python_canopen_slaves_built_from_the_ven
     let drive_dcf = std::fs::read_to_string(dcf_dir.join("node-0x01.dcf")).unwrap();
     assert!(drive_dcf.contains("[DeviceComissioning]\nNodeID=0x01\nNodeName=drive_front_left"), "{drive_dcf}");
     assert!(drive_dcf.contains("ParameterValue=0x606C0020"), "TPDO1's new second entry");
+    assert!(drive_dcf.contains("ParameterValue=CMo-R wheel axis"), "the label, a text");
+    assert_eq!(seen["labels"], serde_json::json!(vec!["CMo-R wheel axis"; 4]), "{seen}");
     assert_eq!(std::fs::read_dir(&dcf_dir).unwrap().count(), 9);
 }
 

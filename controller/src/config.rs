@@ -211,7 +211,7 @@ impl Default for LawConfig {
 }
 
 /// The network the controller masters: its nodes, its drives, its timing.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetworkConfig {
     /// `[network.nodes]`: the node id of every role.
@@ -232,6 +232,8 @@ pub struct NetworkConfig {
     pub boot_timeout_ms: u16,
     /// Whether SYNC carries a counter (overflow value 0x1019); 0 = no counter.
     pub sync_counter_overflow: u8,
+    /// How values longer than four bytes go (the drives' names read, texts written).
+    pub long_sdo_transfer: crate::sdo_client::LongSdoTransfer,
 }
 
 impl Default for NetworkConfig {
@@ -246,12 +248,13 @@ impl Default for NetworkConfig {
             sdo_retries: 2,
             boot_timeout_ms: 1000,
             sync_counter_overflow: 0,
+            long_sdo_transfer: crate::sdo_client::LongSdoTransfer::Segmented,
         }
     }
 }
 
 /// Everything the controller needs to run a mission.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
     /// The robot's geometry as the controller knows it.
     pub model: RobotModel,
@@ -301,7 +304,7 @@ impl ControllerConfig {
                 format!("need 1 ≤ p_initial ({}) ≤ p_max ({})", self.law.p_initial, self.law.p_max),
             ));
         }
-        let n = self.network;
+        let n = &self.network;
         if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
             return Err(err("network.heartbeat_timeout_ms", "must exceed a non-zero heartbeat_period_ms".into()));
         }

@@ -13,6 +13,7 @@ use std::time::Duration;
 use cmor_protocol::cia301::heartbeat::{ConsumerEntry, HeartbeatFrame, HeartbeatMonitor};
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtFrame, NmtState, NmtTarget};
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest};
+use cmor_protocol::cia301::sdo_block::BlockSegment;
 use cmor_protocol::cia301::sync::{SyncCounter, SyncFrame};
 use cmor_protocol::cia301::{FunctionCode, NodeId};
 use cmor_protocol::cia402::{Command, Controlword, objects};
@@ -65,7 +66,7 @@ impl Controller {
             .collect();
         let ids = DeviceIds { drives: network.ids().drives, force_sensors: network.ids().force_sensors };
         Ok(Self {
-            core: ControlCore::new(config, ids, network.drive_units().position_counts_per_rad),
+            core: ControlCore::new(config.clone(), ids, network.drive_units().position_counts_per_rad),
             heartbeat_period: Duration::from_millis(u64::from(config.network.heartbeat_period_ms)),
             out: VecDeque::new(),
             configuration: ConfigurationClient::new(&config.network, &network),
@@ -97,7 +98,7 @@ impl Controller {
     }
 
     /// What start-up wrote to each node and the node confirmed, in order: node, object, value.
-    pub fn configuration_written(&self) -> &[(NodeId, ObjectAddress, u32)] {
+    pub fn configuration_written(&self) -> &[(NodeId, ObjectAddress, cmor_protocol::dcf::ParameterValue)] {
         self.configuration.written()
     }
 
@@ -215,6 +216,14 @@ impl Controller {
     /// Take one received frame. Undecodable frames are counted and returned as errors;
     /// frames the controller has no use for are ignored.
     pub fn handle(&mut self, frame: &Frame, now: Duration) -> Result<(), DecodeError> {
+        if let Some(server) = self.block_upload_from(frame) {
+            // A block upload's segment has no command specifier: only the transfer reads it.
+            let segment = BlockSegment::decode(frame)?;
+            if let Err(failure) = self.configuration.on_block_segment(server, segment, now, &mut self.out) {
+                self.core.safe_stop(StopReason::ConfigurationFailed(failure));
+            }
+            return Ok(());
+        }
         let message = match self.network.decode(frame) {
             Ok(message) => message,
             Err(error) => {
@@ -303,6 +312,17 @@ impl Controller {
             }
         }
         Ok(())
+    }
+}
+
+impl Controller {
+    /// The server whose block upload `frame` is a segment of, if it is one (an abort, command
+    /// byte 0x80, is never a segment: sequence number 0 does not exist).
+    fn block_upload_from(&self, frame: &Frame) -> Option<NodeId> {
+        let Ok(FunctionCode::SdoResponse(server)) = FunctionCode::of(frame.id()) else { return None };
+        let abort = frame.data().first() == Some(&0x80);
+        (self.core.phase() == Phase::Configuring && !abort && self.configuration.takes_block_segments(server))
+            .then_some(server)
     }
 }
 

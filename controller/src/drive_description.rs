@@ -14,6 +14,13 @@
 //! velocity = "motor_rpm"
 //! position = "motor_increments"
 //! acceleration = "motor_rpm_per_s"
+//! [[network.drives.parameters]]
+//! index = 0x2010
+//! text = "wheel"
+//! [[network.drives.parameters]]
+//! index = 0x6083
+//! value = 5000
+//! bytes = 4
 //! ```
 
 use cmor_config_file::ConfigError;
@@ -50,7 +57,7 @@ impl ExpectedIdentity {
 }
 
 /// The robot's four drives, as the controller is to configure them.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DriveDescription {
     /// Who they must be.
@@ -63,6 +70,58 @@ pub struct DriveDescription {
     pub tpdo_transmission_type: u8,
     /// The TPDOs' event timer (for event-driven types); 0 = none.
     pub tpdo_event_timer_ms: u16,
+    /// `[[network.drives.parameters]]`: further values written into every drive at start-up,
+    /// in order, after the objects the controller itself configures (a vendor's limits, a
+    /// label): what a DCF would hold for them.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub parameters: Vec<DriveParameter>,
+}
+
+/// One value written into every drive at start-up: a number of 1, 2 or 4 bytes (`value`,
+/// `bytes`), or a text (`text`; longer than four bytes it goes by segmented or block download,
+/// as `[network] long_sdo_transfer` says).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DriveParameter {
+    /// The object's index.
+    pub index: u16,
+    /// Its sub-index.
+    #[serde(default)]
+    pub sub: u8,
+    /// A number's value (two's complement for a signed one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value: Option<u32>,
+    /// A number's width in bytes: 1, 2 or 4.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bytes: Option<u8>,
+    /// A text (VISIBLE_STRING) instead of a number.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub text: Option<String>,
+}
+
+/// The longest text a parameter may be.
+pub const MAX_PARAMETER_TEXT_BYTES: usize = 1024;
+
+impl DriveParameter {
+    fn validate(&self, key: &str) -> Result<(), ConfigError> {
+        match (&self.value, self.bytes, &self.text) {
+            (Some(value), Some(bytes @ (1 | 2 | 4)), None) => {
+                if bytes < 4 && u64::from(*value) >= 1 << (8 * u32::from(bytes)) {
+                    return Err(ConfigError::new(key, format!("{value} does not fit in {bytes} bytes")));
+                }
+                Ok(())
+            }
+            (Some(_), Some(bytes), None) => {
+                Err(ConfigError::new(key, format!("bytes = {bytes}: a number has 1, 2 or 4")))
+            }
+            (Some(_), None, None) => Err(ConfigError::new(key, "a value needs its width: bytes = 1, 2 or 4")),
+            (None, None, Some(text)) if !text.is_empty() && text.len() <= MAX_PARAMETER_TEXT_BYTES => Ok(()),
+            (None, None, Some(text)) => {
+                Err(ConfigError::new(key, format!("a text of {} bytes: 1 to {MAX_PARAMETER_TEXT_BYTES}", text.len())))
+            }
+            _ => Err(ConfigError::new(key, "give either value and bytes, or text")),
+        }
+    }
 }
 
 impl Default for DriveDescription {
@@ -80,6 +139,7 @@ impl DriveDescription {
             rpdo_transmission_type: 1,
             tpdo_transmission_type: 1,
             tpdo_event_timer_ms: 0,
+            parameters: Vec::new(),
         }
     }
 
@@ -99,6 +159,9 @@ impl DriveDescription {
                 "network.drives.tpdo_transmission_type",
                 format!("{tpdo} is not one a TPDO of this controller's can use (1–240, 254, 255)"),
             ));
+        }
+        for (i, parameter) in self.parameters.iter().enumerate() {
+            parameter.validate(&format!("network.drives.parameters[{i}]"))?;
         }
         Ok(())
     }
@@ -127,5 +190,29 @@ mod tests {
         assert!(toml::from_str::<DriveDescription>("[units]\ngear_ratio = 1.0\nvelocity = \"rps\"\nposition = \"wheel_micro_rad\"\nacceleration = \"wheel_milli_rad_per_s2\"\n").is_err());
         let description = DriveDescription { tpdo_transmission_type: 0, ..DriveDescription::default() };
         assert_eq!(description.validate().unwrap_err().key, "network.drives.tpdo_transmission_type");
+    }
+
+    #[test]
+    fn a_parameter_is_a_number_with_its_width_or_a_text() {
+        let parse = |text: &str| toml::from_str::<DriveDescription>(text).unwrap();
+        let good = parse(
+            "[[parameters]]\nindex = 0x2010\ntext = \"wheel\"\n[[parameters]]\nindex = 0x6083\nvalue = 5000\nbytes = 4\n",
+        );
+        good.validate().unwrap();
+        assert_eq!(
+            good.parameters[1],
+            DriveParameter { index: 0x6083, sub: 0, value: Some(5000), bytes: Some(4), text: None }
+        );
+        for (text, reason) in [
+            ("index = 0x6083\nvalue = 5000\n", "bytes"),
+            ("index = 0x6083\nvalue = 300\nbytes = 1\n", "does not fit"),
+            ("index = 0x2010\ntext = \"\"\n", "1 to"),
+            ("index = 0x2010\ntext = \"a\"\nvalue = 1\nbytes = 1\n", "either"),
+        ] {
+            let error = parse(&format!("[[parameters]]\n{text}")).validate().unwrap_err();
+            assert_eq!(error.key, "network.drives.parameters[0]");
+            assert!(error.reason.contains(reason), "{text}: {}", error.reason);
+        }
+        assert!(toml::from_str::<DriveDescription>("[[parameters]]\nindex = 1\nvalu = 2\n").is_err(), "unknown key");
     }
 }

@@ -191,7 +191,7 @@ impl EthercatController {
             force_sensors: std::array::from_fn(|i| node(FIRST_FORCE_SENSOR + i)),
         };
         Ok(Self {
-            core: ControlCore::new(config, ids, units.position_counts_per_rad),
+            core: ControlCore::new(config.clone(), ids, units.position_counts_per_rad),
             config,
             units,
             op_requested_at: None,

@@ -22,6 +22,7 @@ mod ethercat;
 mod laws;
 mod master;
 mod pose;
+mod sdo_client;
 mod stop_reason;
 mod supervisor;
 mod trajectory;
@@ -33,13 +34,14 @@ pub use config::{
 pub use config_file::{ControllerFile, EdsFiles};
 pub use controller::{Controller, monitored_nodes};
 pub use core::{ControllerCounters, Phase, Telemetry};
-pub use drive_description::{DriveDescription, ExpectedIdentity};
+pub use drive_description::{DriveDescription, DriveParameter, ExpectedIdentity};
 #[cfg(feature = "ethercat")]
 pub use ethercat::{
     EthercatController, EthercatCounters, EthercatError, EthercatInputs, MAX_SHORT_CYCLES, OpGroup, PreOpGroup,
 };
 pub use master::{CheckKind, ConfigurationFailure};
 pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};
+pub use sdo_client::LongSdoTransfer;
 pub use stop_reason::{ReportedState, StopReason};
 pub use supervisor::{ForeignFramePolicy, ForeignMasterPolicy, ForeignService, SupervisorConfig, SupervisorState};
 pub use trajectory::{ReferenceState, TrajectoryConfig, TrajectoryShape};

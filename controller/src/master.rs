@@ -18,11 +18,14 @@ use cmor_protocol::cia301::nmt::{NmtCommand, NmtFrame, NmtTarget};
 use cmor_protocol::cia301::pdo::PdoLayout;
 use cmor_protocol::cia301::pdo_parameters::COB_ID_INVALID;
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
+use cmor_protocol::cia301::sdo_block::BlockSegment;
 use cmor_protocol::cia402::{AbortConnectionOption, ModeOfOperation, QuickStopOption, objects};
+use cmor_protocol::dcf::ParameterValue;
 use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
 
 use crate::config::NetworkConfig;
+use crate::sdo_client::{LongSdoTransfer, LongTransfer, Progress};
 
 /// What a read-back compared.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -193,23 +196,35 @@ enum Step {
         check: CheckKind,
         if_absent: IfAbsent,
     },
-    /// Read a text (0x1008, the device name) by segmented upload, for the log; optional.
+    /// Read a text (0x1008, the device name) by segmented or block upload, for the log;
+    /// optional.
     ReadText {
         address: ObjectAddress,
+    },
+    /// Write a text longer than four bytes (the node plan's `texts[text]`) by segmented or
+    /// block download.
+    WriteLong {
+        address: ObjectAddress,
+        text: usize,
     },
 }
 
 impl Step {
     fn address(&self) -> ObjectAddress {
         match *self {
-            Self::Write { address, .. } | Self::Check { address, .. } | Self::ReadText { address } => address,
+            Self::Write { address, .. }
+            | Self::Check { address, .. }
+            | Self::ReadText { address }
+            | Self::WriteLong { address, .. } => address,
         }
     }
 
-    fn request(&self) -> SdoRequest {
+    /// The expedited request of a step that has one (a long value's transfer has several).
+    fn request(&self) -> Option<SdoRequest> {
         match *self {
-            Self::Write { address, value, len, .. } => SdoRequest::Download { address, value, len },
-            Self::Check { address, .. } | Self::ReadText { address } => SdoRequest::Upload { address },
+            Self::Write { address, value, len, .. } => Some(SdoRequest::Download { address, value, len }),
+            Self::Check { address, .. } => Some(SdoRequest::Upload { address }),
+            Self::ReadText { .. } | Self::WriteLong { .. } => None,
         }
     }
 }
@@ -223,7 +238,7 @@ fn check(index: u16, sub: u8, expect: Expect, check: CheckKind) -> Step {
 }
 
 /// The longest text read at start-up (a device name); a longer one is not read.
-const MAX_TEXT_BYTES: u32 = 256;
+const MAX_TEXT_BYTES: usize = 256;
 
 /// How often 0x6061 is read again while the drive switches mode.
 const MODE_DISPLAY_READS: u32 = 10;
@@ -239,20 +254,32 @@ struct NodePlan {
     booted: bool,
     /// The last value read (for a ratio's second half).
     last_read: u32,
-    /// A segmented upload under way: the bytes so far and the next segment's toggle.
-    text: Option<(Vec<u8>, bool)>,
+    /// The texts its [`Step::WriteLong`]s write.
+    texts: Vec<Vec<u8>>,
+    /// A long value's transfer under way.
+    transfer: Option<LongTransfer>,
 }
 
 impl NodePlan {
     fn new(node: NodeId, steps: Vec<Step>) -> Self {
-        Self { node, steps, next: 0, sent_at: None, attempts: 0, booted: false, last_read: 1, text: None }
+        Self {
+            node,
+            steps,
+            next: 0,
+            sent_at: None,
+            attempts: 0,
+            booted: false,
+            last_read: 1,
+            texts: Vec::new(),
+            transfer: None,
+        }
     }
 
     fn advance(&mut self) {
         self.next += 1;
         self.sent_at = None;
         self.attempts = 0;
-        self.text = None;
+        self.transfer = None;
     }
 }
 
@@ -327,8 +354,10 @@ pub struct ConfigurationClient {
     retries: u8,
     boot_timeout: Duration,
     start_up: StartUp,
+    /// How long values go.
+    long_sdo: LongSdoTransfer,
     /// Every value written and confirmed, in order: node, object, value.
-    written: Vec<(NodeId, ObjectAddress, u32)>,
+    written: Vec<(NodeId, ObjectAddress, ParameterValue)>,
     /// Each drive's name (0x1008), where it has one.
     device_names: Vec<(NodeId, String)>,
 }
@@ -336,7 +365,7 @@ pub struct ConfigurationClient {
 impl ConfigurationClient {
     /// Start-up of the network `config` describes on the wire `network`, from its first step.
     pub fn new(config: &NetworkConfig, network: &RobotNetwork) -> Self {
-        let drives = config.drives;
+        let drives = &config.drives;
         let units = network.drive_units();
         let heartbeat = write(PRODUCER_TIME_INDEX, 0, u32::from(config.heartbeat_period_ms), 2);
         let consumer = ConsumerEntry { producer: network.controller(), time_ms: config.heartbeat_timeout_ms };
@@ -403,7 +432,27 @@ impl ConfigurationClient {
                 let (tpdo_type, timer) = (drives.tpdo_transmission_type, drives.tpdo_event_timer_ms);
                 steps.extend(pdo_steps(0x1800, 0x180 + n, tpdo_type, timer, &DRIVE_TPDO1));
                 steps.extend(pdo_steps(0x1801, 0x280 + n, tpdo_type, timer, &DRIVE_TPDO2));
-                NodePlan::new(node, steps)
+                let mut texts = Vec::new();
+                for parameter in &drives.parameters {
+                    let address = ObjectAddress { index: parameter.index, sub: parameter.sub };
+                    steps.push(match (&parameter.text, parameter.value, parameter.bytes) {
+                        (Some(text), ..) if text.len() > 4 => {
+                            texts.push(text.as_bytes().to_vec());
+                            Step::WriteLong { address, text: texts.len() - 1 }
+                        }
+                        (Some(text), ..) => {
+                            let mut value = [0u8; 4];
+                            value[..text.len()].copy_from_slice(text.as_bytes());
+                            write(address.index, address.sub, u32::from_le_bytes(value), text.len() as u8)
+                        }
+                        (None, value, bytes) => {
+                            write(address.index, address.sub, value.unwrap_or(0), bytes.unwrap_or(4))
+                        }
+                    });
+                }
+                let mut plan = NodePlan::new(node, steps);
+                plan.texts = texts;
+                plan
             })
             .collect();
         // The sensor nodes' PDOs are fixed; what they map is read back against what is decoded.
@@ -427,6 +476,7 @@ impl ConfigurationClient {
             retries: config.sdo_retries,
             boot_timeout: Duration::from_millis(u64::from(config.boot_timeout_ms)),
             start_up: StartUp::Reset,
+            long_sdo: config.long_sdo_transfer,
             written: Vec::new(),
             device_names: Vec::new(),
         }
@@ -435,17 +485,21 @@ impl ConfigurationClient {
     /// Whether start-up writes this object of this node.
     pub fn configures(&self, node: NodeId, address: ObjectAddress) -> bool {
         self.plans.iter().any(|plan| {
-            plan.node == node && plan.steps.iter().any(|s| matches!(s, Step::Write { .. }) && s.address() == address)
+            plan.node == node
+                && plan
+                    .steps
+                    .iter()
+                    .any(|s| matches!(s, Step::Write { .. } | Step::WriteLong { .. }) && s.address() == address)
         })
     }
 
     /// Every value written and confirmed so far, in order (a later write of an object replaces
     /// an earlier one): the record a DCF is made from.
-    pub fn written(&self) -> &[(NodeId, ObjectAddress, u32)] {
+    pub fn written(&self) -> &[(NodeId, ObjectAddress, ParameterValue)] {
         &self.written
     }
 
-    /// Each drive's name as it gave it (0x1008, by segmented upload), where it has one.
+    /// Each drive's name as it gave it (0x1008, by segmented or block upload), where it has one.
     pub fn device_names(&self) -> &[(NodeId, String)] {
         &self.device_names
     }
@@ -508,9 +562,23 @@ impl ConfigurationClient {
                 Some(_) => false,
             };
             if due {
-                // A text's transfer starts again from its initiate.
-                plan.text = None;
-                out.push_back(step.request().encode(plan.node));
+                // A long value's transfer starts again from its initiate.
+                let frame = match (step.request(), *step) {
+                    (Some(request), _) => request.encode(plan.node),
+                    (None, Step::WriteLong { address, text }) => {
+                        let data = plan.texts[text].clone();
+                        plan.transfer
+                            .insert(LongTransfer::download(address, self.long_sdo, data))
+                            .start()
+                            .encode(plan.node)
+                    }
+                    (None, _) => {
+                        let address = step.address();
+                        let transfer = LongTransfer::upload(address, self.long_sdo, MAX_TEXT_BYTES);
+                        plan.transfer.insert(transfer).start().encode(plan.node)
+                    }
+                };
+                out.push_back(frame);
                 plan.sent_at = Some(now);
                 plan.attempts += 1;
             }
@@ -533,24 +601,10 @@ impl ConfigurationClient {
             return Ok(());
         };
         let address = step.address();
-        if let (Step::ReadText { .. }, SdoResponse::UploadSegment { toggle, data, len, last }) = (step, response) {
-            let Some((bytes, expected)) = plan.text.as_mut() else { return Ok(()) };
-            if toggle != *expected {
-                return Ok(());
-            }
-            bytes.extend_from_slice(&data[..usize::from(len.min(7))]);
-            *expected = !*expected;
-            if last {
-                let name = String::from_utf8_lossy(bytes).trim_end_matches('\0').to_string();
-                tracing::info!(node = server.get(), name, "device name (0x1008)");
-                self.device_names.push((server, name));
-                plan.advance();
-            } else {
-                out.push_back(SdoRequest::UploadSegment { toggle: *expected }.encode(server));
-                plan.sent_at = Some(now);
-                return Ok(());
-            }
-            return self.poll(now, out);
+        if matches!(step, Step::ReadText { .. } | Step::WriteLong { .. }) {
+            let Some(transfer) = plan.transfer.as_mut() else { return Ok(()) };
+            let progress = transfer.on_response(response);
+            return self.on_progress(server, progress, now, out);
         }
         if response.address() != address || plan.sent_at.is_none() {
             return Ok(());
@@ -558,30 +612,8 @@ impl ConfigurationClient {
         let node = server.get();
         let absent = |code| code == abort::OBJECT_DOES_NOT_EXIST || code == abort::SUB_INDEX_DOES_NOT_EXIST;
         match (step, response) {
-            (Step::ReadText { .. }, SdoResponse::UploadInitiated { size, .. }) if size <= MAX_TEXT_BYTES => {
-                plan.text = Some((Vec::with_capacity(size as usize), false));
-                out.push_back(SdoRequest::UploadSegment { toggle: false }.encode(server));
-                plan.sent_at = Some(now);
-                return Ok(());
-            }
-            (Step::ReadText { .. }, SdoResponse::UploadInitiated { .. }) => {
-                // Too long to be a name: ended, and start-up goes on without it.
-                out.push_back(SdoRequest::Abort { address, code: abort::UNSUPPORTED_ACCESS }.encode(server));
-                plan.advance();
-            }
-            (Step::ReadText { .. }, SdoResponse::Uploaded { value, len, .. }) => {
-                let bytes = value.to_le_bytes();
-                let name = String::from_utf8_lossy(&bytes[..usize::from(len.min(4))]).to_string();
-                self.device_names.push((server, name));
-                plan.advance();
-            }
-            (Step::ReadText { .. }, SdoResponse::Abort { code, .. }) => {
-                // The name is for the log: a drive without one (or refusing it) starts anyway.
-                tracing::info!(node, abort_code = format_args!("0x{code:08X}"), "no device name (0x1008)");
-                plan.advance();
-            }
             (Step::Write { value, .. }, SdoResponse::DownloadDone { .. }) => {
-                self.written.push((server, address, value));
+                self.written.push((server, address, ParameterValue::Number(value)));
                 plan.advance();
             }
             (Step::Check { expect, check, .. }, SdoResponse::Uploaded { value, .. }) => {
@@ -635,6 +667,85 @@ impl ConfigurationClient {
         }
         self.poll(now, out)
     }
+
+    /// Whether the next frame from `server` is a segment of a block upload under way.
+    pub fn takes_block_segments(&self, server: NodeId) -> bool {
+        self.plans
+            .iter()
+            .any(|plan| plan.node == server && plan.transfer.as_ref().is_some_and(LongTransfer::takes_segments))
+    }
+
+    /// A block upload's segment from `server`.
+    pub fn on_block_segment(
+        &mut self,
+        server: NodeId,
+        segment: BlockSegment,
+        now: Duration,
+        out: &mut VecDeque<Frame>,
+    ) -> Result<(), ConfigurationFailure> {
+        let Some(transfer) =
+            self.plans.iter_mut().find(|plan| plan.node == server).and_then(|plan| plan.transfer.as_mut())
+        else {
+            return Ok(());
+        };
+        let progress = transfer.on_segment(segment);
+        self.on_progress(server, progress, now, out)
+    }
+
+    /// A long value's transfer moved on: send what it needs; at its end, take the value and
+    /// go on with the next step.
+    fn on_progress(
+        &mut self,
+        server: NodeId,
+        progress: Progress,
+        now: Duration,
+        out: &mut VecDeque<Frame>,
+    ) -> Result<(), ConfigurationFailure> {
+        let Some(plan) = self.plans.iter_mut().find(|plan| plan.node == server) else { return Ok(()) };
+        let Some(&step) = plan.steps.get(plan.next) else { return Ok(()) };
+        let address = step.address();
+        let node = server.get();
+        match progress {
+            Progress::Continue(frames) => {
+                if !frames.is_empty() {
+                    plan.sent_at = Some(now);
+                }
+                out.extend(frames.into_iter().map(|frame| frame.encode(server)));
+                return Ok(());
+            }
+            Progress::Done(value, last) => {
+                out.extend(last.map(|frame| frame.encode(server)));
+                match step {
+                    Step::ReadText { .. } => {
+                        let name = String::from_utf8_lossy(&value).trim_end_matches('\0').to_string();
+                        tracing::info!(node, name, "device name (0x1008)");
+                        self.device_names.push((server, name));
+                    }
+                    Step::WriteLong { text, .. } => {
+                        let text = String::from_utf8_lossy(&plan.texts[text]).into_owned();
+                        self.written.push((server, address, ParameterValue::Text(text)));
+                    }
+                    Step::Write { .. } | Step::Check { .. } => {}
+                }
+                plan.advance();
+            }
+            Progress::Failed { code, abort } => {
+                out.extend(abort.map(|frame| frame.encode(server)));
+                if let Step::WriteLong { .. } = step {
+                    return Err(ConfigurationFailure::Rejected {
+                        node,
+                        index: address.index,
+                        sub: address.sub,
+                        abort_code: code,
+                    });
+                }
+                // The name is for the log: a drive without one (or refusing it) starts anyway.
+                tracing::info!(node, abort_code = format_args!("0x{code:08X}"), "no device name (0x1008)");
+                plan.advance();
+            }
+        }
+        self.poll(now, out)
+    }
 }
 
 #[cfg(test)]
@@ -667,6 +778,8 @@ mod tests {
     /// Answers every request as the CMo-R's nodes would (a read gives what start-up expects).
     fn answer(client: &mut ConfigurationClient, out: &mut VecDeque<Frame>) -> usize {
         let mut rounds = 0;
+        // Bytes of the name each node has sent.
+        let mut name_sent = std::collections::HashMap::<NodeId, usize>::new();
         while !client.is_done() {
             rounds += 1;
             let requests: Vec<Frame> = out.drain(..).collect();
@@ -682,16 +795,19 @@ mod tests {
                                 let value = if expect == Expect::Any { 1 } else { expect.expected(plan.last_read) };
                                 SdoResponse::Uploaded { address, value, len: 4 }
                             }
-                            Step::ReadText { .. } => SdoResponse::UploadInitiated { address, size: NAME.len() as u32 },
-                            Step::Write { .. } => panic!("an upload for a write"),
+                            Step::ReadText { .. } => {
+                                name_sent.insert(server, 0);
+                                SdoResponse::UploadInitiated { address, size: NAME.len() as u32 }
+                            }
+                            Step::Write { .. } | Step::WriteLong { .. } => panic!("an upload for a write"),
                         }
                     }
                     // The name in segments of seven bytes.
                     SdoRequest::UploadSegment { toggle } => {
-                        let plan = client.plans.iter().find(|p| p.node == server).unwrap();
-                        let sent = plan.text.as_ref().map_or(0, |(bytes, _)| bytes.len());
-                        let rest = &NAME.as_bytes()[sent..];
+                        let sent = name_sent.entry(server).or_default();
+                        let rest = &NAME.as_bytes()[*sent..];
                         let n = rest.len().min(7);
+                        *sent += n;
                         let mut data = [0u8; 7];
                         data[..n].copy_from_slice(&rest[..n]);
                         SdoResponse::UploadSegment { toggle, data, len: n as u8, last: n == rest.len() }

@@ -19,7 +19,8 @@ use cmor_protocol::cia301::heartbeat::{
 };
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::pdo_parameters::MappingEntry;
-use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, SegmentedUpload, abort};
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
+use cmor_protocol::cia301::sdo_server::{SdoServer, SdoTransfer};
 use cmor_protocol::cia402::{
     AbortConnectionOption, Command, Controlword, ModeOfOperation, QuickStopOption, State, Statusword, objects,
 };
@@ -38,6 +39,9 @@ use crate::plant_model::WheelReading;
 const STANDSTILL_RAD_S: f64 = 0.01;
 /// |actual − target| within which statusword bit 10 (target reached) is set.
 const TARGET_WINDOW_RAD_S: f64 = 0.05;
+
+/// The longest text a writable text entry (the axis label) takes.
+const MAX_TEXT_BYTES: usize = 64;
 
 /// The motor's top speed at the wheel: no set-point drives the wheel faster (a real drive
 /// limits its target velocity to its motor's maximum speed, 0x6080). The CMo-R's wheels are
@@ -77,7 +81,9 @@ pub struct EmulatedDrive {
     option_codes: [i16; 4],
     /// 0x6084, the ramp of quick-stop options 1 and 5.
     profile_decel_rad_s2: f64,
-    upload: Option<SegmentedUpload>,
+    sdo: SdoTransfer,
+    /// Texts written by SDO (0x2010, the axis label), over the dictionary's.
+    texts: std::collections::BTreeMap<ObjectAddress, Vec<u8>>,
     nmt: NmtState,
     state: State,
     last_controlword: Controlword,
@@ -119,7 +125,8 @@ impl EmulatedDrive {
             pdos: DrivePdos::power_on(profile, node),
             option_codes: [0, 1, 1, 2],
             profile_decel_rad_s2: settings.quick_stop_decel_rad_s2,
-            upload: None,
+            sdo: SdoTransfer::default(),
+            texts: std::collections::BTreeMap::new(),
             nmt: NmtState::Initialising,
             state: State::NotReadyToSwitchOn,
             last_controlword: Controlword::default(),
@@ -345,7 +352,7 @@ impl EmulatedDrive {
             self.consumer = None;
             self.producer_time_ms = 0;
             self.pdos = DrivePdos::power_on(self.profile, self.node);
-            self.upload = None;
+            self.sdo = SdoTransfer::default();
         }
     }
 
@@ -474,18 +481,19 @@ impl EmulatedDrive {
         })
     }
 
-    /// Serve an SDO request addressed to this node; `None` to a client's abort. A controlword
+    /// Serve an SDO request addressed to this node: its answers in order, none to a client's
+    /// abort. A controlword
     /// written by SDO acts at once, as one from RPDO1 does.
-    pub fn on_sdo(&mut self, request: SdoRequest, actual_rad_s: f64, out: &mut VecDeque<Frame>) -> Option<SdoResponse> {
+    pub fn on_sdo(&mut self, request: SdoRequest, actual_rad_s: f64, out: &mut VecDeque<Frame>) -> Vec<SdoResponse> {
         match request {
             SdoRequest::Download { address, value, len }
                 if address == (ObjectAddress { index: objects::CONTROLWORD, sub: 0 }) =>
             {
                 if len != 2 && len != 0 {
-                    return Some(SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH });
+                    return vec![SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH }];
                 }
                 self.apply_controlword(Controlword(value as u16), actual_rad_s, out);
-                Some(SdoResponse::DownloadDone { address })
+                vec![SdoResponse::DownloadDone { address }]
             }
             _ => self.serve(request),
         }
@@ -656,13 +664,28 @@ impl SdoServer for EmulatedDrive {
 
     fn read_long(&self, address: ObjectAddress) -> Option<Vec<u8>> {
         match find(&self.dictionary, address.index, address.sub)?.default {
-            DefaultValue::Text(text) => Some(text.as_bytes().to_vec()),
+            DefaultValue::Text(text) => {
+                Some(self.texts.get(&address).cloned().unwrap_or_else(|| text.as_bytes().to_vec()))
+            }
             _ => None,
         }
     }
 
-    fn upload_in_progress(&mut self) -> &mut Option<SegmentedUpload> {
-        &mut self.upload
+    fn write_long(&mut self, address: ObjectAddress, data: &[u8]) -> Result<(), u32> {
+        let entry = find(&self.dictionary, address.index, address.sub).ok_or(abort::OBJECT_DOES_NOT_EXIST)?;
+        match (entry.default, entry.access) {
+            (DefaultValue::Text(_), Access::Rw) if data.len() <= MAX_TEXT_BYTES => {
+                self.texts.insert(address, data.to_vec());
+                Ok(())
+            }
+            (DefaultValue::Text(_), Access::Rw) => Err(abort::LENGTH_TOO_HIGH),
+            (DefaultValue::Text(_), _) => Err(abort::READ_ONLY),
+            _ => Err(abort::LENGTH_TOO_HIGH),
+        }
+    }
+
+    fn transfer(&mut self) -> &mut SdoTransfer {
+        &mut self.sdo
     }
 }
 
@@ -683,7 +706,7 @@ mod tests {
         drive.tick(MS(0), 0.0, 0.0, &mut out);
         let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 1 }, 0.0, &mut VecDeque::new()).unwrap(),
+            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 1 }, 0.0, &mut VecDeque::new()).pop().unwrap(),
             SdoResponse::DownloadDone { address }
         );
         drive.on_nmt(NmtCommand::StartRemoteNode, 0.0, &mut VecDeque::new());
@@ -806,7 +829,8 @@ mod tests {
 
     fn write(drive: &mut EmulatedDrive, index: u16, sub: u8, value: u32, len: u8) {
         let address = ObjectAddress { index, sub };
-        let response = drive.on_sdo(SdoRequest::Download { address, value, len }, 0.0, &mut VecDeque::new()).unwrap();
+        let response =
+            drive.on_sdo(SdoRequest::Download { address, value, len }, 0.0, &mut VecDeque::new()).pop().unwrap();
         assert_eq!(response, SdoResponse::DownloadDone { address });
     }
 
@@ -833,7 +857,8 @@ mod tests {
         // … the controlword written by SDO does.
         let address = ObjectAddress { index: objects::CONTROLWORD, sub: 0 };
         let word = u32::from(Controlword::for_command(Command::QuickStop).0);
-        let response = drive.on_sdo(SdoRequest::Download { address, value: word, len: 2 }, 10.0, &mut out).unwrap();
+        let response =
+            drive.on_sdo(SdoRequest::Download { address, value: word, len: 2 }, 10.0, &mut out).pop().unwrap();
         assert_eq!(response, SdoResponse::DownloadDone { address });
         assert_eq!(drive.state(), State::QuickStopActive);
     }
@@ -876,10 +901,10 @@ mod tests {
         drive.on_nmt(NmtCommand::ResetNode, 10.0, &mut out);
         let address = ObjectAddress { index: objects::ABORT_CONNECTION_OPTION_CODE, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut out).unwrap(),
+            drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut out).pop().unwrap(),
             SdoResponse::Uploaded { address, value: 0, len: 2 }
         );
-        let bad = drive.on_sdo(SdoRequest::Download { address, value: 7, len: 2 }, 0.0, &mut out).unwrap();
+        let bad = drive.on_sdo(SdoRequest::Download { address, value: 7, len: 2 }, 0.0, &mut out).pop().unwrap();
         assert_eq!(bad, SdoResponse::Abort { address, code: abort::VALUE_OUT_OF_RANGE });
     }
 
@@ -888,12 +913,12 @@ mod tests {
         let (mut drive, _) = operational_drive();
         let address = ObjectAddress { index: 0x2FFF, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut VecDeque::new()).unwrap(),
+            drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut VecDeque::new()).pop().unwrap(),
             SdoResponse::Abort { address, code: abort::OBJECT_DOES_NOT_EXIST }
         );
         let address = ObjectAddress { index: objects::MODES_OF_OPERATION, sub: 0 };
         assert_eq!(
-            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 4 }, 0.0, &mut VecDeque::new()).unwrap(),
+            drive.on_sdo(SdoRequest::Download { address, value: 9, len: 4 }, 0.0, &mut VecDeque::new()).pop().unwrap(),
             SdoResponse::Abort { address, code: abort::LENGTH_MISMATCH }
         );
     }
@@ -923,7 +948,7 @@ mod tests {
         let node = drive.node().get();
         for entry in drive_objects(profile).into_iter().flat_map(|o| o.entries) {
             let address = ObjectAddress { index: entry.index, sub: entry.sub };
-            match drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut VecDeque::new()).unwrap() {
+            match drive.on_sdo(SdoRequest::Upload { address }, 0.0, &mut VecDeque::new()).pop().unwrap() {
                 SdoResponse::UploadInitiated { size, .. } => {
                     let DefaultValue::Text(text) = entry.default else { panic!("{}: segmented", entry.name) };
                     assert_eq!(size as usize, text.len(), "{}", entry.name);
@@ -943,7 +968,7 @@ mod tests {
                     &mut VecDeque::new(),
                 );
                 assert!(
-                    matches!(written, Some(SdoResponse::Abort { code: abort::READ_ONLY, .. })),
+                    matches!(written[..], [SdoResponse::Abort { code: abort::READ_ONLY, .. }]),
                     "{}: {written:?}",
                     entry.name
                 );
@@ -955,18 +980,21 @@ mod tests {
             &mut VecDeque::new(),
         );
         assert!(
-            matches!(missing, Some(SdoResponse::Abort { code: abort::SUB_INDEX_DOES_NOT_EXIST, .. })),
+            matches!(missing[..], [SdoResponse::Abort { code: abort::SUB_INDEX_DOES_NOT_EXIST, .. }]),
             "{missing:?}"
         );
     }
 
     fn upload(drive: &mut EmulatedDrive, index: u16, sub: u8) -> SdoResponse {
-        drive.on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } }, 0.0, &mut VecDeque::new()).unwrap()
+        drive
+            .on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } }, 0.0, &mut VecDeque::new())
+            .pop()
+            .unwrap()
     }
 
     fn download(drive: &mut EmulatedDrive, index: u16, sub: u8, value: u32, len: u8) -> SdoResponse {
         let request = SdoRequest::Download { address: ObjectAddress { index, sub }, value, len };
-        drive.on_sdo(request, 0.0, &mut VecDeque::new()).unwrap()
+        drive.on_sdo(request, 0.0, &mut VecDeque::new()).pop().unwrap()
     }
 
     fn booted(profile: DriveProfile) -> (EmulatedDrive, VecDeque<Frame>) {
@@ -1105,17 +1133,18 @@ mod tests {
         let (mut drive, _) = booted(DriveProfile::Cmor);
         let address = ObjectAddress { index: 0x1008, sub: 0 };
         for request in [
-            SdoRequest::Unsupported { address, command: 0x21 },
-            SdoRequest::Unsupported { address, command: 0xC0 },
+            SdoRequest::Unsupported { address, command: 0xE0 },
             SdoRequest::UploadSegment { toggle: false },
+            SdoRequest::DownloadSegment { toggle: false, data: [0; 7], len: 7, last: true },
+            SdoRequest::BlockUploadStart,
         ] {
             let response = drive.on_sdo(request, 0.0, &mut VecDeque::new());
             assert!(
-                matches!(response, Some(SdoResponse::Abort { code: abort::COMMAND_SPECIFIER_INVALID, .. })),
+                matches!(response[..], [SdoResponse::Abort { code: abort::COMMAND_SPECIFIER_INVALID, .. }]),
                 "{request:?}"
             );
         }
         // A client's own abort is not answered.
-        assert_eq!(drive.on_sdo(SdoRequest::Abort { address, code: 0 }, 0.0, &mut VecDeque::new()), None);
+        assert_eq!(drive.on_sdo(SdoRequest::Abort { address, code: 0 }, 0.0, &mut VecDeque::new()), []);
     }
 }

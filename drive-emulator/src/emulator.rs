@@ -9,6 +9,9 @@ use cmor_bus::BusKind;
 use cmor_config_file::ConfigError;
 use cmor_ethercat::segment_fault::{SegmentFault, SegmentFaults};
 use cmor_protocol::cia301::sdo::SdoResponse;
+use cmor_protocol::cia301::sdo_block::BlockSegment;
+use cmor_protocol::cia301::sdo_server::SdoServer;
+use cmor_protocol::cia301::{FunctionCode, NodeId};
 use cmor_protocol::drive_profile::DriveProfile;
 use cmor_protocol::network::{NodeIds, RobotNetwork};
 use cmor_protocol::robot::{MagnetForces, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
@@ -398,7 +401,11 @@ impl Emulator {
                     let actual = self.plant.wheel(Wheel::ALL[i]).speed_rad_s;
                     self.drives[i].on_rpdo(frame, actual, &mut self.robot_out)
                 }
-                None => self.network.decode(frame).map(|message| self.handle_robot(message, now)),
+                None => match self.block_download_to(frame) {
+                    // A block download's segment has no command specifier: only its server reads it.
+                    Some(server) => BlockSegment::decode(frame).map(|segment| self.on_block_segment(server, segment)),
+                    None => self.network.decode(frame).map(|message| self.handle_robot(message, now)),
+                },
             },
             BusKind::Test => TestMessage::decode(frame).map(|message| self.handle_test(message)),
         };
@@ -406,6 +413,32 @@ impl Emulator {
             self.stats.decode_errors += 1;
         }
         result
+    }
+
+    /// The SDO server of the node `server`, if the emulator hosts it.
+    fn sdo_server(&mut self, server: NodeId) -> Option<&mut dyn SdoServer> {
+        if let Some(drive) = self.drives.iter_mut().find(|drive| drive.node() == server) {
+            return Some(drive);
+        }
+        self.force_nodes
+            .iter_mut()
+            .chain(std::iter::once(&mut self.pose_node))
+            .find(|node| node.node() == server)
+            .map(|node| node as &mut dyn SdoServer)
+    }
+
+    /// The node a frame is an SDO block download segment to, if its server takes segments (a
+    /// client's abort, command byte 0x80, is never one: sequence number 0 does not exist).
+    fn block_download_to(&mut self, frame: &Frame) -> Option<NodeId> {
+        let Ok(FunctionCode::SdoRequest(server)) = FunctionCode::of(frame.id()) else { return None };
+        let abort = frame.data().first() == Some(&0x80);
+        (!abort && self.sdo_server(server).is_some_and(|node| node.in_block_download())).then_some(server)
+    }
+
+    fn on_block_segment(&mut self, server: NodeId, segment: BlockSegment) {
+        if let Some(ack) = self.sdo_server(server).and_then(|node| node.serve_block_segment(segment)) {
+            self.robot_out.push_back(ack.encode(server));
+        }
     }
 
     fn handle_robot(&mut self, message: RobotMessage, now: Duration) {
@@ -439,23 +472,24 @@ impl Emulator {
                 }
             }
             RobotMessage::SdoRequest { server, request } => {
-                let response: Option<SdoResponse> =
+                let responses: Vec<SdoResponse> =
                     if let Some(i) = self.drives.iter().position(|drive| drive.node() == server) {
                         let actual = self.plant.wheel(Wheel::ALL[i]).speed_rad_s;
                         let drive = &mut self.drives[i];
                         if drive.nmt_state().sdo_allowed() {
                             drive.on_sdo(request, actual, &mut self.robot_out)
                         } else {
-                            None
+                            Vec::new()
                         }
                     } else {
                         self.force_nodes
                             .iter_mut()
                             .chain(std::iter::once(&mut self.pose_node))
                             .find(|node| node.node() == server)
-                            .and_then(|node| node.on_sdo(request))
+                            .map(|node| node.on_sdo(request))
+                            .unwrap_or_default()
                     };
-                if let Some(response) = response {
+                for response in responses {
                     self.robot_out.push_back(response.encode(server));
                 }
             }

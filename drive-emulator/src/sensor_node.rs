@@ -11,7 +11,8 @@ use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::heartbeat::{HeartbeatFrame, PRODUCER_TIME_INDEX};
 use cmor_protocol::cia301::nmt::{NmtCommand, NmtState};
 use cmor_protocol::cia301::pdo::PdoLayout;
-use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, SdoServer, SegmentedUpload, abort};
+use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
+use cmor_protocol::cia301::sdo_server::{SdoServer, SdoTransfer};
 use cmor_protocol::dictionary::{Access, DefaultValue, Entry, Object};
 use cmor_protocol::robot::{FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2};
 use cmor_protocol::sensor_dictionary::{force_sensor_objects, pose_source_objects};
@@ -30,8 +31,9 @@ pub struct SensorNode {
     tpdo_layouts: &'static [PdoLayout],
     /// Each TPDO as last sent: where SDO reads of the mapped process values come from.
     last_tpdos: [Option<Frame>; MAX_TPDOS],
-    /// A sensor node has no long values, but its server keeps the slot all servers have.
-    upload: Option<SegmentedUpload>,
+    /// The SDO transfer in progress (a sensor node has no long values, but numbers may come
+    /// by segmented or block download).
+    sdo: SdoTransfer,
 }
 
 static FORCE_TPDOS: [PdoLayout; 1] = [FORCE_TPDO1];
@@ -57,7 +59,7 @@ impl SensorNode {
             entries: objects.into_iter().flat_map(|o| o.entries).collect(),
             tpdo_layouts,
             last_tpdos: [None; MAX_TPDOS],
-            upload: None,
+            sdo: SdoTransfer::default(),
         }
     }
 
@@ -98,7 +100,7 @@ impl SensorNode {
         }
     }
 
-    pub fn on_sdo(&mut self, request: SdoRequest) -> Option<SdoResponse> {
+    pub fn on_sdo(&mut self, request: SdoRequest) -> Vec<SdoResponse> {
         self.serve(request)
     }
 
@@ -150,8 +152,8 @@ impl SdoServer for SensorNode {
         Ok((value & mask, len))
     }
 
-    fn upload_in_progress(&mut self) -> &mut Option<SegmentedUpload> {
-        &mut self.upload
+    fn transfer(&mut self) -> &mut SdoTransfer {
+        &mut self.sdo
     }
 }
 
@@ -163,7 +165,7 @@ mod tests {
     use super::*;
 
     fn upload(node: &mut SensorNode, index: u16, sub: u8) -> SdoResponse {
-        node.on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } }).unwrap()
+        node.on_sdo(SdoRequest::Upload { address: ObjectAddress { index, sub } }).pop().unwrap()
     }
 
     #[test]
@@ -186,8 +188,10 @@ mod tests {
                     other => panic!("{what}: {other:?}"),
                 }
                 let address = ObjectAddress { index: entry.index, sub: entry.sub };
-                let written =
-                    node.on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() }).unwrap();
+                let written = node
+                    .on_sdo(SdoRequest::Download { address, value: 0, len: entry.data_type.bytes() })
+                    .pop()
+                    .unwrap();
                 if matches!(entry.access, Access::Const | Access::Ro) {
                     assert!(
                         matches!(written, SdoResponse::Abort { code: abort::READ_ONLY, .. }),

@@ -7,6 +7,7 @@ use std::path::Path;
 
 use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::sdo::ObjectAddress;
+use cmor_protocol::dcf::ParameterValue;
 use cmor_protocol::eds::{drive_eds, force_sensor_eds, pose_source_eds};
 use cmor_protocol::network::Role;
 use cmor_scenario::ScenarioVariant;
@@ -19,7 +20,7 @@ pub const DCF_DIR: &str = "dcf";
 pub fn write_dcfs(
     run_dir: &Path,
     variant: &ScenarioVariant,
-    configured: &[(NodeId, ObjectAddress, u32)],
+    configured: &[(NodeId, ObjectAddress, ParameterValue)],
 ) -> anyhow::Result<usize> {
     if configured.is_empty() {
         return Ok(0);
@@ -27,9 +28,9 @@ pub fn write_dcfs(
     let scenario = &variant.scenario;
     let network = scenario.controller_config().robot_network()?;
     let bitrate_kbps = scenario.bus.bitrate_bps / 1000;
-    let mut per_node: BTreeMap<NodeId, Vec<(ObjectAddress, u32)>> = BTreeMap::new();
-    for &(node, address, value) in configured {
-        per_node.entry(node).or_default().push((address, value));
+    let mut per_node: BTreeMap<NodeId, Vec<(ObjectAddress, ParameterValue)>> = BTreeMap::new();
+    for (node, address, value) in configured {
+        per_node.entry(*node).or_default().push((*address, value.clone()));
     }
     let dir = run_dir.join(DCF_DIR);
     std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;

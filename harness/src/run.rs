@@ -136,7 +136,7 @@ pub struct RunOutcome {
     /// What the controller's start-up wrote to each node and the node confirmed (node id,
     /// object, value), where the run had the controller in process: the DCFs' values.
     #[serde(skip)]
-    pub configured: Vec<(NodeId, ObjectAddress, u32)>,
+    pub configured: Vec<(NodeId, ObjectAddress, cmor_protocol::dcf::ParameterValue)>,
 }
 
 /// Why a run could not start or go on. (Each variant's fields are what its message says.)

@@ -8,6 +8,25 @@ use std::fmt::Write as _;
 use crate::cia301::NodeId;
 use crate::cia301::sdo::ObjectAddress;
 
+/// A value configured into an entry: a number, or a text (VISIBLE_STRING).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum ParameterValue {
+    /// An integer of up to four bytes.
+    Number(u32),
+    /// A text.
+    Text(String),
+}
+
+impl std::fmt::Display for ParameterValue {
+    /// As a DCF's `ParameterValue=` writes it: a number in hex, a text as it is.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Number(value) => write!(f, "0x{value:X}"),
+            Self::Text(text) => f.write_str(text),
+        }
+    }
+}
+
 /// Why a DCF could not be made from an EDS.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DcfError {
@@ -40,7 +59,7 @@ pub fn dcf(
     node: NodeId,
     name: &str,
     bitrate_kbps: u32,
-    values: &[(ObjectAddress, u32)],
+    values: &[(ObjectAddress, ParameterValue)],
 ) -> Result<String, DcfError> {
     let mut sections: Vec<(String, Vec<String>)> = vec![(String::new(), Vec::new())];
     for line in eds.lines() {
@@ -50,7 +69,8 @@ pub fn dcf(
             lines.push(line.to_string());
         }
     }
-    for &(address, value) in values {
+    for (address, value) in values {
+        let address = *address;
         // A record's sub-index 0 has a section of its own; a variable is the object's section.
         let position = sections
             .iter()
@@ -61,7 +81,7 @@ pub fn dcf(
         lines.retain(|line| !line.trim_start().to_ascii_lowercase().starts_with("parametervalue"));
         // After the keys, before the blank line that ends the section.
         let at = lines.iter().rposition(|line| !line.trim().is_empty()).map_or(0, |i| i + 1);
-        lines.insert(at, format!("ParameterValue=0x{value:X}"));
+        lines.insert(at, format!("ParameterValue={value}"));
     }
     let mut text = String::new();
     for (header, lines) in sections.iter().filter(|(header, _)| !header.eq_ignore_ascii_case("[DeviceComissioning]")) {
@@ -94,10 +114,11 @@ mod tests {
     #[test]
     fn configured_values_land_in_their_sections_and_the_node_is_commissioned() {
         let values = [
-            (ObjectAddress { index: 0x1017, sub: 0 }, 50),
-            (ObjectAddress { index: 0x1800, sub: 1 }, 0x185),
-            (ObjectAddress { index: 0x1A00, sub: 0 }, 2),
-            (ObjectAddress { index: 0x1A00, sub: 2 }, 0x606C_0020),
+            (ObjectAddress { index: 0x1017, sub: 0 }, ParameterValue::Number(50)),
+            (ObjectAddress { index: 0x1800, sub: 1 }, ParameterValue::Number(0x185)),
+            (ObjectAddress { index: 0x1A00, sub: 0 }, ParameterValue::Number(2)),
+            (ObjectAddress { index: 0x1A00, sub: 2 }, ParameterValue::Number(0x606C_0020)),
+            (ObjectAddress { index: 0x2010, sub: 0 }, ParameterValue::Text("front-left wheel".into())),
         ];
         let text = dcf(&drive_eds(DriveProfile::VendorRpm), NODE, "front_left", 1000, &values).unwrap();
         let section = |name: &str| {
@@ -108,6 +129,7 @@ mod tests {
         assert!(section("1800sub1").ends_with("ParameterValue=0x185"));
         assert!(section("1A00sub2").ends_with("ParameterValue=0x606C0020"));
         assert!(section("1A00sub0").ends_with("ParameterValue=0x2"), "a record's sub 0 in its own section");
+        assert!(section("2010").ends_with("ParameterValue=front-left wheel"), "a text as it is");
         assert!(!section("1A00").contains("ParameterValue"));
         assert!(text.ends_with(
             "[DeviceComissioning]\nNodeID=0x05\nNodeName=front_left\nBaudrate=1000\nNetNumber=0\nCANopenManager=0\n"
@@ -116,7 +138,7 @@ mod tests {
 
     #[test]
     fn an_object_the_eds_does_not_have_is_an_error() {
-        let values = [(ObjectAddress { index: 0x6085, sub: 0 }, 1)];
+        let values = [(ObjectAddress { index: 0x6085, sub: 0 }, ParameterValue::Number(1))];
         assert_eq!(
             dcf(&drive_eds(DriveProfile::VendorIncrements), NODE, "x", 1000, &values),
             Err(DcfError::MissingObject { index: 0x6085, sub: 0 })

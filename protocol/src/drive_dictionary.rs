@@ -13,6 +13,9 @@ use crate::drive_profile::DriveProfile;
 /// functionality bits for a servo drive).
 pub const DEVICE_TYPE: u32 = 0x0002_0192;
 
+/// A text the integrator may write (the drive keeps it until reset).
+pub const AXIS_LABEL_INDEX: u16 = 0x2010;
+
 /// 0x6502 bit 8: cyclic synchronous velocity, the only mode the emulated drives run.
 pub const SUPPORTED_DRIVE_MODES: u32 = 1 << 8;
 
@@ -59,6 +62,9 @@ pub fn drive_objects(profile: DriveProfile) -> Vec<Object> {
         record(CONSUMER_TIME_INDEX, "Consumer heartbeat time", vec![("Consumer heartbeat time 1", U32, Rw, Value(0))]),
         var(PRODUCER_TIME_INDEX, "Producer heartbeat time", U16, Rw, false, Value(0)),
         identity(facts.product_code, facts.revision),
+        // Where an integrator names the axis (a long value, written by segmented or block
+        // download), as many drives offer in their manufacturer range.
+        var(AXIS_LABEL_INDEX, "Axis label", VisibleString, Rw, false, Text("unnamed axis")),
     ];
     let [rpdo1, tpdo1, tpdo2] = default_pdos(profile);
     objects.extend(pdo_objects(0x1400, 0x200, rpdo1));

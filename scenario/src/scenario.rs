@@ -166,7 +166,7 @@ impl Scenario {
             model: self.robot,
             limits: self.limits,
             law: self.controller,
-            network: self.network,
+            network: self.network.clone(),
             period: self.control_period(),
             trajectory: self.trajectory,
             supervisor: self.supervisor,

@@ -2,7 +2,8 @@
 
 What an integrator does with a new drive, with a third-party master: scan the bus, read every
 object of the drive's EDS by SDO, select cyclic synchronous velocity through 0x6502/0x6061,
-remap its PDOs with tpdo/rpdo.save(), walk BaseNode402 to OPERATION ENABLED, command a
+move long values by segmented and block transfer (0x1008 read, 0x2010 written), remap its
+PDOs with tpdo/rpdo.save(), walk BaseNode402 to OPERATION ENABLED, command a
 velocity by RPDO and read it back by TPDO, then stop the master's heartbeat and wait for the
 drive's EMCY 0x8130. Prints one JSON line of what it saw; exits non-zero on the first check
 that fails.
@@ -59,6 +60,26 @@ try:
     seen["entries_read"] = read
     seen["device_name"] = node.sdo[0x1008].raw
     check(seen["device_name"] == device_name, "0x1008 by segmented upload")
+
+    # Long values by python-canopen's block client (CRC on): the name read, the axis label
+    # (0x2010) written by block download and by segmented download, each read back.
+    with node.sdo.open(0x1008, 0, "rb", block_transfer=True) as stream:
+        seen["device_name_by_block"] = stream.read().decode()
+    check(seen["device_name_by_block"] == device_name, "0x1008 by block upload")
+    label = b"front-left wheel of the CMo-R, block"
+    with node.sdo.open(0x2010, 0, "wb", size=len(label), block_transfer=True) as stream:
+        stream.write(label)
+    seen["label_by_block"] = node.sdo.upload(0x2010, 0).decode()
+    check(seen["label_by_block"] == label.decode(), "0x2010 by block download, read back")
+    node.sdo.download(0x2010, 0, b"front-left wheel, segmented")
+    with node.sdo.open(0x2010, 0, "rb", block_transfer=True) as stream:
+        seen["label_by_segments"] = stream.read().decode()
+    check(seen["label_by_segments"] == "front-left wheel, segmented", "0x2010 by segmented download")
+    try:
+        node.sdo.download(0x1008, 0, b"a name of my own")
+        check(False, "0x1008 (const) refuses a segmented download")
+    except canopen.SdoAbortedError as error:
+        seen["name_write_abort"] = hex(error.code)
 
     # Refused writes are aborts, not silence.
     try:

@@ -210,4 +210,6 @@ print(json.dumps({
     "travelled_rad": round(travelled_rad, 3),
     "max_radial_error_m": round(max_radial_error_m, 4),
     "states": [d.state for d in drives],
+    # What the controller wrote to 0x2010 (a text: segmented download).
+    "labels": [bytes(d.node.data_store.get(0x2010, {}).get(0, b"")).decode() for d in drives],
 }), flush=True)

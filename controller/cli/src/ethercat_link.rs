@@ -31,7 +31,7 @@ pub fn run(
     realtime: &RealTimeOptions,
     telemetry: bool,
 ) -> anyhow::Result<serde_json::Value> {
-    let mut controller = EthercatController::new(config).context("the controller configuration")?;
+    let mut controller = EthercatController::new(config.clone()).context("the controller configuration")?;
     let (tx, rx, pdu_loop) = PDU_STORAGE.try_split().map_err(|()| anyhow::anyhow!("the PDU storage is split once"))?;
     let link = tx_rx_task(interface, tx, rx).with_context(|| format!("opening a raw socket on {interface}"))?;
     // The link thread stays at normal priority: ethercrab's socket and timers are woken by

@@ -67,8 +67,8 @@ impl DcfOutput {
     /// node without an EDS, or one the EDS does not fit, is warned about; the robot runs on.
     fn write(&self, controller: &Controller) {
         let mut per_node: std::collections::BTreeMap<u8, Vec<_>> = Default::default();
-        for &(node, address, value) in controller.configuration_written() {
-            per_node.entry(node.get()).or_default().push((address, value));
+        for (node, address, value) in controller.configuration_written() {
+            per_node.entry(node.get()).or_default().push((*address, value.clone()));
         }
         let network = controller.network().clone();
         let (dir, eds, config_file, bitrate_kbps) =
@@ -185,7 +185,7 @@ fn main() -> anyhow::Result<()> {
         println!("{summary}");
         return Ok(());
     }
-    let controller = Controller::new(config).with_context(|| format!("{}", cli.config.display()))?;
+    let controller = Controller::new(config.clone()).with_context(|| format!("{}", cli.config.display()))?;
     let port = SocketCanPort::open(&cli.bus)?;
     ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
     cli.realtime.apply_to_this_thread();

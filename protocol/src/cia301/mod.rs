@@ -9,6 +9,8 @@ pub mod nmt;
 pub mod pdo;
 pub mod pdo_parameters;
 pub mod sdo;
+pub mod sdo_block;
+pub mod sdo_server;
 pub mod sync;
 
 use crate::error::DecodeError;

@@ -1,9 +1,11 @@
-//! SDO transfers (CiA 301 §7.2.4.3): expedited reads and writes of up to four bytes of an
-//! object dictionary entry, used at start-up to configure each node, and segmented upload of
-//! longer values (the device name and versions, 0x1008–0x100A). Segmented download and block
-//! transfers are decoded as [`SdoRequest::Unsupported`], which a server answers with an abort
-//! (0x05040001), never with silence.
+//! SDO transfers (CiA 301 §7.2.4.3) on the wire: expedited reads and writes of up to four bytes
+//! of an object dictionary entry, segmented upload and download of longer values (seven bytes a
+//! frame, toggled), and the block transfer's initiate, acknowledge and end services (the
+//! sub-block's segments themselves carry no command specifier: [`super::sdo_block`]). What no
+//! service defines is decoded as [`SdoRequest::Unsupported`], which a server answers with an
+//! abort (0x05040001), never with silence.
 
+pub use super::sdo_block::BlockSegment;
 use super::{FunctionCode, NodeId};
 use crate::error::DecodeError;
 use crate::frame::Frame;
@@ -29,12 +31,17 @@ pub mod abort {
     pub const TOGGLE_BIT_NOT_ALTERNATED: u32 = 0x0503_0000;
     pub const SDO_PROTOCOL_TIMED_OUT: u32 = 0x0504_0000;
     pub const COMMAND_SPECIFIER_INVALID: u32 = 0x0504_0001;
+    pub const INVALID_BLOCK_SIZE: u32 = 0x0504_0002;
+    pub const INVALID_SEQUENCE_NUMBER: u32 = 0x0504_0003;
+    pub const CRC_ERROR: u32 = 0x0504_0004;
     pub const UNSUPPORTED_ACCESS: u32 = 0x0601_0000;
     pub const READ_ONLY: u32 = 0x0601_0002;
     pub const OBJECT_DOES_NOT_EXIST: u32 = 0x0602_0000;
     pub const CANNOT_MAP: u32 = 0x0604_0041;
     pub const MAPPING_TOO_LONG: u32 = 0x0604_0042;
     pub const LENGTH_MISMATCH: u32 = 0x0607_0010;
+    pub const LENGTH_TOO_HIGH: u32 = 0x0607_0012;
+    pub const LENGTH_TOO_LOW: u32 = 0x0607_0013;
     pub const SUB_INDEX_DOES_NOT_EXIST: u32 = 0x0609_0011;
     pub const VALUE_OUT_OF_RANGE: u32 = 0x0609_0030;
     pub const WRONG_DEVICE_STATE: u32 = 0x0800_0022;
@@ -63,8 +70,50 @@ pub enum SdoRequest {
     UploadSegment {
         toggle: bool,
     },
-    /// A transfer this server does not offer (segmented download, block transfer, an unknown
-    /// command specifier); `command` is its first byte.
+    /// Initiate a segmented download of `size` bytes (`None`: not indicated).
+    DownloadInitiate {
+        address: ObjectAddress,
+        size: Option<u32>,
+    },
+    /// One segment of a segmented download: `len` (0–7) bytes of `data`, `last` on the final one.
+    DownloadSegment {
+        toggle: bool,
+        data: [u8; 7],
+        len: u8,
+        last: bool,
+    },
+    /// Initiate a block upload: the client takes sub-blocks of `block_size` (1–127) segments,
+    /// checks a CRC if `crc`, and lets the server answer by a plain upload when the value is
+    /// `protocol_switch_threshold` bytes or fewer (0: never).
+    BlockUploadInitiate {
+        address: ObjectAddress,
+        crc: bool,
+        block_size: u8,
+        protocol_switch_threshold: u8,
+    },
+    /// Start the block upload's first sub-block.
+    BlockUploadStart,
+    /// Sub-block received up to segment `ack_sequence`; the next has `block_size` segments.
+    BlockUploadAck {
+        ack_sequence: u8,
+        block_size: u8,
+    },
+    /// The client's end of a block upload (after the server's end and CRC).
+    BlockUploadEnd,
+    /// Initiate a block download of `size` bytes (`None`: not indicated), with a CRC if `crc`.
+    BlockDownloadInitiate {
+        address: ObjectAddress,
+        crc: bool,
+        size: Option<u32>,
+    },
+    /// End of a block download: `unused` bytes of the last segment carried no data; `crc` of
+    /// all the data (0 if either side does not support CRCs).
+    BlockDownloadEnd {
+        unused: u8,
+        crc: u16,
+    },
+    /// A request no SDO service defines (an unknown command specifier); `command` is its first
+    /// byte.
     Unsupported {
         address: ObjectAddress,
         command: u8,
@@ -101,6 +150,40 @@ pub enum SdoResponse {
         len: u8,
         last: bool,
     },
+    /// A segment of a segmented download received.
+    DownloadSegmentDone {
+        toggle: bool,
+    },
+    /// Block download accepted: sub-blocks of `block_size` segments; the server checks a CRC if
+    /// `crc`.
+    BlockDownloadInitiated {
+        address: ObjectAddress,
+        crc: bool,
+        block_size: u8,
+    },
+    /// Sub-block received up to segment `ack_sequence`; the next may have `block_size` segments.
+    BlockDownloadAck {
+        ack_sequence: u8,
+        block_size: u8,
+    },
+    /// The block download is written.
+    BlockDownloadEnded,
+    /// Block upload of `size` bytes (`None`: not indicated) follows, with a CRC if `crc`.
+    BlockUploadInitiated {
+        address: ObjectAddress,
+        crc: bool,
+        size: Option<u32>,
+    },
+    /// End of a block upload: `unused` bytes of the last segment carried no data, `crc` of all
+    /// the data.
+    BlockUploadEnd {
+        unused: u8,
+        crc: u16,
+    },
+    /// One segment of a block upload's sub-block. A segment has no command specifier, so
+    /// [`SdoResponse::decode`] never yields one: only a client in a block upload knows a frame
+    /// is one ([`BlockSegment::decode`]).
+    BlockSegment(BlockSegment),
 }
 
 fn address_bytes(address: ObjectAddress) -> [u8; 3] {
@@ -142,93 +225,40 @@ fn mask(value: u32, len: u8) -> u32 {
     if len >= 4 { value } else { value & ((1u32 << (8 * u32::from(len))) - 1) }
 }
 
-/// A segmented upload in progress: the value, how much of it is sent, the next toggle.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct SegmentedUpload {
-    address: ObjectAddress,
-    data: Vec<u8>,
-    sent: usize,
-    toggle: bool,
+/// A frame of a command byte and seven bytes (a segment, an acknowledge, an end).
+fn frame_of(cob_id: u16, command: u8, rest: [u8; 7]) -> Frame {
+    let mut bytes = [0u8; 8];
+    bytes[0] = command;
+    bytes[1..].copy_from_slice(&rest);
+    Frame::standard(cob_id, &bytes)
 }
 
-/// An SDO server (CiA 301 §7.2.4.3.3): expedited reads and writes of one entry, segmented
-/// upload of long ones, answered with the value or an abort code.
-pub trait SdoServer {
-    /// The entry's value and its length in bytes, or the abort code.
-    fn read(&self, address: ObjectAddress) -> Result<(u32, u8), u32>;
-    /// Write `len` bytes of `value` to the entry, or say why not with the abort code.
-    fn write(&mut self, address: ObjectAddress, value: u32, len: u8) -> Result<(), u32>;
-    /// A value longer than four bytes (a text), for segmented upload; `None` if the entry is not
-    /// one.
-    fn read_long(&self, _address: ObjectAddress) -> Option<Vec<u8>> {
-        None
-    }
-    /// Where the server keeps its segmented upload in progress.
-    fn upload_in_progress(&mut self) -> &mut Option<SegmentedUpload>;
+/// A segment's command byte: toggle (bit 4), bytes without data (bits 1–3), last (bit 0).
+fn segment_command(specifier: u8, toggle: bool, len: u8, last: bool) -> u8 {
+    specifier << 5 | u8::from(toggle) << 4 | (7 - len.min(7)) << 1 | u8::from(last)
+}
 
-    /// The answer to a client's request; `None` to a client's abort, which is not answered
-    /// (CiA 301 §7.2.4.3.17).
-    fn serve(&mut self, request: SdoRequest) -> Option<SdoResponse> {
-        Some(match request {
-            SdoRequest::Download { address, value, len } => {
-                // Expedited without a size: the entry's own width.
-                let len = if len == 0 { self.read(address).map_or(4, |(_, width)| width) } else { len };
-                match self.write(address, value, len) {
-                    Ok(()) => SdoResponse::DownloadDone { address },
-                    Err(code) => SdoResponse::Abort { address, code },
-                }
-            }
-            SdoRequest::Upload { address } => {
-                *self.upload_in_progress() = None;
-                if let Some(data) = self.read_long(address) {
-                    let size = data.len() as u32;
-                    *self.upload_in_progress() = Some(SegmentedUpload { address, data, sent: 0, toggle: false });
-                    return Some(SdoResponse::UploadInitiated { address, size });
-                }
-                match self.read(address) {
-                    Ok((value, len)) => SdoResponse::Uploaded { address, value, len },
-                    Err(code) => SdoResponse::Abort { address, code },
-                }
-            }
-            SdoRequest::UploadSegment { toggle } => {
-                let Some(upload) = self.upload_in_progress().as_mut() else {
-                    return Some(SdoResponse::Abort {
-                        address: ObjectAddress { index: 0, sub: 0 },
-                        code: abort::COMMAND_SPECIFIER_INVALID,
-                    });
-                };
-                if toggle != upload.toggle {
-                    let address = upload.address;
-                    *self.upload_in_progress() = None;
-                    return Some(SdoResponse::Abort { address, code: abort::TOGGLE_BIT_NOT_ALTERNATED });
-                }
-                let rest = &upload.data[upload.sent..];
-                let n = rest.len().min(7);
-                let mut data = [0u8; 7];
-                data[..n].copy_from_slice(&rest[..n]);
-                upload.sent += n;
-                upload.toggle = !upload.toggle;
-                let last = upload.sent >= upload.data.len();
-                if last {
-                    *self.upload_in_progress() = None;
-                }
-                SdoResponse::UploadSegment { toggle, data, len: n as u8, last }
-            }
-            SdoRequest::Abort { .. } => {
-                *self.upload_in_progress() = None;
-                return None;
-            }
-            SdoRequest::Unsupported { address, .. } => {
-                SdoResponse::Abort { address, code: abort::COMMAND_SPECIFIER_INVALID }
-            }
-        })
-    }
+fn segment_of(d: &[u8]) -> (bool, [u8; 7], u8, bool) {
+    let mut data = [0u8; 7];
+    data.copy_from_slice(&d[1..8]);
+    (d[0] & 0x10 != 0, data, 7 - ((d[0] >> 1) & 0x07), d[0] & 0x01 != 0)
+}
+
+/// A size that bit 1 of the command says is indicated.
+fn size_if(command: u8, payload: u32) -> Option<u32> {
+    (command & 0x02 != 0).then_some(payload)
+}
+
+fn crc_of(d: &[u8]) -> u16 {
+    u16::from_le_bytes([d[1], d[2]])
 }
 
 impl SdoRequest {
     /// The frame to `server` (identifier 0x600 + node).
     pub fn encode(&self, server: NodeId) -> Frame {
         let cob_id = FunctionCode::SdoRequest(server).cob_id();
+        let crc_bit = |crc: bool| u8::from(crc) << 2;
+        let size_bit = |size: Option<u32>| u8::from(size.is_some()) << 1;
         match *self {
             Self::Download { address, value, len } => {
                 let len = len.clamp(1, 4);
@@ -236,32 +266,81 @@ impl SdoRequest {
             }
             Self::Upload { address } => encode(cob_id, 0x40, address, 0),
             Self::Abort { address, code } => encode(cob_id, 0x80, address, code),
-            Self::UploadSegment { toggle } => {
-                Frame::standard(cob_id, &[0x60 | (u8::from(toggle) << 4), 0, 0, 0, 0, 0, 0, 0])
+            Self::UploadSegment { toggle } => frame_of(cob_id, 0x60 | (u8::from(toggle) << 4), [0; 7]),
+            Self::DownloadInitiate { address, size } => {
+                encode(cob_id, 0x20 | u8::from(size.is_some()), address, size.unwrap_or(0))
+            }
+            Self::DownloadSegment { toggle, data, len, last } => {
+                frame_of(cob_id, segment_command(0, toggle, len, last), data)
+            }
+            Self::BlockUploadInitiate { address, crc, block_size, protocol_switch_threshold } => encode(
+                cob_id,
+                0xA0 | crc_bit(crc),
+                address,
+                u32::from_le_bytes([block_size, protocol_switch_threshold, 0, 0]),
+            ),
+            Self::BlockUploadEnd => frame_of(cob_id, 0xA1, [0; 7]),
+            Self::BlockUploadAck { ack_sequence, block_size } => {
+                frame_of(cob_id, 0xA2, [ack_sequence, block_size, 0, 0, 0, 0, 0])
+            }
+            Self::BlockUploadStart => frame_of(cob_id, 0xA3, [0; 7]),
+            Self::BlockDownloadInitiate { address, crc, size } => {
+                encode(cob_id, 0xC0 | crc_bit(crc) | size_bit(size), address, size.unwrap_or(0))
+            }
+            Self::BlockDownloadEnd { unused, crc } => {
+                let [lo, hi] = crc.to_le_bytes();
+                frame_of(cob_id, 0xC1 | (unused.min(7) << 2), [lo, hi, 0, 0, 0, 0, 0])
             }
             Self::Unsupported { address, command } => encode(cob_id, command, address, 0),
         }
     }
 
-    /// The request in `frame`. Requests for transfers this robot's servers do not offer
-    /// decode as [`SdoRequest::Unsupported`], for the server to refuse.
+    /// The request in `frame`, by its command specifier. A block download's segments have
+    /// none ([`BlockSegment::decode`] reads them); a specifier no service defines decodes as
+    /// [`SdoRequest::Unsupported`], for the server to refuse.
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let p = parse(frame, "SDO request")?;
-        match p.command >> 5 {
+        let d = frame.data();
+        let address = p.address;
+        Ok(match p.command >> 5 {
+            0 => {
+                let (toggle, data, len, last) = segment_of(d);
+                Self::DownloadSegment { toggle, data, len, last }
+            }
             1 => match p.command & 0x03 {
                 0x03 => {
                     let len = 4 - ((p.command >> 2) & 0x03);
-                    Ok(Self::Download { address: p.address, value: mask(p.payload, len), len })
+                    Self::Download { address, value: mask(p.payload, len), len }
                 }
                 // Expedited without a size: the server takes the entry's width.
-                0x02 => Ok(Self::Download { address: p.address, value: p.payload, len: 0 }),
-                _ => Ok(Self::Unsupported { address: p.address, command: p.command }),
+                0x02 => Self::Download { address, value: p.payload, len: 0 },
+                0x01 => Self::DownloadInitiate { address, size: Some(p.payload) },
+                _ => Self::DownloadInitiate { address, size: None },
             },
-            2 => Ok(Self::Upload { address: p.address }),
-            3 => Ok(Self::UploadSegment { toggle: p.command & 0x10 != 0 }),
-            4 => Ok(Self::Abort { address: p.address, code: p.payload }),
-            _ => Ok(Self::Unsupported { address: p.address, command: p.command }),
-        }
+            2 => Self::Upload { address },
+            3 => Self::UploadSegment { toggle: p.command & 0x10 != 0 },
+            4 => Self::Abort { address, code: p.payload },
+            5 => match p.command & 0x03 {
+                0 => Self::BlockUploadInitiate {
+                    address,
+                    crc: p.command & 0x04 != 0,
+                    block_size: d[4],
+                    protocol_switch_threshold: d[5],
+                },
+                1 => Self::BlockUploadEnd,
+                2 => Self::BlockUploadAck { ack_sequence: d[1], block_size: d[2] },
+                _ => Self::BlockUploadStart,
+            },
+            6 => match p.command & 0x01 {
+                0 => Self::BlockDownloadInitiate {
+                    address,
+                    crc: p.command & 0x04 != 0,
+                    size: size_if(p.command, p.payload),
+                },
+                _ => Self::BlockDownloadEnd { unused: (p.command >> 2) & 0x07, crc: crc_of(d) },
+            },
+            _ => Self::Unsupported { address, command: p.command },
+        })
     }
 }
 
@@ -269,6 +348,7 @@ impl SdoResponse {
     /// The frame from `server` (identifier 0x580 + node).
     pub fn encode(&self, server: NodeId) -> Frame {
         let cob_id = FunctionCode::SdoResponse(server).cob_id();
+        let crc_bit = |crc: bool| u8::from(crc) << 2;
         match *self {
             Self::DownloadDone { address } => encode(cob_id, 0x60, address, 0),
             Self::Uploaded { address, value, len } => {
@@ -278,50 +358,80 @@ impl SdoResponse {
             Self::Abort { address, code } => encode(cob_id, 0x80, address, code),
             Self::UploadInitiated { address, size } => encode(cob_id, 0x41, address, size),
             Self::UploadSegment { toggle, data, len, last } => {
-                let len = len.min(7);
-                let mut bytes = [0u8; 8];
-                bytes[0] = (u8::from(toggle) << 4) | ((7 - len) << 1) | u8::from(last);
-                bytes[1..].copy_from_slice(&data);
-                Frame::standard(cob_id, &bytes)
+                frame_of(cob_id, segment_command(0, toggle, len, last), data)
             }
+            Self::DownloadSegmentDone { toggle } => frame_of(cob_id, 0x20 | (u8::from(toggle) << 4), [0; 7]),
+            Self::BlockDownloadInitiated { address, crc, block_size } => {
+                encode(cob_id, 0xA0 | crc_bit(crc), address, u32::from(block_size))
+            }
+            Self::BlockDownloadEnded => frame_of(cob_id, 0xA1, [0; 7]),
+            Self::BlockDownloadAck { ack_sequence, block_size } => {
+                frame_of(cob_id, 0xA2, [ack_sequence, block_size, 0, 0, 0, 0, 0])
+            }
+            Self::BlockUploadInitiated { address, crc, size } => {
+                encode(cob_id, 0xC0 | crc_bit(crc) | (u8::from(size.is_some()) << 1), address, size.unwrap_or(0))
+            }
+            Self::BlockUploadEnd { unused, crc } => {
+                let [lo, hi] = crc.to_le_bytes();
+                frame_of(cob_id, 0xC1 | (unused.min(7) << 2), [lo, hi, 0, 0, 0, 0, 0])
+            }
+            Self::BlockSegment(segment) => segment.encode(cob_id),
         }
     }
 
-    /// The response in `frame`.
+    /// The response in `frame`, by its command specifier (a block upload's segments have none:
+    /// [`BlockSegment::decode`]).
     pub fn decode(frame: &Frame) -> Result<Self, DecodeError> {
         let p = parse(frame, "SDO response")?;
+        let d = frame.data();
+        let address = p.address;
         let invalid = |what| DecodeError::InvalidValue { id: frame.id(), what, value: u32::from(p.command) };
         match p.command >> 5 {
-            3 => Ok(Self::DownloadDone { address: p.address }),
+            0 => {
+                let (toggle, data, len, last) = segment_of(d);
+                Ok(Self::UploadSegment { toggle, data, len, last })
+            }
+            1 => Ok(Self::DownloadSegmentDone { toggle: p.command & 0x10 != 0 }),
             2 => match expedited_len(p.command) {
-                Some(len) => Ok(Self::Uploaded { address: p.address, value: mask(p.payload, len), len }),
-                None if p.command & 0x03 == 0x01 => Ok(Self::UploadInitiated { address: p.address, size: p.payload }),
+                Some(len) => Ok(Self::Uploaded { address, value: mask(p.payload, len), len }),
+                None if p.command & 0x03 == 0x01 => Ok(Self::UploadInitiated { address, size: p.payload }),
                 None => Err(invalid("SDO upload response (expedited with size, or segmented with size)")),
             },
-            0 => {
-                let d = frame.data();
-                let mut data = [0u8; 7];
-                data.copy_from_slice(&d[1..8]);
-                Ok(Self::UploadSegment {
-                    toggle: d[0] & 0x10 != 0,
-                    data,
-                    len: 7 - ((d[0] >> 1) & 0x07),
-                    last: d[0] & 0x01 != 0,
-                })
-            }
-            4 => Ok(Self::Abort { address: p.address, code: p.payload }),
+            3 => Ok(Self::DownloadDone { address }),
+            4 => Ok(Self::Abort { address, code: p.payload }),
+            5 => match p.command & 0x03 {
+                0 => Ok(Self::BlockDownloadInitiated { address, crc: p.command & 0x04 != 0, block_size: d[4] }),
+                1 => Ok(Self::BlockDownloadEnded),
+                2 => Ok(Self::BlockDownloadAck { ack_sequence: d[1], block_size: d[2] }),
+                _ => Err(invalid("SDO block download response subcommand")),
+            },
+            6 => match p.command & 0x01 {
+                0 => Ok(Self::BlockUploadInitiated {
+                    address,
+                    crc: p.command & 0x04 != 0,
+                    size: size_if(p.command, p.payload),
+                }),
+                _ => Ok(Self::BlockUploadEnd { unused: (p.command >> 2) & 0x07, crc: crc_of(d) }),
+            },
             _ => Err(invalid("SDO server command specifier")),
         }
     }
 
-    /// The object it concerns (a segment names none: index 0).
+    /// The object it concerns; the services within a transfer name none (index 0).
     pub fn address(&self) -> ObjectAddress {
         match *self {
             Self::DownloadDone { address }
             | Self::Uploaded { address, .. }
             | Self::Abort { address, .. }
-            | Self::UploadInitiated { address, .. } => address,
-            Self::UploadSegment { .. } => ObjectAddress { index: 0, sub: 0 },
+            | Self::UploadInitiated { address, .. }
+            | Self::BlockDownloadInitiated { address, .. }
+            | Self::BlockUploadInitiated { address, .. } => address,
+            Self::UploadSegment { .. }
+            | Self::DownloadSegmentDone { .. }
+            | Self::BlockDownloadAck { .. }
+            | Self::BlockDownloadEnded
+            | Self::BlockUploadEnd { .. }
+            | Self::BlockSegment(_) => ObjectAddress { index: 0, sub: 0 },
         }
     }
 }
@@ -357,10 +467,55 @@ mod tests {
     }
 
     #[test]
-    fn segmented_download_block_and_unknown_requests_are_unsupported_not_misread() {
-        for command in [0x21, 0xC0, 0xA0, 0xE0] {
-            let frame = Frame::standard(0x601, &[command, 0x60, 0x60, 0, 10, 0, 0, 0]);
-            assert_eq!(SdoRequest::decode(&frame), Ok(SdoRequest::Unsupported { address: MODES, command }));
+    fn only_command_specifier_7_is_unsupported() {
+        let frame = Frame::standard(0x601, &[0xE0, 0x60, 0x60, 0, 10, 0, 0, 0]);
+        assert_eq!(SdoRequest::decode(&frame), Ok(SdoRequest::Unsupported { address: MODES, command: 0xE0 }));
+    }
+
+    /// Each client service's command byte as CiA 301 §7.2.4.3 draws it, and back.
+    #[test]
+    fn segmented_and_block_requests_have_the_standards_command_bytes() {
+        let name = ObjectAddress { index: 0x1008, sub: 0 };
+        let data = *b"CMo-R w";
+        for (request, expected) in [
+            (SdoRequest::DownloadInitiate { address: name, size: Some(17) }, "601#2108100011000000"),
+            (SdoRequest::DownloadSegment { toggle: true, data, len: 7, last: false }, "601#10434D6F2D522077"),
+            (SdoRequest::DownloadSegment { toggle: false, data, len: 3, last: true }, "601#09434D6F2D522077"),
+            (
+                SdoRequest::BlockUploadInitiate {
+                    address: name,
+                    crc: true,
+                    block_size: 127,
+                    protocol_switch_threshold: 0,
+                },
+                "601#A40810007F000000",
+            ),
+            (SdoRequest::BlockUploadStart, "601#A300000000000000"),
+            (SdoRequest::BlockUploadAck { ack_sequence: 3, block_size: 127 }, "601#A2037F0000000000"),
+            (SdoRequest::BlockUploadEnd, "601#A100000000000000"),
+            (SdoRequest::BlockDownloadInitiate { address: name, crc: true, size: Some(17) }, "601#C608100011000000"),
+            (SdoRequest::BlockDownloadEnd { unused: 4, crc: 0xBEEF }, "601#D1EFBE0000000000"),
+        ] {
+            let frame = request.encode(NODE);
+            assert_eq!(frame.to_string(), expected, "{request:?}");
+            assert_eq!(SdoRequest::decode(&frame), Ok(request));
+        }
+    }
+
+    #[test]
+    fn segmented_and_block_responses_have_the_standards_command_bytes() {
+        let name = ObjectAddress { index: 0x1008, sub: 0 };
+        for (response, expected) in [
+            (SdoResponse::DownloadSegmentDone { toggle: true }, "581#3000000000000000"),
+            (SdoResponse::BlockDownloadInitiated { address: name, crc: true, block_size: 127 }, "581#A40810007F000000"),
+            (SdoResponse::BlockDownloadAck { ack_sequence: 2, block_size: 64 }, "581#A202400000000000"),
+            (SdoResponse::BlockDownloadEnded, "581#A100000000000000"),
+            (SdoResponse::BlockUploadInitiated { address: name, crc: true, size: Some(17) }, "581#C608100011000000"),
+            (SdoResponse::BlockUploadEnd { unused: 4, crc: 0x1234 }, "581#D134120000000000"),
+        ] {
+            let frame = response.encode(NODE);
+            assert_eq!(frame.to_string(), expected, "{response:?}");
+            assert_eq!(SdoResponse::decode(&frame), Ok(response));
         }
     }
 
@@ -368,47 +523,5 @@ mod tests {
     fn expedited_download_without_size_takes_the_entrys_width() {
         let frame = Frame::standard(0x601, &[0x22, 0x60, 0x60, 0, 9, 0, 0, 0]);
         assert_eq!(SdoRequest::decode(&frame), Ok(SdoRequest::Download { address: MODES, value: 9, len: 0 }));
-    }
-
-    struct Named(Option<SegmentedUpload>);
-
-    impl SdoServer for Named {
-        fn read(&self, _: ObjectAddress) -> Result<(u32, u8), u32> {
-            Err(abort::OBJECT_DOES_NOT_EXIST)
-        }
-        fn write(&mut self, _: ObjectAddress, _: u32, _: u8) -> Result<(), u32> {
-            Err(abort::READ_ONLY)
-        }
-        fn read_long(&self, address: ObjectAddress) -> Option<Vec<u8>> {
-            (address.index == 0x1008).then(|| b"CMo-R wheel drive".to_vec())
-        }
-        fn upload_in_progress(&mut self) -> &mut Option<SegmentedUpload> {
-            &mut self.0
-        }
-    }
-
-    #[test]
-    fn a_long_value_uploads_in_toggled_segments_of_seven_bytes() {
-        let mut server = Named(None);
-        let address = ObjectAddress { index: 0x1008, sub: 0 };
-        let initiated = server.serve(SdoRequest::Upload { address }).unwrap();
-        assert_eq!(initiated, SdoResponse::UploadInitiated { address, size: 17 });
-        assert_eq!(SdoResponse::decode(&initiated.encode(NODE)), Ok(initiated));
-        let mut text = Vec::new();
-        for (i, toggle) in [false, true, false].into_iter().enumerate() {
-            let request = SdoRequest::decode(&SdoRequest::UploadSegment { toggle }.encode(NODE)).unwrap();
-            let response = server.serve(request).unwrap();
-            assert_eq!(SdoResponse::decode(&response.encode(NODE)), Ok(response));
-            let SdoResponse::UploadSegment { data, len, last, .. } = response else { panic!("{response:?}") };
-            text.extend_from_slice(&data[..usize::from(len)]);
-            assert_eq!(last, i == 2);
-        }
-        assert_eq!(text, b"CMo-R wheel drive");
-        // A repeated toggle aborts.
-        server.serve(SdoRequest::Upload { address });
-        assert!(matches!(
-            server.serve(SdoRequest::UploadSegment { toggle: true }),
-            Some(SdoResponse::Abort { code: abort::TOGGLE_BIT_NOT_ALTERNATED, .. })
-        ));
     }
 }
