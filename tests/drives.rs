@@ -271,3 +271,27 @@ fn start_up_moves_long_values_by_segmented_and_by_block_transfer() {
         assert_eq!(labelled.count(), 4, "{protocol}: in the record the DCF is made from");
     }
 }
+
+/// A parameter the drive refuses (a text for 0x1008, which is constant) ends start-up; the
+/// message names the object as the drive's EDS does, which CiA 301's generic names do not.
+#[test]
+fn a_refused_parameter_stops_start_up_naming_the_object_as_the_eds_does() {
+    use cmor_controller::Phase;
+    use std::time::Duration;
+    let drives = format!("{VENDOR_RPM}[[network.drives.parameters]]\nindex = 0x1008\ntext = \"my own name\"\n");
+    let variant = cmor_closed_loop_tests::variant(&circle_on("vendor-rpm", &drives));
+    let mut lockstep = cmor_harness::lockstep::Lockstep::new(&variant).unwrap();
+    let period = Duration::from_millis(10);
+    for k in 0..100 {
+        lockstep.step(period * k).unwrap();
+    }
+    let Phase::SafeStop { reason } = lockstep.controller.phase() else { panic!("start-up went on") };
+    assert!(matches!(
+        reason,
+        StopReason::ConfigurationFailed(ConfigurationFailure::Rejected { index: 0x1008, abort_code: 0x0601_0002, .. })
+    ));
+    let message = lockstep.controller.describe_stop(reason);
+    assert!(message.contains("0x1008:00 (Manufacturer device name)"), "{message}");
+    assert!(message.contains("attempt to write a read-only object"), "{message}");
+    assert!(reason.to_string().contains("0x1008:00 (object)"), "without the EDS: {reason}");
+}

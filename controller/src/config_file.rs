@@ -19,7 +19,9 @@ use crate::ControllerConfig;
 use crate::config::{LawConfig, NetworkConfig, RobotLimits, RobotModel};
 use crate::supervisor::SupervisorConfig;
 use crate::trajectory::TrajectoryConfig;
+use cmor_config_file::text::TextFileError;
 use cmor_config_file::{ConfigError, FileError};
+use cmor_protocol::eds_names::ObjectNames;
 
 /// The file's contents, key for key (the same sections, with the same defaults, as a scenario).
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
@@ -85,6 +87,29 @@ impl EdsFiles {
             Role::Controller => None,
         }?;
         Some(config_file.parent().map_or_else(|| path.clone(), |folder| folder.join(path)))
+    }
+}
+
+impl EdsFiles {
+    /// Each node's entry names from its role's EDS file (resolved against `config_file`'s
+    /// folder); nodes of a role without a file have none. An EDS that cannot be read is an
+    /// error naming it.
+    pub fn object_names(
+        &self,
+        config_file: &std::path::Path,
+        network: &cmor_protocol::network::RobotNetwork,
+    ) -> Result<std::collections::BTreeMap<cmor_protocol::cia301::NodeId, ObjectNames>, TextFileError> {
+        let mut texts: std::collections::BTreeMap<std::path::PathBuf, ObjectNames> = Default::default();
+        let mut names = std::collections::BTreeMap::new();
+        for (node, role) in network.ids().all() {
+            let Some(path) = self.of(role, config_file) else { continue };
+            if !texts.contains_key(&path) {
+                let text = cmor_config_file::text::read(&path)?;
+                texts.insert(path.clone(), ObjectNames::from_eds(&text));
+            }
+            names.insert(node, texts[&path].clone());
+        }
+        Ok(names)
     }
 }
 

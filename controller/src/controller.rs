@@ -17,13 +17,14 @@ use cmor_protocol::cia301::sdo_block::BlockSegment;
 use cmor_protocol::cia301::sync::{SyncCounter, SyncFrame};
 use cmor_protocol::cia301::{FunctionCode, NodeId};
 use cmor_protocol::cia402::{Command, Controlword, objects};
+use cmor_protocol::eds_names::ObjectNames;
 use cmor_protocol::network::{RobotNetwork, Role};
 use cmor_protocol::robot::{DriveCommand, PoseXy, RobotMessage, Wheel};
 use cmor_protocol::{DecodeError, Frame};
 
 use crate::config::ControllerConfig;
 use crate::core::{ControlCore, ControllerCounters, DeviceIds, DriveOutput, Phase, Telemetry};
-use crate::master::ConfigurationClient;
+use crate::master::{ConfigurationClient, ConfigurationFailure};
 use crate::pose::Pose;
 use crate::stop_reason::ReportedState;
 pub use crate::stop_reason::StopReason;
@@ -52,6 +53,8 @@ pub struct Controller {
     next_recovery_at: [Duration; 4],
     /// The foreign services seen so far, a bit each (each is logged once).
     foreign_services_seen: u8,
+    /// Each node's entry names from its EDS, where the controller was given one.
+    object_names: std::collections::BTreeMap<NodeId, ObjectNames>,
 }
 
 impl Controller {
@@ -79,7 +82,34 @@ impl Controller {
             reported_states: [None; 4],
             next_recovery_at: [Duration::ZERO; 4],
             foreign_services_seen: 0,
+            object_names: std::collections::BTreeMap::new(),
         })
+    }
+
+    /// Name the nodes' objects as their EDS files do (in messages: a rejected SDO names the
+    /// object as the vendor's file does).
+    pub fn set_object_names(&mut self, names: std::collections::BTreeMap<NodeId, ObjectNames>) {
+        self.object_names = names;
+    }
+
+    /// Why the robot stopped, in words; a configuration failure names the object as the
+    /// node's EDS does, where it was given ([`set_object_names`](Self::set_object_names)).
+    pub fn describe_stop(&self, reason: StopReason) -> String {
+        match reason {
+            StopReason::ConfigurationFailed(failure) => {
+                let (node, _) = failure.node_and_object();
+                let names = NodeId::new(node).and_then(|node| self.object_names.get(&node));
+                format!("configuration failed: {}", failure.describe(names))
+            }
+            other => other.to_string(),
+        }
+    }
+
+    /// Start-up failed: the robot stops, and the log says why in the EDS's words.
+    fn configuration_failed(&mut self, failure: ConfigurationFailure) {
+        let reason = StopReason::ConfigurationFailed(failure);
+        tracing::error!("{}", self.describe_stop(reason));
+        self.core.safe_stop(reason);
     }
 
     /// Where start-up and tracking are.
@@ -135,7 +165,7 @@ impl Controller {
         }
         if self.core.phase() == Phase::Configuring {
             match self.configuration.poll(now, &mut self.out) {
-                Err(failure) => self.core.safe_stop(StopReason::ConfigurationFailed(failure)),
+                Err(failure) => self.configuration_failed(failure),
                 Ok(()) if self.configuration.is_done() => {
                     self.out
                         .push_back(NmtFrame { command: NmtCommand::StartRemoteNode, target: NmtTarget::All }.encode());
@@ -220,7 +250,7 @@ impl Controller {
             // A block upload's segment has no command specifier: only the transfer reads it.
             let segment = BlockSegment::decode(frame)?;
             if let Err(failure) = self.configuration.on_block_segment(server, segment, now, &mut self.out) {
-                self.core.safe_stop(StopReason::ConfigurationFailed(failure));
+                self.configuration_failed(failure);
             }
             return Ok(());
         }
@@ -258,7 +288,7 @@ impl Controller {
                 if self.core.phase() == Phase::Configuring
                     && let Err(failure) = self.configuration.on_response(server, response, now, &mut self.out)
                 {
-                    self.core.safe_stop(StopReason::ConfigurationFailed(failure));
+                    self.configuration_failed(failure);
                 }
             }
             RobotMessage::DriveStatus(status) => {

@@ -21,6 +21,7 @@ use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
 use cmor_protocol::cia301::sdo_block::BlockSegment;
 use cmor_protocol::cia402::{AbortConnectionOption, ModeOfOperation, QuickStopOption, objects};
 use cmor_protocol::dcf::ParameterValue;
+use cmor_protocol::eds_names::ObjectNames;
 use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
 
@@ -105,20 +106,30 @@ fn abort_meaning(code: u32) -> &'static str {
     }
 }
 
-impl std::fmt::Display for ConfigurationFailure {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+impl ConfigurationFailure {
+    /// The node and object at fault.
+    pub fn node_and_object(&self) -> (u8, ObjectAddress) {
         match *self {
-            Self::Rejected { node, index, sub, abort_code } => write!(
-                f,
-                "node 0x{node:02X} rejected SDO to 0x{index:04X}:{sub:02X} ({}) with abort code 0x{abort_code:08X} ({})",
-                object_name(index, sub),
+            Self::Rejected { node, index, sub, .. }
+            | Self::Timeout { node, index, sub }
+            | Self::Mismatch { node, index, sub, .. } => (node, ObjectAddress { index, sub }),
+        }
+    }
+
+    /// The message, the object named as the node's EDS names it where `names` has it (else as
+    /// CiA 301/402 name it).
+    pub fn describe(&self, names: Option<&ObjectNames>) -> String {
+        let (_, address) = self.node_and_object();
+        let name =
+            names.and_then(|names| names.get(address)).unwrap_or_else(|| object_name(address.index, address.sub));
+        match *self {
+            Self::Rejected { node, index, sub, abort_code } => format!(
+                "node 0x{node:02X} rejected SDO to 0x{index:04X}:{sub:02X} ({name}) with abort code 0x{abort_code:08X} ({})",
                 abort_meaning(abort_code)
             ),
-            Self::Timeout { node, index, sub } => write!(
-                f,
-                "node 0x{node:02X} did not answer SDO to 0x{index:04X}:{sub:02X} ({})",
-                object_name(index, sub)
-            ),
+            Self::Timeout { node, index, sub } => {
+                format!("node 0x{node:02X} did not answer SDO to 0x{index:04X}:{sub:02X} ({name})")
+            }
             Self::Mismatch { node, index, sub, check, expected, found } => {
                 let why = match check {
                     CheckKind::DeviceType => "not a CiA 402 drive",
@@ -128,13 +139,17 @@ impl std::fmt::Display for ConfigurationFailure {
                     CheckKind::ReadBack => "the drive does not hold what was written",
                     CheckKind::Units => "the drive's factor group is not the [network.drives.units] described",
                 };
-                write!(
-                    f,
-                    "node 0x{node:02X}: 0x{index:04X}:{sub:02X} ({}) reads 0x{found:08X}, expected 0x{expected:08X}: {why}",
-                    object_name(index, sub)
+                format!(
+                    "node 0x{node:02X}: 0x{index:04X}:{sub:02X} ({name}) reads 0x{found:08X}, expected 0x{expected:08X}: {why}"
                 )
             }
         }
+    }
+}
+
+impl std::fmt::Display for ConfigurationFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.describe(None))
     }
 }
 
@@ -887,6 +902,12 @@ mod tests {
             .unwrap_err();
         assert_eq!(failure, ConfigurationFailure::Rejected { node: 3, index: 0x1000, sub: 0, abort_code: 0x0609_0030 });
         assert!(failure.to_string().contains("node 0x03") && failure.to_string().contains("device type"), "{failure}");
+        // With the node's EDS, the object is named as the vendor's file names it.
+        let names = ObjectNames::from_eds(&cmor_protocol::eds::drive_eds(Default::default()));
+        assert!(failure.describe(Some(&names)).contains("(Device type)"), "{}", failure.describe(Some(&names)));
+        let label = ConfigurationFailure::Rejected { node: 1, index: 0x2010, sub: 0, abort_code: abort::READ_ONLY };
+        assert!(label.to_string().contains("(object)"), "no EDS: no name but the generic one");
+        assert!(label.describe(Some(&names)).contains("0x2010:00 (Axis label)"), "{}", label.describe(Some(&names)));
     }
 
     #[test]

@@ -15,6 +15,31 @@ use cmor_scenario::ScenarioVariant;
 /// The folder under a run's where the DCFs go.
 pub const DCF_DIR: &str = "dcf";
 
+/// The EDS of the emulated node of `role` on `scenario`'s robot (the file a bench would be
+/// given with the device), and the node's name; `None` for the controller.
+pub fn eds_of(scenario: &cmor_scenario::Scenario, role: Role) -> Option<(String, String)> {
+    Some(match role {
+        Role::Drive(wheel) => (drive_eds(scenario.hardware.drive_profile), format!("drive_{}", wheel.name())),
+        Role::ForceSensor(wheel) => (force_sensor_eds(), format!("force_sensor_{}", wheel.name())),
+        Role::PoseSource => (pose_source_eds(), "pose_source".to_string()),
+        Role::Controller => return None,
+    })
+}
+
+/// Every node's entry names from its EDS ([`eds_of`]), for the controller's messages.
+pub fn object_names(
+    scenario: &cmor_scenario::Scenario,
+    network: &cmor_protocol::network::RobotNetwork,
+) -> BTreeMap<NodeId, cmor_protocol::eds_names::ObjectNames> {
+    network
+        .ids()
+        .all()
+        .filter_map(|(node, role)| {
+            eds_of(scenario, role).map(|(eds, _)| (node, cmor_protocol::eds_names::ObjectNames::from_eds(&eds)))
+        })
+        .collect()
+}
+
 /// Write one DCF per configured node; returns how many. A value the EDS has no section for is
 /// an error naming the node and object.
 pub fn write_dcfs(
@@ -36,12 +61,7 @@ pub fn write_dcfs(
     std::fs::create_dir_all(&dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?;
     let mut written = 0;
     for (node, values) in per_node {
-        let (eds, name) = match network.role(node) {
-            Some(Role::Drive(wheel)) => (drive_eds(scenario.hardware.drive_profile), format!("drive_{}", wheel.name())),
-            Some(Role::ForceSensor(wheel)) => (force_sensor_eds(), format!("force_sensor_{}", wheel.name())),
-            Some(Role::PoseSource) => (pose_source_eds(), "pose_source".to_string()),
-            Some(Role::Controller) | None => continue,
-        };
+        let Some((eds, name)) = network.role(node).and_then(|role| eds_of(scenario, role)) else { continue };
         let text = cmor_protocol::dcf::dcf(&eds, node, &name, bitrate_kbps, &values)
             .map_err(|e| anyhow::anyhow!("node {node}: {e}"))?;
         let path = dir.join(format!("node-0x{:02X}.dcf", node.get()));

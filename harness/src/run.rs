@@ -217,8 +217,9 @@ pub fn refuse_bus_faults(variant: &ScenarioVariant) -> Result<(), RunError> {
 pub fn cores(variant: &ScenarioVariant) -> Result<(Controller, Emulator), RunError> {
     let scenario = &variant.scenario;
     let name = || variant.name.clone();
-    let controller = Controller::new(scenario.controller_config())
+    let mut controller = Controller::new(scenario.controller_config())
         .map_err(|source| RunError::Controller { scenario: name(), source })?;
+    controller.set_object_names(crate::dcf_record::object_names(scenario, controller.network()));
     let config = scenario.emulator_config().map_err(|source| RunError::Scenario { scenario: name(), source })?;
     let emulator = Emulator::new(config).map_err(|source| RunError::Emulator { scenario: name(), source })?;
     Ok((controller, emulator))

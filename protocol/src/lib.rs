@@ -23,6 +23,7 @@ pub mod dictionary;
 pub mod drive_dictionary;
 pub mod drive_profile;
 pub mod eds;
+pub mod eds_names;
 pub mod error;
 pub mod frame;
 pub mod network;

@@ -185,7 +185,10 @@ fn main() -> anyhow::Result<()> {
         println!("{summary}");
         return Ok(());
     }
-    let controller = Controller::new(config.clone()).with_context(|| format!("{}", cli.config.display()))?;
+    let mut controller = Controller::new(config.clone()).with_context(|| format!("{}", cli.config.display()))?;
+    // The objects named as the nodes' EDS files name them, in messages.
+    let eds = ControllerFile::load_eds_files(&cli.config)?;
+    controller.set_object_names(eds.object_names(&cli.config, controller.network())?);
     let port = SocketCanPort::open(&cli.bus)?;
     ctrlc::set_handler(|| SIGNALLED.store(true, Ordering::SeqCst)).context("installing the SIGINT/SIGTERM handler")?;
     cli.realtime.apply_to_this_thread();
@@ -199,19 +202,16 @@ fn main() -> anyhow::Result<()> {
         rejections: cmor_realtime::RejectionLog::default(),
         until: cli.realtime.until(),
         dcf: match cli.dcf_dir {
-            Some(dir) => Some(DcfOutput {
-                dir,
-                eds: ControllerFile::load_eds_files(&cli.config)?,
-                config_file: cli.config.clone(),
-                bitrate_kbps: cli.dcf_bitrate_kbps,
-            }),
+            Some(dir) => {
+                Some(DcfOutput { dir, eds, config_file: cli.config.clone(), bitrate_kbps: cli.dcf_bitrate_kbps })
+            }
             None => None,
         },
     };
     // The loop itself runs until the stop cycles are sent (`stop`), however the stop came.
     let figures = cmor_realtime::run(&mut node, &[BusPort { port: Arc::new(port) }], config.period, &stop, None)?;
     let phase = match node.controller.phase() {
-        Phase::SafeStop { reason } => format!("safe stop: {reason}"),
+        Phase::SafeStop { reason } => format!("safe stop: {}", node.controller.describe_stop(reason)),
         other => format!("{other:?}"),
     };
     eprintln!("controller: ended in {phase}");
