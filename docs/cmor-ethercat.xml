@@ -24,6 +24,7 @@
               <DataType><Name>DINT</Name><BitSize>32</BitSize></DataType>
               <DataType><Name>INT</Name><BitSize>16</BitSize></DataType>
               <DataType><Name>SINT</Name><BitSize>8</BitSize></DataType>
+              <DataType><Name>STRING(12)</Name><BitSize>96</BitSize></DataType>
               <DataType><Name>STRING(17)</Name><BitSize>136</BitSize></DataType>
               <DataType><Name>STRING(5)</Name><BitSize>40</BitSize></DataType>
               <DataType><Name>STRING(8)</Name><BitSize>64</BitSize></DataType>
@@ -341,6 +342,14 @@
                   <SubItem><Name>TxPDO assign</Name><Info><DefaultData>01</DefaultData></Info></SubItem>
                   <SubItem><Name>TxPDO assign</Name><Info><DefaultData>001A</DefaultData></Info></SubItem>
                 </Info>
+              </Object>
+              <Object>
+                <Index>#x2010</Index>
+                <Name>Axis label</Name>
+                <Type>STRING(12)</Type>
+                <BitSize>96</BitSize>
+                <Info><DefaultData>756E6E616D65642061786973</DefaultData></Info>
+                <Flags><Access>rw</Access></Flags>
               </Object>
               <Object>
                 <Index>#x6007</Index>

@@ -596,7 +596,7 @@ fn harness_run_ethercat_stops_a_faulted_drive_over_veth_and_the_robot_truly_come
     assert!(!run.join("robot.candump.log").exists(), "no CAN log of an EtherCAT run");
     let tshark = Command::new("tshark")
         .args(["-r", run.join("ethercat.pcapng").to_str().unwrap()])
-        .args(["-Y", "ecat.sub1.cmd == 0x0c && eth.src == 12:10:10:10:10:10", "-T", "fields", "-e", "ecat.sub1.cnt"])
+        .args(["-Y", "ecat.sub2.cmd == 0x0c && eth.src == 12:10:10:10:10:10", "-T", "fields", "-e", "ecat.sub2.cnt"])
         .output();
     if let Ok(tshark) = tshark {
         let counts = String::from_utf8_lossy(&tshark.stdout);

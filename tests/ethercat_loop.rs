@@ -42,9 +42,12 @@ fn the_paper_circle_at_1_ms_is_tracked_over_ethercat_with_every_working_counter_
 
 #[test]
 fn the_same_circle_on_can_and_on_ethercat_at_5_ms_tracks_within_one_percent() {
+    // The same timing on both buses: set-points computed on the feedback of the last SYNC /
+    // LRW take effect at this SYNC / as this LRW passes (drives in free run, no SYNC0).
+    let free_run = "[network.ethercat]\ndc_sync0 = false\n";
     let scenario = circle("paper", IDEAL, 0.005, "");
     let can = run(&scenario).metrics;
-    let ethercat = over_ethercat(&scenario, Vec::new()).outcome.metrics;
+    let ethercat = over_ethercat(&circle("paper", IDEAL, 0.005, free_run), Vec::new()).outcome.metrics;
     let ratio = |e: f64, c: f64| e / c;
     eprintln!(
         "5 ms, CAN (arbitrated) vs EtherCAT: RMS x {:.5} / {:.5} m ({:.3}), RMS y {:.5} / {:.5} m ({:.3}), max {:.5} / {:.5} m, tracking from {:?} / {:?} s",
@@ -62,11 +65,46 @@ fn the_same_circle_on_can_and_on_ethercat_at_5_ms_tracks_within_one_percent() {
     assert_eq!((can.stop_reason, ethercat.stop_reason), (None, None));
     let can_rms = can.rmse_x_m.hypot(can.rmse_y_m);
     let ethercat_rms = ethercat.rmse_x_m.hypot(ethercat.rmse_y_m);
-    // Shared laws, estimator and supervisor, and the same timing (set-points computed on the
-    // feedback sampled at the last SYNC / LRW, applied at this one); the buses differ in when
+    // Shared laws, estimator and supervisor, and the same timing; the buses differ in when
     // the feedback arrives within the cycle, in the start-up, and in the sensors' noise draws
     // (the EtherCAT sensors measure at every frame).
     assert!((ethercat_rms / can_rms - 1.0).abs() < 0.01, "RMS {ethercat_rms} m on EtherCAT, {can_rms} m on CAN");
+}
+
+/// With the drives DC-synchronous (the default: SYNC0 250 µs after the LRW) a set-point takes
+/// effect one period and 250 µs after its feedback, against one period on CAN: the default law
+/// does not feel it (within 1 %); the paper's law on the ideal plant does, and its figure is
+/// printed, not hidden (+10 % RMS at 5 ms in one run).
+#[test]
+fn with_sync0_the_default_law_tracks_the_circle_as_on_can_within_one_percent() {
+    let scenario = circle("shifted", IDEAL, 0.005, "");
+    let can = run(&scenario).metrics;
+    let ethercat = over_ethercat(&scenario, Vec::new()).outcome;
+    let sync0 = ethercat.metrics.ethercat.as_ref().and_then(|e| e.sync0).expect("the drives ran SYNC0");
+    let ethercat = ethercat.metrics;
+    let paper = circle("paper", IDEAL, 0.005, "");
+    let (paper_can, paper_ethercat) = (run(&paper).metrics, over_ethercat(&paper, Vec::new()).outcome.metrics);
+    let rms = |m: &cmor_harness::metrics::Metrics| m.rmse_x_m.hypot(m.rmse_y_m);
+    eprintln!(
+        "5 ms with SYNC0: shifted RMS {:.5} m EtherCAT / {:.5} m CAN ({:.3}); paper RMS {:.5} / {:.5} m ({:.3}); outputs applied {:.0} µs after their LRW (p50), {} SYNC0s without new outputs",
+        rms(&ethercat),
+        rms(&can),
+        rms(&ethercat) / rms(&can),
+        rms(&paper_ethercat),
+        rms(&paper_can),
+        rms(&paper_ethercat) / rms(&paper_can),
+        sync0.margin_p50_us,
+        sync0.without_new_outputs,
+    );
+    assert_eq!((can.stop_reason, ethercat.stop_reason), (None, None));
+    assert!(
+        (rms(&ethercat) / rms(&can) - 1.0).abs() < 0.01,
+        "{} m on EtherCAT, {} m on CAN",
+        rms(&ethercat),
+        rms(&can)
+    );
+    assert!((sync0.margin_p50_us - 250.0).abs() < 1.0, "SYNC0 {} µs after the LRW", sync0.margin_p50_us);
+    assert_eq!(sync0.without_new_outputs, 0, "every SYNC0 found the cycle's outputs");
 }
 
 #[test]

@@ -234,6 +234,29 @@ pub struct NetworkConfig {
     pub sync_counter_overflow: u8,
     /// How values longer than four bytes go (the drives' names read, texts written).
     pub long_sdo_transfer: crate::sdo_client::LongSdoTransfer,
+    /// `[network.ethercat]`: the EtherCAT cycle's timing.
+    pub ethercat: EthercatTiming,
+}
+
+/// `[network.ethercat]`: when the drives act on what the cycle's LRW brought them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EthercatTiming {
+    /// The drives apply their outputs at a distributed-clock SYNC0 event, all at the same
+    /// instant (DC-synchronous, as the paper's Beckhoff controller runs them); `false`: each as
+    /// the LRW passes it (free run).
+    pub dc_sync0: bool,
+    /// How long after the cycle's LRW leaves the controller the drives' SYNC0 fires: room for
+    /// the frame's way along the segment and the loop's jitter. The loop keeps this phase by
+    /// the distributed clock; a set-point takes effect one period plus this after the feedback
+    /// it was computed from (CAN: one period).
+    pub sync0_after_frame_us: u32,
+}
+
+impl Default for EthercatTiming {
+    fn default() -> Self {
+        Self { dc_sync0: true, sync0_after_frame_us: 250 }
+    }
 }
 
 impl Default for NetworkConfig {
@@ -249,6 +272,7 @@ impl Default for NetworkConfig {
             boot_timeout_ms: 1000,
             sync_counter_overflow: 0,
             long_sdo_transfer: crate::sdo_client::LongSdoTransfer::Segmented,
+            ethercat: EthercatTiming::default(),
         }
     }
 }
@@ -307,6 +331,13 @@ impl ControllerConfig {
         let n = &self.network;
         if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
             return Err(err("network.heartbeat_timeout_ms", "must exceed a non-zero heartbeat_period_ms".into()));
+        }
+        let after = Duration::from_micros(u64::from(n.ethercat.sync0_after_frame_us));
+        if n.ethercat.dc_sync0 && (after.is_zero() || after * 2 > self.period) {
+            return Err(err(
+                "network.ethercat.sync0_after_frame_us",
+                format!("{after:?} must be more than 0 and at most half the period ({:?})", self.period),
+            ));
         }
         if n.sdo_timeout_ms == 0 {
             return Err(err("network.sdo_timeout_ms", "must be > 0".into()));

@@ -27,8 +27,8 @@ use cmor_protocol::cia402::{ModeOfOperation, Statusword, objects};
 use cmor_protocol::robot::{MAGNET_GROUPS, Wheel};
 use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE};
 use cmor_protocol::units::DriveUnits;
-use ethercrab::subdevice_group::{Op, PreOp};
-use ethercrab::{DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
+use ethercrab::subdevice_group::{DcConfiguration, HasDc, Op, PreOp};
+use ethercrab::{DcSync, DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
 
 use crate::config::ControllerConfig;
 use crate::core::{ControlCore, ControllerCounters, DeviceIds, Phase, Telemetry};
@@ -41,8 +41,13 @@ pub const MAX_SUB_DEVICES: usize = 16;
 pub const MAX_PDI_BYTES: usize = 256;
 /// The robot's segment in PREOP, as ethercrab's scan leaves it.
 pub type PreOpGroup = SubDeviceGroup<MAX_SUB_DEVICES, MAX_PDI_BYTES, DefaultLock, PreOp>;
-/// The robot's segment with OP requested: the cyclic exchange runs.
-pub type OpGroup = SubDeviceGroup<MAX_SUB_DEVICES, MAX_PDI_BYTES, DefaultLock, Op>;
+/// The robot's segment with OP requested and its distributed clocks set up: the cyclic
+/// exchange runs.
+pub type OpGroup = SubDeviceGroup<MAX_SUB_DEVICES, MAX_PDI_BYTES, DefaultLock, Op, HasDc>;
+
+/// How long after the DC set-up the first SYNC0 fires (bring-up's SAFE-OP and OP requests
+/// come first; the drives are not enabled before it).
+const SYNC0_START_DELAY: Duration = Duration::from_millis(100);
 
 /// Consecutive cycles with a short (or no) working counter before the safe stop: one lost
 /// frame is tolerated, as EtherCAT masters commonly do; three in a row are 3 ms at the
@@ -173,6 +178,9 @@ pub struct EthercatController {
     last_pose_sequence: Option<u16>,
     counters: EthercatCounters,
     inputs: EthercatInputs,
+    /// How far the last LRW met the distributed clock from where it should (the frame
+    /// `sync0_after_frame_us` before SYNC0): positive, the frame was late.
+    sync0_phase_error_ns: Option<i64>,
 }
 
 impl EthercatController {
@@ -200,7 +208,16 @@ impl EthercatController {
             last_pose_sequence: None,
             counters: EthercatCounters::default(),
             inputs: EthercatInputs::default(),
+            sync0_phase_error_ns: None,
         })
+    }
+
+    /// How much later than it should the last cycle's LRW met the distributed clock, in ns
+    /// (negative: earlier): the loop that runs the cycles moves its next deadline back by it,
+    /// so that the drives' SYNC0 stays `sync0_after_frame_us` after the LRW. `None` before
+    /// the first LRW came back.
+    pub fn sync0_phase_error_ns(&self) -> Option<i64> {
+        self.sync0_phase_error_ns
     }
 
     /// Where start-up and tracking are.
@@ -234,14 +251,15 @@ impl EthercatController {
     }
 
     /// Scans the segment (ethercrab's `init_single_group`, with `clock` its time in ns for
-    /// the distributed clocks), checks it, configures the drives in PREOP, reaches SAFEOP and
-    /// requests OP.
+    /// the distributed clocks), checks it, configures the drives in PREOP, sets up the
+    /// distributed clocks (SYNC0 on the drives at the control period, with
+    /// `[network.ethercat] dc_sync0`), reaches SAFEOP and requests OP.
     pub async fn bring_up(
         &mut self,
         main_device: &MainDevice<'_>,
         clock: impl Fn() -> u64 + Copy,
     ) -> Result<OpGroup, EthercatError> {
-        let group: PreOpGroup = main_device.init_single_group(clock).await.map_err(EthercatError::Scan)?;
+        let mut group: PreOpGroup = main_device.init_single_group(clock).await.map_err(EthercatError::Scan)?;
         if group.len() != SUB_DEVICES {
             return Err(EthercatError::SubDeviceCount { found: group.len() });
         }
@@ -276,7 +294,24 @@ impl EthercatController {
                 configure_drive(&sub_device, position).await?;
             }
         }
+        let timing = self.config.network.ethercat;
+        if timing.dc_sync0 {
+            for mut drive in group.iter_mut(main_device).take(DRIVES) {
+                drive.set_dc_sync(DcSync::Sync0);
+            }
+        }
+        let period = self.config.period;
+        let after = Duration::from_micros(u64::from(timing.sync0_after_frame_us));
+        // ethercrab's cycle is `sync0_shift` after SYNC0: the frame goes that long after one
+        // SYNC0, `after` before the next.
+        let dc = DcConfiguration { start_delay: SYNC0_START_DELAY, sync0_period: period, sync0_shift: period - after };
         let group = group
+            .into_pre_op_pdi(main_device)
+            .await
+            .map_err(|source| EthercatError::Transition { to: "PRE-OP with process data", source })?
+            .configure_dc_sync(main_device, dc)
+            .await
+            .map_err(|source| EthercatError::Transition { to: "distributed clocks", source })?
             .into_safe_op(main_device)
             .await
             .map_err(|source| EthercatError::Transition { to: "SAFE-OP", source })?;
@@ -300,7 +335,16 @@ impl EthercatController {
                 }
             }
         }
-        let response = group.tx_rx(main_device).await;
+        let response = group.tx_rx_dc(main_device).await;
+        if let Ok(response) = &response {
+            // Where in the SYNC0 period the frame passed the reference clock, against where it
+            // should: `after` before the next SYNC0. Wrapped to ± half a period.
+            let period_ns = self.config.period.as_nanos() as i64;
+            let after_ns = i64::from(self.config.network.ethercat.sync0_after_frame_us) * 1000;
+            let offset_ns = response.extra.cycle_start_offset.as_nanos() as i64;
+            let error = (offset_ns - (period_ns - after_ns)).rem_euclid(period_ns);
+            self.sync0_phase_error_ns = Some(if error > period_ns / 2 { error - period_ns } else { error });
+        }
         let (complete, states) = match &response {
             Ok(response) => (response.working_counter == EXPECTED_WKC, Some(&response.subdevice_states)),
             Err(_) => (false, None),

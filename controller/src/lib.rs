@@ -15,6 +15,8 @@ mod config;
 mod config_file;
 mod controller;
 mod core;
+#[cfg(feature = "ethercat")]
+mod cycle_phase;
 mod drive_description;
 mod estimator;
 #[cfg(feature = "ethercat")]
@@ -29,11 +31,14 @@ mod trajectory;
 mod wheel_command;
 
 pub use config::{
-    ControllerConfig, LawConfig, LawKind, NetworkConfig, PaperGains, PidGains, RobotLimits, RobotModel, ShiftedGains,
+    ControllerConfig, EthercatTiming, LawConfig, LawKind, NetworkConfig, PaperGains, PidGains, RobotLimits, RobotModel,
+    ShiftedGains,
 };
 pub use config_file::{ControllerFile, EdsFiles};
 pub use controller::{Controller, monitored_nodes};
 pub use core::{ControllerCounters, Phase, Telemetry};
+#[cfg(feature = "ethercat")]
+pub use cycle_phase::CyclePhase;
 pub use drive_description::{DriveDescription, DriveParameter, ExpectedIdentity};
 #[cfg(feature = "ethercat")]
 pub use ethercat::{

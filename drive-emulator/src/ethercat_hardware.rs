@@ -162,11 +162,26 @@ impl EthercatHardware {
     /// the result independent of how often this is called: a capture replays to the same
     /// bytes whether or not the live run was advanced between frames.
     pub fn advance(&mut self, now: Duration) {
+        self.advance_to(now, false);
+    }
+
+    /// The plant through every grid point up to `now` and, with `exact` (a frame arrives at
+    /// `now`), on to `now` itself: the frame reads the plant as it is then, and outputs it
+    /// applies act from then on. The steps end at grid points and frame times only, so the
+    /// result does not depend on how often time was advanced between frames.
+    fn advance_to(&mut self, now: Duration, exact: bool) {
         let step = self.config.max_substep;
         let ns = |t: Duration| u64::try_from(t.as_nanos()).unwrap_or(u64::MAX);
-        while self.plant_time + step <= now {
+        let step_ns = step.as_nanos().max(1);
+        loop {
             let t = self.plant_time;
-            let end = t + step;
+            let next_grid =
+                Duration::from_nanos(u64::try_from((t.as_nanos() / step_ns + 1) * step_ns).unwrap_or(u64::MAX));
+            let end = match (next_grid <= now, exact && t < now) {
+                (true, _) => next_grid,
+                (false, true) => now,
+                (false, false) => break,
+            };
             self.segment.tick(ns(t));
             // A SYNC0 inside the step: the drives apply their new set-points there, so the
             // plant runs to it on the old ones and from it on the new.
@@ -243,7 +258,7 @@ impl EthercatHardware {
     /// Passes one frame that arrived at `now` round the segment, in place; whether it comes
     /// back.
     pub fn process(&mut self, frame: &mut [u8], now: Duration) -> Result<Passage, EthercatError> {
-        self.advance(now);
+        self.advance_to(now, true);
         self.update_inputs(now);
         self.segment.process(frame, u64::try_from(now.as_nanos()).unwrap_or(u64::MAX))
     }

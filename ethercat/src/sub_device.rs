@@ -332,28 +332,34 @@ impl SubDevice {
             return;
         };
         let system = self.esc.system_time_ns(now_ns);
+        // System time is a 64-bit register that wraps (a negative offset puts the first
+        // nanoseconds just below 2^64): times are compared by their wrapping difference.
+        let before = |a: u64, b: u64| (b.wrapping_sub(a) as i64) > 0;
         let mut next = self.next_sync0_ns.unwrap_or(start);
-        if next < start {
+        if before(next, start) {
             next = start;
         }
         let mut fired = None;
-        while next <= system {
+        let behind = system.wrapping_sub(next) as i64;
+        if behind >= 0 {
+            // Every SYNC0 from `next` to `system`, counted at once (a long pause is many).
+            let events = behind as u64 / cycle + 1;
             if self.state == AlState::Op {
                 // Every SYNC0 but the last that passed here found nothing new.
-                if fired.is_some() && self.sync0_stats.applied > 0 {
-                    self.sync0_stats.without_new_outputs += 1;
+                if self.sync0_stats.applied > 0 {
+                    self.sync0_stats.without_new_outputs += events - 1;
                 }
-                fired = Some(next);
+                fired = Some(next.wrapping_add((events - 1) * cycle));
             }
-            next += cycle;
-            self.sync0_events += 1;
+            next = next.wrapping_add(events * cycle);
+            self.sync0_events += events;
         }
         self.next_sync0_ns = Some(next);
         if let Some(at) = fired {
             if self.outputs_pending {
                 self.outputs_pending = false;
                 let arrived = self.outputs_arrived_system_ns.take().unwrap_or(at);
-                self.sync0_stats.applied(at.saturating_sub(arrived));
+                self.sync0_stats.applied((at.wrapping_sub(arrived) as i64).max(0) as u64);
                 self.apply_outputs(now_ns);
             } else if self.sync0_stats.applied > 0 {
                 self.sync0_stats.without_new_outputs += 1;
@@ -364,10 +370,11 @@ impl SubDevice {
     /// The segment time of its next SYNC0, when SYNC0 runs and its time is known.
     pub fn next_sync0_ns(&self) -> Option<u64> {
         let (start, _) = self.esc.sync0()?;
-        let next = self.next_sync0_ns.unwrap_or(start).max(start);
+        let next = self.next_sync0_ns.filter(|&next| (next.wrapping_sub(start) as i64) >= 0).unwrap_or(start);
         // System time = the local clock + the offset; the local clock = its reading at 0 + ns.
         let at_zero = self.esc.system_time_ns(0);
-        next.checked_sub(at_zero)
+        let ahead = next.wrapping_sub(at_zero) as i64;
+        u64::try_from(ahead).ok()
     }
 
     /// Advances time without a frame (the watchdog and SYNC0 run on their own).

@@ -17,6 +17,7 @@ use std::sync::{Arc, Mutex};
 use std::task::{Context, Poll};
 use std::time::Duration;
 
+use cmor_controller::CyclePhase;
 use cmor_controller::{EthercatController, EthercatCounters};
 use cmor_drive_emulator::{EmulatorConfig, EthercatHardware};
 use cmor_realtime::{AbsoluteClock, TimingRecorder};
@@ -200,12 +201,18 @@ fn run_inner(
             Pace::RealTime => wall.now(),
         };
         let mut timing = TimingRecorder::new(period);
+        // The cycles keep the drives' SYNC0 where the controller wants it after each LRW, by
+        // the distributed clock (the loop's clock and the segment's DC time differ by an
+        // offset): in lockstep the whole error is taken out at once (it is exact and
+        // constant), in real time a quarter of it each cycle, so that one late frame does not
+        // move the loop.
+        let mut phase = CyclePhase::default();
         for k in 1..=cycles {
             if options.stop.is_some_and(|stop| stop.load(Ordering::Relaxed)) {
                 interrupted = true;
                 break;
             }
-            let now = first + period * k as u32;
+            let now = phase.shifted(first + period * k as u32);
             if pace == Pace::RealTime {
                 wall.sleep_until(now);
             }
@@ -215,6 +222,11 @@ fn run_inner(
             hardware.lock().expect("the link does not panic").advance(now);
             *passed.lock().expect("the link does not panic") = Passed::default();
             controller.cycle(&main_device, &group, now).await;
+            // A cycle that woke late says how late the loop was, not where the clocks are.
+            let on_time = pace == Pace::Lockstep || woke.saturating_sub(now) < period / 4;
+            if let Some(error_ns) = controller.sync0_phase_error_ns().filter(|_| on_time) {
+                phase.correct(error_ns, if pace == Pace::Lockstep { 1 } else { 4 }, period);
+            }
             if pace == Pace::RealTime {
                 timing.sent();
                 timing.cycle(woke.saturating_sub(now), wall.now().saturating_sub(woke));

@@ -151,7 +151,7 @@ fn a_run_over_ethercat_records_its_frames_for_wireshark_and_its_process_data_as_
     let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(stdout.contains("robot bus (EtherCAT, in process): cycle frame 266 bytes"), "{stdout}");
+    assert!(stdout.contains("robot bus (EtherCAT, in process): cycle frame 286 bytes"), "{stdout}");
     let run = run_dir(&out, "over-ethercat");
     let recording = read_recording(&run.join("recording.mcap")).unwrap();
     // Every signal a CAN run has, the drive states, wheel speeds and forces decoded from the
@@ -168,15 +168,15 @@ fn a_run_over_ethercat_records_its_frames_for_wireshark_and_its_process_data_as_
         assert_eq!(entry[1].as_u64().unwrap() as usize, frames.len());
     }
     // Wireshark's EtherCAT dissector reads the link's capture: the cyclic LRW of the process
-    // image comes back from the SubDevices (source MAC locally administered) with a working
+    // image (the frame's second datagram, after the FRMW that reads the DC time) comes back from the SubDevices (source MAC locally administered) with a working
     // counter of 17 (3 per drive, 1 per sensor) on each of the 2000 cycles.
     let pcapng = run.join(cmor_harness::recording::ETHERCAT_PCAPNG_FILE);
     if !have_tool("tshark", &["--version"]) {
         return;
     }
     let output = Command::new("tshark")
-        .args(["-r", pcapng.to_str().unwrap(), "-Y", "ecat.sub1.cmd == 0x0c && eth.src == 12:10:10:10:10:10"])
-        .args(["-T", "fields", "-e", "ecat.sub1.cnt"])
+        .args(["-r", pcapng.to_str().unwrap(), "-Y", "ecat.sub2.cmd == 0x0c && eth.src == 12:10:10:10:10:10"])
+        .args(["-T", "fields", "-e", "ecat.sub2.cnt"])
         .output()
         .expect("tshark runs");
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));

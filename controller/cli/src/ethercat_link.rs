@@ -7,7 +7,7 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use anyhow::Context;
-use cmor_controller::{ControllerConfig, EthercatController, Phase};
+use cmor_controller::{ControllerConfig, CyclePhase, EthercatController, Phase};
 use cmor_realtime::{AbsoluteClock, RealTimeOptions, TimingRecorder};
 use ethercrab::std::{ethercat_now, tx_rx_task};
 use ethercrab::{MainDevice, MainDeviceConfig, PduStorage, Timeouts};
@@ -63,9 +63,12 @@ pub fn run(
     let mut stopping_for: Option<u32> = None;
     let mut k: u64 = 0;
     let out = std::io::stdout();
+    // The deadlines follow the drives' SYNC0 on the distributed clock: a quarter of each
+    // cycle's phase error is taken out, so that one late frame does not move the loop.
+    let mut phase = CyclePhase::default();
     let drives_at_rest = loop {
         k += 1;
-        let deadline = period * u32::try_from(k).unwrap_or(u32::MAX);
+        let deadline = phase.shifted(period * u32::try_from(k).unwrap_or(u32::MAX));
         clock.sleep_until(deadline);
         let started = clock.now();
         let over = until.is_some_and(|until| deadline >= until);
@@ -74,6 +77,11 @@ pub fn run(
             stopping_for = Some(0);
         }
         runtime.block_on(controller.cycle(&main_device, &group, deadline));
+        // A cycle that woke late says how late the loop was, not where the clocks are.
+        let on_time = started.saturating_sub(deadline) < period / 4;
+        if let Some(error_ns) = controller.sync0_phase_error_ns().filter(|_| on_time) {
+            phase.correct(error_ns, 4, period);
+        }
         timing.sent();
         timing.cycle(started.saturating_sub(deadline), clock.now().saturating_sub(started));
         if telemetry {
