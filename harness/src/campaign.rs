@@ -159,6 +159,9 @@ pub struct RunSummary {
     pub stop_distance_m: Option<f64>,
     /// `name: value (limit) FAIL` of each failed verdict.
     pub failures: Vec<String>,
+    /// `name: value (limit) pass|FAIL` of every verdict.
+    #[serde(default)]
+    pub verdicts: Vec<String>,
 }
 
 impl RunSummary {
@@ -184,6 +187,22 @@ impl RunSummary {
             detection_s: m.detection_s,
             stop_distance_m: m.stop_distance_m,
             failures: outcome.verdicts.iter().filter(|v| v.failed()).map(|v| v.describe()).collect(),
+            verdicts: outcome.verdicts.iter().map(|v| v.describe()).collect(),
+        }
+    }
+
+    /// The run as a JUnit test case (a campaign keeps no wall-clock time per run: 0).
+    pub fn test_case(&self) -> crate::junit::TestCase {
+        let mut failures = self.failures.clone();
+        if !self.passed && failures.is_empty() {
+            failures.push("the run did not pass".into());
+        }
+        crate::junit::TestCase {
+            classname: self.source.clone(),
+            name: format!("{} / {}", self.scenario, self.law),
+            time_s: 0.0,
+            verdicts: self.verdicts.clone(),
+            failures,
         }
     }
 }
@@ -462,6 +481,7 @@ mod tests {
                     detection_s: None,
                     stop_distance_m: None,
                     failures: Vec::new(),
+                    verdicts: Vec::new(),
                 })
                 .collect(),
         }

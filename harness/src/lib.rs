@@ -12,6 +12,7 @@ pub mod ethercat_process_run;
 pub mod ethercat_run;
 pub mod files;
 pub mod interrupt;
+pub mod junit;
 pub mod lockstep;
 pub mod log_capture;
 pub mod measure;

@@ -71,6 +71,10 @@ enum Commands {
         /// CAP_NET_ADMIN and CAP_NET_RAW).
         #[arg(long, conflicts_with_all = ["bus", "realtime"])]
         ethercat: bool,
+        /// Also write the results as a JUnit XML report here (one test case per variant and
+        /// law, each assertion's verdict in it), for CI dashboards.
+        #[arg(long)]
+        junit: Option<PathBuf>,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -122,6 +126,9 @@ enum Commands {
         /// Record every run (MCAP, candump logs, report).
         #[arg(long)]
         record: bool,
+        /// Also write the results as a JUnit XML report here (one test case per run).
+        #[arg(long)]
+        junit: Option<PathBuf>,
     },
     /// Write report.html for a recorded run folder (done after every `run`).
     Report {
@@ -225,7 +232,19 @@ fn error_chain(error: &anyhow::Error) -> String {
 /// How it ended; `Err` for bad input or a failure to write results.
 fn run(cli: Cli) -> anyhow::Result<Verdict> {
     match cli.command {
-        Commands::Run { files, law, out, no_record, realtime, socketcand, bus, test_bus, emulator_bus, ethercat } => {
+        Commands::Run {
+            files,
+            law,
+            out,
+            no_record,
+            realtime,
+            socketcand,
+            bus,
+            test_bus,
+            emulator_bus,
+            ethercat,
+            junit,
+        } => {
             let mode = match (realtime, bus, ethercat) {
                 (_, _, true) => Mode::ProgramsOverEthercat,
                 (_, Some(robot), false) => Mode::Programs(Buses { robot, test: test_bus, emulator_side: emulator_bus }),
@@ -250,6 +269,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             let progress = progress_bar(variants.len());
             let mut failed = 0;
             let mut done = 0;
+            let mut cases = Vec::new();
             for variant in &variants {
                 if cmor_harness::interrupt::requested() {
                     break;
@@ -259,13 +279,18 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                     None => variant.clone(),
                 };
                 progress.set_message(variant.name.clone());
+                let started = std::time::Instant::now();
                 let (outcome, notes) = run_variant(&variant, &out, !no_record, &mode)?;
+                cases.push(cmor_harness::junit::TestCase::of(&outcome, started.elapsed().as_secs_f64()));
                 progress.suspend(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
                 progress.inc(1);
                 failed += usize::from(!outcome.passed);
                 done += 1;
             }
             progress.finish_and_clear();
+            if let Some(path) = &junit {
+                cmor_harness::junit::write(path, "harness run", &cases)?;
+            }
             let skipped = variants.len() - done;
             let skipped = if skipped > 0 { format!(", {skipped} not run (interrupted)") } else { String::new() };
             emit(&format!("scenarios: {} passed, {} failed{skipped}\n", done - failed, failed))?;
@@ -357,7 +382,7 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
             let merged = campaign::CampaignSummary::merge(&read)?;
             finish_campaign(&merged, &out)
         }
-        Commands::Campaign { merge: None, inputs, controllers, partition, jobs, out, record } => {
+        Commands::Campaign { merge: None, inputs, controllers, partition, jobs, out, record, junit } => {
             if inputs.is_empty() {
                 bail!("campaign: give scenario files or folders (or `merge SHARE.json…`)");
             }
@@ -369,6 +394,10 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
                 campaign::RunSummary::new(share[i].index, &share[i].variant, outcome)
             })?;
             let summary = campaign::CampaignSummary { plan_id, total_runs: plan.len(), partition, runs };
+            if let Some(path) = &junit {
+                let cases: Vec<_> = summary.runs.iter().map(campaign::RunSummary::test_case).collect();
+                cmor_harness::junit::write(path, &format!("harness campaign {}", summary.plan_id), &cases)?;
+            }
             finish_campaign(&summary, &out)
         }
         Commands::Report { run } => {

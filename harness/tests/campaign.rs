@@ -106,3 +106,72 @@ fn a_bad_partition_is_a_clear_cli_error() {
     assert_eq!(output.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&output.stderr).contains("K must be in 1..=N"));
 }
+
+/// `--junit` of `campaign` and of `run`, read by a real JUnit consumer (python's
+/// `junitparser`, as CI dashboards' importers read it): one case per run, the failing one with
+/// its assertion in the failure's message, every case's verdicts in its output.
+#[test]
+fn junit_reports_of_a_campaign_and_a_run_are_read_by_a_junit_parser() {
+    let have = Command::new("python3").args(["-c", "import junitparser"]).output().is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with junitparser is required but missing");
+        eprintln!("skipped: python3 -m pip install junitparser (.ci/run installs it)");
+        return;
+    }
+    let dir = campaign_dir("junit");
+    let file = dir.join("scenarios/floor.toml");
+    // Its twin that cannot pass: two runs each.
+    let bad = dir.join("scenarios/bad.toml");
+    let text = std::fs::read_to_string(&file).unwrap().replace("name = \"floor\"", "name = \"bad\"");
+    std::fs::write(&bad, text + "[assert]\nmax_rmse_y_m = 0.0\n").unwrap();
+    let campaign_xml = dir.join("campaign.xml");
+    let output = harness(&[
+        "campaign",
+        path(&file),
+        path(&bad),
+        "--out",
+        path(&dir.join("runs")),
+        "--junit",
+        path(&campaign_xml),
+    ]);
+    assert_eq!(output.status.code(), Some(1), "{}", String::from_utf8_lossy(&output.stderr));
+    let run_xml = dir.join("run.xml");
+    let output = harness(&[
+        "run",
+        path(&file),
+        path(&bad),
+        "--no-record",
+        "--out",
+        path(&dir.join("runs")),
+        "--junit",
+        path(&run_xml),
+    ]);
+    assert_eq!(output.status.code(), Some(1), "{}", String::from_utf8_lossy(&output.stderr));
+    let script = r#"
+import json, sys
+from junitparser import JUnitXml, Failure
+cases = []
+for suite in JUnitXml.fromfile(sys.argv[1]):
+    for case in suite:
+        failures = [r.message for r in case.result if isinstance(r, Failure)]
+        cases.append({"name": case.name, "classname": case.classname, "failures": failures,
+                      "out": case.system_out or "", "time": case.time})
+print(json.dumps(cases))
+"#;
+    for (xml, runs) in [(&campaign_xml, 4), (&run_xml, 4)] {
+        let parsed = Command::new("python3").args(["-c", script, path(xml)]).output().unwrap();
+        assert!(parsed.status.success(), "{}", String::from_utf8_lossy(&parsed.stderr));
+        let cases: serde_json::Value = serde_json::from_slice(&parsed.stdout).unwrap();
+        let cases = cases.as_array().unwrap();
+        assert_eq!(cases.len(), runs, "{cases:?}");
+        let failed: Vec<_> = cases.iter().filter(|c| !c["failures"].as_array().unwrap().is_empty()).collect();
+        assert_eq!(failed.len(), 2, "the two runs with max_rmse_y_m = 0: {cases:?}");
+        for case in &failed {
+            let message = case["failures"][0].as_str().unwrap();
+            assert!(message.contains("max_rmse_y_m") && message.contains("FAIL"), "{message}");
+            assert!(case["name"].as_str().unwrap().starts_with("bad["), "{case}");
+            assert!(case["classname"].as_str().unwrap().ends_with("bad.toml"), "{case}");
+        }
+        assert!(cases.iter().all(|c| c["out"].as_str().unwrap().contains("no_divergence")), "{cases:?}");
+    }
+}
