@@ -107,6 +107,11 @@ pub trait SdoServer {
             *next_sequence += 1;
             *complete = segment.last;
         }
+        // A client that never ends (or a rogue node) does not grow the server without bound.
+        if data.len() > MAX_DOWNLOAD_BYTES as usize + SEGMENT_BYTES {
+            let Some(Transfer::BlockDownload { address, .. }) = self.transfer().0.take() else { return None };
+            return Some(SdoResponse::Abort { address, code: abort::LENGTH_TOO_HIGH });
+        }
         if segment.last || segment.sequence >= block_size {
             let ack_sequence = *next_sequence - 1;
             *next_sequence = 1;
@@ -524,6 +529,21 @@ mod tests {
         let end = SdoRequest::BlockDownloadEnd { unused: 4, crc: 0xBAD0 };
         assert_eq!(one(&mut server, end), SdoResponse::Abort { address: LABEL, code: abort::CRC_ERROR });
         assert_eq!(server.label, label);
+    }
+
+    #[test]
+    fn a_block_download_that_never_ends_is_aborted_at_the_size_limit() {
+        let mut server = Node::default();
+        one(&mut server, SdoRequest::BlockDownloadInitiate { address: LABEL, crc: true, size: None });
+        let mut answers = Vec::new();
+        let mut sequence = 0;
+        while server.in_block_download() && answers.len() < 1000 {
+            sequence = sequence % 127 + 1;
+            answers.extend(server.serve_block_segment(BlockSegment { sequence, last: false, data: [b'x'; 7] }));
+        }
+        assert!(!server.in_block_download(), "still taking segments after {} acknowledges", answers.len());
+        assert_eq!(answers.last(), Some(&SdoResponse::Abort { address: LABEL, code: abort::LENGTH_TOO_HIGH }));
+        assert!(server.label.is_empty(), "nothing written");
     }
 
     #[test]
