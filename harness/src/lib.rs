@@ -26,4 +26,5 @@ pub mod replay;
 pub mod report;
 pub mod report_html;
 pub mod run;
+pub mod terminal;
 pub mod verdict;

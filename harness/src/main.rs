@@ -7,15 +7,14 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use clap::{Parser, Subcommand};
 use cmor_controller::LawKind;
-use std::io::IsTerminal as _;
 
 use cmor_harness::lockstep;
 use cmor_harness::process_run::{self, Buses};
 use cmor_harness::recording::{self, RecordingOptions, RunRecorder};
 use cmor_harness::run::{RunOptions, RunOutcome};
+use cmor_harness::terminal::{progress_bar, suspended};
 use cmor_harness::{campaign, paper_table, realtime_run, replay, report, report_html};
 use cmor_scenario::{self as scenario, ScenarioVariant};
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 /// Exit status of a run ended by a signal, as a shell reports SIGINT.
 const EXIT_INTERRUPTED: u8 = 130;
@@ -170,7 +169,8 @@ fn main() -> ExitCode {
         use tracing_subscriber::layer::SubscriberExt as _;
         use tracing_subscriber::util::SubscriberInitExt as _;
         let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into());
-        let stderr = tracing_subscriber::fmt::layer().with_writer(std::io::stderr);
+        // Through the progress area: a warning between two redraws of a bar is printed whole.
+        let stderr = tracing_subscriber::fmt::layer().with_writer(cmor_harness::terminal::log_writer);
         // The recording gets INFO and above whatever RUST_LOG says for stderr.
         tracing_subscriber::registry()
             .with(cmor_harness::log_capture::LogCapture)
@@ -282,7 +282,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                 let started = std::time::Instant::now();
                 let (outcome, notes) = run_variant(&variant, &out, !no_record, &mode)?;
                 cases.push(cmor_harness::junit::TestCase::of(&outcome, started.elapsed().as_secs_f64()));
-                progress.suspend(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
+                suspended(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
                 progress.inc(1);
                 failed += usize::from(!outcome.passed);
                 done += 1;
@@ -324,7 +324,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                     report_html::write_comparison(&run_dirs, &page)?;
                     notes = format!("comparison report: {}\n", page.display());
                 }
-                progress.suspend(|| emit(&format!("{}\n{notes}", report::compare_table(&variant.name, &outcomes))))?;
+                suspended(|| emit(&format!("{}\n{notes}", report::compare_table(&variant.name, &outcomes))))?;
             }
             progress.finish_and_clear();
             Ok(all_passed.into())
@@ -500,18 +500,6 @@ fn run_folder(path: &Path) -> anyhow::Result<PathBuf> {
         path.display(),
         recording::MCAP_FILE
     )
-}
-
-/// A bar on a terminal; nothing in CI or a pipe.
-fn progress_bar(total: usize) -> ProgressBar {
-    if total < 2 || !std::io::stderr().is_terminal() {
-        return ProgressBar::hidden();
-    }
-    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
-    if let Ok(style) = ProgressStyle::with_template("{bar:30} {pos}/{len} {elapsed} {msg}") {
-        bar.set_style(style);
-    }
-    bar
 }
 
 /// How a run's frames are carried and its clock kept.
