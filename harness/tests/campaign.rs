@@ -175,3 +175,130 @@ print(json.dumps(cases))
         assert!(cases.iter().all(|c| c["out"].as_str().unwrap().contains("no_divergence")), "{cases:?}");
     }
 }
+
+/// The steps a CI engine runs for one of docs/campaign/'s configurations, as
+/// tests/python/ci_config_commands.py reads them with PyYAML.
+#[derive(Debug, serde::Deserialize)]
+struct CiJobs {
+    shares: Vec<CiJob>,
+    merge: CiJob,
+}
+
+#[derive(Debug, serde::Deserialize)]
+struct CiJob {
+    env: std::collections::BTreeMap<String, String>,
+    steps: Vec<String>,
+}
+
+/// Run docs/campaign/`file` (read as `engine` reads it) over the test's scenarios the way
+/// the engine would: every share job's steps in a shell with the engine's variables, then the
+/// merge job's; `cargo build` stands for the test's own harness binary. Returns the folder the
+/// jobs ran in.
+fn run_ci_configuration(engine: &str, file: &str) -> PathBuf {
+    let dir = campaign_dir(&format!("ci-{engine}"));
+    let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/campaign").join(file);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/python/ci_config_commands.py");
+    let read = Command::new("python3").args([path(&script), engine, path(&config)]).output().unwrap();
+    assert!(read.status.success(), "{}: {}", config.display(), String::from_utf8_lossy(&read.stderr));
+    let jobs: CiJobs = serde_json::from_slice(&read.stdout).unwrap();
+    assert!(jobs.shares.len() >= 2, "{jobs:?}");
+
+    // `cargo build … --bin harness` in a job: the binary this test was built with, where cargo
+    // would put it. Any other cargo command in a configuration fails the test.
+    let tools = dir.join("tools");
+    std::fs::create_dir_all(&tools).unwrap();
+    let cargo = tools.join("cargo");
+    std::fs::write(
+        &cargo,
+        format!(
+            "#!/bin/sh\nset -e\n[ \"$*\" = \"build --release --locked -p cmor-harness --bin harness\" ] || \
+             {{ echo \"unexpected: cargo $*\" >&2; exit 1; }}\nmkdir -p target/release\nln -sf '{HARNESS}' target/release/harness\n"
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&cargo, std::os::unix::fs::PermissionsExt::from_mode(0o755)).unwrap();
+    // A Kubernetes pod's image has the harness on its PATH; the CI jobs build it.
+    if engine == "kubernetes" {
+        std::os::unix::fs::symlink(HARNESS, tools.join("harness")).unwrap();
+    }
+    let system_path = std::env::var("PATH").unwrap_or_default();
+    let github_path = dir.join("github-path");
+    for job in jobs.shares.iter().chain([&jobs.merge]) {
+        let mut job_path = format!("{}:{system_path}", tools.display());
+        std::fs::write(&github_path, "").unwrap();
+        for step in &job.steps {
+            let shell = if engine == "kubernetes" { ["/bin/sh", "-c"] } else { ["bash", "-ec"] };
+            let output = Command::new(shell[0])
+                .args([shell[1], step])
+                .current_dir(&dir)
+                .envs(&job.env)
+                .env("PATH", &job_path)
+                .env("GITHUB_PATH", &github_path)
+                .output()
+                .unwrap();
+            assert!(
+                output.status.success(),
+                "{file}: `{step}` with {:?}: {}",
+                job.env,
+                String::from_utf8_lossy(&output.stderr)
+            );
+            // What a step appends to $GITHUB_PATH is on the PATH of the job's later steps.
+            for added in std::fs::read_to_string(&github_path).unwrap().lines() {
+                job_path = format!("{added}:{job_path}");
+            }
+            std::fs::write(&github_path, "").unwrap();
+        }
+    }
+    dir
+}
+
+/// The unsplit campaign of `dir`'s scenarios, each with its own law, run in `dir` as the
+/// jobs ran: its campaign.json.
+fn unsplit_campaign(dir: &Path) -> String {
+    let output = Command::new(HARNESS)
+        .args(["campaign", "scenarios", "--out", "whole"])
+        .current_dir(dir)
+        .output()
+        .expect("harness runs");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    std::fs::read_to_string(dir.join("whole/campaign.json")).unwrap()
+}
+
+fn python_with_yaml() -> bool {
+    let have = Command::new("python3").args(["-c", "import yaml"]).output().is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with PyYAML is required but missing");
+        eprintln!("skipped: python3 -m pip install pyyaml (.ci/run installs it)");
+    }
+    have
+}
+
+/// Run a configuration of docs/campaign/ and compare its merged summary (at `merged`, in the
+/// jobs' folder) with the unsplit campaign's.
+fn assert_merges_to_the_unsplit_campaign(engine: &str, file: &str, merged: &str) {
+    if !python_with_yaml() {
+        return;
+    }
+    let dir = run_ci_configuration(engine, file);
+    let merged = std::fs::read_to_string(dir.join(merged)).unwrap();
+    assert_eq!(merged, unsplit_campaign(&dir), "{file}");
+}
+
+#[test]
+fn the_github_actions_matrix_workflow_merges_to_the_unsplit_campaign() {
+    assert_merges_to_the_unsplit_campaign("github", "github-actions.yml", "campaign/campaign.json");
+}
+
+#[test]
+fn the_gitlab_parallel_job_merges_to_the_unsplit_campaign() {
+    assert_merges_to_the_unsplit_campaign("gitlab", "gitlab-ci.yml", "campaign/campaign.json");
+}
+
+#[test]
+fn the_kubernetes_indexed_job_merges_to_the_unsplit_campaign() {
+    assert_merges_to_the_unsplit_campaign(
+        "kubernetes",
+        "kubernetes-indexed-job.yaml",
+        "results/campaign/campaign.json",
+    );
+}
