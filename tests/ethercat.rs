@@ -513,7 +513,7 @@ fn the_controller_program_tracks_over_veth_as_the_segments_main_device_and_stops
 fn a_captured_soem_bring_up_replays_to_the_answers_it_got() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("captures");
     let capture = std::fs::read(dir.join("soem-bring-up.pcapng")).unwrap();
-    let frames = cmor_ethercat::pcapng::read(&capture).unwrap();
+    let frames = cmor_recorder::pcapng::read(&capture).unwrap();
     let config_path = dir.join("soem-bring-up.emulator.toml");
     let config = EmulatorFile::load(&config_path).unwrap();
     let mut hardware = EthercatHardware::new(config).unwrap();

@@ -404,7 +404,7 @@ fn harness_runs_a_scenario_over_vcan_with_both_programs() {
     .unwrap();
     let out = dir.join("runs");
     let run = out.join("circle-over-vcan.shifted");
-    let result = run_result(&harness_over_vcan(&scenario, &out, &[]), &run);
+    let result = run_result(&harness_over_vcan(&scenario, &out, &["--candump"]), &run);
     assert!(result["timing"]["controller"]["cycles"].as_u64().unwrap() > 200, "{}", result["timing"]);
     assert!(result["metrics"]["stop_reason"].is_null(), "{}", result["metrics"]["stop_reason"]);
     let recording = cmor_recorder::read_recording(&run.join("recording.mcap")).unwrap();

@@ -21,7 +21,6 @@ pub mod esi;
 pub mod fmmu;
 pub mod frame;
 pub mod mailbox;
-pub mod pcapng;
 #[cfg(target_os = "linux")]
 pub mod raw_socket;
 pub mod registers;

@@ -1,7 +1,7 @@
 //! Lockstep speed: simulated seconds per wall-clock second at a 1 ms control period on the
 //! kinematic plant (ideal and lagged) and the physical plant on the vertical plane, no samples
 //! kept; then the lagged plant with full
-//! recording (MCAP, candump logs; the report is not part of the run) against the same without,
+//! recording (MCAP; the report is not part of the run) against the same without,
 //! and the recording's bytes per simulated second; then the lagged plant over EtherCAT (the
 //! controller as ethercrab's MainDevice, the in-process segment) against the same on CAN's
 //! instant bus. Prints medians of several runs and the ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
@@ -121,11 +121,6 @@ fn main() {
         plain.median_s / recorded.median_s,
         recorded.bytes as f64 / SIMULATED_S / 1e3
     );
-    let logs: u64 = [recording::ROBOT_CANDUMP_FILE, recording::TEST_CANDUMP_FILE]
-        .iter()
-        .map(|name| std::fs::metadata(dir.join(name)).map_or(0, |m| m.len()))
-        .sum();
-    println!("  candump logs {:.0} kB per simulated second (uncompressed text)", logs as f64 / SIMULATED_S / 1e3);
     let _ = std::fs::remove_dir_all(&dir);
     let lagged_text = format!("[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n{slip}");
     let ethercat = scenario::parse(&scenario_on(&lagged_text, "kind = \"ethercat\""), Path::new("bench.toml"))

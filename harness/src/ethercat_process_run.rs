@@ -304,7 +304,7 @@ pub fn run_over_veth(
 fn record_link(capture: &Path, recorder: &mut RunRecorder) -> Result<(), ProcessRunError> {
     let io = |source: std::io::Error| ProcessRunError::Io { path: capture.to_path_buf(), source };
     let bytes = std::fs::read(capture).map_err(io)?;
-    let frames = cmor_ethercat::pcapng::read(&bytes).map_err(|e| io(std::io::Error::other(e)))?;
+    let frames = cmor_recorder::pcapng::read(&bytes).map_err(|e| io(std::io::Error::other(e)))?;
     for (at_us, frame) in frames {
         let request = frame.get(6).is_some_and(|source| source & 0x02 == 0);
         recorder.ethercat_frame(Duration::from_micros(at_us), request, &frame);

@@ -10,6 +10,7 @@ pub mod campaign;
 pub mod dcf_record;
 pub mod ethercat_process_run;
 pub mod ethercat_run;
+pub mod export;
 pub mod files;
 pub mod interrupt;
 pub mod junit;

@@ -41,9 +41,13 @@ enum Commands {
         /// Folder for the runs' folders (result.json, recording.mcap, candump logs, report.html).
         #[arg(long, default_value = "runs")]
         out: PathBuf,
-        /// Write only result.json: no MCAP, candump logs or report.
+        /// Write only result.json: no MCAP or report.
         #[arg(long)]
         no_record: bool,
+        /// Also write each bus as a candump log while recording (robot.candump.log,
+        /// test.candump.log); `harness export RUN candump` writes them from the MCAP later.
+        #[arg(long, conflicts_with = "no_record")]
+        candump: bool,
         /// Run in real time (wall-clock duration): the two cores on threads of their own at
         /// absolute deadlines, over in-process buses, instead of lockstep.
         #[arg(long, conflicts_with = "bus")]
@@ -133,6 +137,19 @@ enum Commands {
     Report {
         /// A run's folder (or its recording.mcap).
         run: PathBuf,
+    },
+    /// Write a recorded run in the format another tool wants, from its MCAP: candump logs
+    /// (can-utils, cantools), a pcapng capture (Wireshark: both CAN buses and the EtherCAT
+    /// link) or the per-cycle signals as CSV.
+    Export {
+        /// A run's folder (or its recording.mcap).
+        run: PathBuf,
+        /// candump, pcapng or csv.
+        #[arg(value_enum)]
+        format: cmor_harness::export::ExportFormat,
+        /// Folder for the files; the run's folder by default.
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Feed a recorded run's robot bus into a fresh controller core and report where its
     /// outputs diverge from the recording.
@@ -237,6 +254,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             law,
             out,
             no_record,
+            candump,
             realtime,
             socketcand,
             bus,
@@ -280,7 +298,14 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                 };
                 progress.set_message(variant.name.clone());
                 let started = std::time::Instant::now();
-                let (outcome, notes) = run_variant(&variant, &out, !no_record, &mode)?;
+                let record = if no_record {
+                    Record::Nothing
+                } else if candump {
+                    Record::WithCandump
+                } else {
+                    Record::Mcap
+                };
+                let (outcome, notes) = run_variant(&variant, &out, record, &mode)?;
                 cases.push(cmor_harness::junit::TestCase::of(&outcome, started.elapsed().as_secs_f64()));
                 suspended(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
                 progress.inc(1);
@@ -312,7 +337,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                     }
                     let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
                     progress.set_message(format!("{} / {}", variant.name, law.name()));
-                    let (outcome, _) = run_variant(&with_law, &out, !no_record, &Mode::Lockstep)?;
+                    let (outcome, _) = run_variant(&with_law, &out, Record::when(!no_record), &Mode::Lockstep)?;
                     progress.inc(1);
                     all_passed &= outcome.passed;
                     run_dirs.push(run_dir(&out, &outcome.scenario, &outcome.law));
@@ -406,6 +431,24 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
             emit(&format!("{}\n", page.display()))?;
             Ok(Verdict::Passed)
         }
+        Commands::Export { run, format, out } => {
+            let dir = run_folder(&run)?;
+            let recording = cmor_recorder::read_recording(&dir.join(recording::MCAP_FILE))?;
+            let exported = cmor_harness::export::export(&recording, format, out.as_deref().unwrap_or(&dir))?;
+            let mut text = String::new();
+            for (path, count) in &exported.files {
+                let what = if format == cmor_harness::export::ExportFormat::Csv { "rows" } else { "frames" };
+                text += &format!("{}: {count} {what}\n", path.display());
+            }
+            if exported.files.is_empty() {
+                text += "no CAN frames in the recording: nothing to write\n";
+            }
+            if let Some(cut) = &exported.incomplete {
+                text += &format!("the recording is not whole ({cut}): exported as far as it is\n");
+            }
+            emit(&text)?;
+            Ok(if exported.incomplete.is_some() { Verdict::Incomplete } else { Verdict::Passed })
+        }
         Commands::Replay { run, law } => {
             let dir = run_folder(&run)?;
             let result = replay::replay(&dir.join(recording::MCAP_FILE), law)?;
@@ -441,7 +484,7 @@ fn run_in_parallel<T: Send>(
                 progress.set_message(format!("{} / {}", variant.name, variant.scenario.controller.law.name()));
                 // A panicking run is this run's error, not the campaign's end.
                 let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    run_variant(variant, out, record, &Mode::Lockstep)
+                    run_variant(variant, out, Record::when(record), &Mode::Lockstep)
                 }));
                 let (outcome, _) =
                     ran.unwrap_or_else(|_| Err(anyhow::anyhow!("{}: the run panicked", variant.name)))?;
@@ -514,18 +557,34 @@ enum Mode {
     ProgramsOverEthercat,
 }
 
+/// What a run leaves beside its result.json.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Record {
+    Nothing,
+    /// The MCAP recording and the report.
+    Mcap,
+    /// And a candump log per bus.
+    WithCandump,
+}
+
+impl Record {
+    fn when(record: bool) -> Self {
+        if record { Self::Mcap } else { Self::Nothing }
+    }
+}
+
 /// Run one variant into its folder: result.json always; the recording and the report unless
-/// `record` is off. Returns the outcome and lines saying where the files are.
+/// `record` is `Nothing`. Returns the outcome and lines saying where the files are.
 fn run_variant(
     variant: &ScenarioVariant,
     out: &Path,
-    record: bool,
+    record: Record,
     mode: &Mode,
 ) -> anyhow::Result<(RunOutcome, String)> {
     let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let options = RunOptions { stop: Some(&cmor_harness::interrupt::STOP), ..RunOptions::default() };
-    let mut recorder = if record {
+    let mut recorder = if record != Record::Nothing {
         let mode_name = match mode {
             Mode::Lockstep => "lockstep",
             Mode::RealTime(_) => "realtime",
@@ -537,6 +596,7 @@ fn run_variant(
             Mode::RealTime(_) | Mode::Programs(_) | Mode::ProgramsOverEthercat => RecordingOptions::real_time(),
         };
         options.network = variant.scenario.controller_config().robot_network()?;
+        options.candump = record == Record::WithCandump;
         Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &options)?)
     } else {
         None

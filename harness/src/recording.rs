@@ -1,5 +1,5 @@
-//! Recording a run: every frame of both buses and the decoded signals into one MCAP file, and
-//! each bus into a candump log, written on a thread of their own so that the loop waits for
+//! Recording a run: every frame of both buses and the decoded signals into one MCAP file (and
+//! each bus into a candump log where asked), written on a thread of their own so that the loop waits for
 //! neither JSON nor zstd.
 //!
 //! The loop hands over its frames, cycles and log lines in batches; the writer thread decodes
@@ -16,12 +16,12 @@ use std::time::Duration;
 use cmor_bus::BusKind;
 use cmor_controller::Phase;
 use cmor_controller::wrap_angle;
-use cmor_ethercat::pcapng::PcapngWriter;
 use cmor_protocol::Frame;
 use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;
 use cmor_recorder::mcap_file::{DEFAULT_CHUNK_BYTES, RecordingSummary};
+use cmor_recorder::pcapng::PcapngWriter;
 use cmor_recorder::topics::{
     AdhesionMarginMessage, ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, EthercatFrameMessage,
     LogLevel, LogMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage,
@@ -173,11 +173,14 @@ pub struct RecordingOptions {
     pub max_chunk_age: Option<Duration>,
     /// The robot bus's node ids and drive units, to decode its frames into topics.
     pub network: RobotNetwork,
+    /// Also write each bus as a candump log (the MCAP holds every frame already; `harness
+    /// export RUN candump` writes the logs from it).
+    pub candump: bool,
 }
 
 impl Default for RecordingOptions {
     fn default() -> Self {
-        Self { chunk_bytes: DEFAULT_CHUNK_BYTES, max_chunk_age: None, network: RobotNetwork::default() }
+        Self { chunk_bytes: DEFAULT_CHUNK_BYTES, max_chunk_age: None, network: RobotNetwork::default(), candump: false }
     }
 }
 
@@ -237,8 +240,8 @@ impl RunRecorder {
         std::fs::create_dir_all(dir).map_err(|source| RecordError::Io { path: dir.to_path_buf(), source })?;
         let mcap_path = dir.join(MCAP_FILE);
         let mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
-        let robot_log = BusLog::new(dir.join(ROBOT_CANDUMP_FILE), ROBOT_INTERFACE);
-        let test_log = BusLog::new(dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE);
+        let robot_log = BusLog::new(options.candump.then(|| dir.join(ROBOT_CANDUMP_FILE)), ROBOT_INTERFACE);
+        let test_log = BusLog::new(options.candump.then(|| dir.join(TEST_CANDUMP_FILE)), TEST_INTERFACE);
         let (sender, receiver) = mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
         let (recycle, recycled) = mpsc::channel::<Batch>();
         let max_chunk_age = options.max_chunk_age;
@@ -363,23 +366,26 @@ impl Drop for RunRecorder {
     }
 }
 
-/// A bus's candump log, created with the bus's first frame: a run over EtherCAT, whose robot
-/// bus carries no CAN frames, leaves no empty log behind.
+/// A bus's candump log where one was asked for (`path`), created with the bus's first frame:
+/// a run over EtherCAT, whose robot bus carries no CAN frames, leaves no empty log behind.
 struct BusLog {
-    path: PathBuf,
+    path: Option<PathBuf>,
     interface: &'static str,
     log: Option<CandumpLog>,
 }
 
 impl BusLog {
-    fn new(path: PathBuf, interface: &'static str) -> Self {
+    fn new(path: Option<PathBuf>, interface: &'static str) -> Self {
         Self { path, interface, log: None }
     }
 
     fn write(&mut self, at: Duration, frame: &Frame) -> Result<(), RecordError> {
+        let Some(path) = &self.path else {
+            return Ok(());
+        };
         let log = match &mut self.log {
             Some(log) => log,
-            None => self.log.insert(CandumpLog::create(&self.path, self.interface)?),
+            None => self.log.insert(CandumpLog::create(path, self.interface)?),
         };
         log.write(at, frame)
     }

@@ -59,6 +59,16 @@ fn run_dir(out: &Path, name: &str) -> PathBuf {
     out.join(format!("{name}.shifted"))
 }
 
+/// A recorded `harness run` of the default scenario for `duration_s`, with `extra` arguments:
+/// the test's folder and the run's.
+fn recorded_run(test: &str, duration_s: f64, extra: &[&str]) -> (PathBuf, PathBuf) {
+    let (dir, file) = workspace(test, duration_s, "");
+    let out = dir.join("runs");
+    let output = harness(&[&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()], extra].concat());
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    (dir, run_dir(&out, test))
+}
+
 /// Whether `program` can be run; where CI requires the tools, a missing one is a failure.
 fn have_tool(program: &str, probe: &[&str]) -> bool {
     let found = Command::new(program).args(probe).stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok();
@@ -102,9 +112,11 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let run = run_dir(&out, "every-topic");
-    for name in ["recording.mcap", "robot.candump.log", "test.candump.log", "result.json", "report.html"] {
+    for name in ["recording.mcap", "result.json", "report.html"] {
         assert!(run.join(name).is_file(), "{name} missing in {}", run.display());
     }
+    // candump logs only on request (`--candump`, or `harness export`): the MCAP has every frame.
+    assert!(!run.join("robot.candump.log").exists() && !run.join("test.candump.log").exists());
     let recording = read_recording(&run.join("recording.mcap")).unwrap();
     assert_eq!(recording.truncated, None);
     // A run over CAN has no EtherCAT link (the EtherCAT test below records that topic).
@@ -170,19 +182,27 @@ fn a_run_over_ethercat_records_its_frames_for_wireshark_and_its_process_data_as_
     // Wireshark's EtherCAT dissector reads the link's capture: the cyclic LRW of the process
     // image (the frame's second datagram, after the FRMW that reads the DC time) comes back from the SubDevices (source MAC locally administered) with a working
     // counter of 17 (3 per drive, 1 per sensor) on each of the 2000 cycles.
-    let pcapng = run.join(cmor_harness::recording::ETHERCAT_PCAPNG_FILE);
+    // `harness export RUN pcapng` puts the same frames on the capture's `ethercat` interface.
+    let output = harness(&["export", run.to_str().unwrap(), "pcapng"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     if !have_tool("tshark", &["--version"]) {
         return;
     }
-    let output = Command::new("tshark")
-        .args(["-r", pcapng.to_str().unwrap(), "-Y", "ecat.sub2.cmd == 0x0c && eth.src == 12:10:10:10:10:10"])
-        .args(["-T", "fields", "-e", "ecat.sub2.cnt"])
-        .output()
-        .expect("tshark runs");
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let lines: Vec<String> = String::from_utf8_lossy(&output.stdout).lines().map(str::to_string).collect();
+    let lrw_answers = |pcapng: &Path, filter: &str| {
+        let output = Command::new("tshark")
+            .args(["-r", pcapng.to_str().unwrap()])
+            .args(["-Y", &format!("ecat.sub2.cmd == 0x0c && eth.src == 12:10:10:10:10:10{filter}")])
+            .args(["-T", "fields", "-e", "ecat.sub2.cnt"])
+            .output()
+            .expect("tshark runs");
+        assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+        String::from_utf8_lossy(&output.stdout).lines().map(str::to_string).collect::<Vec<String>>()
+    };
+    let lines = lrw_answers(&run.join(cmor_harness::recording::ETHERCAT_PCAPNG_FILE), "");
     assert_eq!(lines.len(), 2000, "LRW answers tshark decoded");
     assert!(lines.iter().all(|line| line == "17"), "{:?}", lines.iter().find(|l| *l != "17"));
+    let exported = lrw_answers(&run.join("capture.pcapng"), " && frame.interface_name == \"ethercat\"");
+    assert_eq!(exported, lines);
 }
 
 /// The run's recording while it is written, once it holds at least `bytes`.
@@ -268,10 +288,7 @@ fn failing_assertion_exits_1_with_a_finished_recording_and_report() {
 
 #[test]
 fn replay_of_a_lockstep_run_is_identical_and_another_law_diverges() {
-    let (dir, file) = workspace("replayed", 2.0, "");
-    let out = dir.join("runs");
-    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
-    let run = run_dir(&out, "replayed");
+    let (_, run) = recorded_run("replayed", 2.0, &[]);
     let same = harness(&["replay", run.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&same.stdout);
     assert!(same.status.success(), "{text}");
@@ -284,10 +301,7 @@ fn replay_of_a_lockstep_run_is_identical_and_another_law_diverges() {
 
 #[test]
 fn candump_log_holds_every_robot_frame_and_log2asc_converts_it() {
-    let (dir, file) = workspace("candump", 1.0, "");
-    let out = dir.join("runs");
-    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
-    let run = run_dir(&out, "candump");
+    let (dir, run) = recorded_run("candump", 1.0, &["--candump"]);
     let log = read_log(&run.join("robot.candump.log")).unwrap();
     let recorded =
         read_recording(&run.join("recording.mcap")).unwrap().decode::<CanFrameMessage>(Topic::RobotBus).unwrap();
@@ -296,6 +310,13 @@ fn candump_log_holds_every_robot_frame_and_log2asc_converts_it() {
         assert_eq!(interface, "vcan0");
         assert_eq!(at.as_micros(), recorded_at.as_micros());
         assert_eq!((frame.id().raw(), frame.data()), (message.id, message.data.as_slice()));
+    }
+    // The logs written from the MCAP afterwards are the ones written during the run.
+    let exported = dir.join("exported");
+    let output = harness(&["export", run.to_str().unwrap(), "candump", "--out", exported.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    for name in ["robot.candump.log", "test.candump.log"] {
+        assert_eq!(std::fs::read(exported.join(name)).unwrap(), std::fs::read(run.join(name)).unwrap(), "{name}");
     }
     if !have_tool("log2asc", &["-h"]) {
         return;
@@ -312,12 +333,105 @@ fn candump_log_holds_every_robot_frame_and_log2asc_converts_it() {
     assert_eq!(frame_lines, log.len(), "log2asc converted {frame_lines} of {} frames", log.len());
 }
 
+/// `harness export RUN pcapng`, read by tshark (Wireshark's SocketCAN dissector): every frame
+/// of both buses, on its interface, with its identifier and bytes, in time order.
+#[test]
+fn an_exported_pcapng_is_read_by_tshark_frame_for_frame() {
+    let (_, run) = recorded_run("pcapng-export", 1.0, &[]);
+    let output = harness(&["export", run.to_str().unwrap(), "pcapng"]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let recording = read_recording(&run.join("recording.mcap")).unwrap();
+    let robot = recording.decode::<CanFrameMessage>(Topic::RobotBus).unwrap();
+    let test = recording.decode::<CanFrameMessage>(Topic::TestBus).unwrap();
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains(&format!("capture.pcapng: {} frames", robot.len() + test.len())), "{stdout}");
+    if !have_tool("tshark", &["--version"]) {
+        return;
+    }
+    let fields = Command::new("tshark")
+        .args(["-r", run.join("capture.pcapng").to_str().unwrap(), "-T", "fields"])
+        .args([
+            "-e",
+            "frame.interface_name",
+            "-e",
+            "frame.time_relative",
+            "-e",
+            "can.id",
+            "-e",
+            "can.len",
+            "-e",
+            "data.data",
+        ])
+        .output()
+        .unwrap();
+    assert!(fields.status.success(), "{}", String::from_utf8_lossy(&fields.stderr));
+    let lines: Vec<Vec<String>> = String::from_utf8_lossy(&fields.stdout)
+        .lines()
+        .map(|line| line.split('\t').map(str::to_string).collect())
+        .collect();
+    assert_eq!(lines.len(), robot.len() + test.len());
+    let on = |interface: &str| lines.iter().filter(|l| l[0] == interface).cloned().collect::<Vec<_>>();
+    for (interface, frames) in [("vcan0", &robot), ("vcan1", &test)] {
+        let seen = on(interface);
+        assert_eq!(seen.len(), frames.len(), "{interface}");
+        for (line, (_, frame)) in seen.iter().zip(frames.iter()) {
+            // tshark prints the identifier in decimal (or in hex with its prefix).
+            let id = match line[2].strip_prefix("0x") {
+                Some(hex) => u32::from_str_radix(hex, 16).unwrap(),
+                None => line[2].parse().unwrap(),
+            };
+            assert_eq!(id, frame.id, "{interface}: {line:?}");
+            assert_eq!(line[3].parse::<u8>().unwrap(), frame.dlc, "{line:?}");
+            // tshark hands the payload to the data dissector unless it knows the protocol.
+            let hex: String = frame.data.iter().map(|b| format!("{b:02x}")).collect();
+            assert!(line[4].is_empty() || line[4] == hex, "{line:?} against {hex}");
+        }
+    }
+    let times: Vec<f64> = lines.iter().map(|l| l[1].parse().unwrap()).collect();
+    assert!(times.windows(2).all(|w| w[0] <= w[1]), "in time order");
+}
+
+/// `harness export RUN csv`, read by python's csv module: one row per cycle, named columns,
+/// the true pose as recorded.
+#[test]
+fn an_exported_csv_has_a_row_per_cycle_with_the_recorded_truth() {
+    let (dir, run) = recorded_run("csv-export", 1.0, &[]);
+    let csv_dir = dir.join("csv");
+    let output = harness(&["export", run.to_str().unwrap(), "csv", "--out", csv_dir.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let recording = read_recording(&run.join("recording.mcap")).unwrap();
+    let truth = recording.decode::<cmor_recorder::topics::PoseInFrame>(Topic::TruePose).unwrap();
+    let cycles = recording.count(Topic::Timing);
+    if !have_tool("python3", &["--version"]) {
+        return;
+    }
+    let script = r#"
+import csv, json, sys
+with open(sys.argv[1], newline="") as f:
+    rows = list(csv.DictReader(f))
+print(json.dumps({"columns": list(rows[0].keys()), "rows": len(rows),
+                  "last": {k: rows[-1][k] for k in ("time_s", "true_x_m", "true_y_m", "phase", "supervisor")}}))
+"#;
+    let read =
+        Command::new("python3").args(["-c", script, csv_dir.join("signals.csv").to_str().unwrap()]).output().unwrap();
+    assert!(read.status.success(), "{}", String::from_utf8_lossy(&read.stderr));
+    let found: serde_json::Value = serde_json::from_slice(&read.stdout).unwrap();
+    assert_eq!(found["rows"], cycles, "{found}");
+    let columns: Vec<&str> = found["columns"].as_array().unwrap().iter().map(|c| c.as_str().unwrap()).collect();
+    for column in ["time_s", "reference_x_m", "estimate_y_m", "true_heading_rad", "p_hat", "actual_rear_left_rad_s"] {
+        assert!(columns.contains(&column), "{column} in {columns:?}");
+    }
+    let (last_at, last_truth) = truth.last().unwrap();
+    let last = &found["last"];
+    assert!((last["time_s"].as_str().unwrap().parse::<f64>().unwrap() - last_at.as_secs_f64()).abs() < 1e-9, "{last}");
+    assert_eq!(last["true_x_m"].as_str().unwrap().parse::<f64>().unwrap(), last_truth.pose.position.x);
+    assert_eq!(last["true_y_m"].as_str().unwrap().parse::<f64>().unwrap(), last_truth.pose.position.y);
+    assert_eq!(last["supervisor"], "tracking", "{last}");
+}
+
 #[test]
 fn report_renders_its_plots_and_tables_in_headless_chromium() {
-    let (dir, file) = workspace("rendered", 2.0, "");
-    let out = dir.join("runs");
-    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
-    let run = run_dir(&out, "rendered");
+    let (dir, run) = recorded_run("rendered", 2.0, &[]);
     if !have_tool("chromium", &["--version"]) {
         return;
     }
@@ -424,10 +538,7 @@ fn a_killed_run_is_reported_from_its_recording_alone_with_a_cut_short_banner() {
 
 #[test]
 fn replay_tells_identical_diverged_and_incomplete_apart_by_exit_code() {
-    let (dir, file) = workspace("replay-verdicts", 2.0, "");
-    let out = dir.join("runs");
-    assert!(harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]).status.success());
-    let run = run_dir(&out, "replay-verdicts");
+    let (dir, run) = recorded_run("replay-verdicts", 2.0, &[]);
     let mcap = run.join("recording.mcap");
     let whole = std::fs::read(&mcap).unwrap();
     // Cut at two thirds: identical as far as it goes, and says how far.

@@ -12,6 +12,7 @@ mod digits;
 mod error;
 pub mod json;
 pub mod mcap_file;
+pub mod pcapng;
 pub mod reader;
 pub mod topics;
 

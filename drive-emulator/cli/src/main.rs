@@ -26,9 +26,9 @@ use clap::Parser;
 use cmor_bus::SocketCanPort;
 use cmor_drive_emulator::{Emulator, EmulatorCore, EmulatorFile, EthercatHardware};
 use cmor_ethercat::Passage;
-use cmor_ethercat::pcapng::PcapngWriter;
 use cmor_ethercat::raw_socket::RawSocket;
 use cmor_realtime::{BusPort, RealTimeOptions};
+use cmor_recorder::pcapng::PcapngWriter;
 
 #[derive(Debug, Parser)]
 #[command(name = "drive-emulator", version, about = "CMo-R hardware emulated on SocketCAN: drives, sensors, plant")]
