@@ -14,6 +14,7 @@ pub mod export;
 pub mod files;
 pub mod interrupt;
 pub mod junit;
+pub mod live;
 pub mod lockstep;
 pub mod log_capture;
 pub mod measure;

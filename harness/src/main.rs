@@ -78,6 +78,19 @@ enum Commands {
         /// law, each assertion's verdict in it), for CI dashboards.
         #[arg(long)]
         junit: Option<PathBuf>,
+        /// Serve the runs live over the Foxglove WebSocket protocol at this address
+        /// (127.0.0.1:8765 when given bare; port 0 picks a free one): every channel the
+        /// recording has, as it is recorded, and a 3-D scene (/scene, /tf). Open it in
+        /// Foxglove with docs/foxglove-layout.json.
+        #[arg(long, num_args = 0..=1, default_missing_value = "127.0.0.1:8765", conflicts_with = "no_record")]
+        live: Option<std::net::SocketAddr>,
+        /// With --live: start the first run once a viewer has subscribed.
+        #[arg(long, requires = "live")]
+        wait_for_viewer: bool,
+        /// Hold a lockstep run to this many run seconds per wall-clock second (1.0: real
+        /// time), to watch it live; as fast as it runs by default.
+        #[arg(long, conflicts_with_all = ["realtime", "bus", "ethercat"], value_parser = parse_pace)]
+        pace: Option<f64>,
     },
     /// Run one scenario with several laws and print them side by side.
     Compare {
@@ -174,6 +187,15 @@ enum CampaignCommand {
     },
 }
 
+fn parse_pace(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(pace) if pace.is_finite() && pace > 0.0 => Ok(pace),
+        _ => Err(format!(
+            "`{text}` is not a pace: give run seconds per wall-clock second, a number > 0 (1.0 is real time)"
+        )),
+    }
+}
+
 fn parse_law(name: &str) -> Result<LawKind, String> {
     name.parse().map_err(|_| {
         let known: Vec<&str> = LawKind::ALL.iter().map(|law| law.name()).collect();
@@ -262,6 +284,9 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             emulator_bus,
             ethercat,
             junit,
+            live,
+            wait_for_viewer,
+            pace,
         } => {
             let mode = match (realtime, bus, ethercat) {
                 (_, _, true) => Mode::ProgramsOverEthercat,
@@ -284,6 +309,23 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                     );
                 }
             }
+            let live = match live {
+                Some(address) => {
+                    let options = cmor_harness::live::LiveOptions { address, name: "cmor-hil harness".into() };
+                    let view = cmor_harness::live::LiveView::start(&options)?;
+                    eprintln!(
+                        "live: ws://{} (Foxglove: Open connection → Foxglove WebSocket; layout docs/foxglove-layout.json)",
+                        view.address()
+                    );
+                    if wait_for_viewer {
+                        eprintln!("live: waiting for a viewer to subscribe (Ctrl-C ends)");
+                        view.wait_for_viewer(&cmor_harness::interrupt::STOP);
+                    }
+                    Some(std::sync::Arc::new(view))
+                }
+                None => None,
+            };
+            let watch = Watch { live, pace };
             let progress = progress_bar(variants.len());
             let mut failed = 0;
             let mut done = 0;
@@ -305,7 +347,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                 } else {
                     Record::Mcap
                 };
-                let (outcome, notes) = run_variant(&variant, &out, record, &mode)?;
+                let (outcome, notes) = run_variant(&variant, &out, record, &mode, &watch)?;
                 cases.push(cmor_harness::junit::TestCase::of(&outcome, started.elapsed().as_secs_f64()));
                 suspended(|| emit(&format!("{}{notes}", report::run_table(&outcome))))?;
                 progress.inc(1);
@@ -337,7 +379,8 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                     }
                     let with_law = ScenarioVariant { scenario: variant.scenario.with_law(*law), ..variant.clone() };
                     progress.set_message(format!("{} / {}", variant.name, law.name()));
-                    let (outcome, _) = run_variant(&with_law, &out, Record::when(!no_record), &Mode::Lockstep)?;
+                    let (outcome, _) =
+                        run_variant(&with_law, &out, Record::when(!no_record), &Mode::Lockstep, &Watch::default())?;
                     progress.inc(1);
                     all_passed &= outcome.passed;
                     run_dirs.push(run_dir(&out, &outcome.scenario, &outcome.law));
@@ -484,7 +527,7 @@ fn run_in_parallel<T: Send>(
                 progress.set_message(format!("{} / {}", variant.name, variant.scenario.controller.law.name()));
                 // A panicking run is this run's error, not the campaign's end.
                 let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    run_variant(variant, out, Record::when(record), &Mode::Lockstep)
+                    run_variant(variant, out, Record::when(record), &Mode::Lockstep, &Watch::default())
                 }));
                 let (outcome, _) =
                     ran.unwrap_or_else(|_| Err(anyhow::anyhow!("{}: the run panicked", variant.name)))?;
@@ -573,6 +616,13 @@ impl Record {
     }
 }
 
+/// Who watches a run as it happens, and how fast a lockstep run goes for them.
+#[derive(Debug, Default)]
+struct Watch {
+    live: Option<std::sync::Arc<cmor_harness::live::LiveView>>,
+    pace: Option<f64>,
+}
+
 /// Run one variant into its folder: result.json always; the recording and the report unless
 /// `record` is `Nothing`. Returns the outcome and lines saying where the files are.
 fn run_variant(
@@ -580,6 +630,7 @@ fn run_variant(
     out: &Path,
     record: Record,
     mode: &Mode,
+    watch: &Watch,
 ) -> anyhow::Result<(RunOutcome, String)> {
     let dir = run_dir(out, &variant.name, variant.scenario.controller.law.name());
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -597,6 +648,13 @@ fn run_variant(
         };
         options.network = variant.scenario.controller_config().robot_network()?;
         options.candump = record == Record::WithCandump;
+        if let Some(live) = &watch.live {
+            live.set_tilt(variant.scenario.plant.tilt_deg().unwrap_or(0.0).to_radians());
+            options.live = Some(std::sync::Arc::clone(live));
+        }
+        if *mode == Mode::Lockstep {
+            options.pace = watch.pace;
+        }
         Some(RunRecorder::start(&dir, recording::run_metadata(variant, mode_name), &options)?)
     } else {
         None

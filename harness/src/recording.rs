@@ -9,7 +9,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{Arc, mpsc};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
@@ -29,6 +29,7 @@ use cmor_recorder::topics::{
 };
 use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
 
+use crate::live::LiveView;
 use crate::log_capture::{CapturedEvent, RunCapture, start_capture, stop_capture, take_captured};
 use crate::run::Sample;
 use cmor_bus::TappedFrame;
@@ -49,6 +50,8 @@ pub const TEST_INTERFACE: &str = "vcan1";
 
 /// Cycles per batch handed to the writer thread.
 const BATCH_CYCLES: usize = 64;
+/// Cycles per batch while a live view watches: what it sees lags the loop by a batch.
+const LIVE_BATCH_CYCLES: usize = 5;
 /// Batches in flight before the loop waits for the writer.
 const BATCHES_IN_FLIGHT: usize = 64;
 
@@ -176,11 +179,23 @@ pub struct RecordingOptions {
     /// Also write each bus as a candump log (the MCAP holds every frame already; `harness
     /// export RUN candump` writes the logs from it).
     pub candump: bool,
+    /// Publish every message to this live view as it is written.
+    pub live: Option<Arc<LiveView>>,
+    /// Hold the loop to this many run seconds per wall-clock second (a lockstep run watched
+    /// live); as fast as it runs when `None`.
+    pub pace: Option<f64>,
 }
 
 impl Default for RecordingOptions {
     fn default() -> Self {
-        Self { chunk_bytes: DEFAULT_CHUNK_BYTES, max_chunk_age: None, network: RobotNetwork::default(), candump: false }
+        Self {
+            chunk_bytes: DEFAULT_CHUNK_BYTES,
+            max_chunk_age: None,
+            network: RobotNetwork::default(),
+            candump: false,
+            live: None,
+            pace: None,
+        }
     }
 }
 
@@ -202,6 +217,9 @@ pub struct RunRecorder {
     mcap_path: PathBuf,
     /// This run's queue of captured `tracing` events.
     capture: RunCapture,
+    batch_cycles: usize,
+    /// With a pace: when the run started on the wall clock, and the pace.
+    paced: Option<(std::time::Instant, f64)>,
 }
 
 /// The MCAP metadata of a run: the scenario as written and as resolved, the project version,
@@ -239,7 +257,11 @@ impl RunRecorder {
     pub fn start(dir: &Path, metadata: RecordingMetadata, options: &RecordingOptions) -> Result<Self, RecordError> {
         std::fs::create_dir_all(dir).map_err(|source| RecordError::Io { path: dir.to_path_buf(), source })?;
         let mcap_path = dir.join(MCAP_FILE);
-        let mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
+        let mut mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
+        if let Some(live) = &options.live {
+            let live = Arc::clone(live);
+            mcap.set_tap(Box::new(move |topic, at, json| live.publish(topic, at, json)));
+        }
         let robot_log = BusLog::new(options.candump.then(|| dir.join(ROBOT_CANDUMP_FILE)), ROBOT_INTERFACE);
         let test_log = BusLog::new(options.candump.then(|| dir.join(TEST_CANDUMP_FILE)), TEST_INTERFACE);
         let (sender, receiver) = mpsc::sync_channel::<Batch>(BATCHES_IN_FLIGHT);
@@ -273,6 +295,8 @@ impl RunRecorder {
             writer: Some(writer),
             mcap_path,
             capture,
+            batch_cycles: if options.live.is_some() { LIVE_BATCH_CYCLES } else { BATCH_CYCLES },
+            paced: options.pace.filter(|pace| *pace > 0.0).map(|pace| (std::time::Instant::now(), pace)),
         })
     }
 
@@ -296,10 +320,20 @@ impl RunRecorder {
                 self.batch.mark(Mark::Note);
             }
         }
+        let at_s = sample.controller.at_s;
         self.batch.cycles.push(CycleRecord { sample, compute, robot_frames, test_frames });
         self.batch.mark(Mark::Cycle);
-        if self.batch.cycles.len() >= BATCH_CYCLES {
+        if self.batch.cycles.len() >= self.batch_cycles {
             self.send_batch();
+        }
+        if let Some((started, pace)) = self.paced
+            && at_s.is_finite()
+            && at_s > 0.0
+        {
+            let due = started + Duration::from_secs_f64(at_s / pace);
+            if let Some(wait) = due.checked_duration_since(std::time::Instant::now()) {
+                std::thread::sleep(wait);
+            }
         }
     }
 

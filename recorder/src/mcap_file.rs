@@ -268,9 +268,14 @@ fn split_schemas_and_channels(records: &[u8]) -> (Vec<u8>, Vec<u8>) {
     (schemas, channels)
 }
 
+/// Handed every message as it is written: its topic, its log time and its encoded bytes (a
+/// live view publishes them).
+pub type MessageTap = Box<dyn FnMut(Topic, Duration, &[u8]) + Send>;
+
 /// A recording being written. Messages go into the open chunk; full chunks go to the
 /// compressor thread.
 pub struct McapRecording {
+    tap: Option<MessageTap>,
     path: PathBuf,
     chunk: OpenChunk,
     chunk_bytes: usize,
@@ -288,6 +293,7 @@ impl std::fmt::Debug for McapRecording {
         f.debug_struct("McapRecording")
             .field("path", &self.path)
             .field("messages", &self.summary.message_count)
+            .field("tapped", &self.tap.is_some())
             .finish_non_exhaustive()
     }
 }
@@ -378,6 +384,7 @@ impl McapRecording {
             })
             .map_err(io)?;
         Ok(Self {
+            tap: None,
             path: path.to_path_buf(),
             chunk: OpenChunk { records: Vec::with_capacity(chunk_bytes + 4096), start_ns: u64::MAX, end_ns: 0 },
             chunk_bytes: chunk_bytes.max(1),
@@ -430,8 +437,16 @@ impl McapRecording {
         written
     }
 
+    /// Hand every message from now on to `tap` as well, as it is written.
+    pub fn set_tap(&mut self, tap: MessageTap) {
+        self.tap = Some(tap);
+    }
+
     /// Record an already encoded JSON message.
     pub fn write_json(&mut self, topic: Topic, time: Duration, json: &[u8]) -> Result<(), RecordError> {
+        if let Some(tap) = &mut self.tap {
+            tap(topic, time, json);
+        }
         let time_ns = u64::try_from(time.as_nanos()).unwrap_or(u64::MAX);
         let sequence = &mut self.sequences[topic as usize];
         let records = &mut self.chunk.records;
