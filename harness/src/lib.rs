@@ -20,6 +20,7 @@ pub mod log_capture;
 pub mod measure;
 pub mod metrics;
 mod observer;
+mod plot_series;
 pub mod paper_table;
 pub mod process_run;
 pub mod realtime_run;

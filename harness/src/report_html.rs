@@ -2,6 +2,7 @@
 //! drawn from the run's MCAP file, the metrics table and each assertion's verdict. The page is
 //! one self-contained file (inline SVG and CSS, no script, no CDN) that opens offline.
 
+use std::collections::BTreeMap;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -10,17 +11,16 @@ use cmor_recorder::topics::{
     AdhesionMarginMessage, CycleTimingMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Topic,
     TrackingErrorMessage, WheelsMessage,
 };
-use cmor_recorder::{Recording, read_recording};
+use cmor_recorder::{RecordingInfo, stream_recording};
 use maud::{DOCTYPE, Markup, PreEscaped, html};
 use plotters::prelude::*;
 
+use crate::plot_series::{LogHistogram, MinMaxSeries, PathSeries};
 use crate::recording::MCAP_FILE;
 use cmor_bus::BusLoadMetrics;
 
 /// The report's file name in a run's folder.
 pub const REPORT_FILE: &str = "report.html";
-/// Points per plotted series: enough for the eye, small enough for a quick page.
-const MAX_POINTS: usize = 2000;
 const PLOT_SIZE: (u32, u32) = (760, 360);
 const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
@@ -45,7 +45,8 @@ pub enum ReportError {
     Write { path: PathBuf, source: std::io::Error },
 }
 
-/// A run's recorded signals, as the plots need them.
+/// A run's recorded signals, as the plots need them: decimated while the recording streams
+/// past once ([`crate::plot_series`]), so a report's memory does not grow with the run.
 struct RunSignals {
     label: String,
     reference: Vec<(f64, f64)>,
@@ -55,67 +56,138 @@ struct RunSignals {
     heading_error_rad: Vec<(f64, f64)>,
     p_hat: Vec<(f64, f64)>,
     p_true: Vec<(f64, f64)>,
-    wheels: Vec<(Duration, WheelsMessage)>,
-    adhesion: Vec<(Duration, MagnetForcesMessage)>,
+    /// Set-points and speeds, each a named series.
+    wheels: Vec<(String, Vec<(f64, f64)>)>,
+    /// Each force sensor's total, named by its wheel.
+    adhesion: Vec<(String, Vec<(f64, f64)>)>,
     /// The physical plant's holding margin; empty behind the kinematic plant.
     holding_margin: Vec<(f64, f64)>,
-    compute_us: Vec<f64>,
-    truncated: Option<String>,
+    compute_us: LogHistogram,
+    /// What the recording says about itself: metadata, damage, where it was cut.
+    info: RecordingInfo,
 }
 
-fn secs(time: Duration) -> f64 {
-    time.as_secs_f64()
+/// The series while the recording streams past.
+#[derive(Default)]
+struct Accumulators {
+    reference: PathSeries,
+    truth: PathSeries,
+    estimate: PathSeries,
+    position_error_mm: MinMaxSeries,
+    heading_error_rad: MinMaxSeries,
+    p_hat: MinMaxSeries,
+    p_true: MinMaxSeries,
+    /// In the order of [`WHEEL_SERIES`].
+    wheels: [MinMaxSeries; 6],
+    adhesion: Vec<(String, MinMaxSeries)>,
+    holding_margin: MinMaxSeries,
+    compute_us: LogHistogram,
 }
 
-/// Every n-th element so that at most `MAX_POINTS` remain (always keeping the last).
-fn decimate<T: Clone>(items: &[T]) -> Vec<T> {
-    if items.len() <= MAX_POINTS {
-        return items.to_vec();
+const WHEEL_SERIES: [&str; 6] =
+    ["right commanded", "front-right actual", "rear-right actual", "left commanded", "front-left actual", "rear-left actual"];
+
+impl Accumulators {
+    fn message(&mut self, topic: &str, at: Duration, body: &[u8]) -> Result<(), serde_json::Error> {
+        let t = at.as_secs_f64();
+        let pose = |path: &mut PathSeries| -> Result<(), serde_json::Error> {
+            let pose: PoseInFrame = serde_json::from_slice(body)?;
+            path.push(pose.pose.position.x, pose.pose.position.y);
+            Ok(())
+        };
+        match topic {
+            _ if topic == Topic::ReferencePose.name() => pose(&mut self.reference)?,
+            _ if topic == Topic::TruePose.name() => pose(&mut self.truth)?,
+            _ if topic == Topic::EstimatedPose.name() => pose(&mut self.estimate)?,
+            _ if topic == Topic::TrackingError.name() => {
+                let error: TrackingErrorMessage = serde_json::from_slice(body)?;
+                self.position_error_mm.push(t, error.true_position_error_m * 1e3);
+                self.heading_error_rad.push(t, error.true_heading_error_rad);
+            }
+            _ if topic == Topic::Slip.name() => {
+                let slip: SlipMessage = serde_json::from_slice(body)?;
+                self.p_hat.push(t, slip.p_hat);
+                self.p_true.push(t, slip.p_true);
+            }
+            _ if topic == Topic::Wheels.name() => {
+                let w: WheelsMessage = serde_json::from_slice(body)?;
+                let values = [
+                    w.commanded_right_rad_s,
+                    w.actual_rad_s[1],
+                    w.actual_rad_s[2],
+                    w.commanded_left_rad_s,
+                    w.actual_rad_s[0],
+                    w.actual_rad_s[3],
+                ];
+                for (series, value) in self.wheels.iter_mut().zip(values) {
+                    series.push(t, value);
+                }
+            }
+            _ if topic == Topic::Adhesion.name() => {
+                let forces: MagnetForcesMessage = serde_json::from_slice(body)?;
+                let index = match self.adhesion.iter().position(|(wheel, _)| *wheel == forces.wheel) {
+                    Some(index) => index,
+                    None => {
+                        self.adhesion.push((forces.wheel.clone(), MinMaxSeries::default()));
+                        self.adhesion.len() - 1
+                    }
+                };
+                self.adhesion[index].1.push(t, forces.total_n);
+            }
+            _ if topic == Topic::AdhesionMargin.name() => {
+                let margin: AdhesionMarginMessage = serde_json::from_slice(body)?;
+                self.holding_margin.push(t, margin.holding_margin);
+            }
+            _ if topic == Topic::Timing.name() => {
+                let timing: CycleTimingMessage = serde_json::from_slice(body)?;
+                self.compute_us.push(timing.compute_us);
+            }
+            _ => {}
+        }
+        Ok(())
     }
-    let stride = items.len().div_ceil(MAX_POINTS);
-    let mut kept: Vec<T> = items.iter().step_by(stride).cloned().collect();
-    if let Some(last) = items.last() {
-        kept.push(last.clone());
-    }
-    kept
 }
 
 impl RunSignals {
-    fn read(recording: &Recording, label: String) -> Result<Self, ReportError> {
-        let xy = |topic| -> Result<Vec<(f64, f64)>, ReportError> {
-            let poses = recording.decode::<PoseInFrame>(topic)?;
-            Ok(decimate(&poses.iter().map(|(_, p)| (p.pose.position.x, p.pose.position.y)).collect::<Vec<_>>()))
-        };
-        let errors = recording.decode::<TrackingErrorMessage>(Topic::TrackingError)?;
-        let slip = recording.decode::<SlipMessage>(Topic::Slip)?;
+    /// Stream the recording at `path` once.
+    fn read(path: &Path, label: String) -> Result<Self, ReportError> {
+        let mut series = Accumulators::default();
+        let mut first_error = None;
+        let mut index: BTreeMap<String, usize> = BTreeMap::new();
+        let info = stream_recording(path, |topic, at, body| {
+            let count = match index.get_mut(topic) {
+                Some(count) => count,
+                None => index.entry(topic.to_string()).or_default(),
+            };
+            if first_error.is_none()
+                && let Err(source) = series.message(topic, at, body)
+            {
+                first_error = Some(cmor_recorder::RecordError::Message {
+                    path: path.to_path_buf(),
+                    topic: topic.to_string(),
+                    index: *count,
+                    source,
+                });
+            }
+            *count += 1;
+        })?;
+        if let Some(error) = first_error {
+            return Err(error.into());
+        }
         Ok(Self {
             label,
-            reference: xy(Topic::ReferencePose)?,
-            truth: xy(Topic::TruePose)?,
-            estimate: xy(Topic::EstimatedPose)?,
-            position_error_mm: decimate(
-                &errors.iter().map(|(t, e)| (secs(*t), e.true_position_error_m * 1e3)).collect::<Vec<_>>(),
-            ),
-            heading_error_rad: decimate(
-                &errors.iter().map(|(t, e)| (secs(*t), e.true_heading_error_rad)).collect::<Vec<_>>(),
-            ),
-            p_hat: decimate(&slip.iter().map(|(t, s)| (secs(*t), s.p_hat)).collect::<Vec<_>>()),
-            p_true: decimate(&slip.iter().map(|(t, s)| (secs(*t), s.p_true)).collect::<Vec<_>>()),
-            wheels: decimate(&recording.decode::<WheelsMessage>(Topic::Wheels)?),
-            adhesion: recording.decode::<MagnetForcesMessage>(Topic::Adhesion)?,
-            holding_margin: decimate(
-                &recording
-                    .decode::<AdhesionMarginMessage>(Topic::AdhesionMargin)?
-                    .iter()
-                    .map(|(t, m)| (secs(*t), m.holding_margin))
-                    .collect::<Vec<_>>(),
-            ),
-            compute_us: recording
-                .decode::<CycleTimingMessage>(Topic::Timing)?
-                .into_iter()
-                .map(|(_, t)| t.compute_us)
-                .collect(),
-            truncated: recording.truncated.clone(),
+            reference: series.reference.points(),
+            truth: series.truth.points(),
+            estimate: series.estimate.points(),
+            position_error_mm: series.position_error_mm.points(),
+            heading_error_rad: series.heading_error_rad.points(),
+            p_hat: series.p_hat.points(),
+            p_true: series.p_true.points(),
+            wheels: WHEEL_SERIES.iter().zip(&series.wheels).map(|(name, s)| (name.to_string(), s.points())).collect(),
+            adhesion: series.adhesion.iter().map(|(wheel, s)| (format!("{wheel} total"), s.points())).collect(),
+            holding_margin: series.holding_margin.points(),
+            compute_us: series.compute_us,
+            info,
         })
     }
 }
@@ -210,22 +282,17 @@ fn line_plot(
     Ok(svg)
 }
 
-fn histogram_plot(title: &str, x_label: &str, values: &[f64]) -> Result<String, ReportError> {
+fn histogram_plot(title: &str, x_label: &str, values: &LogHistogram) -> Result<String, ReportError> {
     let mut svg = String::new();
     {
         let err = plot_error(title);
         let root = SVGBackend::with_string(&mut svg, PLOT_SIZE).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-        sorted.sort_by(f64::total_cmp);
         // Up to the 99.9th percentile: one descheduled cycle should not flatten the rest.
-        let top = sorted.get(sorted.len().saturating_sub(1) * 999 / 1000).copied().unwrap_or(1.0).max(1e-3);
+        let top = values.quantile(0.999).unwrap_or(1.0).max(1e-3);
         const BINS: usize = 60;
         let width = top / BINS as f64;
-        let mut counts = [0u64; BINS];
-        for value in &sorted {
-            counts[((value / width) as usize).min(BINS - 1)] += 1;
-        }
+        let counts = values.linear(top, BINS);
         let max_count = counts.iter().copied().max().unwrap_or(1).max(1);
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 18))
@@ -328,41 +395,14 @@ fn read_result(dir: &Path) -> Result<serde_json::Value, ReportError> {
     serde_json::from_str(&text).map_err(|e| ReportError::Result { path, reason: e.to_string() })
 }
 
-fn wheel_series(signals: &RunSignals) -> Vec<(String, Vec<(f64, f64)>)> {
-    let pick =
-        |f: &dyn Fn(&WheelsMessage) -> f64| signals.wheels.iter().map(|(t, w)| (secs(*t), f(w))).collect::<Vec<_>>();
-    vec![
-        ("right commanded".into(), pick(&|w| w.commanded_right_rad_s)),
-        ("front-right actual".into(), pick(&|w| w.actual_rad_s[1])),
-        ("rear-right actual".into(), pick(&|w| w.actual_rad_s[2])),
-        ("left commanded".into(), pick(&|w| w.commanded_left_rad_s)),
-        ("front-left actual".into(), pick(&|w| w.actual_rad_s[0])),
-        ("rear-left actual".into(), pick(&|w| w.actual_rad_s[3])),
-    ]
-}
-
-fn adhesion_series(signals: &RunSignals) -> Vec<(String, Vec<(f64, f64)>)> {
-    let mut by_wheel: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-    for (time, forces) in &signals.adhesion {
-        let entry = match by_wheel.iter_mut().find(|(name, _)| *name == forces.wheel) {
-            Some(entry) => entry,
-            None => {
-                by_wheel.push((forces.wheel.clone(), Vec::new()));
-                by_wheel.last_mut().expect("just pushed")
-            }
-        };
-        entry.1.push((secs(*time), forces.total_n));
-    }
-    by_wheel.into_iter().map(|(name, points)| (format!("{name} total"), decimate(&points))).collect()
-}
-
 fn as_refs(series: &[(String, Vec<(f64, f64)>)]) -> Vec<(String, &[(f64, f64)])> {
     series.iter().map(|(name, points)| (name.clone(), points.as_slice())).collect()
 }
 
 /// Write `report.html` into a recorded run's folder; returns its path.
 pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
-    let recording = read_recording(&dir.join(MCAP_FILE))?;
+    let signals = RunSignals::read(&dir.join(MCAP_FILE), String::new())?;
+    let recording = &signals.info;
     // A run killed outright leaves its recording (valid up to its last chunk) but no result:
     // the report is then drawn from the recording alone.
     let result_path = dir.join("result.json");
@@ -375,13 +415,7 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         }
         None => format!("{name} — law {}", entry("law")),
     };
-    let signals = RunSignals::read(&recording, title.clone())?;
-    let recorded_until_s = recording
-        .messages
-        .values()
-        .filter_map(|messages| messages.last())
-        .map(|(at, _)| at.as_secs_f64())
-        .fold(0.0, f64::max);
+    let recorded_until_s = recording.last_time.as_secs_f64();
     let headline = match &result {
         Some(result) => {
             let (class, word) = verdict_cell(result["passed"].as_bool().unwrap_or(false));
@@ -469,11 +503,12 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
             "plot-slip",
         ),
     ];
-    let wheels = wheel_series(&signals);
-    figures.push(figure(&line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&wheels), false)?, "plot-wheels"));
-    let adhesion = adhesion_series(&signals);
     figures.push(figure(
-        &line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&adhesion), false)?,
+        &line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&signals.wheels), false)?,
+        "plot-wheels",
+    ));
+    figures.push(figure(
+        &line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&signals.adhesion), false)?,
         "plot-adhesion",
     ));
     if !signals.holding_margin.is_empty() {
@@ -498,17 +533,13 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
         @if let Some((overrun, line)) = &bus {
             @if *overrun { p.warn id="bus" { (line) } } @else { p id="bus" { (line) } }
         }
-        @if let Some(reason) = &signals.truncated { p.warn { "The recording is incomplete: " (reason) } }
+        @if let Some(reason) = &recording.truncated { p.warn { "The recording is incomplete: " (reason) } }
         @for damage in &recording.damage { p.warn { "The recording is damaged " (damage.to_string()) ": skipped" } }
         div.plots { @for plot in &figures { (plot) } }
         (result_tables(&result))
         p {
             "Recording: " code { (MCAP_FILE) }
-            (format!(
-                " ({} messages on {} topics). Scenario ",
-                recording.messages.values().map(Vec::len).sum::<usize>(),
-                recording.messages.len()
-            ))
+            (format!(" ({} messages on {} topics). Scenario ", recording.messages(), recording.topic_counts.len()))
             code { (result["source"].as_str().unwrap_or("?")) } "."
         }
     };
@@ -525,7 +556,7 @@ pub fn write_comparison(run_dirs: &[PathBuf], page_path: &Path) -> Result<(), Re
     for dir in run_dirs {
         let result = read_result(dir)?;
         let label = result["law"].as_str().unwrap_or("?").to_string();
-        runs.push(RunSignals::read(&read_recording(&dir.join(MCAP_FILE))?, label)?);
+        runs.push(RunSignals::read(&dir.join(MCAP_FILE), label)?);
         results.push(result);
     }
     let scenario = results.first().and_then(|r| r["scenario"].as_str()).unwrap_or("comparison").to_string();

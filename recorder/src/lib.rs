@@ -18,4 +18,4 @@ pub mod topics;
 
 pub use error::RecordError;
 pub use mcap_file::{McapRecording, RecordingMetadata};
-pub use reader::{Damage, Recording, parse_recording, read_recording};
+pub use reader::{Damage, Recording, RecordingInfo, parse_recording, read_recording, stream_recording};

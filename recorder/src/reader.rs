@@ -130,24 +130,53 @@ impl<'a> Cursor<'a> {
     }
 }
 
-/// What the walk over a file's records has found so far.
-struct Walk {
-    recording: Recording,
-    topics: BTreeMap<u16, String>,
-    /// The latest log time read so far.
-    last_time: Duration,
+/// What a recording says about itself, read on the way through it: everything but the
+/// messages, which [`stream_recording`] hands out one at a time.
+#[derive(Debug, Clone, Default)]
+pub struct RecordingInfo {
+    /// The file read.
+    pub path: PathBuf,
+    /// What the run stored about itself.
+    pub metadata: RecordingMetadata,
+    /// Why reading stopped before the end of a well-formed file (a writer that died), if it did.
+    pub truncated: Option<String>,
+    /// Parts of the file that were corrupt and skipped, by offset.
+    pub damage: Vec<Damage>,
+    /// Messages read, by topic name.
+    pub topic_counts: BTreeMap<String, u64>,
+    /// The latest log time read.
+    pub last_time: Duration,
 }
 
-impl Walk {
-    fn new(path: &Path, topics: BTreeMap<u16, String>) -> Self {
-        let recording = Recording {
-            path: path.to_path_buf(),
-            metadata: BTreeMap::new(),
-            messages: BTreeMap::new(),
-            truncated: None,
-            damage: Vec::new(),
-        };
-        Self { recording, topics, last_time: Duration::ZERO }
+impl RecordingInfo {
+    /// Messages read, on every topic.
+    pub fn messages(&self) -> u64 {
+        self.topic_counts.values().sum()
+    }
+
+    /// One metadata record's entry.
+    pub fn metadata_entry(&self, record: &str, key: &str) -> Result<&str, RecordError> {
+        self.metadata
+            .get(record)
+            .and_then(|entries| entries.get(key))
+            .map(String::as_str)
+            .ok_or_else(|| RecordError::MissingMetadata { path: self.path.clone(), name: format!("{record}.{key}") })
+    }
+}
+
+/// Where a message goes as the walk finds it: its topic, log time and body.
+type Sink<'a> = dyn FnMut(&str, Duration, &[u8]) + 'a;
+
+/// What the walk over a file's records has found so far.
+struct Walk<'a> {
+    info: RecordingInfo,
+    topics: BTreeMap<u16, String>,
+    sink: &'a mut Sink<'a>,
+}
+
+impl<'a> Walk<'a> {
+    fn new(path: &Path, topics: BTreeMap<u16, String>, sink: &'a mut Sink<'a>) -> Self {
+        Self { info: RecordingInfo { path: path.to_path_buf(), ..RecordingInfo::default() }, topics, sink }
     }
 
     fn message(&mut self, body: &[u8]) -> Result<(), String> {
@@ -160,11 +189,16 @@ impl Walk {
         let topic = self
             .topics
             .get(&channel_id)
-            .cloned()
             .ok_or_else(|| format!("a message on channel {channel_id}, which no channel record names"))?;
         let time = Duration::from_nanos(log_time);
-        self.last_time = self.last_time.max(time);
-        self.recording.messages.entry(topic).or_default().push((time, data.to_vec()));
+        self.info.last_time = self.info.last_time.max(time);
+        match self.info.topic_counts.get_mut(topic.as_str()) {
+            Some(count) => *count += 1,
+            None => {
+                self.info.topic_counts.insert(topic.clone(), 1);
+            }
+        }
+        (self.sink)(topic, time, data);
         Ok(())
     }
 
@@ -191,7 +225,7 @@ impl Walk {
             let key = map.string()?;
             entries.insert(key, map.string()?);
         }
-        self.recording.metadata.insert(name, entries);
+        self.info.metadata.insert(name, entries);
         Ok(())
     }
 
@@ -220,11 +254,16 @@ impl Walk {
         if crc != 0 && crc32fast::hash(&records) != crc {
             return Err(format!("CRC 0x{:08X}, the chunk says 0x{crc:08X}", crc32fast::hash(&records)));
         }
+        // Checked whole before any of its messages goes out: a corrupt chunk hands out none.
         let mut inner = Cursor { bytes: &records, at: 0 };
+        let mut parts = Vec::new();
         while inner.at < records.len() {
             let opcode = inner.take(1)?[0];
             let length = inner.u64()?;
             let body = inner.take(length)?;
+            parts.push((opcode, body));
+        }
+        for (opcode, body) in parts {
             match opcode {
                 op::CHANNEL => self.channel(body)?,
                 op::MESSAGE => self.message(body)?,
@@ -235,19 +274,80 @@ impl Walk {
     }
 }
 
+/// The bytes of a recording, wherever they are: a slice already read, or the file, read a
+/// record at a time so that memory stays bounded whatever the file's size.
+trait Source {
+    fn len(&self) -> u64;
+    /// `n` bytes at `at`; `None` where they run past the end.
+    fn read(&self, at: u64, n: u64) -> std::io::Result<Option<std::borrow::Cow<'_, [u8]>>>;
+}
+
+impl Source for [u8] {
+    fn len(&self) -> u64 {
+        <[u8]>::len(self) as u64
+    }
+
+    fn read(&self, at: u64, n: u64) -> std::io::Result<Option<std::borrow::Cow<'_, [u8]>>> {
+        let end = at.checked_add(n).filter(|end| *end <= Source::len(self));
+        Ok(end.map(|end| std::borrow::Cow::Borrowed(&self[at as usize..end as usize])))
+    }
+}
+
+struct FileSource {
+    file: std::fs::File,
+    len: u64,
+}
+
+impl Source for FileSource {
+    fn len(&self) -> u64 {
+        self.len
+    }
+
+    fn read(&self, at: u64, n: u64) -> std::io::Result<Option<std::borrow::Cow<'_, [u8]>>> {
+        use std::os::unix::fs::FileExt as _;
+        if at.checked_add(n).is_none_or(|end| end > self.len) {
+            return Ok(None);
+        }
+        let mut bytes = vec![0; n as usize];
+        self.file.read_exact_at(&mut bytes, at)?;
+        Ok(Some(std::borrow::Cow::Owned(bytes)))
+    }
+}
+
+/// The largest record read whole: a chunk's compressed body is far smaller than its
+/// uncompressed bound. A longer length is corrupt, and is resynced past like one beyond the file.
+const MAX_RECORD_BYTES: u64 = MAX_CHUNK_BYTES + (1 << 20);
+/// Bytes scanned at a time for the next chunk after a record whose length cannot be trusted.
+const SCAN_BLOCK_BYTES: u64 = 1 << 16;
+
 /// Where the next chunk that checks out starts, after a record whose length cannot be trusted.
-fn next_good_chunk(bytes: &[u8], from: usize, topics: &BTreeMap<u16, String>) -> Option<usize> {
-    (from..bytes.len().saturating_sub(9)).find(|&at| {
-        bytes[at] == op::CHUNK && {
-            let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap_or_default());
-            let end = (at as u64 + 9).checked_add(length);
-            end.is_some_and(|end| end <= bytes.len() as u64) && {
-                let body = &bytes[at + 9..(at as u64 + 9 + length) as usize];
-                let mut probe = Walk::new(Path::new(""), topics.clone());
-                probe.chunk(body).is_ok()
+fn next_good_chunk<S: Source + ?Sized>(
+    source: &S,
+    from: u64,
+    topics: &BTreeMap<u16, String>,
+) -> std::io::Result<Option<u64>> {
+    let len = source.len();
+    let mut block_start = from;
+    while block_start + 9 <= len {
+        let block_len = SCAN_BLOCK_BYTES.min(len - block_start);
+        let Some(block) = source.read(block_start, block_len)? else { break };
+        for (i, _) in block.iter().enumerate().filter(|(_, byte)| **byte == op::CHUNK) {
+            let at = block_start + i as u64;
+            let Some(header) = source.read(at + 1, 8)? else { continue };
+            let length = u64::from_le_bytes(header[..].try_into().unwrap_or_default());
+            if length > MAX_RECORD_BYTES {
+                continue;
+            }
+            let Some(body) = source.read(at + 9, length)? else { continue };
+            let mut ignore = |_: &str, _: Duration, _: &[u8]| {};
+            let mut probe = Walk::new(Path::new(""), topics.clone(), &mut ignore);
+            if probe.chunk(&body).is_ok() {
+                return Ok(Some(at));
             }
         }
-    })
+        block_start += block_len;
+    }
+    Ok(None)
 }
 
 /// Read a whole MCAP file into memory. Written for files that may be damaged: every length is
@@ -262,38 +362,68 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
 
 /// [`read_recording`] of bytes already read; `path` names them in errors.
 pub fn parse_recording(path: &Path, bytes: &[u8]) -> Result<Recording, RecordError> {
-    if !bytes.starts_with(MAGIC) {
+    let mut messages: BTreeMap<String, Vec<(Duration, Vec<u8>)>> = BTreeMap::new();
+    let mut keep = |topic: &str, time: Duration, data: &[u8]| match messages.get_mut(topic) {
+        Some(list) => list.push((time, data.to_vec())),
+        None => {
+            messages.insert(topic.to_string(), vec![(time, data.to_vec())]);
+        }
+    };
+    let info = walk(path, bytes, &mut keep)?;
+    Ok(Recording { path: info.path, metadata: info.metadata, messages, truncated: info.truncated, damage: info.damage })
+}
+
+/// Read a recording once, front to back, handing each message to `on_message` (topic, log
+/// time, body) as it is read, with memory bounded by one chunk whatever the file's length:
+/// for reports of long runs. Checked as [`read_recording`] checks: a corrupt chunk hands out
+/// none of its messages, and the returned info names the damage.
+pub fn stream_recording(
+    path: &Path,
+    mut on_message: impl FnMut(&str, Duration, &[u8]),
+) -> Result<RecordingInfo, RecordError> {
+    let io = |source| RecordError::Io { path: path.to_path_buf(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    walk(path, &FileSource { file, len }, &mut on_message)
+}
+
+fn walk<'a, S: Source + ?Sized>(path: &Path, source: &S, sink: &'a mut Sink<'a>) -> Result<RecordingInfo, RecordError> {
+    let io = |source| RecordError::Io { path: path.to_path_buf(), source };
+    if source.read(0, MAGIC.len() as u64).map_err(io)?.is_none_or(|start| *start != *MAGIC) {
         return Err(RecordError::NotMcap { path: path.to_path_buf() });
     }
-    let mut walk = Walk::new(path, BTreeMap::new());
-    let mut at = MAGIC.len();
+    let len = source.len();
+    let mut walk = Walk::new(path, BTreeMap::new(), sink);
+    let mut at = MAGIC.len() as u64;
     let mut saw_data_end = false;
-    while at < bytes.len() {
-        let mut header = Cursor { bytes, at };
-        let (Ok(opcode), Ok(length)) = (header.take(1).map(|b| b[0]), header.u64()) else {
-            walk.recording.truncated = Some(format!("the file ends inside a record header at offset {at}"));
+    while at < len {
+        let Some(header) = source.read(at, 9).map_err(io)? else {
+            walk.info.truncated = Some(format!("the file ends inside a record header at offset {at}"));
             break;
         };
-        let Ok(body) = header.take(length) else {
+        let opcode = header[0];
+        let length = u64::from_le_bytes(header[1..9].try_into().unwrap_or_default());
+        let body = if length <= MAX_RECORD_BYTES { source.read(at + 9, length).map_err(io)? } else { None };
+        let Some(body) = body else {
             // A length beyond the file: the file was cut there, or the length is corrupt.
-            match next_good_chunk(bytes, at + 1, &walk.topics) {
+            match next_good_chunk(source, at + 1, &walk.topics).map_err(io)? {
                 Some(next) => {
                     let what = format!("a record (opcode 0x{opcode:02X}) claims {length} bytes, beyond the file");
-                    walk.recording.damage.push(Damage { offset: at as u64, after: walk.last_time, what });
+                    walk.info.damage.push(Damage { offset: at, after: walk.info.last_time, what });
                     at = next;
                     continue;
                 }
                 None => {
-                    walk.recording.truncated = Some(format!("the file ends inside a record at offset {at}"));
+                    walk.info.truncated = Some(format!("the file ends inside a record at offset {at}"));
                     break;
                 }
             }
         };
         let result = match opcode {
-            op::CHUNK => walk.chunk(body),
-            op::CHANNEL => walk.channel(body),
-            op::MESSAGE => walk.message(body),
-            op::METADATA => walk.metadata(body),
+            op::CHUNK => walk.chunk(&body),
+            op::CHANNEL => walk.channel(&body),
+            op::MESSAGE => walk.message(&body),
+            op::METADATA => walk.metadata(&body),
             op::HEADER | op::SCHEMA => Ok(()),
             op::DATA_END => {
                 saw_data_end = true;
@@ -305,18 +435,20 @@ pub fn parse_recording(path: &Path, bytes: &[u8]) -> Result<Recording, RecordErr
         if let Err(what) = result {
             let kind = if opcode == op::CHUNK { "chunk" } else { "record" };
             let what = format!("corrupt {kind}: {what}");
-            walk.recording.damage.push(Damage { offset: at as u64, after: walk.last_time, what });
+            walk.info.damage.push(Damage { offset: at, after: walk.info.last_time, what });
         }
-        at = header.at;
+        at += 9 + length;
     }
-    let recording = &mut walk.recording;
-    if recording.truncated.is_none() && !saw_data_end {
-        recording.truncated = Some("the file ends before its data-end record (the writer did not finish)".into());
+    let mut info = walk.info;
+    if info.truncated.is_none() && !saw_data_end {
+        info.truncated = Some("the file ends before its data-end record (the writer did not finish)".into());
     }
-    if recording.truncated.is_none() && !bytes.ends_with(MAGIC) {
-        recording.truncated = Some("the file does not end with the MCAP magic (its summary was cut)".into());
+    let ends_with_magic = len >= MAGIC.len() as u64
+        && source.read(len - MAGIC.len() as u64, MAGIC.len() as u64).map_err(io)?.is_some_and(|end| *end == *MAGIC);
+    if info.truncated.is_none() && !ends_with_magic {
+        info.truncated = Some("the file does not end with the MCAP magic (its summary was cut)".into());
     }
-    Ok(walk.recording)
+    Ok(info)
 }
 
 #[cfg(test)]
@@ -422,6 +554,41 @@ mod tests {
         assert!(lines.len() > 150 && lines.len() < 200, "{}", lines.len());
         assert_eq!(lines[0], "line 0");
         assert_eq!(lines.last().map(String::as_str), Some("line 199"));
+    }
+
+    /// What streaming a file hands out: (topic, time, body) in order, and the info.
+    fn streamed(path: &Path) -> (Vec<(String, Duration, Vec<u8>)>, RecordingInfo) {
+        let mut seen = Vec::new();
+        let info = stream_recording(path, |topic, at, body| seen.push((topic.to_string(), at, body.to_vec()))).unwrap();
+        (seen, info)
+    }
+
+    #[test]
+    fn streaming_a_file_hands_out_what_reading_it_whole_holds_cut_or_damaged_alike() {
+        let (path, bytes) = recording("streamed.mcap", 300);
+        let mut damaged = bytes.clone();
+        let (_, payload) = &chunks(&bytes)[2];
+        damaged[payload.start + 3] ^= 0x10;
+        let cut = &bytes[..bytes.len() * 2 / 3];
+        for (name, file) in [("whole", &bytes[..]), ("damaged", &damaged[..]), ("cut", cut)] {
+            let path = temp(&format!("streamed-{name}.mcap"));
+            std::fs::write(&path, file).unwrap();
+            let whole = read_recording(&path).unwrap();
+            let (seen, info) = streamed(&path);
+            let expected: Vec<(String, Duration, Vec<u8>)> = whole
+                .messages
+                .iter()
+                .flat_map(|(topic, list)| list.iter().map(move |(at, body)| (topic.clone(), *at, body.clone())))
+                .collect();
+            assert_eq!(seen, expected, "{name}");
+            assert_eq!(info.truncated, whole.truncated, "{name}");
+            assert_eq!(info.damage, whole.damage, "{name}");
+            assert_eq!(info.metadata, whole.metadata, "{name}");
+            assert_eq!(info.messages(), expected.len() as u64, "{name}");
+            assert_eq!(info.metadata_entry("run", "seed").unwrap(), "3");
+        }
+        let (seen, info) = streamed(&path);
+        assert_eq!((seen.len(), info.truncated, info.damage.len()), (300, None, 0));
     }
 
     #[test]
