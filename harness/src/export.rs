@@ -14,7 +14,7 @@ use cmor_recorder::topics::{
     AdhesionMarginMessage, CanFrameMessage, ControllerStateMessage, CycleTimingMessage, EthercatFrameMessage,
     PoseInFrame, SlipMessage, Topic, TrackingErrorMessage, WheelsMessage,
 };
-use cmor_recorder::{RecordError, Recording};
+use cmor_recorder::{RecordError, stream_recording};
 
 use crate::recording::{ROBOT_CANDUMP_FILE, ROBOT_INTERFACE, TEST_CANDUMP_FILE, TEST_INTERFACE};
 
@@ -80,34 +80,30 @@ pub struct Exported {
     pub incomplete: Option<String>,
 }
 
-/// Export `recording` into `out_dir` (created if needed).
-pub fn export(recording: &Recording, format: ExportFormat, out_dir: &Path) -> Result<Exported, ExportError> {
+/// Export the recording at `mcap` into `out_dir` (created if needed), reading it once, front
+/// to back, with memory bounded whatever its length.
+pub fn export(mcap: &Path, format: ExportFormat, out_dir: &Path) -> Result<Exported, ExportError> {
     std::fs::create_dir_all(out_dir).map_err(|source| ExportError::Write { path: out_dir.to_path_buf(), source })?;
-    let files = match format {
-        ExportFormat::Candump => {
-            let mut files = Vec::new();
-            for (topic, file, interface) in [
-                (Topic::RobotBus, ROBOT_CANDUMP_FILE, ROBOT_INTERFACE),
-                (Topic::TestBus, TEST_CANDUMP_FILE, TEST_INTERFACE),
-            ] {
-                let frames = can_frames(recording, topic)?;
-                if frames.is_empty() {
-                    continue;
-                }
-                let path = out_dir.join(file);
-                let mut log = CandumpLog::create(&path, interface)?;
-                for (at, frame) in &frames {
-                    log.write(*at, frame)?;
-                }
-                log.flush()?;
-                files.push((path, frames.len()));
-            }
-            files
-        }
-        ExportFormat::Pcapng => vec![write_pcapng(recording, &out_dir.join(PCAPNG_FILE))?],
-        ExportFormat::Csv => vec![write_csv(recording, &out_dir.join(CSV_FILE))?],
+    let mut sink: Box<dyn Sink> = match format {
+        ExportFormat::Candump => Box::new(CandumpSink::new(out_dir)),
+        ExportFormat::Pcapng => Box::new(PcapngSink::create(&out_dir.join(PCAPNG_FILE))?),
+        ExportFormat::Csv => Box::new(CsvSink::create(&out_dir.join(CSV_FILE))?),
     };
-    let incomplete = match (&recording.truncated, recording.damage.first()) {
+    let mut first_error = None;
+    let mut index = [0usize; Topic::ALL.len()];
+    let info = stream_recording(mcap, |name, at, body| {
+        let Some(topic) = Topic::ALL.into_iter().find(|t| t.name() == name) else { return };
+        if first_error.is_none() {
+            let result = sink.message(topic, at, body).map_err(|error| error.at(mcap, topic, index[topic.index()]));
+            first_error = result.err();
+        }
+        index[topic.index()] += 1;
+    })?;
+    if let Some(error) = first_error {
+        return Err(error);
+    }
+    let files = sink.finish()?;
+    let incomplete = match (&info.truncated, info.damage.first()) {
         (_, Some(damage)) => Some(format!("damaged {damage}")),
         (Some(cut), None) => Some(cut.clone()),
         (None, None) => None,
@@ -115,54 +111,188 @@ pub fn export(recording: &Recording, format: ExportFormat, out_dir: &Path) -> Re
     Ok(Exported { files, incomplete })
 }
 
-/// A bus's frames, in order, with their times.
-fn can_frames(recording: &Recording, topic: Topic) -> Result<Vec<(Duration, Frame)>, ExportError> {
-    let bad = |index: usize, reason: String| ExportError::BadFrame {
-        path: recording.path.clone(),
-        topic: topic.name(),
-        index,
-        reason,
-    };
-    let mut frames = Vec::new();
-    for (index, (at, message)) in recording.decode::<CanFrameMessage>(topic)?.into_iter().enumerate() {
-        let id = if message.is_extended {
-            CanId::extended(message.id).map_err(|error| bad(index, error.to_string()))?
-        } else {
-            let id =
-                u16::try_from(message.id).map_err(|_| bad(index, format!("id 0x{:X} is not 11 bits", message.id)))?;
-            CanId::standard(id).map_err(|error| bad(index, error.to_string()))?
-        };
-        let frame = Frame::new(id, &message.data).map_err(|error| bad(index, error.to_string()))?;
-        frames.push((at, frame));
-    }
-    Ok(frames)
+/// Why one message could not be exported, before it is placed in the file.
+#[derive(Debug)]
+enum MessageError {
+    Decode(serde_json::Error),
+    NotAFrame(String),
+    Export(ExportError),
 }
 
-fn write_pcapng(recording: &Recording, path: &Path) -> Result<(PathBuf, usize), ExportError> {
-    let io = |source| ExportError::Write { path: path.to_path_buf(), source };
-    let mut packets: Vec<(Duration, u32, Vec<u8>)> = Vec::new();
-    for (interface, topic) in [(0, Topic::RobotBus), (1, Topic::TestBus)] {
-        for (at, frame) in can_frames(recording, topic)? {
-            packets.push((at, interface, socketcan_packet(&frame).to_vec()));
+impl MessageError {
+    fn at(self, path: &Path, topic: Topic, index: usize) -> ExportError {
+        match self {
+            Self::Decode(source) => ExportError::Recording(RecordError::Message {
+                path: path.to_path_buf(),
+                topic: topic.name().to_string(),
+                index,
+                source,
+            }),
+            Self::NotAFrame(reason) => {
+                ExportError::BadFrame { path: path.to_path_buf(), topic: topic.name(), index, reason }
+            }
+            Self::Export(error) => error,
         }
     }
-    for (at, message) in recording.decode::<EthercatFrameMessage>(Topic::EthercatFrames)? {
-        packets.push((at, 2, message.data));
+}
+
+impl From<serde_json::Error> for MessageError {
+    fn from(error: serde_json::Error) -> Self {
+        Self::Decode(error)
     }
-    // In time order across the links; a bus's own order kept among equal times.
-    packets.sort_by_key(|(at, interface, _)| (*at, *interface));
-    let interfaces = [
-        Interface { link_type: LinkType::CanSocketcan, name: ROBOT_INTERFACE },
-        Interface { link_type: LinkType::CanSocketcan, name: TEST_INTERFACE },
-        Interface { link_type: LinkType::Ethernet, name: "ethercat" },
-    ];
-    let file = std::fs::File::create(path).map_err(io)?;
-    let mut writer = PcapngWriter::with_interfaces(std::io::BufWriter::new(file), &interfaces).map_err(io)?;
-    for (at, interface, bytes) in &packets {
-        writer.frame_on(*interface, at.as_micros() as u64, bytes).map_err(io)?;
+}
+
+impl From<ExportError> for MessageError {
+    fn from(error: ExportError) -> Self {
+        Self::Export(error)
     }
-    writer.finish().map_err(io)?;
-    Ok((path.to_path_buf(), packets.len()))
+}
+
+impl From<RecordError> for MessageError {
+    fn from(error: RecordError) -> Self {
+        Self::Export(ExportError::Recording(error))
+    }
+}
+
+/// Where an export's messages go, one at a time in file order.
+trait Sink {
+    fn message(&mut self, topic: Topic, at: Duration, body: &[u8]) -> Result<(), MessageError>;
+    /// Close the files: each with how many frames or rows it holds.
+    fn finish(self: Box<Self>) -> Result<Vec<(PathBuf, usize)>, ExportError>;
+}
+
+/// A recorded CAN frame as a frame.
+fn can_frame(body: &[u8]) -> Result<Frame, MessageError> {
+    let message: CanFrameMessage = serde_json::from_slice(body)?;
+    let bad = |reason: String| MessageError::NotAFrame(reason);
+    let id = if message.is_extended {
+        CanId::extended(message.id).map_err(|error| bad(error.to_string()))?
+    } else {
+        let id = u16::try_from(message.id).map_err(|_| bad(format!("id 0x{:X} is not 11 bits", message.id)))?;
+        CanId::standard(id).map_err(|error| bad(error.to_string()))?
+    };
+    Frame::new(id, &message.data).map_err(|error| bad(error.to_string()))
+}
+
+/// The two candump logs, each created with its bus's first frame.
+struct CandumpSink {
+    logs: [(PathBuf, &'static str, Option<CandumpLog>, usize); 2],
+}
+
+impl CandumpSink {
+    fn new(out_dir: &Path) -> Self {
+        Self {
+            logs: [
+                (out_dir.join(ROBOT_CANDUMP_FILE), ROBOT_INTERFACE, None, 0),
+                (out_dir.join(TEST_CANDUMP_FILE), TEST_INTERFACE, None, 0),
+            ],
+        }
+    }
+}
+
+impl Sink for CandumpSink {
+    fn message(&mut self, topic: Topic, at: Duration, body: &[u8]) -> Result<(), MessageError> {
+        let bus = match topic {
+            Topic::RobotBus => 0,
+            Topic::TestBus => 1,
+            _ => return Ok(()),
+        };
+        let frame = can_frame(body)?;
+        let (path, interface, log, count) = &mut self.logs[bus];
+        let log = match log {
+            Some(log) => log,
+            None => log.insert(CandumpLog::create(path, interface)?),
+        };
+        log.write(at, &frame)?;
+        *count += 1;
+        Ok(())
+    }
+
+    fn finish(self: Box<Self>) -> Result<Vec<(PathBuf, usize)>, ExportError> {
+        let mut files = Vec::new();
+        for (path, _, log, count) in self.logs {
+            if let Some(mut log) = log {
+                log.flush()?;
+                files.push((path, count));
+            }
+        }
+        Ok(files)
+    }
+}
+
+/// How far (run time) a packet may come later in the file than one after it in time: the
+/// recorder writes each bus in time order, the two buses a batch at a time (64 cycles).
+const REORDER_WINDOW_US: u64 = 1_000_000;
+
+/// A packet waiting in the reorder buffer: (time µs, file order, interface, bytes), ordered
+/// by time and then by file order.
+type Pending = (u64, usize, u32, Vec<u8>);
+
+/// The capture: both CAN buses and the EtherCAT link, in time order across them through a
+/// reorder buffer of [`REORDER_WINDOW_US`] (bounded: a second of frames).
+struct PcapngSink {
+    path: PathBuf,
+    writer: PcapngWriter<std::io::BufWriter<std::fs::File>>,
+    packets: usize,
+    pending: std::collections::BinaryHeap<std::cmp::Reverse<Pending>>,
+    latest_us: u64,
+}
+
+impl PcapngSink {
+    fn create(path: &Path) -> Result<Self, ExportError> {
+        let io = |source| ExportError::Write { path: path.to_path_buf(), source };
+        let interfaces = [
+            Interface { link_type: LinkType::CanSocketcan, name: ROBOT_INTERFACE },
+            Interface { link_type: LinkType::CanSocketcan, name: TEST_INTERFACE },
+            Interface { link_type: LinkType::Ethernet, name: "ethercat" },
+        ];
+        let file = std::fs::File::create(path).map_err(io)?;
+        let writer = PcapngWriter::with_interfaces(std::io::BufWriter::new(file), &interfaces).map_err(io)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            writer,
+            packets: 0,
+            pending: std::collections::BinaryHeap::new(),
+            latest_us: 0,
+        })
+    }
+
+    /// Write out every packet up to `until_us`: what no packet still to come can precede.
+    fn write_older_than(&mut self, until_us: u64) -> Result<(), ExportError> {
+        while let Some(std::cmp::Reverse((time_us, _, _, _))) = self.pending.peek()
+            && *time_us <= until_us
+        {
+            let Some(std::cmp::Reverse((time_us, _, interface, packet))) = self.pending.pop() else { break };
+            self.writer
+                .frame_on(interface, time_us, &packet)
+                .map_err(|source| ExportError::Write { path: self.path.clone(), source })?;
+        }
+        Ok(())
+    }
+}
+
+impl Sink for PcapngSink {
+    fn message(&mut self, topic: Topic, at: Duration, body: &[u8]) -> Result<(), MessageError> {
+        let time_us = u64::try_from(at.as_micros()).unwrap_or(u64::MAX);
+        let (interface, packet) = match topic {
+            Topic::RobotBus | Topic::TestBus => {
+                (u32::from(topic == Topic::TestBus), socketcan_packet(&can_frame(body)?).to_vec())
+            }
+            Topic::EthercatFrames => (2, serde_json::from_slice::<EthercatFrameMessage>(body)?.data),
+            _ => return Ok(()),
+        };
+        self.pending.push(std::cmp::Reverse((time_us, self.packets, interface, packet)));
+        self.packets += 1;
+        self.latest_us = self.latest_us.max(time_us);
+        self.write_older_than(self.latest_us.saturating_sub(REORDER_WINDOW_US))?;
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<Vec<(PathBuf, usize)>, ExportError> {
+        self.write_older_than(u64::MAX)?;
+        self.writer.finish().map_err(|source| ExportError::Write { path: self.path.clone(), source })?;
+        Ok(vec![(self.path, self.packets)])
+    }
 }
 
 /// One control cycle's signals, as `signals.csv` has them (its header: these names).
@@ -200,89 +330,115 @@ struct SignalRow {
     test_frames: u32,
 }
 
-/// The messages of one topic, read in time order: the latest at or before a time.
-struct Held<T> {
-    messages: Vec<(Duration, T)>,
-    next: usize,
+/// The CSV: the latest message of each per-cycle topic, written out as a row at each cycle's
+/// timing message (the recorder writes it last in its cycle).
+struct CsvSink {
+    path: PathBuf,
+    writer: csv::Writer<std::fs::File>,
+    rows: usize,
+    reference: Option<PoseInFrame>,
+    estimate: Option<PoseInFrame>,
+    truth: Option<PoseInFrame>,
+    errors: Option<TrackingErrorMessage>,
+    slip: Option<SlipMessage>,
+    wheels: Option<WheelsMessage>,
+    margin: Option<AdhesionMarginMessage>,
+    state: Option<ControllerStateMessage>,
 }
 
-impl<T> Held<T> {
-    fn new(messages: Vec<(Duration, T)>) -> Self {
-        Self { messages, next: 0 }
+impl CsvSink {
+    fn create(path: &Path) -> Result<Self, ExportError> {
+        let writer =
+            csv::Writer::from_path(path).map_err(|source| ExportError::Csv { path: path.to_path_buf(), source })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            writer,
+            rows: 0,
+            reference: None,
+            estimate: None,
+            truth: None,
+            errors: None,
+            slip: None,
+            wheels: None,
+            margin: None,
+            state: None,
+        })
     }
 
-    /// The latest message at or before `at`; `at` must not go back.
-    fn at(&mut self, at: Duration) -> Option<&T> {
-        while self.messages.get(self.next).is_some_and(|(time, _)| *time <= at) {
-            self.next += 1;
-        }
-        self.next.checked_sub(1).map(|i| &self.messages[i].1)
-    }
-}
-
-fn write_csv(recording: &Recording, path: &Path) -> Result<(PathBuf, usize), ExportError> {
-    let csv_error = |source| ExportError::Csv { path: path.to_path_buf(), source };
-    let mut reference = Held::new(recording.decode::<PoseInFrame>(Topic::ReferencePose)?);
-    let mut estimate = Held::new(recording.decode::<PoseInFrame>(Topic::EstimatedPose)?);
-    let mut truth = Held::new(recording.decode::<PoseInFrame>(Topic::TruePose)?);
-    let mut errors = Held::new(recording.decode::<TrackingErrorMessage>(Topic::TrackingError)?);
-    let mut slip = Held::new(recording.decode::<SlipMessage>(Topic::Slip)?);
-    let mut wheels = Held::new(recording.decode::<WheelsMessage>(Topic::Wheels)?);
-    let mut margin = Held::new(recording.decode::<AdhesionMarginMessage>(Topic::AdhesionMargin)?);
-    let mut state = Held::new(recording.decode::<ControllerStateMessage>(Topic::ControllerState)?);
-    let mut writer = csv::Writer::from_path(path).map_err(csv_error)?;
-    let cycles = recording.decode::<CycleTimingMessage>(Topic::Timing)?;
-    for (at, timing) in &cycles {
-        let pose = |pose: Option<&PoseInFrame>| {
-            pose.map_or((None, None, None), |p| {
+    fn row(&self, at: Duration, timing: &CycleTimingMessage) -> SignalRow {
+        let pose = |pose: &Option<PoseInFrame>| {
+            pose.as_ref().map_or((None, None, None), |p| {
                 (Some(p.pose.position.x), Some(p.pose.position.y), Some(p.heading_rad()))
             })
         };
-        let (reference_x_m, reference_y_m, reference_heading_rad) = pose(reference.at(*at));
-        let (estimate_x_m, estimate_y_m, estimate_heading_rad) = pose(estimate.at(*at));
-        let (true_x_m, true_y_m, true_heading_rad) = pose(truth.at(*at));
-        let error = errors.at(*at);
-        let slip = slip.at(*at);
-        let wheels = wheels.at(*at);
-        let state = state.at(*at);
+        let (reference_x_m, reference_y_m, reference_heading_rad) = pose(&self.reference);
+        let (estimate_x_m, estimate_y_m, estimate_heading_rad) = pose(&self.estimate);
+        let (true_x_m, true_y_m, true_heading_rad) = pose(&self.truth);
+        let error = self.errors.as_ref();
+        let wheels = self.wheels.as_ref();
+        let state = self.state.as_ref();
         let actual = |i: usize| wheels.map(|w| w.actual_rad_s[i]);
-        writer
-            .serialize(SignalRow {
-                time_s: at.as_secs_f64(),
-                reference_x_m,
-                reference_y_m,
-                reference_heading_rad,
-                estimate_x_m,
-                estimate_y_m,
-                estimate_heading_rad,
-                true_x_m,
-                true_y_m,
-                true_heading_rad,
-                law_x_e_m: error.map(|e| e.law_x_e_m),
-                law_y_e_m: error.map(|e| e.law_y_e_m),
-                law_theta_e_rad: error.map(|e| e.law_theta_e_rad),
-                true_position_error_m: error.map(|e| e.true_position_error_m),
-                true_heading_error_rad: error.map(|e| e.true_heading_error_rad),
-                p_hat: slip.map(|s| s.p_hat),
-                p_true: slip.map(|s| s.p_true),
-                commanded_right_rad_s: wheels.map(|w| w.commanded_right_rad_s),
-                commanded_left_rad_s: wheels.map(|w| w.commanded_left_rad_s),
-                actual_front_left_rad_s: actual(0),
-                actual_front_right_rad_s: actual(1),
-                actual_rear_right_rad_s: actual(2),
-                actual_rear_left_rad_s: actual(3),
-                holding_margin: margin.at(*at).map(|m| m.holding_margin),
-                phase: state.map(|s| s.phase.to_string()),
-                supervisor: state.map(|s| s.supervisor.to_string()),
-                stop_reason: state.and_then(|s| s.stop_reason.clone()),
-                compute_us: timing.compute_us,
-                robot_frames: timing.robot_frames,
-                test_frames: timing.test_frames,
-            })
-            .map_err(csv_error)?;
+        SignalRow {
+            time_s: at.as_secs_f64(),
+            reference_x_m,
+            reference_y_m,
+            reference_heading_rad,
+            estimate_x_m,
+            estimate_y_m,
+            estimate_heading_rad,
+            true_x_m,
+            true_y_m,
+            true_heading_rad,
+            law_x_e_m: error.map(|e| e.law_x_e_m),
+            law_y_e_m: error.map(|e| e.law_y_e_m),
+            law_theta_e_rad: error.map(|e| e.law_theta_e_rad),
+            true_position_error_m: error.map(|e| e.true_position_error_m),
+            true_heading_error_rad: error.map(|e| e.true_heading_error_rad),
+            p_hat: self.slip.map(|s| s.p_hat),
+            p_true: self.slip.map(|s| s.p_true),
+            commanded_right_rad_s: wheels.map(|w| w.commanded_right_rad_s),
+            commanded_left_rad_s: wheels.map(|w| w.commanded_left_rad_s),
+            actual_front_left_rad_s: actual(0),
+            actual_front_right_rad_s: actual(1),
+            actual_rear_right_rad_s: actual(2),
+            actual_rear_left_rad_s: actual(3),
+            holding_margin: self.margin.map(|m| m.holding_margin),
+            phase: state.map(|s| s.phase.to_string()),
+            supervisor: state.map(|s| s.supervisor.to_string()),
+            stop_reason: state.and_then(|s| s.stop_reason.clone()),
+            compute_us: timing.compute_us,
+            robot_frames: timing.robot_frames,
+            test_frames: timing.test_frames,
+        }
     }
-    writer.flush().map_err(|source| ExportError::Write { path: path.to_path_buf(), source })?;
-    Ok((path.to_path_buf(), cycles.len()))
+}
+
+impl Sink for CsvSink {
+    fn message(&mut self, topic: Topic, at: Duration, body: &[u8]) -> Result<(), MessageError> {
+        match topic {
+            Topic::ReferencePose => self.reference = Some(serde_json::from_slice(body)?),
+            Topic::EstimatedPose => self.estimate = Some(serde_json::from_slice(body)?),
+            Topic::TruePose => self.truth = Some(serde_json::from_slice(body)?),
+            Topic::TrackingError => self.errors = Some(serde_json::from_slice(body)?),
+            Topic::Slip => self.slip = Some(serde_json::from_slice(body)?),
+            Topic::Wheels => self.wheels = Some(serde_json::from_slice(body)?),
+            Topic::AdhesionMargin => self.margin = Some(serde_json::from_slice(body)?),
+            Topic::ControllerState => self.state = Some(serde_json::from_slice(body)?),
+            Topic::Timing => {
+                let timing: CycleTimingMessage = serde_json::from_slice(body)?;
+                let row = self.row(at, &timing);
+                self.writer.serialize(row).map_err(|source| ExportError::Csv { path: self.path.clone(), source })?;
+                self.rows += 1;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<Vec<(PathBuf, usize)>, ExportError> {
+        self.writer.flush().map_err(|source| ExportError::Write { path: self.path.clone(), source })?;
+        Ok(vec![(self.path, self.rows)])
+    }
 }
 
 #[cfg(test)]
@@ -290,13 +446,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_held_topic_gives_the_latest_message_at_or_before_the_time() {
-        let ms = Duration::from_millis;
-        let mut held = Held::new(vec![(ms(10), 'a'), (ms(20), 'b'), (ms(20), 'c'), (ms(40), 'd')]);
-        assert_eq!(held.at(ms(5)), None);
-        assert_eq!(held.at(ms(10)), Some(&'a'));
-        assert_eq!(held.at(ms(25)), Some(&'c'));
-        assert_eq!(held.at(ms(39)), Some(&'c'));
-        assert_eq!(held.at(ms(100)), Some(&'d'));
+    fn a_recorded_frame_that_is_not_a_can_frame_is_named_as_such() {
+        let nine = br#"{"source":"injected","id":1,"is_extended":false,"is_rtr":false,"is_error":false,"dlc":9,"data":[1,2,3,4,5,6,7,8,9]}"#;
+        let error = can_frame(nine).unwrap_err().at(Path::new("r.mcap"), Topic::RobotBus, 7);
+        let text = error.to_string();
+        assert!(text.contains("r.mcap") && text.contains("/can/robot message 7"), "{text}");
+        let wide =
+            br#"{"source":"injected","id":4096,"is_extended":false,"is_rtr":false,"is_error":false,"dlc":0,"data":[]}"#;
+        assert!(
+            can_frame(wide).unwrap_err().at(Path::new("r.mcap"), Topic::TestBus, 0).to_string().contains("11 bits")
+        );
     }
 }

@@ -476,8 +476,8 @@ runs: {} passed, {failed} failed; table: {}, {}\n",
         }
         Commands::Export { run, format, out } => {
             let dir = run_folder(&run)?;
-            let recording = cmor_recorder::read_recording(&dir.join(recording::MCAP_FILE))?;
-            let exported = cmor_harness::export::export(&recording, format, out.as_deref().unwrap_or(&dir))?;
+            let mcap = dir.join(recording::MCAP_FILE);
+            let exported = cmor_harness::export::export(&mcap, format, out.as_deref().unwrap_or(&dir))?;
             let mut text = String::new();
             for (path, count) in &exported.files {
                 let what = if format == cmor_harness::export::ExportFormat::Csv { "rows" } else { "frames" };

@@ -234,7 +234,13 @@ mod tests {
         let cycles = 3_600_000;
         for k in 0..cycles {
             let t = k as f64 * 1e-3;
-            let value = if k == 1_234_567 { 50.0 } else if k == 2_000_000 { -7.0 } else { (t * 0.1).sin() };
+            let value = if k == 1_234_567 {
+                50.0
+            } else if k == 2_000_000 {
+                -7.0
+            } else {
+                (t * 0.1).sin()
+            };
             series.push(t, value);
         }
         assert!(series.buckets.len() <= MAX_BUCKETS, "{}", series.buckets.len());

@@ -84,8 +84,14 @@ struct Accumulators {
     compute_us: LogHistogram,
 }
 
-const WHEEL_SERIES: [&str; 6] =
-    ["right commanded", "front-right actual", "rear-right actual", "left commanded", "front-left actual", "rear-left actual"];
+const WHEEL_SERIES: [&str; 6] = [
+    "right commanded",
+    "front-right actual",
+    "rear-right actual",
+    "left commanded",
+    "front-left actual",
+    "rear-left actual",
+];
 
 impl Accumulators {
     fn message(&mut self, topic: &str, at: Duration, body: &[u8]) -> Result<(), serde_json::Error> {
@@ -503,10 +509,8 @@ pub fn write_report(dir: &Path) -> Result<PathBuf, ReportError> {
             "plot-slip",
         ),
     ];
-    figures.push(figure(
-        &line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&signals.wheels), false)?,
-        "plot-wheels",
-    ));
+    figures
+        .push(figure(&line_plot("Wheel speeds", "t (s)", "rad/s", &as_refs(&signals.wheels), false)?, "plot-wheels"));
     figures.push(figure(
         &line_plot("Magnet forces per wheel", "t (s)", "N", &as_refs(&signals.adhesion), false)?,
         "plot-adhesion",
