@@ -45,7 +45,9 @@ fn each_crate_depends_only_on_the_crates_below_it() {
             &["cmor-protocol", "cmor-bus", "cmor-noise", "cmor-config-file", "cmor-controller", "cmor-drive-emulator"],
         ),
         ("controller/cli", &["cmor-protocol", "cmor-bus", "cmor-realtime", "cmor-controller"]),
-        ("drive-emulator/cli", &["cmor-bus", "cmor-ethercat", "cmor-realtime", "cmor-drive-emulator"]),
+        // The recorder (files other tools open; below everything but the protocol) writes
+        // the program's pcapng capture.
+        ("drive-emulator/cli", &["cmor-bus", "cmor-ethercat", "cmor-realtime", "cmor-drive-emulator", "cmor-recorder"]),
         ("can-hub", &["cmor-protocol", "cmor-bus", "cmor-realtime"]),
     ];
     for (dir, may) in allowed {
