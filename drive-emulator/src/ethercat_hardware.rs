@@ -247,7 +247,9 @@ impl EthercatHardware {
             if let Some(inputs) = application_as::<SensorInputs>(sensor.application_mut()) {
                 inputs.bytes[0..4].copy_from_slice(&saturate_i32(fix.pose.x_m * 1e6).to_le_bytes());
                 inputs.bytes[4..8].copy_from_slice(&saturate_i32(fix.pose.y_m * 1e6).to_le_bytes());
-                inputs.bytes[8..12].copy_from_slice(&saturate_i32(fix.pose.heading_rad * 1e6).to_le_bytes());
+                inputs.bytes[8..12].copy_from_slice(
+                    &saturate_i32(cmor_protocol::counts::wrapped_angle_rad(fix.pose.heading_rad) * 1e6).to_le_bytes(),
+                );
                 inputs.bytes[12..14].copy_from_slice(&((age_s * 1e4).round().clamp(0.0, 65535.0) as u16).to_le_bytes());
                 inputs.bytes[14..16].copy_from_slice(&self.pose_sequence.to_le_bytes());
             }

@@ -1,7 +1,7 @@
 //! Reports that scale: a lagged-plant circle at a 1 ms control period recorded for 60 s and
 //! for 3600 s of simulated time (`harness run`, lockstep, in a child process), then reported
 //! (`harness report`, in a child process of its own), each with its wall time and peak RSS
-//! (the kernel's, from `wait4`), and the recording's bytes per simulated second. Run with
+//! (the kernel's peak RSS of a process's children, `getrusage`), and the recording's bytes per simulated second. Run with
 //! `cargo bench -p cmor-harness --bench report_scaling` (about 3 GB of disk in the temp dir,
 //! deleted after; `CMOR_REPORT_SCALING_S=60` for the short run alone).
 
@@ -10,23 +10,37 @@ use std::time::Instant;
 
 const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
 
-/// Wall time (s) and peak resident set (MiB) of a child process that must succeed.
+/// Wall time (s) and peak resident set (MiB) of `harness ARGS`, which must succeed: measured
+/// by a fresh copy of this program (`measure ARGS`), whose only child it is, so that the
+/// kernel's peak RSS of its children is this one's.
 fn measured(args: &[&str]) -> (f64, f64) {
+    let output = Command::new(std::env::current_exe().expect("the bench's own path"))
+        .arg("measure")
+        .args(args)
+        .output()
+        .expect("the bench runs");
+    assert!(output.status.success(), "harness {args:?}: {}", String::from_utf8_lossy(&output.stderr));
+    let text = String::from_utf8_lossy(&output.stdout);
+    let mut figures = text.split_whitespace().map(|f| f.parse::<f64>().expect("two figures"));
+    (figures.next().expect("wall"), figures.next().expect("rss"))
+}
+
+/// `measure ARGS`: run `harness ARGS`, print its wall time (s) and peak RSS (MiB).
+fn measure(args: &[String]) {
+    use nix::sys::resource::{UsageWho, getrusage};
     let started = Instant::now();
-    let child = Command::new(HARNESS).args(args).stdout(std::process::Stdio::null()).spawn().expect("harness runs");
-    let pid = child.id() as libc::pid_t;
-    let mut status = 0;
-    // SAFETY: an all-zero `rusage` is a valid value, and wait4 writes one for this pid.
-    let mut usage: libc::rusage = unsafe { std::mem::zeroed() };
-    // SAFETY: `pid` is our own child, not yet waited for; the pointers are to live locals.
-    let waited = unsafe { libc::wait4(pid, &mut status, 0, &mut usage) };
-    assert_eq!(waited, pid, "wait4: {}", std::io::Error::last_os_error());
-    assert!(libc::WIFEXITED(status) && libc::WEXITSTATUS(status) == 0, "harness {args:?} failed: {status}");
+    let status = Command::new(HARNESS).args(args).stdout(std::process::Stdio::null()).status().expect("harness runs");
+    assert!(status.success(), "harness {args:?}: {status}");
+    let usage = getrusage(UsageWho::RUSAGE_CHILDREN).expect("getrusage");
     // ru_maxrss is in KiB on Linux.
-    (started.elapsed().as_secs_f64(), usage.ru_maxrss as f64 / 1024.0)
+    println!("{} {}", started.elapsed().as_secs_f64(), usage.max_rss() as f64 / 1024.0);
 }
 
 fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().is_some_and(|a| a == "measure") {
+        return measure(&args[1..]);
+    }
     let durations: Vec<f64> = match std::env::var("CMOR_REPORT_SCALING_S") {
         Ok(text) => text.split(',').map(|s| s.trim().parse().expect("seconds")).collect(),
         Err(_) => vec![60.0, 3600.0],

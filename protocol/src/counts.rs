@@ -20,6 +20,20 @@ pub fn round_to_i64(value: f64) -> i64 {
     }
 }
 
+/// An angle as the wire carries a heading: in (−π, π]. A heading that has turned many times
+/// (a robot circling for an hour passes 2147 rad, the most an i32 of µrad holds) would
+/// otherwise saturate, and the reader, which unwraps against its own estimate, would see the
+/// robot stop turning. NaN stays NaN.
+#[inline]
+pub fn wrapped_angle_rad(angle_rad: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if (-PI..=PI).contains(&angle_rad) {
+        return angle_rad;
+    }
+    let wrapped = (angle_rad + PI).rem_euclid(TAU) - PI;
+    if wrapped == -PI { PI } else { wrapped }
+}
+
 /// `value` in counts of `counts_per_unit`, rounded and saturated to `[min, max]`.
 #[inline]
 pub fn to_counts(value: f64, counts_per_unit: f64, min: i64, max: i64) -> i64 {
@@ -29,6 +43,24 @@ pub fn to_counts(value: f64, counts_per_unit: f64, min: i64, max: i64) -> i64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_heading_that_has_turned_for_an_hour_is_wrapped_not_saturated() {
+        use std::f64::consts::{PI, TAU};
+        for turns in [0.0, 1.0, 341.0, 342.0, -500.0, 1e5] {
+            for angle in [0.0, 0.3, -2.9, 3.1] {
+                let heading = angle + turns * TAU;
+                let wrapped = wrapped_angle_rad(heading);
+                assert!(wrapped > -PI && wrapped <= PI, "{heading} -> {wrapped}");
+                assert!((wrapped - angle).abs() < 1e-6 * (1.0 + turns.abs()), "{heading} -> {wrapped}, not {angle}");
+            }
+        }
+        assert_eq!(wrapped_angle_rad(-PI), -PI);
+        assert_eq!(wrapped_angle_rad(3.0 * PI), PI);
+        assert!(wrapped_angle_rad(f64::NAN).is_nan());
+        // Inside the range it is the identity, bit for bit.
+        assert_eq!(wrapped_angle_rad(2.5).to_bits(), 2.5f64.to_bits());
+    }
 
     #[test]
     fn rounds_like_f64_round_across_signs_and_halves() {

@@ -196,7 +196,7 @@ impl RobotNetwork {
             RobotMessage::PoseHeading(h) => POSE_TPDO2.pack(
                 FunctionCode::Tpdo(2, self.ids.pose_source).cob_id(),
                 &[
-                    to_counts(h.heading_rad, POSE_COUNTS_PER_RAD),
+                    to_counts(crate::counts::wrapped_angle_rad(h.heading_rad), POSE_COUNTS_PER_RAD),
                     to_counts(h.age_s, POSE_AGE_COUNTS_PER_S).clamp(0, i64::from(u16::MAX)),
                     i64::from(h.sequence),
                 ],
@@ -334,6 +334,18 @@ mod tests {
             RobotMessage::PoseXy(PoseXy { x_m: 1.234567, y_m: -0.5 }),
             RobotMessage::PoseHeading(PoseHeading { heading_rad: 3.1, age_s: 0.05, sequence: 9 }),
         ]
+    }
+
+    #[test]
+    fn a_heading_of_many_turns_goes_on_the_wire_wrapped_not_saturated() {
+        let network = RobotNetwork::default();
+        // 342 turns and a bit: an hour on the paper's circle, past the 2147 rad an i32 of µrad holds.
+        let heading_rad = 342.0 * std::f64::consts::TAU + 0.25;
+        let message = RobotMessage::PoseHeading(PoseHeading { heading_rad, age_s: 0.0, sequence: 1 });
+        let Ok(RobotMessage::PoseHeading(decoded)) = network.decode(&network.encode(&message)) else {
+            panic!("a pose heading decodes as one")
+        };
+        assert!((decoded.heading_rad - 0.25).abs() < 1e-6, "{}", decoded.heading_rad);
     }
 
     #[test]

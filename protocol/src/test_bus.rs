@@ -117,9 +117,10 @@ impl TestMessage {
     pub fn encode(&self) -> Frame {
         match *self {
             Self::TruePoseXy { x_m, y_m } => Frame::standard(TRUE_POSE_XY_ID, &pair(micro_i32(x_m), micro_i32(y_m))),
-            Self::TrueHeadingSpeed { heading_rad, speed_m_s } => {
-                Frame::standard(TRUE_HEADING_SPEED_ID, &pair(micro_i32(heading_rad), micro_i32(speed_m_s)))
-            }
+            Self::TrueHeadingSpeed { heading_rad, speed_m_s } => Frame::standard(
+                TRUE_HEADING_SPEED_ID,
+                &pair(micro_i32(crate::counts::wrapped_angle_rad(heading_rad)), micro_i32(speed_m_s)),
+            ),
             Self::TrueSlip { right_ratio, left_ratio } => {
                 Frame::standard(TRUE_SLIP_ID, &pair(micro_i32(right_ratio), micro_i32(left_ratio)))
             }
@@ -213,6 +214,16 @@ mod tests {
         ] {
             assert_eq!(TestMessage::decode(&message.encode()), Ok(message));
         }
+    }
+
+    #[test]
+    fn the_true_heading_of_many_turns_goes_on_the_wire_wrapped() {
+        let heading_rad = -400.0 * std::f64::consts::TAU - 1.0;
+        let frame = TestMessage::TrueHeadingSpeed { heading_rad, speed_m_s: 1.0 }.encode();
+        let Ok(TestMessage::TrueHeadingSpeed { heading_rad: decoded, .. }) = TestMessage::decode(&frame) else {
+            panic!("decodes")
+        };
+        assert!((decoded + 1.0).abs() < 1e-5, "{decoded}");
     }
 
     #[test]
