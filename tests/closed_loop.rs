@@ -22,12 +22,18 @@ fn paper_law_drives_the_slip_estimate_to_the_true_slip_on_the_ideal_plant() {
 }
 
 #[test]
-fn paper_law_with_a_wide_guard_band_settles_with_its_heading_flipped() {
+fn paper_law_with_a_wide_guard_band_does_not_track_the_circle() {
     let outcome = run(&circle("paper", IDEAL, 0.001, &format!("[controller.paper]\nguard_eps = 0.02\n{INSTANT}"))
         .replace("duration_s = 20.0", "duration_s = 40.0"));
     let m = &outcome.metrics;
-    // Driving the circle backwards, close to it: position error alone would hide this.
-    assert!((m.final_heading_error_rad.abs() - std::f64::consts::PI).abs() < 0.2, "{m:?}");
+    // It ends far off the reference's heading or beyond the divergence bound. Which of the two
+    // depends on micro-radians (measured): with guard_eps 0.0199 or 0.0201 it settles driving
+    // the circle backwards (heading error ≈ π, close to the circle: position error alone would
+    // hide it), with 0.02 and 0.02001 it diverges, with 0.0202 it ends 1.5 rad off; moving each
+    // pose fix by under 1 µrad (the heading going on the wire wrapped) moved 0.02 from the first
+    // outcome to the second. What holds whatever the µrad is that it does not track.
+    assert!(m.diverged || m.final_heading_error_rad.abs() > 1.0, "{m:?}");
+    assert!(m.guard_fraction > 0.1, "the wide band keeps the guard on: {m:?}");
 }
 
 #[test]

@@ -21,7 +21,9 @@ use cmor_bus::BusLoadMetrics;
 
 /// The report's file name in a run's folder.
 pub const REPORT_FILE: &str = "report.html";
-const PLOT_SIZE: (u32, u32) = (760, 360);
+/// Each plot's drawing size: it is shown one per row at the page's full width (its SVG scales
+/// with its viewBox), so this sets the proportions and the text size against the lines.
+const PLOT_SIZE: (u32, u32) = (1200, 420);
 const PALETTE: [RGBColor; 6] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
@@ -238,24 +240,26 @@ fn line_plot(
         let (mut xr, mut yr) = bounds(&slices);
         if equal_axes {
             // Same metres per pixel on both axes, so a circle looks like one.
-            let plot_w = f64::from(PLOT_SIZE.0 - 80);
-            let plot_h = f64::from(PLOT_SIZE.1 - 70);
+            let plot_w = f64::from(PLOT_SIZE.0 - 95);
+            let plot_h = f64::from(PLOT_SIZE.1 - 100);
             let scale = ((xr.end - xr.start) / plot_w).max((yr.end - yr.start) / plot_h);
             let (cx, cy) = ((xr.start + xr.end) / 2.0, (yr.start + yr.end) / 2.0);
             xr = (cx - scale * plot_w / 2.0)..(cx + scale * plot_w / 2.0);
             yr = (cy - scale * plot_h / 2.0)..(cy + scale * plot_h / 2.0);
         }
         let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
+            .caption(title, ("sans-serif", 22))
             .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
+            .x_label_area_size(45)
+            .y_label_area_size(75)
             .build_cartesian_2d(xr, yr)
             .map_err(|e| err(e.to_string()))?;
         chart
             .configure_mesh()
             .x_desc(x_label)
             .y_desc(y_label)
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 17))
             .light_line_style(RGBColor(235, 235, 235))
             .draw()
             .map_err(|e| err(e.to_string()))?;
@@ -301,13 +305,20 @@ fn histogram_plot(title: &str, x_label: &str, values: &LogHistogram) -> Result<S
         let counts = values.linear(top, BINS);
         let max_count = counts.iter().copied().max().unwrap_or(1).max(1);
         let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 18))
+            .caption(title, ("sans-serif", 22))
             .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(60)
+            .x_label_area_size(45)
+            .y_label_area_size(75)
             .build_cartesian_2d(0.0..top, 0u64..max_count + max_count / 10 + 1)
             .map_err(|e| err(e.to_string()))?;
-        chart.configure_mesh().x_desc(x_label).y_desc("cycles").draw().map_err(|e| err(e.to_string()))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc("cycles")
+            .label_style(("sans-serif", 15))
+            .axis_desc_style(("sans-serif", 17))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
         chart
             .draw_series(counts.iter().enumerate().map(|(i, &count)| {
                 let x0 = i as f64 * width;
@@ -323,7 +334,8 @@ pub(crate) const STYLE: &str = "body{font-family:sans-serif;margin:24px;max-widt
 h1{font-size:22px}h2{font-size:18px;margin-top:28px}\
 table{border-collapse:collapse;margin:8px 0}td,th{border:1px solid #ccc;padding:3px 8px;text-align:left;font-size:13px}\
 th{background:#f3f3f3}.pass{color:#1a7f37;font-weight:bold}.fail{color:#c62828;font-weight:bold}\
-.plots{display:flex;flex-wrap:wrap;gap:12px}.plot{border:1px solid #ddd}.warn{background:#fff3cd;padding:8px}";
+.plots{display:grid;grid-template-columns:1fr;gap:14px}.plot{border:1px solid #ddd;margin:0}\
+.plot svg{display:block;width:100%;height:auto}.warn{background:#fff3cd;padding:8px}";
 
 /// A whole page: every text put into it is escaped by the template; only the style sheet and
 /// the plots' SVG (plotters' output) go in as they are.
