@@ -117,7 +117,7 @@ fn main() {
     let recorded = measure(&lagged, Some(&dir));
     print("lagged, full recording", &recorded);
     println!(
-        "  recording on / off speed ratio {:.2} (target ≥ 0.3); {:.0} kB of MCAP per simulated second",
+        "  recording on / off speed ratio {:.2} (target ≥ 0.5); {:.0} kB of MCAP per simulated second",
         plain.median_s / recorded.median_s,
         recorded.bytes as f64 / SIMULATED_S / 1e3
     );
