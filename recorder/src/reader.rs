@@ -570,7 +570,12 @@ mod tests {
         let (_, payload) = &chunks(&bytes)[2];
         damaged[payload.start + 3] ^= 0x10;
         let cut = &bytes[..bytes.len() * 2 / 3];
-        for (name, file) in [("whole", &bytes[..]), ("damaged", &damaged[..]), ("cut", cut)] {
+        // A chunk length beyond the file: the walk resyncs at the next chunk that checks out.
+        let mut resynced = bytes.clone();
+        resynced[chunks(&bytes)[1].0 + 8] = 0x7F;
+        for (name, file) in
+            [("whole", &bytes[..]), ("damaged", &damaged[..]), ("cut", cut), ("resynced", &resynced[..])]
+        {
             let path = temp(&format!("streamed-{name}.mcap"));
             std::fs::write(&path, file).unwrap();
             let whole = read_recording(&path).unwrap();
