@@ -26,6 +26,14 @@ use foxglove::{Channel, ChannelBuilder, Context, PartialMetadata, RawChannel, Sc
 pub const SCENE_TOPIC: &str = "/scene";
 /// (See [`SCENE_TOPIC`].)
 pub const TRANSFORMS_TOPIC: &str = "/tf";
+/// One message when the harness is done serving, after every other: a viewer that has it has
+/// had everything (each viewer's messages are sent in order), and may close.
+pub const END_TOPIC: &str = "/live/end";
+/// How long the server stays up for viewers still connected once the harness is done: their
+/// queues are sent meanwhile (stopping the server drops what is still queued).
+const LINGER: Duration = Duration::from_secs(3);
+const END_SCHEMA: &str = r#"{"title":"cmor.LiveEnd","type":"object","properties":{"reason":{"type":"string"}}}"#;
+
 /// The frame the plane is tilted in: z up, against gravity.
 pub const WORLD_FRAME: &str = "world";
 /// The robot's body frame: x forward, z out of the plane.
@@ -120,6 +128,7 @@ pub struct LiveView {
     channels: Vec<Arc<RawChannel>>,
     transforms: Channel<FrameTransforms>,
     scene: Channel<SceneUpdate>,
+    end: Arc<RawChannel>,
     subscriptions: Arc<Subscriptions>,
     /// The plane's tilt (rad, as f64 bits): the run being served sets it.
     tilt_rad_bits: AtomicU64,
@@ -171,6 +180,12 @@ impl LiveView {
         }
         let transforms = ChannelBuilder::new(TRANSFORMS_TOPIC).context(&context).build::<FrameTransforms>();
         let scene = ChannelBuilder::new(SCENE_TOPIC).context(&context).build::<SceneUpdate>();
+        let end = ChannelBuilder::new(END_TOPIC)
+            .context(&context)
+            .message_encoding("json")
+            .schema(Schema::new("cmor.LiveEnd", "jsonschema", END_SCHEMA.as_bytes().to_vec()))
+            .build_raw()
+            .map_err(|source| LiveError::Channel { topic: END_TOPIC, source })?;
         let subscriptions = Arc::new(Subscriptions::default());
         let server = WebSocketServer::new()
             .name(options.name.clone())
@@ -188,6 +203,7 @@ impl LiveView {
             channels,
             transforms,
             scene,
+            end,
             subscriptions,
             tilt_rad_bits: AtomicU64::new(0.0f64.to_bits()),
             clock: Mutex::new(SceneClock::default()),
@@ -318,19 +334,19 @@ impl LiveView {
         };
         SceneUpdate { deletions: Vec::new(), entities: vec![plane, robot] }
     }
-
-    /// Stop serving: viewers are disconnected once what was published has been sent.
-    pub fn stop(mut self) {
-        if let Some(server) = self.server.take() {
-            server.stop().wait_blocking();
-        }
-    }
 }
 
 impl Drop for LiveView {
+    /// Stop serving: the end message goes out after everything else, viewers still connected
+    /// get up to [`LINGER`] to take what is queued for them (a viewer that closes on the end
+    /// message ends the wait), then the server stops.
     fn drop(&mut self) {
-        if let Some(server) = self.server.take() {
-            server.stop().wait_blocking();
+        let Some(server) = self.server.take() else { return };
+        self.end.log(br#"{"reason":"the harness is done"}"#);
+        let started = Instant::now();
+        while server.client_count() > 0 && started.elapsed() < LINGER {
+            std::thread::sleep(Duration::from_millis(20));
         }
+        server.stop().wait_blocking();
     }
 }

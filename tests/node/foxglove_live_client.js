@@ -2,7 +2,8 @@
 // (@foxglove/ws-protocol) over the `ws` package: it
 // subscribes to every channel the server advertises, decodes every message by its channel's
 // encoding (JSON; protobuf through the channel's FileDescriptorSet with protobufjs, as the
-// Foxglove app does) and, when the server closes the connection, prints what it saw as JSON.
+// Foxglove app does) and, at the server's /live/end message (or when the server closes the
+// connection), prints what it saw as JSON.
 //
 //   node foxglove_live_client.js ws://127.0.0.1:8765 DEADLINE_S
 
@@ -71,6 +72,13 @@ client.on("advertise", (advertised) => {
 client.on("message", ({ subscriptionId, timestamp, data }) => {
   const channel = channels.get(bySubscription.get(subscriptionId));
   if (!channel) return;
+  // The server's last message: everything before it has arrived (a viewer's messages come in
+  // order), so the viewer may go.
+  if (channel.topic === "/live/end") {
+    client.close();
+    finish(0);
+    return;
+  }
   const bytes = new Uint8Array(data.buffer, data.byteOffset, data.byteLength);
   try {
     const message = channel.decode(bytes);
