@@ -338,7 +338,7 @@ impl LiveView {
 
 impl Drop for LiveView {
     /// Stop serving: the end message goes out after everything else, viewers still connected
-    /// get up to [`LINGER`] to take what is queued for them (a viewer that closes on the end
+    /// get up to `LINGER` (3 s) to take what is queued for them (a viewer that closes on the end
     /// message ends the wait), then the server stops.
     fn drop(&mut self) {
         let Some(server) = self.server.take() else { return };
