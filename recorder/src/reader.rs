@@ -82,11 +82,7 @@ impl Recording {
 
     /// One metadata record's entry.
     pub fn metadata_entry(&self, record: &str, key: &str) -> Result<&str, RecordError> {
-        self.metadata
-            .get(record)
-            .and_then(|entries| entries.get(key))
-            .map(String::as_str)
-            .ok_or_else(|| RecordError::MissingMetadata { path: self.path.clone(), name: format!("{record}.{key}") })
+        metadata_entry(&self.path, &self.metadata, record, key)
     }
 }
 
@@ -130,6 +126,20 @@ impl<'a> Cursor<'a> {
     }
 }
 
+/// `record.key` of a recording's metadata; missing is an error naming the file.
+fn metadata_entry<'a>(
+    path: &Path,
+    metadata: &'a RecordingMetadata,
+    record: &str,
+    key: &str,
+) -> Result<&'a str, RecordError> {
+    metadata
+        .get(record)
+        .and_then(|entries| entries.get(key))
+        .map(String::as_str)
+        .ok_or_else(|| RecordError::MissingMetadata { path: path.to_path_buf(), name: format!("{record}.{key}") })
+}
+
 /// What a recording says about itself, read on the way through it: everything but the
 /// messages, which [`stream_recording`] hands out one at a time.
 #[derive(Debug, Clone, Default)]
@@ -156,11 +166,7 @@ impl RecordingInfo {
 
     /// One metadata record's entry.
     pub fn metadata_entry(&self, record: &str, key: &str) -> Result<&str, RecordError> {
-        self.metadata
-            .get(record)
-            .and_then(|entries| entries.get(key))
-            .map(String::as_str)
-            .ok_or_else(|| RecordError::MissingMetadata { path: self.path.clone(), name: format!("{record}.{key}") })
+        metadata_entry(&self.path, &self.metadata, record, key)
     }
 }
 
