@@ -409,10 +409,10 @@ fn harness_runs_a_scenario_over_vcan_with_both_programs() {
     assert!(result["metrics"]["stop_reason"].is_null(), "{}", result["metrics"]["stop_reason"]);
     let recording = cmor_recorder::read_recording(&run.join("recording.mcap")).unwrap();
     assert_eq!(recording.truncated, None);
-    let frames =
-        recording.decode::<cmor_recorder::topics::CanFrameMessage>(cmor_recorder::topics::Topic::RobotBus).unwrap();
-    for source in ["controller", "emulator"] {
-        assert!(frames.iter().any(|(_, f)| f.source == source), "no {source} frames recorded");
+    let frames = recording.decode::<cmor_recorder::messages::CanFrame>(cmor_recorder::topics::Topic::RobotBus).unwrap();
+    use cmor_recorder::messages::FrameSource;
+    for source in [FrameSource::Controller, FrameSource::Emulator] {
+        assert!(frames.iter().any(|(_, f)| f.source() == source), "no {source:?} frames recorded");
     }
     assert!(run.join("robot.candump.log").is_file() && run.join("report.html").is_file());
 }
@@ -535,7 +535,7 @@ fn a_scenarios_emulator_crash_kills_the_program_and_the_controller_stops_the_rob
     // The recording is finished and says what was done.
     let recording = cmor_recorder::read_recording(&run.join("recording.mcap")).unwrap();
     assert_eq!(recording.truncated, None);
-    let logs = recording.decode::<cmor_recorder::topics::LogMessage>(cmor_recorder::topics::Topic::Log).unwrap();
+    let logs = recording.decode::<cmor_recorder::messages::Log>(cmor_recorder::topics::Topic::Log).unwrap();
     assert!(logs.iter().any(|(_, l)| l.message.contains("drive-emulator killed")), "{logs:?}");
 }
 

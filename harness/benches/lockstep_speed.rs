@@ -4,7 +4,7 @@
 //! recording (MCAP; the report is not part of the run) against the same without,
 //! and the recording's bytes per simulated second; then the lagged plant over EtherCAT (the
 //! controller as ethercrab's MainDevice, the in-process segment) against the same on CAN's
-//! instant bus. Prints medians of several runs and the ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed`.
+//! instant bus. Prints medians of several runs and the ratios. Run with `cargo bench -p cmor-harness --bench lockstep_speed` (`-- recording` for the recording comparison alone).
 
 use std::path::Path;
 use std::time::Instant;
@@ -80,10 +80,29 @@ struct Figures {
 }
 
 fn measure(variant: &ScenarioVariant, record_into: Option<&Path>) -> Figures {
-    let mut runs: Vec<(f64, f64, u64)> = (0..RUNS).map(|_| run_once(variant, record_into)).collect();
+    figures((0..RUNS).map(|_| run_once(variant, record_into)).collect())
+}
+
+fn figures(mut runs: Vec<(f64, f64, u64)>) -> Figures {
     runs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let median = runs[RUNS / 2];
-    Figures { median_s: median.0, cpu_s: median.1, min_s: runs[0].0, max_s: runs[RUNS - 1].0, bytes: median.2 }
+    let median = runs[runs.len() / 2];
+    Figures { median_s: median.0, cpu_s: median.1, min_s: runs[0].0, max_s: runs[runs.len() - 1].0, bytes: median.2 }
+}
+
+/// Runs without and with recording, alternated so that both see the same machine (a shared
+/// 2-core host drifts by tens of percent over a minute): both sets of figures, and the median
+/// of the pairs' speed ratios.
+fn measure_recording(variant: &ScenarioVariant, dir: &Path) -> (Figures, Figures, f64) {
+    let (mut plain, mut recorded, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
+    for _ in 0..RUNS {
+        let without = run_once(variant, None);
+        let with = run_once(variant, Some(dir));
+        ratios.push(without.0 / with.0);
+        plain.push(without);
+        recorded.push(with);
+    }
+    ratios.sort_by(f64::total_cmp);
+    (figures(plain), figures(recorded), ratios[RUNS / 2])
 }
 
 fn print(label: &str, figures: &Figures) {
@@ -108,20 +127,26 @@ fn main() {
     let parse = |plant: &str| {
         scenario::parse(&scenario_text(plant), Path::new("bench.toml")).expect("bench scenario parses").remove(0)
     };
-    print("ideal kinematic plant", &measure(&parse(slip), None));
-    print("physical plant, vertical", &measure(&parse(physical), None));
+    // `cargo bench … -- recording`: the recording comparison alone (cargo adds `--bench`).
+    let recording_only = std::env::args().skip(1).any(|arg| arg == "recording");
+    if !recording_only {
+        print("ideal kinematic plant", &measure(&parse(slip), None));
+        print("physical plant, vertical", &measure(&parse(physical), None));
+    }
     let lagged = parse(&lagged);
-    let plain = measure(&lagged, None);
-    print("lagged kinematic plant", &plain);
     let dir = std::env::temp_dir().join("cmor-bench-recording");
-    let recorded = measure(&lagged, Some(&dir));
+    let (plain, recorded, ratio) = measure_recording(&lagged, &dir);
+    print("lagged kinematic plant", &plain);
     print("lagged, full recording", &recorded);
     println!(
-        "  recording on / off speed ratio {:.2} (target ≥ 0.5); {:.0} kB of MCAP per simulated second",
-        plain.median_s / recorded.median_s,
+        "  recording on / off speed ratio {ratio:.2}, median of {RUNS} alternated pairs (target ≥ 0.5); {:.0} kB \
+         of MCAP per simulated second",
         recorded.bytes as f64 / SIMULATED_S / 1e3
     );
     let _ = std::fs::remove_dir_all(&dir);
+    if recording_only {
+        return;
+    }
     let lagged_text = format!("[plant]\nmodel = \"lagged\"\ntime_constant_s = 0.02\naccel_limit_rad_s2 = 50.0\n{slip}");
     let ethercat = scenario::parse(&scenario_on(&lagged_text, "kind = \"ethercat\""), Path::new("bench.toml"))
         .expect("bench scenario parses")

@@ -27,7 +27,7 @@ use std::time::Duration;
 use cmor_controller::ControllerFile;
 use cmor_drive_emulator::EmulatorFile;
 use cmor_realtime::{TimingFigures, monotonic_now};
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 use cmor_scenario::ScenarioVariant;
 
 use crate::metrics::{EthercatLink, EthercatMetrics};

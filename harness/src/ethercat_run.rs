@@ -25,7 +25,7 @@ use cmor_scenario::ScenarioVariant;
 use ethercrab::{MainDevice, MainDeviceConfig, PduRx, PduStorage, PduTx, RetryBehaviour, Timeouts};
 
 use cmor_protocol::drive_profile::DriveProfile;
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 use std::time::Instant;
 
 use crate::measure::{RunEnd, RunMeasure, outcome};

@@ -9,12 +9,14 @@ use std::time::Duration;
 
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::CandumpLog;
-use cmor_recorder::pcapng::{Interface, LinkType, PcapngWriter, socketcan_packet};
-use cmor_recorder::topics::{
-    AdhesionMarginMessage, CanFrameMessage, ControllerStateMessage, CycleTimingMessage, EthercatFrameMessage,
-    PoseInFrame, SlipMessage, Topic, TrackingErrorMessage, WheelsMessage,
+use cmor_recorder::messages::{
+    AdhesionMargin, CanFrame, ControllerState, CycleTiming, EthercatFrame, PoseInFrame, Slip, TrackingError, Wheels,
+    planar,
 };
+use cmor_recorder::pcapng::{Interface, LinkType, PcapngWriter, socketcan_packet};
+use cmor_recorder::topics::Topic;
 use cmor_recorder::{RecordError, stream_recording};
+use prost::Message as _;
 
 use crate::recording::{ROBOT_CANDUMP_FILE, ROBOT_INTERFACE, TEST_CANDUMP_FILE, TEST_INTERFACE};
 
@@ -114,7 +116,7 @@ pub fn export(mcap: &Path, format: ExportFormat, out_dir: &Path) -> Result<Expor
 /// Why one message could not be exported, before it is placed in the file.
 #[derive(Debug)]
 enum MessageError {
-    Decode(serde_json::Error),
+    Decode(prost::DecodeError),
     NotAFrame(String),
     Export(ExportError),
 }
@@ -136,8 +138,8 @@ impl MessageError {
     }
 }
 
-impl From<serde_json::Error> for MessageError {
-    fn from(error: serde_json::Error) -> Self {
+impl From<prost::DecodeError> for MessageError {
+    fn from(error: prost::DecodeError) -> Self {
         Self::Decode(error)
     }
 }
@@ -163,7 +165,7 @@ trait Sink {
 
 /// A recorded CAN frame as a frame.
 fn can_frame(body: &[u8]) -> Result<Frame, MessageError> {
-    let message: CanFrameMessage = serde_json::from_slice(body)?;
+    let message = CanFrame::decode(body)?;
     let bad = |reason: String| MessageError::NotAFrame(reason);
     let id = if message.is_extended {
         CanId::extended(message.id).map_err(|error| bad(error.to_string()))?
@@ -278,7 +280,7 @@ impl Sink for PcapngSink {
             Topic::RobotBus | Topic::TestBus => {
                 (u32::from(topic == Topic::TestBus), socketcan_packet(&can_frame(body)?).to_vec())
             }
-            Topic::EthercatFrames => (2, serde_json::from_slice::<EthercatFrameMessage>(body)?.data),
+            Topic::EthercatFrames => (2, EthercatFrame::decode(body)?.data),
             _ => return Ok(()),
         };
         self.pending.push(std::cmp::Reverse((time_us, self.packets, interface, packet)));
@@ -339,11 +341,11 @@ struct CsvSink {
     reference: Option<PoseInFrame>,
     estimate: Option<PoseInFrame>,
     truth: Option<PoseInFrame>,
-    errors: Option<TrackingErrorMessage>,
-    slip: Option<SlipMessage>,
-    wheels: Option<WheelsMessage>,
-    margin: Option<AdhesionMarginMessage>,
-    state: Option<ControllerStateMessage>,
+    errors: Option<TrackingError>,
+    slip: Option<Slip>,
+    wheels: Option<Wheels>,
+    margin: Option<AdhesionMargin>,
+    state: Option<ControllerState>,
 }
 
 impl CsvSink {
@@ -365,10 +367,11 @@ impl CsvSink {
         })
     }
 
-    fn row(&self, at: Duration, timing: &CycleTimingMessage) -> SignalRow {
+    fn row(&self, at: Duration, timing: &CycleTiming) -> SignalRow {
         let pose = |pose: &Option<PoseInFrame>| {
             pose.as_ref().map_or((None, None, None), |p| {
-                (Some(p.pose.position.x), Some(p.pose.position.y), Some(p.heading_rad()))
+                let (x_m, y_m, heading_rad) = planar(p);
+                (Some(x_m), Some(y_m), Some(heading_rad))
             })
         };
         let (reference_x_m, reference_y_m, reference_heading_rad) = pose(&self.reference);
@@ -377,7 +380,7 @@ impl CsvSink {
         let error = self.errors.as_ref();
         let wheels = self.wheels.as_ref();
         let state = self.state.as_ref();
-        let actual = |i: usize| wheels.map(|w| w.actual_rad_s[i]);
+        let actual = |i: usize| wheels.and_then(|w| w.actual_rad_s.get(i).copied());
         SignalRow {
             time_s: at.as_secs_f64(),
             reference_x_m,
@@ -394,17 +397,17 @@ impl CsvSink {
             law_theta_e_rad: error.map(|e| e.law_theta_e_rad),
             true_position_error_m: error.map(|e| e.true_position_error_m),
             true_heading_error_rad: error.map(|e| e.true_heading_error_rad),
-            p_hat: self.slip.map(|s| s.p_hat),
-            p_true: self.slip.map(|s| s.p_true),
+            p_hat: self.slip.as_ref().map(|s| s.p_hat),
+            p_true: self.slip.as_ref().map(|s| s.p_true),
             commanded_right_rad_s: wheels.map(|w| w.commanded_right_rad_s),
             commanded_left_rad_s: wheels.map(|w| w.commanded_left_rad_s),
             actual_front_left_rad_s: actual(0),
             actual_front_right_rad_s: actual(1),
             actual_rear_right_rad_s: actual(2),
             actual_rear_left_rad_s: actual(3),
-            holding_margin: self.margin.map(|m| m.holding_margin),
-            phase: state.map(|s| s.phase.to_string()),
-            supervisor: state.map(|s| s.supervisor.to_string()),
+            holding_margin: self.margin.as_ref().map(|m| m.holding_margin),
+            phase: state.map(|s| s.phase().label().to_string()),
+            supervisor: state.map(|s| s.supervisor().label().to_string()),
             stop_reason: state.and_then(|s| s.stop_reason.clone()),
             compute_us: timing.compute_us,
             robot_frames: timing.robot_frames,
@@ -416,16 +419,16 @@ impl CsvSink {
 impl Sink for CsvSink {
     fn message(&mut self, topic: Topic, at: Duration, body: &[u8]) -> Result<(), MessageError> {
         match topic {
-            Topic::ReferencePose => self.reference = Some(serde_json::from_slice(body)?),
-            Topic::EstimatedPose => self.estimate = Some(serde_json::from_slice(body)?),
-            Topic::TruePose => self.truth = Some(serde_json::from_slice(body)?),
-            Topic::TrackingError => self.errors = Some(serde_json::from_slice(body)?),
-            Topic::Slip => self.slip = Some(serde_json::from_slice(body)?),
-            Topic::Wheels => self.wheels = Some(serde_json::from_slice(body)?),
-            Topic::AdhesionMargin => self.margin = Some(serde_json::from_slice(body)?),
-            Topic::ControllerState => self.state = Some(serde_json::from_slice(body)?),
+            Topic::ReferencePose => self.reference = Some(PoseInFrame::decode(body)?),
+            Topic::EstimatedPose => self.estimate = Some(PoseInFrame::decode(body)?),
+            Topic::TruePose => self.truth = Some(PoseInFrame::decode(body)?),
+            Topic::TrackingError => self.errors = Some(TrackingError::decode(body)?),
+            Topic::Slip => self.slip = Some(Slip::decode(body)?),
+            Topic::Wheels => self.wheels = Some(Wheels::decode(body)?),
+            Topic::AdhesionMargin => self.margin = Some(AdhesionMargin::decode(body)?),
+            Topic::ControllerState => self.state = Some(ControllerState::decode(body)?),
             Topic::Timing => {
-                let timing: CycleTimingMessage = serde_json::from_slice(body)?;
+                let timing = CycleTiming::decode(body)?;
                 let row = self.row(at, &timing);
                 self.writer.serialize(row).map_err(|source| ExportError::Csv { path: self.path.clone(), source })?;
                 self.rows += 1;
@@ -447,14 +450,18 @@ mod tests {
 
     #[test]
     fn a_recorded_frame_that_is_not_a_can_frame_is_named_as_such() {
-        let nine = br#"{"source":"injected","id":1,"is_extended":false,"is_rtr":false,"is_error":false,"dlc":9,"data":[1,2,3,4,5,6,7,8,9]}"#;
-        let error = can_frame(nine).unwrap_err().at(Path::new("r.mcap"), Topic::RobotBus, 7);
+        let nine = CanFrame { id: 1, dlc: 9, data: vec![1, 2, 3, 4, 5, 6, 7, 8, 9], ..CanFrame::default() };
+        let error = can_frame(&nine.encode_to_vec()).unwrap_err().at(Path::new("r.mcap"), Topic::RobotBus, 7);
         let text = error.to_string();
         assert!(text.contains("r.mcap") && text.contains("/can/robot message 7"), "{text}");
-        let wide =
-            br#"{"source":"injected","id":4096,"is_extended":false,"is_rtr":false,"is_error":false,"dlc":0,"data":[]}"#;
-        assert!(
-            can_frame(wide).unwrap_err().at(Path::new("r.mcap"), Topic::TestBus, 0).to_string().contains("11 bits")
-        );
+        let wide = CanFrame { id: 4096, ..CanFrame::default() };
+        let text = can_frame(&wide.encode_to_vec()).unwrap_err().at(Path::new("r.mcap"), Topic::TestBus, 0).to_string();
+        assert!(text.contains("11 bits"), "{text}");
+    }
+
+    #[test]
+    fn a_recorded_frame_that_is_not_protobuf_is_a_decode_error_naming_the_message() {
+        let text = can_frame(&[0x12, 0xFF]).unwrap_err().at(Path::new("r.mcap"), Topic::RobotBus, 3).to_string();
+        assert!(text.starts_with("r.mcap: topic /can/robot: message 3:"), "{text}");
     }
 }

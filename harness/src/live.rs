@@ -14,13 +14,15 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use cmor_recorder::topics::{PLANE_FRAME, PoseInFrame, Topic};
+use cmor_recorder::messages::{PLANE_FRAME, PoseInFrame, planar};
+use cmor_recorder::topics::Topic;
 use foxglove::messages::{
     Color, CubePrimitive, CylinderPrimitive, FrameTransform, FrameTransforms, Pose, Quaternion, SceneEntity,
     SceneUpdate, Timestamp, Vector3,
 };
 use foxglove::websocket::{ChannelView, Client, ServerListener};
 use foxglove::{Channel, ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer};
+use prost::Message as _;
 
 /// The 3-D scene's topics.
 pub const SCENE_TOPIC: &str = "/scene";
@@ -169,10 +171,10 @@ impl LiveView {
         let context = Context::new();
         let mut channels = Vec::new();
         for topic in Topic::ALL {
-            let schema = Schema::new(topic.schema_name(), "jsonschema", topic.schema().as_bytes().to_vec());
+            let schema = Schema::new(topic.schema_name(), "protobuf", topic.schema().to_vec());
             let channel = ChannelBuilder::new(topic.name())
                 .context(&context)
-                .message_encoding("json")
+                .message_encoding("protobuf")
                 .schema(schema)
                 .build_raw()
                 .map_err(|source| LiveError::Channel { topic: topic.name(), source })?;
@@ -245,13 +247,13 @@ impl LiveView {
 
     /// One recorded message, as it is written: on its channel, at its run time; the true pose
     /// also moves the robot in the 3-D scene.
-    pub fn publish(&self, topic: Topic, at: Duration, json: &[u8]) {
+    pub fn publish(&self, topic: Topic, at: Duration, encoded: &[u8]) {
         if let Some(channel) = self.channels.get(topic.index()) {
-            channel.log_with_meta(json, PartialMetadata::with_log_time(nanos(at)));
+            channel.log_with_meta(encoded, PartialMetadata::with_log_time(nanos(at)));
         }
         if topic == Topic::TruePose
             && (self.transforms.has_sinks() || self.scene.has_sinks())
-            && let Ok(truth) = serde_json::from_slice::<PoseInFrame>(json)
+            && let Ok(truth) = PoseInFrame::decode(encoded)
         {
             self.robot_moved(at, &truth);
         }
@@ -262,7 +264,7 @@ impl LiveView {
         let due = |last: Option<Duration>, period: Duration| last.is_none_or(|last| at >= last + period || at < last);
         if due(clock.last_transform, TRANSFORM_PERIOD) {
             clock.last_transform = Some(at);
-            let position = truth.pose.position;
+            let (x_m, y_m, heading_rad) = planar(truth);
             let transforms = FrameTransforms {
                 transforms: vec![
                     FrameTransform {
@@ -280,8 +282,8 @@ impl LiveView {
                         timestamp: Some(timestamp(at)),
                         parent_frame_id: PLANE_FRAME.into(),
                         child_frame_id: ROBOT_FRAME.into(),
-                        translation: Some(Vector3 { x: position.x, y: position.y, z: 0.0 }),
-                        rotation: Some(rotation([0.0, 0.0, 1.0], truth.heading_rad())),
+                        translation: Some(Vector3 { x: x_m, y: y_m, z: 0.0 }),
+                        rotation: Some(rotation([0.0, 0.0, 1.0], heading_rad)),
                     },
                 ],
             };

@@ -15,7 +15,7 @@ use cmor_bus::{BusFaultCounts, BusKind, BusLoadMetrics, CanBus, FrameSource, Ins
 use cmor_controller::{Controller, Phase};
 use cmor_drive_emulator::Emulator;
 use cmor_protocol::test_bus::TestMessage;
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 use cmor_scenario::{LoopProgram, ScenarioVariant};
 
 use crate::measure::{RunEnd, RunMeasure, outcome};

@@ -48,6 +48,10 @@ enum Commands {
         /// test.candump.log); `harness export RUN candump` writes them from the MCAP later.
         #[arg(long, conflicts_with = "no_record")]
         candump: bool,
+        /// How the MCAP's chunks are compressed: lz4 (the faster to write) or zstd (the
+        /// smaller file, about a fifth).
+        #[arg(long, value_enum, default_value = "lz4", conflicts_with = "no_record")]
+        compression: Compression,
         /// Run in real time (wall-clock duration): the two cores on threads of their own at
         /// absolute deadlines, over in-process buses, instead of lockstep.
         #[arg(long, conflicts_with = "bus")]
@@ -277,6 +281,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
             out,
             no_record,
             candump,
+            compression,
             realtime,
             socketcand,
             bus,
@@ -325,7 +330,7 @@ fn run(cli: Cli) -> anyhow::Result<Verdict> {
                 }
                 None => None,
             };
-            let watch = Watch { live, pace };
+            let watch = Watch { live, pace, compression: compression.into() };
             let progress = progress_bar(variants.len());
             let mut failed = 0;
             let mut done = 0;
@@ -616,11 +621,29 @@ impl Record {
     }
 }
 
-/// Who watches a run as it happens, and how fast a lockstep run goes for them.
+/// Who watches a run as it happens, how fast a lockstep run goes for them, and how what they
+/// watch is kept.
 #[derive(Debug, Default)]
 struct Watch {
     live: Option<std::sync::Arc<cmor_harness::live::LiveView>>,
     pace: Option<f64>,
+    compression: cmor_recorder::ChunkCompression,
+}
+
+/// `--compression`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Compression {
+    Lz4,
+    Zstd,
+}
+
+impl From<Compression> for cmor_recorder::ChunkCompression {
+    fn from(compression: Compression) -> Self {
+        match compression {
+            Compression::Lz4 => Self::Lz4,
+            Compression::Zstd => Self::Zstd,
+        }
+    }
 }
 
 /// Run one variant into its folder: result.json always; the recording and the report unless
@@ -648,6 +671,7 @@ fn run_variant(
         };
         options.network = variant.scenario.controller_config().robot_network()?;
         options.candump = record == Record::WithCandump;
+        options.compression = watch.compression;
         if let Some(live) = &watch.live {
             live.set_tilt(variant.scenario.plant.tilt_deg().unwrap_or(0.0).to_radians());
             options.live = Some(std::sync::Arc::clone(live));

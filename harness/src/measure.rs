@@ -6,7 +6,7 @@ use std::time::Duration;
 use cmor_controller::Pose;
 use cmor_controller::SupervisorState;
 use cmor_controller::{ControllerCounters, Phase, Telemetry};
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 
 use crate::metrics::{Metrics, MetricsAccumulator, SupervisorEvent};
 use crate::recording::RunRecorder;

@@ -15,7 +15,7 @@ use cmor_controller::{Controller, ControllerCounters, Phase, Telemetry};
 use cmor_protocol::cia301::FunctionCode;
 use cmor_protocol::test_bus::TestMessage;
 use cmor_realtime::Histogram;
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 
 use crate::measure::{RunEnd, RunMeasure, outcome};
 use crate::recording::RunRecorder;

@@ -30,7 +30,7 @@ use cmor_protocol::Frame;
 use cmor_protocol::cia301::FunctionCode;
 use cmor_protocol::cia301::NodeId;
 use cmor_realtime::{TimingFigures, monotonic_now};
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 
 use crate::observer::{Observed, Observer};
 use crate::recording::RunRecorder;

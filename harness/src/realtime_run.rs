@@ -15,7 +15,7 @@ use cmor_controller::Controller;
 use cmor_drive_emulator::EmulatorCore;
 use cmor_protocol::Frame;
 use cmor_realtime::{AbsoluteClock, BusPort, PeriodicCore, TimingFigures};
-use cmor_recorder::topics::LogLevel;
+use cmor_recorder::messages::LogLevel;
 
 use crate::observer::{Observed, Observer};
 use crate::recording::RunRecorder;

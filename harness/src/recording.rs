@@ -21,13 +21,14 @@ use cmor_protocol::network::RobotNetwork;
 use cmor_protocol::robot::RobotMessage;
 use cmor_recorder::candump::CandumpLog;
 use cmor_recorder::mcap_file::{DEFAULT_CHUNK_BYTES, RecordingSummary};
-use cmor_recorder::pcapng::PcapngWriter;
-use cmor_recorder::topics::{
-    AdhesionMarginMessage, ControllerStateMessage, CycleTimingMessage, DriveStatesMessage, EthercatFrameMessage,
-    LogLevel, LogMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Timestamp, Topic, TrackingErrorMessage,
-    WheelsMessage, encode_can_frame,
+use cmor_recorder::messages::{
+    AdhesionMargin, CanFrame, Cia402State, ControllerState, CycleTiming, DriveStates, EthercatDirection, EthercatFrame,
+    FrameSource, LogLevel, MagnetForces, Phase as PhaseMessage, Slip, SupervisorState, TrackingError, Wheel, Wheels,
+    log_line, planar_pose,
 };
-use cmor_recorder::{McapRecording, RecordError, RecordingMetadata};
+use cmor_recorder::pcapng::PcapngWriter;
+use cmor_recorder::topics::Topic;
+use cmor_recorder::{ChunkCompression, McapRecording, RecordError, RecordingMetadata};
 
 use crate::live::LiveView;
 use crate::log_capture::{CapturedEvent, RunCapture, start_capture, stop_capture, take_captured};
@@ -176,6 +177,8 @@ pub struct RecordingOptions {
     pub max_chunk_age: Option<Duration>,
     /// The robot bus's node ids and drive units, to decode its frames into topics.
     pub network: RobotNetwork,
+    /// How the MCAP's chunks are compressed.
+    pub compression: ChunkCompression,
     /// Also write each bus as a candump log (the MCAP holds every frame already; `harness
     /// export RUN candump` writes the logs from it).
     pub candump: bool,
@@ -190,6 +193,7 @@ impl Default for RecordingOptions {
     fn default() -> Self {
         Self {
             chunk_bytes: DEFAULT_CHUNK_BYTES,
+            compression: ChunkCompression::default(),
             max_chunk_age: None,
             network: RobotNetwork::default(),
             candump: false,
@@ -257,10 +261,10 @@ impl RunRecorder {
     pub fn start(dir: &Path, metadata: RecordingMetadata, options: &RecordingOptions) -> Result<Self, RecordError> {
         std::fs::create_dir_all(dir).map_err(|source| RecordError::Io { path: dir.to_path_buf(), source })?;
         let mcap_path = dir.join(MCAP_FILE);
-        let mut mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes)?;
+        let mut mcap = McapRecording::create(&mcap_path, &metadata, options.chunk_bytes, options.compression)?;
         if let Some(live) = &options.live {
             let live = Arc::clone(live);
-            mcap.set_tap(Box::new(move |topic, at, json| live.publish(topic, at, json)));
+            mcap.set_tap(Box::new(move |topic, at, encoded| live.publish(topic, at, encoded)));
         }
         let robot_log = BusLog::new(options.candump.then(|| dir.join(ROBOT_CANDUMP_FILE)), ROBOT_INTERFACE);
         let test_log = BusLog::new(options.candump.then(|| dir.join(TEST_CANDUMP_FILE)), TEST_INTERFACE);
@@ -438,8 +442,9 @@ struct Writer {
     statuswords: [u16; 4],
     states_recorded: Option<[u16; 4]>,
     actual_rad_s: [f64; 4],
-    last_phase: Option<&'static str>,
-    frame_json: Vec<u8>,
+    last_phase: Option<PhaseMessage>,
+    /// The frame message, filled again for every frame (its `data` keeps its allocation).
+    frame: CanFrame,
     /// Opened with a run's first EtherCAT frame: a CAN run leaves none.
     pcapng: Option<PcapngWriter<std::io::BufWriter<std::fs::File>>>,
     pcapng_path: PathBuf,
@@ -462,7 +467,7 @@ impl Writer {
             states_recorded: None,
             actual_rad_s: [0.0; 4],
             last_phase: None,
-            frame_json: Vec::with_capacity(160),
+            frame: CanFrame::default(),
             pcapng: None,
             pcapng_path,
         }
@@ -476,21 +481,21 @@ impl Writer {
             Note::Traced { at, event } => self.mcap.write(
                 Topic::Log,
                 *at,
-                &LogMessage {
-                    timestamp: (*at).into(),
-                    level: event.level,
-                    message: event.message.clone(),
-                    name: event.target.clone(),
-                    file: event.file.clone(),
-                    line: event.line,
-                },
+                &log_line(
+                    *at,
+                    event.level,
+                    event.message.clone(),
+                    event.target.clone(),
+                    event.file.clone(),
+                    event.line,
+                ),
             ),
         }
     }
 
     fn ethercat_frame(&mut self, at: Duration, request: bool, bytes: &[u8]) -> Result<(), RecordError> {
-        let direction = if request { "request" } else { "answer" };
-        let message = EthercatFrameMessage { direction: direction.into(), data: bytes.to_vec() };
+        let direction = if request { EthercatDirection::Request } else { EthercatDirection::Answer };
+        let message = EthercatFrame { direction: direction.into(), data: bytes.to_vec() };
         self.mcap.write(Topic::EthercatFrames, at, &message)?;
         let io = |path: &Path| {
             let path = path.to_path_buf();
@@ -513,21 +518,18 @@ impl Writer {
         self.actual_rad_s = inputs.velocity_rad_s;
         for wheel in cmor_protocol::robot::Wheel::ALL {
             let group_forces_n = inputs.group_forces_n[wheel.index()];
-            let message = MagnetForcesMessage {
-                timestamp: at.into(),
-                wheel: wheel.name().into(),
-                group_forces_n,
+            let message = MagnetForces {
+                wheel: Wheel::from(wheel).into(),
+                group_forces_n: group_forces_n.to_vec(),
                 total_n: group_forces_n.iter().sum(),
             };
-            self.mcap.write_message(Topic::Adhesion, at, &message)?;
+            self.mcap.write(Topic::Adhesion, at, &message)?;
         }
         Ok(())
     }
 
     fn log(&mut self, at: Duration, level: LogLevel, message: String) -> Result<(), RecordError> {
-        let message =
-            LogMessage { timestamp: at.into(), level, message, name: "harness".into(), file: String::new(), line: 0 };
-        self.mcap.write(Topic::Log, at, &message)
+        self.mcap.write(Topic::Log, at, &log_line(at, level, message, "harness".into(), String::new(), 0))
     }
 
     fn frame(&mut self, tapped: &TappedFrame) -> Result<(), RecordError> {
@@ -536,15 +538,19 @@ impl Writer {
             BusKind::Robot => Topic::RobotBus,
             BusKind::Test => Topic::TestBus,
         };
-        self.frame_json.clear();
-        encode_can_frame(
-            &mut self.frame_json,
-            tapped.source.name(),
-            frame.id().raw(),
-            frame.id().is_extended(),
-            frame.data(),
-        );
-        self.mcap.write_json(topic, tapped.at, &self.frame_json)?;
+        let message = &mut self.frame;
+        message.source = match tapped.source {
+            cmor_bus::FrameSource::Controller => FrameSource::Controller,
+            cmor_bus::FrameSource::Emulator => FrameSource::Emulator,
+            cmor_bus::FrameSource::Injected => FrameSource::Injected,
+        }
+        .into();
+        message.id = frame.id().raw();
+        message.is_extended = frame.id().is_extended();
+        message.dlc = frame.data().len() as u32;
+        message.data.clear();
+        message.data.extend_from_slice(frame.data());
+        self.mcap.write(topic, tapped.at, &self.frame)?;
         match tapped.bus {
             BusKind::Robot => {
                 self.robot_log.write(tapped.at, frame)?;
@@ -563,13 +569,12 @@ impl Writer {
                 Ok(())
             }
             Ok(RobotMessage::MagnetForces(forces)) => {
-                let message = MagnetForcesMessage {
-                    timestamp: at.into(),
-                    wheel: forces.wheel.name().into(),
-                    group_forces_n: forces.group_forces_n,
+                let message = MagnetForces {
+                    wheel: Wheel::from(forces.wheel).into(),
+                    group_forces_n: forces.group_forces_n.to_vec(),
                     total_n: forces.group_forces_n.iter().sum(),
                 };
-                self.mcap.write_message(Topic::Adhesion, at, &message)
+                self.mcap.write(Topic::Adhesion, at, &message)
             }
             _ => Ok(()),
         }
@@ -585,31 +590,29 @@ impl Writer {
         let telemetry = &sample.controller;
         let truth = &sample.truth;
         let at = Duration::from_secs_f64(telemetry.at_s);
-        let timestamp = Timestamp::from(at);
         let reference = telemetry.reference.pose;
-        self.mcap.write_message(
+        self.mcap.write(
             Topic::ReferencePose,
             at,
-            &PoseInFrame::planar(at, reference.x_m, reference.y_m, reference.heading_rad),
+            &planar_pose(at, reference.x_m, reference.y_m, reference.heading_rad),
         )?;
         if let Some(estimate) = telemetry.estimate {
-            self.mcap.write_message(
+            self.mcap.write(
                 Topic::EstimatedPose,
                 at,
-                &PoseInFrame::planar(at, estimate.x_m, estimate.y_m, estimate.heading_rad),
+                &planar_pose(at, estimate.x_m, estimate.y_m, estimate.heading_rad),
             )?;
         }
-        self.mcap.write_message(
+        self.mcap.write(
             Topic::TruePose,
             at,
-            &PoseInFrame::planar(at, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad),
+            &planar_pose(at, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad),
         )?;
         let (dx_m, dy_m) = (reference.x_m - truth.pose.x_m, reference.y_m - truth.pose.y_m);
-        self.mcap.write_message(
+        self.mcap.write(
             Topic::TrackingError,
             at,
-            &TrackingErrorMessage {
-                timestamp,
+            &TrackingError {
                 law_x_e_m: telemetry.law_error.longitudinal_m,
                 law_y_e_m: telemetry.law_error.lateral_m,
                 law_theta_e_rad: telemetry.law_error.heading_rad,
@@ -619,11 +622,10 @@ impl Writer {
                 true_heading_error_rad: wrap_angle(reference.heading_rad - truth.pose.heading_rad),
             },
         )?;
-        self.mcap.write_message(
+        self.mcap.write(
             Topic::Slip,
             at,
-            &SlipMessage {
-                timestamp,
+            &Slip {
                 p_hat: telemetry.p_hat,
                 p_true: truth.mean_p(),
                 true_slip_ratio_right: truth.slip_ratio_right,
@@ -631,11 +633,10 @@ impl Writer {
             },
         )?;
         if let (Some(holding_margin), Some(min_normal_load_n)) = (truth.holding_margin, truth.min_normal_load_n) {
-            self.mcap.write_message(
+            self.mcap.write(
                 Topic::AdhesionMargin,
                 at,
-                &AdhesionMarginMessage {
-                    timestamp,
+                &AdhesionMargin {
                     holding_margin,
                     min_normal_load_n,
                     lateral_speed_m_s: truth.lateral_speed_m_s.unwrap_or(f64::NAN),
@@ -643,14 +644,13 @@ impl Writer {
                 },
             )?;
         }
-        self.mcap.write_message(
+        self.mcap.write(
             Topic::Wheels,
             at,
-            &WheelsMessage {
-                timestamp,
+            &Wheels {
                 commanded_right_rad_s: telemetry.setpoints.right_rad_s,
                 commanded_left_rad_s: telemetry.setpoints.left_rad_s,
-                actual_rad_s: self.actual_rad_s,
+                actual_rad_s: self.actual_rad_s.to_vec(),
                 speed_limited: telemetry.saturation.speed,
                 acceleration_limited: telemetry.saturation.accel,
             },
@@ -660,51 +660,53 @@ impl Writer {
             let states = self
                 .statuswords
                 .iter()
-                .map(|&word| {
-                    cmor_protocol::cia402::Statusword(word)
-                        .state()
-                        .map_or_else(|| "Unknown".to_string(), |s| format!("{s:?}"))
-                })
+                .map(|&word| Cia402State::from(cmor_protocol::cia402::Statusword(word).state()).into())
                 .collect();
             self.mcap.write(
                 Topic::DriveStates,
                 at,
-                &DriveStatesMessage { timestamp, states, statuswords: self.statuswords },
+                &DriveStates { states, statuswords: self.statuswords.iter().map(|&word| u32::from(word)).collect() },
             )?;
         }
         let (phase, stop_reason) = match telemetry.phase {
-            Phase::SafeStop { reason } => ("SafeStop", Some(reason.to_string())),
-            Phase::Configuring => ("Configuring", None),
-            Phase::Enabling => ("Enabling", None),
-            Phase::Tracking => ("Tracking", None),
+            Phase::SafeStop { reason } => (PhaseMessage::SafeStop, Some(reason.to_string())),
+            Phase::Configuring => (PhaseMessage::Configuring, None),
+            Phase::Enabling => (PhaseMessage::Enabling, None),
+            Phase::Tracking => (PhaseMessage::Tracking, None),
         };
         if self.last_phase != Some(phase) {
             let level = if stop_reason.is_some() { LogLevel::Warning } else { LogLevel::Info };
+            let name = phase.label();
             let text = match &stop_reason {
-                Some(reason) => format!("controller phase {phase}: {reason}"),
-                None => format!("controller phase {phase}"),
+                Some(reason) => format!("controller phase {name}: {reason}"),
+                None => format!("controller phase {name}"),
             };
             self.log(at, level, text)?;
             self.last_phase = Some(phase);
         }
-        self.mcap.write_message(
+        let supervisor = match telemetry.supervisor {
+            cmor_controller::SupervisorState::Boot => SupervisorState::Boot,
+            cmor_controller::SupervisorState::Tracking => SupervisorState::Tracking,
+            cmor_controller::SupervisorState::Degraded => SupervisorState::Degraded,
+            cmor_controller::SupervisorState::SafeStop => SupervisorState::SafeStop,
+        };
+        self.mcap.write(
             Topic::ControllerState,
             at,
-            &ControllerStateMessage {
-                timestamp,
+            &ControllerState {
                 phase: phase.into(),
                 stop_reason,
                 trajectory_time_s: telemetry.trajectory_time_s,
                 command_speed_m_s: telemetry.command.speed_m_s,
                 command_yaw_rate_rad_s: telemetry.command.yaw_rate_rad_s,
                 guarded: telemetry.guarded,
-                supervisor: telemetry.supervisor.name().into(),
+                supervisor: supervisor.into(),
             },
         )?;
-        self.mcap.write_message(
+        self.mcap.write(
             Topic::Timing,
             at,
-            &CycleTimingMessage { timestamp, compute_us: compute.as_secs_f64() * 1e6, robot_frames, test_frames },
+            &CycleTiming { compute_us: compute.as_secs_f64() * 1e6, robot_frames, test_frames },
         )
     }
 

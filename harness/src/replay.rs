@@ -12,11 +12,11 @@ use std::time::Duration;
 use cmor_controller::{Controller, LawKind};
 use cmor_protocol::{CanId, Frame};
 use cmor_recorder::candump::format_line;
+use cmor_recorder::messages::{CanFrame, FrameSource as RecordedSource};
 use cmor_recorder::read_recording;
-use cmor_recorder::topics::{CanFrameMessage, Topic};
+use cmor_recorder::topics::Topic;
 
 use crate::recording::ROBOT_INTERFACE;
-use cmor_bus::FrameSource;
 use cmor_scenario as scenario;
 
 /// Why a recording could not be replayed. (Each variant's fields are what its message says.)
@@ -146,10 +146,10 @@ impl fmt::Display for ReplayResult {
     }
 }
 
-fn to_frame(message: &CanFrameMessage) -> Result<Frame, String> {
+fn to_frame(message: &CanFrame) -> Result<Frame, String> {
     let id = if message.is_extended { CanId::extended(message.id) } else { CanId::standard(message.id as u16) }
         .map_err(|e| e.to_string())?;
-    if usize::from(message.dlc) != message.data.len() {
+    if message.dlc as usize != message.data.len() {
         return Err(format!("dlc {} but {} data bytes", message.dlc, message.data.len()));
     }
     Frame::new(id, &message.data).map_err(|e| e.to_string())
@@ -210,7 +210,7 @@ impl Feed {
     fn until(
         &mut self,
         limit: Duration,
-        messages: &[(Duration, CanFrameMessage)],
+        messages: &[(Duration, CanFrame)],
         mut controller: Option<&mut Controller>,
         comparison: &mut Comparison,
         path: &Path,
@@ -225,7 +225,7 @@ impl Feed {
                 reason,
             })?;
             self.next += 1;
-            if message.source.parse::<FrameSource>() == Ok(FrameSource::Controller) {
+            if message.source() == RecordedSource::Controller {
                 comparison.recorded.push_back((*at, frame));
                 self.recorded_outputs += 1;
             } else if let Some(controller) = controller.as_deref_mut() {
@@ -260,7 +260,7 @@ pub fn replay(mcap_path: &Path, law: Option<LawKind>) -> Result<ReplayResult, Re
     };
     let mut controller = Controller::new(scenario.controller_config())
         .map_err(|source| ReplayError::Controller { path: path.clone(), source })?;
-    let messages = recording.decode::<CanFrameMessage>(Topic::RobotBus)?;
+    let messages = recording.decode::<CanFrame>(Topic::RobotBus)?;
     let period = scenario.control_period();
     let mut comparison = Comparison::default();
     let arbitrated = scenario.bus.model == cmor_bus::BusModel::Arbitrated;

@@ -7,13 +7,14 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use cmor_recorder::topics::{
-    AdhesionMarginMessage, CycleTimingMessage, MagnetForcesMessage, PoseInFrame, SlipMessage, Topic,
-    TrackingErrorMessage, WheelsMessage,
+use cmor_recorder::messages::{
+    AdhesionMargin, CycleTiming, MagnetForces, PoseInFrame, Slip, TrackingError, Wheels, planar,
 };
+use cmor_recorder::topics::Topic;
 use cmor_recorder::{RecordingInfo, stream_recording};
 use maud::{DOCTYPE, Markup, PreEscaped, html};
 use plotters::prelude::*;
+use prost::Message as _;
 
 use crate::plot_series::{LogHistogram, MinMaxSeries, PathSeries};
 use crate::recording::MCAP_FILE;
@@ -96,11 +97,11 @@ const WHEEL_SERIES: [&str; 6] = [
 ];
 
 impl Accumulators {
-    fn message(&mut self, topic: &str, at: Duration, body: &[u8]) -> Result<(), serde_json::Error> {
+    fn message(&mut self, topic: &str, at: Duration, body: &[u8]) -> Result<(), prost::DecodeError> {
         let t = at.as_secs_f64();
-        let pose = |path: &mut PathSeries| -> Result<(), serde_json::Error> {
-            let pose: PoseInFrame = serde_json::from_slice(body)?;
-            path.push(pose.pose.position.x, pose.pose.position.y);
+        let pose = |path: &mut PathSeries| -> Result<(), prost::DecodeError> {
+            let (x_m, y_m, _) = planar(&PoseInFrame::decode(body)?);
+            path.push(x_m, y_m);
             Ok(())
         };
         match topic {
@@ -108,46 +109,42 @@ impl Accumulators {
             _ if topic == Topic::TruePose.name() => pose(&mut self.truth)?,
             _ if topic == Topic::EstimatedPose.name() => pose(&mut self.estimate)?,
             _ if topic == Topic::TrackingError.name() => {
-                let error: TrackingErrorMessage = serde_json::from_slice(body)?;
+                let error = TrackingError::decode(body)?;
                 self.position_error_mm.push(t, error.true_position_error_m * 1e3);
                 self.heading_error_rad.push(t, error.true_heading_error_rad);
             }
             _ if topic == Topic::Slip.name() => {
-                let slip: SlipMessage = serde_json::from_slice(body)?;
+                let slip = Slip::decode(body)?;
                 self.p_hat.push(t, slip.p_hat);
                 self.p_true.push(t, slip.p_true);
             }
             _ if topic == Topic::Wheels.name() => {
-                let w: WheelsMessage = serde_json::from_slice(body)?;
-                let values = [
-                    w.commanded_right_rad_s,
-                    w.actual_rad_s[1],
-                    w.actual_rad_s[2],
-                    w.commanded_left_rad_s,
-                    w.actual_rad_s[0],
-                    w.actual_rad_s[3],
-                ];
+                let w = Wheels::decode(body)?;
+                let actual = |i: usize| w.actual_rad_s.get(i).copied().unwrap_or(f64::NAN);
+                let values =
+                    [w.commanded_right_rad_s, actual(1), actual(2), w.commanded_left_rad_s, actual(0), actual(3)];
                 for (series, value) in self.wheels.iter_mut().zip(values) {
                     series.push(t, value);
                 }
             }
             _ if topic == Topic::Adhesion.name() => {
-                let forces: MagnetForcesMessage = serde_json::from_slice(body)?;
-                let index = match self.adhesion.iter().position(|(wheel, _)| *wheel == forces.wheel) {
+                let forces = MagnetForces::decode(body)?;
+                let wheel = forces.wheel().label();
+                let index = match self.adhesion.iter().position(|(known, _)| known == wheel) {
                     Some(index) => index,
                     None => {
-                        self.adhesion.push((forces.wheel.clone(), MinMaxSeries::default()));
+                        self.adhesion.push((wheel.to_string(), MinMaxSeries::default()));
                         self.adhesion.len() - 1
                     }
                 };
                 self.adhesion[index].1.push(t, forces.total_n);
             }
             _ if topic == Topic::AdhesionMargin.name() => {
-                let margin: AdhesionMarginMessage = serde_json::from_slice(body)?;
+                let margin = AdhesionMargin::decode(body)?;
                 self.holding_margin.push(t, margin.holding_margin);
             }
             _ if topic == Topic::Timing.name() => {
-                let timing: CycleTimingMessage = serde_json::from_slice(body)?;
+                let timing = CycleTiming::decode(body)?;
                 self.compute_us.push(timing.compute_us);
             }
             _ => {}

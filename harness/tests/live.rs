@@ -8,8 +8,12 @@ use std::io::{BufRead as _, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
+use cmor_recorder::messages::{PoseInFrame, planar};
 use cmor_recorder::read_recording;
-use cmor_recorder::topics::{PoseInFrame, Topic};
+use cmor_recorder::topics::Topic;
+use prost::Message as _;
+use prost_types::field_descriptor_proto::{Label, Type};
+use prost_types::{DescriptorProto, FileDescriptorSet};
 
 const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
 
@@ -98,8 +102,8 @@ fn a_foxglove_client_receives_and_decodes_every_channel_of_a_live_run_and_watchi
     let advertised = |topic: &str| channels.iter().find(|c| c["topic"] == topic).cloned();
     for topic in Topic::ALL {
         let channel = advertised(topic.name()).unwrap_or_else(|| panic!("{} not advertised", topic.name()));
-        assert_eq!(channel["encoding"], "json", "{channel}");
-        assert_eq!(channel["schemaEncoding"], "jsonschema", "{channel}");
+        assert_eq!(channel["encoding"], "protobuf", "{channel}");
+        assert_eq!(channel["schemaEncoding"], "protobuf", "{channel}");
         assert_eq!(channel["schemaName"], topic.schema_name(), "{channel}");
     }
     for (topic, schema) in [("/scene", "foxglove.SceneUpdate"), ("/tf", "foxglove.FrameTransforms")] {
@@ -122,8 +126,9 @@ fn a_foxglove_client_receives_and_decodes_every_channel_of_a_live_run_and_watchi
     let transforms = &seen["last"]["/tf"]["message"]["transforms"];
     let robot = transforms.as_array().unwrap().iter().find(|t| t["child_frame_id"] == "robot").unwrap();
     let (_, truth) = recording.decode::<PoseInFrame>(Topic::TruePose).unwrap().pop().unwrap();
-    let dx = robot["translation"]["x"].as_f64().unwrap() - truth.pose.position.x;
-    let dy = robot["translation"]["y"].as_f64().unwrap() - truth.pose.position.y;
+    let (true_x_m, true_y_m, _) = planar(&truth);
+    let dx = robot["translation"]["x"].as_f64().unwrap() - true_x_m;
+    let dy = robot["translation"]["y"].as_f64().unwrap() - true_y_m;
     assert!(dx.hypot(dy) < 0.02, "last transform {robot} against the last true pose {truth:?}");
     let plane = transforms.as_array().unwrap().iter().find(|t| t["child_frame_id"] == "plane").unwrap();
     let tilt_rad = 2.0 * plane["rotation"]["x"].as_f64().unwrap().atan2(plane["rotation"]["w"].as_f64().unwrap());
@@ -204,30 +209,37 @@ fn the_foxglove_layout_names_only_channels_and_fields_the_run_has() {
             continue;
         };
         topics_used.insert(topic.name());
-        let mut schema: serde_json::Value = serde_json::from_str(topic.schema()).unwrap();
+        let descriptors = FileDescriptorSet::decode(topic.schema()).unwrap();
+        let mut message = message_type(&descriptors, &format!(".{}", topic.schema_name()));
         let mut rest = &path[topic.name().len()..];
         if let Some(filtered) = rest.strip_prefix('{') {
             let (filter, after) = filtered.split_once('}').unwrap();
-            let field = filter.split("==").next().unwrap();
-            assert!(
-                schema["properties"][field].is_object(),
-                "{panel}: filter on `{field}`, which {} lacks",
-                topic.name()
-            );
+            let (field, value) = filter.split_once("==").unwrap();
+            let field = message.field.iter().find(|f| f.name() == field);
+            let field = field.unwrap_or_else(|| panic!("{panel}: filter on `{filter}`, which {} lacks", topic.name()));
+            // Foxglove reads a protobuf enum as its number: a filter names one of its values.
+            if field.r#type() == Type::Enum {
+                let number: i32 = value.parse().unwrap_or_else(|_| panic!("{panel}: `{filter}`: not a number"));
+                let values = enum_values(&descriptors, field.type_name());
+                assert!(values.contains(&number), "{panel}: `{filter}`: {number} is not one of {values:?}");
+            }
             rest = after;
         }
-        for part in rest.split('.').filter(|p| !p.is_empty()) {
-            let (field, index) = match part.split_once('[') {
-                Some((field, index)) => (field, Some(index.trim_end_matches(']'))),
-                None => (part, None),
+        let parts: Vec<&str> = rest.split('.').filter(|p| !p.is_empty()).collect();
+        for (n, part) in parts.iter().enumerate() {
+            let (name, index) = match part.split_once('[') {
+                Some((name, index)) => (name, Some(index.trim_end_matches(']'))),
+                None => (*part, None),
             };
-            schema = schema["properties"][field].clone();
-            assert!(schema.is_object(), "{panel}: `{path}`: {} has no field `{field}`", topic.name());
+            let field = message.field.iter().find(|f| f.name() == name);
+            let field = field.unwrap_or_else(|| panic!("{panel}: `{path}`: {} has no field `{name}`", topic.name()));
+            assert_eq!(index.is_some(), field.label() == Label::Repeated, "{panel}: `{path}`: `{name}` indexed or not");
             if let Some(index) = index {
-                let index: usize = index.parse().unwrap();
-                let items = schema["maxItems"].as_u64().or(schema["minItems"].as_u64()).unwrap_or(u64::MAX);
-                assert!((index as u64) < items, "{panel}: `{path}`: index {index} beyond {items}");
-                schema = schema["items"].clone();
+                let _: usize = index.parse().unwrap();
+            }
+            if n + 1 < parts.len() {
+                assert_eq!(field.r#type(), Type::Message, "{panel}: `{path}`: `{name}` has no fields");
+                message = message_type(&descriptors, field.type_name());
             }
         }
     }
@@ -242,4 +254,26 @@ fn the_foxglove_layout_names_only_channels_and_fields_the_run_has() {
         assert!(topics_used.contains(topic), "no panel shows {topic}");
     }
     assert!(paths.iter().any(|(_, p)| p == "/scene"), "the 3-D panel shows the scene");
+}
+
+/// The message type `full_name` (`.cmor.Slip`) of a descriptor set.
+fn message_type<'a>(descriptors: &'a FileDescriptorSet, full_name: &str) -> &'a DescriptorProto {
+    descriptors
+        .file
+        .iter()
+        .flat_map(|file| file.message_type.iter().map(move |message| (file.package(), message)))
+        .find(|(package, message)| format!(".{package}.{}", message.name()) == full_name)
+        .map(|(_, message)| message)
+        .unwrap_or_else(|| panic!("no message {full_name} in the schema"))
+}
+
+/// The numbers of the enum `full_name` (`.cmor.Wheel`).
+fn enum_values(descriptors: &FileDescriptorSet, full_name: &str) -> Vec<i32> {
+    descriptors
+        .file
+        .iter()
+        .flat_map(|file| file.enum_type.iter().map(move |e| (file.package(), e)))
+        .find(|(package, e)| format!(".{package}.{}", e.name()) == full_name)
+        .map(|(_, e)| e.value.iter().map(|v| v.number()).collect())
+        .unwrap_or_else(|| panic!("no enum {full_name} in the schema"))
 }

@@ -7,8 +7,12 @@ use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use cmor_recorder::candump::read_log;
+use cmor_recorder::messages::{
+    CanFrame as CanFrameMessage, ControllerState as ControllerStateMessage, EthercatDirection, Log as LogMessage,
+    SupervisorState, planar,
+};
 use cmor_recorder::read_recording;
-use cmor_recorder::topics::{CanFrameMessage, ControllerStateMessage, LogMessage, Topic};
+use cmor_recorder::topics::Topic;
 
 const HARNESS: &str = env!("CARGO_BIN_EXE_harness");
 
@@ -171,8 +175,8 @@ fn a_run_over_ethercat_records_its_frames_for_wireshark_and_its_process_data_as_
     for topic in Topic::ALL.into_iter().filter(|t| !matches!(t, Topic::RobotBus | Topic::TestBus)) {
         assert!(recording.count(topic) > 0, "{} is empty", topic.name());
     }
-    let frames = recording.decode::<cmor_recorder::topics::EthercatFrameMessage>(Topic::EthercatFrames).unwrap();
-    let answers = frames.iter().filter(|(_, f)| f.direction == "answer").count();
+    let frames = recording.decode::<cmor_recorder::messages::EthercatFrame>(Topic::EthercatFrames).unwrap();
+    let answers = frames.iter().filter(|(_, f)| f.direction() == EthercatDirection::Answer).count();
     assert_eq!(frames.len(), 2 * answers, "every request came back");
     if let Some(found) = python_reads(&run.join("recording.mcap")) {
         let entry = &found["topics"]["/ethercat/frames"];
@@ -381,7 +385,7 @@ fn an_exported_pcapng_is_read_by_tshark_frame_for_frame() {
                 None => line[2].parse().unwrap(),
             };
             assert_eq!(id, frame.id, "{interface}: {line:?}");
-            assert_eq!(line[3].parse::<u8>().unwrap(), frame.dlc, "{line:?}");
+            assert_eq!(line[3].parse::<u32>().unwrap(), frame.dlc, "{line:?}");
             // tshark hands the payload to the data dissector unless it knows the protocol.
             let hex: String = frame.data.iter().map(|b| format!("{b:02x}")).collect();
             assert!(line[4].is_empty() || line[4] == hex, "{line:?} against {hex}");
@@ -400,7 +404,7 @@ fn an_exported_csv_has_a_row_per_cycle_with_the_recorded_truth() {
     let output = harness(&["export", run.to_str().unwrap(), "csv", "--out", csv_dir.to_str().unwrap()]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let recording = read_recording(&run.join("recording.mcap")).unwrap();
-    let truth = recording.decode::<cmor_recorder::topics::PoseInFrame>(Topic::TruePose).unwrap();
+    let truth = recording.decode::<cmor_recorder::messages::PoseInFrame>(Topic::TruePose).unwrap();
     let cycles = recording.count(Topic::Timing);
     if !have_tool("python3", &["--version"]) {
         return;
@@ -424,8 +428,9 @@ print(json.dumps({"columns": list(rows[0].keys()), "rows": len(rows),
     let (last_at, last_truth) = truth.last().unwrap();
     let last = &found["last"];
     assert!((last["time_s"].as_str().unwrap().parse::<f64>().unwrap() - last_at.as_secs_f64()).abs() < 1e-9, "{last}");
-    assert_eq!(last["true_x_m"].as_str().unwrap().parse::<f64>().unwrap(), last_truth.pose.position.x);
-    assert_eq!(last["true_y_m"].as_str().unwrap().parse::<f64>().unwrap(), last_truth.pose.position.y);
+    let (true_x_m, true_y_m, _) = planar(last_truth);
+    assert_eq!(last["true_x_m"].as_str().unwrap().parse::<f64>().unwrap(), true_x_m);
+    assert_eq!(last["true_y_m"].as_str().unwrap().parse::<f64>().unwrap(), true_y_m);
     assert_eq!(last["supervisor"], "tracking", "{last}");
 }
 
@@ -513,9 +518,10 @@ fn a_faulty_run_records_the_supervisors_transitions_and_finishes_its_file() {
     let recording = read_recording(&out.join("fault-drive-fault.shifted/recording.mcap")).unwrap();
     assert_eq!(recording.truncated, None);
     let states = recording.decode::<ControllerStateMessage>(Topic::ControllerState).unwrap();
-    let first_stop = states.iter().find(|(_, s)| s.supervisor == "safe_stop").map(|(at, _)| at.as_secs_f64());
+    let first_stop =
+        states.iter().find(|(_, s)| s.supervisor() == SupervisorState::SafeStop).map(|(at, _)| at.as_secs_f64());
     assert!(first_stop.is_some_and(|at| (5.0..5.01).contains(&at)), "{first_stop:?}");
-    assert_eq!(states.last().unwrap().1.supervisor, "safe_stop");
+    assert_eq!(states.last().unwrap().1.supervisor(), SupervisorState::SafeStop);
     let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
     let transition =
         logs.iter().find(|(_, log)| log.name == "cmor_controller::supervisor" && log.message.contains("safe_stop"));
@@ -538,7 +544,8 @@ fn a_killed_run_is_reported_from_its_recording_alone_with_a_cut_short_banner() {
 
 #[test]
 fn replay_tells_identical_diverged_and_incomplete_apart_by_exit_code() {
-    let (dir, run) = recorded_run("replay-verdicts", 2.0, &[]);
+    // Long enough for several 1 MiB chunks: damage in the last leaves the first ones whole.
+    let (dir, run) = recorded_run("replay-verdicts", 8.0, &[]);
     let mcap = run.join("recording.mcap");
     let whole = std::fs::read(&mcap).unwrap();
     // Cut at two thirds: identical as far as it goes, and says how far.
@@ -553,7 +560,10 @@ fn replay_tells_identical_diverged_and_incomplete_apart_by_exit_code() {
     let damaged = dir.join("damaged");
     std::fs::create_dir_all(&damaged).unwrap();
     let mut bytes = whole.clone();
-    let middle = bytes.len() / 2;
+    let chunks = mcap::Summary::read(&whole).unwrap().unwrap().chunk_indexes;
+    assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+    let last = chunks.last().unwrap();
+    let middle = (last.chunk_start_offset + last.chunk_length / 2) as usize;
     for byte in &mut bytes[middle..middle + 16] {
         *byte ^= 0x5A;
     }

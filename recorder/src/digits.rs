@@ -1,4 +1,4 @@
-//! Decimal digits into a byte buffer, for the encoders that run once per frame.
+//! Decimal and hex digits into a byte buffer, for the candump lines written once per frame.
 
 /// "0" to "255", for data bytes: most numbers written are bytes.
 static BYTES: [([u8; 3], u8); 256] = {
@@ -13,26 +13,6 @@ static BYTES: [([u8; 3], u8); 256] = {
         } else {
             ([b'0' + ones, 0, 0], 1)
         };
-        value += 1;
-    }
-    table
-};
-
-/// The decimal digits of each byte value followed by `,`, padded to four bytes, and how many
-/// of them are the digits and comma: a byte list is written by whole 4-byte stores.
-static BYTES_COMMA: [([u8; 4], u8); 256] = {
-    let mut table = [([0u8; 4], 0u8); 256];
-    let mut value = 0;
-    while value < 256 {
-        let (digits, len) = BYTES[value];
-        let mut entry = [0u8; 4];
-        let mut i = 0;
-        while i < len as usize {
-            entry[i] = digits[i];
-            i += 1;
-        }
-        entry[i] = b',';
-        table[value] = (entry, len + 1);
         value += 1;
     }
     table
@@ -86,23 +66,6 @@ impl<const N: usize> Text<N> {
         self.put(&digits[at..]);
     }
 
-    /// At most eight bytes as a JSON array of numbers (`[0,17,255]`).
-    #[inline]
-    pub(crate) fn put_byte_array(&mut self, bytes: &[u8]) {
-        self.put_byte(b'[');
-        for &byte in bytes.iter().take(8) {
-            let (entry, len) = BYTES_COMMA[usize::from(byte)];
-            self.bytes[self.len..self.len + 4].copy_from_slice(&entry);
-            self.len += usize::from(len);
-        }
-        // The last comma, if any, becomes the closing bracket.
-        if bytes.is_empty() {
-            self.put_byte(b']');
-        } else {
-            self.bytes[self.len - 1] = b']';
-        }
-    }
-
     /// `value`'s upper-case hex digits, zero-padded to `digits` (at most 8).
     #[inline]
     pub(crate) fn put_hex(&mut self, value: u32, digits: usize) {
@@ -145,27 +108,8 @@ pub(crate) fn six_digits(value: u32) -> [u8; 6] {
 
 const HEX_DIGITS: &[u8; 16] = b"0123456789ABCDEF";
 
-/// `value` in decimal, appended to `out`.
-#[inline]
-pub(crate) fn push_decimal(out: &mut Vec<u8>, value: u64) {
-    let mut text = Text::<20>::new();
-    text.put_decimal(value);
-    out.extend_from_slice(text.as_bytes());
-}
-
 #[cfg(test)]
 mod tests {
-    #[test]
-    fn byte_arrays_are_json_arrays() {
-        for bytes in [&[][..], &[0], &[255, 0, 17], &[9, 99, 100, 255, 1, 2, 3, 4]] {
-            let mut text = super::Text::<40>::new();
-            text.put(b"x");
-            text.put_byte_array(bytes);
-            let expected = format!("x{}", serde_json::to_string(bytes).unwrap());
-            assert_eq!(String::from_utf8(text.as_bytes().to_vec()).unwrap(), expected);
-        }
-    }
-
     #[test]
     fn six_digits_are_zero_padded() {
         for value in [0, 7, 42, 999, 10_000, 123_456, 999_999] {
@@ -188,15 +132,6 @@ mod tests {
             let mut text = super::Text::<24>::new();
             text.put_decimal(value);
             assert_eq!(text.as_bytes(), value.to_string().as_bytes());
-        }
-    }
-
-    #[test]
-    fn writes_like_display() {
-        for value in (0..=1000).chain([65_535, 1_000_000, u64::MAX]) {
-            let mut out = Vec::new();
-            super::push_decimal(&mut out, value);
-            assert_eq!(out, value.to_string().into_bytes());
         }
     }
 }

@@ -11,9 +11,9 @@ pub enum RecordError {
     /// The file is not an MCAP file.
     #[error("{path}: not an MCAP file (no leading magic)")]
     NotMcap { path: PathBuf },
-    /// A message's JSON is not its topic's type.
+    /// A message's bytes are not its topic's protobuf type.
     #[error("{path}: topic {topic}: message {index}: {source}")]
-    Message { path: PathBuf, topic: String, index: usize, source: serde_json::Error },
+    Message { path: PathBuf, topic: String, index: usize, source: prost::DecodeError },
     /// Metadata a run always stores is missing.
     #[error("{path}: metadata `{name}` is missing")]
     MissingMetadata { path: PathBuf, name: String },

@@ -1,15 +1,19 @@
-//! One MCAP file per run: a channel per [`Topic`], zstd-compressed chunks, the run's metadata,
-//! and a summary section (schemas, channels, statistics, chunk and metadata indexes) that
-//! indexed readers seek by.
+//! One MCAP file per run: a channel per [`Topic`] with its protobuf schema, LZ4- or
+//! zstd-compressed chunks with their CRCs and message indexes, the run's metadata, and a summary section
+//! (schemas, channels, statistics, chunk and metadata indexes) that indexed readers seek by,
+//! with the data-section and summary CRCs.
 //!
 //! The records are written here rather than through the `mcap` crate's writer, which streams
-//! every field of every message into the compressor as its own small write: at ~25 messages
-//! per 1 ms cycle that cost ten times the simulation itself. Here a chunk's records are built
-//! in memory, and a second thread compresses each chunk in one call and appends it to the file
-//! (one write per chunk): after a crash, every chunk before the last one written is on disk
-//! whole, and readers (the `mcap` crate's with `IgnoreEndMagic`, the Python `NonSeekingReader`)
-//! stream the file up to it. Record layouts follow the MCAP specification
-//! (<https://mcap.dev/spec>); the tests read the files back with the `mcap` crate.
+//! every field of every message into the compressor as its own small write. Measured on the
+//! lockstep bench (`cargo bench -p cmor-harness --bench lockstep_speed`, 1 ms cycles, ~25
+//! protobuf messages a cycle): the crate's writer took 31 µs per cycle with zstd on a worker
+//! thread and 20 µs with zstd inline, against 2.2 µs for the simulation alone. Here a chunk's
+//! records are built in memory, and a second thread compresses each chunk in one call and
+//! appends it and its message indexes to the file: after a crash, every chunk before the last
+//! one written is on disk whole, and readers (the `mcap` crate's with `IgnoreEndMagic`, the
+//! Python `NonSeekingReader`) stream the file up to it. Record layouts follow the MCAP
+//! specification (<https://mcap.dev/spec>); the tests read the files back with the `mcap`
+//! crate, and the harness's tests with the official Python reader, CRCs validated.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -19,10 +23,7 @@ use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use serde::Serialize;
-
 use crate::RecordError;
-use crate::json::WriteJson;
 use crate::topics::Topic;
 
 /// Uncompressed bytes after which the open chunk is closed and handed to the compressor.
@@ -31,8 +32,73 @@ pub const DEFAULT_CHUNK_BYTES: usize = 1 << 20;
 /// MCAP metadata records: name → key/value map.
 pub type RecordingMetadata = BTreeMap<String, BTreeMap<String, String>>;
 
+/// The magic an MCAP file starts and ends with.
 pub(crate) const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+
+/// zstd's level for [`ChunkCompression::Zstd`]: its fastest positive one.
 const ZSTD_LEVEL: i32 = 1;
+
+/// How a recording's chunks are compressed: both are MCAP's well-known compressions, which
+/// Foxglove and the official readers open.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ChunkCompression {
+    /// LZ4 frames: about twice zstd's speed, a file about a fifth larger. The default, for
+    /// recording a loop that runs hundreds of times faster than real time.
+    #[default]
+    Lz4,
+    /// zstd, level 1: the smaller file.
+    Zstd,
+}
+
+impl ChunkCompression {
+    /// The name a chunk record carries.
+    fn name(self) -> &'static str {
+        match self {
+            ChunkCompression::Lz4 => "lz4",
+            ChunkCompression::Zstd => "zstd",
+        }
+    }
+}
+
+/// The compressor of the file side.
+enum Compressor {
+    Lz4,
+    Zstd(Box<zstd::bulk::Compressor<'static>>),
+}
+
+impl Compressor {
+    fn new(compression: ChunkCompression) -> std::io::Result<Self> {
+        Ok(match compression {
+            ChunkCompression::Lz4 => Compressor::Lz4,
+            ChunkCompression::Zstd => Compressor::Zstd(Box::new(zstd::bulk::Compressor::new(ZSTD_LEVEL)?)),
+        })
+    }
+
+    fn compression(&self) -> ChunkCompression {
+        match self {
+            Compressor::Lz4 => ChunkCompression::Lz4,
+            Compressor::Zstd(_) => ChunkCompression::Zstd,
+        }
+    }
+
+    /// `records` compressed into `out` (emptied first), in one call.
+    fn compress(&mut self, records: &[u8], out: Vec<u8>) -> std::io::Result<Vec<u8>> {
+        let mut out = out;
+        out.clear();
+        match self {
+            Compressor::Lz4 => {
+                let mut encoder = lz4_flex::frame::FrameEncoder::new(out);
+                encoder.write_all(records)?;
+                encoder.finish().map_err(std::io::Error::other)
+            }
+            Compressor::Zstd(compressor) => {
+                out.reserve(zstd::zstd_safe::compress_bound(records.len()));
+                compressor.compress_to_buffer(records, &mut out)?;
+                Ok(out)
+            }
+        }
+    }
+}
 /// Record opcodes (MCAP specification, "Records").
 pub(crate) mod op {
     pub const HEADER: u8 = 0x01;
@@ -41,6 +107,7 @@ pub(crate) mod op {
     pub const CHANNEL: u8 = 0x04;
     pub const MESSAGE: u8 = 0x05;
     pub const CHUNK: u8 = 0x06;
+    pub const MESSAGE_INDEX: u8 = 0x07;
     pub const CHUNK_INDEX: u8 = 0x08;
     pub const STATISTICS: u8 = 0x0B;
     pub const METADATA: u8 = 0x0C;
@@ -110,10 +177,19 @@ struct OpenChunk {
     records: Vec<u8>,
     start_ns: u64,
     end_ns: u64,
+    /// Each topic's messages in the chunk: (log time, offset in `records`), the entries of
+    /// its message index.
+    index: [Vec<(u64, u64)>; Topic::ALL.len()],
+}
+
+impl OpenChunk {
+    fn new(records: Vec<u8>) -> Self {
+        Self { records, start_ns: u64::MAX, end_ns: 0, index: std::array::from_fn(|_| Vec::new()) }
+    }
 }
 
 enum ToFile {
-    Chunk(OpenChunk),
+    Chunk(Box<OpenChunk>),
     /// Write the data end, the summary and the footer, then stop.
     Finish {
         summary_records: SummaryRecords,
@@ -136,11 +212,13 @@ struct FileSide {
     path: PathBuf,
     file: File,
     offset: u64,
+    /// Of every byte written so far: the data section's CRC when the data end is written.
+    crc: crc32fast::Hasher,
     chunk_indexes: Vec<u8>,
     chunk_count: u32,
     metadata_indexes: Vec<u8>,
     metadata_count: u32,
-    compressor: zstd::bulk::Compressor<'static>,
+    compressor: Compressor,
     compressed: Vec<u8>,
     scratch: Vec<u8>,
     /// Compressed chunks' record buffers go back to the writing side to be filled again:
@@ -151,16 +229,15 @@ struct FileSide {
 impl FileSide {
     fn write(&mut self, bytes: &[u8]) -> Result<(), RecordError> {
         self.file.write_all(bytes).map_err(|source| RecordError::Io { path: self.path.clone(), source })?;
+        self.crc.update(bytes);
         self.offset += bytes.len() as u64;
         Ok(())
     }
 
     fn chunk(&mut self, chunk: OpenChunk) -> Result<(), RecordError> {
         let io = |source| RecordError::Io { path: self.path.clone(), source };
-        let mut compressed = std::mem::take(&mut self.compressed);
-        compressed.clear();
-        compressed.reserve(zstd::zstd_safe::compress_bound(chunk.records.len()));
-        self.compressor.compress_to_buffer(&chunk.records, &mut compressed).map_err(io)?;
+        let compressed = self.compressor.compress(&chunk.records, std::mem::take(&mut self.compressed)).map_err(io)?;
+        let compression = self.compressor.compression().name();
         let crc = crc32fast::hash(&chunk.records);
         let start = self.offset;
         self.scratch.clear();
@@ -169,24 +246,46 @@ impl FileSide {
             b.put_u64(chunk.end_ns);
             b.put_u64(chunk.records.len() as u64);
             b.put_u32(crc);
-            b.put_str("zstd");
+            b.put_str(compression);
             b.put_u64(compressed.len() as u64);
             b.extend_from_slice(&compressed);
         });
+        let length = self.scratch.len() as u64;
+        // The chunk's message indexes follow it, one per channel with messages in it.
+        let mut index_offsets: Vec<(u16, u64)> = Vec::new();
+        for topic in Topic::ALL {
+            let entries = &chunk.index[topic.index()];
+            if entries.is_empty() {
+                continue;
+            }
+            index_offsets.push((channel_id(topic), start + self.scratch.len() as u64));
+            self.scratch.put_record(op::MESSAGE_INDEX, |b| {
+                b.put_u16(channel_id(topic));
+                b.put_u32((entries.len() * 16) as u32);
+                for &(time_ns, offset) in entries {
+                    b.put_u64(time_ns);
+                    b.put_u64(offset);
+                }
+            });
+        }
+        let index_length = self.scratch.len() as u64 - length;
         let record = std::mem::take(&mut self.scratch);
         let written = self.write(&record);
         self.scratch = record;
         written?;
-        let length = self.offset - start;
         self.chunk_count += 1;
         self.chunk_indexes.put_record(op::CHUNK_INDEX, |b| {
             b.put_u64(chunk.start_ns);
             b.put_u64(chunk.end_ns);
             b.put_u64(start);
             b.put_u64(length);
-            b.put_u32(0); // no message indexes
-            b.put_u64(0);
-            b.put_str("zstd");
+            b.put_u32((index_offsets.len() * 10) as u32);
+            for (channel, offset) in &index_offsets {
+                b.put_u16(*channel);
+                b.put_u64(*offset);
+            }
+            b.put_u64(index_length);
+            b.put_str(compression);
             b.put_u64(compressed.len() as u64);
             b.put_u64(chunk.records.len() as u64);
         });
@@ -198,7 +297,9 @@ impl FileSide {
 
     fn finish(&mut self, records: SummaryRecords) -> Result<u64, RecordError> {
         let mut tail = Vec::new();
-        tail.put_record(op::DATA_END, |b| b.put_u32(0)); // data section CRC not computed
+        let data_crc = self.crc.clone().finalize();
+        tail.put_record(op::DATA_END, |b| b.put_u32(data_crc));
+        let summary_bytes_start = tail.len();
         let summary_start = self.offset + tail.len() as u64;
         let mut groups: Vec<(u8, u64, u64)> = Vec::new();
         let mut group = |tail: &mut Vec<u8>, opcode: u8, bytes: &[u8]| {
@@ -243,11 +344,13 @@ impl FileSide {
                 b.put_u64(length);
             });
         }
-        tail.put_record(op::FOOTER, |b| {
-            b.put_u64(summary_start);
-            b.put_u64(summary_offset_start);
-            b.put_u32(0); // summary CRC not computed
-        });
+        // The summary CRC covers the summary section and the footer up to the CRC itself.
+        tail.push(op::FOOTER);
+        tail.put_u64(20);
+        tail.put_u64(summary_start);
+        tail.put_u64(summary_offset_start);
+        let summary_crc = crc32fast::hash(&tail[summary_bytes_start..]);
+        tail.put_u32(summary_crc);
         tail.extend_from_slice(MAGIC);
         self.write(&tail)?;
         Ok(self.offset)
@@ -268,7 +371,7 @@ fn split_schemas_and_channels(records: &[u8]) -> (Vec<u8>, Vec<u8>) {
     (schemas, channels)
 }
 
-/// Handed every message as it is written: its topic, its log time and its encoded bytes (a
+/// Handed every message as it is written: its topic, its log time and its protobuf bytes (a
 /// live view publishes them).
 pub type MessageTap = Box<dyn FnMut(Topic, Duration, &[u8]) + Send>;
 
@@ -305,10 +408,15 @@ fn channel_id(topic: Topic) -> u16 {
 
 impl McapRecording {
     /// Create `path` (replacing it) with every topic's channel and the metadata records.
-    pub fn create(path: &Path, metadata: &RecordingMetadata, chunk_bytes: usize) -> Result<Self, RecordError> {
+    pub fn create(
+        path: &Path,
+        metadata: &RecordingMetadata,
+        chunk_bytes: usize,
+        compression: ChunkCompression,
+    ) -> Result<Self, RecordError> {
         let io = |source| RecordError::Io { path: path.to_path_buf(), source };
         let file = File::create(path).map_err(io)?;
-        let compressor = zstd::bulk::Compressor::new(ZSTD_LEVEL).map_err(io)?;
+        let compressor = Compressor::new(compression).map_err(io)?;
         let (recycle, recycled) = mpsc::channel::<Vec<u8>>();
         let mut head = Vec::new();
         head.extend_from_slice(MAGIC);
@@ -327,9 +435,9 @@ impl McapRecording {
                     schemas_and_channels.put_record(op::SCHEMA, |b| {
                         b.put_u16(id);
                         b.put_str(topic.schema_name());
-                        b.put_str("jsonschema");
+                        b.put_str("protobuf");
                         b.put_u32(topic.schema().len() as u32);
-                        b.extend_from_slice(topic.schema().as_bytes());
+                        b.extend_from_slice(topic.schema());
                     });
                     id
                 }
@@ -338,7 +446,7 @@ impl McapRecording {
                 b.put_u16(channel_id(topic));
                 b.put_u16(schema_id);
                 b.put_str(topic.name());
-                b.put_str("json");
+                b.put_str("protobuf");
                 b.put_map(&BTreeMap::new());
             });
         }
@@ -360,6 +468,7 @@ impl McapRecording {
             path: path.to_path_buf(),
             file,
             offset: 0,
+            crc: crc32fast::Hasher::new(),
             chunk_indexes: Vec::new(),
             chunk_count: 0,
             metadata_indexes,
@@ -376,7 +485,7 @@ impl McapRecording {
             .spawn(move || {
                 for job in from_writer {
                     match job {
-                        ToFile::Chunk(chunk) => file_side.chunk(chunk)?,
+                        ToFile::Chunk(chunk) => file_side.chunk(*chunk)?,
                         ToFile::Finish { summary_records } => return file_side.finish(summary_records),
                     }
                 }
@@ -386,7 +495,7 @@ impl McapRecording {
         Ok(Self {
             tap: None,
             path: path.to_path_buf(),
-            chunk: OpenChunk { records: Vec::with_capacity(chunk_bytes + 4096), start_ns: u64::MAX, end_ns: 0 },
+            chunk: OpenChunk::new(Vec::with_capacity(chunk_bytes + 4096)),
             chunk_bytes: chunk_bytes.max(1),
             sequences: [0; Topic::ALL.len()],
             encoded: Vec::with_capacity(512),
@@ -405,34 +514,12 @@ impl McapRecording {
     }
 
     /// Record `message` on `topic` at `time` (the run's clock: log and publish time alike).
-    pub fn write<T: Serialize>(&mut self, topic: Topic, time: Duration, message: &T) -> Result<(), RecordError> {
+    pub fn write<M: prost::Message>(&mut self, topic: Topic, time: Duration, message: &M) -> Result<(), RecordError> {
         let mut encoded = std::mem::take(&mut self.encoded);
         encoded.clear();
-        let result = serde_json::to_writer(&mut encoded, message);
-        let written = match result {
-            Ok(()) => self.write_json(topic, time, &encoded),
-            Err(source) => Err(RecordError::Message {
-                path: self.path.clone(),
-                topic: topic.name().to_string(),
-                index: self.sequences[topic as usize] as usize,
-                source,
-            }),
-        };
-        self.encoded = encoded;
-        written
-    }
-
-    /// Record a message that writes its own JSON ([`crate::json`]): the per-cycle topics.
-    pub fn write_message<T: WriteJson>(
-        &mut self,
-        topic: Topic,
-        time: Duration,
-        message: &T,
-    ) -> Result<(), RecordError> {
-        let mut encoded = std::mem::take(&mut self.encoded);
-        encoded.clear();
-        message.write_json(&mut encoded);
-        let written = self.write_json(topic, time, &encoded);
+        // Into a `Vec`, which grows: encoding cannot run out of room.
+        let _ = message.encode(&mut encoded);
+        let written = self.write_encoded(topic, time, &encoded);
         self.encoded = encoded;
         written
     }
@@ -442,21 +529,22 @@ impl McapRecording {
         self.tap = Some(tap);
     }
 
-    /// Record an already encoded JSON message.
-    pub fn write_json(&mut self, topic: Topic, time: Duration, json: &[u8]) -> Result<(), RecordError> {
+    /// Record a message already encoded as `topic`'s protobuf type.
+    pub fn write_encoded(&mut self, topic: Topic, time: Duration, encoded: &[u8]) -> Result<(), RecordError> {
         if let Some(tap) = &mut self.tap {
-            tap(topic, time, json);
+            tap(topic, time, encoded);
         }
         let time_ns = u64::try_from(time.as_nanos()).unwrap_or(u64::MAX);
         let sequence = &mut self.sequences[topic as usize];
         let records = &mut self.chunk.records;
+        self.chunk.index[topic.index()].push((time_ns, records.len() as u64));
         records.put_u8(op::MESSAGE);
-        records.put_u64(22 + json.len() as u64);
+        records.put_u64(22 + encoded.len() as u64);
         records.put_u16(channel_id(topic));
         records.put_u32(*sequence);
         records.put_u64(time_ns);
         records.put_u64(time_ns);
-        records.extend_from_slice(json);
+        records.extend_from_slice(encoded);
         *sequence = sequence.wrapping_add(1);
         self.chunk.start_ns = self.chunk.start_ns.min(time_ns);
         self.chunk.end_ns = self.chunk.end_ns.max(time_ns);
@@ -485,8 +573,8 @@ impl McapRecording {
             }
             Err(_) => Vec::with_capacity(self.chunk_bytes + 4096),
         };
-        let chunk = std::mem::replace(&mut self.chunk, OpenChunk { records, start_ns: u64::MAX, end_ns: 0 });
-        self.send(ToFile::Chunk(chunk))
+        let chunk = std::mem::replace(&mut self.chunk, OpenChunk::new(records));
+        self.send(ToFile::Chunk(Box::new(chunk)))
     }
 
     fn send(&mut self, job: ToFile) -> Result<(), RecordError> {
@@ -550,18 +638,11 @@ impl Drop for McapRecording {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::messages::{Log, LogLevel, log_line};
     use crate::read_recording;
-    use crate::topics::{LogLevel, LogMessage};
 
-    fn log(text: &str) -> LogMessage {
-        LogMessage {
-            timestamp: Default::default(),
-            level: LogLevel::Info,
-            message: text.into(),
-            name: "test".into(),
-            file: String::new(),
-            line: 0,
-        }
+    fn log(text: &str) -> Log {
+        log_line(Duration::ZERO, LogLevel::Info, text.into(), "test".into(), String::new(), 0)
     }
 
     fn temp(name: &str) -> PathBuf {
@@ -575,9 +656,9 @@ mod tests {
     }
 
     #[test]
-    fn finished_file_is_indexed_for_the_mcap_crate() {
+    fn finished_file_is_indexed_with_message_indexes_and_crcs_for_the_mcap_crate() {
         let path = temp("finished.mcap");
-        let mut recording = McapRecording::create(&path, &metadata(), 256).unwrap();
+        let mut recording = McapRecording::create(&path, &metadata(), 256, ChunkCompression::Zstd).unwrap();
         for i in 0..100u64 {
             recording.write(Topic::Log, Duration::from_millis(i), &log(&format!("line {i}"))).unwrap();
         }
@@ -586,6 +667,17 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let indexed = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
         assert!(indexed.chunk_indexes.len() > 5, "{} chunks", indexed.chunk_indexes.len());
+        // Every message is indexed in its chunk (the first chunk holds the schemas and
+        // channels alone).
+        let indexed_messages: usize = indexed
+            .chunk_indexes
+            .iter()
+            .filter(|chunk_index| !chunk_index.message_index_offsets.is_empty())
+            .map(|chunk_index| {
+                indexed.read_message_indexes(&bytes, chunk_index).unwrap().values().map(Vec::len).sum::<usize>()
+            })
+            .sum();
+        assert_eq!(indexed_messages, 100);
         let stats = indexed.stats.expect("statistics");
         assert_eq!(stats.message_count, 100);
         assert_eq!(stats.metadata_count, 1);
@@ -593,28 +685,32 @@ mod tests {
         let messages: Vec<_> = mcap::MessageStream::new(&bytes).unwrap().collect::<Result<_, _>>().unwrap();
         assert_eq!(messages.len(), 100);
         assert_eq!(messages[7].channel.topic, "/log");
-        assert_eq!(messages[7].channel.schema.as_ref().unwrap().name, "foxglove.Log");
+        let schema = messages[7].channel.schema.as_ref().unwrap();
+        assert_eq!((schema.name.as_str(), schema.encoding.as_str()), ("foxglove.Log", "protobuf"));
+        assert_eq!(messages[7].channel.message_encoding, "protobuf");
         let index = &indexed.metadata_indexes[0];
         assert_eq!(mcap::read::metadata(&bytes, index).unwrap().metadata["seed"], "3");
         let read = read_recording(&path).unwrap();
         assert_eq!(read.truncated, None);
-        assert_eq!(read.decode::<LogMessage>(Topic::Log).unwrap()[99].1.message, "line 99");
+        assert_eq!(read.decode::<Log>(Topic::Log).unwrap()[99].1.message, "line 99");
     }
 
     #[test]
     fn file_cut_mid_chunk_reads_up_to_the_last_whole_chunk() {
         let path = temp("cut.mcap");
-        let mut recording = McapRecording::create(&path, &metadata(), 1000).unwrap();
+        let mut recording = McapRecording::create(&path, &metadata(), 1000, ChunkCompression::Lz4).unwrap();
         for i in 0..1000u64 {
             recording.write(Topic::Log, Duration::from_millis(i), &log(&format!("line {i}"))).unwrap();
         }
         recording.finish().unwrap();
         let bytes = std::fs::read(&path).unwrap();
+        let chunks = mcap::Summary::read(&bytes).unwrap().unwrap().chunk_indexes;
+        let cut_at = chunks[chunks.len() * 2 / 3].chunk_start_offset as usize + 20;
         let cut = temp("cut-short.mcap");
-        std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        std::fs::write(&cut, &bytes[..cut_at]).unwrap();
         let read = read_recording(&cut).unwrap();
         assert!(read.truncated.is_some());
-        let logs = read.decode::<LogMessage>(Topic::Log).unwrap();
+        let logs = read.decode::<Log>(Topic::Log).unwrap();
         assert!(logs.len() > 300 && logs.len() < 1000, "{} messages", logs.len());
         for (i, (_, message)) in logs.iter().enumerate() {
             assert_eq!(message.message, format!("line {i}"));

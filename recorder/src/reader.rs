@@ -5,8 +5,6 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use serde::de::DeserializeOwned;
-
 use crate::RecordError;
 use crate::mcap_file::RecordingMetadata;
 use crate::topics::Topic;
@@ -18,7 +16,7 @@ pub struct Recording {
     pub path: PathBuf,
     /// What the run stored about itself.
     pub metadata: RecordingMetadata,
-    /// Each topic's messages: log time and JSON body, in file order.
+    /// Each topic's messages: log time and protobuf body, in file order.
     pub messages: BTreeMap<String, Vec<(Duration, Vec<u8>)>>,
     /// Why reading stopped before the end of a well-formed file (a writer that died), if it did.
     pub truncated: Option<String>,
@@ -62,7 +60,7 @@ impl Recording {
     }
 
     /// Every message of `topic`, decoded.
-    pub fn decode<T: DeserializeOwned>(&self, topic: Topic) -> Result<Vec<(Duration, T)>, RecordError> {
+    pub fn decode<T: prost::Message + Default>(&self, topic: Topic) -> Result<Vec<(Duration, T)>, RecordError> {
         let Some(messages) = self.messages.get(topic.name()) else {
             return Ok(Vec::new());
         };
@@ -70,7 +68,7 @@ impl Recording {
             .iter()
             .enumerate()
             .map(|(index, (time, data))| {
-                serde_json::from_slice(data).map(|message| (*time, message)).map_err(|source| RecordError::Message {
+                T::decode(data.as_slice()).map(|message| (*time, message)).map_err(|source| RecordError::Message {
                     path: self.path.clone(),
                     topic: topic.name().to_string(),
                     index,
@@ -208,6 +206,20 @@ impl<'a> Walk<'a> {
         Ok(())
     }
 
+    /// A message index: a known channel's (log time, offset) pairs, exactly filling the record.
+    fn message_index(&mut self, body: &[u8]) -> Result<(), String> {
+        let mut c = Cursor { bytes: body, at: 0 };
+        let channel_id = c.u16()?;
+        let entries_len = c.u32()?;
+        if !self.topics.contains_key(&channel_id) {
+            return Err(format!("a message index of channel {channel_id}, which no channel record names"));
+        }
+        if u64::from(entries_len) != body.len() as u64 - 6 || entries_len % 16 != 0 {
+            return Err(format!("a message index of {entries_len} bytes of entries in a {}-byte record", body.len()));
+        }
+        Ok(())
+    }
+
     fn channel(&mut self, body: &[u8]) -> Result<(), String> {
         let mut c = Cursor { bytes: body, at: 0 };
         let id = c.u16()?;
@@ -252,6 +264,14 @@ impl<'a> Walk<'a> {
             "" => compressed.to_vec(),
             // The capacity is the claimed size, bounded above: never more than that is allocated.
             "zstd" => zstd::bulk::decompress(compressed, size as usize).map_err(|e| format!("zstd: {e}"))?,
+            "lz4" => {
+                // At most one byte past the claimed size is read: a longer chunk is named below.
+                let mut records = Vec::with_capacity(size as usize);
+                let decoder = lz4_flex::frame::FrameDecoder::new(compressed);
+                std::io::Read::read_to_end(&mut std::io::Read::take(decoder, size + 1), &mut records)
+                    .map_err(|e| format!("lz4: {e}"))?;
+                records
+            }
             other => return Err(format!("compression `{other}` is not one this reader knows")),
         };
         if records.len() as u64 != size {
@@ -402,6 +422,10 @@ fn walk<'a, S: Source + ?Sized>(path: &Path, source: &S, sink: &'a mut Sink<'a>)
     let mut walk = Walk::new(path, BTreeMap::new(), sink);
     let mut at = MAGIC.len() as u64;
     let mut saw_data_end = false;
+    // The CRC of everything before the data-end record, which that record repeats: damage
+    // no other check sees (a chunk's opcode flipped to a message index's) shows here.
+    let mut data_crc = crc32fast::Hasher::new();
+    data_crc.update(MAGIC);
     while at < len {
         let Some(header) = source.read(at, 9).map_err(io)? else {
             walk.info.truncated = Some(format!("the file ends inside a record header at offset {at}"));
@@ -428,12 +452,29 @@ fn walk<'a, S: Source + ?Sized>(path: &Path, source: &S, sink: &'a mut Sink<'a>)
         let result = match opcode {
             op::CHUNK => walk.chunk(&body),
             op::CHANNEL => walk.channel(&body),
-            op::MESSAGE => walk.message(&body),
+            // Seen here, a message is a flipped opcode (a message index's 0x07 reads as one).
+            op::MESSAGE => Err("a message outside a chunk, where the writer puts none".to_string()),
             op::METADATA => walk.metadata(&body),
+            // A chunk's message indexes follow it; this reader walks the chunk itself, and
+            // checks only that they are message indexes.
+            op::MESSAGE_INDEX => walk.message_index(&body),
             op::HEADER | op::SCHEMA => Ok(()),
             op::DATA_END => {
                 saw_data_end = true;
-                break;
+                let written_crc =
+                    (body.len() == 4).then(|| u32::from_le_bytes(body[..].try_into().unwrap_or_default()));
+                match written_crc {
+                    None => Err(format!("a data-end record of {} bytes, not 4", body.len())),
+                    Some(0) => Ok(()),
+                    // Damage already named explains a mismatch.
+                    Some(_) if !walk.info.damage.is_empty() => Ok(()),
+                    Some(written) if written == data_crc.clone().finalize() => Ok(()),
+                    Some(written) => Err(format!(
+                        "the data section's CRC is 0x{:08X}, its data-end record says 0x{written:08X}: it is \
+                         corrupt where no other check looks",
+                        data_crc.clone().finalize()
+                    )),
+                }
             }
             // The writer puts nothing else in the data section.
             other => Err(format!("a record of opcode 0x{other:02X} where the data section has none")),
@@ -443,6 +484,11 @@ fn walk<'a, S: Source + ?Sized>(path: &Path, source: &S, sink: &'a mut Sink<'a>)
             let what = format!("corrupt {kind}: {what}");
             walk.info.damage.push(Damage { offset: at, after: walk.info.last_time, what });
         }
+        if saw_data_end {
+            break;
+        }
+        data_crc.update(&header);
+        data_crc.update(&body);
         at += 9 + length;
     }
     let mut info = walk.info;
@@ -460,18 +506,11 @@ fn walk<'a, S: Source + ?Sized>(path: &Path, source: &S, sink: &'a mut Sink<'a>)
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::mcap_file::McapRecording;
-    use crate::topics::{LogLevel, LogMessage};
+    use crate::mcap_file::{ChunkCompression, McapRecording};
+    use crate::messages::{Log, LogLevel, log_line};
 
-    fn log(i: u64) -> LogMessage {
-        LogMessage {
-            timestamp: Default::default(),
-            level: LogLevel::Info,
-            message: format!("line {i}"),
-            name: "test".into(),
-            file: String::new(),
-            line: 0,
-        }
+    fn log(i: u64) -> Log {
+        log_line(Duration::ZERO, LogLevel::Info, format!("line {i}"), "test".into(), String::new(), 0)
     }
 
     fn temp(name: &str) -> PathBuf {
@@ -484,7 +523,7 @@ mod tests {
     fn recording(name: &str, messages: u64) -> (PathBuf, Vec<u8>) {
         let path = temp(name);
         let metadata = BTreeMap::from([("run".to_string(), BTreeMap::from([("seed".to_string(), "3".to_string())]))]);
-        let mut recording = McapRecording::create(&path, &metadata, 512).unwrap();
+        let mut recording = McapRecording::create(&path, &metadata, 512, ChunkCompression::default()).unwrap();
         for i in 0..messages {
             recording.write(Topic::Log, Duration::from_millis(i), &log(i)).unwrap();
         }
@@ -500,8 +539,10 @@ mod tests {
         while at + 9 <= bytes.len() {
             let length = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
             if bytes[at] == op::CHUNK {
-                // start, end, size, crc, "zstd" (4 + 4), compressed length: 8 + 8 + 8 + 4 + 8 + 8.
-                out.push((at, at + 9 + 44..at + 9 + length));
+                // start, end, size, crc, the compression's name (4 + its length), compressed
+                // length: 8 + 8 + 8 + 4 + (4 + n) + 8.
+                let name_len = u32::from_le_bytes(bytes[at + 9 + 28..at + 9 + 32].try_into().unwrap()) as usize;
+                out.push((at, at + 9 + 40 + name_len..at + 9 + length));
             }
             if bytes[at] == op::DATA_END {
                 break;
@@ -555,8 +596,7 @@ mod tests {
         assert_eq!(read.truncated, None);
         assert_eq!(read.damage.len(), 1, "{:?}", read.damage);
         assert_eq!(read.damage[0].offset, offset as u64);
-        let lines: Vec<String> =
-            read.decode::<LogMessage>(Topic::Log).unwrap().into_iter().map(|(_, m)| m.message).collect();
+        let lines: Vec<String> = read.decode::<Log>(Topic::Log).unwrap().into_iter().map(|(_, m)| m.message).collect();
         assert!(lines.len() > 150 && lines.len() < 200, "{}", lines.len());
         assert_eq!(lines[0], "line 0");
         assert_eq!(lines.last().map(String::as_str), Some("line 199"));
@@ -615,38 +655,47 @@ mod tests {
     }
 
     #[test]
-    fn non_finite_numbers_written_as_null_read_back_as_nan_in_every_message() {
-        use crate::topics::{TrackingErrorMessage, WheelsMessage};
+    fn non_finite_numbers_read_back_as_written_in_every_message() {
+        use crate::messages::{TrackingError, Wheels};
         let path = temp("nan.mcap");
-        let mut recording = McapRecording::create(&path, &BTreeMap::new(), 512).unwrap();
-        let error = TrackingErrorMessage {
-            timestamp: Default::default(),
+        let mut recording = McapRecording::create(&path, &BTreeMap::new(), 512, ChunkCompression::default()).unwrap();
+        let error = TrackingError {
             law_x_e_m: f64::NAN,
             law_y_e_m: f64::INFINITY,
             law_theta_e_rad: 0.5,
-            true_x_error_m: 0.0,
-            true_y_error_m: 0.0,
             true_position_error_m: f64::NEG_INFINITY,
-            true_heading_error_rad: 0.0,
+            ..TrackingError::default()
         };
         recording.write(Topic::TrackingError, Duration::ZERO, &error).unwrap();
-        let wheels = WheelsMessage {
-            timestamp: Default::default(),
+        let wheels = Wheels {
             commanded_right_rad_s: f64::NAN,
             commanded_left_rad_s: 1.0,
-            actual_rad_s: [1.0, f64::NAN, 2.0, 3.0],
-            speed_limited: false,
-            acceleration_limited: false,
+            actual_rad_s: vec![1.0, f64::NAN, 2.0, 3.0],
+            ..Wheels::default()
         };
         recording.write(Topic::Wheels, Duration::ZERO, &wheels).unwrap();
         recording.finish().unwrap();
         let read = read_recording(&path).unwrap();
-        let (_, error) = read.decode::<TrackingErrorMessage>(Topic::TrackingError).unwrap().remove(0);
-        assert!(error.law_x_e_m.is_nan() && error.law_y_e_m.is_nan() && error.true_position_error_m.is_nan());
+        let (_, error) = read.decode::<TrackingError>(Topic::TrackingError).unwrap().remove(0);
+        assert!(error.law_x_e_m.is_nan());
+        assert_eq!((error.law_y_e_m, error.true_position_error_m), (f64::INFINITY, f64::NEG_INFINITY));
         assert_eq!(error.law_theta_e_rad, 0.5);
-        let (_, wheels) = read.decode::<WheelsMessage>(Topic::Wheels).unwrap().remove(0);
+        let (_, wheels) = read.decode::<Wheels>(Topic::Wheels).unwrap().remove(0);
         assert!(wheels.commanded_right_rad_s.is_nan() && wheels.actual_rad_s[1].is_nan());
         assert_eq!(wheels.actual_rad_s[3], 3.0);
+    }
+
+    #[test]
+    fn a_message_that_is_not_its_topics_type_is_an_error_naming_topic_and_index() {
+        let recording = Recording {
+            path: PathBuf::from("run/recording.mcap"),
+            metadata: BTreeMap::new(),
+            messages: BTreeMap::from([("/slip".to_string(), vec![(Duration::ZERO, vec![0x0A, 0xFF])])]),
+            truncated: None,
+            damage: Vec::new(),
+        };
+        let error = recording.decode::<crate::messages::Slip>(Topic::Slip).unwrap_err().to_string();
+        assert!(error.starts_with("run/recording.mcap: topic /slip: message 0:"), "{error}");
     }
 
     #[test]
