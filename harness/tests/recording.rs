@@ -150,6 +150,32 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("tilt_deg = 60.0"));
 }
 
+/// `--compression zstd`: the smaller file, the same messages, opened by the official readers.
+#[test]
+fn zstd_and_lz4_recordings_hold_the_same_messages_for_the_official_readers() {
+    let (_, lz4) = recorded_run("lz4-chunks", 3.0, &[]);
+    let (_, zstd) = recorded_run("zstd-chunks", 3.0, &["--compression", "zstd"]);
+    let mut sizes = Vec::new();
+    for (run, compression) in [(&lz4, "lz4"), (&zstd, "zstd")] {
+        let bytes = std::fs::read(run.join("recording.mcap")).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+        assert!(summary.chunk_indexes.iter().all(|c| c.compression == compression), "{compression}");
+        sizes.push(bytes.len());
+        if let Some(found) = python_reads(&run.join("recording.mcap")) {
+            assert_eq!(found["complete"], true, "{compression}: {found}");
+        }
+    }
+    // The same run (but for its name in the log and its wall-clock compute times).
+    let (lz4, zstd) =
+        (read_recording(&lz4.join("recording.mcap")).unwrap(), read_recording(&zstd.join("recording.mcap")).unwrap());
+    for topic in Topic::ALL.into_iter().filter(|t| !matches!(t, Topic::Log | Topic::Timing)) {
+        let same = lz4.messages.get(topic.name()) == zstd.messages.get(topic.name());
+        assert!(same, "{}: {} and {} messages", topic.name(), lz4.count(topic), zstd.count(topic));
+    }
+    assert!(lz4.count(Topic::RobotBus) > 1000);
+    assert!(sizes[1] < sizes[0], "zstd {} bytes, lz4 {}", sizes[1], sizes[0]);
+}
+
 #[test]
 fn a_run_over_ethercat_records_its_frames_for_wireshark_and_its_process_data_as_signals() {
     let (dir, file) = workspace("over-ethercat", 2.0, "");
