@@ -29,5 +29,6 @@ pub mod replay;
 pub mod report;
 pub mod report_html;
 pub mod run;
+pub mod scene;
 pub mod terminal;
 pub mod verdict;

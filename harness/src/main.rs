@@ -672,8 +672,8 @@ fn run_variant(
         options.network = variant.scenario.controller_config().robot_network()?;
         options.candump = record == Record::WithCandump;
         options.compression = watch.compression;
+        options.plane_tilt_rad = variant.scenario.plant.tilt_deg().unwrap_or(0.0).to_radians();
         if let Some(live) = &watch.live {
-            live.set_tilt(variant.scenario.plant.tilt_deg().unwrap_or(0.0).to_radians());
             options.live = Some(std::sync::Arc::clone(live));
         }
         if *mode == Mode::Lockstep {

@@ -33,6 +33,7 @@ use cmor_recorder::{ChunkCompression, McapRecording, RecordError, RecordingMetad
 use crate::live::LiveView;
 use crate::log_capture::{CapturedEvent, RunCapture, start_capture, stop_capture, take_captured};
 use crate::run::Sample;
+use crate::scene::Scene;
 use cmor_bus::TappedFrame;
 use cmor_scenario::ScenarioVariant;
 
@@ -182,6 +183,8 @@ pub struct RecordingOptions {
     /// Also write each bus as a candump log (the MCAP holds every frame already; `harness
     /// export RUN candump` writes the logs from it).
     pub candump: bool,
+    /// The plane's tilt from the horizontal, for the 3-D scene (0 on a kinematic plant).
+    pub plane_tilt_rad: f64,
     /// Publish every message to this live view as it is written.
     pub live: Option<Arc<LiveView>>,
     /// Hold the loop to this many run seconds per wall-clock second (a lockstep run watched
@@ -197,6 +200,7 @@ impl Default for RecordingOptions {
             max_chunk_age: None,
             network: RobotNetwork::default(),
             candump: false,
+            plane_tilt_rad: 0.0,
             live: None,
             pace: None,
         }
@@ -272,11 +276,12 @@ impl RunRecorder {
         let (recycle, recycled) = mpsc::channel::<Batch>();
         let max_chunk_age = options.max_chunk_age;
         let network = options.network.clone();
+        let scene = Scene::new(options.plane_tilt_rad);
         let pcapng_path = dir.join(ETHERCAT_PCAPNG_FILE);
         let writer = std::thread::Builder::new()
             .name("recorder".into())
             .spawn(move || {
-                let mut writer = Writer::new(mcap, robot_log, test_log, network, pcapng_path);
+                let mut writer = Writer::new(mcap, robot_log, test_log, network, pcapng_path, scene);
                 let mut chunk_opened = std::time::Instant::now();
                 for mut batch in receiver {
                     batch.drain_into(&mut writer)?;
@@ -448,6 +453,7 @@ struct Writer {
     /// Opened with a run's first EtherCAT frame: a CAN run leaves none.
     pcapng: Option<PcapngWriter<std::io::BufWriter<std::fs::File>>>,
     pcapng_path: PathBuf,
+    scene: Scene,
 }
 
 impl Writer {
@@ -457,6 +463,7 @@ impl Writer {
         test_log: BusLog,
         network: RobotNetwork,
         pcapng_path: PathBuf,
+        scene: Scene,
     ) -> Self {
         Self {
             network,
@@ -470,6 +477,7 @@ impl Writer {
             frame: CanFrame::default(),
             pcapng: None,
             pcapng_path,
+            scene,
         }
     }
 
@@ -608,6 +616,13 @@ impl Writer {
             at,
             &planar_pose(at, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad),
         )?;
+        let scene = self.scene.true_pose(at, truth.pose.x_m, truth.pose.y_m, truth.pose.heading_rad);
+        if let Some(transforms) = &scene.transforms {
+            self.mcap.write(Topic::Transforms, at, transforms)?;
+        }
+        if let Some(update) = &scene.scene {
+            self.mcap.write(Topic::Scene, at, update)?;
+        }
         let (dx_m, dy_m) = (reference.x_m - truth.pose.x_m, reference.y_m - truth.pose.y_m);
         self.mcap.write(
             Topic::TrackingError,

@@ -97,7 +97,7 @@ fn a_foxglove_client_receives_and_decodes_every_channel_of_a_live_run_and_watchi
     assert_eq!(seen["decodeErrors"], serde_json::json!([]), "{}", seen["decodeErrors"]);
     assert_eq!(seen["server"], "cmor-hil harness");
 
-    // Every recorded topic is advertised with its schema, and the 3-D scene's two.
+    // Every recorded topic is advertised with its schema, the 3-D scene's two among them.
     let channels = seen["channels"].as_array().unwrap();
     let advertised = |topic: &str| channels.iter().find(|c| c["topic"] == topic).cloned();
     for topic in Topic::ALL {
@@ -199,15 +199,11 @@ fn the_foxglove_layout_names_only_channels_and_fields_the_run_has() {
         }
     }
     assert!(paths.len() > 20, "{paths:?}");
-    let scene_topics = [cmor_harness::live::SCENE_TOPIC, cmor_harness::live::TRANSFORMS_TOPIC];
     let mut topics_used = std::collections::BTreeSet::new();
     for (panel, path) in &paths {
         // The topic is the longest channel name the path starts with.
         let topic = Topic::ALL.into_iter().filter(|t| path.starts_with(t.name())).max_by_key(|t| t.name().len());
-        let Some(topic) = topic else {
-            assert!(scene_topics.contains(&path.as_str()), "{panel}: `{path}` names no channel");
-            continue;
-        };
+        let Some(topic) = topic else { panic!("{panel}: `{path}` names no channel") };
         topics_used.insert(topic.name());
         let descriptors = FileDescriptorSet::decode(topic.schema()).unwrap();
         let mut message = message_type(&descriptors, &format!(".{}", topic.schema_name()));

@@ -2,7 +2,8 @@
 //! protobuf (`protobuf` encoding, FileDescriptorSet schemas): raw frames are `cmor.CanFrame`,
 //! shaped like ROS `can_msgs/Frame` with the bus and the sending side added; poses are
 //! `foxglove.PoseInFrame` so that Foxglove's 3D panel shows the robot, and log lines
-//! `foxglove.Log`; the rest are this project's messages of `proto/cmor.proto`.
+//! `foxglove.Log`, and the 3-D scene `foxglove.FrameTransforms` and `foxglove.SceneUpdate`; the
+//! rest are this project's messages of `proto/cmor.proto`.
 
 use std::borrow::Cow;
 
@@ -54,11 +55,15 @@ pub enum Topic {
     /// Every EtherCAT frame of a run over EtherCAT, as sent and as it came back
     /// (`/ethercat/frames`).
     EthercatFrames,
+    /// The 3-D scene's transforms: world → plane → robot (`/tf`).
+    Transforms,
+    /// The 3-D scene: the plane and the robot's body (`/scene`).
+    Scene,
 }
 
 impl Topic {
     /// Every topic, in the order of the recording's channels.
-    pub const ALL: [Topic; 15] = [
+    pub const ALL: [Topic; 17] = [
         Topic::RobotBus,
         Topic::TestBus,
         Topic::ReferencePose,
@@ -74,6 +79,8 @@ impl Topic {
         Topic::Timing,
         Topic::Log,
         Topic::EthercatFrames,
+        Topic::Transforms,
+        Topic::Scene,
     ];
 
     /// The topic's name in the file (`/can/robot`).
@@ -94,6 +101,8 @@ impl Topic {
             Topic::Timing => "/timing",
             Topic::Log => "/log",
             Topic::EthercatFrames => "/ethercat/frames",
+            Topic::Transforms => "/tf",
+            Topic::Scene => "/scene",
         }
     }
 
@@ -112,6 +121,8 @@ impl Topic {
             Topic::Timing => "cmor.CycleTiming",
             Topic::Log => "foxglove.Log",
             Topic::EthercatFrames => "cmor.EthercatFrame",
+            Topic::Transforms => "foxglove.FrameTransforms",
+            Topic::Scene => "foxglove.SceneUpdate",
         }
     }
 
@@ -122,6 +133,10 @@ impl Topic {
                 foxglove::schemas::PoseInFrame::get_schema().map_or(&[][..], |schema| leak(schema.data))
             }
             Topic::Log => foxglove::schemas::Log::get_schema().map_or(&[][..], |schema| leak(schema.data)),
+            Topic::Transforms => {
+                foxglove::schemas::FrameTransforms::get_schema().map_or(&[][..], |schema| leak(schema.data))
+            }
+            Topic::Scene => foxglove::schemas::SceneUpdate::get_schema().map_or(&[][..], |schema| leak(schema.data)),
             _ => CMOR_DESCRIPTORS,
         }
     }
