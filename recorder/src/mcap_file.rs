@@ -383,7 +383,6 @@ pub struct McapRecording {
     chunk: OpenChunk,
     chunk_bytes: usize,
     sequences: [u32; Topic::ALL.len()],
-    encoded: Vec<u8>,
     summary: SummaryRecords,
     to_file: Option<mpsc::SyncSender<ToFile>>,
     file_side: Option<JoinHandle<Result<u64, RecordError>>>,
@@ -498,7 +497,6 @@ impl McapRecording {
             chunk: OpenChunk::new(Vec::with_capacity(chunk_bytes + 4096)),
             chunk_bytes: chunk_bytes.max(1),
             sequences: [0; Topic::ALL.len()],
-            encoded: Vec::with_capacity(512),
             summary: SummaryRecords {
                 schemas_and_channels,
                 schema_count: schema_ids.len() as u16,
@@ -514,14 +512,15 @@ impl McapRecording {
     }
 
     /// Record `message` on `topic` at `time` (the run's clock: log and publish time alike).
+    /// Encoded in place, straight into the open chunk.
     pub fn write<M: prost::Message>(&mut self, topic: Topic, time: Duration, message: &M) -> Result<(), RecordError> {
-        let mut encoded = std::mem::take(&mut self.encoded);
-        encoded.clear();
-        // Into a `Vec`, which grows: encoding cannot run out of room.
-        let _ = message.encode(&mut encoded);
-        let written = self.write_encoded(topic, time, &encoded);
-        self.encoded = encoded;
-        written
+        let length = message.encoded_len();
+        let start = self.message_header(topic, time, length);
+        message.encode_raw(&mut self.chunk.records);
+        if let Some(tap) = &mut self.tap {
+            tap(topic, time, &self.chunk.records[start..]);
+        }
+        self.after_message()
     }
 
     /// Hand every message from now on to `tap` as well, as it is written.
@@ -529,32 +528,38 @@ impl McapRecording {
         self.tap = Some(tap);
     }
 
-    /// Record a message already encoded as `topic`'s protobuf type.
-    pub fn write_encoded(&mut self, topic: Topic, time: Duration, encoded: &[u8]) -> Result<(), RecordError> {
-        if let Some(tap) = &mut self.tap {
-            tap(topic, time, encoded);
-        }
+    /// A message record's header in the open chunk, for a body of `length` bytes to follow;
+    /// where the body starts. The message is counted and indexed.
+    fn message_header(&mut self, topic: Topic, time: Duration, length: usize) -> usize {
         let time_ns = u64::try_from(time.as_nanos()).unwrap_or(u64::MAX);
-        let sequence = &mut self.sequences[topic as usize];
+        let sequence = &mut self.sequences[topic.index()];
         let records = &mut self.chunk.records;
         self.chunk.index[topic.index()].push((time_ns, records.len() as u64));
-        records.put_u8(op::MESSAGE);
-        records.put_u64(22 + encoded.len() as u64);
-        records.put_u16(channel_id(topic));
-        records.put_u32(*sequence);
-        records.put_u64(time_ns);
-        records.put_u64(time_ns);
-        records.extend_from_slice(encoded);
+        // One store of the 31 header bytes: opcode, length, channel, sequence, two times.
+        let mut header = [0u8; 31];
+        header[0] = op::MESSAGE;
+        header[1..9].copy_from_slice(&(22 + length as u64).to_le_bytes());
+        header[9..11].copy_from_slice(&channel_id(topic).to_le_bytes());
+        header[11..15].copy_from_slice(&sequence.to_le_bytes());
+        header[15..23].copy_from_slice(&time_ns.to_le_bytes());
+        header[23..31].copy_from_slice(&time_ns.to_le_bytes());
+        records.extend_from_slice(&header);
+        records.reserve(length);
         *sequence = sequence.wrapping_add(1);
         self.chunk.start_ns = self.chunk.start_ns.min(time_ns);
         self.chunk.end_ns = self.chunk.end_ns.max(time_ns);
         let summary = &mut self.summary;
         summary.message_count += 1;
-        summary.channel_message_counts[topic as usize] += 1;
+        summary.channel_message_counts[topic.index()] += 1;
         summary.message_bounds_ns = Some(match summary.message_bounds_ns {
             None => (time_ns, time_ns),
             Some((start, end)) => (start.min(time_ns), end.max(time_ns)),
         });
+        records.len()
+    }
+
+    /// Close the chunk once it is full.
+    fn after_message(&mut self) -> Result<(), RecordError> {
         if self.chunk.records.len() >= self.chunk_bytes {
             self.flush()?;
         }
