@@ -1,5 +1,6 @@
 //! What a run leaves behind, checked with the tools users open it with: the official Python
-//! `mcap` reader, can-utils' `log2asc`, headless Chromium. CI installs them (`.ci/run`) and
+//! `mcap` reader, the Foxglove app's (`@mcap/core` under node), can-utils' `log2asc`, headless
+//! Chromium. CI installs them (`.ci/run`) and
 //! sets `CMOR_REQUIRE_TOOLS=1`, so a missing tool fails there instead of skipping.
 
 use std::path::{Path, PathBuf};
@@ -99,6 +100,27 @@ fn python_reads(path: &Path) -> Option<serde_json::Value> {
     Some(serde_json::from_slice(&output.stdout).expect("the checker prints JSON"))
 }
 
+/// What the Foxglove app's own MCAP reader makes of `path` (`tests/node/mcap_read.js`:
+/// `@mcap/core`'s indexed reader, CRCs checked, every message decoded with protobufjs from its
+/// schema), as JSON; `None` where node or the packages are missing (skipped unless
+/// CMOR_REQUIRE_TOOLS).
+fn foxglove_reads(path: &Path) -> Option<serde_json::Value> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/node");
+    let installed = dir.join("node_modules/@mcap/core").is_dir();
+    let node = Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
+    if !(installed && node) {
+        assert!(
+            std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(),
+            "node and tests/node's packages are required (CMOR_REQUIRE_TOOLS) but missing"
+        );
+        eprintln!("skipped: node, and `npm ci` in tests/node (.ci/run does both)");
+        return None;
+    }
+    let output = Command::new("node").arg(dir.join("mcap_read.js")).arg(path).output().expect("node runs");
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    Some(serde_json::from_slice(&output.stdout).expect("the reader prints JSON"))
+}
+
 #[test]
 fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     // The physical plant, so that its adhesion truth is recorded too.
@@ -148,6 +170,15 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     }
     assert_eq!(found["metadata"]["run"]["project"], "cmor-hil");
     assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("tilt_deg = 60.0"));
+    // And as the Foxglove app reads it: through the message indexes, every message decoded.
+    let Some(foxglove) = foxglove_reads(&run.join("recording.mcap")) else { return };
+    assert_eq!(foxglove["decodeErrors"], serde_json::json!([]), "{foxglove}");
+    for topic in topics() {
+        let entry = &foxglove["topics"][topic.name()];
+        assert_eq!(entry["schema"], topic.schema_name(), "{}", topic.name());
+        assert_eq!(entry["encoding"], "protobuf", "{}", topic.name());
+        assert_eq!(entry["count"].as_u64().unwrap() as usize, recording.count(topic), "{}", topic.name());
+    }
 }
 
 /// `--compression zstd`: the smaller file, the same messages, opened by the official readers.
@@ -163,6 +194,10 @@ fn zstd_and_lz4_recordings_hold_the_same_messages_for_the_official_readers() {
         sizes.push(bytes.len());
         if let Some(found) = python_reads(&run.join("recording.mcap")) {
             assert_eq!(found["complete"], true, "{compression}: {found}");
+        }
+        if let Some(found) = foxglove_reads(&run.join("recording.mcap")) {
+            assert_eq!(found["compressions"], serde_json::json!([compression]), "{found}");
+            assert_eq!(found["decodeErrors"], serde_json::json!([]), "{found}");
         }
     }
     // The same run (but for its name in the log and its wall-clock compute times).
