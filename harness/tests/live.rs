@@ -205,7 +205,7 @@ fn the_foxglove_layout_names_only_channels_and_fields_the_run_has() {
         let topic = Topic::ALL.into_iter().filter(|t| path.starts_with(t.name())).max_by_key(|t| t.name().len());
         let Some(topic) = topic else { panic!("{panel}: `{path}` names no channel") };
         topics_used.insert(topic.name());
-        let descriptors = FileDescriptorSet::decode(topic.schema()).unwrap();
+        let descriptors = FileDescriptorSet::decode(&*topic.schema()).unwrap();
         let mut message = message_type(&descriptors, &format!(".{}", topic.schema_name()));
         let mut rest = &path[topic.name().len()..];
         if let Some(filtered) = rest.strip_prefix('{') {

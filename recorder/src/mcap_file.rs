@@ -13,7 +13,8 @@
 //! one written is on disk whole, and readers (the `mcap` crate's with `IgnoreEndMagic`, the
 //! Python `NonSeekingReader`) stream the file up to it. Record layouts follow the MCAP
 //! specification (<https://mcap.dev/spec>); the tests read the files back with the `mcap`
-//! crate, and the harness's tests with the official Python reader, CRCs validated.
+//! crate, and the harness's tests with the official Python reader and the Foxglove app's
+//! (`@mcap/core`), CRCs validated.
 
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -435,8 +436,9 @@ impl McapRecording {
                         b.put_u16(id);
                         b.put_str(topic.schema_name());
                         b.put_str("protobuf");
-                        b.put_u32(topic.schema().len() as u32);
-                        b.extend_from_slice(topic.schema());
+                        let schema = topic.schema();
+                        b.put_u32(schema.len() as u32);
+                        b.extend_from_slice(&schema);
                     });
                     id
                 }

@@ -11,16 +11,6 @@ use foxglove::Encode as _;
 
 use crate::messages::CMOR_DESCRIPTORS;
 
-/// A schema the Foxglove SDK hands out as a `Cow`: its descriptors are `'static` already.
-fn leak(data: Cow<'static, [u8]>) -> &'static [u8] {
-    match data {
-        Cow::Borrowed(data) => data,
-        // Not reached with the SDK's generated schemas; a copy per call would be, so it is
-        // kept once.
-        Cow::Owned(data) => Box::leak(data.into_boxed_slice()),
-    }
-}
-
 /// Every topic a run records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Topic {
@@ -127,18 +117,17 @@ impl Topic {
     }
 
     /// The topic's schema data: a FileDescriptorSet holding [`Topic::schema_name`].
-    pub fn schema(self) -> &'static [u8] {
-        match self {
-            Topic::ReferencePose | Topic::EstimatedPose | Topic::TruePose => {
-                foxglove::schemas::PoseInFrame::get_schema().map_or(&[][..], |schema| leak(schema.data))
-            }
-            Topic::Log => foxglove::schemas::Log::get_schema().map_or(&[][..], |schema| leak(schema.data)),
-            Topic::Transforms => {
-                foxglove::schemas::FrameTransforms::get_schema().map_or(&[][..], |schema| leak(schema.data))
-            }
-            Topic::Scene => foxglove::schemas::SceneUpdate::get_schema().map_or(&[][..], |schema| leak(schema.data)),
-            _ => CMOR_DESCRIPTORS,
-        }
+    pub fn schema(self) -> Cow<'static, [u8]> {
+        use foxglove::schemas::{FrameTransforms, Log, PoseInFrame, SceneUpdate};
+        let data = match self {
+            Topic::ReferencePose | Topic::EstimatedPose | Topic::TruePose => PoseInFrame::get_schema(),
+            Topic::Log => Log::get_schema(),
+            Topic::Transforms => FrameTransforms::get_schema(),
+            Topic::Scene => SceneUpdate::get_schema(),
+            _ => return Cow::Borrowed(CMOR_DESCRIPTORS),
+        };
+        // The SDK's well-known types always have their schema.
+        data.map_or(Cow::Borrowed(&[][..]), |schema| schema.data)
     }
 
     /// The topic's position in [`Topic::ALL`].
@@ -155,7 +144,7 @@ mod tests {
     #[test]
     fn every_schema_is_a_descriptor_set_holding_the_schema_name() {
         for topic in Topic::ALL {
-            let set = prost_types::FileDescriptorSet::decode(topic.schema()).unwrap();
+            let set = prost_types::FileDescriptorSet::decode(&*topic.schema()).unwrap();
             let (package, message) = topic.schema_name().split_once('.').unwrap();
             let found = set
                 .file
