@@ -25,6 +25,7 @@ mod laws;
 mod master;
 mod pose;
 mod sdo_client;
+mod slip_filter;
 mod stop_reason;
 mod supervisor;
 mod trajectory;
@@ -47,6 +48,7 @@ pub use ethercat::{
 pub use master::{CheckKind, ConfigurationFailure};
 pub use pose::{BodyTwist, Pose, TrackingError, wrap_angle};
 pub use sdo_client::LongSdoTransfer;
+pub use slip_filter::{SlipEstimate, SlipFilter, SlipFilterNoise, SlipFixOutcome};
 pub use stop_reason::{ReportedState, StopReason};
 pub use supervisor::{ForeignFramePolicy, ForeignMasterPolicy, ForeignService, SupervisorConfig, SupervisorState};
 pub use trajectory::{ReferenceState, TrajectoryConfig, TrajectoryShape};

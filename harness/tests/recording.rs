@@ -101,10 +101,10 @@ fn python_reads(path: &Path) -> Option<serde_json::Value> {
 }
 
 /// What the Foxglove app's own MCAP reader makes of `path` (`tests/node/mcap_read.js`:
-/// `@mcap/core`'s indexed reader, CRCs checked, every message decoded with protobufjs from its
-/// schema), as JSON; `None` where node or the packages are missing (skipped unless
-/// CMOR_REQUIRE_TOOLS).
-fn foxglove_reads(path: &Path) -> Option<serde_json::Value> {
+/// `@mcap/core`'s indexed reader, or with `--stream` its streaming one; CRCs checked, every
+/// message decoded with protobufjs from its schema), as JSON; `None` where node or the
+/// packages are missing (skipped unless CMOR_REQUIRE_TOOLS).
+fn foxglove_reads(path: &Path, mode: &[&str]) -> Option<serde_json::Value> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/node");
     let installed = dir.join("node_modules/@mcap/core").is_dir();
     let node = Command::new("node").arg("--version").output().is_ok_and(|o| o.status.success());
@@ -116,7 +116,7 @@ fn foxglove_reads(path: &Path) -> Option<serde_json::Value> {
         eprintln!("skipped: node, and `npm ci` in tests/node (.ci/run does both)");
         return None;
     }
-    let output = Command::new("node").arg(dir.join("mcap_read.js")).arg(path).output().expect("node runs");
+    let output = Command::new("node").arg(dir.join("mcap_read.js")).arg(path).args(mode).output().expect("node runs");
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     Some(serde_json::from_slice(&output.stdout).expect("the reader prints JSON"))
 }
@@ -171,7 +171,7 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     assert_eq!(found["metadata"]["run"]["project"], "cmor-hil");
     assert!(found["metadata"]["scenario"]["resolved_toml"].as_str().unwrap().contains("tilt_deg = 60.0"));
     // And as the Foxglove app reads it: through the message indexes, every message decoded.
-    let Some(foxglove) = foxglove_reads(&run.join("recording.mcap")) else { return };
+    let Some(foxglove) = foxglove_reads(&run.join("recording.mcap"), &[]) else { return };
     assert_eq!(foxglove["decodeErrors"], serde_json::json!([]), "{foxglove}");
     for topic in topics() {
         let entry = &foxglove["topics"][topic.name()];
@@ -195,7 +195,7 @@ fn zstd_and_lz4_recordings_hold_the_same_messages_for_the_official_readers() {
         if let Some(found) = python_reads(&run.join("recording.mcap")) {
             assert_eq!(found["complete"], true, "{compression}: {found}");
         }
-        if let Some(found) = foxglove_reads(&run.join("recording.mcap")) {
+        if let Some(found) = foxglove_reads(&run.join("recording.mcap"), &[]) {
             assert_eq!(found["compressions"], serde_json::json!([compression]), "{found}");
             assert_eq!(found["decodeErrors"], serde_json::json!([]), "{found}");
         }
@@ -310,6 +310,12 @@ fn recording_of_a_killed_writer_is_readable_up_to_its_last_chunk() {
     assert_eq!(found["complete"], false);
     let python_frames = found["topics"]["/can/robot"][1].as_u64().unwrap() as usize;
     assert!(python_frames > 10_000 && python_frames <= frames.len() + 1, "python read {python_frames} frames");
+    // The Foxglove app's reader streams a file without a summary as far as it goes.
+    let Some(foxglove) = foxglove_reads(&mcap, &["--stream"]) else { return };
+    assert_eq!(foxglove["complete"], false, "{foxglove}");
+    assert_eq!(foxglove["decodeErrors"], serde_json::json!([]), "{foxglove}");
+    let foxglove_frames = foxglove["topics"]["/can/robot"]["count"].as_u64().unwrap() as usize;
+    assert_eq!(foxglove_frames, frames.len(), "the Foxglove reader against ours");
 }
 
 #[test]
