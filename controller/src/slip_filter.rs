@@ -253,7 +253,14 @@ impl SlipFilter {
         };
         self.rejected_in_a_row = 0;
         (state, covariance) = corrected;
-        for index in replay_from..self.steps.len() {
+        self.replay(replay_from, state, covariance);
+        outcome
+    }
+
+    /// Take `state` and `covariance` as the estimate before step `from`, and the encoder steps
+    /// from there on again, onto it.
+    fn replay(&mut self, from: usize, mut state: Vector6<f64>, mut covariance: Matrix6<f64>) {
+        for index in from..self.steps.len() {
             let step = self.steps[index];
             (state, covariance) = self.predicted(&state, &covariance, step.dt_s, step.right_rad, step.left_rad);
             self.steps[index].state = state;
@@ -261,14 +268,13 @@ impl SlipFilter {
         }
         self.state = state;
         self.covariance = covariance;
-        outcome
     }
 
     /// Start from a fix measured at `measured_at`, with the motion since replayed onto it.
     fn start(&mut self, fix: Pose, measured_at: Duration) {
         let (position, heading) = (self.noise.fix_position_m, self.noise.fix_heading_rad);
-        let mut state = Vector6::new(fix.x_m, fix.y_m, fix.heading_rad, 1.0, 1.0, 0.0);
-        let mut covariance = Matrix6::from_diagonal(&Vector6::new(
+        let state = Vector6::new(fix.x_m, fix.y_m, fix.heading_rad, 1.0, 1.0, 0.0);
+        let covariance = Matrix6::from_diagonal(&Vector6::new(
             position * position,
             position * position,
             heading * heading,
@@ -277,14 +283,7 @@ impl SlipFilter {
             LATERAL_VARIANCE,
         ));
         self.steps.retain(|step| step.at > measured_at);
-        for index in 0..self.steps.len() {
-            let step = self.steps[index];
-            (state, covariance) = self.predicted(&state, &covariance, step.dt_s, step.right_rad, step.left_rad);
-            self.steps[index].state = state;
-            self.steps[index].covariance = covariance;
-        }
-        self.state = state;
-        self.covariance = covariance;
+        self.replay(0, state, covariance);
         self.at = Some(self.steps.back().map_or(measured_at, |step| step.at));
         self.rejected_in_a_row = 0;
     }
