@@ -106,3 +106,46 @@ fn a_physical_plant_run_is_identical_for_the_same_seed_and_differs_for_another()
     let other = lockstep::run(&variant, RunOptions::default()).unwrap();
     assert_ne!(first.metrics.rmse_y_m, other.metrics.rmse_y_m, "the pose noise's seed must matter");
 }
+
+/// The controller's per-side slip filter (`cmor_controller::SlipFilter`, from the encoders and
+/// the pose fixes alone) against the physical plant's true slips on the test bus, on the
+/// circle (a turn: the outer side slips forward, the inner one skids) on every plane. Means from
+/// 4 s to 12 s: each side's p within 0.03 of the truth, and the lateral slip within 1 cm/s of
+/// the truth's beyond the model's ICR offset (`v_lat + b·ω`: the filter models `−b·ω` itself).
+/// Measured: p within 0.009 (right) and 0.022 (left); the lateral slip 5–7 mm/s off, the same
+/// sign on every plane (the plant's emergent ICR offset is not the model's `b`).
+#[test]
+fn the_per_side_slip_filter_follows_the_plants_true_slips_on_the_circle() {
+    let icr_offset_m = cmor_controller::RobotModel::default().icr_offset_m;
+    for mut variant in scenario::load(&paper_file("circle.toml")).unwrap() {
+        variant.scenario.duration_s = variant.scenario.duration_s.min(12.0);
+        let outcome = lockstep::run(&variant, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
+        let settled: Vec<_> = outcome.samples.iter().filter(|s| s.controller.at_s >= 4.0).collect();
+        assert!(settled.len() > 1000, "{}: {} samples", variant.name, settled.len());
+        let mean = |values: Vec<f64>| values.iter().sum::<f64>() / values.len() as f64;
+        let estimates: Vec<cmor_controller::SlipEstimate> =
+            settled.iter().map(|s| s.controller.slip.expect("an estimate after the first fix")).collect();
+        let p = |ratio: f64| 1.0 / (1.0 - ratio);
+        let (p_right, p_left) =
+            (mean(estimates.iter().map(|e| e.p_right).collect()), mean(estimates.iter().map(|e| e.p_left).collect()));
+        let true_right = mean(settled.iter().map(|s| p(s.truth.slip_ratio_right)).collect());
+        let true_left = mean(settled.iter().map(|s| p(s.truth.slip_ratio_left)).collect());
+        let lateral = mean(estimates.iter().map(|e| e.lateral_m_s).collect());
+        let true_lateral = mean(
+            settled
+                .iter()
+                .map(|s| s.truth.lateral_speed_m_s.unwrap() + icr_offset_m * s.truth.yaw_rate_rad_s.unwrap())
+                .collect(),
+        );
+        let said = format!(
+            "{}: p_R {p_right:.4} (true {true_right:.4}), p_L {p_left:.4} (true {true_left:.4}), \
+             lateral {lateral:.4} m/s (true beyond −bω {true_lateral:.4})",
+            variant.name
+        );
+        println!("{said}");
+        assert!((p_right - true_right).abs() < 0.03 && (p_left - true_left).abs() < 0.03, "{said}");
+        assert!((lateral - true_lateral).abs() < 0.01, "{said}");
+        // The two sides are told apart: opposite sides of 1, as the truth has them.
+        assert!(p_right > 1.0 && p_left < 1.0, "{said}");
+    }
+}

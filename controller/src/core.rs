@@ -23,6 +23,7 @@ use crate::config::ControllerConfig;
 use crate::estimator::{FixOutcome, PoseEstimator};
 use crate::laws::{Law, LawInput};
 use crate::pose::{BodyTwist, Pose, TrackingError};
+use crate::slip_filter::{SlipEstimate, SlipFilter, SlipFilterNoise};
 use crate::stop_reason::StopReason;
 use crate::supervisor::{Decision, Observation, Supervisor, SupervisorState};
 use crate::trajectory::{ReferenceGenerator, ReferenceState};
@@ -62,6 +63,8 @@ pub struct Telemetry {
     pub law_error: TrackingError,
     /// The slip estimate p̂.
     pub p_hat: f64,
+    /// The per-side slip filter's estimate (not yet acted on); `None` before the first fix.
+    pub slip: Option<SlipEstimate>,
     /// The body velocity the law asked for.
     pub command: BodyTwist,
     /// What the drives were sent.
@@ -177,6 +180,10 @@ pub struct ControlCore {
     phase: Phase,
     drives: [DriveView; 4],
     estimator: PoseEstimator,
+    /// Per-side slip and creep, from the same encoders and fixes as the estimator.
+    slip_filter: SlipFilter,
+    /// The wheel positions the slip filter last had.
+    slip_positions: Option<[i32; 4]>,
     pending_fixes: Vec<(Pose, Duration)>,
     law: Law,
     reference: ReferenceGenerator,
@@ -210,6 +217,8 @@ impl ControlCore {
             phase: Phase::Configuring,
             drives: [DriveView::default(); 4],
             estimator: PoseEstimator::new(config.model).with_innovation_gate(config.supervisor.max_pose_innovation_m),
+            slip_filter: SlipFilter::new(config.model, SlipFilterNoise::default()),
+            slip_positions: None,
             pending_fixes: Vec::new(),
             law: Law::new(&config.law, &config.model),
             telemetry: Telemetry {
@@ -220,6 +229,7 @@ impl ControlCore {
                 estimate: None,
                 law_error: TrackingError::default(),
                 p_hat,
+                slip: None,
                 command: BodyTwist::default(),
                 setpoints: WheelSetpoints::default(),
                 saturation: Saturation::default(),
@@ -326,11 +336,19 @@ impl ControlCore {
         if let (Some(sampled_at), true) = (positions_sampled_at, self.drives.iter().all(|d| d.position_fresh)) {
             let positions = std::array::from_fn(|i| self.drives[i].position_counts.unwrap_or_default());
             self.estimator.on_wheel_positions(positions, self.counts_per_rad, sampled_at, self.p_hat);
+            if let Some(previous) = self.slip_positions.replace(positions) {
+                let delta_rad: [f64; 4] =
+                    std::array::from_fn(|i| f64::from(positions[i].wrapping_sub(previous[i])) / self.counts_per_rad);
+                // Wheel::ALL order: front-left, front-right, rear-right, rear-left.
+                let (right_rad, left_rad) = (0.5 * (delta_rad[1] + delta_rad[2]), 0.5 * (delta_rad[0] + delta_rad[3]));
+                self.slip_filter.on_wheel_increments(right_rad, left_rad, sampled_at);
+            }
             for drive in &mut self.drives {
                 drive.position_fresh = false;
             }
         }
         for (fix, measured_at) in self.pending_fixes.drain(..) {
+            self.slip_filter.on_fix(fix, measured_at);
             match self.estimator.on_fix(fix, measured_at) {
                 FixOutcome::Applied => self.supervisor.on_pose_fix(self.now),
                 FixOutcome::Rejected { .. } | FixOutcome::Frozen => self.counters.pose_fixes_rejected += 1,
@@ -399,6 +417,7 @@ impl ControlCore {
             estimate: self.estimator.pose(),
             law_error,
             p_hat: self.p_hat,
+            slip: self.slip_filter.estimate(),
             command,
             setpoints: self.setpoints,
             saturation,

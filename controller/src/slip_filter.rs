@@ -1,8 +1,9 @@
 //! Per-side slip and lateral creep, estimated on line: an extended Kalman filter on
 //! `(x, y, θ, η_R, η_L, v_lat)` from the wheel encoders and the pose fixes.
 //!
-//! Not in the control loop yet: it is the estimator of issue 17's per-side law, which will feed
-//! it from the control core and act on its estimate. A gyro (also issue 17) would add a yaw-rate
+//! The control core feeds it the same encoder samples and fixes as the pose estimator, and its
+//! estimate goes out in the telemetry (and so into the recording, beside the truth). No law
+//! acts on it yet: that is issue 17's per-side law. A gyro (also issue 17) would add a yaw-rate
 //! measurement.
 //!
 //! `η_i = 1/p_i` is each side's wheel-to-ground speed ratio (eq. 9 with the two parameters the
@@ -87,7 +88,7 @@ impl Default for SlipFilterNoise {
 
 /// The estimate: pose, each side's slip parameter `p_i = 1/η_i`, the lateral slip velocity,
 /// and their standard deviations.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SlipEstimate {
     /// The pose.
     pub pose: Pose,
@@ -317,38 +318,52 @@ impl SlipFilter {
         let motion = |dds: f64, ddtheta: f64, ddl: f64| -> [f64; 3] {
             [dx_ds * dds + dx_dtheta * ddtheta - sin_m * ddl, dy_ds * dds + dy_dtheta * ddtheta + cos_m * ddl, ddtheta]
         };
-        let mut jacobian = Matrix6::identity();
-        jacobian[(X, THETA)] = -ds * sin_m - lateral * cos_m;
-        jacobian[(Y, THETA)] = ds * cos_m - lateral * sin_m;
+        // The Jacobian is the identity but for rows x, y, θ in columns θ, η_R, η_L, v_lat: that
+        // 3×4 block (`coupling`) is all the propagation multiplies, an eighth of the dense 6×6
+        // products (they cost a third of a lockstep cycle).
+        let mut coupling = SMatrix::<f64, 3, 4>::zeros();
+        coupling[(0, 0)] = -ds * sin_m - lateral * cos_m;
+        coupling[(1, 0)] = ds * cos_m - lateral * sin_m;
         let columns = [
             (ETA_R, 0.5 * r * right_rad, 0.5 * r / d * right_rad),
             (ETA_L, 0.5 * r * left_rad, -0.5 * r / d * left_rad),
         ];
         for (column, dds, ddtheta) in columns {
             let [jx, jy, jt] = motion(dds, ddtheta, -b * ddtheta);
-            jacobian[(X, column)] = jx;
-            jacobian[(Y, column)] = jy;
-            jacobian[(THETA, column)] = jt;
+            coupling[(0, column - THETA)] = jx;
+            coupling[(1, column - THETA)] = jy;
+            coupling[(2, column - THETA)] = jt;
         }
         let [jx, jy, _] = motion(0.0, 0.0, dt_s);
-        jacobian[(X, V_LAT)] = jx;
-        jacobian[(Y, V_LAT)] = jy;
+        coupling[(0, V_LAT - THETA)] = jx;
+        coupling[(1, V_LAT - THETA)] = jy;
 
-        // The increments' noise enters through ∂f/∂(Δφ_R, Δφ_L); the slips walk.
-        let mut inputs = SMatrix::<f64, 6, 2>::zeros();
+        // The increments' noise enters through ∂f/∂(Δφ_R, Δφ_L), which is zero below θ; the
+        // slips walk.
+        let mut inputs = SMatrix::<f64, 3, 2>::zeros();
         for (column, eta, sign) in [(0, eta_r, 1.0), (1, eta_l, -1.0)] {
             let (dds, ddtheta) = (0.5 * r * eta, sign * 0.5 * r / d * eta);
             let [jx, jy, jt] = motion(dds, ddtheta, -b * ddtheta);
-            inputs[(X, column)] = jx;
-            inputs[(Y, column)] = jy;
-            inputs[(THETA, column)] = jt;
+            inputs[(0, column)] = jx;
+            inputs[(1, column)] = jy;
+            inputs[(2, column)] = jt;
         }
         let increment_variance = self.noise.wheel_increment_rad.powi(2);
-        let mut process = inputs * inputs.transpose() * increment_variance;
-        process[(ETA_R, ETA_R)] += self.noise.eta_per_sqrt_s.powi(2) * dt_s;
-        process[(ETA_L, ETA_L)] += self.noise.eta_per_sqrt_s.powi(2) * dt_s;
-        process[(V_LAT, V_LAT)] += self.noise.lateral_m_s_per_sqrt_s.powi(2) * dt_s;
-        let covariance = jacobian * covariance * jacobian.transpose() + process;
+
+        // F P Fᵀ with F = I + [coupling in rows 0..3, columns 2..6]: first F P, then (F P) Fᵀ.
+        let mut propagated = *covariance;
+        let rows = coupling * covariance.fixed_rows::<4>(THETA);
+        let mut top = propagated.fixed_rows_mut::<3>(X);
+        top += rows;
+        let columns = propagated.fixed_columns::<4>(THETA) * coupling.transpose();
+        let mut left = propagated.fixed_columns_mut::<3>(X);
+        left += columns;
+        let mut pose_block = propagated.fixed_view_mut::<3, 3>(X, X);
+        pose_block += inputs * inputs.transpose() * increment_variance;
+        propagated[(ETA_R, ETA_R)] += self.noise.eta_per_sqrt_s.powi(2) * dt_s;
+        propagated[(ETA_L, ETA_L)] += self.noise.eta_per_sqrt_s.powi(2) * dt_s;
+        propagated[(V_LAT, V_LAT)] += self.noise.lateral_m_s_per_sqrt_s.powi(2) * dt_s;
+        let covariance = propagated;
         (next, 0.5 * (covariance + covariance.transpose()))
     }
 

@@ -24,8 +24,12 @@ radius_m = 1.5
 speed_m_s = 1.0
 TOML
 cargo build --release -p cmor-harness --bin harness >&2
+# Exit 1 is a failed assertion (a 1 ms period does not fit the 1 Mbit/s CAN bus: `bus_fits`
+# fails, as the README says), not a failed count.
+status=0
 valgrind --tool=callgrind --callgrind-out-file="$work/callgrind.out" \
-    target/release/harness run --no-record --out "$work/runs" "$work/bench.toml" >/dev/null 2>"$work/valgrind.log"
+    target/release/harness run --no-record --out "$work/runs" "$work/bench.toml" >/dev/null 2>"$work/valgrind.log" || status=$?
+[[ $status -le 1 ]] || { cat "$work/valgrind.log" >&2; exit "$status"; }
 total=$(grep -o 'refs: *[0-9,]*' "$work/valgrind.log" | tr -dc 0-9)
 cycles=30001
 echo "instructions: $total in $cycles cycles → $((total / cycles)) per cycle (start-up and metrics included)"

@@ -645,6 +645,10 @@ impl Writer {
                 p_true: truth.mean_p(),
                 true_slip_ratio_right: truth.slip_ratio_right,
                 true_slip_ratio_left: truth.slip_ratio_left,
+                p_hat_right: telemetry.slip.map_or(f64::NAN, |slip| slip.p_right),
+                p_hat_left: telemetry.slip.map_or(f64::NAN, |slip| slip.p_left),
+                lateral_hat_m_s: telemetry.slip.map_or(f64::NAN, |slip| slip.lateral_m_s),
+                true_lateral_m_s: truth.lateral_speed_m_s.unwrap_or(f64::NAN),
             },
         )?;
         if let (Some(holding_margin), Some(min_normal_load_n)) = (truth.holding_margin, truth.min_normal_load_n) {
