@@ -107,13 +107,13 @@ fn a_physical_plant_run_is_identical_for_the_same_seed_and_differs_for_another()
     assert_ne!(first.metrics.rmse_y_m, other.metrics.rmse_y_m, "the pose noise's seed must matter");
 }
 
-/// The controller's per-side slip filter (`cmor_controller::SlipFilter`, from the encoders and
-/// the pose fixes alone) against the physical plant's true slips on the test bus, on the
-/// circle (a turn: the outer side slips forward, the inner one skids) on every plane. Means from
-/// 4 s to 12 s: each side's p within 0.03 of the truth, and the lateral slip within 1 cm/s of
-/// the truth's beyond the model's ICR offset (`v_lat + b·ω`: the filter models `−b·ω` itself).
-/// Measured: p within 0.009 (right) and 0.022 (left); the lateral slip 5–7 mm/s off, the same
-/// sign on every plane (the plant's emergent ICR offset is not the model's `b`).
+/// The controller's per-side slip filter (`cmor_controller::SlipFilter`, from the encoders, the
+/// drives' torques and the pose fixes) against the physical plant's true slips on the test bus,
+/// on the circle (a turn: the outer side slips forward, the inner one skids) on every plane, with
+/// the default law driving and the filter observing. Means from 4 s to 12 s: each side's p
+/// within 0.03 of the truth, and the lateral slip within 1 cm/s of the truth's beyond the
+/// model's ICR offset (`v_lat + b·ω`: the filter models `−b·ω` itself). Measured: p within
+/// 0.002 on either side, the lateral slip within 1.4 mm/s.
 #[test]
 fn the_per_side_slip_filter_follows_the_plants_true_slips_on_the_circle() {
     let icr_offset_m = cmor_controller::RobotModel::default().icr_offset_m;
@@ -148,4 +148,65 @@ fn the_per_side_slip_filter_follows_the_plants_true_slips_on_the_circle() {
         // The two sides are told apart: opposite sides of 1, as the truth has them.
         assert!(p_right > 1.0 && p_left < 1.0, "{said}");
     }
+}
+
+fn with_law(variant: &ScenarioVariant, law: LawKind) -> ScenarioVariant {
+    ScenarioVariant { scenario: variant.scenario.with_law(law), ..variant.clone() }
+}
+
+/// Issue 17's target for the per-side compensated law: table 6's cells at most 5 mm RMSE in x
+/// and y on every plane (about half the paper's experiment), and every single traverse within
+/// its file's 10 mm. Measured: cells 2.9–3.1 mm in x, 3.2–3.8 mm in y; `shifted` has 9.4 mm
+/// in y on the wall and two traverses over 10 mm.
+#[test]
+fn the_compensated_law_meets_5_mm_on_every_plane_of_table_6_and_10_mm_on_every_traverse() {
+    let mut runs = Vec::new();
+    for variant in linear_variants() {
+        let outcome = lockstep::run(&with_law(&variant, LawKind::Compensated), RunOptions::default()).unwrap();
+        assert!(outcome.passed, "{}: {:?}", outcome.scenario, outcome.verdicts);
+        runs.push(TableRun::new(tilt(&variant), &outcome));
+    }
+    let table = Table6::from_runs(&runs);
+    for (plane, cell) in &table.cells["compensated"] {
+        assert_eq!(cell.runs, 4);
+        assert!(cell.rmse_x_m <= 0.005 && cell.rmse_y_m <= 0.005, "plane {}°: {cell:?}", *plane as f64 / 10.0);
+    }
+}
+
+/// The paper's circle (R = 1.5 m at 1 m/s) on the horizontal plane within issue 17's 15 mm
+/// (measured 12.8 mm; `shifted` 95 mm), and on every plane without divergence or a safe stop.
+/// The tilted planes miss 15 mm (measured 46–62 mm, 24–62 mm after the first 3 s): there the
+/// slips swing with the heading and the drives reach their current limit climbing (README).
+#[test]
+fn the_compensated_law_holds_the_circle_within_15_mm_on_the_horizontal_plane_and_tracks_it_on_every_plane() {
+    for variant in scenario::load(&paper_file("circle.toml")).unwrap() {
+        let outcome = lockstep::run(&with_law(&variant, LawKind::Compensated), RunOptions::default()).unwrap();
+        let m = &outcome.metrics;
+        println!("{}: max {:.1} mm, RMSE y {:.1} mm", outcome.scenario, m.max_position_error_m * 1e3, m.rmse_y_m * 1e3);
+        assert!(outcome.passed && !m.diverged && m.stop_reason.is_none(), "{}: {m:?}", outcome.scenario);
+        if tilt(&variant) == 0.0 {
+            assert!(m.max_position_error_m <= 0.015, "{}: {m:?}", outcome.scenario);
+        }
+    }
+}
+
+/// Issue 17's Monte-Carlo campaign (`scenarios/paper/monte-carlo.toml`: μ 0.3–0.8, payload 0–70
+/// kg, magnets 70–100 %, pose noise 2–10 mm on every plane, 100 robots): the compensated law
+/// never diverges, never turns round (heading error beyond π/2) and never safe-stops. Its 95th
+/// percentile of RMSE y is printed, not asserted: measured 25 mm against the issue's 10 mm
+/// (8.4 mm on HP, 14.5 mm at 50°, 25.0 mm at 60°, 35.7 mm on the wall; README).
+#[test]
+fn the_compensated_law_never_diverges_or_turns_round_in_the_monte_carlo_campaign() {
+    let mut rmse_y_m = Vec::new();
+    for variant in scenario::load(&paper_file("monte-carlo.toml")).unwrap() {
+        let outcome = lockstep::run(&variant, RunOptions::default()).unwrap();
+        let m = &outcome.metrics;
+        assert_eq!(outcome.law, "compensated");
+        assert!(!m.diverged && m.stop_reason.is_none(), "{}: {m:?}", outcome.scenario);
+        assert!(m.max_heading_error_rad < std::f64::consts::FRAC_PI_2, "{}: {m:?}", outcome.scenario);
+        rmse_y_m.push(m.rmse_y_m);
+    }
+    assert_eq!(rmse_y_m.len(), 100);
+    rmse_y_m.sort_by(f64::total_cmp);
+    println!("RMSE y: median {:.1} mm, 95th percentile {:.1} mm", rmse_y_m[49] * 1e3, rmse_y_m[94] * 1e3);
 }

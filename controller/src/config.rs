@@ -71,6 +71,9 @@ pub enum LawKind {
     Shifted,
     /// The kinematic PID baseline.
     Pid,
+    /// The shifted-point law on the per-side slip filter: each side's slip compensated through
+    /// eq. 9/22, the lateral creep by a crab angle and an integral of the lateral error.
+    Compensated,
 }
 
 impl LawKind {
@@ -80,6 +83,12 @@ impl LawKind {
     /// The name a file and the command line give it (`paper-fixed-slip`).
     pub fn name(self) -> &'static str {
         self.into()
+    }
+
+    /// Whether the law acts on the per-side slip filter (its pose, slips and drift) rather than
+    /// on the pose estimator and p̂.
+    pub fn uses_slip_filter(self) -> bool {
+        matches!(self, Self::Compensated)
     }
 
     /// Whether the law adapts p̂ (the others hold it at `p_initial`).
@@ -138,6 +147,46 @@ impl Default for ShiftedGains {
     }
 }
 
+/// How the compensated law's gains are chosen: from closed-loop poles, not by hand per scenario.
+///
+/// Near the path the lateral error, the heading error and the drift estimate's error obey
+/// `s³ + k3·s² + (k2·v² + γ)·s + γ·k3` (derivation in `laws/compensated.rs`). The gains put its
+/// poles at `−a` and at `ω_n` with damping `ζ` for the trajectory's cruise speed `V`:
+/// `k3 = a + 2ζω_n`, `γ = a·ω_n²/k3`, `k2 = (ω_n² + 2ζω_n·a − γ)/V²`, and the longitudinal
+/// error decays at `k1 = ω_long`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CompensatedGains {
+    /// ω_n of the lateral mode (rad/s). Bounded by the drives' and the localisation's
+    /// bandwidth: ω_n·τ of the pose latency τ should stay small once the filter has
+    /// compensated it, and ω_n well under the drives' velocity loop.
+    pub lateral_bandwidth_rad_s: f64,
+    /// ζ of the lateral mode.
+    pub lateral_damping: f64,
+    /// The integral pole `a` as a fraction of ω_n.
+    pub integral_pole_ratio: f64,
+    /// k1 (1/s).
+    pub longitudinal_rate_per_s: f64,
+    /// Below about this speed the crab angle fades out and the drift integral holds: at
+    /// standstill a drift cannot be steered against.
+    pub crab_speed_floor_m_s: f64,
+    /// Bound of the drift integral's magnitude (anti-windup).
+    pub max_drift_integral_m_s: f64,
+}
+
+impl Default for CompensatedGains {
+    fn default() -> Self {
+        Self {
+            lateral_bandwidth_rad_s: 2.0,
+            lateral_damping: 1.0,
+            integral_pole_ratio: 0.5,
+            longitudinal_rate_per_s: 3.0,
+            crab_speed_floor_m_s: 0.05,
+            max_drift_integral_m_s: 0.05,
+        }
+    }
+}
+
 /// Gains of the PID baseline (paper table 2; `K_p^l` is illegible there beyond "5").
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -191,6 +240,10 @@ pub struct LawConfig {
     pub shifted: ShiftedGains,
     /// Gains of `pid`.
     pub pid: PidGains,
+    /// How the gains of `compensated` are chosen.
+    pub compensated: CompensatedGains,
+    /// `[controller.slip_filter]`: the per-side slip filter's noise levels.
+    pub slip_filter: crate::slip_filter::SlipFilterNoise,
     /// Upper bound of the slip estimate's projection (p̂ ∈ [1, p_max]).
     pub p_max: f64,
     /// p̂ at start.
@@ -204,6 +257,8 @@ impl Default for LawConfig {
             paper: PaperGains::default(),
             shifted: ShiftedGains::default(),
             pid: PidGains::default(),
+            compensated: CompensatedGains::default(),
+            slip_filter: crate::slip_filter::SlipFilterNoise::default(),
             p_max: 3.0,
             p_initial: 1.0,
         }
@@ -328,6 +383,20 @@ impl ControllerConfig {
                 format!("need 1 ≤ p_initial ({}) ≤ p_max ({})", self.law.p_initial, self.law.p_max),
             ));
         }
+        let g = self.law.compensated;
+        for (key, value) in [
+            ("controller.compensated.lateral_bandwidth_rad_s", g.lateral_bandwidth_rad_s),
+            ("controller.compensated.lateral_damping", g.lateral_damping),
+            ("controller.compensated.integral_pole_ratio", g.integral_pole_ratio),
+            ("controller.compensated.longitudinal_rate_per_s", g.longitudinal_rate_per_s),
+            ("controller.compensated.crab_speed_floor_m_s", g.crab_speed_floor_m_s),
+            ("controller.compensated.max_drift_integral_m_s", g.max_drift_integral_m_s),
+        ] {
+            if !(value > 0.0 && value.is_finite()) {
+                return Err(err(key, format!("{value} must be > 0")));
+            }
+        }
+        self.law.slip_filter.validate().map_err(|e| err(&format!("controller.{}", e.key), e.reason))?;
         let n = &self.network;
         if n.heartbeat_period_ms == 0 || n.heartbeat_timeout_ms <= n.heartbeat_period_ms {
             return Err(err("network.heartbeat_timeout_ms", "must exceed a non-zero heartbeat_period_ms".into()));

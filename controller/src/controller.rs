@@ -295,7 +295,7 @@ impl Controller {
                 self.core.on_drive_status(status.wheel, status.statusword, status.velocity_actual_rad_s, now)
             }
             RobotMessage::DrivePosition(position) => {
-                self.core.on_drive_position(position.wheel, position.position_counts)
+                self.core.on_drive_position(position.wheel, position.position_counts, position.torque_actual_permille)
             }
             RobotMessage::MagnetForces(forces) => self.core.on_forces(forces.wheel, forces.group_forces_n, now),
             RobotMessage::PoseXy(xy) => self.pending_xy = Some(xy),

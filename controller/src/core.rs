@@ -23,7 +23,7 @@ use crate::config::ControllerConfig;
 use crate::estimator::{FixOutcome, PoseEstimator};
 use crate::laws::{Law, LawInput};
 use crate::pose::{BodyTwist, Pose, TrackingError};
-use crate::slip_filter::{SlipEstimate, SlipFilter, SlipFilterNoise};
+use crate::slip_filter::{SideIncrements, SlipEstimate, SlipFilter};
 use crate::stop_reason::StopReason;
 use crate::supervisor::{Decision, Observation, Supervisor, SupervisorState};
 use crate::trajectory::{ReferenceGenerator, ReferenceState};
@@ -61,9 +61,9 @@ pub struct Telemetry {
     pub estimate: Option<Pose>,
     /// The error the law acted on.
     pub law_error: TrackingError,
-    /// The slip estimate p̂.
+    /// The slip estimate p̂ (for a law on the slip filter, the side that slips most).
     pub p_hat: f64,
-    /// The per-side slip filter's estimate (not yet acted on); `None` before the first fix.
+    /// The per-side slip filter's estimate (the `compensated` law acts on it); `None` before the first fix.
     pub slip: Option<SlipEstimate>,
     /// The body velocity the law asked for.
     pub command: BodyTwist,
@@ -114,6 +114,8 @@ pub struct DriveView {
     pub velocity_rad_s: f64,
     /// The last position actual (the drive's counts, wraps).
     pub position_counts: Option<i32>,
+    /// The last torque actual (per mille of rated torque, 0x6077).
+    pub torque_permille: i16,
     /// Set when a new position arrived since the odometry last used one.
     pub position_fresh: bool,
     /// Fault resets tried during enabling.
@@ -205,11 +207,14 @@ pub struct ControlCore {
     bus_up_this_cycle: bool,
 }
 
+/// The least per-side slip parameter the compensated law applies.
+const MIN_SIDE_SLIP: f64 = 0.5;
+
 impl ControlCore {
     /// A core for `config` (already validated), with the bus's `ids` and the drives' position
     /// counts per radian, before the bus is up.
     pub fn new(config: ControllerConfig, ids: DeviceIds, counts_per_rad: f64) -> Self {
-        let reference = ReferenceGenerator::new(config.trajectory, config.model.icr_offset_m);
+        let reference = ReferenceGenerator::new(config.trajectory, config.model.icr_offset_m, config.period);
         let p_hat = if config.law.law.estimates_slip() { config.law.p_initial } else { 1.0 };
         Self {
             ids,
@@ -217,10 +222,10 @@ impl ControlCore {
             phase: Phase::Configuring,
             drives: [DriveView::default(); 4],
             estimator: PoseEstimator::new(config.model).with_innovation_gate(config.supervisor.max_pose_innovation_m),
-            slip_filter: SlipFilter::new(config.model, SlipFilterNoise::default()),
+            slip_filter: SlipFilter::new(config.model, config.law.slip_filter),
             slip_positions: None,
             pending_fixes: Vec::new(),
-            law: Law::new(&config.law, &config.model),
+            law: Law::new(&config.law, &config.model, config.trajectory.speed_m_s()),
             telemetry: Telemetry {
                 at_s: 0.0,
                 phase: Phase::Configuring,
@@ -308,10 +313,11 @@ impl ControlCore {
         view.velocity_rad_s = velocity_rad_s;
     }
 
-    /// A drive's position actual, as sampled at the bus's sampling instant.
-    pub fn on_drive_position(&mut self, wheel: Wheel, position_counts: i32) {
+    /// A drive's position actual and torque actual, as sampled at the bus's sampling instant.
+    pub fn on_drive_position(&mut self, wheel: Wheel, position_counts: i32, torque_permille: i16) {
         let view = &mut self.drives[wheel.index()];
         view.position_counts = Some(position_counts);
+        view.torque_permille = torque_permille;
         view.position_fresh = true;
     }
 
@@ -340,17 +346,27 @@ impl ControlCore {
                 let delta_rad: [f64; 4] =
                     std::array::from_fn(|i| f64::from(positions[i].wrapping_sub(previous[i])) / self.counts_per_rad);
                 // Wheel::ALL order: front-left, front-right, rear-right, rear-left.
-                let (right_rad, left_rad) = (0.5 * (delta_rad[1] + delta_rad[2]), 0.5 * (delta_rad[0] + delta_rad[3]));
-                self.slip_filter.on_wheel_increments(right_rad, left_rad, sampled_at);
+                let torque = |i: usize| f64::from(self.drives[i].torque_permille) / 1000.0;
+                let increments = SideIncrements {
+                    right_rad: 0.5 * (delta_rad[1] + delta_rad[2]),
+                    left_rad: 0.5 * (delta_rad[0] + delta_rad[3]),
+                    right_torque: 0.5 * (torque(1) + torque(2)),
+                    left_torque: 0.5 * (torque(0) + torque(3)),
+                };
+                self.slip_filter.on_wheel_increments(increments, sampled_at);
             }
             for drive in &mut self.drives {
                 drive.position_fresh = false;
             }
         }
         for (fix, measured_at) in self.pending_fixes.drain(..) {
-            self.slip_filter.on_fix(fix, measured_at);
             match self.estimator.on_fix(fix, measured_at) {
-                FixOutcome::Applied => self.supervisor.on_pose_fix(self.now),
+                FixOutcome::Applied => {
+                    // The slip filter takes what the estimator's checks let through: a frozen
+                    // localisation or a jump beyond its gate is not a fix for either.
+                    self.slip_filter.on_fix(fix, measured_at);
+                    self.supervisor.on_pose_fix(self.now)
+                }
                 FixOutcome::Rejected { .. } | FixOutcome::Frozen => self.counters.pose_fixes_rejected += 1,
                 FixOutcome::TooOld => {}
             }
@@ -393,7 +409,7 @@ impl ControlCore {
                 now,
                 magnet_forces_n: &self.magnet_forces_n,
                 position_error_m,
-                p_hat: self.p_hat,
+                p_hat: self.slip_seen(),
                 force_sensor_nodes: self.ids.force_sensors,
             };
             if let Decision::Stop(reason) = self.supervisor.check(&seen) {
@@ -416,7 +432,7 @@ impl ControlCore {
             reference: self.reference.state(),
             estimate: self.estimator.pose(),
             law_error,
-            p_hat: self.p_hat,
+            p_hat: self.slip_seen(),
             slip: self.slip_filter.estimate(),
             command,
             setpoints: self.setpoints,
@@ -495,12 +511,26 @@ impl ControlCore {
         let dt_s = self.config.period.as_secs_f64();
         let start = self.tracking_started_at.unwrap_or(now);
         let reference = self.reference.advance_to(now.saturating_sub(start).as_secs_f64());
-        let measured = self.measured_twist();
-        let Some(estimate) = self.estimator.predicted(measured, now) else {
+        let slip = self.slip_filter.estimate().map(|slip| slip.trusted());
+        let on_slip_filter = self.config.law.law.uses_slip_filter();
+        let estimate = if on_slip_filter {
+            self.slip_filter.pose_at(now)
+        } else {
+            self.estimator.predicted(self.measured_twist(), now)
+        };
+        let Some(estimate) = estimate else {
             return (BodyTwist::default(), Saturation::default(), false, TrackingError::default());
         };
-        let output = self.law.compute(&LawInput { estimate, reference, dt_s });
-        let wanted = WheelSetpoints::from_body(output.command, self.p_hat, &self.config.model);
+        let output = self.law.compute(&LawInput { estimate, reference, dt_s, slip });
+        let wanted = match slip.filter(|_| on_slip_filter) {
+            Some(slip) => {
+                // The filter's p_i within the range a drive can be trusted to have: a wheel
+                // that turns less than half as fast as the ground passes is not rolling.
+                let p = |p_i: f64| if p_i.is_finite() { p_i.clamp(MIN_SIDE_SLIP, self.config.law.p_max) } else { 1.0 };
+                WheelSetpoints::from_body_per_side(output.command, p(slip.p_right), p(slip.p_left), &self.config.model)
+            }
+            None => WheelSetpoints::from_body(output.command, self.p_hat, &self.config.model),
+        };
         let (setpoints, saturation) = wanted.limited(self.setpoints, &self.config.limits, dt_s);
         self.setpoints = setpoints;
         // Freeze adaptation while a limit shapes the command: the error then says nothing
@@ -520,6 +550,20 @@ impl ControlCore {
             outputs.push(DriveOutput { wheel, controlword, target_velocity_rad_s: target });
         }
         (output.command, saturation, output.guarded, output.error)
+    }
+
+    /// The slip parameter the law acts on, for the supervisor's limit and the telemetry: p̂,
+    /// or for a law on the slip filter the side that slips most (the mean of the two sides
+    /// would hide a side spinning).
+    fn slip_seen(&self) -> f64 {
+        if !self.config.law.law.uses_slip_filter() {
+            return self.p_hat;
+        }
+        // The filter's own estimate, not what the law trusts of it: a surge makes the filter
+        // unsure, and the law's caution must not hide it from the supervisor.
+        self.slip_filter.estimate().map_or(1.0, |slip| {
+            if slip.p_right.is_finite() && slip.p_left.is_finite() { slip.p_right.max(slip.p_left) } else { 1.0 }
+        })
     }
 
     /// Body twist from the drives' velocity actual (eq. 9 with p̂).

@@ -158,6 +158,8 @@ pub struct EthercatInputs {
     pub velocity_rad_s: [f64; 4],
     /// Each drive's position actual, in its counts.
     pub position_counts: [i32; 4],
+    /// Each drive's torque actual, per mille of its rated torque.
+    pub torque_permille: [i16; 4],
     /// Each wheel's magnet-group forces.
     pub group_forces_n: [[f64; MAGNET_GROUPS]; 4],
 }
@@ -422,17 +424,19 @@ impl EthercatController {
     fn take_inputs(&mut self, main_device: &MainDevice<'_>, group: &OpGroup, now: Duration) {
         let input = |position: usize| group.subdevice(main_device, position).ok().map(|s| s.inputs_raw().to_vec());
         for wheel in Wheel::ALL {
-            let Some(bytes) = input(wheel.index()).filter(|b| b.len() >= 10) else { continue };
+            let Some(bytes) = input(wheel.index()).filter(|b| b.len() >= 12) else { continue };
             let statusword = Statusword(u16::from_le_bytes([bytes[0], bytes[1]]));
             let velocity = i32::from_le_bytes(bytes[2..6].try_into().expect("4 bytes"));
             let position = i32::from_le_bytes(bytes[6..10].try_into().expect("4 bytes"));
+            let torque_permille = i16::from_le_bytes([bytes[10], bytes[11]]);
             let velocity_rad_s = self.units.velocity_rad_s(i64::from(velocity));
             self.core.on_drive_status(wheel, statusword, velocity_rad_s, now);
-            self.core.on_drive_position(wheel, position);
+            self.core.on_drive_position(wheel, position, torque_permille);
             let i = wheel.index();
             self.inputs.statuswords[i] = statusword.0;
             self.inputs.velocity_rad_s[i] = velocity_rad_s;
             self.inputs.position_counts[i] = position;
+            self.inputs.torque_permille[i] = torque_permille;
         }
         for wheel in Wheel::ALL {
             let Some(bytes) = input(FIRST_FORCE_SENSOR + wheel.index()).filter(|b| b.len() >= 2 * MAGNET_GROUPS) else {

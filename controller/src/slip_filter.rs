@@ -1,42 +1,51 @@
 //! Per-side slip and lateral creep, estimated on line: an extended Kalman filter on
-//! `(x, y, θ, η_R, η_L, v_lat)` from the wheel encoders and the pose fixes.
+//! `(x, y, θ, η_R, η_L, s, k_τ, c_x, c_y)` from the wheel encoders, the drives' torques and
+//! the pose fixes.
 //!
-//! The control core feeds it the same encoder samples and fixes as the pose estimator, and its
-//! estimate goes out in the telemetry (and so into the recording, beside the truth). No law
-//! acts on it yet: that is issue 17's per-side law. A gyro (also issue 17) would add a yaw-rate
-//! measurement.
+//! The control core feeds it the same encoder samples and fixes as the pose estimator (the
+//! fixes the estimator's checks let through), and its estimate goes out in the telemetry (and
+//! so into the recording, beside the truth). The `compensated` law tracks on its pose and
+//! compensates its slips and creep; the other laws leave it as an observer. A gyro would add a
+//! yaw-rate measurement (not built yet).
 //!
-//! `η_i = 1/p_i` is each side's wheel-to-ground speed ratio (eq. 9 with the two parameters the
-//! paper folds into one), and `v_lat` the body's lateral slip velocity to its left beyond the
-//! ICR offset's `−b·ω` (downhill creep on a tilted plane). Skid-steer turning makes the two
-//! sides slip with opposite signs, so `η_R` and `η_L` are separate states. Both enter the
-//! motion linearly:
+//! Each side's wheel-to-ground speed ratio (eq. 9 with the two parameters the paper folds into
+//! one) is `η_i = 1/p_i = η0_i + k_τ·τ_i`, with `τ_i` minus the side's torque along its motion
+//! ([`SideIncrements`]): a tyre slips in proportion to the force it transmits (the LuGre
+//! tyre's `F/N ≈ (σ0/κ)·slip` at small slip), so climbing, braking and the skid-steer turn's
+//! scrub show in the torque at once, and the filter learns the offsets `η0_i` and the tyre's
+//! `k_τ`. The lateral slip per metre travelled is `s + c·n(θ)` (`n` the heading's left normal):
+//! `s` fixed to the body (the turn's scrub), `c = (c_x, c_y)` fixed to the plane (the weight's
+//! pull across the heading, which turns with the heading). Per encoder step:
 //!
 //! - distance `Δs = r/2 (η_R Δφ_R + η_L Δφ_L)`, turn `Δθ = r/(2d) (η_R Δφ_R − η_L Δφ_L)`,
-//! - lateral displacement `Δl = v_lat Δt − b Δθ`,
+//! - lateral displacement `Δl = (s + c·n(θ))·|Δs| − b Δθ` (creep beyond the ICR offset's `−b·ω`),
 //! - position advanced along the chord at the mid-step heading `θ + Δθ/2`.
 //!
-//! `η_R`, `η_L` and `v_lat` are random walks. They are observable while both sides turn: a fix
-//! fixes `Δs`, `Δθ` and `Δl`, and `Δs ± d Δθ` isolates each side.
+//! The slip states are random walks (the plane's `k_τ`, `c` slowly). They are observable while
+//! the robot moves and turns: a fix fixes `Δs`, `Δθ` and `Δl`, and `Δs ± d Δθ` isolates each
+//! side; torque that varies separates `k_τ` from `η0`, and heading that varies `c` from `s`.
 //!
 //! A fix measured in the past (the localisation's latency) is applied where it belongs. The
 //! filter keeps the last second of its steps, goes back to the step at the fix's time, updates
 //! there, and replays the encoder increments since. A fix whose Mahalanobis distance exceeds
 //! the gate is rejected, as the pose estimator rejects outliers. But a slip that changes at
 //! once (one side reaches paint) also makes the fixes disagree, fix after fix: after
-//! [`REOPEN_AFTER_REJECTIONS`] rejections in a row the slip states' uncertainty is reopened to
-//! where it started and the fix is taken. So a lone outlier is refused and a new surface is
-//! learnt. A localisation that jumps and stays is taken too: telling the two apart is the
-//! supervisor's job, as it is for the pose estimator.
+//! [`REOPEN_AFTER_REJECTIONS`] rejections in a row the slip states' variance is raised by a part
+//! of where it started ([`REOPEN_FRACTION`]) and the fix is taken. So a lone outlier is refused
+//! and a new surface is learnt. A localisation that jumps and stays is taken too: telling the
+//! two apart is the supervisor's job, as it is for the pose estimator.
 
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+type Vector9<T> = SVector<T, 9>;
+type Matrix9<T> = SMatrix<T, 9, 9>;
 
 use crate::config::RobotModel;
-use crate::pose::Pose;
 use crate::pose::wrap_angle;
+use crate::pose::{BodyTwist, Pose};
 
 /// State indices.
 const X: usize = 0;
@@ -44,26 +53,48 @@ const Y: usize = 1;
 const THETA: usize = 2;
 const ETA_R: usize = 3;
 const ETA_L: usize = 4;
-const V_LAT: usize = 5;
+const LATERAL: usize = 5;
+const TORQUE_SLIP: usize = 6;
+const ACROSS_X: usize = 7;
+const ACROSS_Y: usize = 8;
+/// The slip states, reopened together when the surface changes.
+const SLIP_STATES: [usize; 6] = [ETA_R, ETA_L, LATERAL, TORQUE_SLIP, ACROSS_X, ACROSS_Y];
 
 /// How far back a fix can be applied.
 const HISTORY: Duration = Duration::from_secs(1);
+/// The time constant of the torque the estimate's `p` is taken at. A law that sets the wheels
+/// by `p` at the torque of the instant closes a loop through the drives' velocity loops
+/// (more set-point, more torque, more `p`, more set-point): it rang on the wall's circle.
+const COMPENSATION_TORQUE_TIME: Duration = Duration::from_millis(200);
+/// How much of each slip state's starting variance a reopening adds back.
+const REOPEN_FRACTION: f64 = 0.1;
 /// Fixes rejected in a row after which the slip states are reopened and the next is taken.
 const REOPEN_AFTER_REJECTIONS: u32 = 3;
-/// The slip states' starting variances: `η` within ±0.3 (slip ratios of about ±30 %) and the
-/// creep within ±0.1 m/s, at 1σ.
+/// The slip states' starting variances (1σ): `η` within ±0.3 (slip ratios of about ±30 %), the
+/// creep within ±0.1 m per metre, the slip per unit of rated torque within ±0.5, the heading
+/// field within ±0.1.
 const ETA_VARIANCE: f64 = 0.09;
 const LATERAL_VARIANCE: f64 = 0.01;
+const TORQUE_SLIP_VARIANCE: f64 = 0.25;
+const ACROSS_VARIANCE: f64 = 0.01;
+/// Each slip state's starting variance, in the order of [`SLIP_STATES`].
+const SLIP_VARIANCES: [f64; 6] =
+    [ETA_VARIANCE, ETA_VARIANCE, LATERAL_VARIANCE, TORQUE_SLIP_VARIANCE, ACROSS_VARIANCE, ACROSS_VARIANCE];
 
-/// Noise levels of the filter.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Noise levels of the filter: `[controller.slip_filter]`. The fixes' noise is the
+/// localisation's stated accuracy (the defaults: a lidar with AMCL, 5 mm and 5 mrad); a filter
+/// that trusts its fixes more than they deserve fits their noise into the slips.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct SlipFilterNoise {
     /// One encoder increment's noise (rad), quantisation included.
     pub wheel_increment_rad: f64,
     /// Random walk of each `η` (1/√s).
     pub eta_per_sqrt_s: f64,
-    /// Random walk of the lateral slip velocity (m/s per √s).
-    pub lateral_m_s_per_sqrt_s: f64,
+    /// Random walk of the lateral slip per metre travelled (1/√s).
+    pub lateral_per_sqrt_s: f64,
+    /// Random walk of the heading fields (1/√s): they are the plane's, and change only with it.
+    pub field_per_sqrt_s: f64,
     /// A fix's position noise (m).
     pub fix_position_m: f64,
     /// A fix's heading noise (rad).
@@ -77,12 +108,33 @@ impl Default for SlipFilterNoise {
     fn default() -> Self {
         Self {
             wheel_increment_rad: 2e-4,
-            eta_per_sqrt_s: 0.005,
-            lateral_m_s_per_sqrt_s: 0.005,
-            fix_position_m: 0.002,
-            fix_heading_rad: 0.002,
+            eta_per_sqrt_s: 0.05,
+            lateral_per_sqrt_s: 0.01,
+            field_per_sqrt_s: 0.001,
+            fix_position_m: 0.005,
+            fix_heading_rad: 0.005,
             gate_chi2: 16.27,
         }
+    }
+}
+
+impl SlipFilterNoise {
+    /// Every level finite and positive; the error names the key under `[controller]`.
+    pub fn validate(&self) -> Result<(), cmor_config_file::ConfigError> {
+        for (key, value) in [
+            ("slip_filter.wheel_increment_rad", self.wheel_increment_rad),
+            ("slip_filter.eta_per_sqrt_s", self.eta_per_sqrt_s),
+            ("slip_filter.lateral_per_sqrt_s", self.lateral_per_sqrt_s),
+            ("slip_filter.field_per_sqrt_s", self.field_per_sqrt_s),
+            ("slip_filter.fix_position_m", self.fix_position_m),
+            ("slip_filter.fix_heading_rad", self.fix_heading_rad),
+            ("slip_filter.gate_chi2", self.gate_chi2),
+        ] {
+            if !(value > 0.0 && value.is_finite()) {
+                return Err(cmor_config_file::ConfigError::new(key, format!("{value} must be > 0")));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -96,14 +148,48 @@ pub struct SlipEstimate {
     pub p_right: f64,
     /// Left side's slip parameter.
     pub p_left: f64,
-    /// Lateral slip velocity, to the body's left.
+    /// Lateral slip per metre travelled, to the body's left (the tangent of the slip angle).
+    pub lateral_per_m: f64,
+    /// How the lateral slip per metre changes with the heading (per radian): the weight's
+    /// component across the heading turns with it.
+    pub lateral_per_m_per_rad: f64,
+    /// Lateral slip velocity, to the body's left, at the last encoder step's speed.
     pub lateral_m_s: f64,
     /// One standard deviation of `p_right`.
     pub p_right_sigma: f64,
     /// One standard deviation of `p_left`.
     pub p_left_sigma: f64,
-    /// One standard deviation of `lateral_m_s`.
-    pub lateral_sigma_m_s: f64,
+    /// One standard deviation of `lateral_per_m`.
+    pub lateral_per_m_sigma: f64,
+}
+
+/// How sure the filter must be before a law acts on its slips: fully below the first σ, not at
+/// all above the second, in proportion between (per side's `p`, and the lateral slip per metre).
+const P_TRUSTED_SIGMA: [f64; 2] = [0.03, 0.1];
+const LATERAL_TRUSTED_SIGMA: [f64; 2] = [0.01, 0.03];
+
+impl SlipEstimate {
+    /// The estimate as a law should act on it: each value `x̂` becomes `x₀ + (x̂ − x₀)·w`,
+    /// `x₀` the nominal (no slip), with the weight `w` 1 once the filter's σ is below the first
+    /// of its trusted σs and 0 above the second. Early on (wide σ) a law sees no slip; once the
+    /// filter is sure, exactly the filter's (a weight short of 1 there would bias the wheels).
+    /// A law acting on raw early estimates feeds their errors back into the wheels, whose slip
+    /// the filter then sees, and the two run away.
+    pub fn trusted(&self) -> Self {
+        let weight = |sigma: f64, [full, none]: [f64; 2]| ((none - sigma) / (none - full)).clamp(0.0, 1.0);
+        let shrink = |value: f64, nominal: f64, weight: f64| {
+            if value.is_finite() && weight.is_finite() { nominal + (value - nominal) * weight } else { nominal }
+        };
+        let lateral_weight = weight(self.lateral_per_m_sigma, LATERAL_TRUSTED_SIGMA);
+        Self {
+            p_right: shrink(self.p_right, 1.0, weight(self.p_right_sigma, P_TRUSTED_SIGMA)),
+            p_left: shrink(self.p_left, 1.0, weight(self.p_left_sigma, P_TRUSTED_SIGMA)),
+            lateral_per_m: shrink(self.lateral_per_m, 0.0, lateral_weight),
+            lateral_per_m_per_rad: shrink(self.lateral_per_m_per_rad, 0.0, lateral_weight),
+            lateral_m_s: shrink(self.lateral_m_s, 0.0, lateral_weight),
+            ..*self
+        }
+    }
 }
 
 /// What became of a fix.
@@ -125,17 +211,41 @@ pub enum SlipFixOutcome {
     },
 }
 
+/// One encoder step's measurements: each side's mean wheel rotation over it, and the mean
+/// torque actual its drives reported at its end (0x6077, as a fraction of rated torque).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SideIncrements {
+    /// The right wheels' mean rotation (rad).
+    pub right_rad: f64,
+    /// The left wheels' mean rotation (rad).
+    pub left_rad: f64,
+    /// The right drives' mean torque, per unit of rated torque.
+    pub right_torque: f64,
+    /// The left drives' mean torque, per unit of rated torque.
+    pub left_torque: f64,
+}
+
+impl SideIncrements {
+    /// Each side's torque as the slip model takes it: minus the torque along the wheels'
+    /// motion. A wheel driving the robot (either way) turns faster than the ground passes, so
+    /// its `η` falls with the torque it transmits, and braking raises it: the model is
+    /// `η_i = η0_i + k_τ · slip_torque_i` with `k_τ` (a tyre's inverse slip stiffness) a state.
+    fn slip_torques(&self) -> [f64; 2] {
+        let driving = |torque: f64, rad: f64| if rad < 0.0 { -torque } else { torque };
+        [-driving(self.right_torque, self.right_rad), -driving(self.left_torque, self.left_rad)]
+    }
+}
+
 /// One encoder step as the filter took it, kept to replay after a late fix.
 #[derive(Debug, Clone, Copy)]
 struct Step {
     /// The step's end.
     at: Duration,
     dt_s: f64,
-    right_rad: f64,
-    left_rad: f64,
+    increments: SideIncrements,
     /// The estimate after the step.
-    state: Vector6<f64>,
-    covariance: Matrix6<f64>,
+    state: Vector9<f64>,
+    covariance: Matrix9<f64>,
 }
 
 /// The filter.
@@ -143,8 +253,8 @@ struct Step {
 pub struct SlipFilter {
     model: RobotModel,
     noise: SlipFilterNoise,
-    state: Vector6<f64>,
-    covariance: Matrix6<f64>,
+    state: Vector9<f64>,
+    covariance: Matrix9<f64>,
     /// Time of the estimate; `None` before the first fix.
     at: Option<Duration>,
     /// The last encoder sample's time, before the first fix too.
@@ -153,6 +263,9 @@ pub struct SlipFilter {
     /// starts the filter was measured in the past, and the motion since is replayed onto it).
     steps: VecDeque<Step>,
     rejected_in_a_row: u32,
+    /// Each side's slip torque, low-passed over [`COMPENSATION_TORQUE_TIME`]: the estimate's
+    /// `p` is taken at it (see [`SlipFilter::estimate`]).
+    smoothed_slip_torques: [f64; 2],
 }
 
 impl SlipFilter {
@@ -162,50 +275,112 @@ impl SlipFilter {
         Self {
             model,
             noise,
-            state: Vector6::zeros(),
-            covariance: Matrix6::zeros(),
+            state: Vector9::zeros(),
+            covariance: Matrix9::zeros(),
             at: None,
             last_increment_at: None,
             steps: VecDeque::new(),
             rejected_in_a_row: 0,
+            smoothed_slip_torques: [0.0; 2],
         }
     }
 
-    /// The estimate, once a first fix has arrived.
+    /// The estimate, once a first fix has arrived: the slips at the current heading.
     pub fn estimate(&self) -> Option<SlipEstimate> {
         self.at?;
         let s = &self.state;
-        let sigma = |i: usize| self.covariance[(i, i)].max(0.0).sqrt();
+        let [(eta_r, eta_r_sigma), (eta_l, eta_l_sigma), (lateral_per_m, lateral_sigma)] = self.at_heading();
+        let speed_m_s = self.last_twist().speed_m_s.abs();
         // p = 1/η; σ_p ≈ σ_η / η².
         Some(SlipEstimate {
             pose: Pose::new(s[X], s[Y], s[THETA]),
-            p_right: 1.0 / s[ETA_R],
-            p_left: 1.0 / s[ETA_L],
-            lateral_m_s: s[V_LAT],
-            p_right_sigma: sigma(ETA_R) / (s[ETA_R] * s[ETA_R]),
-            p_left_sigma: sigma(ETA_L) / (s[ETA_L] * s[ETA_L]),
-            lateral_sigma_m_s: sigma(V_LAT),
+            p_right: 1.0 / eta_r,
+            p_left: 1.0 / eta_l,
+            lateral_per_m,
+            lateral_per_m_per_rad: -s[ACROSS_X] * s[THETA].cos() - s[ACROSS_Y] * s[THETA].sin(),
+            lateral_m_s: lateral_per_m * speed_m_s,
+            p_right_sigma: eta_r_sigma / (eta_r * eta_r),
+            p_left_sigma: eta_l_sigma / (eta_l * eta_l),
+            lateral_per_m_sigma: lateral_sigma,
         })
+    }
+
+    /// `η_R`, `η_L` and the lateral slip per metre at the current heading, each with its σ
+    /// (`√(J P Jᵀ)` of its gradient `J`, the heading's uncertainty included).
+    fn at_heading(&self) -> [(f64, f64); 3] {
+        let s = &self.state;
+        let (sin_t, cos_t) = s[THETA].sin_cos();
+        let across_dtheta = -s[ACROSS_X] * cos_t - s[ACROSS_Y] * sin_t;
+        let [torque_right, torque_left] = self.smoothed_slip_torques;
+        let with_sigma = |terms: [(usize, f64); 4]| {
+            let mut gradient = Vector9::<f64>::zeros();
+            let mut value = 0.0;
+            for (index, weight) in terms {
+                gradient[index] += weight;
+                if index != THETA {
+                    value += weight * s[index];
+                }
+            }
+            let variance = gradient.dot(&(self.covariance * gradient));
+            (value, variance.max(0.0).sqrt())
+        };
+        [
+            with_sigma([(ETA_R, 1.0), (TORQUE_SLIP, torque_right), (THETA, 0.0), (THETA, 0.0)]),
+            with_sigma([(ETA_L, 1.0), (TORQUE_SLIP, torque_left), (THETA, 0.0), (THETA, 0.0)]),
+            with_sigma([(LATERAL, 1.0), (ACROSS_X, -sin_t), (ACROSS_Y, cos_t), (THETA, across_dtheta)]),
+        ]
+    }
+
+    /// The body twist over the last encoder step, with the estimated slips.
+    fn last_twist(&self) -> BodyTwist {
+        let Some(step) = self.steps.back().filter(|step| step.dt_s > 0.0) else { return BodyTwist::default() };
+        let [(eta_r, _), (eta_l, _), _] = self.at_heading();
+        let RobotModel { wheel_radius_m: r, half_track_m: d, .. } = self.model;
+        let (right, left) =
+            (eta_r * step.increments.right_rad / step.dt_s, eta_l * step.increments.left_rad / step.dt_s);
+        BodyTwist { speed_m_s: 0.5 * r * (right + left), yaw_rate_rad_s: 0.5 * r / d * (right - left) }
+    }
+
+    /// The pose carried from the last encoder sample to `now` at the last step's wheel rates
+    /// (the cycle runs after the sample that its SYNC took).
+    pub fn pose_at(&self, now: Duration) -> Option<Pose> {
+        let at = self.at?;
+        let s = &self.state;
+        let pose = Pose::new(s[X], s[Y], s[THETA]);
+        let twist = self.last_twist();
+        let ahead_s = now.saturating_sub(at).as_secs_f64();
+        // The creep beyond the ICR offset moves the body sideways besides.
+        let moved = pose.advanced(twist, self.model.icr_offset_m, ahead_s);
+        let (sin_t, cos_t) = moved.heading_rad.sin_cos();
+        let [_, _, (lateral_per_m, _)] = self.at_heading();
+        let creep_m = lateral_per_m * twist.speed_m_s.abs() * ahead_s;
+        Some(Pose::new(moved.x_m - creep_m * sin_t, moved.y_m + creep_m * cos_t, moved.heading_rad))
     }
 
     /// Each side's mean wheel rotation since the last call (rad), over the interval ending at
     /// `at` (the SYNC that sampled the encoders).
-    pub fn on_wheel_increments(&mut self, right_rad: f64, left_rad: f64, at: Duration) {
-        if !(right_rad.is_finite() && left_rad.is_finite()) || self.last_increment_at.is_some_and(|last| at <= last) {
+    pub fn on_wheel_increments(&mut self, increments: SideIncrements, at: Duration) {
+        let SideIncrements { right_rad, left_rad, right_torque, left_torque } = increments;
+        let finite = [right_rad, left_rad, right_torque, left_torque].iter().all(|v| v.is_finite());
+        if !finite || self.last_increment_at.is_some_and(|last| at <= last) {
             return;
         }
         let Some(last) = self.last_increment_at.replace(at) else { return };
         let dt_s = (at - last).as_secs_f64();
         let (state, covariance) = match self.at {
-            Some(_) => self.predicted(&self.state, &self.covariance, dt_s, right_rad, left_rad),
-            None => (Vector6::zeros(), Matrix6::zeros()),
+            Some(_) => self.predicted(&self.state, &self.covariance, dt_s, &increments),
+            None => (Vector9::zeros(), Matrix9::zeros()),
         };
         if self.at.is_some() {
             self.state = state;
             self.covariance = covariance;
             self.at = Some(at);
         }
-        self.steps.push_back(Step { at, dt_s, right_rad, left_rad, state, covariance });
+        let keep = (-dt_s / COMPENSATION_TORQUE_TIME.as_secs_f64()).exp();
+        for (smoothed, torque) in self.smoothed_slip_torques.iter_mut().zip(increments.slip_torques()) {
+            *smoothed = keep * *smoothed + (1.0 - keep) * torque;
+        }
+        self.steps.push_back(Step { at, dt_s, increments, state, covariance });
         while self.steps.front().is_some_and(|step| step.at + HISTORY < at) {
             self.steps.pop_front();
         }
@@ -237,13 +412,12 @@ impl SlipFilter {
                 return SlipFixOutcome::Rejected { distance2 };
             }
             Err(_) => {
-                // The model has been wrong fix after fix: what it was sure of, it is no longer.
-                for (index, variance) in [(ETA_R, ETA_VARIANCE), (ETA_L, ETA_VARIANCE), (V_LAT, LATERAL_VARIANCE)] {
-                    for other in 0..6 {
-                        covariance[(index, other)] = 0.0;
-                        covariance[(other, index)] = 0.0;
-                    }
-                    covariance[(index, index)] = variance;
+                // The model has been wrong fix after fix: what it was sure of, it is less so.
+                // Not reset to the start: on a wall the slips swing with the heading faster
+                // than the walks allow, and a full reset throws away what the filter knows
+                // and jolts the law acting on it.
+                for (index, variance) in SLIP_STATES.into_iter().zip(SLIP_VARIANCES) {
+                    covariance[(index, index)] += REOPEN_FRACTION * variance;
                 }
                 outcome = SlipFixOutcome::Reopened;
                 match self.corrected(&state, &covariance, fix, false) {
@@ -260,10 +434,10 @@ impl SlipFilter {
 
     /// Take `state` and `covariance` as the estimate before step `from`, and the encoder steps
     /// from there on again, onto it.
-    fn replay(&mut self, from: usize, mut state: Vector6<f64>, mut covariance: Matrix6<f64>) {
+    fn replay(&mut self, from: usize, mut state: Vector9<f64>, mut covariance: Matrix9<f64>) {
         for index in from..self.steps.len() {
             let step = self.steps[index];
-            (state, covariance) = self.predicted(&state, &covariance, step.dt_s, step.right_rad, step.left_rad);
+            (state, covariance) = self.predicted(&state, &covariance, step.dt_s, &step.increments);
             self.steps[index].state = state;
             self.steps[index].covariance = covariance;
         }
@@ -274,15 +448,15 @@ impl SlipFilter {
     /// Start from a fix measured at `measured_at`, with the motion since replayed onto it.
     fn start(&mut self, fix: Pose, measured_at: Duration) {
         let (position, heading) = (self.noise.fix_position_m, self.noise.fix_heading_rad);
-        let state = Vector6::new(fix.x_m, fix.y_m, fix.heading_rad, 1.0, 1.0, 0.0);
-        let covariance = Matrix6::from_diagonal(&Vector6::new(
-            position * position,
-            position * position,
-            heading * heading,
-            ETA_VARIANCE,
-            ETA_VARIANCE,
-            LATERAL_VARIANCE,
-        ));
+        let mut state = Vector9::zeros();
+        (state[X], state[Y], state[THETA], state[ETA_R], state[ETA_L]) = (fix.x_m, fix.y_m, fix.heading_rad, 1.0, 1.0);
+        let mut covariance = Matrix9::zeros();
+        for (index, variance) in [(X, position * position), (Y, position * position), (THETA, heading * heading)]
+            .into_iter()
+            .chain(SLIP_STATES.into_iter().zip(SLIP_VARIANCES))
+        {
+            covariance[(index, index)] = variance;
+        }
         self.steps.retain(|step| step.at > measured_at);
         self.replay(0, state, covariance);
         self.at = Some(self.steps.back().map_or(measured_at, |step| step.at));
@@ -292,17 +466,26 @@ impl SlipFilter {
     /// The state and covariance after one encoder step.
     fn predicted(
         &self,
-        state: &Vector6<f64>,
-        covariance: &Matrix6<f64>,
+        state: &Vector9<f64>,
+        covariance: &Matrix9<f64>,
         dt_s: f64,
-        right_rad: f64,
-        left_rad: f64,
-    ) -> (Vector6<f64>, Matrix6<f64>) {
+        increments: &SideIncrements,
+    ) -> (Vector9<f64>, Matrix9<f64>) {
         let RobotModel { wheel_radius_m: r, half_track_m: d, icr_offset_m: b } = self.model;
-        let (theta, eta_r, eta_l, v_lat) = (state[THETA], state[ETA_R], state[ETA_L], state[V_LAT]);
+        let SideIncrements { right_rad, left_rad, .. } = *increments;
+        let theta = state[THETA];
+        let (sin_t, cos_t) = theta.sin_cos();
+        // Each side's slip follows the force its wheels transmit; the creep, the weight's
+        // component across the heading.
+        let [torque_right, torque_left] = increments.slip_torques();
+        let eta_r = state[ETA_R] + state[TORQUE_SLIP] * torque_right;
+        let eta_l = state[ETA_L] + state[TORQUE_SLIP] * torque_left;
+        let across = -state[ACROSS_X] * sin_t + state[ACROSS_Y] * cos_t;
+        let across_dtheta = -state[ACROSS_X] * cos_t - state[ACROSS_Y] * sin_t;
+        let lateral_per_m = state[LATERAL] + across;
         let ds = 0.5 * r * (eta_r * right_rad + eta_l * left_rad);
         let dtheta = 0.5 * r / d * (eta_r * right_rad - eta_l * left_rad);
-        let lateral = v_lat * dt_s - b * dtheta;
+        let lateral = lateral_per_m * ds.abs() - b * dtheta;
         let (sin_m, cos_m) = (theta + 0.5 * dtheta).sin_cos();
         let mut next = *state;
         next[X] += ds * cos_m - lateral * sin_m;
@@ -311,58 +494,76 @@ impl SlipFilter {
 
         // ∂(x, y, θ)/∂(Δs, Δθ, Δl) at the mid-step heading, then the chain to the states and to
         // the wheel increments.
-        let dx_ds = cos_m;
-        let dy_ds = sin_m;
         let dx_dtheta = -0.5 * (ds * sin_m + lateral * cos_m);
         let dy_dtheta = 0.5 * (ds * cos_m - lateral * sin_m);
         let motion = |dds: f64, ddtheta: f64, ddl: f64| -> [f64; 3] {
-            [dx_ds * dds + dx_dtheta * ddtheta - sin_m * ddl, dy_ds * dds + dy_dtheta * ddtheta + cos_m * ddl, ddtheta]
+            [cos_m * dds + dx_dtheta * ddtheta - sin_m * ddl, sin_m * dds + dy_dtheta * ddtheta + cos_m * ddl, ddtheta]
         };
-        // The Jacobian is the identity but for rows x, y, θ in columns θ, η_R, η_L, v_lat: that
-        // 3×4 block (`coupling`) is all the propagation multiplies, an eighth of the dense 6×6
-        // products (they cost a third of a lockstep cycle).
-        let mut coupling = SMatrix::<f64, 3, 4>::zeros();
-        coupling[(0, 0)] = -ds * sin_m - lateral * cos_m;
-        coupling[(1, 0)] = ds * cos_m - lateral * sin_m;
-        let columns = [
-            (ETA_R, 0.5 * r * right_rad, 0.5 * r / d * right_rad),
-            (ETA_L, 0.5 * r * left_rad, -0.5 * r / d * left_rad),
+        let ds_sign = if ds < 0.0 { -1.0 } else { 1.0 };
+        // Δl through Δs and Δθ, and directly through the lateral slip per metre.
+        let chained = |dds: f64, ddtheta: f64, dlateral_per_m: f64| {
+            motion(dds, ddtheta, lateral_per_m * ds_sign * dds - b * ddtheta + ds.abs() * dlateral_per_m)
+        };
+        // (∂Δs, ∂Δθ) per unit of each side's η.
+        let (ds_right, dtheta_right) = (0.5 * r * right_rad, 0.5 * r / d * right_rad);
+        let (ds_left, dtheta_left) = (0.5 * r * left_rad, -0.5 * r / d * left_rad);
+        // The Jacobian is the identity but for rows x, y, θ in columns θ … across_y: that 3×7
+        // block (`coupling`) is all the propagation multiplies (the dense products cost a third
+        // of a lockstep cycle).
+        let columns: [(usize, [f64; 3]); 7] = [
+            (THETA, {
+                let [jx, jy, jt] = chained(0.0, 0.0, across_dtheta);
+                [jx - ds * sin_m - lateral * cos_m, jy + ds * cos_m - lateral * sin_m, jt]
+            }),
+            (ETA_R, chained(ds_right, dtheta_right, 0.0)),
+            (ETA_L, chained(ds_left, dtheta_left, 0.0)),
+            (LATERAL, chained(0.0, 0.0, 1.0)),
+            (
+                TORQUE_SLIP,
+                chained(
+                    ds_right * torque_right + ds_left * torque_left,
+                    dtheta_right * torque_right + dtheta_left * torque_left,
+                    0.0,
+                ),
+            ),
+            (ACROSS_X, chained(0.0, 0.0, -sin_t)),
+            (ACROSS_Y, chained(0.0, 0.0, cos_t)),
         ];
-        for (column, dds, ddtheta) in columns {
-            let [jx, jy, jt] = motion(dds, ddtheta, -b * ddtheta);
+        let mut coupling = SMatrix::<f64, 3, 7>::zeros();
+        for (column, [jx, jy, jt]) in columns {
             coupling[(0, column - THETA)] = jx;
             coupling[(1, column - THETA)] = jy;
             coupling[(2, column - THETA)] = jt;
         }
-        let [jx, jy, _] = motion(0.0, 0.0, dt_s);
-        coupling[(0, V_LAT - THETA)] = jx;
-        coupling[(1, V_LAT - THETA)] = jy;
 
         // The increments' noise enters through ∂f/∂(Δφ_R, Δφ_L), which is zero below θ; the
         // slips walk.
         let mut inputs = SMatrix::<f64, 3, 2>::zeros();
         for (column, eta, sign) in [(0, eta_r, 1.0), (1, eta_l, -1.0)] {
-            let (dds, ddtheta) = (0.5 * r * eta, sign * 0.5 * r / d * eta);
-            let [jx, jy, jt] = motion(dds, ddtheta, -b * ddtheta);
+            let [jx, jy, jt] = chained(0.5 * r * eta, sign * 0.5 * r / d * eta, 0.0);
             inputs[(0, column)] = jx;
             inputs[(1, column)] = jy;
             inputs[(2, column)] = jt;
         }
         let increment_variance = self.noise.wheel_increment_rad.powi(2);
 
-        // F P Fᵀ with F = I + [coupling in rows 0..3, columns 2..6]: first F P, then (F P) Fᵀ.
+        // F P Fᵀ with F = I + [coupling in rows 0..3, columns 2..9]: first F P, then (F P) Fᵀ.
         let mut propagated = *covariance;
-        let rows = coupling * covariance.fixed_rows::<4>(THETA);
+        let rows = coupling * covariance.fixed_rows::<7>(THETA);
         let mut top = propagated.fixed_rows_mut::<3>(X);
         top += rows;
-        let columns = propagated.fixed_columns::<4>(THETA) * coupling.transpose();
+        let columns = propagated.fixed_columns::<7>(THETA) * coupling.transpose();
         let mut left = propagated.fixed_columns_mut::<3>(X);
         left += columns;
         let mut pose_block = propagated.fixed_view_mut::<3, 3>(X, X);
         pose_block += inputs * inputs.transpose() * increment_variance;
-        propagated[(ETA_R, ETA_R)] += self.noise.eta_per_sqrt_s.powi(2) * dt_s;
-        propagated[(ETA_L, ETA_L)] += self.noise.eta_per_sqrt_s.powi(2) * dt_s;
-        propagated[(V_LAT, V_LAT)] += self.noise.lateral_m_s_per_sqrt_s.powi(2) * dt_s;
+        let walk = |per_sqrt_s: f64| per_sqrt_s * per_sqrt_s * dt_s;
+        propagated[(ETA_R, ETA_R)] += walk(self.noise.eta_per_sqrt_s);
+        propagated[(ETA_L, ETA_L)] += walk(self.noise.eta_per_sqrt_s);
+        propagated[(LATERAL, LATERAL)] += walk(self.noise.lateral_per_sqrt_s);
+        for field in [TORQUE_SLIP, ACROSS_X, ACROSS_Y] {
+            propagated[(field, field)] += walk(self.noise.field_per_sqrt_s);
+        }
         let covariance = propagated;
         (next, 0.5 * (covariance + covariance.transpose()))
     }
@@ -371,16 +572,15 @@ impl SlipFilter {
     /// (where `gated`) rejects it.
     fn corrected(
         &self,
-        state: &Vector6<f64>,
-        covariance: &Matrix6<f64>,
+        state: &Vector9<f64>,
+        covariance: &Matrix9<f64>,
         fix: Pose,
         gated: bool,
-    ) -> Result<(Vector6<f64>, Matrix6<f64>), f64> {
-        let observe = SMatrix::<f64, 3, 6>::from_row_slice(&[
-            1.0, 0.0, 0.0, 0.0, 0.0, 0.0, //
-            0.0, 1.0, 0.0, 0.0, 0.0, 0.0, //
-            0.0, 0.0, 1.0, 0.0, 0.0, 0.0,
-        ]);
+    ) -> Result<(Vector9<f64>, Matrix9<f64>), f64> {
+        let mut observe = SMatrix::<f64, 3, 9>::zeros();
+        for (row, column) in [(0, X), (1, Y), (2, THETA)] {
+            observe[(row, column)] = 1.0;
+        }
         let innovation =
             Vector3::new(fix.x_m - state[X], fix.y_m - state[Y], wrap_angle(fix.heading_rad - state[THETA]));
         let (position, heading) = (self.noise.fix_position_m, self.noise.fix_heading_rad);
@@ -394,8 +594,8 @@ impl SlipFilter {
         }
         let gain = covariance * observe.transpose() * inverse;
         let corrected = state + gain * innovation;
-        // Joseph form: stays symmetric and positive with a 6-state, 1 kHz filter in f64.
-        let keep = Matrix6::identity() - gain * observe;
+        // Joseph form: stays symmetric and positive with a 9-state, 1 kHz filter in f64.
+        let keep = Matrix9::identity() - gain * observe;
         let corrected_covariance = keep * covariance * keep.transpose() + gain * measurement * gain.transpose();
         Ok((corrected, corrected_covariance))
     }
@@ -404,6 +604,16 @@ impl SlipFilter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// What the simulated robot's sides truly do.
+    #[derive(Debug, Clone, Copy)]
+    struct TrueSlip {
+        p_right: f64,
+        p_left: f64,
+        lateral_per_m: f64,
+        /// The drives' torques (per unit of rated), as they report them.
+        torques: [f64; 2],
+    }
 
     /// A deterministic Gaussian source (SplitMix64 and Box–Muller) for the simulated sensors.
     struct Gaussian(u64);
@@ -423,16 +633,24 @@ mod tests {
         }
     }
 
-    /// A robot driving with these true per-side slips and creep, its encoders at 1 kHz and its
-    /// fixes at 20 Hz with 30 ms of latency, both noisy; the filter's estimate every second.
+    /// A robot driving with these true per-side slips and creep (per metre), given the time and
+    /// the heading, its encoders at 1 kHz and its fixes at 20 Hz with 30 ms of latency, both
+    /// noisy; the filter's estimate every second.
     fn drive(
-        true_p: impl Fn(f64) -> (f64, f64),
-        lateral_m_s: f64,
+        true_slip: impl Fn(f64, f64) -> TrueSlip,
         wheel_rad_s: impl Fn(f64) -> (f64, f64),
         seconds: u64,
     ) -> (Vec<SlipEstimate>, Vec<(Duration, SlipFixOutcome)>) {
         let model = RobotModel::default();
-        let mut filter = SlipFilter::new(model, SlipFilterNoise::default());
+        // The simulated fixes' 2 mm and 2 mrad, stated to the filter, and slips that hold (or
+        // step): a slow walk (the default's faster walk is for a wall's swinging slips).
+        let stated = SlipFilterNoise {
+            fix_position_m: 0.002,
+            fix_heading_rad: 0.002,
+            eta_per_sqrt_s: 0.005,
+            ..SlipFilterNoise::default()
+        };
+        let mut filter = SlipFilter::new(model, stated);
         let mut noise = Gaussian(7);
         let (r, d, b) = (model.wheel_radius_m, model.half_track_m, model.icr_offset_m);
         let mut truth = (0.3, -0.2, 0.4);
@@ -445,17 +663,24 @@ mod tests {
             let at = Duration::from_millis(ms);
             if ms > 0 {
                 let (right, left) = wheel_rad_s(at.as_secs_f64());
-                let (p_r, p_l) = true_p(at.as_secs_f64());
+                let TrueSlip { p_right: p_r, p_left: p_l, lateral_per_m, torques } =
+                    true_slip(at.as_secs_f64(), truth.2);
                 let (eta_r, eta_l) = (1.0 / p_r, 1.0 / p_l);
                 let (right_rad, left_rad) = (right * step.as_secs_f64(), left * step.as_secs_f64());
                 let ds = 0.5 * r * (eta_r * right_rad + eta_l * left_rad);
                 let dtheta = 0.5 * r / d * (eta_r * right_rad - eta_l * left_rad);
-                let lateral = lateral_m_s * step.as_secs_f64() - b * dtheta;
+                let lateral = lateral_per_m * ds.abs() - b * dtheta;
                 let (sin_m, cos_m) = (truth.2 + 0.5 * dtheta).sin_cos();
                 truth =
                     (truth.0 + ds * cos_m - lateral * sin_m, truth.1 + ds * sin_m + lateral * cos_m, truth.2 + dtheta);
                 let measured = |rad: f64, noise: &mut Gaussian| rad + noise.sample(2e-4);
-                filter.on_wheel_increments(measured(right_rad, &mut noise), measured(left_rad, &mut noise), at);
+                let increments = SideIncrements {
+                    right_rad: measured(right_rad, &mut noise),
+                    left_rad: measured(left_rad, &mut noise),
+                    right_torque: torques[0],
+                    left_torque: torques[1],
+                };
+                filter.on_wheel_increments(increments, at);
             }
             poses.push_back((at, Pose::new(truth.0, truth.1, truth.2)));
             if ms % 50 == 0 && at >= latency {
@@ -486,7 +711,10 @@ mod tests {
         // Turning left at 0.8 m/s on a 1.5 m radius: the outer side slips forward (p > 1), the
         // inner one skids (p < 1); the robot creeps 2 cm/s to its right.
         let (p_right, p_left, lateral) = (1.10, 0.92, -0.02);
-        let (estimates, refused) = drive(|_| (p_right, p_left), lateral, |_| (9.0, 7.0), 10);
+        let speed_m_s = 0.5 * RobotModel::default().wheel_radius_m * (9.0 / p_right + 7.0 / p_left);
+        let lateral_per_m = lateral / speed_m_s;
+        let slip = TrueSlip { p_right, p_left, lateral_per_m, torques: [0.2, 0.1] };
+        let (estimates, refused) = drive(|_, _| slip, |_| (9.0, 7.0), 10);
         assert_eq!(refused, []);
         let last = estimates.last().unwrap();
         // Within 1 % of p and 5 mm/s after 5 s, and within 3σ of what the filter says.
@@ -497,14 +725,46 @@ mod tests {
         }
         assert!((last.p_right - p_right).abs() < 3.0 * last.p_right_sigma, "{last:?}");
         assert!((last.p_left - p_left).abs() < 3.0 * last.p_left_sigma, "{last:?}");
-        assert!((last.lateral_m_s - lateral).abs() < 3.0 * last.lateral_sigma_m_s, "{last:?}");
+        assert!((last.lateral_per_m - lateral_per_m).abs() < 3.0 * last.lateral_per_m_sigma, "{last:?}");
+    }
+
+    #[test]
+    fn slips_that_follow_the_torque_and_the_heading_on_a_wall_are_followed_around_the_circle() {
+        // A circle on a vertical wall (downhill −y): both sides' drives give more torque going
+        // uphill (the traction then carries the weight), and slip with it; the robot creeps
+        // down the wall, across its heading. The slips change all the way round.
+        let truth = |heading: f64| {
+            let (uphill_along, downhill_across) = (heading.sin(), heading.cos());
+            let torques = [0.25 + 0.2 * uphill_along, 0.05 + 0.2 * uphill_along];
+            // η = η0 − k_τ·torque, with k_τ = 0.4 per rated torque.
+            let p_right = 1.0 / (0.97 - 0.4 * torques[0]);
+            let p_left = 1.0 / (1.07 - 0.4 * torques[1]);
+            TrueSlip { p_right, p_left, lateral_per_m: -0.06 * downhill_across, torques }
+        };
+        let (estimates, refused) = drive(|_, heading| truth(heading), |_| (9.0, 7.0), 30);
+        let truth = |heading: f64| {
+            let slip = truth(heading);
+            (slip.p_right, slip.p_left, slip.lateral_per_m)
+        };
+        assert_eq!(refused, []);
+        // After two laps (a lap takes about 12 s) the filter has the plane's fields.
+        let mut worst: (f64, f64) = (0.0, 0.0);
+        for estimate in &estimates[24..] {
+            let (p_r, p_l, lateral_per_m) = truth(estimate.pose.heading_rad);
+            worst.0 = worst.0.max((estimate.p_right - p_r).abs()).max((estimate.p_left - p_l).abs());
+            worst.1 = worst.1.max((estimate.lateral_per_m - lateral_per_m).abs());
+        }
+        assert!(worst.0 < 0.01 && worst.1 < 0.005, "{worst:?}");
     }
 
     #[test]
     fn a_slip_that_changes_mid_run_is_followed() {
         // Equal slip on a straight line; at 5 s the right side reaches paint and its p jumps.
-        let slips = |t: f64| if t < 5.0 { (1.05, 1.05) } else { (1.25, 1.05) };
-        let (estimates, refused) = drive(slips, 0.0, |_| (8.0, 8.0), 10);
+        let slips = |t: f64, _| {
+            let p_right = if t < 5.0 { 1.05 } else { 1.25 };
+            TrueSlip { p_right, p_left: 1.05, lateral_per_m: 0.0, torques: [0.1; 2] }
+        };
+        let (estimates, refused) = drive(slips, |_| (8.0, 8.0), 10);
         // Fixes are refused only in the second after the jump, until the slip states reopen.
         let after_jump = Duration::from_secs(5)..Duration::from_secs(6);
         assert!(refused.iter().all(|(at, _)| after_jump.contains(at)), "{refused:?}");
@@ -517,11 +777,36 @@ mod tests {
     }
 
     #[test]
+    fn the_covariance_propagation_is_the_motions_jacobian_by_finite_differences() {
+        let filter = SlipFilter::new(RobotModel::default(), SlipFilterNoise::default());
+        let mut state = Vector9::zeros();
+        for (index, value) in [0.3, -0.2, 0.7, 0.95, 1.08, 0.02, 0.3, -0.04, 0.05].into_iter().enumerate() {
+            state[index] = value;
+        }
+        let increments = SideIncrements { right_rad: 0.011, left_rad: 0.007, right_torque: 0.4, left_torque: -0.2 };
+        let step = |state: &Vector9<f64>| filter.predicted(state, &Matrix9::zeros(), 0.001, &increments).0;
+        let mut jacobian = Matrix9::zeros();
+        for column in 0..9 {
+            let h = 1e-6;
+            let (mut ahead, mut behind) = (state, state);
+            ahead[column] += h;
+            behind[column] -= h;
+            jacobian.set_column(column, &((step(&ahead) - step(&behind)) / (2.0 * h)));
+        }
+        // With P = I the propagated covariance less the process noise is F Fᵀ.
+        let propagated = filter.predicted(&state, &Matrix9::identity(), 0.001, &increments).1;
+        let noise_only = filter.predicted(&state, &Matrix9::zeros(), 0.001, &increments).1;
+        let difference = (propagated - noise_only - jacobian * jacobian.transpose()).abs().max();
+        assert!(difference < 1e-9, "{difference:e}");
+    }
+
+    #[test]
     fn an_outlying_fix_is_rejected_and_leaves_the_estimate_alone() {
         let mut filter = SlipFilter::new(RobotModel::default(), SlipFilterNoise::default());
         assert_eq!(filter.on_fix(Pose::new(0.0, 0.0, 0.0), Duration::ZERO), SlipFixOutcome::Started);
         for ms in 1..=100 {
-            filter.on_wheel_increments(0.008, 0.008, Duration::from_millis(ms));
+            let increments = SideIncrements { right_rad: 0.008, left_rad: 0.008, ..SideIncrements::default() };
+            filter.on_wheel_increments(increments, Duration::from_millis(ms));
         }
         let before = filter.estimate().unwrap();
         let outcome = filter.on_fix(Pose::new(0.5, 0.3, 0.0), Duration::from_millis(100));

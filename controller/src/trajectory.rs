@@ -208,19 +208,29 @@ pub struct ReferenceState {
 }
 
 /// Integrates eq. 12 step by step from the start pose.
+///
+/// The feed-forward of a cycle is the twist the reference moves on until the next cycle: the
+/// twist at the middle of that period, the same one [`ReferenceGenerator::advance_to`]
+/// integrates. Taking it at the cycle's own instant instead would start every run with
+/// `twist_at(0) = 0` while the reference already moves, leaving the robot `v·T` behind from the
+/// first cycle (issue 17).
 #[derive(Debug, Clone)]
 pub struct ReferenceGenerator {
     config: TrajectoryConfig,
     icr_offset_m: f64,
+    /// Half the control period: how far ahead of a cycle its feed-forward is taken.
+    feed_forward_lead_s: f64,
     t_s: f64,
     state: ReferenceState,
 }
 
 impl ReferenceGenerator {
-    /// The reference of `config` for a robot whose ICR is `icr_offset_m` ahead, at its start.
-    pub fn new(config: TrajectoryConfig, icr_offset_m: f64) -> Self {
-        let state = ReferenceState { pose: config.start_pose(), twist: config.twist_at(0.0) };
-        Self { config, icr_offset_m, t_s: 0.0, state }
+    /// The reference of `config` for a robot whose ICR is `icr_offset_m` ahead, at its start,
+    /// for a controller running every `period`.
+    pub fn new(config: TrajectoryConfig, icr_offset_m: f64, period: std::time::Duration) -> Self {
+        let feed_forward_lead_s = 0.5 * period.as_secs_f64();
+        let state = ReferenceState { pose: config.start_pose(), twist: config.twist_at(feed_forward_lead_s) };
+        Self { config, icr_offset_m, feed_forward_lead_s, t_s: 0.0, state }
     }
 
     /// The reference now.
@@ -228,7 +238,8 @@ impl ReferenceGenerator {
         self.state
     }
 
-    /// Advance to trajectory time `t_s` (≥ the current time), holding the midpoint twist.
+    /// Advance to trajectory time `t_s` (≥ the current time), holding the midpoint twist; the
+    /// feed-forward is then the midpoint twist of the period ahead.
     pub fn advance_to(&mut self, t_s: f64) -> ReferenceState {
         let dt_s = t_s - self.t_s;
         if dt_s > 0.0 {
@@ -236,7 +247,7 @@ impl ReferenceGenerator {
             self.state.pose = self.state.pose.advanced(mid, self.icr_offset_m, dt_s);
             self.t_s = t_s;
         }
-        self.state.twist = self.config.twist_at(self.t_s);
+        self.state.twist = self.config.twist_at(self.t_s + self.feed_forward_lead_s);
         self.state
     }
 }
@@ -255,11 +266,21 @@ mod tests {
         }
     }
 
+    /// A counter-clockwise circle of `radius_m` at 1 m/s from the origin.
+    fn circle(radius_m: f64) -> TrajectoryConfig {
+        TrajectoryConfig {
+            shape: TrajectoryShape::Circle { radius_m, speed_m_s: 1.0, clockwise: false, start_heading_deg: 0.0 },
+            start_x_m: 0.0,
+            start_y_m: 0.0,
+            max_accel_m_s2: 1.0,
+        }
+    }
+
     #[test]
     fn line_goes_back_and_forth_between_its_ends_without_exceeding_the_acceleration() {
         let config = line();
         config.validate(&RobotLimits::default(), &RobotModel::default()).unwrap();
-        let mut generator = ReferenceGenerator::new(config, 0.0107);
+        let mut generator = ReferenceGenerator::new(config, 0.0107, std::time::Duration::from_millis(1));
         let dt = 0.001;
         let (mut min_s, mut max_s) = (f64::MAX, f64::MIN);
         let mut previous = 0.0;
@@ -279,13 +300,8 @@ mod tests {
 
     #[test]
     fn circle_returns_to_its_start_after_one_lap_at_cruise() {
-        let config = TrajectoryConfig {
-            shape: TrajectoryShape::Circle { radius_m: 1.5, speed_m_s: 1.0, clockwise: false, start_heading_deg: 0.0 },
-            start_x_m: 0.0,
-            start_y_m: 0.0,
-            max_accel_m_s2: 1.0,
-        };
-        let mut generator = ReferenceGenerator::new(config, 0.0107);
+        let config = circle(1.5);
+        let mut generator = ReferenceGenerator::new(config, 0.0107, std::time::Duration::from_millis(1));
         let dt = 0.001;
         let mut k = 0;
         let mut max_radius_error: f64 = 0.0;
@@ -302,13 +318,25 @@ mod tests {
     }
 
     #[test]
+    fn the_feed_forward_of_each_cycle_carries_the_robot_where_the_reference_goes() {
+        let config = circle(1.5);
+        let period = std::time::Duration::from_millis(5);
+        let mut generator = ReferenceGenerator::new(config, 0.0107, period);
+        // A robot that applies each cycle's feed-forward for one period, from the start pose.
+        let mut robot = generator.state().pose;
+        assert!(generator.state().twist.speed_m_s > 0.0, "the first cycle already moves");
+        for k in 1..=400 {
+            let feed_forward = generator.state().twist;
+            robot = robot.advanced(feed_forward, 0.0107, period.as_secs_f64());
+            let reference = generator.advance_to(k as f64 * period.as_secs_f64()).pose;
+            let gap_m = (reference.x_m - robot.x_m).hypot(reference.y_m - robot.y_m);
+            assert!(gap_m < 1e-12 && (reference.heading_rad - robot.heading_rad).abs() < 1e-12, "cycle {k}: {gap_m}");
+        }
+    }
+
+    #[test]
     fn too_tight_a_circle_is_rejected_with_its_key() {
-        let config = TrajectoryConfig {
-            shape: TrajectoryShape::Circle { radius_m: 0.2, speed_m_s: 1.0, clockwise: false, start_heading_deg: 0.0 },
-            start_x_m: 0.0,
-            start_y_m: 0.0,
-            max_accel_m_s2: 1.0,
-        };
+        let config = circle(0.2);
         let key = config.validate(&RobotLimits::default(), &RobotModel::default()).unwrap_err().key;
         assert_eq!(key, "radius_m");
     }

@@ -41,6 +41,15 @@ impl WheelSetpoints {
         }
     }
 
+    /// Eq. 22 with each side's own slip: `φ̇_R = p_R (v + d ω) / r`, `φ̇_L = p_L (v − d ω) / r`.
+    pub fn from_body_per_side(command: BodyTwist, p_right: f64, p_left: f64, model: &RobotModel) -> Self {
+        let d = model.half_track_m;
+        Self {
+            right_rad_s: p_right * (command.speed_m_s + d * command.yaw_rate_rad_s) / model.wheel_radius_m,
+            left_rad_s: p_left * (command.speed_m_s - d * command.yaw_rate_rad_s) / model.wheel_radius_m,
+        }
+    }
+
     /// Within the speed limit (scaling both sides, so the path's curvature is kept) and within
     /// the acceleration limit from `previous` over `dt_s` (moving both sides along the same
     /// line in wheel space, so the change of curvature is kept too).
@@ -91,6 +100,16 @@ mod tests {
         let setpoints = WheelSetpoints::from_body(command, 1.25, &model);
         let back = setpoints.body_twist(1.25, &model);
         assert!((back.speed_m_s - 1.0).abs() < 1e-12 && (back.yaw_rate_rad_s - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn per_side_slip_scales_each_side_by_its_own_p() {
+        let model = RobotModel::default();
+        let command = BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 0.5 };
+        let nominal = WheelSetpoints::from_body(command, 1.0, &model);
+        let per_side = WheelSetpoints::from_body_per_side(command, 1.1, 0.9, &model);
+        assert!((per_side.right_rad_s - 1.1 * nominal.right_rad_s).abs() < 1e-12);
+        assert!((per_side.left_rad_s - 0.9 * nominal.left_rad_s).abs() < 1e-12);
     }
 
     #[test]

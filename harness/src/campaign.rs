@@ -7,6 +7,7 @@
 //! campaign gives the same bytes wherever and however split it ran.
 
 use std::collections::BTreeMap;
+use std::f64::consts::FRAC_PI_2;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -147,6 +148,9 @@ pub struct RunSummary {
     pub rmse_y_m: f64,
     /// Largest position error.
     pub max_position_error_m: f64,
+    /// Largest heading error.
+    #[serde(default)]
+    pub max_heading_error_rad: f64,
     /// Least holding margin (physical plant).
     pub min_holding_margin: Option<f64>,
     /// The kinds of the scenario's fault events, and the supervisor's reaction to them.
@@ -181,6 +185,7 @@ impl RunSummary {
             rmse_x_m: m.rmse_x_m,
             rmse_y_m: m.rmse_y_m,
             max_position_error_m: m.max_position_error_m,
+            max_heading_error_rad: m.max_heading_error_rad,
             min_holding_margin: m.min_holding_margin,
             faults,
             reaction: m.reaction.map(|r| r.name().to_string()),
@@ -305,12 +310,17 @@ impl CampaignSummary {
             .map_err(|e| CampaignError::NotASummary { path: path.to_path_buf(), reason: e.to_string() })
     }
 
-    /// Per scenario file and law: runs, failures, the worst position error and holding margin.
+    /// Per scenario file and law: runs, failures, divergences and heading flips, the median and
+    /// 95th percentile of RMSE y over the runs (a Monte-Carlo campaign's figures), the worst
+    /// position error and the least holding margin.
     pub fn table(&self) -> String {
         #[derive(Default)]
         struct Row {
             runs: usize,
             failed: usize,
+            diverged: usize,
+            flipped: usize,
+            rmse_y_m: Vec<f64>,
             worst_error_m: f64,
             least_margin: Option<f64>,
         }
@@ -319,6 +329,9 @@ impl CampaignSummary {
             let row = rows.entry((run.source.clone(), run.law.clone())).or_default();
             row.runs += 1;
             row.failed += usize::from(!run.passed);
+            row.diverged += usize::from(run.diverged);
+            row.flipped += usize::from(run.max_heading_error_rad > FRAC_PI_2);
+            row.rmse_y_m.push(run.rmse_y_m);
             row.worst_error_m = row.worst_error_m.max(run.max_position_error_m);
             row.least_margin = match (row.least_margin, run.min_holding_margin) {
                 (Some(a), Some(b)) => Some(a.min(b)),
@@ -326,15 +339,20 @@ impl CampaignSummary {
             };
         }
         let mut text = String::from(
-            "| scenario file | law | runs | failed | worst position error (mm) | least holding margin |\n|---|---|---|---|---|---|\n",
+            "| scenario file | law | runs | failed | diverged | heading flips | RMSE y p50 / p95 (mm) | worst position error (mm) | least holding margin |\n|---|---|---|---|---|---|---|---|---|\n",
         );
-        for ((source, law), row) in &rows {
+        for ((source, law), row) in &mut rows {
             let margin = row.least_margin.map_or_else(|| "-".into(), |m| format!("{m:.3}"));
+            let (p50, p95) = (percentile(&mut row.rmse_y_m, 0.5), percentile(&mut row.rmse_y_m, 0.95));
             let _ = writeln!(
                 text,
-                "| {source} | {law} | {} | {} | {:.1} | {margin} |",
+                "| {source} | {law} | {} | {} | {} | {} | {:.1} / {:.1} | {:.1} | {margin} |",
                 row.runs,
                 row.failed,
+                row.diverged,
+                row.flipped,
+                p50 * 1e3,
+                p95 * 1e3,
                 row.worst_error_m * 1e3
             );
         }
@@ -378,6 +396,16 @@ impl CampaignSummary {
         }
         text
     }
+}
+
+/// The nearest-rank percentile `q` of `values` (NaN last; 0 for none).
+fn percentile(values: &mut [f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(|a, b| a.total_cmp(b));
+    let rank = ((q * values.len() as f64).ceil() as usize).clamp(1, values.len());
+    values[rank - 1]
 }
 
 impl CampaignSummary {
@@ -475,6 +503,7 @@ mod tests {
                     rmse_x_m: 0.001,
                     rmse_y_m: 0.002,
                     max_position_error_m: 0.003,
+                    max_heading_error_rad: 0.01,
                     min_holding_margin: None,
                     faults: Vec::new(),
                     reaction: None,
@@ -485,6 +514,18 @@ mod tests {
                 })
                 .collect(),
         }
+    }
+
+    #[test]
+    fn the_table_gives_the_median_and_95th_percentile_of_rmse_y_and_counts_heading_flips() {
+        let mut campaign = summary(Partition { index: 1, count: 1 }, &(0..20).collect::<Vec<_>>());
+        for run in &mut campaign.runs {
+            run.rmse_y_m = (run.index + 1) as f64 * 1e-3;
+        }
+        campaign.runs[3].max_heading_error_rad = 3.0;
+        let table = campaign.table();
+        // Nearest rank of 20 runs of 1…20 mm: the 10th and the 19th.
+        assert!(table.contains("| a.toml | shifted | 20 | 0 | 0 | 1 | 10.0 / 19.0 |"), "{table}");
     }
 
     #[test]

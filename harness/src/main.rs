@@ -113,7 +113,7 @@ enum Commands {
     Table6 {
         #[arg(required = true)]
         files: Vec<PathBuf>,
-        #[arg(long, value_delimiter = ',', value_parser = parse_law, default_value = "paper-fixed-slip,paper,shifted,pid")]
+        #[arg(long, value_delimiter = ',', value_parser = parse_law, default_value = "paper-fixed-slip,paper,shifted,pid,compensated")]
         controllers: Vec<LawKind>,
         #[arg(long, default_value = "runs")]
         out: PathBuf,

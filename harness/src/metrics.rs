@@ -32,6 +32,8 @@ pub struct Metrics {
     pub max_position_error_m: f64,
     /// That distance at the end.
     pub final_position_error_m: f64,
+    /// Largest heading error (beyond π/2 the robot has turned round: a heading flip).
+    pub max_heading_error_rad: f64,
     /// The heading error at the end.
     pub final_heading_error_rad: f64,
     /// The slip estimate at the end.
@@ -230,6 +232,7 @@ impl MetricsAccumulator {
         m.max_position_error_m = m.max_position_error_m.max(position_error);
         m.final_position_error_m = position_error;
         m.final_heading_error_rad = error.heading_rad;
+        m.max_heading_error_rad = m.max_heading_error_rad.max(error.heading_rad.abs());
     }
 
     /// The metrics the accumulator does not compute, to fill in.

@@ -147,7 +147,7 @@ impl Table6 {
             text.push('\n');
         }
         let without = LawKind::PaperFixedSlip.name();
-        for with in [LawKind::Paper.name(), LawKind::Shifted.name()] {
+        for with in [LawKind::Paper.name(), LawKind::Shifted.name(), LawKind::Compensated.name()] {
             if !self.cells.contains_key(with) || !self.cells.contains_key(without) {
                 continue;
             }

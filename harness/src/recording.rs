@@ -447,6 +447,7 @@ struct Writer {
     statuswords: [u16; 4],
     states_recorded: Option<[u16; 4]>,
     actual_rad_s: [f64; 4],
+    torque_permille: [i16; 4],
     last_phase: Option<PhaseMessage>,
     /// The frame message, filled again for every frame (its `data` keeps its allocation).
     frame: CanFrame,
@@ -473,6 +474,7 @@ impl Writer {
             statuswords: [0; 4],
             states_recorded: None,
             actual_rad_s: [0.0; 4],
+            torque_permille: [0; 4],
             last_phase: None,
             frame: CanFrame::default(),
             pcapng: None,
@@ -524,6 +526,7 @@ impl Writer {
     fn ethercat_inputs(&mut self, at: Duration, inputs: &cmor_controller::EthercatInputs) -> Result<(), RecordError> {
         self.statuswords = inputs.statuswords;
         self.actual_rad_s = inputs.velocity_rad_s;
+        self.torque_permille = inputs.torque_permille;
         for wheel in cmor_protocol::robot::Wheel::ALL {
             let group_forces_n = inputs.group_forces_n[wheel.index()];
             let message = MagnetForces {
@@ -574,6 +577,10 @@ impl Writer {
             Ok(RobotMessage::DriveStatus(status)) => {
                 self.statuswords[status.wheel.index()] = status.statusword.0;
                 self.actual_rad_s[status.wheel.index()] = status.velocity_actual_rad_s;
+                Ok(())
+            }
+            Ok(RobotMessage::DrivePosition(position)) => {
+                self.torque_permille[position.wheel.index()] = position.torque_actual_permille;
                 Ok(())
             }
             Ok(RobotMessage::MagnetForces(forces)) => {
@@ -670,6 +677,7 @@ impl Writer {
                 commanded_right_rad_s: telemetry.setpoints.right_rad_s,
                 commanded_left_rad_s: telemetry.setpoints.left_rad_s,
                 actual_rad_s: self.actual_rad_s.to_vec(),
+                torque_actual_permille: self.torque_permille.iter().map(|&t| i32::from(t)).collect(),
                 speed_limited: telemetry.saturation.speed,
                 acceleration_limited: telemetry.saturation.accel,
             },

@@ -61,6 +61,7 @@ mod tests {
             estimate,
             reference: ReferenceState { pose: reference, twist: BodyTwist { speed_m_s: v_d, yaw_rate_rad_s: w_d } },
             dt_s: 0.001,
+            slip: None,
         }
     }
 

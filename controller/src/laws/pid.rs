@@ -8,7 +8,7 @@
 
 use super::{LawInput, LawOutput};
 use crate::config::PidGains;
-use crate::pose::{BodyTwist, TrackingError};
+use crate::pose::TrackingError;
 
 #[derive(Debug, Clone, Copy, Default)]
 struct PidTerm {
@@ -60,19 +60,14 @@ impl PidLaw {
             v_d + self.linear.update(error.longitudinal_m, g.kp_linear, g.ki_linear, g.kd_linear, g.integral_limit, dt);
         let w = input.reference.twist.yaw_rate_rad_s
             + self.angular.update(angular_error, g.kp_angular, g.ki_angular, g.kd_angular, g.integral_limit, dt);
-        LawOutput {
-            command: BodyTwist { speed_m_s: v, yaw_rate_rad_s: w },
-            p_hat_rate_per_s: 0.0,
-            error,
-            guarded: false,
-        }
+        LawOutput::plain(v, w, error)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::pose::Pose;
+    use crate::pose::{BodyTwist, Pose};
     use crate::trajectory::ReferenceState;
 
     fn yaw_command_for_lateral_offset(v_d: f64) -> f64 {
@@ -82,7 +77,7 @@ mod tests {
             pose: Pose::new(0.0, 0.01, 0.0),
             twist: BodyTwist { speed_m_s: v_d, yaw_rate_rad_s: 0.0 },
         };
-        law.compute(&LawInput { estimate: Pose::default(), reference, dt_s: 0.001 }).command.yaw_rate_rad_s
+        law.compute(&LawInput { estimate: Pose::default(), reference, dt_s: 0.001, slip: None }).command.yaw_rate_rad_s
     }
 
     #[test]

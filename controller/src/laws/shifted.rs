@@ -47,7 +47,7 @@ mod tests {
         let mut law = ShiftedLaw::new(ShiftedGains::default(), 0.0107);
         let reference =
             ReferenceState { pose: Pose::new(0.1, 0.0, 0.0), twist: BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 0.0 } };
-        let out = law.compute(&LawInput { estimate: Pose::default(), reference, dt_s: 0.001 });
+        let out = law.compute(&LawInput { estimate: Pose::default(), reference, dt_s: 0.001, slip: None });
         assert!((out.command.speed_m_s - 1.3).abs() < 1e-12);
         assert!(out.p_hat_rate_per_s > 0.0);
         assert!(!out.guarded);
