@@ -113,16 +113,26 @@ fn a_wrong_gear_is_caught_by_the_drives_factor_group() {
 
 /// A drive without CiA 402's factor group cannot say what it counts in, and its velocity
 /// feedback comes back in the same wrong units the command went out in: the controller's
-/// own checks see nothing. What is left is the pose source disagreeing with the odometry, which
-/// here costs five times the error of the correctly described run (and slip would mask it).
+/// own checks see nothing. What is left is the pose source disagreeing with the odometry. A law
+/// on the pose estimator (`shifted`) feels it as tracking error, five times the correctly
+/// described run's (and slip would mask it). The default law's per-side slip filter takes it
+/// for slip, alike on both sides and by the gears' ratio (p ≈ 20/30, a wheel turning less than
+/// the ground passes: no tyre does that), and tracks on.
 #[test]
-fn a_wrong_gear_on_a_drive_without_a_factor_group_shows_only_as_tracking_error() {
-    let right = run(&circle_on("vendor-increments", VENDOR_INCREMENTS));
-    let wrong =
-        run(&circle_on("vendor-increments", &VENDOR_INCREMENTS.replace("gear_ratio = 20.0", "gear_ratio = 30.0")));
+fn a_wrong_gear_on_a_drive_without_a_factor_group_shows_only_as_tracking_error_or_as_slip() {
+    let wrong_gear = VENDOR_INCREMENTS.replace("gear_ratio = 20.0", "gear_ratio = 30.0");
+    let shifted = |drives: &str| run(&(circle_on("vendor-increments", drives) + "[controller]\nlaw = \"shifted\"\n"));
+    let (right, wrong) = (shifted(VENDOR_INCREMENTS), shifted(&wrong_gear));
     assert_eq!(wrong.metrics.stop_reason, None);
     let (good, bad) = (right.metrics.max_position_error_m, wrong.metrics.max_position_error_m);
     assert!(bad > 5.0 * good && bad > 0.05, "described right {good} m, wrong {bad} m");
+
+    let (right, wrong) =
+        (run(&circle_on("vendor-increments", VENDOR_INCREMENTS)), run(&circle_on("vendor-increments", &wrong_gear)));
+    assert_eq!(wrong.law, "compensated");
+    assert_eq!(wrong.metrics.stop_reason, None);
+    let (good, bad) = (right.metrics.final_p_hat, wrong.metrics.final_p_hat);
+    assert!((good - 1.0).abs() < 0.02 && (bad - 20.0 / 30.0).abs() < 0.02, "p described right {good}, wrong {bad}");
 }
 
 #[test]

@@ -195,9 +195,13 @@ fn a_real_time_run_refuses_bus_faults_it_cannot_apply() {
     assert!(error.to_string().contains("only the lockstep runner applies, or the fault-gateway"), "{error}");
 }
 
+/// The pose estimator's gate, for the laws that track on the estimator (`shifted` here). The
+/// default law's slip filter has a χ² gate of its own besides, and the estimator's gate adds
+/// less there (measured 18 mm with it against 22 mm without).
 #[test]
 fn the_innovation_gate_is_what_keeps_a_pose_jump_out() {
-    let gated = load("pose-jump.toml");
+    let mut gated = load("pose-jump.toml");
+    gated.scenario = gated.scenario.with_law(cmor_controller::LawKind::Shifted);
     let with_gate = run(&gated);
     assert!(with_gate.metrics.pose_fixes_rejected >= 3, "{}", with_gate.metrics.pose_fixes_rejected);
     let mut open = gated.clone();

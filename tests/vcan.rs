@@ -403,7 +403,7 @@ fn harness_runs_a_scenario_over_vcan_with_both_programs() {
     )
     .unwrap();
     let out = dir.join("runs");
-    let run = out.join("circle-over-vcan.shifted");
+    let run = out.join("circle-over-vcan.compensated");
     let result = run_result(&harness_over_vcan(&scenario, &out, &["--candump"]), &run);
     assert!(result["timing"]["controller"]["cycles"].as_u64().unwrap() > 200, "{}", result["timing"]);
     assert!(result["metrics"]["stop_reason"].is_null(), "{}", result["metrics"]["stop_reason"]);
@@ -498,7 +498,7 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     // frames (a 20 ms period) and the consumer time waits 400 ms; the bus-off is still caught
     // by its drive's missing TPDO1 (200 ms, see `MISSION`), within the 0.5 s asserted.
     let output = harness_over_vcan(&scenario, &out, &["--no-record", "--emulator-bus", "vcan2"]);
-    let result = run_result(&output, &out.join("bus-off-over-vcan.shifted"));
+    let result = run_result(&output, &out.join("bus-off-over-vcan.compensated"));
     let metrics = &result["metrics"];
     assert!(metrics["stop_reason"].as_str().is_some_and(|r| r.contains("0x02")), "{metrics}");
     assert!(metrics["bus_faults"]["lost"].as_u64().unwrap() > 0, "{metrics}");
@@ -523,7 +523,7 @@ fn a_scenarios_emulator_crash_kills_the_program_and_the_controller_stops_the_rob
     )
     .unwrap();
     let out = dir.join("runs");
-    let run = out.join("crash-over-vcan.shifted");
+    let run = out.join("crash-over-vcan.compensated");
     let result = run_result(&harness_over_vcan(&scenario, &out, &[]), &run);
     assert!(
         // The drives' TPDO1 (due every SYNC) is missed 50 ms on; their heartbeats 150 ms on.

@@ -180,7 +180,7 @@ impl Default for CompensatedGains {
             lateral_bandwidth_rad_s: 2.0,
             lateral_damping: 1.0,
             integral_pole_ratio: 0.5,
-            longitudinal_rate_per_s: 3.0,
+            longitudinal_rate_per_s: 6.0,
             crab_speed_floor_m_s: 0.05,
             max_drift_integral_m_s: 0.05,
         }
@@ -253,7 +253,7 @@ pub struct LawConfig {
 impl Default for LawConfig {
     fn default() -> Self {
         Self {
-            law: LawKind::Shifted,
+            law: LawKind::Compensated,
             paper: PaperGains::default(),
             shifted: ShiftedGains::default(),
             pid: PidGains::default(),

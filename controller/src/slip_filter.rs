@@ -62,6 +62,8 @@ const SLIP_STATES: [usize; 6] = [ETA_R, ETA_L, LATERAL, TORQUE_SLIP, ACROSS_X, A
 
 /// How far back a fix can be applied.
 const HISTORY: Duration = Duration::from_secs(1);
+/// Over how long the fixes' consistency is averaged.
+const CONSISTENCY_TIME: Duration = Duration::from_millis(500);
 /// The time constant of the torque the estimate's `p` is taken at. A law that sets the wheels
 /// by `p` at the torque of the instant closes a loop through the drives' velocity loops
 /// (more set-point, more torque, more `p`, more set-point): it rang on the wall's circle.
@@ -161,12 +163,19 @@ pub struct SlipEstimate {
     pub p_left_sigma: f64,
     /// One standard deviation of `lateral_per_m`.
     pub lateral_per_m_sigma: f64,
+    /// The recent fixes' mean Mahalanobis distance²: about 3 while the filter's model holds.
+    pub recent_fix_distance2: f64,
 }
 
 /// How sure the filter must be before a law acts on its slips: fully below the first σ, not at
 /// all above the second, in proportion between (per side's `p`, and the lateral slip per metre).
 const P_TRUSTED_SIGMA: [f64; 2] = [0.03, 0.1];
 const LATERAL_TRUSTED_SIGMA: [f64; 2] = [0.01, 0.03];
+/// The recent fixes' mean distance² up to which a law acts fully on the slips, and from which
+/// not at all: a slip that swings faster than the filter follows (a wheel losing its grip, its
+/// slip following its torque's sign) is better left to the law's feedback than compensated
+/// with a wrong `p`.
+const TRUSTED_DISTANCE2: [f64; 2] = [6.0, 16.0];
 
 impl SlipEstimate {
     /// The estimate as a law should act on it: each value `x̂` becomes `x₀ + (x̂ − x₀)·w`,
@@ -180,10 +189,11 @@ impl SlipEstimate {
         let shrink = |value: f64, nominal: f64, weight: f64| {
             if value.is_finite() && weight.is_finite() { nominal + (value - nominal) * weight } else { nominal }
         };
-        let lateral_weight = weight(self.lateral_per_m_sigma, LATERAL_TRUSTED_SIGMA);
+        let consistent = weight(self.recent_fix_distance2, TRUSTED_DISTANCE2);
+        let lateral_weight = weight(self.lateral_per_m_sigma, LATERAL_TRUSTED_SIGMA) * consistent;
         Self {
-            p_right: shrink(self.p_right, 1.0, weight(self.p_right_sigma, P_TRUSTED_SIGMA)),
-            p_left: shrink(self.p_left, 1.0, weight(self.p_left_sigma, P_TRUSTED_SIGMA)),
+            p_right: shrink(self.p_right, 1.0, weight(self.p_right_sigma, P_TRUSTED_SIGMA) * consistent),
+            p_left: shrink(self.p_left, 1.0, weight(self.p_left_sigma, P_TRUSTED_SIGMA) * consistent),
             lateral_per_m: shrink(self.lateral_per_m, 0.0, lateral_weight),
             lateral_per_m_per_rad: shrink(self.lateral_per_m_per_rad, 0.0, lateral_weight),
             lateral_m_s: shrink(self.lateral_m_s, 0.0, lateral_weight),
@@ -266,6 +276,10 @@ pub struct SlipFilter {
     /// Each side's slip torque, low-passed over [`COMPENSATION_TORQUE_TIME`]: the estimate's
     /// `p` is taken at it (see [`SlipFilter::estimate`]).
     smoothed_slip_torques: [f64; 2],
+    /// The fixes' recent mean Mahalanobis distance² (see [`SlipFilter::track_consistency`]).
+    recent_distance2: f64,
+    /// When the last fix was measured.
+    last_fix_at: Option<Duration>,
 }
 
 impl SlipFilter {
@@ -282,6 +296,8 @@ impl SlipFilter {
             steps: VecDeque::new(),
             rejected_in_a_row: 0,
             smoothed_slip_torques: [0.0; 2],
+            recent_distance2: 3.0,
+            last_fix_at: None,
         }
     }
 
@@ -302,6 +318,7 @@ impl SlipFilter {
             p_right_sigma: eta_r_sigma / (eta_r * eta_r),
             p_left_sigma: eta_l_sigma / (eta_l * eta_l),
             lateral_per_m_sigma: lateral_sigma,
+            recent_fix_distance2: self.recent_distance2,
         })
     }
 
@@ -405,7 +422,12 @@ impl SlipFilter {
             }
         };
         let mut outcome = SlipFixOutcome::Applied;
-        let corrected = match self.corrected(&state, &covariance, fix, true) {
+        let gated = self.corrected(&state, &covariance, fix, true);
+        let distance2 = match gated {
+            Ok((_, _, distance2)) | Err(distance2) => distance2,
+        };
+        self.track_consistency(distance2, measured_at);
+        let corrected = match gated {
             Ok(corrected) => corrected,
             Err(distance2) if self.rejected_in_a_row + 1 < REOPEN_AFTER_REJECTIONS => {
                 self.rejected_in_a_row += 1;
@@ -427,9 +449,21 @@ impl SlipFilter {
             }
         };
         self.rejected_in_a_row = 0;
-        (state, covariance) = corrected;
+        (state, covariance, _) = corrected;
         self.replay(replay_from, state, covariance);
         outcome
+    }
+
+    /// Fold a fix's Mahalanobis distance² into the recent mean, over
+    /// [`CONSISTENCY_TIME`] of fixes. A filter whose model holds has a mean of 3 (the χ² of
+    /// three degrees of freedom); much more, and its slips are not to be acted on.
+    fn track_consistency(&mut self, distance2: f64, measured_at: Duration) {
+        let distance2 =
+            if distance2.is_finite() { distance2.min(4.0 * self.noise.gate_chi2) } else { 4.0 * self.noise.gate_chi2 };
+        let since_s = self.last_fix_at.map_or(f64::INFINITY, |last| measured_at.saturating_sub(last).as_secs_f64());
+        self.last_fix_at = Some(measured_at);
+        let keep = (-since_s / CONSISTENCY_TIME.as_secs_f64()).exp();
+        self.recent_distance2 = keep * self.recent_distance2 + (1.0 - keep) * distance2;
     }
 
     /// Take `state` and `covariance` as the estimate before step `from`, and the encoder steps
@@ -576,7 +610,7 @@ impl SlipFilter {
         covariance: &Matrix9<f64>,
         fix: Pose,
         gated: bool,
-    ) -> Result<(Vector9<f64>, Matrix9<f64>), f64> {
+    ) -> Result<(Vector9<f64>, Matrix9<f64>, f64), f64> {
         let mut observe = SMatrix::<f64, 3, 9>::zeros();
         for (row, column) in [(0, X), (1, Y), (2, THETA)] {
             observe[(row, column)] = 1.0;
@@ -597,7 +631,7 @@ impl SlipFilter {
         // Joseph form: stays symmetric and positive with a 9-state, 1 kHz filter in f64.
         let keep = Matrix9::identity() - gain * observe;
         let corrected_covariance = keep * covariance * keep.transpose() + gain * measurement * gain.transpose();
-        Ok((corrected, corrected_covariance))
+        Ok((corrected, corrected_covariance, distance2))
     }
 }
 
@@ -811,7 +845,10 @@ mod tests {
         let before = filter.estimate().unwrap();
         let outcome = filter.on_fix(Pose::new(0.5, 0.3, 0.0), Duration::from_millis(100));
         assert!(matches!(outcome, SlipFixOutcome::Rejected { distance2 } if distance2 > 100.0), "{outcome:?}");
-        assert_eq!(filter.estimate().unwrap(), before);
+        // The state is untouched; the fixes' consistency has noted the outlier.
+        let after = filter.estimate().unwrap();
+        assert!(after.recent_fix_distance2 > before.recent_fix_distance2, "{after:?}");
+        assert_eq!(SlipEstimate { recent_fix_distance2: before.recent_fix_distance2, ..after }, before);
         let nan = filter.on_fix(Pose::new(f64::NAN, 0.0, 0.0), Duration::from_millis(100));
         assert!(matches!(nan, SlipFixOutcome::Rejected { .. }));
         let old = filter.on_fix(Pose::new(0.0, 0.0, 0.0), Duration::ZERO);

@@ -67,7 +67,7 @@ fn main() {
         .unwrap();
         let out = dir.join("runs");
         let (run_s, run_mib) = measured(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-        let run_dir = out.join(format!("soak-{duration_s}.shifted"));
+        let run_dir = out.join(format!("soak-{duration_s}.compensated"));
         let mcap = std::fs::metadata(run_dir.join("recording.mcap")).map_or(0, |m| m.len());
         // `harness run` wrote a report already; this is the report alone, in a fresh process.
         let (report_s, report_mib) = measured(&["report", run_dir.to_str().unwrap()]);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The SHA-256 of result.json of every run of every scenario under scenarios/ (every variant),
-# with each of the four laws, in lockstep without recording: one line per run, sorted. Two
+# with each of the five laws, in lockstep without recording: one line per run, sorted. Two
 # builds that print the same lines give the same results to the byte; `diff` names the runs that
 # differ. Used to show that a restructuring changed no result.
 #
@@ -18,7 +18,7 @@ fi
 harness=$(realpath "$harness")
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-laws=(paper paper-fixed-slip shifted pid)
+laws=(paper paper-fixed-slip shifted pid compensated)
 jobs=$(nproc)
 # One job per (scenario, law); exit 1 (an assertion failed) is a result like any other, anything
 # else is not.

@@ -35,7 +35,7 @@ enum Commands {
         /// Scenario files (TOML).
         #[arg(required = true)]
         files: Vec<PathBuf>,
-        /// Override the scenario's law: paper, paper-fixed-slip, shifted, pid.
+        /// Override the scenario's law: paper, paper-fixed-slip, shifted, pid, compensated.
         #[arg(long, value_parser = parse_law)]
         law: Option<LawKind>,
         /// Folder for the runs' folders (result.json, recording.mcap, candump logs, report.html).
@@ -100,7 +100,7 @@ enum Commands {
     Compare {
         file: PathBuf,
         /// Comma-separated laws.
-        #[arg(long, value_delimiter = ',', value_parser = parse_law, default_value = "paper,paper-fixed-slip,shifted,pid")]
+        #[arg(long, value_delimiter = ',', value_parser = parse_law, default_value = "paper,paper-fixed-slip,shifted,pid,compensated")]
         controllers: Vec<LawKind>,
         #[arg(long, default_value = "runs")]
         out: PathBuf,

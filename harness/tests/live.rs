@@ -112,7 +112,7 @@ fn a_foxglove_client_receives_and_decodes_every_channel_of_a_live_run_and_watchi
     }
 
     // The viewer got every message the recording holds, topic by topic.
-    let run = watched.join("watched.shifted");
+    let run = watched.join("watched.compensated");
     let recording = read_recording(&run.join("recording.mcap")).unwrap();
     let counts = &seen["counts"];
     for topic in Topic::ALL {
@@ -142,7 +142,7 @@ fn a_foxglove_client_receives_and_decodes_every_channel_of_a_live_run_and_watchi
     assert_eq!(entities, ["plane", "robot"]);
 
     // Watching changed nothing: the same metrics and verdicts as the unwatched run.
-    let (quiet, live) = (result(&unwatched.join("watched.shifted")), result(&run));
+    let (quiet, live) = (result(&unwatched.join("watched.compensated")), result(&run));
     assert_eq!(quiet["metrics"], live["metrics"]);
     assert_eq!(quiet["verdicts"], live["verdicts"]);
     assert_eq!(live["passed"], true);

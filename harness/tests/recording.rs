@@ -61,7 +61,7 @@ fn harness(args: &[&str]) -> Output {
 }
 
 fn run_dir(out: &Path, name: &str) -> PathBuf {
-    out.join(format!("{name}.shifted"))
+    out.join(format!("{name}.compensated"))
 }
 
 /// A recorded `harness run` of the default scenario for `duration_s`, with `extra` arguments:
@@ -153,7 +153,7 @@ fn run_records_every_topic_with_its_schema_for_the_official_python_reader() {
     assert_eq!(recording.count(Topic::EthercatFrames), 0);
     assert!(!run.join(cmor_harness::recording::ETHERCAT_PCAPNG_FILE).exists());
     assert_eq!(recording.metadata_entry("run", "seed").unwrap(), "7");
-    assert_eq!(recording.metadata_entry("run", "law").unwrap(), "shifted");
+    assert_eq!(recording.metadata_entry("run", "law").unwrap(), "compensated");
     assert!(recording.metadata_entry("scenario", "text").unwrap().contains("name = \"every-topic\""));
     // The cores' own `tracing` events land on /log too, with their source.
     let logs = recording.decode::<LogMessage>(Topic::Log).unwrap();
@@ -582,7 +582,7 @@ fn a_faulty_run_records_the_supervisors_transitions_and_finishes_its_file() {
     let _ = std::fs::remove_dir_all(&out);
     let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let recording = read_recording(&out.join("fault-drive-fault.shifted/recording.mcap")).unwrap();
+    let recording = read_recording(&out.join("fault-drive-fault.compensated/recording.mcap")).unwrap();
     assert_eq!(recording.truncated, None);
     let states = recording.decode::<ControllerStateMessage>(Topic::ControllerState).unwrap();
     let first_stop =
@@ -605,7 +605,7 @@ fn a_killed_run_is_reported_from_its_recording_alone_with_a_cut_short_banner() {
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     let page = std::fs::read_to_string(run.join("report.html")).unwrap();
     assert!(page.contains("id=\"cut-short\"") && page.contains("Cut short at t = "), "no banner");
-    assert!(page.contains("killed-report — law shifted"), "title from the recording's metadata");
+    assert!(page.contains("killed-report — law compensated"), "title from the recording's metadata");
     assert!(page.contains("plot-trajectory"));
 }
 

@@ -425,7 +425,7 @@ speed_m_s = 1.0
         assert_eq!(variants.len(), 1);
         let scenario = &variants[0].scenario;
         assert_eq!(scenario.robot, RobotModel::default());
-        assert_eq!(scenario.controller.law, LawKind::Shifted);
+        assert_eq!(scenario.controller.law, LawKind::Compensated);
     }
 
     #[test]

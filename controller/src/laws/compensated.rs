@@ -60,6 +60,9 @@ use super::{LawInput, LawOutput};
 use crate::config::CompensatedGains;
 use crate::pose::{TrackingError, wrap_angle};
 
+/// The lateral error beyond which the drift integral holds.
+const INTEGRATING_LATERAL_ERROR_M: f64 = 0.01;
+
 /// The gains the procedure gives for one cruise speed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DerivedGains {
@@ -160,10 +163,13 @@ impl CompensatedLaw {
         let w = w_r + k2 * v_r * ye + k3 * sin_e - k2 * drift * ye * (0.5 * error.heading_rad).tan();
 
         // The integral holds where the crab fades (near standstill a drift is not steered
-        // against, and integrating there would only wind up), and stays within its bound.
+        // against, and integrating there would only wind up), and while the lateral error is
+        // beyond what a drift makes (a start off the path is the feedback's to steer out; learnt
+        // as a drift it would be unlearnt slowly, past the path); it stays within its bound.
         let floor = self.crab_speed_floor_m_s;
         let moving = v_d * v_d / (v_d * v_d + floor * floor);
-        let integral = self.drift_integral_m_s - gamma * ye * moving * input.dt_s;
+        let within = if ye.abs() <= INTEGRATING_LATERAL_ERROR_M { 1.0 } else { 0.0 };
+        let integral = self.drift_integral_m_s - gamma * ye * moving * within * input.dt_s;
         if integral.is_finite() {
             self.drift_integral_m_s = integral.clamp(-self.max_drift_integral_m_s, self.max_drift_integral_m_s);
         }
@@ -205,6 +211,7 @@ mod tests {
                 p_right_sigma: 0.0,
                 p_left_sigma: 0.0,
                 lateral_per_m_sigma: 0.0,
+                recent_fix_distance2: 3.0,
             }),
             estimate,
             reference: ReferenceState {
@@ -228,16 +235,22 @@ mod tests {
     }
 
     #[test]
-    fn a_robot_left_of_the_path_learns_a_drift_to_the_left_up_to_its_bound() {
+    fn a_robot_left_of_the_path_learns_a_drift_to_the_left_up_to_its_bound_but_not_from_far_off() {
         // The reference is to the robot's right: Ye < 0, so the robot has drifted left of
         // where it should be; the integral learns a drift to the left (c > 0).
         let mut law = CompensatedLaw::new(&CompensatedGains::default(), 0.5, 0.0107);
         for _ in 0..100 {
-            law.compute(&cruising(Pose::new(0.0, 0.01, 0.0), 0.0));
+            law.compute(&cruising(Pose::new(0.0, 0.005, 0.0), 0.0));
         }
-        assert!(law.drift_integral_m_s > 0.0);
-        for _ in 0..1_000 {
-            law.compute(&cruising(Pose::new(0.0, 1.0, 0.0), 0.0));
+        let learnt = law.drift_integral_m_s;
+        assert!(learnt > 0.0);
+        // Half a metre off is a start off the path, not a drift: the integral holds.
+        for _ in 0..100 {
+            law.compute(&cruising(Pose::new(0.0, 0.5, 0.0), 0.0));
+        }
+        assert_eq!(law.drift_integral_m_s, learnt);
+        for _ in 0..20_000 {
+            law.compute(&cruising(Pose::new(0.0, 0.009, 0.0), 0.0));
         }
         assert!((law.drift_integral_m_s - CompensatedGains::default().max_drift_integral_m_s).abs() < 1e-12);
     }

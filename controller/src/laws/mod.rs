@@ -1,6 +1,8 @@
 //! The tracking laws, selectable by name ([`LawKind`]). Each maps the estimated pose and the
 //! reference to a body command `u = (v, ω)` and, for the adaptive laws, the rate of the slip
-//! estimate p̂. The controller integrates and projects p̂ and turns `u` into wheel set-points.
+//! estimate p̂. The controller integrates and projects p̂ and turns `u` into wheel set-points;
+//! for `compensated` (the default) the pose is the per-side slip filter's and each side's slip
+//! from that filter goes into its own wheels' set-points.
 
 mod compensated;
 mod paper;
