@@ -341,7 +341,7 @@ impl ControlCore {
         self.counters.cycles += 1;
         if let (Some(sampled_at), true) = (positions_sampled_at, self.drives.iter().all(|d| d.position_fresh)) {
             let positions = std::array::from_fn(|i| self.drives[i].position_counts.unwrap_or_default());
-            self.estimator.on_wheel_positions(positions, self.counts_per_rad, sampled_at, self.p_hat);
+            self.estimator.on_wheel_positions(positions, self.counts_per_rad, sampled_at, self.side_slips());
             if let Some(previous) = self.slip_positions.replace(positions) {
                 let delta_rad: [f64; 4] =
                     std::array::from_fn(|i| f64::from(positions[i].wrapping_sub(previous[i])) / self.counts_per_rad);
@@ -522,15 +522,8 @@ impl ControlCore {
             return (BodyTwist::default(), Saturation::default(), false, TrackingError::default());
         };
         let output = self.law.compute(&LawInput { estimate, reference, dt_s, slip });
-        let wanted = match slip.filter(|_| on_slip_filter) {
-            Some(slip) => {
-                // The filter's p_i within the range a drive can be trusted to have: a wheel
-                // that turns less than half as fast as the ground passes is not rolling.
-                let p = |p_i: f64| if p_i.is_finite() { p_i.clamp(MIN_SIDE_SLIP, self.config.law.p_max) } else { 1.0 };
-                WheelSetpoints::from_body_per_side(output.command, p(slip.p_right), p(slip.p_left), &self.config.model)
-            }
-            None => WheelSetpoints::from_body(output.command, self.p_hat, &self.config.model),
-        };
+        let [p_right, p_left] = self.side_slips();
+        let wanted = WheelSetpoints::from_body_per_side(output.command, p_right, p_left, &self.config.model);
         let (setpoints, saturation) = wanted.limited(self.setpoints, &self.config.limits, dt_s);
         self.setpoints = setpoints;
         // Freeze adaptation while a limit shapes the command: the error then says nothing
@@ -566,14 +559,31 @@ impl ControlCore {
         })
     }
 
-    /// Body twist from the drives' velocity actual (eq. 9 with p̂).
+    /// Body twist from the drives' velocity actual (eq. 9 with each side's slip).
     fn measured_twist(&self) -> BodyTwist {
         let speed = |wheel: Wheel| self.drives[wheel.index()].velocity_rad_s;
         let measured = WheelSetpoints {
             right_rad_s: 0.5 * (speed(Wheel::FrontRight) + speed(Wheel::RearRight)),
             left_rad_s: 0.5 * (speed(Wheel::FrontLeft) + speed(Wheel::RearLeft)),
         };
-        measured.body_twist(self.p_hat, &self.config.model)
+        let [right, left] = self.side_slips();
+        let measured =
+            WheelSetpoints { right_rad_s: measured.right_rad_s / right, left_rad_s: measured.left_rad_s / left };
+        measured.body_twist(1.0, &self.config.model)
+    }
+
+    /// Each side's slip parameter, for the set-points (eq. 22) and the pose estimator's odometry:
+    /// p̂ on both sides, or for a law on the slip filter the sides' slips as the law trusts
+    /// them, within the range a drive can be trusted to have (a wheel that turns less than half
+    /// as fast as the ground passes is not rolling). The supervisor's tracking error is the
+    /// estimator's: with p = 1 it would drift by the whole slip between fixes.
+    fn side_slips(&self) -> [f64; 2] {
+        if !self.config.law.law.uses_slip_filter() {
+            return [self.p_hat; 2];
+        }
+        let Some(slip) = self.slip_filter.estimate().map(|slip| slip.trusted()) else { return [1.0; 2] };
+        let p = |p_i: f64| if p_i.is_finite() { p_i.clamp(MIN_SIDE_SLIP, self.config.law.p_max) } else { 1.0 };
+        [p(slip.p_right), p(slip.p_left)]
     }
 }
 

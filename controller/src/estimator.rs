@@ -83,7 +83,7 @@ impl PoseEstimator {
 
     /// Wheel positions sampled at `sampled_at` (the SYNC that produced them), in the order of
     /// [`cmor_protocol::robot::Wheel::ALL`]. Differences wrap like the encoder counters.
-    pub fn on_wheel_positions(&mut self, positions: [i32; 4], counts_per_rad: f64, sampled_at: Duration, p_hat: f64) {
+    pub fn on_wheel_positions(&mut self, positions: [i32; 4], counts_per_rad: f64, sampled_at: Duration, p: [f64; 2]) {
         let previous = self.last_positions.replace(positions);
         let (Some(previous), Some(pose)) = (previous, self.pose) else {
             self.at = sampled_at;
@@ -93,8 +93,8 @@ impl PoseEstimator {
         let delta_rad: [f64; 4] =
             std::array::from_fn(|i| f64::from(positions[i].wrapping_sub(previous[i])) * rad_per_count);
         // Wheel::ALL order: front-left, front-right, rear-right, rear-left.
-        let right_rad = 0.5 * (delta_rad[1] + delta_rad[2]) / p_hat;
-        let left_rad = 0.5 * (delta_rad[0] + delta_rad[3]) / p_hat;
+        let right_rad = 0.5 * (delta_rad[1] + delta_rad[2]) / p[0];
+        let left_rad = 0.5 * (delta_rad[0] + delta_rad[3]) / p[1];
         let r = self.model.wheel_radius_m;
         let distance_m = r / 2.0 * (right_rad + left_rad);
         let turn_rad = r / (2.0 * self.model.half_track_m) * (right_rad - left_rad);
@@ -176,7 +176,7 @@ mod tests {
     fn straight(estimator: &mut PoseEstimator, steps: u64, per_step_urad: i32) {
         let mut positions = [0i32; 4];
         for k in 0..=steps {
-            estimator.on_wheel_positions(positions, 1e6, MS(k), 1.0);
+            estimator.on_wheel_positions(positions, 1e6, MS(k), [1.0; 2]);
             for p in &mut positions {
                 *p = p.wrapping_add(per_step_urad);
             }
@@ -188,11 +188,11 @@ mod tests {
         let mut estimator = PoseEstimator::new(RobotModel::default());
         estimator.on_fix(Pose::default(), MS(0));
         let mut positions = [i32::MAX - 5_000; 4];
-        estimator.on_wheel_positions(positions, 1e6, MS(0), 1.0);
+        estimator.on_wheel_positions(positions, 1e6, MS(0), [1.0; 2]);
         for p in &mut positions {
             *p = p.wrapping_add(10_000); // 0.01 rad across the wrap
         }
-        estimator.on_wheel_positions(positions, 1e6, MS(1), 1.0);
+        estimator.on_wheel_positions(positions, 1e6, MS(1), [1.0; 2]);
         let pose = estimator.pose().unwrap();
         assert!((pose.x_m - 0.001).abs() < 1e-12, "{pose:?}");
     }
@@ -201,8 +201,8 @@ mod tests {
     fn slip_estimate_shortens_the_odometry_distance() {
         let mut estimator = PoseEstimator::new(RobotModel::default());
         estimator.on_fix(Pose::default(), MS(0));
-        estimator.on_wheel_positions([0; 4], 1e6, MS(0), 2.0);
-        estimator.on_wheel_positions([1_000_000; 4], 1e6, MS(1), 2.0);
+        estimator.on_wheel_positions([0; 4], 1e6, MS(0), [2.0; 2]);
+        estimator.on_wheel_positions([1_000_000; 4], 1e6, MS(1), [2.0; 2]);
         assert!((estimator.pose().unwrap().x_m - 0.05).abs() < 1e-12);
     }
 
@@ -256,7 +256,7 @@ mod tests {
         let mut positions = [50_000i32; 4];
         for k in 6..=30 {
             positions = positions.map(|p| p + 10_000);
-            estimator.on_wheel_positions(positions, 1e6, MS(k), 1.0);
+            estimator.on_wheel_positions(positions, 1e6, MS(k), [1.0; 2]);
         }
         assert_eq!(estimator.on_fix(fix, MS(30)), FixOutcome::Frozen);
     }

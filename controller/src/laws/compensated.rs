@@ -47,14 +47,23 @@
 //! flip is outside it. A drift that changes, and the filter's own estimate moving, add
 //! `d̃(ḋ − ḋ̂_filter)/γ` to `V̇`: a bounded perturbation, whose error it leaves is bounded in
 //! proportion (input-to-state stability). The fading crab (`v_ε`) and the held integral near
-//! standstill depart from the derivation only where `|v_d| ≲ v_ε`.
+//! standstill depart from the derivation only where `|v_d| ≲ v_ε`. The integral also holds
+//! while `|Ye|` exceeds 1 cm (a start off the path, not a drift): there `ċ = 0` leaves
+//! `−Ye d̃` in `V̇`, bounded by the integral's own bound, and the feedback brings `Ye` into the
+//! band, where the derivation applies again.
 //!
 //! **The gains** are not tuned per scenario: [`CompensatedGains`] places the poles of the
 //! linearisation about the path at the trajectory's cruise speed `V`. Near the path,
 //! `Ẏe = v θe − d̃`, `θ̇e = −k2 v Ye − k3 θe`, `ḋ̃ = γ Ye`, whose characteristic polynomial is
 //! `s³ + k3 s² + (k2 v² + γ) s + γ k3`. Matching `(s + a)(s² + 2ζω_n s + ω_n²)` gives
 //! `k3 = a + 2ζω_n`, `γ = a ω_n²/k3`, `k2 = (ω_n² + 2ζω_n a − γ)/V²`, all positive for any
-//! `ω_n, ζ, a > 0` (as `γ < ω_n²`): the Lyapunov conditions hold by construction.
+//! `ω_n, ζ, a > 0` (as `γ < ω_n²`): the Lyapunov conditions hold by construction. `k1`, the
+//! longitudinal error's rate, is set apart (6/s by default): it answers the drives' lag when
+//! the reference reverses, which the lateral placement does not see.
+//!
+//! The slips this law acts on are the filter's as far as it trusts them
+//! ([`crate::slip_filter::SlipEstimate::trusted`]): by their σ, and by how well the recent
+//! fixes agree with the filter's model.
 
 use super::{LawInput, LawOutput};
 use crate::config::CompensatedGains;
