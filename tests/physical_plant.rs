@@ -210,3 +210,42 @@ fn the_compensated_law_never_diverges_or_turns_round_in_the_monte_carlo_campaign
     rmse_y_m.sort_by(f64::total_cmp);
     println!("RMSE y: median {:.1} mm, 95th percentile {:.1} mm", rmse_y_m[49] * 1e3, rmse_y_m[94] * 1e3);
 }
+
+/// The circle with a yaw-rate gyro on the bus (`scenarios/paper/circle-gyro.toml`: a CANopen node
+/// sampling on SYNC, 0.2°/s of bias drifting, 0.01°/s/√Hz of noise): the slip filter finds the
+/// gyro's bias (mean from 8 s to 20 s within 0.3 mrad/s of the 3.5 mrad/s it starts at; its walk
+/// moves it by about 0.08 mrad/s in 20 s), and the default law tracks no worse in RMSE y than
+/// without the gyro, plane by plane. Measured: 2.7 / 9.1 / 10.7 / 14.6 mm against 3.3 / 10.9 /
+/// 13.3 / 19.6 mm; max error 15.6 / 42.2 / 47.6 / 57.1 mm against 13.0 / 47.5 / 52.8 / 61.7 mm.
+#[test]
+fn a_gyro_on_the_bus_is_calibrated_by_the_slip_filter_and_tightens_the_circle_on_every_plane() {
+    let without = scenario::load(&paper_file("circle.toml")).unwrap();
+    let with = scenario::load(&paper_file("circle-gyro.toml")).unwrap();
+    assert_eq!(with.len(), without.len());
+    for (plain, gyro) in without.iter().zip(&with) {
+        assert_eq!(tilt(plain), tilt(gyro));
+        let plain_outcome = lockstep::run(plain, RunOptions::default()).unwrap();
+        let outcome = lockstep::run(gyro, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
+        assert!(outcome.passed && outcome.metrics.stop_reason.is_none(), "{}: {:?}", outcome.scenario, outcome.metrics);
+        let biases: Vec<f64> = outcome
+            .samples
+            .iter()
+            .filter(|s| s.controller.at_s >= 8.0)
+            .filter_map(|s| s.controller.slip.map(|slip| slip.gyro_bias_rad_s))
+            .collect();
+        let bias = biases.iter().sum::<f64>() / biases.len() as f64;
+        let (with_y, without_y) = (outcome.metrics.rmse_y_m, plain_outcome.metrics.rmse_y_m);
+        let said = format!(
+            "{}: bias {:.2} mrad/s, RMSE y {:.1} mm (without the gyro {:.1}), max {:.1} mm (without {:.1})",
+            outcome.scenario,
+            bias * 1e3,
+            with_y * 1e3,
+            without_y * 1e3,
+            outcome.metrics.max_position_error_m * 1e3,
+            plain_outcome.metrics.max_position_error_m * 1e3
+        );
+        println!("{said}");
+        assert!(biases.len() > 1000 && (bias - 3.5e-3).abs() < 3e-4, "{said}");
+        assert!(with_y <= without_y, "{said}");
+    }
+}

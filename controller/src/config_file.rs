@@ -69,12 +69,14 @@ pub struct EdsFiles {
     pub force_sensors: Option<std::path::PathBuf>,
     /// The pose source's.
     pub pose_source: Option<std::path::PathBuf>,
+    /// The gyro's, where the robot has one.
+    pub gyro: Option<std::path::PathBuf>,
 }
 
 impl EdsFiles {
     /// None given.
     pub fn is_empty(&self) -> bool {
-        self.drives.is_none() && self.force_sensors.is_none() && self.pose_source.is_none()
+        self.drives.is_none() && self.force_sensors.is_none() && self.pose_source.is_none() && self.gyro.is_none()
     }
 
     /// The EDS file of a node of `role`, resolved against the folder of `config_file`.
@@ -84,6 +86,7 @@ impl EdsFiles {
             Role::Drive(_) => self.drives.as_ref(),
             Role::ForceSensor(_) => self.force_sensors.as_ref(),
             Role::PoseSource => self.pose_source.as_ref(),
+            Role::Gyro => self.gyro.as_ref(),
             Role::Controller => None,
         }?;
         Some(config_file.parent().map_or_else(|| path.clone(), |folder| folder.join(path)))

@@ -298,6 +298,7 @@ impl Controller {
                 self.core.on_drive_position(position.wheel, position.position_counts, position.torque_actual_permille)
             }
             RobotMessage::MagnetForces(forces) => self.core.on_forces(forces.wheel, forces.group_forces_n, now),
+            RobotMessage::GyroSample(sample) => self.core.on_gyro_angle(sample.yaw_angle_counts),
             RobotMessage::PoseXy(xy) => self.pending_xy = Some(xy),
             RobotMessage::PoseHeading(heading) => match self.pending_xy.take() {
                 Some(xy) => {
@@ -434,6 +435,7 @@ mod tests {
             let objects = match self.wire.role(node) {
                 Some(Role::Drive(_)) => cmor_protocol::drive_dictionary::drive_objects(Default::default()),
                 Some(Role::ForceSensor(_)) => cmor_protocol::sensor_dictionary::force_sensor_objects(1),
+                Some(Role::Gyro) => cmor_protocol::sensor_dictionary::gyro_objects(),
                 _ => cmor_protocol::sensor_dictionary::pose_source_objects(),
             };
             cmor_protocol::dictionary::find(&objects, address.index, address.sub)

@@ -186,6 +186,11 @@ pub struct ControlCore {
     slip_filter: SlipFilter,
     /// The wheel positions the slip filter last had.
     slip_positions: Option<[i32; 4]>,
+    /// The gyro's integrated angle as last received, and whether it came since the last step.
+    gyro_angle_counts: Option<i32>,
+    gyro_fresh: bool,
+    /// The gyro's angle at the slip filter's last step (`None`: no reading then).
+    slip_gyro_angle: Option<i32>,
     pending_fixes: Vec<(Pose, Duration)>,
     law: Law,
     reference: ReferenceGenerator,
@@ -210,6 +215,13 @@ pub struct ControlCore {
 /// The least per-side slip parameter the compensated law applies.
 const MIN_SIDE_SLIP: f64 = 0.5;
 
+/// The finest encoders' resolution from which the slip filter takes the gyro: 10 µrad per
+/// count. The gyro's turn is compared with the wheels' predicted turn step by step; coarser
+/// counts (a 4096-line encoder's 1.5 mrad against a 1 kHz step's few mrad) put their
+/// quantisation into that prediction and not into the gyro's, and the filter takes it for a
+/// slip (measured in the filter's tests: both sides' η driven to zero).
+const GYRO_NEEDS_COUNTS_PER_RAD: f64 = 1e5;
+
 impl ControlCore {
     /// A core for `config` (already validated), with the bus's `ids` and the drives' position
     /// counts per radian, before the bus is up.
@@ -224,6 +236,9 @@ impl ControlCore {
             estimator: PoseEstimator::new(config.model).with_innovation_gate(config.supervisor.max_pose_innovation_m),
             slip_filter: SlipFilter::new(config.model, config.law.slip_filter),
             slip_positions: None,
+            gyro_angle_counts: None,
+            gyro_fresh: false,
+            slip_gyro_angle: None,
             pending_fixes: Vec::new(),
             law: Law::new(&config.law, &config.model, config.trajectory.speed_m_s()),
             telemetry: Telemetry {
@@ -328,6 +343,13 @@ impl ControlCore {
         self.supervisor.on_forces(wheel, group_forces_n, now);
     }
 
+    /// The gyro's integrated yaw angle (µrad counts, wrapping), as sampled at the bus's
+    /// sampling instant with the drives' positions.
+    pub fn on_gyro_angle(&mut self, angle_counts: i32) {
+        self.gyro_angle_counts = Some(angle_counts);
+        self.gyro_fresh = true;
+    }
+
     /// A pose fix, measured at `measured_at`; the estimate takes it at the next cycle.
     pub fn on_pose_fix(&mut self, fix: Pose, measured_at: Duration) {
         self.pending_fixes.push((fix, measured_at));
@@ -352,12 +374,15 @@ impl ControlCore {
                     left_rad: 0.5 * (delta_rad[0] + delta_rad[3]),
                     right_torque: 0.5 * (torque(1) + torque(2)),
                     left_torque: 0.5 * (torque(0) + torque(3)),
+                    gyro_rad: self.gyro_step_rad(),
                 };
                 self.slip_filter.on_wheel_increments(increments, sampled_at);
             }
             for drive in &mut self.drives {
                 drive.position_fresh = false;
             }
+            self.slip_gyro_angle = self.gyro_angle_counts.filter(|_| self.gyro_fresh);
+            self.gyro_fresh = false;
         }
         for (fix, measured_at) in self.pending_fixes.drain(..) {
             match self.estimator.on_fix(fix, measured_at) {
@@ -371,6 +396,16 @@ impl ControlCore {
                 FixOutcome::TooOld => {}
             }
         }
+    }
+
+    /// The gyro's turn over this encoder step: from its angle at the last step to the one just
+    /// received, where both came with their step's positions and the encoders are fine enough.
+    fn gyro_step_rad(&self) -> Option<f64> {
+        let (Some(previous), Some(now), true) = (self.slip_gyro_angle, self.gyro_angle_counts, self.gyro_fresh) else {
+            return None;
+        };
+        (self.counts_per_rad >= GYRO_NEEDS_COUNTS_PER_RAD)
+            .then(|| f64::from(now.wrapping_sub(previous)) / cmor_protocol::robot::GYRO_ANGLE_COUNTS_PER_RAD)
     }
 
     /// The cycle's work at `now`: enabling, tracking or stopping. The drive commands to send,

@@ -23,7 +23,9 @@ use cmor_protocol::cia402::{AbortConnectionOption, ModeOfOperation, QuickStopOpt
 use cmor_protocol::dcf::ParameterValue;
 use cmor_protocol::eds_names::ObjectNames;
 use cmor_protocol::network::RobotNetwork;
-use cmor_protocol::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
+use cmor_protocol::robot::{
+    DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, GYRO_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel,
+};
 
 use crate::config::NetworkConfig;
 use crate::sdo_client::{LongSdoTransfer, LongTransfer, Progress};
@@ -485,6 +487,13 @@ impl ConfigurationClient {
             steps.extend(read_back(comm_index, base + u32::from(pose.get()), None, &entries));
         }
         plans.push(NodePlan::new(pose, steps));
+        // The gyro samples on SYNC (transmission type 1), as the encoders it is compared with.
+        if let Some(gyro) = network.gyro() {
+            let entries: Vec<u32> = GYRO_TPDO1.objects.iter().map(|o| o.mapping_entry()).collect();
+            let mut steps = vec![heartbeat];
+            steps.extend(read_back(0x1800, 0x180 + u32::from(gyro.get()), Some(1), &entries));
+            plans.push(NodePlan::new(gyro, steps));
+        }
         Self {
             plans,
             timeout: Duration::from_millis(u64::from(config.sdo_timeout_ms)),

@@ -1,12 +1,11 @@
 //! Per-side slip and lateral creep, estimated on line: an extended Kalman filter on
-//! `(x, y, θ, η_R, η_L, s, k_τ, c_x, c_y)` from the wheel encoders, the drives' torques and
-//! the pose fixes.
+//! `(x, y, θ, η_R, η_L, s, k_τ, c_x, c_y, b_g)` from the wheel encoders, the drives' torques,
+//! the gyro (its bias `b_g` a state) and the pose fixes.
 //!
 //! The control core feeds it the same encoder samples and fixes as the pose estimator (the
 //! fixes the estimator's checks let through), and its estimate goes out in the telemetry (and
 //! so into the recording, beside the truth). The `compensated` law tracks on its pose and
-//! compensates its slips and creep; the other laws leave it as an observer. A gyro would add a
-//! yaw-rate measurement (not built yet).
+//! compensates its slips and creep; the other laws leave it as an observer.
 //!
 //! Each side's wheel-to-ground speed ratio (eq. 9 with the two parameters the paper folds into
 //! one) is `η_i = 1/p_i = η0_i + k_τ·τ_i`, with `τ_i` minus the side's torque along its motion
@@ -25,6 +24,13 @@
 //! the robot moves and turns: a fix fixes `Δs`, `Δθ` and `Δl`, and `Δs ± d Δθ` isolates each
 //! side; torque that varies separates `k_τ` from `η0`, and heading that varies `c` from `s`.
 //!
+//! The gyro, where the robot has one, measures each step's turn: its integrated angle over the
+//! step is `Δθ + b_g·Δt` plus its angle random walk. It is the same `Δθ` the wheels predict, so
+//! it observes `η_R Δφ_R − η_L Δφ_L` (the sides' difference) every step, where the fixes give
+//! the sum and the turn only at their rate and through their noise; the bias follows from the
+//! fixes' heading. A step's gyro reading that disagrees beyond its gate (a stuck or saturated
+//! gyro) is left out.
+//!
 //! A fix measured in the past (the localisation's latency) is applied where it belongs. The
 //! filter keeps the last second of its steps, goes back to the step at the fix's time, updates
 //! there, and replays the encoder increments since. A fix whose Mahalanobis distance exceeds
@@ -40,8 +46,9 @@ use std::time::Duration;
 
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
-type Vector9<T> = SVector<T, 9>;
-type Matrix9<T> = SMatrix<T, 9, 9>;
+/// The filter's state and covariance.
+type StateVector<T> = SVector<T, STATES>;
+type StateMatrix<T> = SMatrix<T, STATES, STATES>;
 
 use crate::config::RobotModel;
 use crate::pose::wrap_angle;
@@ -57,6 +64,8 @@ const LATERAL: usize = 5;
 const TORQUE_SLIP: usize = 6;
 const ACROSS_X: usize = 7;
 const ACROSS_Y: usize = 8;
+const GYRO_BIAS: usize = 9;
+const STATES: usize = 10;
 /// The slip states, reopened together when the surface changes.
 const SLIP_STATES: [usize; 6] = [ETA_R, ETA_L, LATERAL, TORQUE_SLIP, ACROSS_X, ACROSS_Y];
 
@@ -82,6 +91,8 @@ const ACROSS_VARIANCE: f64 = 0.01;
 /// Each slip state's starting variance, in the order of [`SLIP_STATES`].
 const SLIP_VARIANCES: [f64; 6] =
     [ETA_VARIANCE, ETA_VARIANCE, LATERAL_VARIANCE, TORQUE_SLIP_VARIANCE, ACROSS_VARIANCE, ACROSS_VARIANCE];
+/// The gyro step's gate: χ² of one degree of freedom, one good step in a thousand refused.
+const GYRO_GATE_CHI2: f64 = 10.83;
 
 /// Noise levels of the filter: `[controller.slip_filter]`. The fixes' noise is the
 /// localisation's stated accuracy (the defaults: a lidar with AMCL, 5 mm and 5 mrad); a filter
@@ -104,6 +115,12 @@ pub struct SlipFilterNoise {
     /// Mahalanobis distance² beyond which a fix is rejected (χ², 3 degrees of freedom;
     /// 16.27 rejects one good fix in a thousand).
     pub gate_chi2: f64,
+    /// The gyro's angle random walk (rad/√s): its rate noise density.
+    pub gyro_angle_per_sqrt_s: f64,
+    /// How far off the gyro's bias may be at the start (1σ, rad/s).
+    pub gyro_bias_rad_s: f64,
+    /// The random walk of the gyro's bias (rad/s per √s).
+    pub gyro_bias_per_sqrt_s: f64,
 }
 
 impl Default for SlipFilterNoise {
@@ -116,6 +133,11 @@ impl Default for SlipFilterNoise {
             fix_position_m: 0.005,
             fix_heading_rad: 0.005,
             gate_chi2: 16.27,
+            // A MEMS yaw-rate gyro: 1°/√h of angle random walk, ±0.5°/s of bias, drifting
+            // 0.006°/s per √s.
+            gyro_angle_per_sqrt_s: 3e-4,
+            gyro_bias_rad_s: 0.01,
+            gyro_bias_per_sqrt_s: 1e-4,
         }
     }
 }
@@ -131,6 +153,9 @@ impl SlipFilterNoise {
             ("slip_filter.fix_position_m", self.fix_position_m),
             ("slip_filter.fix_heading_rad", self.fix_heading_rad),
             ("slip_filter.gate_chi2", self.gate_chi2),
+            ("slip_filter.gyro_angle_per_sqrt_s", self.gyro_angle_per_sqrt_s),
+            ("slip_filter.gyro_bias_rad_s", self.gyro_bias_rad_s),
+            ("slip_filter.gyro_bias_per_sqrt_s", self.gyro_bias_per_sqrt_s),
         ] {
             if !(value > 0.0 && value.is_finite()) {
                 return Err(cmor_config_file::ConfigError::new(key, format!("{value} must be > 0")));
@@ -165,6 +190,8 @@ pub struct SlipEstimate {
     pub lateral_per_m_sigma: f64,
     /// The recent fixes' mean Mahalanobis distance²: about 3 while the filter's model holds.
     pub recent_fix_distance2: f64,
+    /// The gyro's bias as estimated (0 without a gyro).
+    pub gyro_bias_rad_s: f64,
 }
 
 /// How sure the filter must be before a law acts on its slips: fully below the first σ, not at
@@ -221,8 +248,9 @@ pub enum SlipFixOutcome {
     },
 }
 
-/// One encoder step's measurements: each side's mean wheel rotation over it, and the mean
-/// torque actual its drives reported at its end (0x6077, as a fraction of rated torque).
+/// One encoder step's measurements: each side's mean wheel rotation over it, the mean
+/// torque actual its drives reported at its end (0x6077, as a fraction of rated torque), and
+/// the gyro's integrated angle over it, where there is a gyro.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct SideIncrements {
     /// The right wheels' mean rotation (rad).
@@ -233,6 +261,9 @@ pub struct SideIncrements {
     pub right_torque: f64,
     /// The left drives' mean torque, per unit of rated torque.
     pub left_torque: f64,
+    /// The gyro's angle over the step (rad), bias included; `None` without a gyro reading
+    /// for the step.
+    pub gyro_rad: Option<f64>,
 }
 
 impl SideIncrements {
@@ -246,6 +277,17 @@ impl SideIncrements {
     }
 }
 
+/// What the gyro's step measurement needs of the state before the step.
+#[derive(Debug, Clone, Copy)]
+struct GyroStep {
+    /// The heading before the step.
+    previous_heading: f64,
+    /// Its variance.
+    previous_heading_variance: f64,
+    /// The predicted state's covariance with it.
+    with_previous_heading: StateVector<f64>,
+}
+
 /// One encoder step as the filter took it, kept to replay after a late fix.
 #[derive(Debug, Clone, Copy)]
 struct Step {
@@ -254,8 +296,8 @@ struct Step {
     dt_s: f64,
     increments: SideIncrements,
     /// The estimate after the step.
-    state: Vector9<f64>,
-    covariance: Matrix9<f64>,
+    state: StateVector<f64>,
+    covariance: StateMatrix<f64>,
 }
 
 /// The filter.
@@ -263,8 +305,8 @@ struct Step {
 pub struct SlipFilter {
     model: RobotModel,
     noise: SlipFilterNoise,
-    state: Vector9<f64>,
-    covariance: Matrix9<f64>,
+    state: StateVector<f64>,
+    covariance: StateMatrix<f64>,
     /// Time of the estimate; `None` before the first fix.
     at: Option<Duration>,
     /// The last encoder sample's time, before the first fix too.
@@ -289,8 +331,8 @@ impl SlipFilter {
         Self {
             model,
             noise,
-            state: Vector9::zeros(),
-            covariance: Matrix9::zeros(),
+            state: StateVector::zeros(),
+            covariance: StateMatrix::zeros(),
             at: None,
             last_increment_at: None,
             steps: VecDeque::new(),
@@ -319,6 +361,7 @@ impl SlipFilter {
             p_left_sigma: eta_l_sigma / (eta_l * eta_l),
             lateral_per_m_sigma: lateral_sigma,
             recent_fix_distance2: self.recent_distance2,
+            gyro_bias_rad_s: s[GYRO_BIAS],
         })
     }
 
@@ -330,7 +373,7 @@ impl SlipFilter {
         let across_dtheta = -s[ACROSS_X] * cos_t - s[ACROSS_Y] * sin_t;
         let [torque_right, torque_left] = self.smoothed_slip_torques;
         let with_sigma = |terms: [(usize, f64); 4]| {
-            let mut gradient = Vector9::<f64>::zeros();
+            let mut gradient = StateVector::<f64>::zeros();
             let mut value = 0.0;
             for (index, weight) in terms {
                 gradient[index] += weight;
@@ -377,16 +420,18 @@ impl SlipFilter {
     /// Each side's mean wheel rotation since the last call (rad), over the interval ending at
     /// `at` (the SYNC that sampled the encoders).
     pub fn on_wheel_increments(&mut self, increments: SideIncrements, at: Duration) {
-        let SideIncrements { right_rad, left_rad, right_torque, left_torque } = increments;
-        let finite = [right_rad, left_rad, right_torque, left_torque].iter().all(|v| v.is_finite());
+        let SideIncrements { right_rad, left_rad, right_torque, left_torque, gyro_rad } = increments;
+        let finite = [right_rad, left_rad, right_torque, left_torque, gyro_rad.unwrap_or_default()]
+            .iter()
+            .all(|v| v.is_finite());
         if !finite || self.last_increment_at.is_some_and(|last| at <= last) {
             return;
         }
         let Some(last) = self.last_increment_at.replace(at) else { return };
         let dt_s = (at - last).as_secs_f64();
         let (state, covariance) = match self.at {
-            Some(_) => self.predicted(&self.state, &self.covariance, dt_s, &increments),
-            None => (Vector9::zeros(), Matrix9::zeros()),
+            Some(_) => self.stepped(&self.state, &self.covariance, dt_s, &increments),
+            None => (StateVector::zeros(), StateMatrix::zeros()),
         };
         if self.at.is_some() {
             self.state = state;
@@ -468,10 +513,10 @@ impl SlipFilter {
 
     /// Take `state` and `covariance` as the estimate before step `from`, and the encoder steps
     /// from there on again, onto it.
-    fn replay(&mut self, from: usize, mut state: Vector9<f64>, mut covariance: Matrix9<f64>) {
+    fn replay(&mut self, from: usize, mut state: StateVector<f64>, mut covariance: StateMatrix<f64>) {
         for index in from..self.steps.len() {
             let step = self.steps[index];
-            (state, covariance) = self.predicted(&state, &covariance, step.dt_s, &step.increments);
+            (state, covariance) = self.stepped(&state, &covariance, step.dt_s, &step.increments);
             self.steps[index].state = state;
             self.steps[index].covariance = covariance;
         }
@@ -482,12 +527,13 @@ impl SlipFilter {
     /// Start from a fix measured at `measured_at`, with the motion since replayed onto it.
     fn start(&mut self, fix: Pose, measured_at: Duration) {
         let (position, heading) = (self.noise.fix_position_m, self.noise.fix_heading_rad);
-        let mut state = Vector9::zeros();
+        let mut state = StateVector::zeros();
         (state[X], state[Y], state[THETA], state[ETA_R], state[ETA_L]) = (fix.x_m, fix.y_m, fix.heading_rad, 1.0, 1.0);
-        let mut covariance = Matrix9::zeros();
+        let mut covariance = StateMatrix::zeros();
         for (index, variance) in [(X, position * position), (Y, position * position), (THETA, heading * heading)]
             .into_iter()
             .chain(SLIP_STATES.into_iter().zip(SLIP_VARIANCES))
+            .chain([(GYRO_BIAS, self.noise.gyro_bias_rad_s.powi(2))])
         {
             covariance[(index, index)] = variance;
         }
@@ -497,14 +543,72 @@ impl SlipFilter {
         self.rejected_in_a_row = 0;
     }
 
-    /// The state and covariance after one encoder step.
-    fn predicted(
+    /// One encoder step: predicted, then corrected by the step's gyro angle where there is one.
+    fn stepped(
         &self,
-        state: &Vector9<f64>,
-        covariance: &Matrix9<f64>,
+        state: &StateVector<f64>,
+        covariance: &StateMatrix<f64>,
         dt_s: f64,
         increments: &SideIncrements,
-    ) -> (Vector9<f64>, Matrix9<f64>) {
+    ) -> (StateVector<f64>, StateMatrix<f64>) {
+        let (next, next_covariance, with_previous_heading) = self.predicted(state, covariance, dt_s, increments);
+        match increments.gyro_rad {
+            Some(gyro_rad) => {
+                let step = GyroStep {
+                    previous_heading: state[THETA],
+                    with_previous_heading,
+                    previous_heading_variance: covariance[(THETA, THETA)],
+                };
+                self.gyro_corrected(next, next_covariance, dt_s, gyro_rad, step)
+            }
+            None => (next, next_covariance),
+        }
+    }
+
+    /// The state and covariance corrected by the gyro's angle over the step just predicted:
+    /// `z = θ_k − θ_{k−1} + b_g·Δt + v`, the turn the heading took over the step (a
+    /// measurement of the state and of the state one step back, whose covariance with the
+    /// state is `F·P_{k−1}·e_θ`). So the gyro sees the step's motion noise too, where a
+    /// measurement of the wheels' predicted turn alone would take the encoders' noise for
+    /// the slips' (and find a slip of 0 that fits a noisy turn best).
+    fn gyro_corrected(
+        &self,
+        state: StateVector<f64>,
+        covariance: StateMatrix<f64>,
+        dt_s: f64,
+        gyro_rad: f64,
+        step: GyroStep,
+    ) -> (StateVector<f64>, StateMatrix<f64>) {
+        let measurement = self.noise.gyro_angle_per_sqrt_s.powi(2) * dt_s;
+        let predicted_rad = state[THETA] - step.previous_heading + state[GYRO_BIAS] * dt_s;
+        // Cov(x_k, z): P (e_θ + Δt e_b) − F P_{k−1} e_θ; Var(z) adds θ_{k−1}'s own variance.
+        let along = covariance.column(THETA) + covariance.column(GYRO_BIAS) * dt_s;
+        let spread = along - step.with_previous_heading;
+        let innovation_variance = spread[THETA] + dt_s * spread[GYRO_BIAS]
+            - step.with_previous_heading[THETA]
+            - dt_s * step.with_previous_heading[GYRO_BIAS]
+            + step.previous_heading_variance
+            + measurement;
+        let innovation = gyro_rad - predicted_rad;
+        if !(innovation_variance > 0.0 && innovation * innovation <= GYRO_GATE_CHI2 * innovation_variance) {
+            return (state, covariance);
+        }
+        let gain = spread / innovation_variance;
+        let corrected = state + gain * innovation;
+        // P − K S Kᵀ: a rank-one update, at 1 kHz cheaper than the Joseph form's products.
+        let corrected_covariance = covariance - gain * gain.transpose() * innovation_variance;
+        (corrected, 0.5 * (corrected_covariance + corrected_covariance.transpose()))
+    }
+
+    /// The state and covariance after one encoder step, and the new state's covariance with
+    /// the old heading (`F·P·e_θ`, what the gyro's step measurement needs).
+    fn predicted(
+        &self,
+        state: &StateVector<f64>,
+        covariance: &StateMatrix<f64>,
+        dt_s: f64,
+        increments: &SideIncrements,
+    ) -> (StateVector<f64>, StateMatrix<f64>, StateVector<f64>) {
         let RobotModel { wheel_radius_m: r, half_track_m: d, icr_offset_m: b } = self.model;
         let SideIncrements { right_rad, left_rad, .. } = *increments;
         let theta = state[THETA];
@@ -586,6 +690,7 @@ impl SlipFilter {
         let rows = coupling * covariance.fixed_rows::<7>(THETA);
         let mut top = propagated.fixed_rows_mut::<3>(X);
         top += rows;
+        let with_previous_heading = propagated.column(THETA).into_owned();
         let columns = propagated.fixed_columns::<7>(THETA) * coupling.transpose();
         let mut left = propagated.fixed_columns_mut::<3>(X);
         left += columns;
@@ -598,20 +703,21 @@ impl SlipFilter {
         for field in [TORQUE_SLIP, ACROSS_X, ACROSS_Y] {
             propagated[(field, field)] += walk(self.noise.field_per_sqrt_s);
         }
+        propagated[(GYRO_BIAS, GYRO_BIAS)] += walk(self.noise.gyro_bias_per_sqrt_s);
         let covariance = propagated;
-        (next, 0.5 * (covariance + covariance.transpose()))
+        (next, 0.5 * (covariance + covariance.transpose()), with_previous_heading)
     }
 
     /// The state and covariance corrected by a fix; the fix's Mahalanobis distance² if the gate
     /// (where `gated`) rejects it.
     fn corrected(
         &self,
-        state: &Vector9<f64>,
-        covariance: &Matrix9<f64>,
+        state: &StateVector<f64>,
+        covariance: &StateMatrix<f64>,
         fix: Pose,
         gated: bool,
-    ) -> Result<(Vector9<f64>, Matrix9<f64>, f64), f64> {
-        let mut observe = SMatrix::<f64, 3, 9>::zeros();
+    ) -> Result<(StateVector<f64>, StateMatrix<f64>, f64), f64> {
+        let mut observe = SMatrix::<f64, 3, STATES>::zeros();
         for (row, column) in [(0, X), (1, Y), (2, THETA)] {
             observe[(row, column)] = 1.0;
         }
@@ -628,8 +734,8 @@ impl SlipFilter {
         }
         let gain = covariance * observe.transpose() * inverse;
         let corrected = state + gain * innovation;
-        // Joseph form: stays symmetric and positive with a 9-state, 1 kHz filter in f64.
-        let keep = Matrix9::identity() - gain * observe;
+        // Joseph form: stays symmetric and positive with a 10-state, 1 kHz filter in f64.
+        let keep = StateMatrix::identity() - gain * observe;
         let corrected_covariance = keep * covariance * keep.transpose() + gain * measurement * gain.transpose();
         Ok((corrected, corrected_covariance, distance2))
     }
@@ -675,6 +781,23 @@ mod tests {
         wheel_rad_s: impl Fn(f64) -> (f64, f64),
         seconds: u64,
     ) -> (Vec<SlipEstimate>, Vec<(Duration, SlipFixOutcome)>) {
+        drive_with_gyro(true_slip, wheel_rad_s, seconds, None, false, 1000)
+    }
+
+    /// [`drive`], with a gyro of this bias (rad/s) and the default's angle random walk where
+    /// `gyro_bias_rad_s` is given, and an estimate every `every_ms`. With `ground_noise` the noise is
+    /// the ground's (each step the wheels move the robot by a little more or less than they
+    /// turn) and the encoders are exact, as on the plant with its 1 µrad encoders: an
+    /// encoder's noise is in the turn the filter predicts and not in the one the gyro sees,
+    /// and taken for a slip (why the core gives the gyro only to fine encoders).
+    fn drive_with_gyro(
+        true_slip: impl Fn(f64, f64) -> TrueSlip,
+        wheel_rad_s: impl Fn(f64) -> (f64, f64),
+        seconds: u64,
+        gyro_bias_rad_s: Option<f64>,
+        ground_noise: bool,
+        every_ms: u64,
+    ) -> (Vec<SlipEstimate>, Vec<(Duration, SlipFixOutcome)>) {
         let model = RobotModel::default();
         // The simulated fixes' 2 mm and 2 mrad, stated to the filter, and slips that hold (or
         // step): a slow walk (the default's faster walk is for a wall's swinging slips).
@@ -701,18 +824,26 @@ mod tests {
                     true_slip(at.as_secs_f64(), truth.2);
                 let (eta_r, eta_l) = (1.0 / p_r, 1.0 / p_l);
                 let (right_rad, left_rad) = (right * step.as_secs_f64(), left * step.as_secs_f64());
-                let ds = 0.5 * r * (eta_r * right_rad + eta_l * left_rad);
-                let dtheta = 0.5 * r / d * (eta_r * right_rad - eta_l * left_rad);
+                let (ground_right, ground_left) = if ground_noise {
+                    (right_rad + noise.sample(2e-4), left_rad + noise.sample(2e-4))
+                } else {
+                    (right_rad, left_rad)
+                };
+                let ds = 0.5 * r * (eta_r * ground_right + eta_l * ground_left);
+                let dtheta = 0.5 * r / d * (eta_r * ground_right - eta_l * ground_left);
                 let lateral = lateral_per_m * ds.abs() - b * dtheta;
                 let (sin_m, cos_m) = (truth.2 + 0.5 * dtheta).sin_cos();
                 truth =
                     (truth.0 + ds * cos_m - lateral * sin_m, truth.1 + ds * sin_m + lateral * cos_m, truth.2 + dtheta);
-                let measured = |rad: f64, noise: &mut Gaussian| rad + noise.sample(2e-4);
+                let measured =
+                    |rad: f64, noise: &mut Gaussian| if ground_noise { rad } else { rad + noise.sample(2e-4) };
+                let angle_walk = stated.gyro_angle_per_sqrt_s * step.as_secs_f64().sqrt();
                 let increments = SideIncrements {
                     right_rad: measured(right_rad, &mut noise),
                     left_rad: measured(left_rad, &mut noise),
                     right_torque: torques[0],
                     left_torque: torques[1],
+                    gyro_rad: gyro_bias_rad_s.map(|bias| dtheta + bias * step.as_secs_f64() + noise.sample(angle_walk)),
                 };
                 filter.on_wheel_increments(increments, at);
             }
@@ -733,7 +864,7 @@ mod tests {
             while poses.front().is_some_and(|(t, _)| *t + Duration::from_secs(1) < at) {
                 poses.pop_front();
             }
-            if ms % 1000 == 0 && ms > 0 {
+            if ms % every_ms == 0 && ms > 0 {
                 estimates.push(filter.estimate().unwrap());
             }
         }
@@ -760,6 +891,50 @@ mod tests {
         assert!((last.p_right - p_right).abs() < 3.0 * last.p_right_sigma, "{last:?}");
         assert!((last.p_left - p_left).abs() < 3.0 * last.p_left_sigma, "{last:?}");
         assert!((last.lateral_per_m - lateral_per_m).abs() < 3.0 * last.lateral_per_m_sigma, "{last:?}");
+    }
+
+    #[test]
+    fn a_gyro_narrows_the_sides_slips_and_finds_its_own_bias() {
+        // The turn of the first test, the ground's noise in the motion, with and without a
+        // gyro 0.3°/s off.
+        let (p_right, p_left) = (1.10, 0.92);
+        let slip = TrueSlip { p_right, p_left, lateral_per_m: -0.02, torques: [0.2, 0.1] };
+        let run = |gyro: Option<f64>| {
+            let (estimates, refused) = drive_with_gyro(|_, _| slip, |_| (9.0, 7.0), 10, gyro, true, 1000);
+            assert_eq!(refused, [], "{gyro:?}");
+            *estimates.last().unwrap()
+        };
+        let bias = 0.3_f64.to_radians();
+        let (without, with) = (run(None), run(Some(bias)));
+        assert!((with.gyro_bias_rad_s - bias).abs() < 5e-4, "{with:?}");
+        for (estimate, truth) in [(with.p_right, p_right), (with.p_left, p_left)] {
+            assert!((estimate - truth).abs() < 0.01, "{with:?}");
+        }
+        // The sides' difference is what the gyro sees: both σ narrower.
+        assert!(with.p_right_sigma < 0.95 * without.p_right_sigma, "{with:?}\n{without:?}");
+        assert!(with.p_left_sigma < 0.95 * without.p_left_sigma, "{with:?}\n{without:?}");
+    }
+
+    #[test]
+    fn a_gyro_reading_far_off_the_turn_is_left_out() {
+        let mut filter = SlipFilter::new(RobotModel::default(), SlipFilterNoise::default());
+        filter.on_fix(Pose::new(0.0, 0.0, 0.0), Duration::ZERO);
+        let straight =
+            SideIncrements { right_rad: 0.008, left_rad: 0.008, gyro_rad: Some(0.0), ..SideIncrements::default() };
+        for ms in 1..=100 {
+            filter.on_wheel_increments(straight, Duration::from_millis(ms));
+        }
+        let before = filter.estimate().unwrap();
+        // A gyro that reads a turn of 50 mrad in a millisecond on a straight line (a spike):
+        // the step is predicted and the reading refused.
+        filter.on_wheel_increments(SideIncrements { gyro_rad: Some(0.05), ..straight }, Duration::from_millis(101));
+        let after = filter.estimate().unwrap();
+        assert!((after.pose.heading_rad - before.pose.heading_rad).abs() < 1e-6, "{after:?}");
+        assert!((after.p_right - before.p_right).abs() < 1e-6, "{after:?}");
+        // NaN from the gyro is no step at all.
+        let nan = SideIncrements { gyro_rad: Some(f64::NAN), ..straight };
+        filter.on_wheel_increments(nan, Duration::from_millis(102));
+        assert_eq!(filter.estimate().unwrap(), after);
     }
 
     #[test]
@@ -813,14 +988,15 @@ mod tests {
     #[test]
     fn the_covariance_propagation_is_the_motions_jacobian_by_finite_differences() {
         let filter = SlipFilter::new(RobotModel::default(), SlipFilterNoise::default());
-        let mut state = Vector9::zeros();
-        for (index, value) in [0.3, -0.2, 0.7, 0.95, 1.08, 0.02, 0.3, -0.04, 0.05].into_iter().enumerate() {
+        let mut state = StateVector::zeros();
+        for (index, value) in [0.3, -0.2, 0.7, 0.95, 1.08, 0.02, 0.3, -0.04, 0.05, 0.004].into_iter().enumerate() {
             state[index] = value;
         }
-        let increments = SideIncrements { right_rad: 0.011, left_rad: 0.007, right_torque: 0.4, left_torque: -0.2 };
-        let step = |state: &Vector9<f64>| filter.predicted(state, &Matrix9::zeros(), 0.001, &increments).0;
-        let mut jacobian = Matrix9::zeros();
-        for column in 0..9 {
+        let increments =
+            SideIncrements { right_rad: 0.011, left_rad: 0.007, right_torque: 0.4, left_torque: -0.2, gyro_rad: None };
+        let step = |state: &StateVector<f64>| filter.predicted(state, &StateMatrix::zeros(), 0.001, &increments).0;
+        let mut jacobian = StateMatrix::zeros();
+        for column in 0..STATES {
             let h = 1e-6;
             let (mut ahead, mut behind) = (state, state);
             ahead[column] += h;
@@ -828,8 +1004,8 @@ mod tests {
             jacobian.set_column(column, &((step(&ahead) - step(&behind)) / (2.0 * h)));
         }
         // With P = I the propagated covariance less the process noise is F Fᵀ.
-        let propagated = filter.predicted(&state, &Matrix9::identity(), 0.001, &increments).1;
-        let noise_only = filter.predicted(&state, &Matrix9::zeros(), 0.001, &increments).1;
+        let propagated = filter.predicted(&state, &StateMatrix::identity(), 0.001, &increments).1;
+        let noise_only = filter.predicted(&state, &StateMatrix::zeros(), 0.001, &increments).1;
         let difference = (propagated - noise_only - jacobian * jacobian.transpose()).abs().max();
         assert!(difference < 1e-9, "{difference:e}");
     }

@@ -14,13 +14,14 @@ use cmor_protocol::cia301::sdo_server::SdoServer;
 use cmor_protocol::cia301::{FunctionCode, NodeId};
 use cmor_protocol::drive_profile::DriveProfile;
 use cmor_protocol::network::{NodeIds, RobotNetwork};
-use cmor_protocol::robot::{MagnetForces, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
+use cmor_protocol::robot::{GyroSample, MagnetForces, PoseHeading, PoseXy, RobotMessage, Side, Wheel};
 use cmor_protocol::test_bus::TestMessage;
 use cmor_protocol::{DecodeError, Frame};
 
 use crate::drive::{DriveSettings, EmulatedDrive};
 use crate::ethercat_hardware::EthercatSettings;
 use crate::force_sensor::{ForceSensor, ForceSensorConfig};
+use crate::gyro::{Gyro, GyroConfig};
 use crate::injection::{ActiveFaults, NodeFault};
 use crate::plant::{PlanePose, PlantGeometry};
 use crate::plant_model::{Plant, PlantModel};
@@ -52,6 +53,8 @@ pub struct EmulatorConfig {
     pub pose_sensor: PoseSensorConfig,
     /// The magnet force sensors.
     pub force_sensor: ForceSensorConfig,
+    /// The yaw-rate gyro, emulated where [`nodes`](Self::nodes) has one.
+    pub gyro: GyroConfig,
     /// Where the robot starts.
     pub initial_pose: PlanePose,
     /// The drives' own settings.
@@ -83,6 +86,7 @@ impl Default for EmulatorConfig {
             slip: SlipSchedule::default(),
             pose_sensor: PoseSensorConfig::default(),
             force_sensor: ForceSensorConfig::default(),
+            gyro: GyroConfig::default(),
             initial_pose: PlanePose::default(),
             drive: DriveSettings::default(),
             drive_profile: DriveProfile::Cmor,
@@ -106,6 +110,9 @@ pub enum EmulatorConfigError {
     /// The pose source's configuration.
     #[error("pose_sensor.{}: {}", .0.key, .0.reason)]
     PoseSensor(cmor_config_file::ConfigError),
+    /// The gyro's configuration.
+    #[error("gyro.{}: {}", .0.key, .0.reason)]
+    Gyro(cmor_config_file::ConfigError),
     /// The force sensors' configuration.
     #[error("force_sensor.rate_hz: {reason}")]
     ForceSensor {
@@ -182,6 +189,7 @@ impl LatencyStats {
 /// Noise stream ids, one per sensor, so each sensor's noise is independent of the others.
 pub(crate) const POSE_NOISE_STREAM: u64 = 1;
 pub(crate) const FORCE_NOISE_STREAM: u64 = 0x10;
+pub(crate) const GYRO_NOISE_STREAM: u64 = 0x20;
 
 /// The emulator core: every node of the robot bus and the plant behind them.
 #[derive(Debug)]
@@ -195,6 +203,8 @@ pub struct Emulator {
     pose_node: SensorNode,
     pose_sensor: PoseSensor,
     pose_sequence: u8,
+    /// The gyro's node and the gyro, where the robot has one.
+    gyro: Option<(SensorNode, Gyro)>,
     syncs_per_force_sample: u32,
     syncs_seen: u64,
     /// Slip set over the test bus, overriding the schedule per side (right, left).
@@ -218,6 +228,7 @@ impl Emulator {
         use crate::slip::SlipSchedule;
         config.slip.validate()?;
         config.pose_sensor.validate().map_err(EmulatorConfigError::PoseSensor)?;
+        config.gyro.validate().map_err(EmulatorConfigError::Gyro)?;
         // Checked here too, so that a file's loader names a bad one even for a CANopen run.
         SegmentFaults::new(config.segment_faults.clone(), cmor_ethercat::robot::ROBOT_SUB_DEVICES, config.seed)?;
         config.ethercat.validate().map_err(EmulatorConfigError::Ethercat)?;
@@ -262,6 +273,9 @@ impl Emulator {
             }),
             force_sensors,
             pose_node: SensorNode::pose_source(network.pose_source()),
+            gyro: network.gyro().map(|node| {
+                (SensorNode::gyro(node), Gyro::new(config.gyro, NoiseSource::new(config.seed, GYRO_NOISE_STREAM)))
+            }),
             network,
             pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
             pose_sequence: 0,
@@ -354,6 +368,9 @@ impl Emulator {
             node.tick(now, faults.force_node_silent, &mut self.robot_out);
         }
         self.pose_node.tick(now, false, &mut self.robot_out);
+        if let Some((node, _)) = &mut self.gyro {
+            node.tick(now, false, &mut self.robot_out);
+        }
         self.pose_sensor.sample(now, self.plant.pose(), &self.active_faults.pose);
         while let Some(fix) = self.pose_sensor.deliver(now) {
             if !self.pose_node.is_operational() {
@@ -417,14 +434,10 @@ impl Emulator {
 
     /// The SDO server of the node `server`, if the emulator hosts it.
     fn sdo_server(&mut self, server: NodeId) -> Option<&mut dyn SdoServer> {
-        if let Some(drive) = self.drives.iter_mut().find(|drive| drive.node() == server) {
-            return Some(drive);
+        if let Some(i) = self.drives.iter().position(|drive| drive.node() == server) {
+            return Some(&mut self.drives[i]);
         }
-        self.force_nodes
-            .iter_mut()
-            .chain(std::iter::once(&mut self.pose_node))
-            .find(|node| node.node() == server)
-            .map(|node| node as &mut dyn SdoServer)
+        self.sensor_nodes().find(|node| node.node() == server).map(|node| node as &mut dyn SdoServer)
     }
 
     /// The node a frame is an SDO block download segment to, if its server takes segments (a
@@ -449,7 +462,7 @@ impl Emulator {
                         drive.on_nmt(nmt.command, self.plant.wheel(wheel).speed_rad_s, &mut self.robot_out);
                     }
                 }
-                for node in self.force_nodes.iter_mut().chain(std::iter::once(&mut self.pose_node)) {
+                for node in self.sensor_nodes() {
                     if nmt.target.includes(node.node()) {
                         node.on_nmt(nmt.command);
                     }
@@ -482,9 +495,7 @@ impl Emulator {
                             Vec::new()
                         }
                     } else {
-                        self.force_nodes
-                            .iter_mut()
-                            .chain(std::iter::once(&mut self.pose_node))
+                        self.sensor_nodes()
                             .find(|node| node.node() == server)
                             .map(|node| node.on_sdo(request))
                             .unwrap_or_default()
@@ -502,8 +513,17 @@ impl Emulator {
             | RobotMessage::DrivePosition(_)
             | RobotMessage::MagnetForces(_)
             | RobotMessage::PoseXy(_)
-            | RobotMessage::PoseHeading(_) => {}
+            | RobotMessage::PoseHeading(_)
+            | RobotMessage::GyroSample(_) => {}
         }
+    }
+
+    /// Every sensor node: the force sensors, the pose source, the gyro.
+    fn sensor_nodes(&mut self) -> impl Iterator<Item = &mut SensorNode> {
+        self.force_nodes
+            .iter_mut()
+            .chain(std::iter::once(&mut self.pose_node))
+            .chain(self.gyro.as_mut().map(|(node, _)| node))
     }
 
     fn on_sync(&mut self) {
@@ -519,6 +539,17 @@ impl Emulator {
                 let group_forces_n = sensor.measure(self.plant.magnet_forces_n(wheel), faults);
                 let frame =
                     self.network.encode(&RobotMessage::MagnetForces(MagnetForces { wheel, group_forces_n, status: 0 }));
+                node.send_tpdo(1, frame, &mut self.robot_out);
+            }
+        }
+        if let Some((node, gyro)) = &mut self.gyro {
+            // Sampled at SYNC, as the encoders are; sent only once started, as every PDO.
+            let reading = gyro.sample(self.last_tick.unwrap_or_default(), self.plant.pose().heading_rad);
+            if node.is_operational() {
+                let frame = self.network.encode(&RobotMessage::GyroSample(GyroSample {
+                    yaw_rate_rad_s: reading.rate_rad_s,
+                    yaw_angle_counts: reading.angle_counts,
+                }));
                 node.send_tpdo(1, frame, &mut self.robot_out);
             }
         }

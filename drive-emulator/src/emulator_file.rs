@@ -58,6 +58,9 @@ pub struct EmulatorFile {
     /// The magnet force sensors.
     #[serde(default)]
     pub force_sensor: ForceSensorConfig,
+    /// `[gyro]`: the yaw-rate gyro's errors (where `[network.nodes]` has a gyro).
+    #[serde(default)]
+    pub gyro: crate::gyro::GyroConfig,
     /// Where the robot starts.
     #[serde(default)]
     pub initial_pose: PlanePose,
@@ -135,6 +138,7 @@ impl EmulatorFile {
             slip: self.slip.clone(),
             pose_sensor: self.pose_sensor,
             force_sensor: self.force_sensor,
+            gyro: self.gyro,
             initial_pose: self.initial_pose,
             drive: self.drive,
             drive_profile: self.network.drive_profile,
@@ -159,6 +163,7 @@ impl EmulatorFile {
             slip: config.slip.clone(),
             pose_sensor: config.pose_sensor,
             force_sensor: config.force_sensor,
+            gyro: config.gyro,
             initial_pose: config.initial_pose,
             drive: config.drive,
             network: EmulatedNetwork { drive_profile: config.drive_profile, nodes: config.nodes },

@@ -1,5 +1,6 @@
 //! The hardware the controller talks to, emulated: four CiA 402 wheel drives, one magnet
-//! force-sensor node per wheel, the localisation pose source, and the plant behind them.
+//! force-sensor node per wheel, the localisation pose source, the yaw-rate gyro where the
+//! robot has one, and the plant behind them.
 //!
 //! [`Emulator`] is a sans-IO core: `tick(now)` advances the plant and the nodes' timers,
 //! `handle(bus, frame, now)` takes a received frame, `poll_transmit()` yields frames to send.
@@ -15,6 +16,7 @@ mod emulator;
 mod emulator_file;
 mod ethercat_hardware;
 mod force_sensor;
+mod gyro;
 mod injection;
 mod physics;
 mod plant;
@@ -31,6 +33,7 @@ pub use emulator::{Emulator, EmulatorConfig, EmulatorConfigError, EmulatorStats,
 pub use emulator_file::{EmulatedNetwork, EmulatorFile};
 pub use ethercat_hardware::{EthercatHardware, EthercatSettings};
 pub use force_sensor::ForceSensorConfig;
+pub use gyro::GyroConfig;
 pub use injection::{NodeFault, NodeFaultKind};
 pub use physics::adhesion::{AdhesionChange, AdhesionConfig};
 pub use physics::body::{BodyConfig, GRAVITY_M_S2};

@@ -1,4 +1,4 @@
-//! The CANopen side of a sensor node (force sensor, pose source): NMT slave, boot-up,
+//! The CANopen side of a sensor node (force sensor, pose source, gyro): NMT slave, boot-up,
 //! heartbeat producer configured through 0x1017, and the SDO server for its object dictionary
 //! ([`cmor_protocol::sensor_dictionary`]): constants from the table, the mapped process values
 //! as the node last sent them in its TPDOs.
@@ -14,8 +14,8 @@ use cmor_protocol::cia301::pdo::PdoLayout;
 use cmor_protocol::cia301::sdo::{ObjectAddress, SdoRequest, SdoResponse, abort};
 use cmor_protocol::cia301::sdo_server::{SdoServer, SdoTransfer};
 use cmor_protocol::dictionary::{Access, DefaultValue, Entry, Object};
-use cmor_protocol::robot::{FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2};
-use cmor_protocol::sensor_dictionary::{force_sensor_objects, pose_source_objects};
+use cmor_protocol::robot::{FORCE_TPDO1, GYRO_TPDO1, POSE_TPDO1, POSE_TPDO2};
+use cmor_protocol::sensor_dictionary::{force_sensor_objects, gyro_objects, pose_source_objects};
 
 /// The most TPDOs a sensor node sends.
 const MAX_TPDOS: usize = 2;
@@ -38,6 +38,7 @@ pub struct SensorNode {
 
 static FORCE_TPDOS: [PdoLayout; 1] = [FORCE_TPDO1];
 static POSE_TPDOS: [PdoLayout; 2] = [POSE_TPDO1, POSE_TPDO2];
+static GYRO_TPDOS: [PdoLayout; 1] = [GYRO_TPDO1];
 
 impl SensorNode {
     /// A wheel's force-sensor node, sending its TPDO every `syncs_per_sample`-th SYNC.
@@ -47,6 +48,11 @@ impl SensorNode {
 
     pub fn pose_source(node: NodeId) -> Self {
         Self::new(node, pose_source_objects(), &POSE_TPDOS)
+    }
+
+    /// The yaw-rate gyro's node, sending its TPDO every SYNC.
+    pub fn gyro(node: NodeId) -> Self {
+        Self::new(node, gyro_objects(), &GYRO_TPDOS)
     }
 
     fn new(node: NodeId, objects: Vec<Object>, tpdo_layouts: &'static [PdoLayout]) -> Self {
@@ -173,6 +179,7 @@ mod tests {
         let mut nodes = [
             (SensorNode::force_sensor(NodeId::from_const(0x14), 7), force_sensor_objects(7)),
             (SensorNode::pose_source(NodeId::from_const(0x21)), pose_source_objects()),
+            (SensorNode::gyro(NodeId::from_const(0x22)), gyro_objects()),
         ];
         for (node, objects) in &mut nodes {
             let id = node.node().get();

@@ -8,7 +8,7 @@ use std::path::Path;
 use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia301::sdo::ObjectAddress;
 use cmor_protocol::dcf::ParameterValue;
-use cmor_protocol::eds::{drive_eds, force_sensor_eds, pose_source_eds};
+use cmor_protocol::eds::{drive_eds, force_sensor_eds, gyro_eds, pose_source_eds};
 use cmor_protocol::network::Role;
 use cmor_scenario::ScenarioVariant;
 
@@ -22,6 +22,7 @@ pub fn eds_of(scenario: &cmor_scenario::Scenario, role: Role) -> Option<(String,
         Role::Drive(wheel) => (drive_eds(scenario.hardware.drive_profile), format!("drive_{}", wheel.name())),
         Role::ForceSensor(wheel) => (force_sensor_eds(), format!("force_sensor_{}", wheel.name())),
         Role::PoseSource => (pose_source_eds(), "pose_source".to_string()),
+        Role::Gyro => (gyro_eds(), "gyro".to_string()),
         Role::Controller => return None,
     })
 }

@@ -13,11 +13,12 @@ use crate::cia301::pdo::{MappedObject, PdoLayout};
 use crate::cia301::{FunctionCode, NodeId};
 use crate::cia402::objects;
 use crate::network::RobotNetwork;
-use crate::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
+use crate::robot::{DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, GYRO_TPDO1, POSE_TPDO1, POSE_TPDO2, Wheel};
 use crate::units::DriveUnits;
 
 const CONTROLLER: &str = "CONTROLLER";
 const POSE: &str = "POSE_SOURCE";
+const GYRO: &str = "GYRO";
 
 fn drive_name(wheel: Wheel) -> String {
     format!("DRIVE_{}", wheel.name().to_uppercase())
@@ -36,6 +37,7 @@ fn factor_and_unit(unit: &str) -> (f64, String) {
     let unit = unit.split_whitespace().next().unwrap_or_default();
     match unit {
         "urad" => (count * 1e-6, "rad".into()),
+        "urad/s" => (count * 1e-6, "rad/s".into()),
         "um" => (count * 1e-6, "m".into()),
         "ms" => (count * 1e-3, "s".into()),
         other => (count, other.to_string()),
@@ -121,6 +123,9 @@ pub fn robot_dbc(network: &RobotNetwork) -> String {
     nodes.extend(Wheel::ALL.iter().map(|w| drive_name(*w)));
     nodes.extend(Wheel::ALL.iter().map(|w| force_name(*w)));
     nodes.push(POSE.to_string());
+    if network.gyro().is_some() {
+        nodes.push(GYRO.to_string());
+    }
     let _ = writeln!(out, "BU_: {}\n", nodes.join(" "));
     let _ = writeln!(out, "BO_ {} SYNC: 0 {CONTROLLER}\n", FunctionCode::Sync.cob_id());
     let units = Some(network.drive_units());
@@ -154,6 +159,21 @@ pub fn robot_dbc(network: &RobotNetwork) -> String {
         pdo_message(&mut out, Pdo { code, name: &name, layout, sender: POSE, receiver: CONTROLLER, drive_units: None });
     }
     heartbeat(&mut out, pose, POSE);
+    if let Some(gyro) = network.gyro() {
+        let code = FunctionCode::Tpdo(1, gyro);
+        pdo_message(
+            &mut out,
+            Pdo {
+                code,
+                name: "GYRO_TPDO1",
+                layout: &GYRO_TPDO1,
+                sender: GYRO,
+                receiver: CONTROLLER,
+                drive_units: None,
+            },
+        );
+        heartbeat(&mut out, gyro, GYRO);
+    }
     heartbeat(&mut out, network.controller(), CONTROLLER);
     out
 }
@@ -180,6 +200,7 @@ mod tests {
     fn units_become_si_factors() {
         assert_eq!(factor_and_unit("0.001 rad/s"), (0.001, "rad/s".into()));
         assert_eq!(factor_and_unit("1 urad"), (1e-6, "rad".into()));
+        assert_eq!(factor_and_unit("1 urad/s"), (1e-6, "rad/s".into()));
         assert_eq!(factor_and_unit("0.1 ms"), (0.1 * 1e-3, "s".into()));
         assert_eq!(factor_and_unit(""), (1.0, String::new()));
     }

@@ -1,8 +1,8 @@
 //! Electronic data sheets (CiA 306 EDS, INI format) of this robot's nodes, generated from their
 //! object dictionary tables ([`crate::drive_dictionary`], [`crate::sensor_dictionary`]), so
 //! CANopen tools (the Python `canopen` package, CANopen configurators) see exactly what the
-//! emulated nodes serve. `docs/cmor-drive.eds`, `docs/cmor-force-sensor.eds` and
-//! `docs/cmor-pose-source.eds` are this output, checked in; a test fails when they differ
+//! emulated nodes serve. `docs/cmor-drive.eds`, `docs/cmor-force-sensor.eds`,
+//! `docs/cmor-pose-source.eds` and `docs/cmor-gyro.eds` are this output, checked in; a test fails when they differ
 //! (`CMOR_BLESS=1 cargo test -p cmor-protocol eds` rewrites them).
 
 use std::fmt::Write as _;
@@ -11,8 +11,8 @@ use crate::dictionary::{DefaultValue, Entry, Object};
 use crate::drive_dictionary::drive_objects;
 use crate::drive_profile::DriveProfile;
 use crate::sensor_dictionary::{
-    DEFAULT_FORCE_SYNCS_PER_SAMPLE, FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE, REVISION as SENSOR_REVISION,
-    force_sensor_objects, pose_source_objects,
+    DEFAULT_FORCE_SYNCS_PER_SAMPLE, FORCE_SENSOR_PRODUCT_CODE, GYRO_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE,
+    REVISION as SENSOR_REVISION, force_sensor_objects, gyro_objects, pose_source_objects,
 };
 
 /// CiA 306 §4.6.3: 7 = VAR, 8 = ARRAY, 9 = RECORD.
@@ -131,6 +131,20 @@ pub fn pose_source_eds() -> String {
     })
 }
 
+/// The EDS of the yaw-rate gyro.
+pub fn gyro_eds() -> String {
+    eds(&Device {
+        file_name: "cmor-gyro.eds",
+        description: "CMo-R yaw-rate gyro (rate and integrated angle on every SYNC), as emulated by cmor-hil",
+        product_name: "CMo-R gyro",
+        product_number: GYRO_PRODUCT_CODE,
+        revision: SENSOR_REVISION,
+        rx_pdos: 0,
+        tx_pdos: 1,
+        objects: gyro_objects(),
+    })
+}
+
 fn eds(device: &Device<'_>) -> String {
     let objects = &device.objects;
     let mut text = String::new();
@@ -194,6 +208,7 @@ mod tests {
         devices.extend([
             ("cmor-force-sensor.eds", force_sensor_eds(), force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE)),
             ("cmor-pose-source.eds", pose_source_eds(), pose_source_objects()),
+            ("cmor-gyro.eds", gyro_eds(), gyro_objects()),
         ]);
         devices
     }

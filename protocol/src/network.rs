@@ -13,8 +13,8 @@ use crate::error::{DecodeError, NetworkError};
 use crate::frame::Frame;
 use crate::robot::{
     DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, DriveCommand, DrivePosition, DriveStatus, FORCE_COUNTS_PER_N, FORCE_TPDO1,
-    MagnetForces, POSE_AGE_COUNTS_PER_S, POSE_COUNTS_PER_M, POSE_COUNTS_PER_RAD, POSE_TPDO1, POSE_TPDO2, PoseHeading,
-    PoseXy, RobotMessage, Wheel,
+    GYRO_RATE_COUNTS_PER_RAD_S, GYRO_TPDO1, GyroSample, MagnetForces, POSE_AGE_COUNTS_PER_S, POSE_COUNTS_PER_M,
+    POSE_COUNTS_PER_RAD, POSE_TPDO1, POSE_TPDO2, PoseHeading, PoseXy, RobotMessage, Wheel,
 };
 use crate::units::DriveUnits;
 
@@ -29,6 +29,8 @@ pub enum Role {
     ForceSensor(Wheel),
     /// The localisation.
     PoseSource,
+    /// The yaw-rate gyro.
+    Gyro,
 }
 
 /// The node ids of every role. In files:
@@ -38,6 +40,7 @@ pub enum Role {
 /// drives = [1, 2, 3, 4]            # front-left, front-right, rear-right, rear-left
 /// force_sensors = [0x11, 0x12, 0x13, 0x14]
 /// pose_source = 0x21
+/// gyro = 0x22                      # optional: the CMo-R of the paper has none
 /// ```
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -50,6 +53,9 @@ pub struct NodeIds {
     pub force_sensors: [NodeId; 4],
     /// The pose source.
     pub pose_source: NodeId,
+    /// The yaw-rate gyro, where the robot carries one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gyro: Option<NodeId>,
 }
 
 impl NodeIds {
@@ -64,7 +70,11 @@ impl NodeIds {
             NodeId::from_const(0x14),
         ],
         pose_source: NodeId::from_const(0x21),
+        gyro: None,
     };
+
+    /// The gyro's id when a robot carries one and its file does not say.
+    pub const DEFAULT_GYRO: NodeId = NodeId::from_const(0x22);
 
     /// Every node and its role, the controller first.
     pub fn all(&self) -> impl Iterator<Item = (NodeId, Role)> + '_ {
@@ -72,6 +82,7 @@ impl NodeIds {
             .into_iter()
             .chain(Wheel::ALL.into_iter().map(|w| (self.drives[w.index()], Role::Drive(w))))
             .chain(Wheel::ALL.into_iter().map(|w| (self.force_sensors[w.index()], Role::ForceSensor(w))))
+            .chain(self.gyro.map(|node| (node, Role::Gyro)))
     }
 }
 
@@ -141,6 +152,11 @@ impl RobotNetwork {
         self.ids.pose_source
     }
 
+    /// The gyro, if the robot has one.
+    pub fn gyro(&self) -> Option<NodeId> {
+        self.ids.gyro
+    }
+
     /// What `node` is here.
     #[inline]
     pub fn role(&self, node: NodeId) -> Option<Role> {
@@ -200,6 +216,12 @@ impl RobotNetwork {
                     to_counts(h.age_s, POSE_AGE_COUNTS_PER_S).clamp(0, i64::from(u16::MAX)),
                     i64::from(h.sequence),
                 ],
+            ),
+            RobotMessage::GyroSample(g) => GYRO_TPDO1.pack(
+                // A network without a gyro has no id for it: the frame goes as the default
+                // gyro's, which such a network decodes as an unknown id.
+                FunctionCode::Tpdo(1, self.ids.gyro.unwrap_or(NodeIds::DEFAULT_GYRO)).cob_id(),
+                &[to_counts(g.yaw_rate_rad_s, GYRO_RATE_COUNTS_PER_RAD_S), i64::from(g.yaw_angle_counts)],
             ),
         }
     }
@@ -278,6 +300,13 @@ impl RobotNetwork {
                         heading_rad: v[0] as f64 / POSE_COUNTS_PER_RAD,
                         age_s: v[1] as f64 / POSE_AGE_COUNTS_PER_S,
                         sequence: v[2] as u8,
+                    })
+                }
+                (1, Some(Role::Gyro)) => {
+                    let v = unpack(&GYRO_TPDO1, frame)?;
+                    RobotMessage::GyroSample(GyroSample {
+                        yaw_rate_rad_s: v[0] as f64 / GYRO_RATE_COUNTS_PER_RAD_S,
+                        yaw_angle_counts: v[1] as i32,
                     })
                 }
                 _ => return Err(unknown),
@@ -379,6 +408,18 @@ mod tests {
         // The CMo-R's node 1 is nobody here.
         let cmor = RobotNetwork::default().encode(&command);
         assert_eq!(network.decode(&cmor), Err(DecodeError::UnknownId { id: CanId::Standard(0x201) }));
+    }
+
+    #[test]
+    fn a_gyro_sample_round_trips_where_the_robot_has_a_gyro_and_is_unknown_where_not() {
+        let ids = NodeIds { gyro: Some(NodeIds::DEFAULT_GYRO), ..NodeIds::CMOR };
+        let network = RobotNetwork::new(ids, DriveUnits::CMOR).unwrap();
+        let sample = RobotMessage::GyroSample(GyroSample { yaw_rate_rad_s: -0.654321, yaw_angle_counts: i32::MIN + 3 });
+        let frame = network.encode(&sample);
+        assert_eq!(frame.to_string(), "1A2#0F04F6FF03000080");
+        assert_eq!(network.decode(&frame), Ok(sample));
+        let without = RobotNetwork::default();
+        assert_eq!(without.decode(&frame), Err(DecodeError::UnknownId { id: CanId::Standard(0x1A2) }));
     }
 
     #[test]

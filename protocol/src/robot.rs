@@ -7,6 +7,7 @@
 //! | wheel drives FL, FR, RR, RL | 0x01–0x04 | controlword, target velocity | statusword, velocity actual | position actual, torque actual |
 //! | force sensors, one per wheel | 0x11–0x14 | – | three magnet-group forces, status | – |
 //! | pose source (localisation) | 0x21 | – | x, y | heading, age, sequence |
+//! | yaw-rate gyro (optional) | 0x22 | – | yaw rate, integrated yaw angle | – |
 //! | controller (NMT master, SYNC producer) | 0x7F | – | – | – |
 //!
 //! Wheel numbering follows the paper's eq. 1: 1 front-left, 2 front-right, 3 rear-right,
@@ -36,6 +37,12 @@ pub const MAGNET_FORCE_INDEX: u16 = 0x2100;
 pub const FORCE_SENSOR_STATUS_INDEX: u16 = 0x2101;
 /// Manufacturer-specific object of the pose source.
 pub const POSE_INDEX: u16 = 0x2200;
+/// Manufacturer-specific object of the gyro.
+pub const GYRO_INDEX: u16 = 0x2300;
+/// Gyro yaw rate: one count is 1 µrad/s.
+pub const GYRO_RATE_COUNTS_PER_RAD_S: f64 = 1e6;
+/// Gyro integrated yaw angle: one count is 1 µrad (wraps at the i32's range, ±2147 rad).
+pub const GYRO_ANGLE_COUNTS_PER_RAD: f64 = 1e6;
 
 /// Magnet groups per wheel module (paper §2.2).
 pub const MAGNET_GROUPS: usize = 3;
@@ -139,9 +146,20 @@ pub const POSE_TPDO2: PdoLayout = PdoLayout {
     ],
 };
 
+/// Gyro TPDO1, on SYNC: the yaw rate (the mean over the SYNC period) and the integrated yaw
+/// angle (the delta-angle output of a MEMS gyro: differences of it are the turn between two
+/// samples, whatever samples are lost).
+pub const GYRO_TPDO1: PdoLayout = PdoLayout {
+    name: "gyro TPDO1",
+    objects: &[
+        object(GYRO_INDEX, 1, "yaw_rate", 32, true, "1 urad/s"),
+        object(GYRO_INDEX, 2, "yaw_angle", 32, true, "1 urad"),
+    ],
+};
+
 /// Every PDO layout of the robot bus, for validation and generated descriptions.
-pub const ALL_PDO_LAYOUTS: [PdoLayout; 6] =
-    [DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2];
+pub const ALL_PDO_LAYOUTS: [PdoLayout; 7] =
+    [DRIVE_RPDO1, DRIVE_TPDO1, DRIVE_TPDO2, FORCE_TPDO1, POSE_TPDO1, POSE_TPDO2, GYRO_TPDO1];
 
 /// Controller → drive, every cycle (RPDO1).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -208,6 +226,16 @@ pub struct PoseHeading {
     pub sequence: u8,
 }
 
+/// Gyro → controller on SYNC (TPDO1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GyroSample {
+    /// Yaw rate about the plane's normal, bias included; on the wire in µrad/s.
+    pub yaw_rate_rad_s: f64,
+    /// The integrated yaw angle in µrad counts; wraps, so consumers take `wrapping_sub`
+    /// differences.
+    pub yaw_angle_counts: i32,
+}
+
 /// Every message of the robot bus, by what its identifier names (`server`: the node an SDO
 /// goes to or comes from).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -225,6 +253,7 @@ pub enum RobotMessage {
     MagnetForces(MagnetForces),
     PoseXy(PoseXy),
     PoseHeading(PoseHeading),
+    GyroSample(GyroSample),
 }
 
 #[cfg(test)]

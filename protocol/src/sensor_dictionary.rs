@@ -1,11 +1,14 @@
 //! The object dictionaries of this robot's sensor nodes (CiA 301 §7.4): the force-sensor node of
-//! each wheel and the pose source. What the emulated nodes serve by SDO and what
-//! `docs/cmor-force-sensor.eds` and `docs/cmor-pose-source.eds` describe (CiA 306). The
+//! each wheel, the pose source and the gyro. What the emulated nodes serve by SDO and what
+//! `docs/cmor-force-sensor.eds`, `docs/cmor-pose-source.eds` and `docs/cmor-gyro.eds` describe (CiA 306). The
 //! manufacturer objects and the PDO parameters come from the PDO layouts the codecs use.
 
 use crate::cia301::heartbeat::PRODUCER_TIME_INDEX;
 use crate::dictionary::{Access, DataType, DefaultValue, Object, fixed_pdo_objects, identity, mapped_objects, var};
-use crate::robot::{FORCE_SENSOR_STATUS_INDEX, FORCE_TPDO1, MAGNET_FORCE_INDEX, POSE_INDEX, POSE_TPDO1, POSE_TPDO2};
+use crate::robot::{
+    FORCE_SENSOR_STATUS_INDEX, FORCE_TPDO1, GYRO_INDEX, GYRO_TPDO1, MAGNET_FORCE_INDEX, POSE_INDEX, POSE_TPDO1,
+    POSE_TPDO2,
+};
 
 /// CiA 404 (measuring devices) in the low word: the profile closest to a force sensor.
 pub const FORCE_SENSOR_DEVICE_TYPE: u32 = 0x0000_0194;
@@ -15,6 +18,10 @@ pub const FORCE_SENSOR_PRODUCT_CODE: u32 = 0x0404_0001;
 pub const POSE_SOURCE_DEVICE_TYPE: u32 = 0x0000_0000;
 /// The pose source's product code (0x1018:2).
 pub const POSE_SOURCE_PRODUCT_CODE: u32 = 0x0000_0001;
+/// No CiA profile describes a yaw-rate gyro either (CiA 410 is for inclinometers).
+pub const GYRO_DEVICE_TYPE: u32 = 0x0000_0000;
+/// The gyro's product code (0x1018:2).
+pub const GYRO_PRODUCT_CODE: u32 = 0x0000_0002;
 /// Their revision number (0x1018:3).
 pub const REVISION: u32 = 0x0001_0000;
 
@@ -59,6 +66,18 @@ pub fn pose_source_objects() -> Vec<Object> {
     objects
 }
 
+/// Transmission type 1: synchronous, every SYNC. The gyro samples as the drives' encoders do.
+pub const EVERY_SYNC: u32 = 1;
+
+/// The gyro: TPDO1 (yaw rate, integrated yaw angle), sent on every SYNC.
+pub fn gyro_objects() -> Vec<Object> {
+    let mut objects = communication(GYRO_DEVICE_TYPE, GYRO_PRODUCT_CODE);
+    objects.extend(fixed_pdo_objects(0x1800, 0x180, EVERY_SYNC, &GYRO_TPDO1));
+    objects.extend(mapped_objects(&[GYRO_TPDO1], &[(GYRO_INDEX, "Yaw")]));
+    objects.sort_by_key(|o| o.index);
+    objects
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -69,6 +88,7 @@ mod tests {
         for (objects, layouts) in [
             (force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE), vec![FORCE_TPDO1]),
             (pose_source_objects(), vec![POSE_TPDO1, POSE_TPDO2]),
+            (gyro_objects(), vec![GYRO_TPDO1]),
         ] {
             for layout in layouts {
                 for mapped in layout.objects {

@@ -6,7 +6,7 @@ use std::process::{Command, Stdio};
 
 use cmor_protocol::cia402::{Controlword, Statusword};
 use cmor_protocol::robot::{
-    DriveCommand, DrivePosition, DriveStatus, MagnetForces, PoseHeading, PoseXy, RobotMessage, Wheel,
+    DriveCommand, DrivePosition, DriveStatus, GyroSample, MagnetForces, PoseHeading, PoseXy, RobotMessage, Wheel,
 };
 
 const DBC: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/cmor-robot.dbc");
@@ -20,12 +20,19 @@ for line in sys.stdin:
     print(json.dumps({"name": message.name, "signals": message.decode(bytes.fromhex(data), decode_choices=False)}))
 "#;
 
-#[test]
-fn cantools_decodes_our_frames_as_we_do() {
+/// Whether cantools is there; without it the test is skipped, unless CI requires the tools.
+fn has_cantools() -> bool {
     let has_cantools = Command::new("python3").args(["-c", "import cantools"]).status().is_ok_and(|s| s.success());
     if !has_cantools {
         assert!(std::env::var_os("CMOR_REQUIRE_TOOLS").is_none(), "python3 with cantools is required but missing");
         eprintln!("skipped: python3 -m pip install cantools (.ci/run installs it)");
+    }
+    has_cantools
+}
+
+#[test]
+fn cantools_decodes_our_frames_as_we_do() {
+    if !has_cantools() {
         return;
     }
     let network = cmor_protocol::network::RobotNetwork::default();
@@ -104,4 +111,34 @@ fn cantools_decodes_our_frames_as_we_do() {
             );
         }
     }
+}
+
+#[test]
+fn cantools_decodes_the_gyro_of_a_robot_that_carries_one() {
+    if !has_cantools() {
+        return;
+    }
+    use cmor_protocol::network::{NodeIds, RobotNetwork};
+    let ids = NodeIds { gyro: Some(NodeIds::DEFAULT_GYRO), ..NodeIds::CMOR };
+    let network = RobotNetwork::new(ids, cmor_protocol::units::DriveUnits::CMOR).unwrap();
+    let dbc = std::env::temp_dir().join(format!("cmor-gyro-{}.dbc", std::process::id()));
+    std::fs::write(&dbc, cmor_protocol::dbc::robot_dbc(&network)).unwrap();
+    let sample = RobotMessage::GyroSample(GyroSample { yaw_rate_rad_s: -0.654321, yaw_angle_counts: -2_000_000 });
+    let frame = network.encode(&sample);
+    let hex: String = frame.data().iter().map(|b| format!("{b:02x}")).collect();
+    let mut python = Command::new("python3")
+        .args(["-c", DECODE, dbc.to_str().unwrap()])
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    python.stdin.take().unwrap().write_all(format!("{:x} {hex}\n", frame.id().raw()).as_bytes()).unwrap();
+    let output = python.wait_with_output().unwrap();
+    let _ = std::fs::remove_file(&dbc);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let decoded: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(decoded["name"], "GYRO_TPDO1", "{decoded}");
+    assert!((decoded["signals"]["yaw_rate"].as_f64().unwrap() + 0.654321).abs() < 1e-9, "{decoded}");
+    assert!((decoded["signals"]["yaw_angle"].as_f64().unwrap() + 2.0).abs() < 1e-9, "{decoded}");
 }

@@ -7,7 +7,9 @@ use std::process::Command;
 use cmor_protocol::dictionary::Object;
 use cmor_protocol::drive_dictionary::drive_objects;
 use cmor_protocol::drive_profile::DriveProfile;
-use cmor_protocol::sensor_dictionary::{DEFAULT_FORCE_SYNCS_PER_SAMPLE, force_sensor_objects, pose_source_objects};
+use cmor_protocol::sensor_dictionary::{
+    DEFAULT_FORCE_SYNCS_PER_SAMPLE, force_sensor_objects, gyro_objects, pose_source_objects,
+};
 
 fn eds_files() -> Vec<(String, Vec<Object>)> {
     let docs = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/");
@@ -18,6 +20,7 @@ fn eds_files() -> Vec<(String, Vec<Object>)> {
     files.extend([
         (format!("{docs}cmor-force-sensor.eds"), force_sensor_objects(DEFAULT_FORCE_SYNCS_PER_SAMPLE)),
         (format!("{docs}cmor-pose-source.eds"), pose_source_objects()),
+        (format!("{docs}cmor-gyro.eds"), gyro_objects()),
     ]);
     files
 }

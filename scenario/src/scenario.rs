@@ -60,6 +60,9 @@ pub struct Scenario {
     /// The magnet force sensors.
     #[serde(default)]
     pub force_sensor: ForceSensorConfig,
+    /// `[gyro]`: the yaw-rate gyro's errors, where `[network.nodes]` has a gyro.
+    #[serde(default)]
+    pub gyro: cmor_drive_emulator::GyroConfig,
     /// The reference the robot tracks.
     pub trajectory: TrajectoryConfig,
     /// The robot's true start relative to the reference's start, in the plane's frame.
@@ -196,6 +199,7 @@ impl Scenario {
             faults: self.faults.iter().filter_map(Fault::node_fault).collect(),
             pose_sensor: self.pose_sensor,
             force_sensor: self.force_sensor,
+            gyro: self.gyro,
             initial_pose: PlanePose {
                 x_m: start.x_m + self.start_offset.x_m,
                 y_m: start.y_m + self.start_offset.y_m,

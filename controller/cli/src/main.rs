@@ -90,6 +90,7 @@ impl DcfOutput {
                     cmor_protocol::network::Role::Drive(wheel) => format!("drive_{}", wheel.name()),
                     cmor_protocol::network::Role::ForceSensor(wheel) => format!("force_sensor_{}", wheel.name()),
                     cmor_protocol::network::Role::PoseSource => "pose_source".into(),
+                    cmor_protocol::network::Role::Gyro => "gyro".into(),
                     cmor_protocol::network::Role::Controller => continue,
                 };
                 let Some(eds_path) = eds.of(role, &config_file) else {

@@ -221,6 +221,7 @@ mod tests {
                 p_left_sigma: 0.0,
                 lateral_per_m_sigma: 0.0,
                 recent_fix_distance2: 3.0,
+                gyro_bias_rad_s: 0.0,
             }),
             estimate,
             reference: ReferenceState {
