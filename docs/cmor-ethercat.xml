@@ -648,6 +648,35 @@
           <ConfigData>00000000000000000000000000003000</ConfigData>
         </Eeprom>
       </Device>
+      <Device Physics="YY">
+        <Type ProductCode="#x00000002" RevisionNo="#x00010000">CMo-R yaw-rate gyro</Type>
+        <Name>CMo-R yaw-rate gyro</Name>
+        <GroupType>CMoR</GroupType>
+        <Fmmu>Inputs</Fmmu>
+        <Sm DefaultSize="8" StartAddress="#x1000" ControlByte="#x00" Enable="1">Inputs</Sm>
+        <TxPdo Fixed="0" Mandatory="1" Sm="0">
+          <Index>#x1A00</Index>
+          <Name>CMo-R yaw-rate gyro</Name>
+          <Entry>
+            <Index>#x2300</Index>
+            <SubIndex>0</SubIndex>
+            <BitLen>32</BitLen>
+            <Name>Yaw rate</Name>
+            <DataType>DINT</DataType>
+          </Entry>
+          <Entry>
+            <Index>#x2301</Index>
+            <SubIndex>0</SubIndex>
+            <BitLen>32</BitLen>
+            <Name>Yaw angle</Name>
+            <DataType>DINT</DataType>
+          </Entry>
+        </TxPdo>
+        <Eeprom>
+          <ByteSize>2048</ByteSize>
+          <ConfigData>00000000000000000000000000003000</ConfigData>
+        </Eeprom>
+      </Device>
     </Devices>
   </Descriptions>
 </EtherCATInfo>

@@ -176,6 +176,26 @@ fn soem_brings_the_segment_to_op_with_the_expected_wkc_and_a_drive_follows_its_s
     assert_eq!(report["wkc_ok_cycles"], 1000);
 }
 
+/// The robot with its yaw-rate gyro (`[network.nodes] gyro`): SOEM finds a tenth SubDevice, as
+/// the ESI describes it, and reads its yaw rate and integrated angle every cycle, the rate the
+/// angle's slope.
+#[test]
+fn soem_finds_the_gyro_as_a_tenth_sub_device_and_reads_its_rate_and_angle() {
+    if !can_run("pysoem") {
+        return;
+    }
+    let namespace = Namespace::create("soem-gyro");
+    let _segment = start_segment(&namespace, &format!("{ON_THE_WALL}[network.nodes]\ngyro = 0x22\n"));
+    let esi = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cmor-ethercat.xml");
+    let (report, stderr) = namespace.python("soem_master.py", &["ec0", "1000", esi.to_str().unwrap(), "gyro"]);
+    eprintln!("the gyro as SOEM read it: {}", report["gyro"]);
+    assert_checks_passed(&report, &stderr);
+    assert!(report["checks"]["gyro_rate_is_its_angles_slope"]["ok"] == true, "the gyro was read");
+    // One more input-only SubDevice than the robot without it.
+    assert_eq!(report["expected_wkc"], 18);
+    assert_eq!(report["wkc_ok_cycles"], 1000);
+}
+
 /// A cable break behind the last drive from 3 s to 4 s of the segment's time (`segment_faults`
 /// in its configuration), a second into SOEM's cycles.
 const CABLE_BREAK_BEHIND_THE_DRIVES: &str = "sync_period_s = 0.001

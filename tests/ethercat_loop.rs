@@ -226,3 +226,44 @@ fn a_segment_fault_in_a_scenario_on_can_is_refused_naming_its_key() {
     let error = cmor_scenario::parse(&scenario, std::path::Path::new("inline.toml")).unwrap_err();
     assert!(error.to_string().contains("segment_faults"), "{error}");
 }
+
+/// The robot with its gyro over EtherCAT (`scenarios/paper/circle-gyro.toml`'s wall, its bus
+/// EtherCAT): a tenth SubDevice whose integrated angle the controller reads from the process
+/// image each cycle; every working counter complete (18), the slip filter finds the gyro's
+/// bias, and the wall's circle is tracked tighter in RMSE y than without the gyro.
+#[test]
+fn the_gyro_over_ethercat_reaches_the_slip_filter_and_tightens_the_walls_circle() {
+    let file = |name: &str| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper").join(name);
+    let on_the_wall = |name: &str| {
+        let mut variant = cmor_scenario::load(&file(name)).unwrap().pop().unwrap();
+        assert_eq!(variant.scenario.plant.tilt_deg(), Some(90.0));
+        variant.scenario.bus.kind = cmor_bus::Fieldbus::Ethercat;
+        variant.scenario.duration_s = 12.0;
+        variant
+    };
+    let ethercat = |variant: cmor_scenario::ScenarioVariant| {
+        let emulator = variant.scenario.emulator_config().unwrap();
+        ethercat_run::run_on(&variant, emulator, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap()
+    };
+    let (without, with) = (ethercat(on_the_wall("circle.toml")), ethercat(on_the_wall("circle-gyro.toml")));
+    let biases: Vec<f64> = with
+        .outcome
+        .samples
+        .iter()
+        .filter(|s| s.controller.at_s >= 6.0)
+        .filter_map(|s| s.controller.slip.map(|slip| slip.gyro_bias_rad_s))
+        .collect();
+    let bias = biases.iter().sum::<f64>() / biases.len() as f64;
+    let (with_y, without_y) = (with.outcome.metrics.rmse_y_m, without.outcome.metrics.rmse_y_m);
+    eprintln!(
+        "EtherCAT with the gyro: bias {:.2} mrad/s, RMSE y {:.1} mm (without {:.1}), {:?}",
+        bias * 1e3,
+        with_y * 1e3,
+        without_y * 1e3,
+        with.link
+    );
+    assert_eq!(with.outcome.metrics.stop_reason, None);
+    assert_eq!(with.link.short_wkc_cycles + with.link.lost_cycles, 0, "{:?}", with.link);
+    assert!(biases.len() > 1000 && (bias - 3.5e-3).abs() < 3e-4, "{bias}");
+    assert!(with_y < without_y, "{with_y} against {without_y}");
+}

@@ -709,6 +709,33 @@ fn start_emulator(dir: &Path, profile: &str) -> Child {
     emulator
 }
 
+/// python-canopen, a third-party master, on the emulated yaw-rate gyro (`[network.nodes] gyro`,
+/// `docs/cmor-gyro.eds`): boot-up, every EDS entry by SDO, the TPDO configuration read from the
+/// node, its TPDO1 on the master's SYNC decoded by it; the robot at rest reads the bias.
+#[test]
+#[ignore = "needs vcan0 and vcan1"]
+fn python_canopen_reads_the_gyro_node_by_sdo_and_its_tpdo_on_sync() {
+    let dir = test_dir("python-gyro");
+    let config = dir.join("emulator.toml");
+    std::fs::write(&config, "sync_period_s = 0.01\n[network.nodes]\ngyro = 0x22\n").unwrap();
+    let mut emulator = Command::new(workspace_binary("drive-emulator"))
+        .args(["--bus", "vcan0", "--test-bus", "vcan1", "--config", config.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let eds = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cmor-gyro.eds");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/canopen_gyro.py");
+    let output = Command::new("python3").arg(&script).args(["vcan0", eds.to_str().unwrap(), "34"]).output().unwrap();
+    kill_9(&mut emulator);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    println!("python-canopen on the gyro: {stdout}");
+    assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert!(seen["samples"].as_u64().unwrap() >= 100, "{seen}");
+}
+
 /// python-canopen, a third-party master, configures and drives one emulated vendor drive as an
 /// integrator would: scan, every EDS entry by SDO (texts segmented), a refused mode, PDO remap
 /// by `save()` taking effect, BaseNode402 to OPERATION ENABLED, velocity by RPDO and back by

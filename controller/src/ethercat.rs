@@ -1,7 +1,8 @@
 //! The controller on EtherCAT: ethercrab's MainDevice beneath the fieldbus-independent core.
 //!
 //! Bring-up ([`EthercatController::bring_up`]) scans the segment, checks that it is the
-//! robot's (nine SubDevices in chain order, each with the identity of its role), writes each
+//! robot's (nine SubDevices in chain order, ten with the gyro where `[network.nodes] gyro` says
+//! the robot carries one, each with the identity of its role), writes each
 //! drive's operating mode and its PDO mapping and assignment by CoE in PREOP (the vendor
 //! default is not trusted, as on CAN), and requests OP without waiting for it, so the cyclic
 //! exchange starts at once. Each cycle ([`EthercatController::cycle`]) is the core's cycle on
@@ -17,7 +18,7 @@
 //! watchdogs and abort connection option stop them.
 //!
 //! Chain positions (the `node` of a stop reason on EtherCAT is the position plus one): the
-//! drives FL, FR, RR, RL at 0–3, their force sensors at 4–7, the pose source at 8.
+//! drives FL, FR, RR, RL at 0–3, their force sensors at 4–7, the pose source at 8, the gyro at 9.
 
 use std::time::Duration;
 
@@ -25,7 +26,7 @@ use cmor_config_file::ConfigError;
 use cmor_protocol::cia301::NodeId;
 use cmor_protocol::cia402::{ModeOfOperation, Statusword, objects};
 use cmor_protocol::robot::{MAGNET_GROUPS, Wheel};
-use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE};
+use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_PRODUCT_CODE, GYRO_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE};
 use cmor_protocol::units::DriveUnits;
 use ethercrab::subdevice_group::{DcConfiguration, HasDc, Op, PreOp};
 use ethercrab::{DcSync, DefaultLock, MainDevice, SubDeviceGroup, SubDeviceState};
@@ -57,9 +58,18 @@ pub const MAX_SHORT_CYCLES: u32 = 3;
 const DRIVES: usize = 4;
 const FIRST_FORCE_SENSOR: usize = 4;
 const POSE_SOURCE: usize = 8;
-const SUB_DEVICES: usize = 9;
+/// The gyro, where the robot has one: after the pose source.
+const GYRO: usize = 9;
+
+/// The SubDevices of the robot's segment: nine, ten with the gyro.
+fn sub_devices(with_gyro: bool) -> usize {
+    POSE_SOURCE + 1 + usize::from(with_gyro)
+}
+
 /// An LRW counts 3 at a SubDevice it reads and writes (the drives), 1 where it only reads.
-const EXPECTED_WKC: u16 = 3 * DRIVES as u16 + (SUB_DEVICES - DRIVES) as u16;
+fn expected_working_counter(with_gyro: bool) -> u16 {
+    (3 * DRIVES + (sub_devices(with_gyro) - DRIVES)) as u16
+}
 
 /// The drives' RxPDO (0x1600): controlword, target velocity.
 const DRIVE_RX_MAPPING: [u32; 2] = [0x6040_0010, 0x60FF_0020];
@@ -73,11 +83,13 @@ pub enum EthercatError {
     /// ethercrab's scan of the segment failed.
     #[error("EtherCAT scan: {0}")]
     Scan(ethercrab::error::Error),
-    /// The segment does not hold the robot's nine SubDevices.
-    #[error("EtherCAT segment has {found} SubDevices, the robot has {SUB_DEVICES}")]
+    /// The segment does not hold the robot's nine SubDevices (ten with the gyro).
+    #[error("EtherCAT segment has {found} SubDevices, the robot has {expected}")]
     SubDeviceCount {
         /// How many answered.
         found: usize,
+        /// How many the robot has.
+        expected: usize,
     },
     /// A SubDevice is not the one its position needs.
     #[error(
@@ -222,6 +234,11 @@ impl EthercatController {
         self.sync0_phase_error_ns
     }
 
+    /// Whether the robot's network has a gyro (then the segment's last SubDevice).
+    fn with_gyro(&self) -> bool {
+        self.config.network.nodes.gyro.is_some()
+    }
+
     /// Where start-up and tracking are.
     pub fn phase(&self) -> Phase {
         self.core.phase()
@@ -262,8 +279,9 @@ impl EthercatController {
         clock: impl Fn() -> u64 + Copy,
     ) -> Result<OpGroup, EthercatError> {
         let mut group: PreOpGroup = main_device.init_single_group(clock).await.map_err(EthercatError::Scan)?;
-        if group.len() != SUB_DEVICES {
-            return Err(EthercatError::SubDeviceCount { found: group.len() });
+        let expected = sub_devices(self.with_gyro());
+        if group.len() != expected {
+            return Err(EthercatError::SubDeviceCount { found: group.len(), expected });
         }
         let drive_identity = self.config.network.drives.identity;
         for (position, sub_device) in group.iter(main_device).enumerate() {
@@ -272,6 +290,7 @@ impl EthercatController {
                     ("wheel drive", drive_identity.vendor_id, drive_identity.product_code, drive_identity.revision)
                 }
                 POSE_SOURCE => ("pose source", None, Some(POSE_SOURCE_PRODUCT_CODE), None),
+                GYRO => ("yaw-rate gyro", None, Some(GYRO_PRODUCT_CODE), None),
                 _ => ("magnet force sensor", None, Some(FORCE_SENSOR_PRODUCT_CODE), None),
             };
             let found = sub_device.identity();
@@ -348,7 +367,10 @@ impl EthercatController {
             self.sync0_phase_error_ns = Some(if error > period_ns / 2 { error - period_ns } else { error });
         }
         let (complete, states) = match &response {
-            Ok(response) => (response.working_counter == EXPECTED_WKC, Some(&response.subdevice_states)),
+            Ok(response) => (
+                response.working_counter == expected_working_counter(self.with_gyro()),
+                Some(&response.subdevice_states),
+            ),
             Err(_) => (false, None),
         };
         match (&response, complete) {
@@ -387,7 +409,7 @@ impl EthercatController {
         if self.short_in_a_row >= MAX_SHORT_CYCLES {
             let received = response.as_ref().map_or(0, |r| r.working_counter);
             self.core.safe_stop(StopReason::WorkingCounterShort {
-                expected: EXPECTED_WKC,
+                expected: expected_working_counter(self.with_gyro()),
                 received,
                 cycles: self.short_in_a_row,
             });
@@ -457,6 +479,11 @@ impl EthercatController {
                 let age = Duration::from_micros(u64::from(u16::from_le_bytes([bytes[12], bytes[13]])) * 100);
                 self.core.on_pose_fix(Pose::new(micro(0), micro(4), micro(8)), now.saturating_sub(age));
             }
+        }
+        if self.with_gyro()
+            && let Some(bytes) = input(GYRO).filter(|b| b.len() >= 8)
+        {
+            self.core.on_gyro_angle(i32::from_le_bytes(bytes[4..8].try_into().expect("4 bytes")));
         }
     }
 }

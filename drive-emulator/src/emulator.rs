@@ -230,7 +230,8 @@ impl Emulator {
         config.pose_sensor.validate().map_err(EmulatorConfigError::PoseSensor)?;
         config.gyro.validate().map_err(EmulatorConfigError::Gyro)?;
         // Checked here too, so that a file's loader names a bad one even for a CANopen run.
-        SegmentFaults::new(config.segment_faults.clone(), cmor_ethercat::robot::ROBOT_SUB_DEVICES, config.seed)?;
+        let sub_devices = cmor_ethercat::robot::ROBOT_SUB_DEVICES + usize::from(config.nodes.gyro.is_some());
+        SegmentFaults::new(config.segment_faults.clone(), sub_devices, config.seed)?;
         config.ethercat.validate().map_err(EmulatorConfigError::Ethercat)?;
         let g = config.geometry;
         for (key, value) in [("wheel_radius_m", g.wheel_radius_m), ("half_track_m", g.half_track_m)] {

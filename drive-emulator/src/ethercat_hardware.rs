@@ -1,5 +1,5 @@
 //! The robot's hardware on EtherCAT: the segment of SubDevices (`cmor_ethercat::robot`) over
-//! the same plant, force sensors and pose source as on CAN. Each frame that passes advances
+//! the same plant, force sensors, pose source and gyro (where `nodes.gyro` has one) as on CAN. Each frame that passes advances
 //! the plant to its time with the set-points the drives hold, then brings every SubDevice's
 //! inputs up to date, then passes round the segment.
 //!
@@ -20,8 +20,9 @@ use cmor_protocol::robot::{Side, Wheel};
 use cmor_protocol::units::DriveUnits;
 
 use crate::drive::MAX_WHEEL_SPEED_RAD_S;
-use crate::emulator::{EmulatorConfig, EmulatorConfigError, FORCE_NOISE_STREAM, POSE_NOISE_STREAM};
+use crate::emulator::{EmulatorConfig, EmulatorConfigError, FORCE_NOISE_STREAM, GYRO_NOISE_STREAM, POSE_NOISE_STREAM};
 use crate::force_sensor::ForceSensor;
+use crate::gyro::Gyro;
 use crate::injection::{PoseFaults, WheelFaults};
 use crate::plant_model::Plant;
 use crate::pose_sensor::PoseSensor;
@@ -78,6 +79,8 @@ pub struct EthercatHardware {
     force_sensors: [ForceSensor; 4],
     pose_sensor: PoseSensor,
     pose_sequence: u16,
+    /// The gyro behind the SubDevice at `robot::GYRO_POSITION`, where the robot has one.
+    gyro: Option<Gyro>,
     config: EmulatorConfig,
     /// Where the plant has been integrated to (a whole number of `max_substep`s).
     plant_time: Duration,
@@ -107,7 +110,8 @@ impl EthercatHardware {
             .units
             .drive_units()
             .expect("the CMo-R profile's units are valid");
-        let mut segment = Segment::new(robot::robot_sub_devices_with(config.ethercat.drive_mailbox_bytes))
+        let with_gyro = config.nodes.gyro.is_some();
+        let mut segment = Segment::new(robot::robot_sub_devices_with(config.ethercat.drive_mailbox_bytes, with_gyro))
             .with_faults(config.segment_faults.clone(), config.seed)?
             .with_coe_emergencies(config.ethercat.coe_emergencies);
         // The drives' decelerations at power-on are the configured ones, as on CAN.
@@ -126,6 +130,7 @@ impl EthercatHardware {
             }),
             pose_sensor: PoseSensor::new(config.pose_sensor, NoiseSource::new(config.seed, POSE_NOISE_STREAM)),
             pose_sequence: 0,
+            gyro: with_gyro.then(|| Gyro::new(config.gyro, NoiseSource::new(config.seed, GYRO_NOISE_STREAM))),
             config,
             plant_time: Duration::ZERO,
         })
@@ -254,6 +259,15 @@ impl EthercatHardware {
                 inputs.bytes[14..16].copy_from_slice(&self.pose_sequence.to_le_bytes());
             }
             self.pose_sequence = self.pose_sequence.wrapping_add(1);
+        }
+        // Sampled as the frame passes, as the drives' positions are.
+        if let Some(gyro) = &mut self.gyro {
+            let reading = gyro.sample(now, self.plant.pose().heading_rad);
+            let sensor = &mut self.segment.sub_devices_mut()[robot::GYRO_POSITION];
+            if let Some(inputs) = application_as::<SensorInputs>(sensor.application_mut()) {
+                inputs.bytes[0..4].copy_from_slice(&saturate_i32(reading.rate_rad_s * 1e6).to_le_bytes());
+                inputs.bytes[4..8].copy_from_slice(&reading.angle_counts.to_le_bytes());
+            }
         }
     }
 

@@ -240,13 +240,19 @@ pub fn esi(devices: &[(&SiiSpec, &CoeDictionary)]) -> String {
     out
 }
 
-/// The ESI of the robot's three kinds of SubDevice.
+/// The ESI of the robot's four kinds of SubDevice (the gyro's where the robot carries one).
 pub fn robot_esi() -> String {
     let (force_sii, force_dictionary, _) = crate::robot::force_sensor(0);
     let (pose_sii, pose_dictionary, _) = crate::robot::pose_source(0);
+    let (gyro_sii, gyro_dictionary, _) = crate::robot::gyro(0);
     let drive_sii = crate::robot::drive_sii(0);
     let drive_dictionary = crate::robot::drive_dictionary(0);
-    esi(&[(&drive_sii, &drive_dictionary), (&force_sii, &force_dictionary), (&pose_sii, &pose_dictionary)])
+    esi(&[
+        (&drive_sii, &drive_dictionary),
+        (&force_sii, &force_dictionary),
+        (&pose_sii, &pose_dictionary),
+        (&gyro_sii, &gyro_dictionary),
+    ])
 }
 
 #[cfg(test)]
@@ -272,11 +278,11 @@ mod tests {
     #[test]
     fn every_device_carries_its_identity_and_every_pdo_entry() {
         let text = robot_esi();
-        assert_eq!(text.matches("<Device Physics").count(), 3);
+        assert_eq!(text.matches("<Device Physics").count(), 4);
         let drive = crate::robot::drive_sii(0);
         assert!(text.contains(&format!("ProductCode=\"{}\"", hex(drive.product, 8))));
         assert!(text.contains("<Index>#x6040</Index>") && text.contains("<Index>#x1A00</Index>"));
         assert!(text.contains("<Name>DT1018</Name>"), "the identity record's data type");
-        assert_eq!(text.matches("<Entry>").count(), 2 + 4 + 3 + 5);
+        assert_eq!(text.matches("<Entry>").count(), 2 + 4 + 3 + 5 + 2);
     }
 }

@@ -1,7 +1,7 @@
 //! The CMo-R's SubDevices: four CiA 402 wheel drives with CoE (RxPDO 0x1600: controlword and
 //! target velocity; TxPDO 0x1A00: statusword, velocity, position and torque actual), four
-//! magnet-force sensors and the pose source, each a simple input-only SubDevice without a
-//! mailbox, as small EtherCAT terminals are. One SubDevice per force sensor rather than one
+//! magnet-force sensors, the pose source and (where the robot carries one) the yaw-rate gyro,
+//! each a simple input-only SubDevice without a mailbox, as small EtherCAT terminals are. One SubDevice per force sensor rather than one
 //! twelve-channel terminal: a wheel's sensor lost is then one SubDevice's WKC, as a lost node is
 //! on CAN.
 
@@ -12,7 +12,9 @@ use cmor_protocol::cia402::{AbortConnectionOption, Controlword, QuickStopOption,
 use cmor_protocol::dictionary::{Access, DefaultValue, Entry, VENDOR_ID};
 use cmor_protocol::drive_dictionary::drive_objects;
 use cmor_protocol::drive_profile::DriveProfile;
-use cmor_protocol::sensor_dictionary::{FORCE_SENSOR_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE, REVISION};
+use cmor_protocol::sensor_dictionary::{
+    FORCE_SENSOR_PRODUCT_CODE, GYRO_PRODUCT_CODE, POSE_SOURCE_PRODUCT_CODE, REVISION,
+};
 
 use crate::al::AlState;
 use crate::dictionary::{CoeDictionary, CoeEntry, Writable};
@@ -498,17 +500,27 @@ pub fn pose_source(serial: u32) -> (SiiSpec, CoeDictionary, SensorInputs) {
     )
 }
 
-/// SubDevices on the robot's segment.
+/// The yaw-rate gyro: the mean yaw rate since the last sample in µrad/s (i32) and the
+/// integrated yaw angle in µrad (i32, wrapping), the CANopen gyro's TPDO1.
+pub fn gyro(serial: u32) -> (SiiSpec, CoeDictionary, SensorInputs) {
+    let e = |index, name| PdoEntry { index, sub: 0, name, data_type: data_type::I32, bits: 32 };
+    sensor("CMo-R yaw-rate gyro", GYRO_PRODUCT_CODE, serial, vec![e(0x2300, "Yaw rate"), e(0x2301, "Yaw angle")])
+}
+
+/// SubDevices on the robot's segment without a gyro.
 pub const ROBOT_SUB_DEVICES: usize = 9;
+/// The gyro's chain position, where the robot has one: after the pose source, the last.
+pub const GYRO_POSITION: usize = ROBOT_SUB_DEVICES;
 
 /// The robot's segment in chain order: the four drives (FL, FR, RR, RL), the four force
 /// sensors, the pose source ([`ROBOT_SUB_DEVICES`] of them).
 pub fn robot_sub_devices() -> Vec<SubDevice> {
-    robot_sub_devices_with(DRIVE_MAILBOX_BYTES)
+    robot_sub_devices_with(DRIVE_MAILBOX_BYTES, false)
 }
 
-/// [`robot_sub_devices`] with the drives' mailboxes `drive_mailbox_bytes` each way.
-pub fn robot_sub_devices_with(drive_mailbox_bytes: u16) -> Vec<SubDevice> {
+/// [`robot_sub_devices`] with the drives' mailboxes `drive_mailbox_bytes` each way, and with
+/// the gyro at [`GYRO_POSITION`] where `with_gyro`.
+pub fn robot_sub_devices_with(drive_mailbox_bytes: u16, with_gyro: bool) -> Vec<SubDevice> {
     let mut devices = Vec::new();
     for i in 0..4u32 {
         devices.push((
@@ -523,6 +535,10 @@ pub fn robot_sub_devices_with(drive_mailbox_bytes: u16) -> Vec<SubDevice> {
     }
     let (sii, dictionary, app) = pose_source(1);
     devices.push((sii, dictionary, Box::new(app)));
+    if with_gyro {
+        let (sii, dictionary, app) = gyro(1);
+        devices.push((sii, dictionary, Box::new(app)));
+    }
     let last = devices.len() - 1;
     devices
         .into_iter()

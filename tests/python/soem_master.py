@@ -2,13 +2,15 @@
 
 Run inside the network namespace, on the MainDevice's end of the veth pair:
 
-    python3 soem_master.py IFACE CYCLES [ESI]
+    python3 soem_master.py IFACE CYCLES [ESI [gyro]]
 
 Brings the segment up as SOEM's own examples do (config_init, config_map, SAFEOP, OP), runs
 CYCLES process-data cycles at 1 ms checking the working counter on each, reads identities and
 drive objects by CoE SDO, enables one drive through its controlword and commands a velocity,
 and prints one JSON object with what it saw. With an ESI file, also checks that what SOEM read
 from each SubDevice's SII (identity, name) and mapped (process data sizes) is what the ESI says.
+With `gyro`, the segment is the robot's with its yaw-rate gyro (a tenth SubDevice): its rate and
+integrated angle are read every cycle and checked against each other.
 Exit code 0 when every check passed.
 """
 
@@ -25,6 +27,8 @@ import soem_bring_up
 iface = sys.argv[1]
 cycles = int(sys.argv[2]) if len(sys.argv) > 2 else 1000
 esi_path = sys.argv[3] if len(sys.argv) > 3 else None
+with_gyro = len(sys.argv) > 4 and sys.argv[4] == "gyro"
+sub_devices = 10 if with_gyro else 9
 report = {"checks": {}}
 # How long a cycle waits for its frame to come back. The checks are about what comes back (the
 # working counter, the data), not how fast: the emulator is a debug build in `cargo test` on a
@@ -44,13 +48,14 @@ try:
     report["sub_devices"] = [
         {"name": s.name, "vendor": s.man, "product": s.id, "revision": s.rev} for s in master.slaves
     ]
-    check("nine_sub_devices_found", found == 9, found)
+    check("sub_devices_found", found == sub_devices, [found, sub_devices])
     names = [s.name for s in master.slaves]
     check(
         "names_from_the_sii",
         names[:4] == ["CMo-R wheel drive"] * 4
         and names[4:8] == ["CMo-R magnet force sensor"] * 4
-        and names[8] == "CMo-R pose source",
+        and names[8] == "CMo-R pose source"
+        and names[9:] == (["CMo-R yaw-rate gyro"] if with_gyro else []),
         names,
     )
     drive = master.slaves[0]
@@ -96,7 +101,7 @@ try:
     for d in master.slaves[:4]:
         d.dc_sync(1, 1_000_000)
     report["io_map_bytes"] = io_map_size
-    check("io_map_size", io_map_size == 4 * (6 + 12) + 4 * 6 + 16, io_map_size)
+    check("io_map_size", io_map_size == 4 * (6 + 12) + 4 * 6 + 16 + (8 if with_gyro else 0), io_map_size)
     if esi_path:
         esi = {}
         for device in ElementTree.parse(esi_path).iter("Device"):
@@ -154,6 +159,7 @@ try:
     velocities = []
     statuswords = []
     round_trips = []
+    gyro_readings = []
     for k in range(cycles):
         controlword, target = controlword_for(statusword)
         drive.output = struct.pack("<Hi", controlword, target)
@@ -165,6 +171,8 @@ try:
         statusword, velocity, _position, _torque = struct.unpack("<HiiH", drive.input)
         statuswords.append(statusword)
         velocities.append(velocity)
+        if with_gyro:
+            gyro_readings.append((time.perf_counter(), *struct.unpack("<ii", master.slaves[9].input)))
         time.sleep(0.001)
     report["wkc_ok_cycles"] = wkc_ok
     round_trips.sort()
@@ -178,6 +186,16 @@ try:
     check("velocity_comes_back_from_the_plant", abs(velocities[-1] - 5000) < 250, velocities[-1])
     forces = struct.unpack("<hhh", master.slaves[4].input)
     check("force_sensor_reads_a_holding_force", all(f > 0 for f in forces), forces)
+    if with_gyro:
+        # The second half of the run (OP and the drive moving): the integrated angle's change
+        # over it against the mean of the rates read, both in the gyro's own counts.
+        half = gyro_readings[len(gyro_readings) // 2 :]
+        (t0, _, angle0), (t1, _, angle1) = half[0], half[-1]
+        turned_rad = ((angle1 - angle0 + 2**31) % 2**32 - 2**31) * 1e-6
+        mean_rate = sum(rate for _, rate, _ in half[1:]) / (len(half) - 1) * 1e-6
+        report["gyro"] = {"turned_rad": turned_rad, "seconds": t1 - t0, "mean_rate_rad_s": mean_rate}
+        check("gyro_angle_advances", turned_rad != 0.0, report["gyro"])
+        check("gyro_rate_is_its_angles_slope", abs(turned_rad / (t1 - t0) - mean_rate) < 0.05, report["gyro"])
     master.state = pysoem.INIT_STATE
     master.write_state()
 finally:
