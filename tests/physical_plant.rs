@@ -249,3 +249,60 @@ fn a_gyro_on_the_bus_is_calibrated_by_the_slip_filter_and_tightens_the_circle_on
         assert!(with_y <= without_y, "{said}");
     }
 }
+
+fn faults_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/faults").join(name)
+}
+
+/// A gyro whose rate freezes at 6 s on the wall's circle (`scenarios/faults/gyro-stuck.toml`, 5 ms
+/// on the arbitrated CAN bus): the controller tells it by the rate that no longer changes,
+/// leaves its turn out, and the robot tracks as the same robot without a gyro does (RMSE y
+/// within 10 %; measured 20.1 mm against 19.7). Taken, the frozen rate had driven the heading
+/// and the slips: at 1 ms a drive stopped at its current limit after 785 mm.
+#[test]
+fn a_frozen_gyro_is_left_out_and_the_wall_circle_is_tracked_as_without_one() {
+    let stuck = scenario::load(&faults_file("gyro-stuck.toml")).unwrap().pop().unwrap();
+    let mut without = stuck.clone();
+    without.scenario.faults.clear();
+    without.scenario.network.nodes.gyro = None;
+    let outcome = lockstep::run(&stuck, RunOptions::default()).unwrap();
+    let plain = lockstep::run(&without, RunOptions::default()).unwrap();
+    let m = &outcome.metrics;
+    println!(
+        "frozen gyro: {} samples left out, RMSE y {:.1} mm (no gyro {:.1})",
+        m.gyro_samples_frozen,
+        m.rmse_y_m * 1e3,
+        plain.metrics.rmse_y_m * 1e3
+    );
+    assert!(outcome.passed && m.stop_reason.is_none(), "{m:?}");
+    // Frozen from 6 s (20 samples to tell) to the end: about 2 800 samples at 200 Hz.
+    assert!((2_750..=2_800).contains(&m.gyro_samples_frozen), "{}", m.gyro_samples_frozen);
+    assert!(m.rmse_y_m <= 1.1 * plain.metrics.rmse_y_m, "{} against {}", m.rmse_y_m, plain.metrics.rmse_y_m);
+}
+
+/// A gyro whose bias jumps by 0.05 rad/s (2.9°/s) at 6 s on the wall's circle
+/// (`scenarios/faults/gyro-bias-step.toml`, 5 ms on CAN): the fixes' heading stops agreeing, the
+/// slip filter reopens the bias with the slips, and has the new bias within 5 mrad/s from 10 s
+/// on (the truth: 3.4 + 50 mrad/s); the robot keeps tracking (measured: max 107 mm against 56 mm
+/// without the jump, RMSE y 20.7 against 14.7 mm).
+#[test]
+fn a_gyro_bias_jump_is_learnt_from_the_fixes_and_the_robot_keeps_tracking() {
+    let variant = scenario::load(&faults_file("gyro-bias-step.toml")).unwrap().pop().unwrap();
+    let outcome = lockstep::run(&variant, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
+    let m = &outcome.metrics;
+    assert!(outcome.passed && m.stop_reason.is_none(), "{m:?}");
+    let after: Vec<f64> = outcome
+        .samples
+        .iter()
+        .filter(|s| s.controller.at_s >= 10.0)
+        .filter_map(|s| s.controller.slip.map(|slip| slip.gyro_bias_rad_s))
+        .collect();
+    let worst = after.iter().map(|b| (b - 0.0534).abs()).fold(0.0, f64::max);
+    println!(
+        "bias jump: worst bias error from 10 s {:.1} mrad/s, max error {:.1} mm",
+        worst * 1e3,
+        m.max_position_error_m * 1e3
+    );
+    // 10 s of 5 ms cycles.
+    assert!(after.len() > 1_900 && worst < 5e-3, "{} samples, {worst}", after.len());
+}

@@ -298,7 +298,9 @@ impl Controller {
                 self.core.on_drive_position(position.wheel, position.position_counts, position.torque_actual_permille)
             }
             RobotMessage::MagnetForces(forces) => self.core.on_forces(forces.wheel, forces.group_forces_n, now),
-            RobotMessage::GyroSample(sample) => self.core.on_gyro_angle(sample.yaw_angle_counts),
+            RobotMessage::GyroSample(sample) => {
+                self.core.on_gyro_sample(sample.yaw_rate_rad_s, sample.yaw_angle_counts)
+            }
             RobotMessage::PoseXy(xy) => self.pending_xy = Some(xy),
             RobotMessage::PoseHeading(heading) => match self.pending_xy.take() {
                 Some(xy) => {

@@ -100,6 +100,9 @@ pub struct ControllerCounters {
     pub emergencies: u64,
     /// NMT, SYNC, RPDO and SDO requests of another master.
     pub foreign_frames: u64,
+    /// Gyro samples left out as frozen: the same rate as the samples before
+    /// (20 and more in a row).
+    pub gyro_samples_frozen: u64,
 }
 
 /// How often a faulted drive is reset during enabling before start-up gives up.
@@ -191,6 +194,9 @@ pub struct ControlCore {
     gyro_fresh: bool,
     /// The gyro's angle at the slip filter's last step (`None`: no reading then).
     slip_gyro_angle: Option<i32>,
+    /// The gyro's last rate and how many samples in a row have read exactly it.
+    gyro_last_rate: Option<f64>,
+    gyro_same_rate_samples: u32,
     pending_fixes: Vec<(Pose, Duration)>,
     law: Law,
     reference: ReferenceGenerator,
@@ -214,6 +220,12 @@ pub struct ControlCore {
 
 /// The least per-side slip parameter the compensated law applies.
 const MIN_SIDE_SLIP: f64 = 0.5;
+
+/// Samples in a row with exactly the same rate after which the gyro is taken to be frozen (or
+/// saturated at its range) and its turn is left out until the rate changes: a live gyro's
+/// noise (mrad/s against a count of 1 µrad/s) never repeats a reading twice in a row but by
+/// chance, and 20 times never.
+pub const GYRO_FROZEN_AFTER_SAMPLES: u32 = 20;
 
 /// The finest encoders' resolution from which the slip filter takes the gyro: 10 µrad per
 /// count. The gyro's turn is compared with the wheels' predicted turn step by step; coarser
@@ -239,6 +251,8 @@ impl ControlCore {
             gyro_angle_counts: None,
             gyro_fresh: false,
             slip_gyro_angle: None,
+            gyro_last_rate: None,
+            gyro_same_rate_samples: 0,
             pending_fixes: Vec::new(),
             law: Law::new(&config.law, &config.model, config.trajectory.speed_m_s()),
             telemetry: Telemetry {
@@ -343,11 +357,24 @@ impl ControlCore {
         self.supervisor.on_forces(wheel, group_forces_n, now);
     }
 
-    /// The gyro's integrated yaw angle (µrad counts, wrapping), as sampled at the bus's
-    /// sampling instant with the drives' positions.
-    pub fn on_gyro_angle(&mut self, angle_counts: i32) {
+    /// The gyro's sample: its rate and its integrated yaw angle (µrad counts, wrapping), as
+    /// sampled at the bus's sampling instant with the drives' positions.
+    pub fn on_gyro_sample(&mut self, yaw_rate_rad_s: f64, angle_counts: i32) {
         self.gyro_angle_counts = Some(angle_counts);
         self.gyro_fresh = true;
+        let same = self.gyro_last_rate.replace(yaw_rate_rad_s) == Some(yaw_rate_rad_s);
+        self.gyro_same_rate_samples = if same { self.gyro_same_rate_samples.saturating_add(1) } else { 0 };
+        if self.gyro_same_rate_samples == GYRO_FROZEN_AFTER_SAMPLES {
+            tracing::warn!(yaw_rate_rad_s, "the gyro's rate is frozen: its turn is left out until it changes");
+        }
+        if self.gyro_frozen() {
+            self.counters.gyro_samples_frozen += 1;
+        }
+    }
+
+    /// Whether the gyro has read the same rate too often in a row to be believed.
+    fn gyro_frozen(&self) -> bool {
+        self.gyro_same_rate_samples >= GYRO_FROZEN_AFTER_SAMPLES
     }
 
     /// A pose fix, measured at `measured_at`; the estimate takes it at the next cycle.
@@ -404,7 +431,7 @@ impl ControlCore {
         let (Some(previous), Some(now), true) = (self.slip_gyro_angle, self.gyro_angle_counts, self.gyro_fresh) else {
             return None;
         };
-        (self.counts_per_rad >= GYRO_NEEDS_COUNTS_PER_RAD)
+        (self.counts_per_rad >= GYRO_NEEDS_COUNTS_PER_RAD && !self.gyro_frozen())
             .then(|| f64::from(now.wrapping_sub(previous)) / cmor_protocol::robot::GYRO_ANGLE_COUNTS_PER_RAD)
     }
 
@@ -640,5 +667,28 @@ mod tests {
         view.statusword = Some(Statusword::new(State::Fault, 0));
         let words: Vec<u16> = (0..4).map(|_| view.enabling_controlword().0).collect();
         assert_eq!(words, [0x0080, 0x0000, 0x0080, 0x0000]);
+    }
+
+    #[test]
+    fn a_gyro_repeating_its_rate_twenty_times_is_left_out_until_its_rate_changes() {
+        let text = "control_period_s = 0.001\n[trajectory]\nkind = \"circle\"\nradius_m = 1.5\nspeed_m_s = 1.0\n";
+        let config = crate::config_file::ControllerFile::from_text(text, std::path::Path::new("c.toml")).unwrap();
+        let ids = DeviceIds { drives: [NodeId::from_const(1); 4], force_sensors: [NodeId::from_const(0x11); 4] };
+        let mut core = ControlCore::new(config, ids, 1e6);
+        let step = |core: &mut ControlCore, rate: f64, angle: i32| {
+            core.on_gyro_sample(rate, angle);
+            let turn = core.gyro_step_rad();
+            core.slip_gyro_angle = core.gyro_angle_counts;
+            core.gyro_fresh = false;
+            turn
+        };
+        step(&mut core, 0.5, 0);
+        for k in 1..20 {
+            assert_eq!(step(&mut core, 0.5, 500 * k), Some(5e-4), "repeat {k}");
+        }
+        // The 20th repeat of exactly 0.5 rad/s: frozen.
+        assert_eq!(step(&mut core, 0.5, 10_000), None);
+        assert_eq!(core.counters().gyro_samples_frozen, 1);
+        assert_eq!(step(&mut core, 0.500_001, 10_500), Some(5e-4), "a new rate is believed again");
     }
 }

@@ -483,7 +483,9 @@ impl EthercatController {
         if self.with_gyro()
             && let Some(bytes) = input(GYRO).filter(|b| b.len() >= 8)
         {
-            self.core.on_gyro_angle(i32::from_le_bytes(bytes[4..8].try_into().expect("4 bytes")));
+            let counts = |at: usize| i32::from_le_bytes(bytes[at..at + 4].try_into().expect("4 bytes"));
+            let rate_rad_s = f64::from(counts(0)) / cmor_protocol::robot::GYRO_RATE_COUNTS_PER_RAD_S;
+            self.core.on_gyro_sample(rate_rad_s, counts(4));
         }
     }
 }

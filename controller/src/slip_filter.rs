@@ -93,6 +93,9 @@ const SLIP_VARIANCES: [f64; 6] =
     [ETA_VARIANCE, ETA_VARIANCE, LATERAL_VARIANCE, TORQUE_SLIP_VARIANCE, ACROSS_VARIANCE, ACROSS_VARIANCE];
 /// The gyro step's gate: χ² of one degree of freedom, one good step in a thousand refused.
 const GYRO_GATE_CHI2: f64 = 10.83;
+/// What the gyro's bias's variance gets when the fixes reopen the slips: (0.1 rad/s)², room
+/// for a bias that has jumped by a few degrees per second.
+const GYRO_REOPEN_VARIANCE: f64 = 0.01;
 
 /// Noise levels of the filter: `[controller.slip_filter]`. The fixes' noise is the
 /// localisation's stated accuracy (the defaults: a lidar with AMCL, 5 mm and 5 mrad); a filter
@@ -486,6 +489,10 @@ impl SlipFilter {
                 for (index, variance) in SLIP_STATES.into_iter().zip(SLIP_VARIANCES) {
                     covariance[(index, index)] += REOPEN_FRACTION * variance;
                 }
+                // A gyro whose bias has jumped turns the heading away from the fixes as a slip
+                // difference would: its bias is reopened with the slips, wide enough to learn a
+                // jump of a few degrees per second.
+                covariance[(GYRO_BIAS, GYRO_BIAS)] += GYRO_REOPEN_VARIANCE;
                 outcome = SlipFixOutcome::Reopened;
                 match self.corrected(&state, &covariance, fix, false) {
                     Ok(corrected) => corrected,

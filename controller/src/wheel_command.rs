@@ -32,16 +32,8 @@ impl Saturation {
 }
 
 impl WheelSetpoints {
-    /// Eq. 22: `φ̇_R = p̂ (v + d ω) / r`, `φ̇_L = p̂ (v − d ω) / r`.
-    pub fn from_body(command: BodyTwist, p_hat: f64, model: &RobotModel) -> Self {
-        let d = model.half_track_m;
-        Self {
-            right_rad_s: p_hat * (command.speed_m_s + d * command.yaw_rate_rad_s) / model.wheel_radius_m,
-            left_rad_s: p_hat * (command.speed_m_s - d * command.yaw_rate_rad_s) / model.wheel_radius_m,
-        }
-    }
-
-    /// Eq. 22 with each side's own slip: `φ̇_R = p_R (v + d ω) / r`, `φ̇_L = p_L (v − d ω) / r`.
+    /// Eq. 22 with each side's own slip: `φ̇_R = p_R (v + d ω) / r`, `φ̇_L = p_L (v − d ω) / r`
+    /// (the paper's one `p̂` is `p_R = p_L = p̂`).
     pub fn from_body_per_side(command: BodyTwist, p_right: f64, p_left: f64, model: &RobotModel) -> Self {
         let d = model.half_track_m;
         Self {
@@ -97,7 +89,7 @@ mod tests {
     fn eq22_inverts_eq9_for_the_estimated_slip() {
         let model = RobotModel::default();
         let command = BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 0.5 };
-        let setpoints = WheelSetpoints::from_body(command, 1.25, &model);
+        let setpoints = WheelSetpoints::from_body_per_side(command, 1.25, 1.25, &model);
         let back = setpoints.body_twist(1.25, &model);
         assert!((back.speed_m_s - 1.0).abs() < 1e-12 && (back.yaw_rate_rad_s - 0.5).abs() < 1e-12);
     }
@@ -106,7 +98,7 @@ mod tests {
     fn per_side_slip_scales_each_side_by_its_own_p() {
         let model = RobotModel::default();
         let command = BodyTwist { speed_m_s: 1.0, yaw_rate_rad_s: 0.5 };
-        let nominal = WheelSetpoints::from_body(command, 1.0, &model);
+        let nominal = WheelSetpoints::from_body_per_side(command, 1.0, 1.0, &model);
         let per_side = WheelSetpoints::from_body_per_side(command, 1.1, 0.9, &model);
         assert!((per_side.right_rad_s - 1.1 * nominal.right_rad_s).abs() < 1e-12);
         assert!((per_side.left_rad_s - 0.9 * nominal.left_rad_s).abs() < 1e-12);

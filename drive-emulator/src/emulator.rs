@@ -545,7 +545,8 @@ impl Emulator {
         }
         if let Some((node, gyro)) = &mut self.gyro {
             // Sampled at SYNC, as the encoders are; sent only once started, as every PDO.
-            let reading = gyro.sample(self.last_tick.unwrap_or_default(), self.plant.pose().heading_rad);
+            let now = self.last_tick.unwrap_or_default();
+            let reading = gyro.sample(now, self.plant.pose().heading_rad, &self.active_faults.gyro);
             if node.is_operational() {
                 let frame = self.network.encode(&RobotMessage::GyroSample(GyroSample {
                     yaw_rate_rad_s: reading.rate_rad_s,

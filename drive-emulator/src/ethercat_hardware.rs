@@ -262,7 +262,8 @@ impl EthercatHardware {
         }
         // Sampled as the frame passes, as the drives' positions are.
         if let Some(gyro) = &mut self.gyro {
-            let reading = gyro.sample(now, self.plant.pose().heading_rad);
+            // The segment takes no node faults (they are CANopen's): a fault-free gyro.
+            let reading = gyro.sample(now, self.plant.pose().heading_rad, &Default::default());
             let sensor = &mut self.segment.sub_devices_mut()[robot::GYRO_POSITION];
             if let Some(inputs) = application_as::<SensorInputs>(sensor.application_mut()) {
                 inputs.bytes[0..4].copy_from_slice(&saturate_i32(reading.rate_rad_s * 1e6).to_le_bytes());

@@ -5,6 +5,7 @@
 
 use std::time::Duration;
 
+use crate::injection::GyroFaults;
 use cmor_config_file::ConfigError;
 use cmor_noise::NoiseSource;
 use serde::{Deserialize, Serialize};
@@ -77,17 +78,19 @@ pub struct Gyro {
     angle_rad: f64,
     /// The last sample's time and true heading.
     last: Option<(Duration, f64)>,
+    /// The last rate read.
+    last_rate_rad_s: f64,
 }
 
 impl Gyro {
     /// A gyro as `config` describes it, its noise from `noise`.
     pub fn new(config: GyroConfig, noise: NoiseSource) -> Self {
-        Self { config, noise, bias_rad_s: config.bias_rad_s, angle_rad: 0.0, last: None }
+        Self { config, noise, bias_rad_s: config.bias_rad_s, angle_rad: 0.0, last: None, last_rate_rad_s: 0.0 }
     }
 
-    /// The sample at `now`, the robot's true heading then being `heading_rad`. The first sample
-    /// reads zero (the turn before it is not the gyro's).
-    pub fn sample(&mut self, now: Duration, heading_rad: f64) -> GyroReading {
+    /// The sample at `now`, the robot's true heading then being `heading_rad`, as the active
+    /// `faults` distort it. The first sample reads zero (the turn before it is not the gyro's).
+    pub fn sample(&mut self, now: Duration, heading_rad: f64, faults: &GyroFaults) -> GyroReading {
         let Some((last_at, last_heading)) = self.last.replace((now, heading_rad)) else {
             return GyroReading { rate_rad_s: 0.0, angle_counts: self.angle_counts() };
         };
@@ -99,7 +102,9 @@ impl Gyro {
         // White rate noise of density n over a mean of dt: σ = n/√dt.
         let noise = self.noise.gaussian(self.config.angle_random_walk_rad_per_sqrt_s / dt_s.sqrt());
         let range = self.config.range_rad_s;
-        let rate_rad_s = (true_rate + self.bias_rad_s + noise).clamp(-range, range);
+        let measured = (true_rate + self.bias_rad_s + faults.extra_bias_rad_s + noise).clamp(-range, range);
+        let rate_rad_s = if faults.stuck { self.last_rate_rad_s } else { measured };
+        self.last_rate_rad_s = rate_rad_s;
         self.bias_rad_s += self.noise.gaussian(self.config.bias_walk_rad_s_per_sqrt_s * dt_s.sqrt());
         self.angle_rad += rate_rad_s * dt_s;
         GyroReading { rate_rad_s, angle_counts: self.angle_counts() }
@@ -123,7 +128,9 @@ mod tests {
 
     fn turning(config: GyroConfig, rate_rad_s: f64, seconds: u64) -> Vec<GyroReading> {
         let mut gyro = Gyro::new(config, NoiseSource::new(5, 9));
-        (0..=seconds * 1000).map(|ms| gyro.sample(Duration::from_millis(ms), rate_rad_s * ms as f64 * 1e-3)).collect()
+        (0..=seconds * 1000)
+            .map(|ms| gyro.sample(Duration::from_millis(ms), rate_rad_s * ms as f64 * 1e-3, &GyroFaults::default()))
+            .collect()
     }
 
     #[test]
@@ -150,6 +157,26 @@ mod tests {
         let mut gyro = Gyro::new(GyroConfig::default(), NoiseSource::new(1, 1));
         gyro.angle_rad = 2_147.483_647 + 0.5;
         assert!(gyro.angle_counts() < 0, "wrapped: {}", gyro.angle_counts());
+    }
+
+    #[test]
+    fn a_stuck_gyro_repeats_its_last_rate_and_a_bias_step_adds_to_every_rate() {
+        let config = GyroConfig {
+            angle_random_walk_rad_per_sqrt_s: 0.0,
+            bias_rad_s: 0.0,
+            bias_walk_rad_s_per_sqrt_s: 0.0,
+            ..GyroConfig::default()
+        };
+        let mut gyro = Gyro::new(config, NoiseSource::new(1, 1));
+        let none = GyroFaults::default();
+        gyro.sample(Duration::ZERO, 0.0, &none);
+        assert!((gyro.sample(Duration::from_millis(10), 0.01, &none).rate_rad_s - 1.0).abs() < 1e-9);
+        let stuck = GyroFaults { stuck: true, ..none };
+        // The robot stops turning; the stuck gyro still reads 1 rad/s, and integrates it.
+        let reading = gyro.sample(Duration::from_millis(20), 0.01, &stuck);
+        assert!((reading.rate_rad_s - 1.0).abs() < 1e-9 && reading.angle_counts == 20_000, "{reading:?}");
+        let biased = GyroFaults { extra_bias_rad_s: 0.05, ..none };
+        assert!((gyro.sample(Duration::from_millis(30), 0.01, &biased).rate_rad_s - 0.05).abs() < 1e-9);
     }
 
     #[test]

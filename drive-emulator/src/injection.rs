@@ -1,6 +1,6 @@
 //! The sensor and device faults the emulator injects ([`NodeFault`], from a scenario's fault
 //! timeline), and what the emulated nodes make of them at one instant: which pose, force,
-//! encoder and drive misbehaviours are active, and how strongly.
+//! encoder, gyro and drive misbehaviours are active, and how strongly.
 
 use cmor_protocol::robot::Wheel;
 use serde::{Deserialize, Serialize};
@@ -49,6 +49,10 @@ pub enum NodeFaultKind {
     ForceOutOfRange { wheels: WheelSet },
     /// The encoders report a fixed angle.
     EncoderStuck { wheels: WheelSet },
+    /// The gyro repeats its last rate (and integrates it).
+    GyroStuck {},
+    /// The gyro's bias is this much more.
+    GyroBiasStep { bias_rad_s: f64 },
     /// The drives raise this EMCY error code (once, at the event's start).
     DriveFault { wheels: WheelSet, error_code: u16 },
     /// The drives' heartbeats stop.
@@ -77,7 +81,13 @@ impl NodeFault {
             | DriveHeartbeatStop { wheels }
             | DriveRefusesEnable { wheels }
             | ForceNodeSilent { wheels } => Some(wheels),
-            PoseFreeze {} | PoseDropout {} | PoseJump { .. } | PoseNoiseBurst { .. } | PoseLatency { .. } => None,
+            PoseFreeze {}
+            | PoseDropout {}
+            | PoseJump { .. }
+            | PoseNoiseBurst { .. }
+            | PoseLatency { .. }
+            | GyroStuck {}
+            | GyroBiasStep { .. } => None,
         }
     }
 }
@@ -95,6 +105,15 @@ pub struct PoseFaults {
     pub extra_noise_m: f64,
     /// Added latency.
     pub extra_latency_s: f64,
+}
+
+/// The gyro's faults at one instant.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GyroFaults {
+    /// Repeat the last rate.
+    pub stuck: bool,
+    /// Added to the bias.
+    pub extra_bias_rad_s: f64,
 }
 
 /// One wheel's sensor and drive faults at one instant.
@@ -123,6 +142,8 @@ pub struct WheelFaults {
 pub struct ActiveFaults {
     /// The pose source's.
     pub pose: PoseFaults,
+    /// The gyro's.
+    pub gyro: GyroFaults,
     /// Each wheel's (FL, FR, RR, RL).
     pub wheels: [WheelFaults; 4],
 }
@@ -141,6 +162,8 @@ impl ActiveFaults {
                     pose.offset_m = [pose.offset_m[0] + distance_m * cos, pose.offset_m[1] + distance_m * sin];
                 }
                 NodeFaultKind::PoseNoiseBurst { sigma_m } => pose.extra_noise_m = pose.extra_noise_m.max(sigma_m),
+                NodeFaultKind::GyroStuck {} => active.gyro.stuck = true,
+                NodeFaultKind::GyroBiasStep { bias_rad_s } => active.gyro.extra_bias_rad_s += bias_rad_s,
                 NodeFaultKind::PoseLatency { latency_s, ramp_s } => {
                     let done = if ramp_s > 0.0 { ((t_s - fault.start_s) / ramp_s).min(1.0) } else { 1.0 };
                     pose.extra_latency_s = pose.extra_latency_s.max(done * latency_s);

@@ -207,6 +207,7 @@ impl RunMeasure {
         metrics.saturated_cycles = end.counters.saturated_cycles;
         metrics.pose_fixes_rejected = end.counters.pose_fixes_rejected;
         metrics.foreign_frames = end.counters.foreign_frames;
+        metrics.gyro_samples_frozen = end.counters.gyro_samples_frozen;
         metrics.peak_wheel_command_rad_s = self.peak_wheel_command_rad_s;
         metrics.peak_yaw_rate_command_rad_s = self.peak_yaw_rate_command_rad_s;
         metrics.diverged = self.diverged;

@@ -84,6 +84,9 @@ pub struct Metrics {
     /// Frames of another master the controller saw (NMT, SYNC, RPDO, SDO requests).
     #[serde(default)]
     pub foreign_frames: u64,
+    /// Gyro samples the controller left out as frozen (the same rate many samples in a row).
+    #[serde(default)]
+    pub gyro_samples_frozen: u64,
     /// Written as the sentence a person reads (`heartbeat of node 0x01 lost`).
     #[serde(serialize_with = "as_sentence")]
     pub stop_reason: Option<StopReason>,

@@ -19,6 +19,8 @@
 //! | | `force_stuck`, `force_out_of_range` | `wheels` |
 //! | | `force_offset` | `wheels`, `offset_n` |
 //! | | `encoder_stuck` | `wheels` |
+//! | | `gyro_stuck` | — (the gyro repeats its last rate) |
+//! | | `gyro_bias_step` | `bias_rad_s` (added to the gyro's bias) |
 //! | devices | `drive_fault` | `wheels`, `error_code` (CiA 301 EMCY, e.g. 0x2310 over-current) |
 //! | | `drive_heartbeat_stop`, `drive_refuses_enable`, `force_node_silent` | `wheels` |
 //! | robot bus | `frame_loss`, `frame_duplication`, `frame_reorder`, `frame_corruption` | `rate` (0–1 per frame) |
@@ -158,6 +160,15 @@ pub enum Fault {
         end_s: Option<f64>,
         wheels: WheelSet,
     },
+    GyroStuck {
+        start_s: f64,
+        end_s: Option<f64>,
+    },
+    GyroBiasStep {
+        start_s: f64,
+        end_s: Option<f64>,
+        bias_rad_s: f64,
+    },
     DriveFault {
         start_s: f64,
         end_s: Option<f64>,
@@ -270,6 +281,8 @@ impl Fault {
             | ForceOffset { start_s, end_s, .. }
             | ForceOutOfRange { start_s, end_s, .. }
             | EncoderStuck { start_s, end_s, .. }
+            | GyroStuck { start_s, end_s }
+            | GyroBiasStep { start_s, end_s, .. }
             | DriveFault { start_s, end_s, .. }
             | DriveHeartbeatStop { start_s, end_s, .. }
             | DriveRefusesEnable { start_s, end_s, .. }
@@ -369,6 +382,8 @@ impl Fault {
             Self::ForceOffset { wheels, offset_n, .. } => Node::ForceOffset { wheels, offset_n },
             Self::ForceOutOfRange { wheels, .. } => Node::ForceOutOfRange { wheels },
             Self::EncoderStuck { wheels, .. } => Node::EncoderStuck { wheels },
+            Self::GyroStuck { .. } => Node::GyroStuck {},
+            Self::GyroBiasStep { bias_rad_s, .. } => Node::GyroBiasStep { bias_rad_s },
             Self::DriveFault { wheels, error_code, .. } => Node::DriveFault { wheels, error_code },
             Self::DriveHeartbeatStop { wheels, .. } => Node::DriveHeartbeatStop { wheels },
             Self::DriveRefusesEnable { wheels, .. } => Node::DriveRefusesEnable { wheels },
@@ -414,6 +429,7 @@ impl Fault {
                 values.push(("latency_s", latency_s, at_least_zero, "a latency ≥ 0"))
             }
             Self::ForceOffset { offset_n, .. } => values.push(("offset_n", offset_n, any, "a force")),
+            Self::GyroBiasStep { bias_rad_s, .. } => values.push(("bias_rad_s", bias_rad_s, any, "a rate")),
             Self::FrameLoss { rate, .. }
             | Self::FrameDuplication { rate, .. }
             | Self::FrameReorder { rate, .. }

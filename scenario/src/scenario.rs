@@ -258,6 +258,14 @@ impl Scenario {
             }
         })?;
         self.bus.validate()?;
+        let gyro_fault =
+            self.faults.iter().position(|f| matches!(f, Fault::GyroStuck { .. } | Fault::GyroBiasStep { .. }));
+        if let (Some(index), None) = (gyro_fault, self.network.nodes.gyro) {
+            return Err(ConfigError::new(
+                format!("faults[{index}].kind"),
+                format!("{} needs a gyro on the robot ([network.nodes] gyro)", self.faults[index].name()),
+            ));
+        }
         if !self.segment_faults.is_empty() && self.bus.kind != cmor_bus::Fieldbus::Ethercat {
             return Err(ConfigError::new(
                 "segment_faults",

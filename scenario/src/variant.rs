@@ -393,6 +393,15 @@ speed_m_s = 1.0
     }
 
     #[test]
+    fn a_gyro_fault_on_a_robot_without_a_gyro_is_refused_naming_the_fault() {
+        let fault = "[[faults]]\nkind = \"gyro_stuck\"\nstart_s = 1.0\n[trajectory]";
+        let error = parse(&MINIMAL.replace("[trajectory]", fault), Path::new("g.toml")).unwrap_err();
+        assert!(error.to_string().contains("faults[0].kind: gyro_stuck needs a gyro on the robot"), "{error}");
+        let with_gyro = MINIMAL.replace("[trajectory]", &format!("[network.nodes]\ngyro = 0x22\n{fault}"));
+        assert!(parse(&with_gyro, Path::new("g.toml")).is_ok());
+    }
+
+    #[test]
     fn names_seeds_and_sweep_keys_that_cannot_work_are_refused_by_key() {
         let long = MINIMAL.replace("name = \"circle\"", &format!("name = \"{}\"", "x".repeat(300)));
         assert!(parse(&long, Path::new("a.toml")).unwrap_err().to_string().starts_with("a.toml:2: name: "));
