@@ -28,8 +28,9 @@
 //! step is `Δθ + b_g·Δt` plus its angle random walk. It is the same `Δθ` the wheels predict, so
 //! it observes `η_R Δφ_R − η_L Δφ_L` (the sides' difference) every step, where the fixes give
 //! the sum and the turn only at their rate and through their noise; the bias follows from the
-//! fixes' heading. A step's gyro reading that disagrees beyond its gate (a stuck or saturated
-//! gyro) is left out.
+//! fixes' heading. A step's gyro reading beyond its gate (a spike) is left out; a gyro whose
+//! bias has jumped turns the heading away from the fixes, and their reopening of the slips
+//! reopens its bias too. A frozen gyro is the control core's to tell (it repeats its rate).
 //!
 //! A fix measured in the past (the localisation's latency) is applied where it belongs. The
 //! filter keeps the last second of its steps, goes back to the step at the fix's time, updates
