@@ -695,10 +695,10 @@ fn sdo_garbage_and_a_write_to_the_heartbeat_consumer_stop_the_robot_and_are_name
     assert_stopped_for("SDO write 0x1016:1", outcome, "SDO write to a configured object (0x601)");
 }
 
-/// The emulator program alone on vcan0/vcan1, its drives of `profile`.
-fn start_emulator(dir: &Path, profile: &str) -> Child {
+/// The emulator program alone on vcan0/vcan1, configured by `config_text`.
+fn start_emulator(dir: &Path, config_text: &str) -> Child {
     let config = dir.join("emulator.toml");
-    std::fs::write(&config, format!("sync_period_s = 0.01\n[network]\ndrive_profile = \"{profile}\"\n")).unwrap();
+    std::fs::write(&config, config_text).unwrap();
     let emulator = Command::new(workspace_binary("drive-emulator"))
         .args(["--bus", "vcan0", "--test-bus", "vcan1", "--config", config.to_str().unwrap()])
         .stdout(Stdio::piped())
@@ -716,15 +716,7 @@ fn start_emulator(dir: &Path, profile: &str) -> Child {
 #[ignore = "needs vcan0 and vcan1"]
 fn python_canopen_reads_the_gyro_node_by_sdo_and_its_tpdo_on_sync() {
     let dir = test_dir("python-gyro");
-    let config = dir.join("emulator.toml");
-    std::fs::write(&config, "sync_period_s = 0.01\n[network.nodes]\ngyro = 0x22\n").unwrap();
-    let mut emulator = Command::new(workspace_binary("drive-emulator"))
-        .args(["--bus", "vcan0", "--test-bus", "vcan1", "--config", config.to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    let mut emulator = start_emulator(&dir, "sync_period_s = 0.01\n[network.nodes]\ngyro = 0x22\n");
     let eds = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/cmor-gyro.eds");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/canopen_gyro.py");
     let output = Command::new("python3").arg(&script).args(["vcan0", eds.to_str().unwrap(), "34"]).output().unwrap();
@@ -747,7 +739,8 @@ fn python_canopen_masters_each_vendor_drive_through_scan_sdo_remap_cia402_and_em
     for profile in [DriveProfile::VendorRpm, DriveProfile::VendorIncrements] {
         let facts = profile.facts();
         let dir = test_dir(&format!("python-master-{}", facts.name));
-        let mut emulator = start_emulator(&dir, facts.name);
+        let config = format!("sync_period_s = 0.01\n[network]\ndrive_profile = \"{}\"\n", facts.name);
+        let mut emulator = start_emulator(&dir, &config);
         let eds = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs").join(facts.eds_file);
         let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("python/canopen_master.py");
         // 2 rad/s at the wheel in the drive's own counts.
