@@ -156,7 +156,7 @@ fn with_law(variant: &ScenarioVariant, law: LawKind) -> ScenarioVariant {
 
 /// Issue 17's target for the per-side compensated law: table 6's cells at most 5 mm RMSE in x
 /// and y on every plane (about half the paper's experiment), and every single traverse within
-/// its file's 10 mm. Measured: cells 2.9–3.1 mm in x, 3.2–3.8 mm in y; `shifted` has 9.4 mm
+/// its file's 10 mm. Measured: cells 2.9–3.0 mm in x, 2.9–3.2 mm in y; `shifted` has 9.4 mm
 /// in y on the wall and two traverses over 10 mm.
 #[test]
 fn the_compensated_law_meets_5_mm_on_every_plane_of_table_6_and_10_mm_on_every_traverse() {
@@ -174,7 +174,7 @@ fn the_compensated_law_meets_5_mm_on_every_plane_of_table_6_and_10_mm_on_every_t
 }
 
 /// The paper's circle (R = 1.5 m at 1 m/s) on the horizontal plane within issue 17's 15 mm
-/// (measured 12.8 mm; `shifted` 95 mm), and on every plane without divergence or a safe stop.
+/// (measured 13.0 mm; `shifted` 95 mm), and on every plane without divergence or a safe stop.
 /// The tilted planes miss 15 mm (measured 46–62 mm, 24–62 mm after the first 3 s): there the
 /// slips swing with the heading and the drives reach their current limit climbing (README).
 #[test]
@@ -192,11 +192,11 @@ fn the_compensated_law_holds_the_circle_within_15_mm_on_the_horizontal_plane_and
 
 /// Issue 17's Monte-Carlo campaign (`scenarios/paper/monte-carlo.toml`: μ 0.3–0.8, payload 0–70
 /// kg, magnets 70–100 %, pose noise 2–10 mm on every plane, 100 robots): the compensated law
-/// never diverges, never turns round (heading error beyond π/2) and never safe-stops. Its 95th
-/// percentile of RMSE y is printed, not asserted: measured 25 mm against the issue's 10 mm
-/// (8.4 mm on HP, 14.5 mm at 50°, 25.0 mm at 60°, 35.7 mm on the wall; README).
+/// never diverges, never turns round (heading error beyond π/2), never safe-stops, and its 95th
+/// percentile of RMSE y is within the issue's 10 mm (measured 8.0 mm, median 4.6 mm; 19.3 mm
+/// before the crab's fade was widened to 0.3 m/s).
 #[test]
-fn the_compensated_law_never_diverges_or_turns_round_in_the_monte_carlo_campaign() {
+fn the_compensated_law_never_diverges_or_turns_round_and_meets_10_mm_at_p95_in_the_monte_carlo_campaign() {
     let mut rmse_y_m = Vec::new();
     for variant in scenario::load(&paper_file("monte-carlo.toml")).unwrap() {
         let outcome = lockstep::run(&variant, RunOptions::default()).unwrap();
@@ -209,14 +209,15 @@ fn the_compensated_law_never_diverges_or_turns_round_in_the_monte_carlo_campaign
     assert_eq!(rmse_y_m.len(), 100);
     rmse_y_m.sort_by(f64::total_cmp);
     println!("RMSE y: median {:.1} mm, 95th percentile {:.1} mm", rmse_y_m[49] * 1e3, rmse_y_m[94] * 1e3);
+    assert!(rmse_y_m[94] <= 0.010, "95th percentile of RMSE y {:.1} mm", rmse_y_m[94] * 1e3);
 }
 
 /// The circle with a yaw-rate gyro on the bus (`scenarios/paper/circle-gyro.toml`: a CANopen node
 /// sampling on SYNC, 0.2°/s of bias drifting, 0.01°/s/√Hz of noise): the slip filter finds the
 /// gyro's bias (mean from 8 s to 20 s within 0.3 mrad/s of the 3.5 mrad/s it starts at; its walk
 /// moves it by about 0.08 mrad/s in 20 s), and the default law tracks no worse in RMSE y than
-/// without the gyro, plane by plane. Measured: 2.7 / 9.1 / 10.7 / 14.6 mm against 3.3 / 10.9 /
-/// 13.3 / 19.6 mm; max error 15.6 / 42.2 / 47.6 / 57.1 mm against 13.0 / 47.5 / 52.8 / 61.7 mm.
+/// without the gyro, plane by plane. Measured: 2.8 / 9.1 / 10.7 / 14.7 mm against 3.3 / 10.9 /
+/// 13.3 / 19.7 mm; max error 15.6 / 42.3 / 47.8 / 57.4 mm against 13.0 / 47.6 / 53.0 / 61.9 mm.
 #[test]
 fn a_gyro_on_the_bus_is_calibrated_by_the_slip_filter_and_tightens_the_circle_on_every_plane() {
     let without = scenario::load(&paper_file("circle.toml")).unwrap();

@@ -167,8 +167,10 @@ pub struct CompensatedGains {
     pub integral_pole_ratio: f64,
     /// k1 (1/s).
     pub longitudinal_rate_per_s: f64,
-    /// Below about this speed the crab angle fades out and the drift integral holds: at
-    /// standstill a drift cannot be steered against.
+    /// `v_ε`: below about this speed the crab angle fades out and the drift integral holds (at
+    /// standstill a drift cannot be steered against). It sets how fast the crab turns over at
+    /// a reversal, `√(2/e)·λ·a/v_ε` for a creep λ per metre at acceleration `a`: the
+    /// compensated law's module documentation derives the default, 0.3 m/s.
     pub crab_speed_floor_m_s: f64,
     /// Bound of the drift integral's magnitude (anti-windup).
     pub max_drift_integral_m_s: f64,
@@ -181,7 +183,7 @@ impl Default for CompensatedGains {
             lateral_damping: 1.0,
             integral_pole_ratio: 0.5,
             longitudinal_rate_per_s: 6.0,
-            crab_speed_floor_m_s: 0.05,
+            crab_speed_floor_m_s: 0.3,
             max_drift_integral_m_s: 0.05,
         }
     }

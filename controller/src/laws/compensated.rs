@@ -12,9 +12,22 @@
 //! same path: its point is the path's `P_d`, its heading `θ_r = θ_d + δ` with `tan δ = −d̂/v_r`,
 //! its speed `v_r = v_d cos δ`, so that `v_r t(θ_r) + d̂ n(θ_r) = v_d t(θ_d)`; its yaw rate is
 //! `ω_r = ω_d + δ̇`. Near standstill no heading cancels a drift, so the crab fades out:
-//! `δ = −atan(d̂ v_d / (v_d² + v_ε²))`, the same for `|v_d| ≫ v_ε`, which also turns the crab
-//! over when the robot reverses (a drift to the left needs the nose to the right going forward
-//! and to the left going backward).
+//! `δ = −atan(d̂ f(v_d)/v_d)` with `f(v) = 1 − exp(−v²/v_ε²)`, the same for `|v_d| ≫ v_ε`
+//! (`f` = 0.94 at 0.5 m/s), which also turns the crab over when the robot reverses (a drift to
+//! the left needs the nose to the right going forward and to the left going backward).
+//!
+//! **How wide the fade is** (`v_ε`, [`CompensatedGains::crab_speed_floor_m_s`]). The creep is
+//! per metre, `d̂ ≈ λ|v|`, so `tan δ = −λ sign(v) f(v)`: at a reversal the crab turns over from
+//! `+atan λ` to `−atan λ` while the speed passes through `±v_ε`, asking a yaw rate of up to
+//! `|δ̇| ≤ √(2/e) |λ| a / v_ε` of a robot that is nearly standing, at the reference's
+//! acceleration `a`. A skid-steered robot turning on the spot scrubs all four tyres; on a wall
+//! that friction is taken from what holds it against its weight, and it slides downhill. The
+//! first version faded out below 5 cm/s (a rational `v²/(v² + v_ε²)`): at the lines' reversals
+//! it asked up to 3.5 rad/s of wheel-speed difference in 0.1 s, the wheels slipped 30–60 %, the
+//! robot slid 11 mm downhill and the next leg began 30–45 mm off (the Monte-Carlo campaign's
+//! worst runs). `v_ε` = 0.3 m/s keeps the crab's rate within 0.3 rad/s for the campaign's
+//! worst creep (λ ≈ 0.1 while accelerating) at the trajectories' 1 m/s²; the Monte-Carlo p95
+//! went from 19.3 to 8.0 mm (0.15 m/s: 9.4, 0.2 m/s: 8.5).
 //!
 //! **The law.** With the errors `(Xe, Ye, θe)` of the reference's point and heading in the
 //! robot's frame (eq. 11 between the shifted points), and the drift estimate
@@ -46,8 +59,9 @@
 //! `|θe| < π` (the `tan(θe/2)` term and `V`'s heading potential are built for it); a heading
 //! flip is outside it. A drift that changes, and the filter's own estimate moving, add
 //! `d̃(ḋ − ḋ̂_filter)/γ` to `V̇`: a bounded perturbation, whose error it leaves is bounded in
-//! proportion (input-to-state stability). The fading crab (`v_ε`) and the held integral near
-//! standstill depart from the derivation only where `|v_d| ≲ v_ε`. The integral also holds
+//! proportion (input-to-state stability). The fading crab (`v_ε`) and the integral held near
+//! standstill (it learns at the rate `f(v_d) γ`) depart from the derivation only where
+//! `|v_d| ≲ v_ε`: at reversals and starts. The integral also holds
 //! while `|Ye|` exceeds 1 cm (a start off the path, not a drift): there `ċ = 0` leaves
 //! `−Ye d̃` in `V̇`, bounded by the integral's own bound, and the feedback brings `Ye` into the
 //! band, where the derivation applies again.
@@ -128,7 +142,19 @@ impl CompensatedLaw {
     /// The crab angle δ for drift `drift_m_s` at reference speed `speed_m_s`.
     fn crab_rad(&self, drift_m_s: f64, speed_m_s: f64) -> f64 {
         let floor = self.crab_speed_floor_m_s;
-        -(drift_m_s * speed_m_s / (speed_m_s * speed_m_s + floor * floor)).atan()
+        // f(v)/v, which tends to v/v_ε² at standstill.
+        let fade_per_speed = if (speed_m_s / floor).abs() < 1e-6 {
+            speed_m_s / (floor * floor)
+        } else {
+            self.fade(speed_m_s) / speed_m_s
+        };
+        -(drift_m_s * fade_per_speed).atan()
+    }
+
+    /// `f(v) = 1 − exp(−v²/v_ε²)`: how far the crab and the drift integral act at reference
+    /// speed `speed_m_s` (0 standing, 1 cruising).
+    fn fade(&self, speed_m_s: f64) -> f64 {
+        -(-(speed_m_s / self.crab_speed_floor_m_s).powi(2)).exp_m1()
     }
 
     /// One cycle's command; the filter's lateral slip is the drift (none without an estimate).
@@ -175,8 +201,7 @@ impl CompensatedLaw {
         // against, and integrating there would only wind up), and while the lateral error is
         // beyond what a drift makes (a start off the path is the feedback's to steer out; learnt
         // as a drift it would be unlearnt slowly, past the path); it stays within its bound.
-        let floor = self.crab_speed_floor_m_s;
-        let moving = v_d * v_d / (v_d * v_d + floor * floor);
+        let moving = self.fade(v_d);
         let within = if ye.abs() <= INTEGRATING_LATERAL_ERROR_M { 1.0 } else { 0.0 };
         let integral = self.drift_integral_m_s - gamma * ye * moving * within * input.dt_s;
         if integral.is_finite() {
@@ -230,6 +255,33 @@ mod tests {
             },
             dt_s: 0.001,
         }
+    }
+
+    #[test]
+    fn the_crab_turns_over_at_a_reversal_no_faster_than_its_bound_and_is_whole_at_cruise() {
+        let gains = CompensatedGains::default();
+        let law = CompensatedLaw::new(&gains, 0.5, 0.0107);
+        // A creep of 0.1 per metre (the Monte-Carlo campaign's worst), the speed going from
+        // −0.5 to 0.5 m/s at 1 m/s², the crab following the reference's speed.
+        let (creep_per_m, accel_m_s2, dt_s) = (0.1, 1.0, 1e-3);
+        let crab_at = |speed: f64| law.crab_rad(creep_per_m * speed.abs(), speed);
+        let bound_rad_s = (2.0 / std::f64::consts::E).sqrt() * creep_per_m * accel_m_s2 / gains.crab_speed_floor_m_s;
+        let mut fastest_rad_s = 0.0_f64;
+        for k in 0..1000 {
+            let speed = -0.5 + accel_m_s2 * dt_s * k as f64;
+            let rate = (crab_at(speed + accel_m_s2 * dt_s) - crab_at(speed)) / dt_s;
+            fastest_rad_s = fastest_rad_s.max(rate.abs());
+        }
+        // tan δ = λ f(v), so the bound is on tan δ's rate: δ's is within it.
+        assert!(fastest_rad_s <= bound_rad_s, "{fastest_rad_s} > {bound_rad_s}");
+        assert!(fastest_rad_s > 0.9 * bound_rad_s, "the bound is loose: {fastest_rad_s} against {bound_rad_s}");
+        // The default v_ε keeps it within what the wall's robots turn without sliding.
+        assert!(fastest_rad_s <= 0.3, "{fastest_rad_s} rad/s");
+        // Going forward a drift to the left (creep > 0) is met with the nose to the right.
+        let cruise = crab_at(0.5);
+        assert!(cruise < 0.0 && cruise.abs() >= 0.93 * creep_per_m.atan(), "{cruise}");
+        assert!((crab_at(-0.5) + cruise).abs() < 1e-12);
+        assert_eq!(crab_at(0.0), 0.0);
     }
 
     #[test]
