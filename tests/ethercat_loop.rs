@@ -251,7 +251,7 @@ fn the_gyro_over_ethercat_reaches_the_slip_filter_and_tightens_the_walls_circle(
         .samples
         .iter()
         .filter(|s| s.controller.at_s >= 6.0)
-        .filter_map(|s| s.controller.slip.map(|slip| slip.gyro_bias_rad_s))
+        .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
         .collect();
     let bias = biases.iter().sum::<f64>() / biases.len() as f64;
     let (with_y, without_y) = (with.outcome.metrics.rmse_y_m, without.outcome.metrics.rmse_y_m);

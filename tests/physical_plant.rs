@@ -232,7 +232,7 @@ fn a_gyro_on_the_bus_is_calibrated_by_the_slip_filter_and_tightens_the_circle_on
             .samples
             .iter()
             .filter(|s| s.controller.at_s >= 8.0)
-            .filter_map(|s| s.controller.slip.map(|slip| slip.gyro_bias_rad_s))
+            .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
             .collect();
         let bias = biases.iter().sum::<f64>() / biases.len() as f64;
         let (with_y, without_y) = (outcome.metrics.rmse_y_m, plain_outcome.metrics.rmse_y_m);
@@ -296,7 +296,7 @@ fn a_gyro_bias_jump_is_learnt_from_the_fixes_and_the_robot_keeps_tracking() {
         .samples
         .iter()
         .filter(|s| s.controller.at_s >= 10.0)
-        .filter_map(|s| s.controller.slip.map(|slip| slip.gyro_bias_rad_s))
+        .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
         .collect();
     let worst = after.iter().map(|b| (b - 0.0534).abs()).fold(0.0, f64::max);
     println!(

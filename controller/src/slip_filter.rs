@@ -194,8 +194,8 @@ pub struct SlipEstimate {
     pub lateral_per_m_sigma: f64,
     /// The recent fixes' mean Mahalanobis distance²: about 3 while the filter's model holds.
     pub recent_fix_distance2: f64,
-    /// The gyro's bias as estimated (0 without a gyro).
-    pub gyro_bias_rad_s: f64,
+    /// The gyro's bias as estimated; `None` on a robot whose gyro has not been read.
+    pub gyro_bias_rad_s: Option<f64>,
 }
 
 /// How sure the filter must be before a law acts on its slips: fully below the first σ, not at
@@ -326,6 +326,8 @@ pub struct SlipFilter {
     recent_distance2: f64,
     /// When the last fix was measured.
     last_fix_at: Option<Duration>,
+    /// Whether a gyro reading has reached the filter: only then is its bias state an estimate.
+    has_gyro: bool,
 }
 
 impl SlipFilter {
@@ -344,6 +346,7 @@ impl SlipFilter {
             smoothed_slip_torques: [0.0; 2],
             recent_distance2: 3.0,
             last_fix_at: None,
+            has_gyro: false,
         }
     }
 
@@ -365,7 +368,7 @@ impl SlipFilter {
             p_left_sigma: eta_l_sigma / (eta_l * eta_l),
             lateral_per_m_sigma: lateral_sigma,
             recent_fix_distance2: self.recent_distance2,
-            gyro_bias_rad_s: s[GYRO_BIAS],
+            gyro_bias_rad_s: self.has_gyro.then_some(s[GYRO_BIAS]),
         })
     }
 
@@ -431,6 +434,7 @@ impl SlipFilter {
         if !finite || self.last_increment_at.is_some_and(|last| at <= last) {
             return;
         }
+        self.has_gyro |= gyro_rad.is_some();
         let Some(last) = self.last_increment_at.replace(at) else { return };
         let dt_s = (at - last).as_secs_f64();
         let (state, covariance) = match self.at {
@@ -914,7 +918,8 @@ mod tests {
         };
         let bias = 0.3_f64.to_radians();
         let (without, with) = (run(None), run(Some(bias)));
-        assert!((with.gyro_bias_rad_s - bias).abs() < 5e-4, "{with:?}");
+        assert!((with.gyro_bias_rad_s.unwrap() - bias).abs() < 5e-4, "{with:?}");
+        assert_eq!(without.gyro_bias_rad_s, None, "no gyro, no bias estimate");
         for (estimate, truth) in [(with.p_right, p_right), (with.p_left, p_left)] {
             assert!((estimate - truth).abs() < 0.01, "{with:?}");
         }

@@ -317,6 +317,13 @@ struct SignalRow {
     true_heading_error_rad: Option<f64>,
     p_hat: Option<f64>,
     p_true: Option<f64>,
+    p_hat_right: Option<f64>,
+    p_hat_left: Option<f64>,
+    true_slip_ratio_right: Option<f64>,
+    true_slip_ratio_left: Option<f64>,
+    lateral_hat_m_s: Option<f64>,
+    true_lateral_m_s: Option<f64>,
+    gyro_bias_hat_rad_s: Option<f64>,
     commanded_right_rad_s: Option<f64>,
     commanded_left_rad_s: Option<f64>,
     actual_front_left_rad_s: Option<f64>,
@@ -381,6 +388,8 @@ impl CsvSink {
         let wheels = self.wheels.as_ref();
         let state = self.state.as_ref();
         let actual = |i: usize| wheels.and_then(|w| w.actual_rad_s.get(i).copied());
+        // The recording's NaN for "not estimated (yet)" or "not measured" is an empty cell.
+        let slip = |field: fn(&Slip) -> f64| self.slip.as_ref().map(field).filter(|v| !v.is_nan());
         SignalRow {
             time_s: at.as_secs_f64(),
             reference_x_m,
@@ -399,6 +408,13 @@ impl CsvSink {
             true_heading_error_rad: error.map(|e| e.true_heading_error_rad),
             p_hat: self.slip.as_ref().map(|s| s.p_hat),
             p_true: self.slip.as_ref().map(|s| s.p_true),
+            p_hat_right: slip(|s| s.p_hat_right),
+            p_hat_left: slip(|s| s.p_hat_left),
+            true_slip_ratio_right: slip(|s| s.true_slip_ratio_right),
+            true_slip_ratio_left: slip(|s| s.true_slip_ratio_left),
+            lateral_hat_m_s: slip(|s| s.lateral_hat_m_s),
+            true_lateral_m_s: slip(|s| s.true_lateral_m_s),
+            gyro_bias_hat_rad_s: slip(|s| s.gyro_bias_hat_rad_s),
             commanded_right_rad_s: wheels.map(|w| w.commanded_right_rad_s),
             commanded_left_rad_s: wheels.map(|w| w.commanded_left_rad_s),
             actual_front_left_rad_s: actual(0),

@@ -656,6 +656,7 @@ impl Writer {
                 p_hat_left: telemetry.slip.map_or(f64::NAN, |slip| slip.p_left),
                 lateral_hat_m_s: telemetry.slip.map_or(f64::NAN, |slip| slip.lateral_m_s),
                 true_lateral_m_s: truth.lateral_speed_m_s.unwrap_or(f64::NAN),
+                gyro_bias_hat_rad_s: telemetry.slip.and_then(|slip| slip.gyro_bias_rad_s).unwrap_or(f64::NAN),
             },
         )?;
         if let (Some(holding_margin), Some(min_normal_load_n)) = (truth.holding_margin, truth.min_normal_load_n) {

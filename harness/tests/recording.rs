@@ -501,6 +501,50 @@ print(json.dumps({"columns": list(rows[0].keys()), "rows": len(rows),
     assert_eq!(last["supervisor"], "tracking", "{last}");
 }
 
+/// A robot with a yaw-rate gyro: the exported CSV carries the slip filter's estimate of its
+/// bias (the emulated gyro's is 3.5 mrad/s) and the per-side slips, read by python's csv
+/// module; without a gyro that column is empty.
+#[test]
+fn an_exported_csv_carries_the_slip_filters_gyro_bias_and_per_side_slips() {
+    let test = "csv-gyro";
+    let (dir, file) = workspace(test, 8.0, "");
+    std::fs::write(&file, format!("{}\n[network.nodes]\ngyro = 0x22\n", scenario_text(test, 8.0, ""))).unwrap();
+    let out = dir.join("runs");
+    let output = harness(&["run", file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let (_, plain) = recorded_run("csv-no-gyro", 1.0, &[]);
+    if !have_tool("python3", &["--version"]) {
+        return;
+    }
+    let script = r#"
+import csv, json, sys
+def column(path, name, after_s):
+    with open(path, newline="") as f:
+        return [float(r[name]) for r in csv.DictReader(f) if float(r["time_s"]) >= after_s and r[name] != ""]
+bias = column(sys.argv[1], "gyro_bias_hat_rad_s", 4.0)
+print(json.dumps({"bias_mean": sum(bias) / len(bias) if bias else None, "bias_rows": len(bias),
+                  "p_hat_right_rows": len(column(sys.argv[1], "p_hat_right", 4.0)),
+                  "true_slip_ratio_left": column(sys.argv[1], "true_slip_ratio_left", 4.0)[-1],
+                  "plain_bias_rows": len(column(sys.argv[2], "gyro_bias_hat_rad_s", 0.0))}))
+"#;
+    let mut csvs = Vec::new();
+    for run in [run_dir(&out, test), plain] {
+        let csv_dir = run.join("csv");
+        let export = harness(&["export", run.to_str().unwrap(), "csv", "--out", csv_dir.to_str().unwrap()]);
+        assert!(export.status.success(), "{}", String::from_utf8_lossy(&export.stderr));
+        csvs.push(csv_dir.join("signals.csv").to_str().unwrap().to_string());
+    }
+    let read = Command::new("python3").args(["-c", script, &csvs[0], &csvs[1]]).output().unwrap();
+    assert!(read.status.success(), "{}", String::from_utf8_lossy(&read.stderr));
+    let found: serde_json::Value = serde_json::from_slice(&read.stdout).unwrap();
+    // 4 s of a 5 ms loop.
+    assert!(found["bias_rows"].as_u64().unwrap() >= 790, "{found}");
+    assert!((found["bias_mean"].as_f64().unwrap() - 3.5e-3).abs() < 1e-3, "{found}");
+    assert_eq!(found["p_hat_right_rows"], found["bias_rows"], "{found}");
+    assert!((found["true_slip_ratio_left"].as_f64().unwrap() - 0.1).abs() < 1e-9, "{found}");
+    assert_eq!(found["plain_bias_rows"], 0, "{found}");
+}
+
 #[test]
 fn report_renders_its_plots_and_tables_in_headless_chromium() {
     let (dir, run) = recorded_run("rendered", 2.0, &[]);

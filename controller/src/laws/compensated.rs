@@ -246,7 +246,7 @@ mod tests {
                 p_left_sigma: 0.0,
                 lateral_per_m_sigma: 0.0,
                 recent_fix_distance2: 3.0,
-                gyro_bias_rad_s: 0.0,
+                gyro_bias_rad_s: None,
             }),
             estimate,
             reference: ReferenceState {
