@@ -726,6 +726,8 @@ fn python_canopen_reads_the_gyro_node_by_sdo_and_its_tpdo_on_sync() {
     assert!(output.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
     let seen: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
     assert!(seen["samples"].as_u64().unwrap() >= 100, "{seen}");
+    // Every entry of docs/cmor-gyro.eds is readable.
+    assert_eq!(seen["entries_read"], 17, "{seen}");
 }
 
 /// python-canopen, a third-party master, configures and drives one emulated vendor drive as an

@@ -12,38 +12,23 @@ usage: canopen_gyro.py BUS EDS NODE_ID
 
 import json
 import sys
-import threading
 import time
 
 import canopen
 
+from canopen_checks import Checks, booted_after_reset, read_every_entry
+
 bus, eds, node_id = sys.argv[1], sys.argv[2], int(sys.argv[3])
-seen = {}
-
-
-def check(condition, what):
-    if not condition:
-        print(json.dumps({"failed": what, "seen": seen}), flush=True)
-        sys.exit(1)
-
+checks = Checks()
+seen, check = checks.seen, checks.check
 
 network = canopen.Network()
 network.connect(interface="socketcan", channel=bus)
 try:
     node = canopen.RemoteNode(node_id, eds)
     network.add_node(node)
-    booted = threading.Event()
-    node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == 0 else None)
-    node.nmt.state = "RESET COMMUNICATION"
-    check(booted.wait(5), "a boot-up after reset communication")
-
-    read = 0
-    for obj in node.object_dictionary.values():
-        variables = [obj] if isinstance(obj, canopen.objectdictionary.ODVariable) else list(obj.values())
-        for variable in variables:
-            node.sdo.upload(variable.index, variable.subindex)
-            read += 1
-    seen["entries_read"] = read
+    check(booted_after_reset(node), "a boot-up after reset communication")
+    seen["entries_read"] = read_every_entry(node)
     seen["product_code"] = node.sdo[0x1018][2].raw
     check(seen["product_code"] == 2, "the gyro's product code")
 

@@ -13,21 +13,16 @@ usage: canopen_master.py BUS EDS NODE_ID DEVICE_NAME VELOCITY_COUNTS
 
 import json
 import sys
-import threading
 import time
 
 import canopen
 
+from canopen_checks import Checks, booted_after_reset, read_every_entry
+
 bus, eds, node_id, device_name, velocity_counts = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
 MASTER = 0x7F
-seen = {}
-
-
-def check(condition, what):
-    if not condition:
-        print(json.dumps({"failed": what, "seen": seen}), flush=True)
-        sys.exit(1)
-
+checks = Checks()
+seen, check = checks.seen, checks.check
 
 network = canopen.Network()
 network.connect(interface="socketcan", channel=bus)
@@ -40,24 +35,9 @@ try:
 
     node = canopen.BaseNode402(node_id, eds)
     network.add_node(node)
-    # Listen for the boot-up before asking for it: the node may answer before
-    # `wait_for_bootup` would start listening.
-    booted = threading.Event()
-    node.nmt.add_heartbeat_callback(lambda state: booted.set() if state == 0 else None)
-    node.nmt.state = "RESET COMMUNICATION"
-    check(booted.wait(5), "a boot-up after reset communication")
+    check(booted_after_reset(node), "a boot-up after reset communication")
     node.nmt.state = "PRE-OPERATIONAL"
-
-    # Every entry of the EDS by SDO: values, texts by segmented upload.
-    read = 0
-    for obj in node.object_dictionary.values():
-        variables = [obj] if isinstance(obj, canopen.objectdictionary.ODVariable) else list(obj.values())
-        for variable in variables:
-            if "w" in variable.access_type and "r" not in variable.access_type:
-                continue
-            node.sdo.upload(variable.index, variable.subindex)
-            read += 1
-    seen["entries_read"] = read
+    seen["entries_read"] = read_every_entry(node)
     seen["device_name"] = node.sdo[0x1008].raw
     check(seen["device_name"] == device_name, "0x1008 by segmented upload")
 
