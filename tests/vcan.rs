@@ -503,7 +503,8 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     assert!(metrics["stop_reason"].as_str().is_some_and(|r| r.contains("0x02")), "{metrics}");
     assert!(metrics["bus_faults"]["lost"].as_u64().unwrap() > 0, "{metrics}");
     // The guest's 100 Hz tick and slow process start-up make this far above lockstep's 102 ms;
-    // the gateway's clock also starts at its own spawn, a little after the run's.
+    // the gateway counts its faults from the run's start (`--started-at-monotonic-ns`), so this
+    // is measured from when the drive really went bus-off.
     println!("bus-off detected after {} s over vcan", metrics["detection_s"]);
 }
 

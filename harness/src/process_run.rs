@@ -404,9 +404,13 @@ pub fn run_on_buses(
     tap(test, BusKind::Test, controller, starts, Arc::clone(&stop_taps), events.clone());
 
     let scenario_arg = scenario_toml.as_os_str();
-    // The gateway first, so that its clock (the faults' time) starts with the emulator's.
+    // The gateway first, so that it forwards before the emulator speaks; its faults count from
+    // the run's start (this clock), from which their detection is measured.
     let gateway = if with_gateway {
+        let started_at_ns = start.as_nanos().to_string();
         let args = [
+            OsStr::new("--started-at-monotonic-ns"),
+            OsStr::new(&started_at_ns),
             OsStr::new("--controller-bus"),
             OsStr::new(&buses.robot),
             OsStr::new("--emulator-bus"),

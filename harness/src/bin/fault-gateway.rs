@@ -1,8 +1,9 @@
 //! `fault-gateway`: a fault insertion unit between two SocketCAN buses. Every frame from the
 //! controller's side goes to the emulator's side and back through the robot-bus faults of a
 //! scenario's timeline (loss, corruption, delay, duplication, reordering, bus-off, a babbling
-//! node), on the wall clock from the gateway's start — the real-time counterpart of what the
-//! lockstep runner does between its two cores.
+//! node), on the wall clock from the gateway's start, or from the run's start where the harness
+//! gives it (`--started-at-monotonic-ns`) — the real-time counterpart of what the lockstep runner
+//! does between its two cores.
 //!
 //! ```sh
 //! fault-gateway --controller-bus vcan0 --emulator-bus vcan2 --scenario scenarios/faults/frame-loss.toml
@@ -40,12 +41,20 @@ struct Cli {
     /// Stop after this long (default: until SIGINT/SIGTERM).
     #[arg(long)]
     duration_s: Option<f64>,
+    /// The run's start on CLOCK_MONOTONIC (ns), from which the faults' times count (default:
+    /// the gateway's own start). The harness gives its own: a program starts a few hundred ms
+    /// late on a loaded guest, and a fault's detection time is measured from the run's clock.
+    #[arg(long)]
+    started_at_monotonic_ns: Option<u64>,
 }
 
 /// The longest a receive waits with nothing held back; a frame ends the wait at once. Short
 /// waits only when a delayed frame is due: a busy poll would starve a one-CPU guest.
 const IDLE_WAIT: Duration = Duration::from_millis(5);
 const MIN_WAIT: Duration = Duration::from_micros(100);
+/// How long before the gateway's own start the run may have started: a typo'd or stale
+/// `--started-at-monotonic-ns` is refused rather than firing every fault at once.
+const MAX_START_AGO: Duration = Duration::from_secs(60);
 
 /// Forward `from` → `to` through `faults` until `stop`; one direction of the gateway. The
 /// direction that carries the babbling node sends its frames to both buses.
@@ -91,6 +100,18 @@ fn forward(
 fn main() -> anyhow::Result<()> {
     cmor_realtime::init_logging();
     let cli = Cli::parse();
+    // The faults' clock; refused before any bus is opened. The run's start is the faults' time
+    // origin where it is given.
+    let start = match cli.started_at_monotonic_ns {
+        None => Instant::now(),
+        Some(ns) => {
+            let since = cmor_realtime::monotonic_now().checked_sub(Duration::from_nanos(ns));
+            let Some(since) = since.filter(|since| *since < MAX_START_AGO) else {
+                bail!("--started-at-monotonic-ns {ns}: not within the last {MAX_START_AGO:?} of CLOCK_MONOTONIC");
+            };
+            Instant::now().checked_sub(since).context("--started-at-monotonic-ns: before this clock's origin")?
+        }
+    };
     let variant = scenario::load_variant(&cli.scenario, cli.variant)?;
     let scenario = &variant.scenario;
     let bus_faults = scenario.bus_faults();
@@ -114,7 +135,6 @@ fn main() -> anyhow::Result<()> {
         });
     }
     let period = scenario.control_period();
-    let start = Instant::now();
     let (down, up) = std::thread::scope(|scope| {
         let down = scope.spawn(|| forward(&controller_side, &emulator_side, to_emulator, true, period, start, &stop));
         let up = scope.spawn(|| forward(&emulator_side, &controller_side, to_controller, false, period, start, &stop));
