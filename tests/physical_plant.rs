@@ -175,7 +175,7 @@ fn the_compensated_law_meets_5_mm_on_every_plane_of_table_6_and_10_mm_on_every_t
 
 /// The paper's circle (R = 1.5 m at 1 m/s) on the horizontal plane within issue 17's 15 mm
 /// (measured 13.0 mm; `shifted` 95 mm), and on every plane without divergence or a safe stop.
-/// The tilted planes miss 15 mm (measured 46–62 mm, 24–62 mm after the first 3 s): there the
+/// The tilted planes miss 15 mm (measured 48–62 mm, 22–52 mm after the first 3 s): there the
 /// slips swing with the heading and the drives reach their current limit climbing (README).
 #[test]
 fn the_compensated_law_holds_the_circle_within_15_mm_on_the_horizontal_plane_and_tracks_it_on_every_plane() {

@@ -42,8 +42,8 @@ struct Cli {
     #[arg(long)]
     duration_s: Option<f64>,
     /// The run's start on CLOCK_MONOTONIC (ns), from which the faults' times count (default:
-    /// the gateway's own start). The harness gives its own: a program starts a few hundred ms
-    /// late on a loaded guest, and a fault's detection time is measured from the run's clock.
+    /// the gateway's own start). The harness gives its own: a fault's detection is measured on
+    /// the run's clock, and a program spawned on a loaded machine starts late.
     #[arg(long)]
     started_at_monotonic_ns: Option<u64>,
 }
