@@ -502,10 +502,13 @@ fn a_drive_going_bus_off_behind_the_gateway_stops_the_robot_in_a_harness_run() {
     let metrics = &result["metrics"];
     assert!(metrics["stop_reason"].as_str().is_some_and(|r| r.contains("0x02")), "{metrics}");
     assert!(metrics["bus_faults"]["lost"].as_u64().unwrap() > 0, "{metrics}");
-    // The guest's 100 Hz tick and slow process start-up make this far above lockstep's 102 ms;
-    // the gateway counts its faults from the run's start (`--started-at-monotonic-ns`), so this
-    // is measured from when the drive really went bus-off.
-    println!("bus-off detected after {} s over vcan", metrics["detection_s"]);
+    // The gateway counts its faults from the run's start (`--started-at-monotonic-ns`), so this
+    // is measured from when the drive really went bus-off: its TPDO1 timeout, no less than
+    // 200 ms after its last TPDO1 one period before (measured 0.196–0.205 s; 0.36–0.58 s while the
+    // gateway counted from its own late spawn), and within the scenario's 0.5 s.
+    let detection_s = metrics["detection_s"].as_f64().unwrap();
+    println!("bus-off detected after {detection_s} s over vcan");
+    assert!(detection_s >= 0.2 - 0.02, "{metrics}");
 }
 
 #[test]
