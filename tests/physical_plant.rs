@@ -156,7 +156,7 @@ fn with_law(variant: &ScenarioVariant, law: LawKind) -> ScenarioVariant {
 
 /// Issue 17's target for the per-side compensated law: table 6's cells at most 5 mm RMSE in x
 /// and y on every plane (about half the paper's experiment), and every single traverse within
-/// its file's 10 mm. Measured: cells 2.9–3.0 mm in x, 2.9–3.2 mm in y; `shifted` has 9.4 mm
+/// its file's 10 mm. Measured: cells 3.0–3.1 mm in x, 3.2–3.5 mm in y; `shifted` has 9.4 mm
 /// in y on the wall and two traverses over 10 mm.
 #[test]
 fn the_compensated_law_meets_5_mm_on_every_plane_of_table_6_and_10_mm_on_every_traverse() {
@@ -174,8 +174,8 @@ fn the_compensated_law_meets_5_mm_on_every_plane_of_table_6_and_10_mm_on_every_t
 }
 
 /// The paper's circle (R = 1.5 m at 1 m/s) on the horizontal plane within issue 17's 15 mm
-/// (measured 13.0 mm; `shifted` 95 mm), and on every plane without divergence or a safe stop.
-/// The tilted planes miss 15 mm (measured 48–62 mm, 22–52 mm after the first 3 s): there the
+/// (measured 12.4 mm; `shifted` 95 mm), and on every plane without divergence or a safe stop.
+/// The tilted planes miss 15 mm (measured 32–49 mm, 21–49 mm after the first 3 s): there the
 /// slips swing with the heading and the drives reach their current limit climbing (README).
 #[test]
 fn the_compensated_law_holds_the_circle_within_15_mm_on_the_horizontal_plane_and_tracks_it_on_every_plane() {
@@ -193,7 +193,7 @@ fn the_compensated_law_holds_the_circle_within_15_mm_on_the_horizontal_plane_and
 /// Issue 17's Monte-Carlo campaign (`scenarios/paper/monte-carlo.toml`: μ 0.3–0.8, payload 0–70
 /// kg, magnets 70–100 %, pose noise 2–10 mm on every plane, 100 robots): the compensated law
 /// never diverges, never turns round (heading error beyond π/2), never safe-stops, and its 95th
-/// percentile of RMSE y is within the issue's 10 mm (measured 8.0 mm, median 4.6 mm; 19.3 mm
+/// percentile of RMSE y is within the issue's 10 mm (measured 8.7 mm, median 5.2 mm; 19.3 mm
 /// before the crab's fade was widened to 0.3 m/s).
 #[test]
 fn the_compensated_law_never_diverges_or_turns_round_and_meets_10_mm_at_p95_in_the_monte_carlo_campaign() {
@@ -216,8 +216,8 @@ fn the_compensated_law_never_diverges_or_turns_round_and_meets_10_mm_at_p95_in_t
 /// sampling on SYNC, 0.2°/s of bias drifting, 0.01°/s/√Hz of noise): the slip filter finds the
 /// gyro's bias (mean from 8 s to 20 s within 0.3 mrad/s of the 3.5 mrad/s it starts at; its walk
 /// moves it by about 0.08 mrad/s in 20 s), and the default law tracks no worse in RMSE y than
-/// without the gyro, plane by plane. Measured: 2.8 / 9.1 / 10.7 / 14.7 mm against 3.3 / 10.9 /
-/// 13.3 / 19.7 mm; max error 15.6 / 42.3 / 47.8 / 57.4 mm against 13.0 / 47.6 / 53.0 / 61.9 mm.
+/// without the gyro, plane by plane. Measured: 2.8 / 6.6 / 8.0 / 11.7 mm against 3.1 / 8.4 /
+/// 10.7 / 16.4 mm; max error 17.9 / 30.6 / 33.8 / 39.7 mm against 12.4 / 31.7 / 35.1 / 49.1 mm.
 #[test]
 fn a_gyro_on_the_bus_is_calibrated_by_the_slip_filter_and_tightens_the_circle_on_every_plane() {
     let without = scenario::load(&paper_file("circle.toml")).unwrap();

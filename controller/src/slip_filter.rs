@@ -200,8 +200,15 @@ pub struct SlipEstimate {
 
 /// How sure the filter must be before a law acts on its slips: fully below the first σ, not at
 /// all above the second, in proportion between (per side's `p`, and the lateral slip per metre).
+/// A wrong `p` feeds back through the wheels (see [`SlipEstimate::trusted`]); the lateral slip
+/// only sets the crab and the drift term, so it is trusted sooner: fully from half its starting
+/// σ (0.14 per metre, the body's part and the plane's together), not at all above it. Measured
+/// (one run each), from [0.01, 0.03] to these: the paper's circle's largest error on 50°, 60°
+/// and the wall 47.6 / 53.0 / 61.9 → 31.7 / 35.1 / 49.1 mm (the start's creep is steered
+/// against from the first fixes), the Monte-Carlo p95 8.0 → 8.7 mm, table 6 ≤ 3.2 → ≤ 3.5 mm;
+/// [0.1, 0.2]: 27.6 / 30.6 / 49.1, 9.0 and 3.8 mm.
 const P_TRUSTED_SIGMA: [f64; 2] = [0.03, 0.1];
-const LATERAL_TRUSTED_SIGMA: [f64; 2] = [0.01, 0.03];
+const LATERAL_TRUSTED_SIGMA: [f64; 2] = [0.07, 0.15];
 /// The recent fixes' mean distance² up to which a law acts fully on the slips, and from which
 /// not at all: a slip that swings faster than the filter follows (a wheel losing its grip, its
 /// slip following its torque's sign) is better left to the law's feedback than compensated
