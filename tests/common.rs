@@ -55,3 +55,14 @@ pub fn workspace_binary(name: &str) -> PathBuf {
     assert!(binary.is_file(), "{} is not built", binary.display());
     binary
 }
+
+/// The slip filter's estimates of the gyro's bias (rad/s) in a run kept with its samples, from
+/// `from_s` of the controller's time on.
+pub fn gyro_bias_estimates(outcome: &RunOutcome, from_s: f64) -> Vec<f64> {
+    outcome
+        .samples
+        .iter()
+        .filter(|s| s.controller.at_s >= from_s)
+        .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
+        .collect()
+}

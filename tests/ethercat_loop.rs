@@ -3,7 +3,7 @@
 //! image) on the robot's emulated segment, against the plant's ground truth; the same
 //! scenarios on CAN for comparison; the segment's faults and the safe stop they cause.
 
-use cmor_closed_loop_tests::{IDEAL, circle, run, variant};
+use cmor_closed_loop_tests::{IDEAL, circle, gyro_bias_estimates, run, variant};
 use cmor_controller::{Phase, StopReason};
 use cmor_drive_emulator::EmulatorConfig;
 use cmor_ethercat::al::AlStatusCode;
@@ -246,13 +246,7 @@ fn the_gyro_over_ethercat_reaches_the_slip_filter_and_tightens_the_walls_circle(
         ethercat_run::run_on(&variant, emulator, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap()
     };
     let (without, with) = (ethercat(on_the_wall("circle.toml")), ethercat(on_the_wall("circle-gyro.toml")));
-    let biases: Vec<f64> = with
-        .outcome
-        .samples
-        .iter()
-        .filter(|s| s.controller.at_s >= 6.0)
-        .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
-        .collect();
+    let biases = gyro_bias_estimates(&with.outcome, 6.0);
     let bias = biases.iter().sum::<f64>() / biases.len() as f64;
     let (with_y, without_y) = (with.outcome.metrics.rmse_y_m, without.outcome.metrics.rmse_y_m);
     eprintln!(

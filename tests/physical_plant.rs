@@ -3,6 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
+use cmor_closed_loop_tests::gyro_bias_estimates;
 use cmor_controller::LawKind;
 use cmor_harness::lockstep;
 use cmor_harness::paper_table::{Table6, TableRun};
@@ -228,12 +229,7 @@ fn a_gyro_on_the_bus_is_calibrated_by_the_slip_filter_and_tightens_the_circle_on
         let plain_outcome = lockstep::run(plain, RunOptions::default()).unwrap();
         let outcome = lockstep::run(gyro, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
         assert!(outcome.passed && outcome.metrics.stop_reason.is_none(), "{}: {:?}", outcome.scenario, outcome.metrics);
-        let biases: Vec<f64> = outcome
-            .samples
-            .iter()
-            .filter(|s| s.controller.at_s >= 8.0)
-            .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
-            .collect();
+        let biases = gyro_bias_estimates(&outcome, 8.0);
         let bias = biases.iter().sum::<f64>() / biases.len() as f64;
         let (with_y, without_y) = (outcome.metrics.rmse_y_m, plain_outcome.metrics.rmse_y_m);
         let said = format!(
@@ -292,12 +288,7 @@ fn a_gyro_bias_jump_is_learnt_from_the_fixes_and_the_robot_keeps_tracking() {
     let outcome = lockstep::run(&variant, RunOptions { keep_samples: true, ..RunOptions::default() }).unwrap();
     let m = &outcome.metrics;
     assert!(outcome.passed && m.stop_reason.is_none(), "{m:?}");
-    let after: Vec<f64> = outcome
-        .samples
-        .iter()
-        .filter(|s| s.controller.at_s >= 10.0)
-        .filter_map(|s| s.controller.slip.and_then(|slip| slip.gyro_bias_rad_s))
-        .collect();
+    let after = gyro_bias_estimates(&outcome, 10.0);
     let worst = after.iter().map(|b| (b - 0.0534).abs()).fold(0.0, f64::max);
     println!(
         "bias jump: worst bias error from 10 s {:.1} mrad/s, max error {:.1} mm",
