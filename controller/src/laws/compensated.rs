@@ -27,7 +27,8 @@
 //! robot slid 11 mm downhill and the next leg began 30–45 mm off (the Monte-Carlo campaign's
 //! worst runs). `v_ε` = 0.3 m/s keeps the crab's rate within 0.3 rad/s for the campaign's
 //! worst creep (λ ≈ 0.1 while accelerating) at the trajectories' 1 m/s²; the Monte-Carlo p95
-//! went from 19.3 to 8.0 mm (0.15 m/s: 9.4, 0.2 m/s: 8.5).
+//! went from 19.3 to 8.0 mm (0.15 m/s: 9.4, 0.2 m/s: 8.5), and is 8.7 mm since the slip
+//! filter's creep is trusted sooner (`slip_filter.rs`, for the circle's start).
 //!
 //! **The law.** With the errors `(Xe, Ye, θe)` of the reference's point and heading in the
 //! robot's frame (eq. 11 between the shifted points), and the drift estimate
